@@ -1,0 +1,12 @@
+"""Stable, time-independent motion policies learned from demonstrations.
+
+Implements Medina & Billard, "Learning Stable Task Sequences from
+Demonstration with Linear Parameter Varying Systems and Hidden Markov
+Models" (CoRL 2017) as scikit-learn estimators.
+"""
+
+from ._lpv import StableLPVRegressor
+from ._stable_qp import QPSolverError
+
+__all__ = ["QPSolverError", "StableLPVRegressor"]
+__version__ = "0.1.0"

@@ -1,0 +1,134 @@
+"""What every mixture-of-stable-linear-systems model shares.
+
+``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` (paper eq. 6), with
+``h_c(alpha)`` the posterior of a Gaussian mixture over ``alpha``.
+Subclasses set ``attractor_``, ``A_``, ``weights_``, ``means_``,
+``covariances_`` and call :meth:`_finish_fit`.
+"""
+
+import numbers
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ._gaussian import cholesky_precisions, log_activations, log_gaussian
+from ._rollout import integrate
+from ._stable_qp import make_symmetric_part_definite, symmetric_margin
+from ._validation import check_states, split_state_alpha
+
+__all__ = ["MixtureDynamicsMixin"]
+
+
+class MixtureDynamicsMixin:
+    """Prediction, activations, rollouts and a fast path for control loops."""
+
+    def _finish_fit(self, eps, y_1d, scheduling):
+        """Certify stability in data units and precompute the fast path."""
+        self.A_ = np.array(
+            [make_symmetric_part_definite(A, eps)[0] for A in self.A_]
+        )
+        self.stability_margin_ = float(symmetric_margin(self.A_).min())
+        if not self.stability_margin_ >= eps:  # also catches NaN
+            raise RuntimeError("Stability certificate failed after fitting.")
+        self._y_1d = y_1d
+        self._scheduling = scheduling
+        self.n_state_ = self.attractor_.shape[0]
+        self._precisions_chol = cholesky_precisions(self.covariances_)
+        log_det = np.sum(np.log(np.diagonal(self._precisions_chol, axis1=1, axis2=2)), 1)
+        m = self.means_.shape[1]
+        self._log_norm = np.log(self.weights_) + log_det - 0.5 * m * np.log(2 * np.pi)
+
+    def _state_alpha(self, X):
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        return split_state_alpha(X, self.n_state_, self._scheduling)
+
+    def _velocity(self, state, alpha):
+        h = np.exp(log_activations(alpha, self.weights_, self.means_, self._precisions_chol))
+        local = np.einsum("cjk,ik->icj", self.A_, state - self.attractor_)
+        return -np.einsum("ic,icj->ij", h, local)
+
+    def predict(self, X):
+        """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``n_state_`` columns) and scheduling parameters.
+
+        Returns
+        -------
+        ndarray of shape (n_samples, n_state_), or (n_samples,) if fitted
+        on a 1-D ``y``.
+        """
+        state, alpha = self._state_alpha(X)
+        v = self._velocity(state, alpha)
+        return v[:, 0] if self._y_1d else v
+
+    def predict_proba(self, X):
+        """Activations ``h_c(alpha)`` of the components, shape (n_samples, C)."""
+        _, alpha = self._state_alpha(X)
+        return np.exp(log_activations(alpha, self.weights_, self.means_, self._precisions_chol))
+
+    def velocity_at(self, state):
+        """Velocity at one state without input validation (control loops).
+
+        Parameters
+        ----------
+        state : ndarray of shape (n_state_,)
+            A float64 state; only valid for quasi-LPV models (alpha = state).
+
+        Returns
+        -------
+        ndarray of shape (n_state_,)
+        """
+        y = np.einsum("cj,cjk->ck", state - self.means_, self._precisions_chol)
+        log_p = self._log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
+        h = np.exp(log_p - log_p.max())
+        return -(h @ (self.A_ @ (state - self.attractor_))) / h.sum()
+
+    def _check_quasi_lpv(self):
+        check_is_fitted(self)
+        if self.n_features_in_ != self.n_state_ or self._scheduling == "all":
+            raise ValueError(
+                "simulate needs a quasi-LPV model (alpha = state); this model "
+                "was fitted with external scheduling parameters."
+            )
+
+    def simulate(self, x0, *, dt, n_steps, method="euler"):
+        """Roll out the learned dynamics from one or many start states.
+
+        Parameters
+        ----------
+        x0 : array-like of shape (n_state_,) or (n_starts, n_state_)
+        dt : float
+            Integration step, > 0.
+        n_steps : int
+            Number of steps.
+        method : {"euler", "rk4"}, default="euler"
+
+        Returns
+        -------
+        ndarray of shape (n_starts, n_steps + 1, n_state_)
+        """
+        self._check_quasi_lpv()
+        x0 = check_states(x0, self.n_state_)
+        dt, n_steps = check_rollout_args(dt, n_steps, method)
+
+        def velocity(x):
+            return self._velocity(x, x)
+
+        return integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
+
+
+def check_rollout_args(dt, n_steps, method):
+    """Validate the time step, the number of steps and the integrator."""
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not np.isfinite(dt) \
+            or dt <= 0:
+        raise ValueError(f"dt must be a positive finite float, got {dt!r}.")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, numbers.Integral) \
+            or n_steps < 0:
+        raise ValueError(f"n_steps must be a non-negative int, got {n_steps!r}.")
+    if method not in ("euler", "rk4"):
+        raise ValueError(f"method must be 'euler' or 'rk4', got {method!r}.")
+    return float(dt), int(n_steps)

@@ -1,0 +1,70 @@
+"""Gaussian log-densities and mixture activations shared by every model."""
+
+import numpy as np
+from scipy.special import logsumexp
+
+__all__ = ["cholesky_precisions", "log_gaussian", "log_activations", "weighted_gaussians"]
+
+
+def cholesky_precisions(covariances):
+    """Cholesky factors of the precision matrices, like scikit-learn's GMM.
+
+    Returns ``U`` with ``U @ U.T = inv(Sigma)`` for each covariance in the
+    stack; raises ``ValueError`` on a covariance that is not positive definite.
+    """
+    covariances = np.asarray(covariances, dtype=float)
+    n = covariances.shape[-1]
+    out = np.empty_like(covariances)
+    for k, cov in enumerate(covariances):
+        try:
+            chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                "A covariance matrix is not positive definite; increase reg_covar."
+            ) from None
+        out[k] = np.linalg.solve(chol, np.eye(n)).T
+    return out
+
+
+def log_gaussian(X, means, precisions_chol):
+    """Log-density of each row of ``X`` under each Gaussian.
+
+    Parameters
+    ----------
+    X : ndarray of shape (n_samples, n) or (n_components, n_samples, n)
+        Points; a 3-D array gives component-specific points (residuals).
+    means : ndarray of shape (n_components, n)
+    precisions_chol : ndarray of shape (n_components, n, n)
+
+    Returns
+    -------
+    ndarray of shape (n_samples, n_components)
+    """
+    n = means.shape[1]
+    log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), axis=1)
+    if X.ndim == 2:
+        Y = np.einsum("ij,cjk->cik", X, precisions_chol)
+    else:
+        Y = np.einsum("cij,cjk->cik", X, precisions_chol)
+    Y -= np.einsum("cj,cjk->ck", means, precisions_chol)[:, None, :]
+    maha = np.einsum("cik,cik->ic", Y, Y)
+    return -0.5 * (n * np.log(2 * np.pi) + maha) + log_det
+
+
+def log_activations(alpha, weights, means, precisions_chol):
+    """Normalized log mixing coefficients ``log h_c(alpha)`` (paper eq. 6)."""
+    log_p = log_gaussian(alpha, means, precisions_chol) + np.log(weights)
+    return log_p - logsumexp(log_p, axis=1, keepdims=True)
+
+
+def weighted_gaussians(alpha, resp, reg_covar):
+    """Closed-form M-step for the weights, means and covariances of ``alpha``."""
+    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+    means = resp.T @ alpha / nk[:, None]
+    n = alpha.shape[1]
+    covariances = np.empty((len(nk), n, n))
+    for k in range(len(nk)):
+        diff = alpha - means[k]
+        covariances[k] = (resp[:, k] * diff.T) @ diff / nk[k]
+        covariances[k].flat[:: n + 1] += reg_covar
+    return nk / nk.sum(), means, covariances

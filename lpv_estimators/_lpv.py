@@ -1,0 +1,322 @@
+"""StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
+
+import warnings
+from numbers import Integral, Real
+
+import numpy as np
+from scipy.special import logsumexp
+from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.parallel import Parallel, delayed
+from sklearn.utils.validation import check_is_fitted
+
+from ._base import MixtureDynamicsMixin
+from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, fit_lpv_em, log_joint, LPVParams
+from ._stable_qp import check_solver
+from ._validation import check_attractor, check_dynamics_data, split_state_alpha
+
+__all__ = ["StableLPVRegressor"]
+
+
+class _Standardizer:
+    """Affine change to dimensionless units: one scale for the state, one
+    for the velocity (so ``A`` only changes by a scalar and the LMIs keep
+    their meaning), one per column for external scheduling parameters."""
+
+    def __init__(self, state, velocity, alpha, quasi):
+        self.offset = state.mean(axis=0)
+        self.scale = _positive(np.sqrt(state.var(axis=0).mean()))
+        self.vscale = _positive(np.sqrt(np.mean(velocity ** 2)))
+        self.quasi = quasi
+        if quasi:
+            self.a_offset, self.a_scale = self.offset, np.full(state.shape[1], self.scale)
+        else:
+            self.a_offset = alpha.mean(axis=0)
+            self.a_scale = np.array([_positive(s) for s in alpha.std(axis=0)])
+
+    def transform(self, state, velocity, alpha):
+        z = (state - self.offset) / self.scale
+        a = z if self.quasi else (alpha - self.a_offset) / self.a_scale
+        return z, velocity / self.vscale, a
+
+    @property
+    def time_scale(self):
+        return self.scale / self.vscale
+
+    def log_jacobian(self, n_state):
+        return np.log(self.a_scale).sum() + n_state * np.log(self.vscale)
+
+    def to_data_units(self, p):
+        a_outer = np.outer(self.a_scale, self.a_scale)
+        return LPVParams(
+            weights=p.weights,
+            means=self.a_offset + self.a_scale * p.means,
+            covariances=p.covariances * a_outer,
+            attractor=self.offset + self.scale * p.attractor,
+            A=p.A / self.time_scale,
+            noise_covariances=p.noise_covariances * self.vscale ** 2,
+            inverse_covariances=p.inverse_covariances * self.scale ** 2,
+        )
+
+    def from_data_units(self, p):
+        a_outer = np.outer(self.a_scale, self.a_scale)
+        return LPVParams(
+            weights=p.weights,
+            means=(p.means - self.a_offset) / self.a_scale,
+            covariances=p.covariances / a_outer,
+            attractor=(p.attractor - self.offset) / self.scale,
+            A=p.A * self.time_scale,
+            noise_covariances=p.noise_covariances / self.vscale ** 2,
+            inverse_covariances=p.inverse_covariances / self.scale ** 2,
+        )
+
+
+def _positive(s):
+    return float(s) if s > 1e-12 * max(abs(s), 1.0) and np.isfinite(s) and s > 0 else 1.0
+
+
+class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
+    """Stable Gaussian-mixture LPV dynamical system learned by LPV-EM.
+
+    Learns ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with
+    ``A_c + A_c^T >= eps I`` for every component, so the system converges
+    globally to the attractor ``xi*``, which is learned from the data
+    (``attractor=None``) or fixed. Medina & Billard, CoRL 2017, section 2.
+
+    Parameters
+    ----------
+    n_components : int, default=7
+        Number of local linear systems C.
+    attractor : array-like of shape (n_state,) or None, default=None
+        None learns the attractor; an array fixes it (the inverse-dynamics
+        M-step is then skipped).
+    eps : float, default=1e-3
+        Stability margin of ``A_c + A_c^T`` in dimensionless units (time
+        measured in ``position scale / velocity scale`` of the data). The
+        fitted ``stability_margin_`` is also ``>= eps`` in the data's units.
+    eps_inv : float, default=0.5
+        Margin of ``A_c^{-1} + A_c^{-T}`` in the inverse problem (eq. 12),
+        dimensionless; the paper's value is 0.5.
+    attractor_estimator : {"inverse-weighted", "inverse", "likelihood"}, \
+            default="inverse-weighted"
+        How the M-step estimates the attractor. ``"inverse"``: eq. 12 as
+        written (identity residual weights scaled by the component mass).
+        ``"inverse-weighted"``: eq. 12 with each component's residuals
+        weighted by its inverse-residual precision (iterated).
+        ``"likelihood"``: eq. 12 once, then exact coordinate ascent of the
+        forward likelihood in the attractor.
+    reg_covar : float, default=1e-6
+        Added to the diagonal of every covariance (dimensionless units).
+    max_iter : int, default=100
+    tol : float, default=1e-4
+        Convergence threshold on the change of the mean log-likelihood.
+    n_init : int, default=1
+        Number of restarts; the best log-likelihood is kept.
+    init_params : {"kmeans", "random"}, default="kmeans"
+    solver : str, default="osqp"
+        qpsolvers backend of the constrained M-steps; the other installed
+        backends are fallbacks when it fails.
+    scheduling : {"auto", "state", "all"}, default="auto"
+        Which columns of ``X`` are ``alpha`` (see the user guide).
+    random_state : int, RandomState instance or None, default=None
+    warm_start : bool, default=False
+        Start from the previous fit's responsibilities (``n_init`` ignored).
+    verbose : int, default=0
+    n_jobs : int or None, default=None
+        Parallel restarts through joblib.
+
+    Attributes
+    ----------
+    attractor_ : ndarray of shape (n_state,)
+    A_ : ndarray of shape (C, n_state, n_state)
+    weights_ : ndarray of shape (C,)
+    means_ : ndarray of shape (C, n_alpha)
+    covariances_ : ndarray of shape (C, n_alpha, n_alpha)
+    noise_covariances_ : ndarray of shape (C, n_state, n_state)
+    stability_margin_ : float
+        ``min_c lambda_min(A_c + A_c^T)``, always ``>= eps``.
+    converged_ : bool
+    n_iter_ : int
+    lower_bound_ : float
+        Mean per-sample log-likelihood of the best run (data units).
+    n_features_in_ : int
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, size=(300, 2)) + [2.0, 1.0]
+    >>> y = -(X - [2.0, 1.0]) + 0.01 * rng.standard_normal((300, 2))
+    >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
+    >>> np.round(model.attractor_, 2)
+    array([2., 1.])
+    >>> model.stability_margin_ >= model.eps
+    True
+    """
+
+    _parameter_constraints = {
+        "n_components": [Interval(Integral, 1, None, closed="left")],
+        "attractor": [None, "array-like"],
+        "eps": [Interval(Real, 0, None, closed="neither")],
+        "eps_inv": [Interval(Real, 0, None, closed="neither")],
+        "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
+        "reg_covar": [Interval(Real, 0, None, closed="left")],
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "tol": [Interval(Real, 0, None, closed="left")],
+        "n_init": [Interval(Integral, 1, None, closed="left")],
+        "init_params": [StrOptions({"kmeans", "random"})],
+        "solver": [str],
+        "scheduling": [StrOptions({"auto", "state", "all"})],
+        "random_state": ["random_state"],
+        "warm_start": ["boolean"],
+        "verbose": ["verbose"],
+        "n_jobs": [None, Integral],
+    }
+
+    def __init__(self, n_components=7, *, attractor=None, eps=1e-3, eps_inv=0.5,
+                 attractor_estimator="inverse-weighted", reg_covar=1e-6, max_iter=100,
+                 tol=1e-4, n_init=1, init_params="kmeans", solver="osqp",
+                 scheduling="auto", random_state=None, warm_start=False, verbose=0,
+                 n_jobs=None):
+        self.n_components = n_components
+        self.attractor = attractor
+        self.eps = eps
+        self.eps_inv = eps_inv
+        self.attractor_estimator = attractor_estimator
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.tol = tol
+        self.n_init = n_init
+        self.init_params = init_params
+        self.solver = solver
+        self.scheduling = scheduling
+        self.random_state = random_state
+        self.warm_start = warm_start
+        self.verbose = verbose
+        self.n_jobs = n_jobs
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y):
+        """Fit the LPV system to states/scheduling ``X`` and velocities ``y``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            The first ``y.shape[1]`` columns are the state; any further
+            columns are scheduling parameters (see ``scheduling``).
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            Velocities of the state.
+
+        Returns
+        -------
+        self
+        """
+        check_solver(self.solver)
+        X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
+        if X.shape[0] < self.n_components:
+            raise ValueError(
+                f"n_samples={X.shape[0]} should be >= n_components={self.n_components}."
+            )
+        n_state = Y.shape[1]
+        state, alpha = split_state_alpha(X, n_state, self.scheduling)
+        quasi = alpha is state
+        scaler = _Standardizer(state, Y, alpha, quasi)
+        z, u, a = scaler.transform(state, Y, alpha)
+        fixed = None
+        if self.attractor is not None:
+            fixed = (check_attractor(self.attractor, n_state) - scaler.offset) / scaler.scale
+        settings = EMSettings(
+            eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
+            reg_covar=self.reg_covar, solver=self.solver,
+            attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
+        )
+        warm = self.warm_start and hasattr(self, "A_")
+        rng = check_random_state(self.random_state)
+        if warm:
+            inits = [self._warm_responsibilities(state, Y, alpha, scaler)]
+        else:
+            inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
+        runs = Parallel(n_jobs=self.n_jobs)(
+            delayed(fit_lpv_em)(a, z, u, resp, settings, self.max_iter, self.tol)
+            for resp in inits
+        )
+        best = int(np.argmax([r[1] for r in runs]))
+        params, lower_bound, n_iter, converged = runs[best]
+        if not converged:
+            warnings.warn(
+                "Best LPV-EM run did not converge; try a larger max_iter, a larger "
+                "tol or other initializations.", ConvergenceWarning,
+            )
+        if self.verbose:
+            print(f"LPV-EM: best of {len(runs)} runs, lower bound {lower_bound:.4f}, "
+                  f"{n_iter} iterations, converged={converged}")
+        p = scaler.to_data_units(params)
+        self.weights_, self.means_, self.covariances_ = p.weights, p.means, p.covariances
+        self.attractor_, self.A_ = p.attractor, p.A
+        self.noise_covariances_ = p.noise_covariances
+        self.inverse_covariances_ = p.inverse_covariances
+        self.lower_bound_ = lower_bound - scaler.log_jacobian(n_state)
+        self.n_iter_, self.converged_ = n_iter, converged
+        self._finish_fit(self.eps, y_1d, self.scheduling)
+        return self
+
+    def _initial_responsibilities(self, alpha, rng):
+        n, C = alpha.shape[0], self.n_components
+        if self.init_params == "kmeans":
+            labels = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1)).fit(alpha).labels_
+            resp = np.zeros((n, C))
+            resp[np.arange(n), labels] = 1.0
+        else:
+            resp = rng.uniform(size=(n, C))
+            resp /= resp.sum(axis=1, keepdims=True)
+        return resp
+
+    def _warm_responsibilities(self, state, velocity, alpha, scaler):
+        log_p = log_joint(alpha, state, velocity, self._params())
+        return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
+
+    def _params(self):
+        return LPVParams(self.weights_, self.means_, self.covariances_, self.attractor_,
+                         self.A_, self.noise_covariances_, self.inverse_covariances_)
+
+    def _dynamics_data(self, X, y):
+        check_is_fitted(self)
+        state, alpha = self._state_alpha(X)
+        Y = np.asarray(y, dtype=np.float64)
+        Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
+        if Y.shape != state.shape:
+            raise ValueError(f"y must have shape {state.shape}, got {np.shape(y)}.")
+        if not np.all(np.isfinite(Y)):
+            raise ValueError("y contains NaN or infinity.")
+        return state, alpha, Y
+
+    def score_samples(self, X, y):
+        """Log-likelihood ``log P([alpha; xi_dot] | xi)`` of each sample (eq. 3)."""
+        state, alpha, Y = self._dynamics_data(X, y)
+        return logsumexp(log_joint(alpha, state, Y, self._params()), axis=1)
+
+    def _n_parameters(self):
+        C, n = self.A_.shape[:2]
+        m = self.means_.shape[1]
+        learned = 0 if self.attractor is not None else n
+        return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
+            + C * n * (n + 1) // 2 + learned
+
+    def bic(self, X, y):
+        """Bayesian information criterion (lower is better)."""
+        ll = self.score_samples(X, y)
+        return -2 * ll.sum() + self._n_parameters() * np.log(len(ll))
+
+    def aic(self, X, y):
+        """Akaike information criterion (lower is better)."""
+        return -2 * self.score_samples(X, y).sum() + 2 * self._n_parameters()
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags

@@ -1,0 +1,235 @@
+"""LPV-EM (paper section 2.3) as pure functions on standardized data.
+
+Notation: ``state`` is xi, ``velocity`` is xi_dot, ``alpha`` the scheduling
+parameters (the state itself for a quasi-LPV model), ``resp`` the
+responsibilities ``P(C_i = c)`` of eq. 9. Every matrix problem is the
+weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
+``vec(M)`` (row-major), with Hessian ``kron(W, S_uu)`` and linear term
+``vec(W S_yu)``, solved under stability LMIs by
+:func:`~lpv_estimators._stable_qp.solve_stable_lsq`.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ._gaussian import cholesky_precisions, log_gaussian, weighted_gaussians
+from ._stable_qp import solve_stable_lsq
+
+ATTRACTOR_ESTIMATORS = ("inverse", "inverse-weighted", "likelihood")
+
+
+@dataclass
+class LPVParams:
+    """Parameters of a Gaussian-mixture LPV system (paper eq. 3-4)."""
+
+    weights: np.ndarray  # (C,)         pi_c
+    means: np.ndarray  # (C, m)         mu_{c, alpha}
+    covariances: np.ndarray  # (C, m, m) Sigma_{c, alpha}
+    attractor: np.ndarray  # (n,)        xi*
+    A: np.ndarray  # (C, n, n)           forward dynamics matrices
+    noise_covariances: np.ndarray  # (C, n, n) Sigma_{c, eps} of the velocity
+    inverse_covariances: np.ndarray  # (C, n, n) residual covariances of eq. 5
+
+
+@dataclass
+class EMSettings:
+    """Constants of one LPV-EM run (standardized units)."""
+
+    eps: float
+    eps_inv: float
+    reg_covar: float
+    solver: str
+    attractor_estimator: str = "likelihood"
+    fixed_attractor: np.ndarray | None = None
+
+
+def _moments(resp, U, Y):
+    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``."""
+    nk = resp.sum(axis=0)
+    su = resp.T @ U
+    sy = resp.T @ Y
+    suu = np.einsum("ic,ij,ik->cjk", resp, U, U)
+    syu = np.einsum("ic,ij,ik->cjk", resp, Y, U)
+    return nk, su, sy, suu, syu
+
+
+def dynamics_residuals(state, velocity, attractor, A):
+    """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
+    return velocity[None] + np.einsum("cjk,ik->cij", A, state - attractor)
+
+
+def log_joint(alpha, state, velocity, params):
+    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+    n_comp, n = params.A.shape[:2]
+    log_alpha = log_gaussian(alpha, params.means, cholesky_precisions(params.covariances))
+    residuals = dynamics_residuals(state, velocity, params.attractor, params.A)
+    log_dyn = log_gaussian(
+        residuals, np.zeros((n_comp, n)), cholesky_precisions(params.noise_covariances)
+    )
+    return np.log(params.weights) + log_alpha + log_dyn
+
+
+def e_step(alpha, state, velocity, params):
+    """Responsibilities (eq. 9) and the mean per-sample log-likelihood."""
+    log_p = log_joint(alpha, state, velocity, params)
+    log_norm = logsumexp(log_p, axis=1)
+    return np.exp(log_p - log_norm[:, None]), float(log_norm.mean())
+
+
+def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None):
+    """Attractor and inverse dynamics (eq. 12) under ``B_c + B_c^T >= eps_inv I``.
+
+    Minimizes ``sum_c sum_i r_ic e^T W_c e`` with ``e = xi_i - xi* + B_c xi_dot_i``
+    jointly over ``xi*`` and ``B_c = A_c^{-1}``.
+
+    Returns
+    -------
+    attractor : ndarray of shape (n,)
+    B : ndarray of shape (C, n, n)
+    cuts : list
+        Cutting planes, to warm-start the next call.
+    """
+    n_comp = resp.shape[1]
+    n = state.shape[1]
+    nk, sv, sx, svv, sxv = _moments(resp, velocity, state)
+    n_var = n + n_comp * n * n
+    P = np.zeros((n_var, n_var))
+    q = np.zeros(n_var)
+    for c in range(n_comp):
+        W = weight_matrices[c]
+        sl = slice(n + c * n * n, n + (c + 1) * n * n)
+        cross = -np.kron(W, sv[c][None, :])  # (n, n*n)
+        P[:n, :n] += nk[c] * W
+        P[:n, sl] = cross
+        P[sl, :n] = cross.T
+        P[sl, sl] = np.kron(W, svv[c])
+        q[:n] -= W @ sx[c]
+        q[sl] = (W @ sxv[c]).ravel()
+    blocks = [(n + c * n * n, n) for c in range(n_comp)]
+    res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts)
+    return res.x[:n], res.x[n:].reshape(n_comp, n, n), res.cuts
+
+
+def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
+                   cuts=None):
+    """Dynamics matrices given the attractor, under ``A_c + A_c^T >= eps I``.
+
+    The components decouple; they are solved as one block-diagonal QP so each
+    cutting-plane round costs one solver call.
+    """
+    n_comp = resp.shape[1]
+    n = state.shape[1]
+    _, _, _, sdd, svd = _moments(resp, state - attractor, velocity)
+    size = n * n
+    P = np.zeros((n_comp * size, n_comp * size))
+    q = np.empty(n_comp * size)
+    for c in range(n_comp):
+        W = noise_precisions[c]
+        sl = slice(c * size, (c + 1) * size)
+        P[sl, sl] = np.kron(W, sdd[c])
+        q[sl] = (W @ svd[c]).ravel()
+    blocks = [(c * size, n) for c in range(n_comp)]
+    res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver, cuts=cuts)
+    return res.x.reshape(n_comp, n, n), res.cuts
+
+
+def m_step_attractor(state, velocity, resp, A, noise_precisions):
+    """Closed-form attractor maximizing the forward likelihood given ``A_c``."""
+    n = state.shape[1]
+    nk = resp.sum(axis=0)
+    sx = resp.T @ state
+    sv = resp.T @ velocity
+    H = np.zeros((n, n))
+    g = np.zeros(n)
+    for c in range(len(nk)):
+        AW = A[c].T @ noise_precisions[c]
+        H += nk[c] * AW @ A[c]
+        g += AW @ (sv[c] + A[c] @ sx[c])
+    return np.linalg.solve(H, g)
+
+
+def residual_covariances(residuals, resp, reg_covar):
+    """Responsibility-weighted covariances of per-component residuals."""
+    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+    cov = np.einsum("ic,cij,cik->cjk", resp, residuals, residuals) / nk[:, None, None]
+    n = residuals.shape[2]
+    cov[:, np.arange(n), np.arange(n)] += reg_covar
+    return cov
+
+
+def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
+    """One full M-step; returns new parameters and the updated cuts."""
+    weights, means, covariances = weighted_gaussians(alpha, resp, settings.reg_covar)
+    attractor = params.attractor
+    inverse_cov = params.inverse_covariances
+    mode = settings.attractor_estimator
+    if settings.fixed_attractor is None and (first or mode != "likelihood"):
+        if mode == "inverse":
+            W = (resp.sum(axis=0) / resp.shape[0])[:, None, None] * np.eye(state.shape[1])
+        else:
+            W = np.linalg.inv(inverse_cov)
+        attractor, B, cuts["inverse"] = m_step_inverse(
+            state, velocity, resp, W, settings.eps_inv, settings.solver, cuts.get("inverse")
+        )
+        inv_res = state[None] - attractor + np.einsum("cjk,ik->cij", B, velocity)
+        inverse_cov = residual_covariances(inv_res, resp, settings.reg_covar)
+    noise_prec = np.linalg.inv(params.noise_covariances)
+    if settings.fixed_attractor is None and mode == "likelihood" and not first:
+        attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
+    A, cuts["forward"] = m_step_forward(
+        state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
+        cuts.get("forward"),
+    )
+    noise = residual_covariances(
+        dynamics_residuals(state, velocity, attractor, A), resp, settings.reg_covar
+    )
+    new = replace(params, weights=weights, means=means, covariances=covariances,
+                  attractor=attractor, A=A, noise_covariances=noise,
+                  inverse_covariances=inverse_cov)
+    return new, cuts
+
+
+def initial_params(state, resp, settings):
+    """Starting point: attractor at the mean state (or fixed), identity noise."""
+    n_comp = resp.shape[1]
+    n = state.shape[1]
+    attractor = (state.mean(axis=0) if settings.fixed_attractor is None
+                 else settings.fixed_attractor)
+    eye = np.broadcast_to(np.eye(n), (n_comp, n, n)).copy()
+    return LPVParams(
+        weights=np.full(n_comp, 1.0 / n_comp), means=None, covariances=None,
+        attractor=np.asarray(attractor, dtype=float), A=eye.copy(),
+        noise_covariances=eye.copy(), inverse_covariances=eye.copy(),
+    )
+
+
+def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
+    """Run LPV-EM from initial responsibilities.
+
+    Returns
+    -------
+    params : LPVParams
+    lower_bound : float
+        Mean per-sample log-likelihood at the final parameters.
+    n_iter : int
+    converged : bool
+    """
+    params = initial_params(state, resp, settings)
+    cuts = {}
+    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True)
+    lower_bound = -np.inf
+    converged = False
+    n_iter = 0
+    for n_iter in range(1, max_iter + 1):
+        resp, new_bound = e_step(alpha, state, velocity, params)
+        if abs(new_bound - lower_bound) < tol:
+            lower_bound = new_bound
+            converged = True
+            break
+        lower_bound = new_bound
+        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts)
+    else:
+        lower_bound = e_step(alpha, state, velocity, params)[1]
+    return params, lower_bound, n_iter, converged

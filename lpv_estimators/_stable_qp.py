@@ -1,0 +1,267 @@
+"""Least squares under ``M + M^T >= eps I`` through a QP solver.
+
+The stability constraints of every constrained M-step in this package are
+linear matrix inequalities (LMIs) on square blocks of the decision vector::
+
+    minimize    0.5 z^T P z + q^T z
+    subject to  M_k(z) + M_k(z)^T >= eps_k I     for every block k,
+
+where ``M_k(z)`` is a row-major ``n x n`` slice of ``z``. An LMI is not a QP
+constraint, so it is imposed through a cutting-plane loop: solve the QP, find
+the most violated eigenvector ``v`` of each block's symmetric part, add the
+linear cut ``2 v^T M v >= eps``, solve again. The loop ends when every block
+is feasible within a tolerance; a final exact eigenvalue certificate then
+repairs any residual violation by raising the eigenvalues of the symmetric
+part to ``eps`` (the antisymmetric part is kept), so the returned blocks
+satisfy the constraint exactly.
+
+When the unconstrained minimizer is already feasible it is the constrained
+optimum too, and it is returned without calling the solver.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import qpsolvers
+import scipy.linalg
+import scipy.sparse as sp
+
+__all__ = [
+    "QPSolverError",
+    "StableLSQResult",
+    "check_solver",
+    "make_symmetric_part_definite",
+    "solve_stable_lsq",
+    "symmetric_margin",
+]
+
+
+class QPSolverError(RuntimeError):
+    """Raised when no QP solver returns a usable solution."""
+
+
+@dataclass
+class StableLSQResult:
+    """Solution of :func:`solve_stable_lsq`.
+
+    Attributes
+    ----------
+    x : ndarray of shape (n_variables,)
+        Minimizer; every constrained block satisfies its LMI exactly.
+    cuts : list of list of ndarray
+        Cut directions per block, reusable as a warm start.
+    n_solves : int
+        Number of QP solves (0 when the unconstrained optimum was feasible).
+    solver : str or None
+        Backend that produced the last solve.
+    max_repair : float
+        Largest eigenvalue shift applied by the final certificate.
+    """
+
+    x: np.ndarray
+    cuts: list = field(default_factory=list)
+    n_solves: int = 0
+    solver: str | None = None
+    max_repair: float = 0.0
+
+
+def check_solver(solver):
+    """Validate a qpsolvers backend name and return it."""
+    if not isinstance(solver, str):
+        raise TypeError(f"solver must be a str, got {type(solver).__name__}.")
+    if solver not in qpsolvers.available_solvers:
+        raise ValueError(
+            f"Unknown or unavailable QP solver {solver!r}; installed qpsolvers "
+            f"backends are {sorted(qpsolvers.available_solvers)}."
+        )
+    return solver
+
+
+def symmetric_margin(M):
+    """Smallest eigenvalue of ``M + M^T`` for each matrix in a stack."""
+    M = np.asarray(M, dtype=float)
+    return np.linalg.eigvalsh(M + np.swapaxes(M, -1, -2))[..., 0]
+
+
+def make_symmetric_part_definite(M, eps):
+    """Return ``M`` with the eigenvalues of ``M + M^T`` raised to at least ``eps``.
+
+    The antisymmetric part of ``M`` is unchanged. A tiny relative cushion makes
+    the certificate survive floating-point rounding.
+
+    Returns
+    -------
+    M_repaired : ndarray of shape (n, n)
+    shift : float
+        Largest eigenvalue increase that was applied (0 if none).
+    """
+    target = eps * (1.0 + 1e-9) + 1e-15
+    M = np.array(M, dtype=float)
+    shift = 0.0
+    for _ in range(5):
+        S = M + M.T
+        w, V = np.linalg.eigh(S)
+        if w[0] >= eps:
+            return M, shift
+        shift = max(shift, target - w[0])
+        S_new = (V * np.maximum(w, target)) @ V.T
+        M = M + 0.5 * (S_new - S)
+        target = target + eps * 1e-6 + 1e-14
+    raise QPSolverError("Could not certify M + M^T >= eps I after repair.")
+
+
+def _solver_settings(solver, attempt):
+    if solver == "osqp":
+        base = dict(
+            eps_abs=1e-7, eps_rel=1e-7, max_iter=4000, polishing=True,
+            raise_error=False, verbose=False,
+        )
+        if attempt > 0:
+            base.update(max_iter=200000, rho=1.0, adaptive_rho=True, scaling=20)
+        return base
+    return {}
+
+
+def _solve_qp(P, q, G, h, solver, initvals):
+    """One QP solve with retries and fallbacks; never returns ``None``."""
+    candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
+    problem = qpsolvers.Problem(sp.csc_matrix(P), q, sp.csc_matrix(G), h)
+    failures = []
+    for name in candidates:
+        for attempt in range(2 if name == "osqp" else 1):
+            try:
+                solution = qpsolvers.solve_problem(
+                    problem, solver=name, initvals=initvals,
+                    **_solver_settings(name, attempt),
+                )
+            except Exception as exc:  # solver-specific errors
+                failures.append(f"{name}: {exc}")
+                continue
+            x = solution.x
+            if solution.found and x is not None and np.all(np.isfinite(x)):
+                return x, name
+            failures.append(f"{name}: no solution (attempt {attempt + 1})")
+    raise QPSolverError(
+        "No QP solver returned a solution for the stability-constrained "
+        "least-squares problem: " + "; ".join(failures)
+    )
+
+
+def _block(x, start, n):
+    return x[start:start + n * n].reshape(n, n)
+
+
+def solve_stable_lsq(
+    P, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-4, max_rounds=50,
+):
+    """Minimize ``0.5 z^T P z + q^T z`` subject to block LMIs.
+
+    Parameters
+    ----------
+    P : ndarray of shape (n_variables, n_variables)
+        Symmetric positive semi-definite Hessian.
+    q : ndarray of shape (n_variables,)
+        Linear term.
+    blocks : list of (int, int)
+        ``(start, n)``: ``z[start:start + n * n]`` is a row-major ``n x n``
+        matrix ``M`` constrained by ``M + M^T >= eps I``.
+    eps : float
+        Margin of the LMI, > 0.
+    solver : str, default="osqp"
+        qpsolvers backend; the other installed backends are fallbacks.
+    cuts : list of list of ndarray, optional
+        Cut directions per block from an earlier call (warm start).
+    tol : float
+        Relative feasibility tolerance of the cutting-plane loop; any remaining
+        violation is removed by the exact eigenvalue repair.
+    max_rounds : int
+        Maximum number of QP solves.
+
+    Returns
+    -------
+    StableLSQResult
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators._stable_qp import solve_stable_lsq, symmetric_margin
+    >>> target = np.array([[1.0, 3.0], [-1.0, -0.5]])  # unstable symmetric part
+    >>> res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    >>> bool(symmetric_margin(res.x.reshape(2, 2)) >= 0.1)
+    True
+    """
+    P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
+    q = np.asarray(q, dtype=float)
+    n_var = q.shape[0]
+    cuts = [list(c) for c in cuts] if cuts is not None else [[] for _ in blocks]
+    if len(cuts) != len(blocks):
+        cuts = [[] for _ in blocks]
+    # Whiten: with P = L L^T and y = L^T z the solver sees an identity
+    # Hessian, which first-order solvers such as OSQP converge on quickly.
+    scale = max(np.abs(P).max(), 1e-300)
+    ridge = 1e-10 * max(np.trace(P) / (scale * n_var), 1e-3)
+    L = np.linalg.cholesky(P / scale + ridge * np.eye(n_var))
+    q_white = scipy.linalg.solve_triangular(L, q / scale, lower=True)
+    x = -scipy.linalg.solve_triangular(L.T, q_white, lower=False)
+    n_solves, used = 0, None
+    G_white = h = None
+    for _ in range(max_rounds + 1):
+        new_cut = False
+        for k, (start, n) in enumerate(blocks):
+            M = _block(x, start, n)
+            w, V = np.linalg.eigh(M + M.T)
+            if w[0] < eps - tol * max(eps, np.abs(w).max()):
+                for v in _cut_fan(V, first=n_solves == 0):
+                    # A direction already cut is violated only by solver accuracy.
+                    if all(abs(v @ u) < 1.0 - 1e-10 for u in cuts[k]):
+                        cuts[k].append(v)
+                        new_cut = True
+        if not new_cut or n_solves >= max_rounds:
+            break
+        G, h = _cut_rows(cuts, blocks, n_var, eps)
+        G_white = scipy.linalg.solve_triangular(L, G.T, lower=True).T
+        norms = np.linalg.norm(G_white, axis=1)
+        G_white, h = G_white / norms[:, None], h / norms
+        y, used = _solve_qp(np.eye(n_var), q_white, G_white, h, solver, None)
+        x = scipy.linalg.solve_triangular(L.T, y, lower=False)
+        n_solves += 1
+    if G_white is not None:
+        # Keep only the (nearly) active cuts as the warm start of the next call.
+        active = G_white @ (L.T @ x) - h > -1e-6
+        flat = [(k, v) for k, block_cuts in enumerate(cuts) for v in block_cuts]
+        cuts = [[] for _ in blocks]
+        for (k, v), keep in zip(flat, active):
+            if keep:
+                cuts[k].append(v)
+    max_repair = 0.0
+    x = x.copy()
+    for start, n in blocks:
+        M, shift = make_symmetric_part_definite(_block(x, start, n), eps)
+        x[start:start + n * n] = M.ravel()
+        max_repair = max(max_repair, shift)
+    return StableLSQResult(x, cuts, n_solves, used, max_repair)
+
+
+def _cut_fan(V, first):
+    """Cut directions: the most violated eigenvector, and on the first round
+    also its tilts towards the other eigenvectors, which outline the curved
+    LMI boundary around it and save solver rounds."""
+    v0 = V[:, 0]
+    fan = [v0.copy()]
+    if first:
+        for j in range(1, V.shape[1]):
+            for t in (-0.4, 0.4):
+                v = v0 + t * V[:, j]
+                fan.append(v / np.linalg.norm(v))
+    return fan
+
+
+def _cut_rows(cuts, blocks, n_var, eps):
+    rows = []
+    for (start, n), block_cuts in zip(blocks, cuts):
+        for v in block_cuts:
+            g = np.zeros(n_var)
+            g[start:start + n * n] = -2.0 * np.outer(v, v).ravel()
+            rows.append(g)
+    G = np.array(rows)
+    return G, np.full(len(rows), -eps)
