@@ -11,7 +11,7 @@ import numbers
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._gaussian import cholesky_precisions, log_activations, log_gaussian
+from ._gaussian import cholesky_precisions, log_activations
 from ._rollout import integrate
 from ._stable_qp import make_symmetric_part_definite, symmetric_margin
 from ._validation import check_states, split_state_alpha
@@ -45,8 +45,8 @@ class MixtureDynamicsMixin:
 
     def _velocity(self, state, alpha):
         h = np.exp(log_activations(alpha, self.weights_, self.means_, self._precisions_chol))
-        local = np.einsum("cjk,ik->icj", self.A_, state - self.attractor_)
-        return -np.einsum("ic,icj->ij", h, local)
+        local = (state - self.attractor_) @ np.swapaxes(self.A_, 1, 2)  # (C, N, n)
+        return -np.einsum("ic,cij->ij", h, local)
 
     def predict(self, X):
         """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).

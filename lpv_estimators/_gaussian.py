@@ -42,12 +42,9 @@ def log_gaussian(X, means, precisions_chol):
     """
     n = means.shape[1]
     log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), axis=1)
-    if X.ndim == 2:
-        Y = np.einsum("ij,cjk->cik", X, precisions_chol)
-    else:
-        Y = np.einsum("cij,cjk->cik", X, precisions_chol)
-    Y -= np.einsum("cj,cjk->ck", means, precisions_chol)[:, None, :]
-    maha = np.einsum("cik,cik->ic", Y, Y)
+    Y = X @ precisions_chol  # broadcasts a 2-D X over components
+    Y -= (means[:, None, :] @ precisions_chol)
+    maha = np.sum(Y * Y, axis=2).T
     return -0.5 * (n * np.log(2 * np.pi) + maha) + log_det
 
 

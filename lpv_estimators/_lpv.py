@@ -319,4 +319,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         tags = super().__sklearn_tags__()
         tags.target_tags.multi_output = True
         tags.target_tags.single_output = True
+        # Only stable velocity fields y = -A (x - x*) with A + A^T > 0 can be
+        # represented; generic regression targets score poorly by design.
+        tags.regressor_tags.poor_score = True
         return tags

@@ -50,14 +50,14 @@ def _moments(resp, U, Y):
     nk = resp.sum(axis=0)
     su = resp.T @ U
     sy = resp.T @ Y
-    suu = np.einsum("ic,ij,ik->cjk", resp, U, U)
-    syu = np.einsum("ic,ij,ik->cjk", resp, Y, U)
+    suu = np.einsum("ic,ij,ik->cjk", resp, U, U, optimize=True)
+    syu = np.einsum("ic,ij,ik->cjk", resp, Y, U, optimize=True)
     return nk, su, sy, suu, syu
 
 
 def dynamics_residuals(state, velocity, attractor, A):
     """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
-    return velocity[None] + np.einsum("cjk,ik->cij", A, state - attractor)
+    return velocity[None] + (state - attractor) @ np.swapaxes(A, 1, 2)
 
 
 def log_joint(alpha, state, velocity, params):
@@ -153,7 +153,8 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
 def residual_covariances(residuals, resp, reg_covar):
     """Responsibility-weighted covariances of per-component residuals."""
     nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-    cov = np.einsum("ic,cij,cik->cjk", resp, residuals, residuals) / nk[:, None, None]
+    weighted = resp.T[:, :, None] * residuals
+    cov = np.swapaxes(weighted, 1, 2) @ residuals / nk[:, None, None]
     n = residuals.shape[2]
     cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
@@ -173,7 +174,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp, W, settings.eps_inv, settings.solver, cuts.get("inverse")
         )
-        inv_res = state[None] - attractor + np.einsum("cjk,ik->cij", B, velocity)
+        inv_res = state[None] - attractor + velocity @ np.swapaxes(B, 1, 2)
         inverse_cov = residual_covariances(inv_res, resp, settings.reg_covar)
     noise_prec = np.linalg.inv(params.noise_covariances)
     if settings.fixed_attractor is None and mode == "likelihood" and not first:

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import qpsolvers
-import scipy.linalg
 import scipy.sparse as sp
 
 __all__ = [
@@ -201,8 +200,9 @@ def solve_stable_lsq(
     scale = max(np.abs(P).max(), 1e-300)
     ridge = 1e-10 * max(np.trace(P) / (scale * n_var), 1e-3)
     L = np.linalg.cholesky(P / scale + ridge * np.eye(n_var))
-    q_white = scipy.linalg.solve_triangular(L, q / scale, lower=True)
-    x = -scipy.linalg.solve_triangular(L.T, q_white, lower=False)
+    L_inv = np.linalg.inv(L)  # tiny and dense: matmuls beat triangular solves
+    q_white = L_inv @ (q / scale)
+    x = -L_inv.T @ q_white
     n_solves, used = 0, None
     G_white = h = None
     for _ in range(max_rounds + 1):
@@ -219,11 +219,11 @@ def solve_stable_lsq(
         if not new_cut or n_solves >= max_rounds:
             break
         G, h = _cut_rows(cuts, blocks, n_var, eps)
-        G_white = scipy.linalg.solve_triangular(L, G.T, lower=True).T
+        G_white = G @ L_inv.T
         norms = np.linalg.norm(G_white, axis=1)
         G_white, h = G_white / norms[:, None], h / norms
         y, used = _solve_qp(np.eye(n_var), q_white, G_white, h, solver, None)
-        x = scipy.linalg.solve_triangular(L.T, y, lower=False)
+        x = L_inv.T @ y
         n_solves += 1
     if G_white is not None:
         # Keep only the (nearly) active cuts as the warm start of the next call.

@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+
+def integrate_quasi_lpv(A, attractor, centers, widths, x0, dt, n_steps):
+    """Integrate a known stable quasi-LPV system with Gaussian activations."""
+    xs = [np.asarray(x0, dtype=float)]
+    vs = []
+    for _ in range(n_steps):
+        x = xs[-1]
+        logits = -0.5 * np.sum((x - centers) ** 2, axis=1) / widths ** 2
+        h = np.exp(logits - logits.max())
+        h /= h.sum()
+        v = -np.einsum("c,cij,j->i", h, A, x - attractor)
+        vs.append(v)
+        xs.append(x + dt * v)
+    return np.array(xs[:-1]), np.array(vs)
+
+
+@pytest.fixture(scope="session")
+def known_system_3d():
+    """Noisy samples of a known stable 3-D quasi-LPV system."""
+    rng = np.random.default_rng(42)
+    attractor = np.array([1.5, -2.0, 0.5])
+    A = np.array([
+        [[2.0, 1.0, 0.0], [-1.0, 1.5, 0.0], [0.0, 0.0, 1.0]],
+        [[1.0, 0.0, 0.5], [0.0, 2.0, -1.0], [-0.5, 1.0, 1.5]],
+    ])
+    centers = attractor + np.array([[3.0, 0.0, 0.0], [-3.0, 2.0, 1.0]])
+    X, V, ids = [], [], []
+    for k in range(8):
+        x0 = attractor + rng.uniform(-6, 6, size=3)
+        x, v = integrate_quasi_lpv(A, attractor, centers, 2.5, x0, 0.01, 300)
+        X.append(x)
+        V.append(v + 0.02 * rng.standard_normal(v.shape))
+        ids.append(np.full(len(x), k))
+    return dict(X=np.vstack(X), y=np.vstack(V), ids=np.concatenate(ids),
+                attractor=attractor, A=A, centers=centers)
