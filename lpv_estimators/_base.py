@@ -11,7 +11,7 @@ import numbers
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._gaussian import cholesky_precisions, log_activations
+from ._gaussian import cholesky_precisions, log_activations, log_gaussian, small_matmul
 from ._rollout import integrate
 from ._stable_qp import make_symmetric_part_definite, symmetric_margin
 from ._validation import check_states, split_state_alpha
@@ -43,10 +43,23 @@ class MixtureDynamicsMixin:
         X = validate_data(self, X, reset=False, dtype=np.float64)
         return split_state_alpha(X, self.n_state_, self._scheduling)
 
-    def _velocity(self, state, alpha):
-        h = np.exp(log_activations(alpha, self.weights_, self.means_, self._precisions_chol))
-        local = (state - self.attractor_) @ np.swapaxes(self.A_, 1, 2)  # (C, N, n)
-        return -np.einsum("ic,cij->ij", h, local)
+    def _velocity(self, state, alpha, chunk=4096):
+        """Eq. 6 evaluated in cache-sized chunks of rows."""
+        out = np.empty_like(state)
+        for start in range(0, state.shape[0], chunk):
+            rows = slice(start, start + chunk)
+            out[rows] = self._velocity_block(state[rows], alpha[rows])
+        return out
+
+    def _velocity_block(self, state, alpha):
+        C, n = self.A_.shape[:2]
+        log_p = log_gaussian(alpha, self.means_, self._precisions_chol)
+        log_p += np.log(self.weights_)
+        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+        h /= h.sum(axis=1, keepdims=True)
+        # local[i, c] = A_c (x_i - x*) from one product with the stacked A_c
+        local = small_matmul(state - self.attractor_, self.A_.reshape(C * n, n).T)
+        return -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n))
 
     def predict(self, X):
         """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).

@@ -3,7 +3,10 @@
 import numpy as np
 from scipy.special import logsumexp
 
-__all__ = ["cholesky_precisions", "log_gaussian", "log_activations", "weighted_gaussians"]
+__all__ = [
+    "cholesky_precisions", "log_activations", "log_gaussian", "small_matmul",
+    "weighted_gaussians",
+]
 
 
 def cholesky_precisions(covariances):
@@ -42,10 +45,28 @@ def log_gaussian(X, means, precisions_chol):
     """
     n = means.shape[1]
     log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), axis=1)
-    Y = X @ precisions_chol  # broadcasts a 2-D X over components
-    Y -= (means[:, None, :] @ precisions_chol)
-    maha = np.sum(Y * Y, axis=2).T
+    n_comp = means.shape[0]
+    shift = np.einsum("cj,cjk->ck", means, precisions_chol)
+    if X.ndim == 2:
+        # one GEMM against the stacked factors: (N, n) @ (n, C * n)
+        stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, n_comp * n)
+        Y = small_matmul(X, stacked).reshape(X.shape[0], n_comp, n) - shift
+        maha = np.einsum("ick,ick->ic", Y, Y)
+    else:
+        Y = np.einsum("cij,cjk->cik", X, precisions_chol) - shift[:, None, :]
+        maha = np.einsum("cik,cik->ic", Y, Y)
     return -0.5 * (n * np.log(2 * np.pi) + maha) + log_det
+
+
+def small_matmul(X, M):
+    """``X @ M`` for a narrow ``X``: a sum of outer products, which beats
+    GEMM when ``X`` has only a few columns (state dimensions)."""
+    if X.shape[1] > 6:
+        return X @ M
+    out = X[:, 0, None] * M[0]
+    for k in range(1, X.shape[1]):
+        out += X[:, k, None] * M[k]
+    return out
 
 
 def log_activations(alpha, weights, means, precisions_chol):

@@ -12,6 +12,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.parallel import Parallel, delayed
 from sklearn.utils.validation import check_is_fitted
+from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin
 from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, fit_lpv_em, log_joint, LPVParams
@@ -267,7 +268,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
         if self.init_params == "kmeans":
-            labels = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1)).fit(alpha).labels_
+            kmeans = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1))
+            with threadpool_limits(1):  # tiny problem: threads only add overhead
+                labels = kmeans.fit(alpha).labels_
             resp = np.zeros((n, C))
             resp[np.arange(n), labels] = 1.0
         else:
