@@ -1,0 +1,109 @@
+"""The shared least-squares-under-LMI helper."""
+
+import numpy as np
+import pytest
+import qpsolvers
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lpv_estimators import QPSolverError
+from lpv_estimators import _stable_qp
+from lpv_estimators._stable_qp import (
+    check_solver, make_symmetric_part_definite, solve_stable_lsq, symmetric_margin,
+)
+
+
+def random_problem(rng, n_blocks, n):
+    size = n_blocks * n * n
+    F = rng.standard_normal((3 * size, size))
+    P = F.T @ F
+    target = rng.standard_normal(size) * 2
+    return P, -P @ target, [(k * n * n, n) for k in range(n_blocks)]
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 4), n_blocks=st.integers(1, 3),
+       eps=st.floats(1e-4, 2.0))
+def test_certificate_is_exact(seed, n, n_blocks, eps):
+    P, q, blocks = random_problem(np.random.default_rng(seed), n_blocks, n)
+    res = solve_stable_lsq(P, q, blocks, eps=eps)
+    for start, m in blocks:
+        assert symmetric_margin(res.x[start:start + m * m].reshape(m, m)) >= eps
+
+
+def test_matches_interior_point_reference():
+    rng = np.random.default_rng(1)
+    P, q, blocks = random_problem(rng, 2, 2)
+    res = solve_stable_lsq(P, q, blocks, eps=0.5)
+    # brute-force reference: a dense fan of cuts solved by an interior-point solver
+    angles = np.linspace(0, np.pi, 721)[:-1]
+    rows = []
+    for start, n in blocks:
+        for a in angles:
+            v = np.array([np.cos(a), np.sin(a)])
+            g = np.zeros(len(q))
+            g[start:start + 4] = -2 * np.outer(v, v).ravel()
+            rows.append(g)
+    G = np.array(rows)
+    ref = qpsolvers.solve_qp(P, q, G, np.full(len(G), -0.5), solver="clarabel")
+    obj = lambda x: 0.5 * x @ P @ x + q @ x  # noqa: E731
+    assert obj(res.x) == pytest.approx(obj(ref), rel=1e-3, abs=1e-6)
+    np.testing.assert_allclose(res.x, ref, atol=5e-2 * np.abs(ref).max())
+
+
+def test_feasible_unconstrained_optimum_needs_no_solver():
+    target = np.array([[2.0, 1.0], [-1.0, 3.0]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    assert res.n_solves == 0
+    np.testing.assert_allclose(res.x, target.ravel(), atol=1e-8)
+
+
+def test_unconstrained_blocks_and_warm_start_cuts():
+    rng = np.random.default_rng(2)
+    P, q, blocks = random_problem(rng, 2, 2)
+    cold = solve_stable_lsq(P, q, blocks, eps=1.0)
+    warm = solve_stable_lsq(P, q, blocks, eps=1.0, cuts=cold.cuts)
+    assert warm.n_solves <= cold.n_solves
+    np.testing.assert_allclose(warm.x, cold.x, atol=1e-3)
+
+
+def test_repair_keeps_antisymmetric_part():
+    M = np.array([[-1.0, 4.0], [-2.0, 0.5]])
+    R, shift = make_symmetric_part_definite(M, 0.3)
+    assert shift > 0
+    assert symmetric_margin(R) >= 0.3
+    np.testing.assert_allclose(R - R.T, M - M.T)
+
+
+def test_solver_failure_falls_back(monkeypatch):
+    real = qpsolvers.solve_problem
+    calls = []
+
+    def flaky(problem, solver, **kwargs):
+        calls.append(solver)
+        if solver == "osqp":
+            return qpsolvers.Solution(problem)  # found is None: a failure
+        return real(problem, solver=solver, **kwargs)
+
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", flaky)
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    assert calls[:2] == ["osqp", "osqp"]  # retried with other settings first
+    assert res.solver != "osqp"
+    assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
+
+
+def test_all_solvers_failing_raises(monkeypatch):
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem",
+                        lambda problem, solver, **kw: qpsolvers.Solution(problem))
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    with pytest.raises(QPSolverError, match="No QP solver returned a solution"):
+        solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+
+
+def test_check_solver():
+    assert check_solver("osqp") == "osqp"
+    with pytest.raises(ValueError, match="installed qpsolvers backends"):
+        check_solver("gurobi-but-not-installed")
+    with pytest.raises(TypeError):
+        check_solver(None)
