@@ -1,10 +1,10 @@
 """Gaussian log-densities and mixture activations shared by every model."""
 
 import numpy as np
-from scipy.special import logsumexp
 
 __all__ = [
-    "cholesky_precisions", "log_activations", "log_gaussian", "small_matmul",
+    "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
+    "small_matmul",
     "weighted_gaussians",
 ]
 
@@ -48,14 +48,34 @@ def log_gaussian(X, means, precisions_chol):
     n_comp = means.shape[0]
     shift = np.einsum("cj,cjk->ck", means, precisions_chol)
     if X.ndim == 2:
-        # one GEMM against the stacked factors: (N, n) @ (n, C * n)
+        # one product against the stacked factors: (N, n) @ (n, C * n)
         stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, n_comp * n)
         Y = small_matmul(X, stacked).reshape(X.shape[0], n_comp, n) - shift
-        maha = np.einsum("ick,ick->ic", Y, Y)
+        maha = _row_sq_norms(Y, axis=2)
     else:
-        Y = np.einsum("cij,cjk->cik", X, precisions_chol) - shift[:, None, :]
-        maha = np.einsum("cik,cik->ic", Y, Y)
+        # component-specific points: Y[c] = X[c] @ U_c, summed column by column
+        Y = X[:, :, 0, None] * precisions_chol[:, None, 0, :]
+        for j in range(1, n):
+            Y += X[:, :, j, None] * precisions_chol[:, None, j, :]
+        Y -= shift[:, None, :]
+        maha = _row_sq_norms(Y, axis=2).T
     return -0.5 * (n * np.log(2 * np.pi) + maha) + log_det
+
+
+def _row_sq_norms(Y, axis):
+    """Sum of squares along a short axis, without einsum's overhead."""
+    Y = np.moveaxis(Y, axis, 0)
+    out = Y[0] * Y[0]
+    for k in range(1, Y.shape[0]):
+        out += Y[k] * Y[k]
+    return out
+
+
+def logsumexp_rows(a):
+    """``log(sum(exp(a), axis=1))``, stable for rows with -inf entries."""
+    top = a.max(axis=1)
+    top = np.where(np.isfinite(top), top, 0.0)
+    return np.log(np.exp(a - top[:, None]).sum(axis=1)) + top
 
 
 def small_matmul(X, M):
@@ -72,7 +92,7 @@ def small_matmul(X, M):
 def log_activations(alpha, weights, means, precisions_chol):
     """Normalized log mixing coefficients ``log h_c(alpha)`` (paper eq. 6)."""
     log_p = log_gaussian(alpha, means, precisions_chol) + np.log(weights)
-    return log_p - logsumexp(log_p, axis=1, keepdims=True)
+    return log_p - logsumexp_rows(log_p)[:, None]
 
 
 def weighted_gaussians(alpha, resp, reg_covar):

@@ -12,10 +12,10 @@ weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.special import logsumexp
+import scipy.linalg
 
-from ._gaussian import cholesky_precisions, log_gaussian, weighted_gaussians
-from ._stable_qp import solve_stable_lsq
+from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, weighted_gaussians
+from ._stable_qp import solve_stable_lsq, symmetric_margin
 
 ATTRACTOR_ESTIMATORS = ("inverse", "inverse-weighted", "likelihood")
 
@@ -50,14 +50,22 @@ def _moments(resp, U, Y):
     nk = resp.sum(axis=0)
     su = resp.T @ U
     sy = resp.T @ Y
-    suu = np.einsum("ic,ij,ik->cjk", resp, U, U, optimize=True)
-    syu = np.einsum("ic,ij,ik->cjk", resp, Y, U, optimize=True)
+    n_samples, n = U.shape
+    n_comp = resp.shape[1]
+    suu = (resp.T @ (U[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
+    syu = (resp.T @ (Y[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
+    suu = suu.reshape(n_comp, n, n)
+    syu = syu.reshape(n_comp, n, n)
     return nk, su, sy, suu, syu
 
 
 def dynamics_residuals(state, velocity, attractor, A):
     """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
-    return velocity[None] + (state - attractor) @ np.swapaxes(A, 1, 2)
+    d = state - attractor
+    out = velocity[None] + d[None, :, 0, None] * A[:, None, :, 0]
+    for k in range(1, d.shape[1]):
+        out += d[None, :, k, None] * A[:, None, :, k]
+    return out
 
 
 def log_joint(alpha, state, velocity, params):
@@ -74,7 +82,7 @@ def log_joint(alpha, state, velocity, params):
 def e_step(alpha, state, velocity, params):
     """Responsibilities (eq. 9) and the mean per-sample log-likelihood."""
     log_p = log_joint(alpha, state, velocity, params)
-    log_norm = logsumexp(log_p, axis=1)
+    log_norm = logsumexp_rows(log_p)
     return np.exp(log_p - log_norm[:, None]), float(log_norm.mean())
 
 
@@ -116,23 +124,36 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
                    cuts=None):
     """Dynamics matrices given the attractor, under ``A_c + A_c^T >= eps I``.
 
-    The components decouple; they are solved as one block-diagonal QP so each
+    The components decouple. A component whose unconstrained least-squares
+    solution is already stable keeps it (it is the constrained optimum); the
+    others are solved together as one block-diagonal QP, so each
     cutting-plane round costs one solver call.
     """
     n_comp = resp.shape[1]
     n = state.shape[1]
     _, _, _, sdd, svd = _moments(resp, state - attractor, velocity)
-    size = n * n
-    P = np.zeros((n_comp * size, n_comp * size))
-    q = np.empty(n_comp * size)
+    cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
+    hessians, linears, A = [], [], np.empty((n_comp, n, n))
+    violated = []
     for c in range(n_comp):
         W = noise_precisions[c]
-        sl = slice(c * size, (c + 1) * size)
-        P[sl, sl] = np.kron(W, sdd[c])
-        q[sl] = (W @ svd[c]).ravel()
-    blocks = [(c * size, n) for c in range(n_comp)]
-    res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver, cuts=cuts)
-    return res.x.reshape(n_comp, n, n), res.cuts
+        hessians.append(np.kron(W, sdd[c]))
+        linears.append((W @ svd[c]).ravel())
+        # unconstrained optimum: A_c = -S_vd S_dd^{-1} (independent of W)
+        A[c] = -np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+        if symmetric_margin(A[c]) < eps:
+            violated.append(c)
+    if violated:
+        size = n * n
+        P = scipy.linalg.block_diag(*[hessians[c] for c in violated])
+        q = np.concatenate([linears[c] for c in violated])
+        blocks = [(k * size, n) for k in range(len(violated))]
+        res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
+                               cuts=[cuts[c] for c in violated])
+        for k, c in enumerate(violated):
+            A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
+            cuts[c] = res.cuts[k]
+    return A, cuts
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):
@@ -153,9 +174,13 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
 def residual_covariances(residuals, resp, reg_covar):
     """Responsibility-weighted covariances of per-component residuals."""
     nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-    weighted = resp.T[:, :, None] * residuals
-    cov = np.swapaxes(weighted, 1, 2) @ residuals / nk[:, None, None]
     n = residuals.shape[2]
+    cov = np.empty((residuals.shape[0], n, n))
+    weights_t = resp.T / nk[:, None]
+    for j in range(n):
+        for k in range(j + 1):
+            cov[:, j, k] = cov[:, k, j] = np.sum(
+                weights_t * residuals[:, :, j] * residuals[:, :, k], axis=1)
     cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
 

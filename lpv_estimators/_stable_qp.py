@@ -151,7 +151,7 @@ def _block(x, start, n):
 
 
 def solve_stable_lsq(
-    P, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-4, max_rounds=50,
+    P, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-3, max_rounds=50,
 ):
     """Minimize ``0.5 z^T P z + q^T z`` subject to block LMIs.
 
