@@ -78,6 +78,25 @@ class MixtureDynamicsMixin:
         v = self._velocity(state, alpha)
         return v[:, 0] if self._y_1d else v
 
+    def score(self, X, y, sample_weight=None):
+        """Coefficient of determination R^2 of the predicted velocities.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            True velocities.
+        sample_weight : array-like of shape (n_samples,), default=None
+
+        Returns
+        -------
+        float
+            R^2 averaged uniformly over the state dimensions.
+        """
+        from sklearn.metrics import r2_score
+
+        return r2_score(y, self.predict(X), sample_weight=sample_weight)
+
     def predict_proba(self, X):
         """Activations ``h_c(alpha)`` of the components, shape (n_samples, C)."""
         _, alpha = self._state_alpha(X)
