@@ -6,7 +6,8 @@ Models" (CoRL 2017) as scikit-learn estimators.
 """
 
 from ._lpv import StableLPVRegressor
+from ._seds import SEDSRegressor
 from ._stable_qp import QPSolverError
 
-__all__ = ["QPSolverError", "StableLPVRegressor"]
+__all__ = ["QPSolverError", "SEDSRegressor", "StableLPVRegressor"]
 __version__ = "0.1.0"

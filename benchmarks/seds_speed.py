@@ -1,0 +1,75 @@
+"""Fit time of the SEDS baseline on the standard LASA workload.
+
+Workload: one LASA shape, every 2nd sample (3,500 samples), C=7, attractor
+unknown and known. Reports the median of repeated fits, and LPV-EM's on the
+same data for the ratio.
+
+    python benchmarks/seds_speed.py [--shape Angle] [--repeats 5] [--objective likelihood]
+"""
+
+import argparse
+import statistics
+import time
+import warnings
+
+import numpy as np
+
+from lpv_estimators._seds import SEDSRegressor
+from lpv_estimators.datasets import load_lasa
+
+
+def time_seds_fit(X, y, n_components=7, repeats=5, **params):
+    """Median wall-clock time (s) of ``SEDSRegressor(n_components, **params).fit(X, y)``."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            SEDSRegressor(n_components=n_components, **params).fit(X, y)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shape", default="Angle")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--n-components", type=int, default=7)
+    parser.add_argument("--objective", default="likelihood", choices=["likelihood", "mse"])
+    parser.add_argument("--optimizer", default="slsqp", choices=["slsqp", "trust-constr"])
+    args = parser.parse_args(argv)
+
+    lasa = load_lasa(args.shape, subsample=2)
+    X, y = lasa.data, lasa.target
+    C = args.n_components
+    common = dict(objective=args.objective, optimizer=args.optimizer, random_state=0)
+    print(f"workload: LASA {args.shape}, {len(X)} samples, C={C}, "
+          f"objective={args.objective}, optimizer={args.optimizer}")
+    for label, attractor in [("unknown", None), ("known", lasa.attractor)]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = SEDSRegressor(C, attractor=attractor, **common).fit(X, y)  # warm-up
+        median = time_seds_fit(X, y, C, args.repeats, attractor=attractor, **common)
+        err = np.linalg.norm(model.attractor_ - lasa.attractor)
+        print(f"SEDS attractor {label}: fit median {median:.3f} s over {args.repeats} runs; "
+              f"{model.n_iter_} iterations, converged={model.converged_}, "
+              f"attractor error {err:.2f} mm, max repair {model.max_repair_:.1e}")
+    try:
+        from lpv_estimators import StableLPVRegressor
+    except ImportError:
+        return
+    for label, attractor in [("unknown", None), ("known", lasa.attractor)]:
+        def fit_lpv():
+            return StableLPVRegressor(C, attractor=attractor, random_state=0).fit(X, y)
+
+        fit_lpv()
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            fit_lpv()
+            times.append(time.perf_counter() - t0)
+        print(f"LPV-EM attractor {label}: fit median {statistics.median(times):.3f} s")
+
+
+if __name__ == "__main__":
+    main()
