@@ -17,19 +17,21 @@ from lpv_estimators.datasets import lasa_shape_names, load_lasa
 QUICK_SHAPES = ["Angle", "CShape", "GShape", "Sshape"]
 
 
-def fit_shape(name, *, subsample, n_components, attractor_estimator, random_state=0):
+def fit_shape(name, *, subsample, n_components, attractor_estimator, attractor_init,
+              random_state=0):
     lasa = load_lasa(name, subsample=subsample)
     t0 = time.perf_counter()
     model = StableLPVRegressor(
         n_components=n_components, attractor_estimator=attractor_estimator,
-        random_state=random_state,
+        attractor_init=attractor_init, random_state=random_state,
     ).fit(lasa.data, lasa.target)
     fit_time = time.perf_counter() - t0
     known = StableLPVRegressor(
         n_components=n_components, attractor=lasa.attractor, random_state=random_state,
     ).fit(lasa.data, lasa.target)
     starts = lasa.data[np.searchsorted(lasa.sequence_ids, np.unique(lasa.sequence_ids))]
-    paths = model.simulate(starts, dt=0.01, n_steps=3000, method="rk4")
+    far = model.attractor_ + np.array([[150.0, 0.0], [0.0, -150.0], [-100.0, 100.0]])
+    paths = model.simulate(np.vstack([starts, far]), dt=0.02, n_steps=5000, method="rk4")
     return dict(
         shape=name,
         attractor=model.attractor_,
@@ -51,17 +53,20 @@ def main(argv=None):
     parser.add_argument("--all", action="store_true", help="all 26 single shapes")
     parser.add_argument("--subsample", type=int, default=2)
     parser.add_argument("--n-components", type=int, default=7)
-    parser.add_argument("--attractor-estimator", default="inverse-weighted")
+    parser.add_argument("--attractor-estimator", default="inverse-hetero")
+    parser.add_argument("--attractor-init", default="sink")
     args = parser.parse_args(argv)
     shapes = lasa_shape_names() if args.all else (args.shapes or QUICK_SHAPES)
     print(f"LPV-EM, attractor unknown, C={args.n_components}, every "
-          f"{args.subsample} sample(s), estimator {args.attractor_estimator!r}")
+          f"{args.subsample} sample(s), estimator {args.attractor_estimator!r}, "
+          f"init {args.attractor_init!r}")
     print(f"{'shape':18s} {'attractor (mm)':>20s} {'err mm':>7s} {'vel err':>8s} "
           f"{'(known)':>8s} {'margin':>8s} {'cert':>5s} {'rollout':>8s} {'fit s':>6s}")
     rows = []
     for name in shapes:
         r = fit_shape(name, subsample=args.subsample, n_components=args.n_components,
-                      attractor_estimator=args.attractor_estimator)
+                      attractor_estimator=args.attractor_estimator,
+                      attractor_init=args.attractor_init)
         rows.append(r)
         print(f"{name:18s} {np.array2string(r['attractor'], precision=3):>20s} "
               f"{r['attractor_error']:7.3f} {r['velocity_error']:8.2f} "

@@ -15,7 +15,9 @@ from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin
-from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, fit_lpv_em, log_joint, LPVParams
+from ._lpv_em import (
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, EMSettings, LPVParams, fit_lpv_em, log_joint,
+)
 from ._stable_qp import check_solver
 from ._validation import check_attractor, check_dynamics_data, split_state_alpha
 
@@ -94,21 +96,32 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     attractor : array-like of shape (n_state,) or None, default=None
         None learns the attractor; an array fixes it (the inverse-dynamics
         M-step is then skipped).
-    eps : float, default=1e-3
+    eps : float, default=0.05
         Stability margin of ``A_c + A_c^T`` in dimensionless units (time
         measured in ``position scale / velocity scale`` of the data). The
         fitted ``stability_margin_`` is also ``>= eps`` in the data's units.
+        The paper uses 1e-6; that is certified too, but components on the
+        boundary then converge so slowly that rollouts started far outside
+        the data take thousands of seconds (measured on LASA); 0.05 costs
+        about 4% velocity error and brings every far start in within a minute.
     eps_inv : float, default=0.5
         Margin of ``A_c^{-1} + A_c^{-T}`` in the inverse problem (eq. 12),
-        dimensionless; the paper's value is 0.5.
-    attractor_estimator : {"inverse-weighted", "inverse", "likelihood"}, \
-            default="inverse-weighted"
-        How the M-step estimates the attractor. ``"inverse"``: eq. 12 as
-        written (identity residual weights scaled by the component mass).
-        ``"inverse-weighted"``: eq. 12 with each component's residuals
-        weighted by its inverse-residual precision (iterated).
-        ``"likelihood"``: eq. 12 once, then exact coordinate ascent of the
-        forward likelihood in the attractor.
+        dimensionless; the paper's value.
+    attractor_estimator : {"inverse-hetero", "inverse", "inverse-weighted", \
+            "likelihood"}, default="inverse-hetero"
+        How the M-step estimates the attractor (see the user guide).
+        ``"inverse"``: eq. 12 as written (identity residual weights scaled by
+        the component mass). ``"inverse-weighted"``: eq. 12 with each
+        component's residuals weighted by its inverse-residual precision.
+        ``"inverse-hetero"``: additionally a heteroscedastic inverse noise
+        ``Cov(e_i | c) = s_i^2 Sigma_c`` with ``s_i^2 = (|xi_dot_i|^2 + 0.1)
+        (|xi_i - xi*_old|^2 + 0.01)`` (dimensionless), frozen at the previous
+        attractor so every step stays the convex eq. 12. ``"likelihood"``:
+        eq. 12 once, then exact coordinate ascent of the forward likelihood.
+    attractor_init : {"sink", "mean"}, default="sink"
+        Initial attractor. ``"mean"``: the mean state (the paper).
+        ``"sink"``: the sample where the demonstrations end, i.e. whose
+        neighbours' velocities point at it best (speed-weighted mean cosine).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
@@ -165,6 +178,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         "eps": [Interval(Real, 0, None, closed="neither")],
         "eps_inv": [Interval(Real, 0, None, closed="neither")],
         "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
+        "attractor_init": [StrOptions(set(ATTRACTOR_INITS))],
         "reg_covar": [Interval(Real, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
@@ -178,8 +192,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         "n_jobs": [None, Integral],
     }
 
-    def __init__(self, n_components=7, *, attractor=None, eps=1e-3, eps_inv=0.5,
-                 attractor_estimator="inverse-weighted", reg_covar=1e-6, max_iter=100,
+    def __init__(self, n_components=7, *, attractor=None, eps=0.05, eps_inv=0.5,
+                 attractor_estimator="inverse-hetero", attractor_init="sink",
+                 reg_covar=1e-6, max_iter=100,
                  tol=1e-4, n_init=1, init_params="kmeans", solver="osqp",
                  scheduling="auto", random_state=None, warm_start=False, verbose=0,
                  n_jobs=None):
@@ -188,6 +203,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         self.eps = eps
         self.eps_inv = eps_inv
         self.attractor_estimator = attractor_estimator
+        self.attractor_init = attractor_init
         self.reg_covar = reg_covar
         self.max_iter = max_iter
         self.tol = tol
@@ -234,6 +250,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
+            attractor_init=self.attractor_init,
         )
         warm = self.warm_start and hasattr(self, "A_")
         rng = check_random_state(self.random_state)

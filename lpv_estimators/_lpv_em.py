@@ -13,11 +13,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
+from sklearn.neighbors import NearestNeighbors
 
 from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, weighted_gaussians
 from ._stable_qp import solve_stable_lsq, symmetric_margin
 
-ATTRACTOR_ESTIMATORS = ("inverse", "inverse-weighted", "likelihood")
+ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
+ATTRACTOR_INITS = ("sink", "mean")
 
 
 @dataclass
@@ -41,8 +43,11 @@ class EMSettings:
     eps_inv: float
     reg_covar: float
     solver: str
-    attractor_estimator: str = "likelihood"
+    attractor_estimator: str = "inverse-hetero"
     fixed_attractor: np.ndarray | None = None
+    attractor_init: str = "sink"
+    speed_offset: float = 0.1  # delta_v of the "inverse-hetero" noise scale
+    dist_offset: float = 0.01  # delta_d of the "inverse-hetero" noise scale
 
 
 def _moments(resp, U, Y):
@@ -171,9 +176,12 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
     return np.linalg.solve(H, g)
 
 
-def residual_covariances(residuals, resp, reg_covar):
-    """Responsibility-weighted covariances of per-component residuals."""
-    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
+def residual_covariances(residuals, resp, reg_covar, normalizer=None):
+    """Responsibility-weighted covariances of per-component residuals.
+
+    ``normalizer`` (default: the column sums of ``resp``) divides the sums.
+    """
+    nk = (resp.sum(axis=0) if normalizer is None else normalizer) + 10 * np.finfo(float).eps
     n = residuals.shape[2]
     cov = np.empty((residuals.shape[0], n, n))
     weights_t = resp.T / nk[:, None]
@@ -183,6 +191,21 @@ def residual_covariances(residuals, resp, reg_covar):
                 weights_t * residuals[:, :, j] * residuals[:, :, k], axis=1)
     cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
+
+
+def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
+    """Per-sample variance factor ``s_i^2`` of the inverse residuals.
+
+    ``Cov(e_i | c) = s_i^2 Sigma_c`` with ``s_i^2 = (|xi_dot_i|^2 + delta_v)
+    (|xi_i - xi*_old|^2 + delta_d)``: a linear inverse model is trusted most
+    for slow samples near the current attractor estimate. The factor is frozen
+    at the previous attractor (iteratively reweighted least squares), so the
+    M-step stays the convex problem of eq. 12.
+    """
+    scale = np.sum(velocity ** 2, axis=1) + settings.speed_offset
+    if use_distance:
+        scale = scale * (np.sum((state - attractor) ** 2, axis=1) + settings.dist_offset)
+    return scale
 
 
 def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
@@ -196,11 +219,20 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
             W = (resp.sum(axis=0) / resp.shape[0])[:, None, None] * np.eye(state.shape[1])
         else:
             W = np.linalg.inv(inverse_cov)
+        resp_inv = resp
+        if mode == "inverse-hetero":
+            resp_inv = resp / _inverse_noise_scale(
+                state, velocity, attractor, settings,
+                use_distance=not first or settings.attractor_init == "sink",
+            )[:, None]
         attractor, B, cuts["inverse"] = m_step_inverse(
-            state, velocity, resp, W, settings.eps_inv, settings.solver, cuts.get("inverse")
+            state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
+            cuts.get("inverse"),
         )
         inv_res = state[None] - attractor + velocity @ np.swapaxes(B, 1, 2)
-        inverse_cov = residual_covariances(inv_res, resp, settings.reg_covar)
+        # maximum-likelihood Sigma_c under the (scaled) residual model
+        inverse_cov = residual_covariances(inv_res, resp_inv, settings.reg_covar,
+                                           normalizer=resp.sum(axis=0))
     noise_prec = np.linalg.inv(params.noise_covariances)
     if settings.fixed_attractor is None and mode == "likelihood" and not first:
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
@@ -217,12 +249,55 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
     return new, cuts
 
 
-def initial_params(state, resp, settings):
-    """Starting point: attractor at the mean state (or fixed), identity noise."""
+def sink_point(state, velocity, n_candidates=2000):
+    """The sample where the demonstrations end: the best-aligned sink.
+
+    Each candidate sample is scored by how well the velocities of its nearest
+    samples point at it: ``sum_i v_i . u_i / sum_i |v_i|`` with ``u_i`` the
+    unit vector from neighbour ``i`` to the candidate. Weighting by speed
+    turns sample counts into arc length, so slow, densely sampled stretches
+    (a demonstration accelerating from rest) do not look like sinks. Where
+    demonstrations end every neighbour moves towards the point (score near
+    1); along a path the neighbours behind approach and those ahead leave
+    (near 0); at a start they leave (near -1). Uses only the samples, not
+    their order or demonstration labels.
+    """
+    n_samples = state.shape[0]
+    if n_samples < 3:
+        return state.mean(axis=0)
+    k = min(n_samples - 1, max(5, n_samples // 100))
+    step = max(1, int(np.ceil(n_samples / n_candidates)))
+    candidates = np.arange(0, n_samples, step)
+    _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
+    towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
+    dist = np.linalg.norm(towards, axis=2)
+    v = velocity[idx]
+    valid = dist > 0
+    along = np.where(valid, np.sum(towards * v, axis=2) / np.where(valid, dist, 1.0), 0.0)
+    speed = np.where(valid, np.linalg.norm(v, axis=2), 0.0).sum(axis=1)
+    score = np.where(speed > 0, along.sum(axis=1) / np.where(speed > 0, speed, 1.0), -np.inf)
+    if not np.any(np.isfinite(score)):
+        return state.mean(axis=0)
+    return state[candidates[int(np.argmax(score))]].copy()
+
+
+def initial_attractor(state, velocity, settings):
+    """The attractor EM starts from: fixed, the sink point, or the mean state."""
+    if settings.fixed_attractor is not None:
+        return np.asarray(settings.fixed_attractor, dtype=float)
+    if settings.attractor_init == "sink" and velocity is not None:
+        return sink_point(state, velocity)
+    return state.mean(axis=0)
+
+
+def initial_params(state, resp, settings, velocity=None):
+    """Starting point: the initial attractor, identity noise.
+
+    Without ``velocity`` the ``"sink"`` initialization falls back to the mean.
+    """
     n_comp = resp.shape[1]
     n = state.shape[1]
-    attractor = (state.mean(axis=0) if settings.fixed_attractor is None
-                 else settings.fixed_attractor)
+    attractor = initial_attractor(state, velocity, settings)
     eye = np.broadcast_to(np.eye(n), (n_comp, n, n)).copy()
     return LPVParams(
         weights=np.full(n_comp, 1.0 / n_comp), means=None, covariances=None,
@@ -242,7 +317,7 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     n_iter : int
     converged : bool
     """
-    params = initial_params(state, resp, settings)
+    params = initial_params(state, resp, settings, velocity=velocity)
     cuts = {}
     params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True)
     lower_bound = -np.inf

@@ -85,15 +85,15 @@ def test_lyapunov_derivative_is_negative(small_2d):
     assert np.all(vdot <= -0.5 * model.eps * np.sum(d * d, axis=1) * (1 - 1e-9))
 
 
-@pytest.mark.parametrize("shape", ["Angle", "Sshape", "Leaf_1"])
+@pytest.mark.parametrize("shape", ["Angle", "Sshape", "Leaf_1", "CShape"])
 def test_lasa_unknown_attractor(shape):
     lasa = load_lasa(shape, subsample=4)
     model = StableLPVRegressor(n_components=7, random_state=0).fit(lasa.data, lasa.target)
     assert_certified(model)
-    assert np.linalg.norm(model.attractor_ - lasa.attractor) < 3.0  # mm
+    assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm
     starts = lasa.data[np.searchsorted(lasa.sequence_ids, np.arange(7))]
     far = model.attractor_ + np.array([[150.0, 0.0], [0.0, -150.0], [-100.0, 100.0]])
-    paths = model.simulate(np.vstack([starts, far]), dt=0.01, n_steps=5000, method="rk4")
+    paths = model.simulate(np.vstack([starts, far]), dt=0.02, n_steps=5000, method="rk4")
     assert np.all(np.linalg.norm(paths[:, -1] - model.attractor_, axis=1) < 0.5)
     assert model.score(lasa.data, lasa.target) > 0.5
 
