@@ -125,8 +125,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
-    tol : float, default=1e-4
-        Convergence threshold on the change of the mean log-likelihood.
+    tol : float, default=1e-3
+        Convergence threshold on the change of the mean log-likelihood per
+        sample (dimensionless units), as in GaussianMixture.
     n_init : int, default=1
         Number of restarts; the best log-likelihood is kept.
     init_params : {"kmeans", "random"}, default="kmeans"
@@ -195,7 +196,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def __init__(self, n_components=7, *, attractor=None, eps=0.05, eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
                  reg_covar=1e-6, max_iter=100,
-                 tol=1e-4, n_init=1, init_params="kmeans", solver="osqp",
+                 tol=1e-3, n_init=1, init_params="kmeans", solver="osqp",
                  scheduling="auto", random_state=None, warm_start=False, verbose=0,
                  n_jobs=None):
         self.n_components = n_components

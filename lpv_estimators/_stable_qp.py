@@ -146,6 +146,16 @@ def _solve_qp(P, q, G, h, solver, initvals):
     )
 
 
+def _block_eigh(x, blocks):
+    """Eigen-decompositions of the symmetric parts of every block."""
+    if len({n for _, n in blocks}) == 1:
+        n = blocks[0][1]
+        M = np.stack([x[start:start + n * n].reshape(n, n) for start, _ in blocks])
+        return np.linalg.eigh(M + np.swapaxes(M, 1, 2))
+    pairs = [np.linalg.eigh(_block(x, s, n) + _block(x, s, n).T) for s, n in blocks]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
 def _block(x, start, n):
     return x[start:start + n * n].reshape(n, n)
 
@@ -207,13 +217,13 @@ def solve_stable_lsq(
     G_white = h = None
     for _ in range(max_rounds + 1):
         new_cut = False
-        for k, (start, n) in enumerate(blocks):
-            M = _block(x, start, n)
-            w, V = np.linalg.eigh(M + M.T)
+        w_all, V_all = _block_eigh(x, blocks)
+        for k, (w, V) in enumerate(zip(w_all, V_all)):
             if w[0] < eps - tol * max(eps, np.abs(w).max()):
+                old = np.array(cuts[k]) if cuts[k] else np.zeros((0, len(w)))
                 for v in _cut_fan(V, first=n_solves == 0):
                     # A direction already cut is violated only by solver accuracy.
-                    if all(abs(v @ u) < 1.0 - 1e-10 for u in cuts[k]):
+                    if not np.any(np.abs(old @ v) >= 1.0 - 1e-10):
                         cuts[k].append(v)
                         new_cut = True
         if not new_cut or n_solves >= max_rounds:
