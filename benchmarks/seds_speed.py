@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from lpv_estimators._seds import SEDSRegressor
+from lpv_estimators import SEDSRegressor
 from lpv_estimators.datasets import load_lasa
 
 

@@ -5,9 +5,10 @@ Demonstration with Linear Parameter Varying Systems and Hidden Markov
 Models" (CoRL 2017) as scikit-learn estimators.
 """
 
+from ._hmm import HMMLPVSequencer
 from ._lpv import StableLPVRegressor
 from ._seds import SEDSRegressor
 from ._stable_qp import QPSolverError
 
-__all__ = ["QPSolverError", "SEDSRegressor", "StableLPVRegressor"]
+__all__ = ["HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor"]
 __version__ = "0.1.0"

@@ -9,7 +9,7 @@ from sklearn.base import clone
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from lpv_estimators._seds import SEDSRegressor
+from lpv_estimators import SEDSRegressor
 from lpv_estimators._seds_opt import (
     OBJECTIVES, SEDSSpec, feasible_params, stability_constraints, unpack,
 )

@@ -1,5 +1,6 @@
-"""Demonstration data sets: the LASA handwriting data set."""
+"""Demonstration data sets: LASA handwriting shapes and task sequences made of them."""
 
 from ._lasa import lasa_shape_names, load_lasa
+from ._sequences import make_lasa_sequence
 
-__all__ = ["lasa_shape_names", "load_lasa"]
+__all__ = ["lasa_shape_names", "load_lasa", "make_lasa_sequence"]

@@ -1,0 +1,99 @@
+"""HMM-LPV on chained LASA task sequences: fit time, Viterbi label accuracy,
+attractor error and rollout success (paper section 3).
+
+    python benchmarks/sequence_benchmark.py            # quick (3 sequences)
+    python benchmarks/sequence_benchmark.py --full     # more sequences, seeds
+
+Target: a 4-subtask, 7-demonstration sequence fits in <= 10 s.
+"""
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+from lpv_estimators import HMMLPVSequencer
+from lpv_estimators.datasets import make_lasa_sequence
+
+QUICK = [
+    (["Line", "Worm", "GShape"], False),
+    (["Worm", "GShape", "Line", "DoubleBendedLine"], False),
+    (["GShape", "Line", "Sine"], True),
+]
+FULL = QUICK + [
+    (["Angle", "CShape", "Sshape"], False),
+    (["BendedLine", "Sine", "heee", "Leaf_2"], False),
+    (["Line", "LShape", "Spoon", "JShape_2"], False),
+    (["Worm", "Line", "DoubleBendedLine"], True),
+]
+
+
+def _accuracy(labels, truth, periodic, S):
+    if not periodic:
+        return float(np.mean(labels == truth))
+    return max(float(np.mean((labels + k) % S == truth)) for k in range(S))
+
+
+def _rollout_success(model, seq, perturb):
+    ids = seq.sequence_ids
+    x0 = seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
+    S = model.n_subtasks
+    n_steps = 5000 if seq.periodic else (6000 if perturb else 3000)
+    kicks = None
+    if perturb:  # a 5 mm kick every second during the first 25 s
+        rng = np.random.default_rng(0)
+        kicks = np.zeros((len(x0), n_steps, 2))
+        kicks[:, :2500:100] = rng.normal(scale=5.0, size=kicks[:, :2500:100].shape)
+    traj, sub, corr = model.simulate(x0, dt=0.01, n_steps=n_steps, perturbation=kicks)
+    if not seq.periodic:
+        ok = (sub[:, -1] == S - 1) & (
+            np.linalg.norm(traj[:, -1] - model.attractors_[-1], axis=1) < 0.5)
+    else:
+        ok = []
+        for s in sub:
+            ch = s[1:][s[1:] != s[:-1]]
+            prev = np.r_[s[0], ch[:-1]]
+            ok.append(len(ch) >= 2 * S and np.all(ch == (prev + 1) % S))
+        ok = np.array(ok)
+    return float(ok.mean()), float(corr.mean())
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true")
+    parser.add_argument("--subsample", type=int, default=10)
+    parser.add_argument("--n-components", type=int, default=5)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    cases = FULL if args.full else QUICK
+    seeds = [0, 1, 2] if args.full else [0]
+    print(f"{'shapes':<40} {'top':<4} {'seed':>4} {'N':>5} {'fit s':>6} {'iter':>4} "
+          f"{'acc':>6} {'att err mm (max)':>16} {'roll':>5} {'roll+p':>6} {'corr':>5}")
+    for shapes, periodic in cases:
+        for seed in seeds:
+            seq = make_lasa_sequence(shapes, periodic=periodic, subsample=args.subsample,
+                                     random_state=seed)
+            model = HMMLPVSequencer(
+                n_subtasks=len(shapes), n_components=args.n_components,
+                topology="periodic" if periodic else "left-to-right", random_state=seed)
+            t0 = time.perf_counter()
+            model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+            fit_time = time.perf_counter() - t0
+            labels = model.predict_subtasks(seq.data, seq.sequence_ids)
+            acc = _accuracy(labels, seq.subtasks, periodic, len(shapes))
+            err = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
+            if periodic:  # compare up to the best cyclic relabelling
+                err = min((np.linalg.norm(np.roll(model.attractors_, k, axis=0)
+                                          - seq.attractors, axis=1) for k in
+                           range(len(shapes))), key=lambda e: e.max())
+            roll, corr = _rollout_success(model, seq, False)
+            roll_p, _ = _rollout_success(model, seq, True)
+            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<4} {seed:>4} "
+                  f"{len(seq.data):>5} {fit_time:>6.2f} {model.n_iter_:>4} {acc:>6.3f} "
+                  f"{np.median(err):>7.1f} ({err.max():>5.1f}) {roll:>5.2f} {roll_p:>6.2f} "
+                  f"{corr:>5.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,828 @@
+"""HMMLPVSequencer: task sequences of stable LPV subtasks (paper section 3).
+
+A thin estimator over :mod:`._hmm_passes` (forward / backward / Viterbi in
+log space with the termination variable), :mod:`._lpv_em` (the LPV-EM
+M-step, reused per subtask with the HMM's responsibilities) and
+:mod:`._sequence_rollout` (motion generation, eq. 15-19).
+"""
+
+import warnings
+from numbers import Integral, Real
+
+import numpy as np
+import scipy.optimize
+from scipy.special import logsumexp
+from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+from threadpoolctl import threadpool_limits
+
+from . import _hmm_passes as passes
+from ._base import check_rollout_args
+from ._gaussian import cholesky_precisions, log_gaussian, small_matmul
+from ._lpv import _Standardizer
+from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, LPVParams, initial_params, \
+    log_joint, m_step
+from ._sequence_rollout import simulate_sequence
+from ._stable_qp import check_solver, make_symmetric_part_definite, symmetric_margin
+from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
+    split_state_alpha
+
+__all__ = ["HMMLPVSequencer", "fit_termination_precision"]
+
+_MIN_WEIGHT = 1e-8
+
+
+# ----------------------------------------------------------------------------
+# pure M-step / E-step helpers (standardized units)
+# ----------------------------------------------------------------------------
+
+def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
+                              max_iter=100):
+    """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
+
+    Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
+
+        sum_i w_end_i log p_i + w_stay_i log(1 - p_i)
+            + prior_weight / 2 (log det P - tr(prior_cov P)),
+        p_i = exp(-d_i^T P d_i),   d_i = xi_i - xi*_s,
+
+    where ``w_end_i`` / ``w_stay_i`` are the posterior weights of
+    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With the mean fixed at the
+    attractor (constraint 21, ``P(b=1 | s, xi*_s) = 1``) the objective is
+    concave in ``P`` (``q -> log(1 - e^{-q})`` is concave, ``q`` linear in
+    ``P``); the Wishart-type prior keeps it strictly concave and bounded
+    when the data alone would send ``P`` to 0 or infinity. It is solved by
+    BFGS over a Cholesky factor with a log-diagonal (always positive
+    definite, no constraint).
+
+    Returns
+    -------
+    P : ndarray of shape (n, n)
+    """
+    n = diff.shape[1]
+    tril = np.tril_indices(n)
+    diag = np.arange(n)
+    outer = np.einsum("ij,ik->ijk", diff, diff)
+
+    def unpack(theta):
+        L = np.zeros((n, n))
+        L[tril] = theta
+        L[diag, diag] = np.exp(L[diag, diag])
+        return L
+
+    def objective(theta):
+        L = unpack(theta)
+        P = L @ L.T
+        q = np.maximum(np.einsum("ijk,jk->i", outer, P), 1e-300)
+        log_stay = np.log(-np.expm1(-q))
+        sign, logdet = np.linalg.slogdet(P)
+        value = -w_end @ q + w_stay @ log_stay \
+            + 0.5 * prior_weight * (logdet - np.sum(prior_cov * P))
+        with np.errstate(over="ignore"):
+            g = -w_end + w_stay / np.expm1(q)
+        G = np.einsum("i,ijk->jk", g, outer) \
+            + 0.5 * prior_weight * (np.linalg.inv(P) - prior_cov)
+        dL = 2 * G @ L
+        dL[diag, diag] *= L[diag, diag]
+        return -value, -dL[tril]
+
+    L0 = np.linalg.cholesky(P0)
+    L0[diag, diag] = np.log(L0[diag, diag])
+    res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
+                                  options={"maxiter": max_iter, "gtol": 1e-6})
+    theta = res.x if np.all(np.isfinite(res.x)) else L0[tril]
+    L = unpack(theta)
+    P = L @ L.T
+    return 0.5 * (P + P.T)
+
+
+def _logsumexp(x, axis):
+    """A lean ``logsumexp`` for small, finite-or-minus-inf arrays."""
+    top = np.max(x, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(x - top), axis=axis, keepdims=True)) + top
+    return np.squeeze(out, axis=axis)
+
+
+def _emission_logs(alpha, state, velocity, params):
+    """Per-subtask log-emissions (N, S) and component posteriors [(N, C)]."""
+    log_b, comp = [], []
+    for p in params:
+        lj = log_joint(alpha, state, velocity, p)
+        lb = _logsumexp(lj, axis=1)
+        log_b.append(lb)
+        comp.append(np.exp(lj - lb[:, None]))
+    return np.column_stack(log_b), comp
+
+
+def _alpha_logs(alpha, params, precisions_chol=None):
+    """``log P(alpha | s)`` (N, S): the alpha-marginal of each subtask."""
+    out = []
+    for s, p in enumerate(params):
+        chol = (cholesky_precisions(p.covariances) if precisions_chol is None
+                else precisions_chol[s])
+        lg = log_gaussian(alpha, p.means, chol)
+        out.append(_logsumexp(lg + np.log(p.weights), axis=1))
+    return np.column_stack(out)
+
+
+def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, topology):
+    """E-step of Baum-Welch with the termination variable.
+
+    Returns
+    -------
+    log_likelihood : ndarray of shape (n_sequences,)
+    gamma, stay, move : ndarrays of shape (n_samples, S)
+    """
+    log_end, log_stay = passes.termination_logs(state, term_means, term_precisions)
+    Lb, mask = passes.pad(log_b, starts)
+    Le, _ = passes.pad(log_end, starts)
+    Ls, _ = passes.pad(log_stay, starts)
+    a_stay, a_move = passes.transition_logs(Le, Ls, topology, mask)
+    log_alpha, ll = passes.forward(log_start, Lb, a_stay, a_move, topology)
+    log_beta = passes.backward(Lb, a_stay, a_move, topology)
+    gamma, stay, move = passes.posteriors(log_alpha, log_beta, Lb, a_stay, a_move, ll,
+                                          topology)
+    return ll, gamma[mask], stay[mask], move[mask]
+
+
+def _log_start(startprob):
+    with np.errstate(divide="ignore"):
+        return np.log(startprob)
+
+
+# ----------------------------------------------------------------------------
+# the estimator
+# ----------------------------------------------------------------------------
+
+class HMMLPVSequencer(RegressorMixin, BaseEstimator):
+    """HMM whose hidden states are stable LPV subtasks (HMM-LPV).
+
+    Medina & Billard, CoRL 2017, section 3. Each subtask ``s`` is a stable
+    quasi-LPV system ``xi_dot = -sum_c h_{s,c}(alpha) A_{s,c} (xi - xi*_s)``
+    with its own attractor ``xi*_s`` and ``A_{s,c} + A_{s,c}^T >= eps I``;
+    subtask ``s`` ends with the state-dependent probability
+    ``P(b=1 | s, xi) = exp(-(xi - mu_b,s)^T Sigma_b,s^{-1} (xi - mu_b,s))``
+    (eq. 14) with ``mu_b,s = xi*_s`` (eq. 18/21), and is followed by its
+    successor (left-to-right or periodic topology, ``a_jk = 1``).
+
+    Training is Baum-Welch (eq. 20-21) over many demonstrations in log
+    space: the E-step is the forward-backward pass with the termination
+    variable; the M-step updates the initial probabilities in closed form,
+    each subtask's emission by one LPV-EM M-step (Gaussians of alpha,
+    inverse-dynamics attractor QP, forward ``A`` QP with the stability LMI,
+    noise; :func:`lpv_estimators._lpv_em.m_step`) with responsibilities
+    ``gamma_s(i) r_{c|s}(i)``, and each termination covariance by
+    :func:`fit_termination_precision`.
+
+    Deviations from the paper (section 3.4):
+
+    - The paper solves the joint maximization of the termination and
+      emission parameters with FMINSDP. Here the M-step is split: emissions
+      first (the convex LPV-EM M-step, whose attractor also fixes
+      ``mu_b,s``), then the termination covariance given that mean. The
+      constraint ``P(b=1 | s, xi*_s) = 1`` is imposed exactly by setting
+      ``mu_b,s = xi*_s``, which makes the termination problem concave in the
+      precision (solved by BFGS over a log-Cholesky factor, with a weak
+      Wishart-type prior of weight ``termination_prior`` centred on the
+      initial covariance so it stays bounded). This is a generalized EM
+      step (each block increases its own term), not the joint optimum.
+    - Initialization: ``init_params="uniform"`` (default for left-to-right)
+      splits each demonstration into ``n_subtasks`` equal-length parts (a
+      time-aware alternative to the paper's k-means that respects the
+      left-to-right order); ``"speed"`` (default for periodic) cuts each
+      demonstration at its deep speed minima (goal-directed subtasks slow
+      down at their attractors) and labels the pieces cyclically (periodic)
+      or keeps the ``n_subtasks - 1`` deepest (left-to-right); ``"kmeans"``
+      is the paper's k-means on alpha, its clusters ordered along the
+      demonstrations (on chained LASA data it mixes subtasks that share a
+      region, and periodic fits from it often fail).
+      Within each initial subtask, k-means with ``n_components`` clusters
+      gives the responsibilities of the first LPV-EM M-step; the initial
+      termination covariance is the covariance of the subtask's states, as
+      in the paper. Restarts (``n_init``) jitter the split points / reseed
+      k-means.
+    - In a left-to-right model the last subtask has no successor: it never
+      terminates, and its termination parameters are kept at their initial
+      values (they are unused).
+    - ``predict``, ``predict_proba`` and ``predict_subtasks`` see only ``X``:
+      their emissions are the alpha-marginals ``P(alpha | s)``, as in the
+      forward filter of eq. 16. Passing the velocities (``y=``) to
+      ``predict_proba`` / ``predict_subtasks`` uses the full emission
+      ``P([alpha; xi_dot] | xi, s)`` of training.
+    - The stabilizing input of eq. 19 is triggered when the velocity's
+      approach rate to ``xi*_curr`` is below ``min_rate`` (``simulate``
+      argument, default ``0.1 * eps_corr``) instead of only when it is
+      ``<= 0``: the paper's trigger can stall at an equilibrium of the
+      filter-weighted mix of two subtasks (observed on chained LASA data);
+      ``min_rate=0`` restores it.
+    - Eq. 19 is implemented as the projection that removes the component of
+      the velocity along ``l = xi*_curr - xi`` (division by ``||l||^2``; the
+      paper prints ``||l||``, which is not dimensionally consistent) before
+      adding ``eps_corr * l``; ``eps_corr`` has units of 1 / time.
+
+    Parameters
+    ----------
+    n_subtasks : int, default=3
+        Number of subtasks S (hidden states).
+    n_components : int, default=5
+        Number of local linear systems C per subtask.
+    topology : {"left-to-right", "periodic"}, default="left-to-right"
+    eps : float, default=1e-3
+        Stability margin of every ``A_{s,c} + A_{s,c}^T`` (dimensionless
+        during fitting; the fitted ``stability_margin_`` is ``>= eps`` in
+        data units too).
+    eps_inv : float, default=0.5
+        Margin of the inverse-dynamics problem (eq. 12).
+    eps_corr : float, default=1.0
+        Gain of the stabilizing input (eq. 19), 1 / time units.
+    attractor_estimator : {"inverse-hetero", "inverse", "inverse-weighted", \
+            "likelihood"}, default="inverse-hetero"
+        Attractor estimate of the LPV-EM M-step (see StableLPVRegressor).
+        Each subtask's attractor starts at its sink point (where its
+        initial segment's samples converge, see StableLPVRegressor).
+    reg_covar : float, default=1e-6
+    termination_prior : float, default=1.0
+        Weight (pseudo-counts) of the prior of the termination M-step.
+    max_iter : int, default=50
+        Baum-Welch iterations.
+    tol : float, default=1e-3
+        Convergence threshold on the change of the mean per-sample
+        log-likelihood.
+    n_init : int, default=1
+        Restarts; the best log-likelihood is kept.
+    init_params : {"auto", "uniform", "kmeans"}, default="auto"
+    solver : str, default="osqp"
+        qpsolvers backend of the constrained M-steps.
+    random_state : int, RandomState instance or None, default=None
+    verbose : int, default=0
+
+    Attributes
+    ----------
+    attractors_ : ndarray of shape (S, n_state)
+    A_ : ndarray of shape (S, C, n_state, n_state)
+    weights_ : ndarray of shape (S, C)
+    means_ : ndarray of shape (S, C, n_alpha)
+    covariances_ : ndarray of shape (S, C, n_alpha, n_alpha)
+    noise_covariances_ : ndarray of shape (S, C, n_state, n_state)
+    termination_means_ : ndarray of shape (S, n_state)
+        ``mu_b,s``, equal to ``attractors_`` (eq. 21).
+    termination_covariances_ : ndarray of shape (S, n_state, n_state)
+    startprob_ : ndarray of shape (S,)
+    transmat_ : ndarray of shape (S, S)
+        Transition after termination, ``a_jk = 1`` for the successor (the
+        last subtask of a left-to-right model is absorbing).
+    stability_margin_ : float
+        ``min_{s,c} lambda_min(A_{s,c} + A_{s,c}^T)``, always ``>= eps``.
+    converged_ : bool
+    n_iter_ : int
+    lower_bound_ : float
+        Mean per-sample log-likelihood of the training data (data units).
+    n_features_in_ : int
+
+    Examples
+    --------
+    >>> from lpv_estimators._hmm import HMMLPVSequencer
+    >>> from lpv_estimators.datasets._sequences import make_lasa_sequence
+    >>> seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], subsample=20,
+    ...                          random_state=0)
+    >>> model = HMMLPVSequencer(n_subtasks=3, n_components=3, random_state=0)
+    >>> model = model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    >>> labels = model.predict_subtasks(seq.data, seq.sequence_ids)
+    >>> bool((labels == seq.subtasks).mean() > 0.9)
+    True
+    """
+
+    _parameter_constraints = {
+        "n_subtasks": [Interval(Integral, 1, None, closed="left")],
+        "n_components": [Interval(Integral, 1, None, closed="left")],
+        "topology": [StrOptions({"left-to-right", "periodic"})],
+        "eps": [Interval(Real, 0, None, closed="neither")],
+        "eps_inv": [Interval(Real, 0, None, closed="neither")],
+        "eps_corr": [Interval(Real, 0, None, closed="neither")],
+        "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
+        "reg_covar": [Interval(Real, 0, None, closed="left")],
+        "termination_prior": [Interval(Real, 0, None, closed="left")],
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "tol": [Interval(Real, 0, None, closed="left")],
+        "n_init": [Interval(Integral, 1, None, closed="left")],
+        "init_params": [StrOptions({"auto", "uniform", "speed", "kmeans"})],
+        "solver": [str],
+        "random_state": ["random_state"],
+        "verbose": ["verbose"],
+    }
+
+    def __init__(self, n_subtasks=3, n_components=5, *, topology="left-to-right",
+                 eps=1e-3, eps_inv=0.5, eps_corr=1.0,
+                 attractor_estimator="inverse-hetero", reg_covar=1e-6,
+                 termination_prior=1.0, max_iter=50, tol=1e-3, n_init=1,
+                 init_params="auto", solver="osqp", random_state=None, verbose=0):
+        self.n_subtasks = n_subtasks
+        self.n_components = n_components
+        self.topology = topology
+        self.eps = eps
+        self.eps_inv = eps_inv
+        self.eps_corr = eps_corr
+        self.attractor_estimator = attractor_estimator
+        self.reg_covar = reg_covar
+        self.termination_prior = termination_prior
+        self.max_iter = max_iter
+        self.tol = tol
+        self.n_init = n_init
+        self.init_params = init_params
+        self.solver = solver
+        self.random_state = random_state
+        self.verbose = verbose
+
+    # ------------------------------------------------------------------ fit
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X, y, sequence_ids=None):
+        """Learn the subtasks, their attractors and termination policies.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``y.shape[1]`` columns) and optional scheduling
+            parameters; samples of each sequence in time order.
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            Velocities.
+        sequence_ids : array-like of shape (n_samples,), default=None
+            Demonstration label of each sample (any hashable values; the
+            samples of a demonstration contiguous). None: one demonstration.
+            Route it in cross-validation with
+            ``set_fit_request(sequence_ids="groups")``.
+
+        Returns
+        -------
+        self
+        """
+        check_solver(self.solver)
+        X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
+        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
+        S, C = self.n_subtasks, self.n_components
+        if X.shape[0] < S * C:
+            raise ValueError(
+                f"n_samples={X.shape[0]} should be >= n_subtasks * n_components = {S * C}."
+            )
+        n_state = Y.shape[1]
+        state, alpha = split_state_alpha(X, n_state, "auto")
+        quasi = alpha is state
+        scaler = _Standardizer(state, Y, alpha, quasi)
+        z, u, a = scaler.transform(state, Y, alpha)
+        settings = EMSettings(
+            eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
+            reg_covar=self.reg_covar, solver=self.solver,
+            attractor_estimator=self.attractor_estimator,
+        )
+        rng = check_random_state(self.random_state)
+        speed = np.linalg.norm(u, axis=1)
+        best = None
+        for run in range(self.n_init):
+            labels = self._initial_labels(a, speed, starts, rng, run)
+            result = self._fit_one(a, z, u, starts, labels, settings, rng)
+            if best is None or result["lower_bound"] > best["lower_bound"]:
+                best = result
+        if not best["converged"]:
+            warnings.warn(
+                "Best Baum-Welch run did not converge; try a larger max_iter, a larger "
+                "tol or other initializations.", ConvergenceWarning,
+            )
+        if self.verbose:
+            print(f"HMM-LPV: best of {self.n_init} runs, lower bound "
+                  f"{best['lower_bound']:.4f}, {best['n_iter']} iterations, "
+                  f"converged={best['converged']}")
+        self._store(best, scaler, n_state, y_1d, quasi)
+        return self
+
+    def _initial_labels(self, a, speed, starts, rng, run):
+        S = self.n_subtasks
+        mode = self.init_params
+        if mode == "auto":
+            mode = "uniform" if self.topology == "left-to-right" else "speed"
+        if mode == "speed":
+            return _speed_labels(speed, starts, S, self.topology, rng, run)
+        N = a.shape[0]
+        if mode == "uniform":
+            labels = np.empty(N, dtype=int)
+            for lo, hi in zip(starts[:-1], starts[1:]):
+                T = hi - lo
+                cuts = np.arange(1, S) / S
+                if run > 0:  # restarts: jitter the split points
+                    cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
+                bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
+                labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
+            return labels
+        km = KMeans(S, n_init=1, random_state=rng.randint(2**31 - 1))
+        with threadpool_limits(1):
+            raw = km.fit(a).labels_
+        return _order_clusters(raw, starts, S, self.topology)
+
+    def _fit_one(self, a, z, u, starts, labels, settings, rng):
+        S, C = self.n_subtasks, self.n_components
+        N = a.shape[0]
+        params, cuts, term_prec, prior_cov = [], [], [], []
+        for s in range(S):
+            idx = np.flatnonzero(labels == s)
+            if len(idx) < max(C, 2):
+                centre = z[idx].mean(axis=0) if len(idx) else z[rng.randint(N)]
+                idx = np.argsort(np.sum((z - centre) ** 2, axis=1))[:max(C, 2, N // S)]
+            km = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1))
+            with threadpool_limits(1):
+                comp = km.fit(a[idx]).labels_
+            resp = np.zeros((len(idx), C))
+            resp[np.arange(len(idx)), comp] = 1.0
+            p0 = initial_params(z[idx], resp, settings, velocity=u[idx])
+            ck = {}
+            p, ck = m_step(a[idx], z[idx], u[idx], resp, p0, settings, ck, first=True)
+            params.append(p)
+            cuts.append(ck)
+            cov = np.atleast_2d(np.cov(z[idx].T)) + 1e-6 * np.eye(z.shape[1])
+            prior_cov.append(cov)
+            term_prec.append(np.linalg.inv(cov))
+        counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
+        startprob = _floor(counts / counts.sum())
+        term_prec = np.array(term_prec)
+        lower_bound = -np.inf
+        converged = False
+        n_iter = 0
+        for n_iter in range(1, self.max_iter + 1):
+            log_b, comp_resp = _emission_logs(a, z, u, params)
+            means = np.array([p.attractor for p in params])
+            ll, gamma, stay, move = hmm_e_step(log_b, z, means, term_prec,
+                                               _log_start(startprob), starts,
+                                               self.topology)
+            new_bound = float(ll.sum() / N)
+            if self.verbose > 1:
+                print(f"  iteration {n_iter}: {new_bound:.5f}")
+            if abs(new_bound - lower_bound) < self.tol:
+                lower_bound = new_bound
+                converged = True
+                break
+            lower_bound = new_bound
+            startprob = _floor(gamma[starts[:-1]].mean(axis=0))
+            for s in range(S):
+                rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
+                if len(rows) < 2:
+                    continue
+                resp = gamma[rows, s, None] * comp_resp[s][rows]
+                params[s], cuts[s] = m_step(a[rows], z[rows], u[rows], resp, params[s],
+                                            settings, cuts[s])
+            for s in range(S):
+                if self.topology == "left-to-right" and s == S - 1:
+                    continue
+                rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
+                if len(rows) == 0:
+                    continue
+                term_prec[s] = fit_termination_precision(
+                    z[rows] - params[s].attractor, move[rows, s], stay[rows, s],
+                    term_prec[s], prior_cov[s], self.termination_prior,
+                )
+        else:
+            log_b, _ = _emission_logs(a, z, u, params)
+            means = np.array([p.attractor for p in params])
+            ll = hmm_e_step(log_b, z, means, term_prec, _log_start(startprob), starts,
+                            self.topology)[0]
+            lower_bound = float(ll.sum() / N)
+        return dict(params=params, term_prec=term_prec, startprob=startprob,
+                    lower_bound=lower_bound, n_iter=n_iter, converged=converged)
+
+    def _store(self, best, scaler, n_state, y_1d, quasi):
+        S = self.n_subtasks
+        ps = [scaler.to_data_units(p) for p in best["params"]]
+        A = np.array([[make_symmetric_part_definite(Ac, self.eps)[0] for Ac in p.A]
+                      for p in ps])
+        self.A_ = A
+        self.stability_margin_ = float(symmetric_margin(A).min())
+        if not self.stability_margin_ >= self.eps:  # also catches NaN
+            raise RuntimeError("Stability certificate failed after fitting.")
+        self.attractors_ = np.array([p.attractor for p in ps])
+        self.weights_ = np.array([p.weights for p in ps])
+        self.means_ = np.array([p.means for p in ps])
+        self.covariances_ = np.array([p.covariances for p in ps])
+        self.noise_covariances_ = np.array([p.noise_covariances for p in ps])
+        self.inverse_covariances_ = np.array([p.inverse_covariances for p in ps])
+        self.termination_means_ = self.attractors_.copy()
+        cov = np.linalg.inv(best["term_prec"]) * scaler.scale ** 2
+        self.termination_covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        self.startprob_ = best["startprob"]
+        T = np.zeros((S, S))
+        succ = (np.arange(S) + 1) % S
+        T[np.arange(S), succ] = 1.0
+        if self.topology == "left-to-right":
+            T[S - 1] = 0.0
+            T[S - 1, S - 1] = 1.0
+        self.transmat_ = T
+        self.lower_bound_ = best["lower_bound"] - scaler.log_jacobian(n_state)
+        self.n_iter_ = best["n_iter"]
+        self.converged_ = best["converged"]
+        self.n_state_ = n_state
+        self._y_1d = y_1d
+        self._quasi = quasi
+        self._term_prec = np.linalg.inv(self.termination_covariances_)
+        self._precisions_chol = np.array([cholesky_precisions(c) for c in self.covariances_])
+
+    # ------------------------------------------------------------ inference
+
+    def _params(self):
+        return [LPVParams(self.weights_[s], self.means_[s], self.covariances_[s],
+                          self.attractors_[s], self.A_[s], self.noise_covariances_[s],
+                          self.inverse_covariances_[s])
+                for s in range(self.n_subtasks)]
+
+    def _check_X(self, X, sequence_ids):
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False, dtype=np.float64)
+        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
+        state, alpha = split_state_alpha(X, self.n_state_, "auto")
+        return state, alpha, starts
+
+    def _check_y(self, y, state):
+        Y = np.asarray(y, dtype=np.float64)
+        Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
+        if Y.shape != state.shape:
+            raise ValueError(f"y must have shape {state.shape}, got {np.shape(y)}.")
+        if not np.all(np.isfinite(Y)):
+            raise ValueError("y contains NaN or infinity.")
+        return Y
+
+    def _log_emissions(self, state, alpha, Y):
+        if Y is None:
+            return _alpha_logs(alpha, self._params(), self._precisions_chol)
+        return _emission_logs(alpha, state, Y, self._params())[0]
+
+    def _padded_model(self, state, log_b, starts):
+        log_end, log_stay = passes.termination_logs(state, self.termination_means_,
+                                                    self._term_prec)
+        Lb, mask = passes.pad(log_b, starts)
+        Le, _ = passes.pad(log_end, starts)
+        Ls, _ = passes.pad(log_stay, starts)
+        a_stay, a_move = passes.transition_logs(Le, Ls, self.topology, mask)
+        return Lb, Le, Ls, a_stay, a_move, mask
+
+    def _subtask_velocities(self, state, alpha):
+        """Each subtask's expected dynamics (eq. 6), shape (N, S, n)."""
+        return self._evaluate(state, alpha)[0]
+
+    def _evaluate(self, state, alpha):
+        """Subtask dynamics (N, S, n) and ``log P(alpha | s)`` (N, S)."""
+        S, C, n = self.A_.shape[:3]
+        out = np.empty((state.shape[0], S, n))
+        log_p = np.empty((state.shape[0], S))
+        for s in range(S):
+            lg = log_gaussian(alpha, self.means_[s], self._precisions_chol[s])
+            lg += np.log(self.weights_[s])
+            log_p[:, s] = _logsumexp(lg, axis=1)
+            h = np.exp(lg - log_p[:, s, None])
+            local = small_matmul(state - self.attractors_[s],
+                                 self.A_[s].reshape(C * n, n).T).reshape(-1, C, n)
+            out[:, s] = -np.einsum("ic,icj->ij", h, local)
+        return out, log_p
+
+    def predict(self, X, sequence_ids=None):
+        """Forward-filtered expected velocity (eq. 15-16).
+
+        At sample ``i`` of each sequence, the subtasks' dynamics (eq. 6) are
+        mixed with ``P(s_{i+1} | alpha_1..alpha_i)`` (eq. 16), which uses the
+        samples up to ``i`` only, as a controller would.
+
+        Returns
+        -------
+        ndarray of shape (n_samples, n_state_), or (n_samples,) if fitted on
+        a 1-D ``y``.
+        """
+        state, alpha, starts = self._check_X(X, sequence_ids)
+        log_b = self._log_emissions(state, alpha, None)
+        Lb, Le, Ls, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
+        log_alpha, _ = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+                                      self.topology)
+        h = np.exp(passes.predictive(log_alpha, Le, Ls, self.topology)[mask])
+        v = np.einsum("is,isj->ij", h, self._subtask_velocities(state, alpha))
+        return v[:, 0] if self._y_1d else v
+
+    def predict_proba(self, X, sequence_ids=None, *, y=None):
+        """Posterior subtask probabilities ``P(s_i | whole sequence)``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+        sequence_ids : array-like of shape (n_samples,), default=None
+        y : array-like of shape (n_samples, n_state), default=None
+            Velocities; when given, the full emission of training is used,
+            otherwise the alpha-marginal ``P(alpha | s)``.
+
+        Returns
+        -------
+        ndarray of shape (n_samples, n_subtasks)
+        """
+        state, alpha, starts = self._check_X(X, sequence_ids)
+        Y = None if y is None else self._check_y(y, state)
+        log_b = self._log_emissions(state, alpha, Y)
+        Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
+        log_alpha, ll = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+                                       self.topology)
+        log_beta = passes.backward(Lb, a_stay, a_move, self.topology)
+        log_gamma = log_alpha + log_beta
+        log_gamma -= logsumexp(log_gamma, axis=2, keepdims=True)
+        return np.exp(log_gamma[mask])
+
+    def predict_subtasks(self, X, sequence_ids=None, *, y=None):
+        """Most likely subtask of every sample (Viterbi).
+
+        Parameters are as in :meth:`predict_proba`.
+
+        Returns
+        -------
+        ndarray of shape (n_samples,) of int
+        """
+        state, alpha, starts = self._check_X(X, sequence_ids)
+        Y = None if y is None else self._check_y(y, state)
+        log_b = self._log_emissions(state, alpha, Y)
+        Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
+        paths, _ = passes.viterbi(_log_start(self.startprob_), Lb, a_stay, a_move,
+                                  self.topology, np.diff(starts))
+        return paths[mask]
+
+    def _sequence_log_likelihood(self, X, y, sequence_ids):
+        state, alpha, starts = self._check_X(X, sequence_ids)
+        Y = self._check_y(y, state)
+        log_b = self._log_emissions(state, alpha, Y)
+        Lb, _, _, a_stay, a_move, _ = self._padded_model(state, log_b, starts)
+        _, ll = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+                               self.topology)
+        return ll, state.shape[0]
+
+    def score(self, X, y, sequence_ids=None, sample_weight=None):
+        """Mean per-sample log-likelihood ``sum_d log P(Xi_d) / n_samples`` (eq. 13).
+
+        Parameters
+        ----------
+        X, y, sequence_ids : as in :meth:`fit`.
+        sample_weight : None
+            Accepted for meta-estimators (``Pipeline.score`` routing); only
+            None is supported, a sequence log-likelihood has no per-sample
+            weighting.
+
+        Returns
+        -------
+        float
+        """
+        if sample_weight is not None:
+            raise ValueError("HMMLPVSequencer.score does not support sample_weight.")
+        ll, n = self._sequence_log_likelihood(X, y, sequence_ids)
+        return float(ll.sum() / n)
+
+    def _n_parameters(self):
+        S, C, n = self.A_.shape[:3]
+        m = self.means_.shape[2]
+        per_subtask = (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
+            + C * n * (n + 1) // 2 + n
+        n_term = S - 1 if self.topology == "left-to-right" else S
+        return S * per_subtask + n_term * n * (n + 1) // 2 + (S - 1)
+
+    def bic(self, X, y, sequence_ids=None):
+        """Bayesian information criterion (lower is better)."""
+        ll, n = self._sequence_log_likelihood(X, y, sequence_ids)
+        return float(-2 * ll.sum() + self._n_parameters() * np.log(n))
+
+    def aic(self, X, y, sequence_ids=None):
+        """Akaike information criterion (lower is better)."""
+        ll, _ = self._sequence_log_likelihood(X, y, sequence_ids)
+        return float(-2 * ll.sum() + 2 * self._n_parameters())
+
+    # ------------------------------------------------------------ rollouts
+
+    def simulate(self, x0, *, dt, n_steps, perturbation=None, min_rate=None,
+                 switch_tol=1e-3):
+        """Generate motions with the stabilized HMM-LPV policy (eq. 15-19).
+
+        Parameters
+        ----------
+        x0 : array-like of shape (n_state_,) or (n_starts, n_state_)
+        dt : float
+            Euler step, > 0 (the control period).
+        n_steps : int
+        perturbation : None, callable or array-like, default=None
+            Displacement added to the state after each step: a callable
+            ``(step, states) -> (n_starts, n_state_)``, or an array of shape
+            ``(n_steps, n_state_)`` or ``(n_starts, n_steps, n_state_)``.
+        min_rate : float or None, default=None
+            The stabilizing input is active when ``l^T xi_dot < min_rate
+            ||l||^2`` (``l = xi*_curr - xi``). None means ``0.1 * eps_corr``;
+            0 is the paper's trigger ``l^T xi_dot <= 0``, which can stall at
+            an equilibrium of the mixed dynamics of two subtasks (see
+            :mod:`lpv_estimators._sequence_rollout`).
+        switch_tol : float, default=1e-3
+            The next subtask takes over when its filter weight is
+            ``>= 1 - switch_tol`` (``= 1`` in eq. 17).
+
+        Returns
+        -------
+        trajectory : ndarray of shape (n_starts, n_steps + 1, n_state_)
+        subtasks : ndarray of shape (n_starts, n_steps + 1) of int
+            Current subtask ``s_curr`` at each state.
+        corrected : ndarray of shape (n_starts, n_steps) of bool
+            Whether the stabilizing input (eq. 19) was active at each step.
+        """
+        check_is_fitted(self)
+        if not self._quasi:
+            raise ValueError(
+                "simulate needs a quasi-LPV model (alpha = state); this model was "
+                "fitted with external scheduling parameters."
+            )
+        x0 = check_states(x0, self.n_state_)
+        dt, n_steps = check_rollout_args(dt, n_steps, "euler")
+        if not (0 < switch_tol < 1):
+            raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
+        min_rate = 0.1 * self.eps_corr if min_rate is None else float(min_rate)
+        if not (np.isfinite(min_rate) and min_rate >= 0):
+            raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
+        log_start = _log_start(self.startprob_)
+
+        def termination(x):
+            return passes.termination_logs(x, self.termination_means_, self._term_prec)
+
+        first = np.argmax(log_start + self._evaluate(x0, x0)[1], axis=1)
+        return simulate_sequence(
+            lambda x: self._evaluate(x, x), termination,
+            self.attractors_, first, x0, dt=dt, n_steps=n_steps,
+            topology=self.topology, eps_corr=self.eps_corr, min_rate=min_rate,
+            switch_tol=switch_tol,
+            perturbation=perturbation,
+        )
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        tags.regressor_tags.poor_score = True
+        return tags
+
+
+def _floor(p, floor=1e-10):
+    p = np.maximum(p, floor)
+    return p / p.sum()
+
+
+def _speed_labels(speed, starts, S, topology, rng, run):
+    """Initial labels from the deep minima of the speed of each sequence."""
+    labels = np.empty(len(speed), dtype=int)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        T = hi - lo
+        v = speed[lo:hi]
+        width = max(1, T // (20 * S))
+        sm = np.convolve(v, np.ones(2 * width + 1) / (2 * width + 1), mode="same")
+        interior = np.arange(1, T - 1)
+        is_min = (sm[interior] <= sm[interior - 1]) & (sm[interior] <= sm[interior + 1])
+        cand = interior[is_min & (sm[interior] < 0.25 * np.median(sm))]
+        gap = max(2, T // (8 * S))
+        cuts = []
+        for c in cand[np.argsort(sm[cand])]:  # deepest first, keep separated ones
+            if all(abs(c - k) >= gap for k in cuts) and gap <= c <= T - gap:
+                cuts.append(int(c))
+        if topology == "left-to-right":
+            cuts = sorted(cuts[:S - 1])
+            if len(cuts) < S - 1:
+                cuts = list(np.round(np.arange(1, S) / S * T).astype(int))
+        else:
+            cuts = sorted(cuts)
+        if run > 0 and cuts:  # restarts: jitter the cut points
+            cuts = sorted(int(np.clip(c + rng.randint(-gap // 2, gap // 2 + 1), 1, T - 1))
+                          for c in cuts)
+        bounds = np.concatenate([[0], cuts, [T]]).astype(int)
+        seg = np.repeat(np.arange(len(bounds) - 1), np.diff(bounds))
+        labels[lo:hi] = seg % S if topology == "periodic" else np.minimum(seg, S - 1)
+    return labels
+
+
+def _order_clusters(raw, starts, S, topology):
+    """Relabel k-means clusters in the order the demonstrations visit them."""
+    N = len(raw)
+    rel = np.empty(N)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        rel[lo:hi] = np.linspace(0.0, 1.0, hi - lo)
+    if topology == "left-to-right":
+        centre = np.array([rel[raw == k].mean() if np.any(raw == k) else 2.0
+                           for k in range(S)])
+        order = np.argsort(centre)
+    else:
+        counts = np.zeros((S, S))
+        for lo, hi in zip(starts[:-1], starts[1:]):
+            r = raw[lo:hi]
+            ch = np.flatnonzero(r[1:] != r[:-1])
+            np.add.at(counts, (r[ch], r[ch + 1]), 1.0)
+        first = np.bincount(raw[starts[:-1]], minlength=S).argmax()
+        order = [first]
+        while len(order) < S:
+            row = counts[order[-1]].copy()
+            row[order] = -1.0
+            order.append(int(np.argmax(row)))
+        order = np.array(order)
+    relabel = np.empty(S, dtype=int)
+    relabel[order] = np.arange(S)
+    return relabel[raw]

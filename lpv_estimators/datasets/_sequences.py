@@ -1,0 +1,145 @@
+"""Task sequences chained from real LASA shapes (a stand-in for the paper's
+mouse-drawn and kinaesthetic demonstrations, which are not public)."""
+
+import numbers
+
+import numpy as np
+from sklearn.utils import Bunch, check_random_state
+
+from ._lasa import _read, lasa_shape_names
+
+__all__ = ["make_lasa_sequence"]
+
+
+def _similarity(p0, p1, q0, q1):
+    """Complex affine map ``z -> a z + b`` sending p0 -> q0 and p1 -> q1
+    (a rotation, a uniform scale and a translation of the plane)."""
+    a = (q1 - q0) / (p1 - p0)
+    return a, q0 - a * p0
+
+
+def _default_attractors(n_subtasks, periodic, length):
+    """Vertices of a regular polygon whose chords are ``length`` long.
+
+    Periodic: S vertices visited cyclically. Left-to-right: S + 1 vertices,
+    the first one being where the demonstrations start (not an attractor).
+    """
+    n_vertices = n_subtasks if periodic else n_subtasks + 1
+    n_vertices = max(n_vertices, 3)
+    radius = length / (2 * np.sin(np.pi / n_vertices))
+    angles = np.pi / 2 - 2 * np.pi * np.arange(n_vertices) / n_vertices
+    vertices = radius * np.exp(1j * angles)
+    if periodic:
+        return vertices[-1], vertices[:n_subtasks]
+    return vertices[0], vertices[1:n_subtasks + 1]
+
+
+def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
+                       segment_length=60.0, random_state=None):
+    """Chain real LASA shapes into demonstrations of a task sequence.
+
+    Subtask ``k`` is the LASA shape ``shapes[k]``. In every demonstration the
+    k-th segment is a demonstration of that shape mapped by a similarity
+    (rotation, uniform scale, translation) so that it ends exactly at the
+    subtask's attractor ``attractors[k]`` and (for ``k >= 1``, or in later
+    cycles) starts exactly where the previous segment ended, i.e. at the
+    previous attractor. The first segment of each demonstration is mapped by
+    one similarity per shape (the mean start of its demos to a common start
+    region), so the demonstrations start at different places, as LASA's do.
+    Velocities are mapped consistently (``v -> a v``).
+
+    Parameters
+    ----------
+    shapes : sequence of str
+        LASA shape names (see :func:`lasa_shape_names`), one per subtask.
+    periodic : bool, default=False
+        False: a left-to-right task; the demonstrations end at the last
+        attractor. True: the subtasks repeat cyclically ``n_cycles`` times.
+    n_cycles : int, default=2
+        Number of cycles per demonstration (periodic only).
+    subsample : int, default=10
+        Keep every ``subsample``-th sample of each LASA demonstration.
+    segment_length : float, default=60.0
+        Distance in mm between consecutive attractors (the attractors sit
+        on a regular polygon).
+    random_state : int, RandomState instance or None, default=None
+        Which LASA demonstration of each shape goes into which chained
+        demonstration (a random pairing per subtask and cycle).
+
+    Returns
+    -------
+    Bunch
+        ``data`` (n_samples, 2) positions, ``target`` (n_samples, 2)
+        velocities, ``sequence_ids`` (n_samples,) demonstration index,
+        ``subtasks`` (n_samples,) ground-truth subtask index, ``attractors``
+        (n_subtasks, 2), ``time`` (n_samples,) seconds since the start of the
+        demonstration, ``shapes``, ``periodic``.
+
+    Examples
+    --------
+    >>> from lpv_estimators.datasets._sequences import make_lasa_sequence
+    >>> seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], random_state=0)
+    >>> seq.data.shape, seq.attractors.shape, len(set(seq.sequence_ids))
+    ((2121, 2), (3, 2), 7)
+    """
+    if isinstance(shapes, str) or len(shapes) < 1:
+        raise ValueError("shapes must be a non-empty sequence of LASA shape names.")
+    names = lasa_shape_names("single")
+    for name in shapes:
+        if name not in names:
+            raise ValueError(f"Unknown LASA shape {name!r}; valid names are {names}.")
+    for value, label in ((subsample, "subsample"), (n_cycles, "n_cycles")):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"{label} must be a positive int, got {value!r}.")
+    if not (np.isfinite(segment_length) and segment_length > 0):
+        raise ValueError(f"segment_length must be positive, got {segment_length!r}.")
+    rng = check_random_state(random_state)
+    n_sub = len(shapes)
+    start_point, targets = _default_attractors(n_sub, periodic, float(segment_length))
+    raw = [_read(name) for name in shapes]
+    n_demos = min(len(r[0]) for r in raw)
+    n_rounds = n_cycles if periodic else 1
+    pairing = [[rng.permutation(n_demos) for _ in range(n_sub)] for _ in range(n_rounds)]
+    # one common map per shape for the first segment (varied starts)
+    first_pos = raw[0][0]
+    mean_start = np.mean([p[0, 0] + 1j * p[0, 1] for p in first_pos])
+    a0, b0 = _similarity(mean_start, 0j, start_point, targets[0])
+    X, V, ids, labels, times = [], [], [], [], []
+    for d in range(n_demos):
+        t_offset = 0.0
+        prev_end = None
+        for r in range(n_rounds):
+            for k in range(n_sub):
+                pos, vel, time, _ = raw[k]
+                j = pairing[r][k][d]
+                z = pos[j][:, 0] + 1j * pos[j][:, 1]
+                w = vel[j][:, 0] + 1j * vel[j][:, 1]
+                z_end = z[-1]
+                if prev_end is None:
+                    a, b = a0, b0 + 0j
+                    # shift so that the segment still ends at its attractor
+                    b = targets[k] - a * z_end
+                else:
+                    a, b = _similarity(z[0], z_end, prev_end, targets[k])
+                zs = (a * z + b)[::subsample]
+                ws = (a * w)[::subsample]
+                # keep the exact end point of the segment
+                if (len(z) - 1) % subsample:
+                    zs = np.append(zs, a * z_end + b)
+                    ws = np.append(ws, a * w[-1])
+                    ts = np.append(time[j][::subsample], time[j][-1])
+                else:
+                    ts = time[j][::subsample]
+                X.append(np.column_stack([zs.real, zs.imag]))
+                V.append(np.column_stack([ws.real, ws.imag]))
+                labels.append(np.full(len(zs), k))
+                ids.append(np.full(len(zs), d))
+                times.append(ts - ts[0] + t_offset)
+                t_offset = times[-1][-1]
+                prev_end = targets[k]
+    return Bunch(
+        data=np.vstack(X), target=np.vstack(V), sequence_ids=np.concatenate(ids),
+        subtasks=np.concatenate(labels), time=np.concatenate(times),
+        attractors=np.column_stack([targets.real, targets.imag]),
+        shapes=list(shapes), periodic=bool(periodic),
+    )
