@@ -124,7 +124,8 @@ def _solver_settings(solver, attempt):
 def _solve_qp(P, q, G, h, solver, initvals):
     """One QP solve with retries and fallbacks; never returns ``None``."""
     candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
-    problem = qpsolvers.Problem(sp.csc_matrix(P), q, sp.csc_matrix(G), h)
+    P = P if sp.issparse(P) else sp.csc_matrix(P)
+    problem = qpsolvers.Problem(P, q, sp.csc_matrix(G), h)
     failures = []
     for name in candidates:
         for attempt in range(2 if name == "osqp" else 1):
@@ -232,7 +233,8 @@ def solve_stable_lsq(
         G_white = G @ L_inv.T
         norms = np.linalg.norm(G_white, axis=1)
         G_white, h = G_white / norms[:, None], h / norms
-        y, used = _solve_qp(np.eye(n_var), q_white, G_white, h, solver, None)
+        y, used = _solve_qp(sp.identity(n_var, format="csc"), q_white, G_white, h,
+                            solver, None)
         x = L_inv.T @ y
         n_solves += 1
     if G_white is not None:
