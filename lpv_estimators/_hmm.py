@@ -10,7 +10,6 @@ import warnings
 from numbers import Integral, Real
 
 import numpy as np
-import scipy.optimize
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.cluster import KMeans
@@ -22,138 +21,21 @@ from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
 from ._base import check_rollout_args
-from ._gaussian import cholesky_precisions, log_gaussian, small_matmul
+from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
+from ._hmm_em import (
+    alpha_logs, emission_logs, fit_termination_precision, floor_probabilities, hmm_e_step,
+    log_start, order_clusters, speed_labels,
+)
 from ._lpv import _Standardizer
-from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, LPVParams, initial_params, \
-    log_joint, m_step
+from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, LPVParams, initial_params, m_step
 from ._sequence_rollout import simulate_sequence
 from ._stable_qp import check_solver, make_symmetric_part_definite, symmetric_margin
 from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
     split_state_alpha
 
-__all__ = ["HMMLPVSequencer", "fit_termination_precision"]
+__all__ = ["HMMLPVSequencer"]
 
 _MIN_WEIGHT = 1e-8
-
-
-# ----------------------------------------------------------------------------
-# pure M-step / E-step helpers (standardized units)
-# ----------------------------------------------------------------------------
-
-def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
-                              max_iter=100):
-    """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
-
-    Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
-
-        sum_i w_end_i log p_i + w_stay_i log(1 - p_i)
-            + prior_weight / 2 (log det P - tr(prior_cov P)),
-        p_i = exp(-d_i^T P d_i),   d_i = xi_i - xi*_s,
-
-    where ``w_end_i`` / ``w_stay_i`` are the posterior weights of
-    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With the mean fixed at the
-    attractor (constraint 21, ``P(b=1 | s, xi*_s) = 1``) the objective is
-    concave in ``P`` (``q -> log(1 - e^{-q})`` is concave, ``q`` linear in
-    ``P``); the Wishart-type prior keeps it strictly concave and bounded
-    when the data alone would send ``P`` to 0 or infinity. It is solved by
-    BFGS over a Cholesky factor with a log-diagonal (always positive
-    definite, no constraint).
-
-    Returns
-    -------
-    P : ndarray of shape (n, n)
-    """
-    n = diff.shape[1]
-    tril = np.tril_indices(n)
-    diag = np.arange(n)
-    outer = np.einsum("ij,ik->ijk", diff, diff)
-
-    def unpack(theta):
-        L = np.zeros((n, n))
-        L[tril] = theta
-        L[diag, diag] = np.exp(L[diag, diag])
-        return L
-
-    def objective(theta):
-        L = unpack(theta)
-        P = L @ L.T
-        q = np.maximum(np.einsum("ijk,jk->i", outer, P), 1e-300)
-        log_stay = np.log(-np.expm1(-q))
-        sign, logdet = np.linalg.slogdet(P)
-        value = -w_end @ q + w_stay @ log_stay \
-            + 0.5 * prior_weight * (logdet - np.sum(prior_cov * P))
-        with np.errstate(over="ignore"):
-            g = -w_end + w_stay / np.expm1(q)
-        G = np.einsum("i,ijk->jk", g, outer) \
-            + 0.5 * prior_weight * (np.linalg.inv(P) - prior_cov)
-        dL = 2 * G @ L
-        dL[diag, diag] *= L[diag, diag]
-        return -value, -dL[tril]
-
-    L0 = np.linalg.cholesky(P0)
-    L0[diag, diag] = np.log(L0[diag, diag])
-    res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
-                                  options={"maxiter": max_iter, "gtol": 1e-6})
-    theta = res.x if np.all(np.isfinite(res.x)) else L0[tril]
-    L = unpack(theta)
-    P = L @ L.T
-    return 0.5 * (P + P.T)
-
-
-def _logsumexp(x, axis):
-    """A lean ``logsumexp`` for small, finite-or-minus-inf arrays."""
-    top = np.max(x, axis=axis, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(x - top), axis=axis, keepdims=True)) + top
-    return np.squeeze(out, axis=axis)
-
-
-def _emission_logs(alpha, state, velocity, params):
-    """Per-subtask log-emissions (N, S) and component posteriors [(N, C)]."""
-    log_b, comp = [], []
-    for p in params:
-        lj = log_joint(alpha, state, velocity, p)
-        lb = _logsumexp(lj, axis=1)
-        log_b.append(lb)
-        comp.append(np.exp(lj - lb[:, None]))
-    return np.column_stack(log_b), comp
-
-
-def _alpha_logs(alpha, params, precisions_chol=None):
-    """``log P(alpha | s)`` (N, S): the alpha-marginal of each subtask."""
-    out = []
-    for s, p in enumerate(params):
-        chol = (cholesky_precisions(p.covariances) if precisions_chol is None
-                else precisions_chol[s])
-        lg = log_gaussian(alpha, p.means, chol)
-        out.append(_logsumexp(lg + np.log(p.weights), axis=1))
-    return np.column_stack(out)
-
-
-def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, topology):
-    """E-step of Baum-Welch with the termination variable.
-
-    Returns
-    -------
-    log_likelihood : ndarray of shape (n_sequences,)
-    gamma, stay, move : ndarrays of shape (n_samples, S)
-    """
-    log_end, log_stay = passes.termination_logs(state, term_means, term_precisions)
-    Lb, mask = passes.pad(log_b, starts)
-    Le, _ = passes.pad(log_end, starts)
-    Ls, _ = passes.pad(log_stay, starts)
-    a_stay, a_move = passes.transition_logs(Le, Ls, topology, mask)
-    log_alpha, ll = passes.forward(log_start, Lb, a_stay, a_move, topology)
-    log_beta = passes.backward(Lb, a_stay, a_move, topology)
-    gamma, stay, move = passes.posteriors(log_alpha, log_beta, Lb, a_stay, a_move, ll,
-                                          topology)
-    return ll, gamma[mask], stay[mask], move[mask]
-
-
-def _log_start(startprob):
-    with np.errstate(divide="ignore"):
-        return np.log(startprob)
 
 
 # ----------------------------------------------------------------------------
@@ -406,7 +288,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         if mode == "auto":
             mode = "uniform" if self.topology == "left-to-right" else "speed"
         if mode == "speed":
-            return _speed_labels(speed, starts, S, self.topology, rng, run)
+            return speed_labels(speed, starts, S, self.topology, rng, run)
         N = a.shape[0]
         if mode == "uniform":
             labels = np.empty(N, dtype=int)
@@ -421,7 +303,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         km = KMeans(S, n_init=1, random_state=rng.randint(2**31 - 1))
         with threadpool_limits(1):
             raw = km.fit(a).labels_
-        return _order_clusters(raw, starts, S, self.topology)
+        return order_clusters(raw, starts, S, self.topology)
 
     def _fit_one(self, a, z, u, starts, labels, settings, rng):
         S, C = self.n_subtasks, self.n_components
@@ -446,16 +328,16 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
             prior_cov.append(cov)
             term_prec.append(np.linalg.inv(cov))
         counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
-        startprob = _floor(counts / counts.sum())
+        startprob = floor_probabilities(counts / counts.sum())
         term_prec = np.array(term_prec)
         lower_bound = -np.inf
         converged = False
         n_iter = 0
         for n_iter in range(1, self.max_iter + 1):
-            log_b, comp_resp = _emission_logs(a, z, u, params)
+            log_b, comp_resp = emission_logs(a, z, u, params)
             means = np.array([p.attractor for p in params])
             ll, gamma, stay, move = hmm_e_step(log_b, z, means, term_prec,
-                                               _log_start(startprob), starts,
+                                               log_start(startprob), starts,
                                                self.topology)
             new_bound = float(ll.sum() / N)
             if self.verbose > 1:
@@ -465,7 +347,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
                 converged = True
                 break
             lower_bound = new_bound
-            startprob = _floor(gamma[starts[:-1]].mean(axis=0))
+            startprob = floor_probabilities(gamma[starts[:-1]].mean(axis=0))
             for s in range(S):
                 rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
                 if len(rows) < 2:
@@ -484,9 +366,9 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
                     term_prec[s], prior_cov[s], self.termination_prior,
                 )
         else:
-            log_b, _ = _emission_logs(a, z, u, params)
+            log_b, _ = emission_logs(a, z, u, params)
             means = np.array([p.attractor for p in params])
-            ll = hmm_e_step(log_b, z, means, term_prec, _log_start(startprob), starts,
+            ll = hmm_e_step(log_b, z, means, term_prec, log_start(startprob), starts,
                             self.topology)[0]
             lower_bound = float(ll.sum() / N)
         return dict(params=params, term_prec=term_prec, startprob=startprob,
@@ -553,8 +435,8 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
-            return _alpha_logs(alpha, self._params(), self._precisions_chol)
-        return _emission_logs(alpha, state, Y, self._params())[0]
+            return alpha_logs(alpha, self._params(), self._precisions_chol)
+        return emission_logs(alpha, state, Y, self._params())[0]
 
     def _padded_model(self, state, log_b, starts):
         log_end, log_stay = passes.termination_logs(state, self.termination_means_,
@@ -577,7 +459,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         for s in range(S):
             lg = log_gaussian(alpha, self.means_[s], self._precisions_chol[s])
             lg += np.log(self.weights_[s])
-            log_p[:, s] = _logsumexp(lg, axis=1)
+            log_p[:, s] = logsumexp_rows(lg)
             h = np.exp(lg - log_p[:, s, None])
             local = small_matmul(state - self.attractors_[s],
                                  self.A_[s].reshape(C * n, n).T).reshape(-1, C, n)
@@ -599,7 +481,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         state, alpha, starts = self._check_X(X, sequence_ids)
         log_b = self._log_emissions(state, alpha, None)
         Lb, Le, Ls, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        log_alpha, _ = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+        log_alpha, _ = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
                                       self.topology)
         h = np.exp(passes.predictive(log_alpha, Le, Ls, self.topology)[mask])
         v = np.einsum("is,isj->ij", h, self._subtask_velocities(state, alpha))
@@ -624,7 +506,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         Y = None if y is None else self._check_y(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        log_alpha, ll = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+        log_alpha, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
                                        self.topology)
         log_beta = passes.backward(Lb, a_stay, a_move, self.topology)
         log_gamma = log_alpha + log_beta
@@ -644,7 +526,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         Y = None if y is None else self._check_y(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        paths, _ = passes.viterbi(_log_start(self.startprob_), Lb, a_stay, a_move,
+        paths, _ = passes.viterbi(log_start(self.startprob_), Lb, a_stay, a_move,
                                   self.topology, np.diff(starts))
         return paths[mask]
 
@@ -653,7 +535,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         Y = self._check_y(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, _ = self._padded_model(state, log_b, starts)
-        _, ll = passes.forward(_log_start(self.startprob_), Lb, a_stay, a_move,
+        _, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
                                self.topology)
         return ll, state.shape[0]
 
@@ -742,12 +624,12 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         min_rate = 0.1 * self.eps_corr if min_rate is None else float(min_rate)
         if not (np.isfinite(min_rate) and min_rate >= 0):
             raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
-        log_start = _log_start(self.startprob_)
+        log_p0 = log_start(self.startprob_)
 
         def termination(x):
             return passes.termination_logs(x, self.termination_means_, self._term_prec)
 
-        first = np.argmax(log_start + self._evaluate(x0, x0)[1], axis=1)
+        first = np.argmax(log_p0 + self._evaluate(x0, x0)[1], axis=1)
         return simulate_sequence(
             lambda x: self._evaluate(x, x), termination,
             self.attractors_, first, x0, dt=dt, n_steps=n_steps,
@@ -762,67 +644,3 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         tags.target_tags.single_output = True
         tags.regressor_tags.poor_score = True
         return tags
-
-
-def _floor(p, floor=1e-10):
-    p = np.maximum(p, floor)
-    return p / p.sum()
-
-
-def _speed_labels(speed, starts, S, topology, rng, run):
-    """Initial labels from the deep minima of the speed of each sequence."""
-    labels = np.empty(len(speed), dtype=int)
-    for lo, hi in zip(starts[:-1], starts[1:]):
-        T = hi - lo
-        v = speed[lo:hi]
-        width = max(1, T // (20 * S))
-        sm = np.convolve(v, np.ones(2 * width + 1) / (2 * width + 1), mode="same")
-        interior = np.arange(1, T - 1)
-        is_min = (sm[interior] <= sm[interior - 1]) & (sm[interior] <= sm[interior + 1])
-        cand = interior[is_min & (sm[interior] < 0.25 * np.median(sm))]
-        gap = max(2, T // (8 * S))
-        cuts = []
-        for c in cand[np.argsort(sm[cand])]:  # deepest first, keep separated ones
-            if all(abs(c - k) >= gap for k in cuts) and gap <= c <= T - gap:
-                cuts.append(int(c))
-        if topology == "left-to-right":
-            cuts = sorted(cuts[:S - 1])
-            if len(cuts) < S - 1:
-                cuts = list(np.round(np.arange(1, S) / S * T).astype(int))
-        else:
-            cuts = sorted(cuts)
-        if run > 0 and cuts:  # restarts: jitter the cut points
-            cuts = sorted(int(np.clip(c + rng.randint(-gap // 2, gap // 2 + 1), 1, T - 1))
-                          for c in cuts)
-        bounds = np.concatenate([[0], cuts, [T]]).astype(int)
-        seg = np.repeat(np.arange(len(bounds) - 1), np.diff(bounds))
-        labels[lo:hi] = seg % S if topology == "periodic" else np.minimum(seg, S - 1)
-    return labels
-
-
-def _order_clusters(raw, starts, S, topology):
-    """Relabel k-means clusters in the order the demonstrations visit them."""
-    N = len(raw)
-    rel = np.empty(N)
-    for lo, hi in zip(starts[:-1], starts[1:]):
-        rel[lo:hi] = np.linspace(0.0, 1.0, hi - lo)
-    if topology == "left-to-right":
-        centre = np.array([rel[raw == k].mean() if np.any(raw == k) else 2.0
-                           for k in range(S)])
-        order = np.argsort(centre)
-    else:
-        counts = np.zeros((S, S))
-        for lo, hi in zip(starts[:-1], starts[1:]):
-            r = raw[lo:hi]
-            ch = np.flatnonzero(r[1:] != r[:-1])
-            np.add.at(counts, (r[ch], r[ch + 1]), 1.0)
-        first = np.bincount(raw[starts[:-1]], minlength=S).argmax()
-        order = [first]
-        while len(order) < S:
-            row = counts[order[-1]].copy()
-            row[order] = -1.0
-            order.append(int(np.argmax(row)))
-        order = np.array(order)
-    relabel = np.empty(S, dtype=int)
-    relabel[order] = np.arange(S)
-    return relabel[raw]

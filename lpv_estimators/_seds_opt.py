@@ -140,7 +140,7 @@ def _add_A_gradient(G_Sigma, G_A, A, S11_inv, d):
 def negative_log_likelihood(theta, Z, U, spec):
     """Mean negative log-likelihood of ``[Z, U]`` under the joint GMM, and its gradient."""
     p = unpack(theta, spec)
-    d, C = spec.n_state, spec.n_components
+    d = spec.n_state
     W = np.hstack([Z, U])
     N = W.shape[0]
     means = p.joint_means

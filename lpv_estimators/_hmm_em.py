@@ -1,0 +1,193 @@
+"""Baum-Welch pieces of HMM-LPV as pure functions (standardized units).
+
+Emission log-likelihoods per subtask (reusing the LPV-EM E-step), the E-step
+with the termination variable over :mod:`._hmm_passes`, the termination
+M-step, and the initial segmentations.
+"""
+
+import numpy as np
+import scipy.optimize
+
+from . import _hmm_passes as passes
+from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows
+from ._lpv_em import log_joint
+
+__all__ = [
+    "alpha_logs", "emission_logs", "fit_termination_precision", "floor_probabilities",
+    "hmm_e_step", "log_start", "order_clusters", "speed_labels",
+]
+
+# ----------------------------------------------------------------------------
+# pure M-step / E-step helpers (standardized units)
+# ----------------------------------------------------------------------------
+
+def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
+                              max_iter=100):
+    """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
+
+    Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
+
+        sum_i w_end_i log p_i + w_stay_i log(1 - p_i)
+            + prior_weight / 2 (log det P - tr(prior_cov P)),
+        p_i = exp(-d_i^T P d_i),   d_i = xi_i - xi*_s,
+
+    where ``w_end_i`` / ``w_stay_i`` are the posterior weights of
+    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With the mean fixed at the
+    attractor (constraint 21, ``P(b=1 | s, xi*_s) = 1``) the objective is
+    concave in ``P`` (``q -> log(1 - e^{-q})`` is concave, ``q`` linear in
+    ``P``); the Wishart-type prior keeps it strictly concave and bounded
+    when the data alone would send ``P`` to 0 or infinity. It is solved by
+    BFGS over a Cholesky factor with a log-diagonal (always positive
+    definite, no constraint).
+
+    Returns
+    -------
+    P : ndarray of shape (n, n)
+    """
+    n = diff.shape[1]
+    tril = np.tril_indices(n)
+    diag = np.arange(n)
+    outer = np.einsum("ij,ik->ijk", diff, diff)
+
+    def unpack(theta):
+        L = np.zeros((n, n))
+        L[tril] = theta
+        L[diag, diag] = np.exp(L[diag, diag])
+        return L
+
+    def objective(theta):
+        L = unpack(theta)
+        P = L @ L.T
+        q = np.maximum(np.einsum("ijk,jk->i", outer, P), 1e-300)
+        log_stay = np.log(-np.expm1(-q))
+        sign, logdet = np.linalg.slogdet(P)
+        value = -w_end @ q + w_stay @ log_stay \
+            + 0.5 * prior_weight * (logdet - np.sum(prior_cov * P))
+        with np.errstate(over="ignore"):
+            g = -w_end + w_stay / np.expm1(q)
+        G = np.einsum("i,ijk->jk", g, outer) \
+            + 0.5 * prior_weight * (np.linalg.inv(P) - prior_cov)
+        dL = 2 * G @ L
+        dL[diag, diag] *= L[diag, diag]
+        return -value, -dL[tril]
+
+    L0 = np.linalg.cholesky(P0)
+    L0[diag, diag] = np.log(L0[diag, diag])
+    res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
+                                  options={"maxiter": max_iter, "gtol": 1e-6})
+    theta = res.x if np.all(np.isfinite(res.x)) else L0[tril]
+    L = unpack(theta)
+    P = L @ L.T
+    return 0.5 * (P + P.T)
+
+
+def emission_logs(alpha, state, velocity, params):
+    """Per-subtask log-emissions (N, S) and component posteriors [(N, C)]."""
+    log_b, comp = [], []
+    for p in params:
+        lj = log_joint(alpha, state, velocity, p)
+        lb = logsumexp_rows(lj)
+        log_b.append(lb)
+        comp.append(np.exp(lj - lb[:, None]))
+    return np.column_stack(log_b), comp
+
+
+def alpha_logs(alpha, params, precisions_chol=None):
+    """``log P(alpha | s)`` (N, S): the alpha-marginal of each subtask."""
+    out = []
+    for s, p in enumerate(params):
+        chol = (cholesky_precisions(p.covariances) if precisions_chol is None
+                else precisions_chol[s])
+        lg = log_gaussian(alpha, p.means, chol)
+        out.append(logsumexp_rows(lg + np.log(p.weights)))
+    return np.column_stack(out)
+
+
+def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, topology):
+    """E-step of Baum-Welch with the termination variable.
+
+    Returns
+    -------
+    log_likelihood : ndarray of shape (n_sequences,)
+    gamma, stay, move : ndarrays of shape (n_samples, S)
+    """
+    log_end, log_stay = passes.termination_logs(state, term_means, term_precisions)
+    Lb, mask = passes.pad(log_b, starts)
+    Le, _ = passes.pad(log_end, starts)
+    Ls, _ = passes.pad(log_stay, starts)
+    a_stay, a_move = passes.transition_logs(Le, Ls, topology, mask)
+    log_alpha, ll = passes.forward(log_start, Lb, a_stay, a_move, topology)
+    log_beta = passes.backward(Lb, a_stay, a_move, topology)
+    gamma, stay, move = passes.posteriors(log_alpha, log_beta, Lb, a_stay, a_move, ll,
+                                          topology)
+    return ll, gamma[mask], stay[mask], move[mask]
+
+
+def log_start(startprob):
+    with np.errstate(divide="ignore"):
+        return np.log(startprob)
+
+
+
+def floor_probabilities(p, floor=1e-10):
+    p = np.maximum(p, floor)
+    return p / p.sum()
+
+
+def speed_labels(speed, starts, S, topology, rng, run):
+    """Initial labels from the deep minima of the speed of each sequence."""
+    labels = np.empty(len(speed), dtype=int)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        T = hi - lo
+        v = speed[lo:hi]
+        width = max(1, T // (20 * S))
+        sm = np.convolve(v, np.ones(2 * width + 1) / (2 * width + 1), mode="same")
+        interior = np.arange(1, T - 1)
+        is_min = (sm[interior] <= sm[interior - 1]) & (sm[interior] <= sm[interior + 1])
+        cand = interior[is_min & (sm[interior] < 0.25 * np.median(sm))]
+        gap = max(2, T // (8 * S))
+        cuts = []
+        for c in cand[np.argsort(sm[cand])]:  # deepest first, keep separated ones
+            if all(abs(c - k) >= gap for k in cuts) and gap <= c <= T - gap:
+                cuts.append(int(c))
+        if topology == "left-to-right":
+            cuts = sorted(cuts[:S - 1])
+            if len(cuts) < S - 1:
+                cuts = list(np.round(np.arange(1, S) / S * T).astype(int))
+        else:
+            cuts = sorted(cuts)
+        if run > 0 and cuts:  # restarts: jitter the cut points
+            cuts = sorted(int(np.clip(c + rng.randint(-gap // 2, gap // 2 + 1), 1, T - 1))
+                          for c in cuts)
+        bounds = np.concatenate([[0], cuts, [T]]).astype(int)
+        seg = np.repeat(np.arange(len(bounds) - 1), np.diff(bounds))
+        labels[lo:hi] = seg % S if topology == "periodic" else np.minimum(seg, S - 1)
+    return labels
+
+
+def order_clusters(raw, starts, S, topology):
+    """Relabel k-means clusters in the order the demonstrations visit them."""
+    N = len(raw)
+    rel = np.empty(N)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        rel[lo:hi] = np.linspace(0.0, 1.0, hi - lo)
+    if topology == "left-to-right":
+        centre = np.array([rel[raw == k].mean() if np.any(raw == k) else 2.0
+                           for k in range(S)])
+        order = np.argsort(centre)
+    else:
+        counts = np.zeros((S, S))
+        for lo, hi in zip(starts[:-1], starts[1:]):
+            r = raw[lo:hi]
+            ch = np.flatnonzero(r[1:] != r[:-1])
+            np.add.at(counts, (r[ch], r[ch + 1]), 1.0)
+        first = np.bincount(raw[starts[:-1]], minlength=S).argmax()
+        order = [first]
+        while len(order) < S:
+            row = counts[order[-1]].copy()
+            row[order] = -1.0
+            order.append(int(np.argmax(row)))
+        order = np.array(order)
+    relabel = np.empty(S, dtype=int)
+    relabel[order] = np.arange(S)
+    return relabel[raw]
