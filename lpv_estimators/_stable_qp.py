@@ -19,6 +19,7 @@ When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
 """
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,10 +131,13 @@ def _solve_qp(P, q, G, h, solver, initvals):
     for name in candidates:
         for attempt in range(2 if name == "osqp" else 1):
             try:
-                solution = qpsolvers.solve_problem(
-                    problem, solver=name, initvals=initvals,
-                    **_solver_settings(name, attempt),
-                )
+                with warnings.catch_warnings():
+                    # a failed status is handled here (retry, fall back, raise)
+                    warnings.filterwarnings("ignore", module="qpsolvers")
+                    solution = qpsolvers.solve_problem(
+                        problem, solver=name, initvals=initvals,
+                        **_solver_settings(name, attempt),
+                    )
             except Exception as exc:  # solver-specific errors
                 failures.append(f"{name}: {exc}")
                 continue
