@@ -1,6 +1,7 @@
 """StableLPVRegressor: recovery, LASA, invariances, sklearn integration."""
 
 import pickle
+import warnings
 
 import joblib
 import numpy as np
@@ -88,7 +89,9 @@ def test_lyapunov_derivative_is_negative(small_2d):
 @pytest.mark.parametrize("shape", ["Angle", "Sshape", "Leaf_1", "CShape"])
 def test_lasa_unknown_attractor(shape):
     lasa = load_lasa(shape, subsample=4)
-    model = StableLPVRegressor(n_components=7, random_state=0).fit(lasa.data, lasa.target)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # converges, and the solver stays quiet
+        model = StableLPVRegressor(n_components=7, random_state=0).fit(lasa.data, lasa.target)
     assert_certified(model)
     assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm
     starts = lasa.data[np.searchsorted(lasa.sequence_ids, np.arange(7))]
