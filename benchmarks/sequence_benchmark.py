@@ -62,6 +62,8 @@ def _rollout_success(model, seq, perturb):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true")
+    parser.add_argument("--n-init-periodic", type=int, default=3,
+                        help="restarts for periodic tasks (their initialization is fragile)")
     parser.add_argument("--subsample", type=int, default=10)
     parser.add_argument("--n-components", type=int, default=5)
     args = parser.parse_args()
@@ -76,7 +78,8 @@ def main():
                                      random_state=seed)
             model = HMMLPVSequencer(
                 n_subtasks=len(shapes), n_components=args.n_components,
-                topology="periodic" if periodic else "left-to-right", random_state=seed)
+                topology="periodic" if periodic else "left-to-right",
+                n_init=args.n_init_periodic if periodic else 1, random_state=seed)
             t0 = time.perf_counter()
             model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
             fit_time = time.perf_counter() - t0
