@@ -55,7 +55,11 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
         L[diag, diag] = np.exp(L[diag, diag])
         return L
 
+    log_diag = np.flatnonzero(tril[0] == tril[1])
+
     def objective(theta):
+        if not np.all(np.isfinite(theta)) or np.any(np.abs(theta[log_diag]) > 30.0):
+            return np.inf, np.zeros_like(theta)  # outside the range P stays invertible
         L = unpack(theta)
         P = L @ L.T
         q = np.maximum(np.einsum("ijk,jk->i", outer, P), 1e-300)
@@ -73,9 +77,16 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
 
     L0 = np.linalg.cholesky(P0)
     L0[diag, diag] = np.log(L0[diag, diag])
-    res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
-                                  options={"maxiter": max_iter, "gtol": 1e-6})
-    theta = res.x if np.all(np.isfinite(res.x)) else L0[tril]
+    try:
+        with np.errstate(all="ignore"):
+            res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
+                                          options={"maxiter": max_iter, "gtol": 1e-6})
+        theta = res.x
+    except np.linalg.LinAlgError:
+        theta = L0[tril]
+    if not (np.all(np.isfinite(theta)) and np.isfinite(objective(theta)[0])
+            and objective(theta)[0] <= objective(L0[tril])[0]):
+        theta = L0[tril]  # never worse than the previous precision
     L = unpack(theta)
     P = L @ L.T
     return 0.5 * (P + P.T)

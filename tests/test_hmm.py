@@ -240,3 +240,18 @@ def _expected_failed_checks(estimator):
 )
 def test_sklearn_compatible(estimator, check):
     check(estimator)
+
+
+@pytest.mark.parametrize("case", ["only-stay", "only-end-at-attractor", "mixed"])
+def test_termination_m_step_is_robust(case):
+    from lpv_estimators._hmm_em import fit_termination_precision
+
+    rng = np.random.default_rng(0)
+    diff = rng.normal(size=(200, 2))
+    w_end = np.zeros(200) if case == "only-stay" else rng.uniform(size=200)
+    if case == "only-end-at-attractor":
+        diff[:] = 1e-12  # every termination exactly at the attractor: P would blow up
+    w_stay = np.zeros(200) if case == "only-end-at-attractor" else rng.uniform(size=200)
+    P = fit_termination_precision(diff, w_end, w_stay, np.eye(2), np.eye(2), 1e-8)
+    assert np.all(np.isfinite(P))
+    assert np.linalg.eigvalsh(P).min() > 0
