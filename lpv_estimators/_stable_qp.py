@@ -36,6 +36,26 @@ __all__ = [
 ]
 
 
+def _resolve_osqp_algebra_once():
+    """Make osqp>=1 pick its linear-algebra backend once, not on every solve.
+
+    Each ``osqp.OSQP()`` tries to import the optional CUDA and MKL backends;
+    failed imports are not cached, which costs about 0.5 ms per QP here (more
+    than the solve itself). Resolving the default once chooses exactly the
+    backend osqp would choose, so behaviour is unchanged.
+    """
+    try:
+        import osqp.interface as interface
+    except ImportError:  # pragma: no cover - osqp is a dependency
+        return
+    if getattr(interface, "OSQP_ALGEBRA_BACKEND", "unset") is None and hasattr(
+            interface, "default_algebra"):
+        interface.OSQP_ALGEBRA_BACKEND = interface.default_algebra()
+
+
+_resolve_osqp_algebra_once()
+
+
 class QPSolverError(RuntimeError):
     """Raised when no QP solver returns a usable solution."""
 
