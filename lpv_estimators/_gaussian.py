@@ -4,7 +4,7 @@ import numpy as np
 
 __all__ = [
     "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
-    "small_matmul",
+    "row_sq_norms", "small_matmul",
     "weighted_gaussians",
 ]
 
@@ -51,18 +51,18 @@ def log_gaussian(X, means, precisions_chol):
         # one product against the stacked factors: (N, n) @ (n, C * n)
         stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, n_comp * n)
         Y = small_matmul(X, stacked).reshape(X.shape[0], n_comp, n) - shift
-        maha = _row_sq_norms(Y, axis=2)
+        maha = row_sq_norms(Y, axis=2)
     else:
         # component-specific points: Y[c] = X[c] @ U_c, summed column by column
         Y = X[:, :, 0, None] * precisions_chol[:, None, 0, :]
         for j in range(1, n):
             Y += X[:, :, j, None] * precisions_chol[:, None, j, :]
         Y -= shift[:, None, :]
-        maha = _row_sq_norms(Y, axis=2).T
+        maha = row_sq_norms(Y, axis=2).T
     return -0.5 * (n * np.log(2 * np.pi) + maha) + log_det
 
 
-def _row_sq_norms(Y, axis):
+def row_sq_norms(Y, axis):
     """Sum of squares along a short axis, without einsum's overhead."""
     Y = np.moveaxis(Y, axis, 0)
     out = Y[0] * Y[0]

@@ -15,7 +15,10 @@ import numpy as np
 import scipy.linalg
 from sklearn.neighbors import NearestNeighbors
 
-from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, weighted_gaussians
+from ._gaussian import (
+    cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
+    weighted_gaussians,
+)
 from ._stable_qp import solve_stable_lsq, symmetric_margin
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
@@ -77,10 +80,15 @@ def log_joint(alpha, state, velocity, params):
     """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
     n_comp, n = params.A.shape[:2]
     log_alpha = log_gaussian(alpha, params.means, cholesky_precisions(params.covariances))
-    residuals = dynamics_residuals(state, velocity, params.attractor, params.A)
-    log_dyn = log_gaussian(
-        residuals, np.zeros((n_comp, n)), cholesky_precisions(params.noise_covariances)
-    )
+    # whitened residuals (xi_dot + A_c d) U_c = [xi_dot, d] @ [U_c; A_c^T U_c] for all
+    # components in one narrow product, without forming the residuals
+    U = cholesky_precisions(params.noise_covariances)
+    factors = np.concatenate([U, np.swapaxes(params.A, 1, 2) @ U], axis=1)  # (C, 2n, n)
+    stacked = np.swapaxes(factors, 0, 1).reshape(2 * n, n_comp * n)
+    white = small_matmul(np.hstack([velocity, state - params.attractor]), stacked)
+    maha = row_sq_norms(white.reshape(-1, n_comp, n), axis=2)
+    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+    log_dyn = log_det - 0.5 * (n * np.log(2 * np.pi) + maha)
     return np.log(params.weights) + log_alpha + log_dyn
 
 
