@@ -271,7 +271,10 @@ def solve_stable_lsq(
                 cuts[k].append(v)
     max_repair = 0.0
     x = x.copy()
-    for start, n in blocks:
+    w_all, _ = _block_eigh(x, blocks)
+    for (start, n), w in zip(blocks, w_all):
+        if w[0] >= eps:
+            continue  # certified as it is
         M, shift = make_symmetric_part_definite(_block(x, start, n), eps)
         x[start:start + n * n] = M.ravel()
         max_repair = max(max_repair, shift)
@@ -293,11 +296,14 @@ def _cut_fan(V, first):
 
 
 def _cut_rows(cuts, blocks, n_var, eps):
-    rows = []
+    """Rows ``-2 vec(v v^T)`` of ``G z <= h`` for every cut of every block."""
+    n_rows = sum(len(c) for c in cuts)
+    G = np.zeros((n_rows, n_var))
+    row = 0
     for (start, n), block_cuts in zip(blocks, cuts):
-        for v in block_cuts:
-            g = np.zeros(n_var)
-            g[start:start + n * n] = -2.0 * np.outer(v, v).ravel()
-            rows.append(g)
-    G = np.array(rows)
-    return G, np.full(len(rows), -eps)
+        if block_cuts:
+            V = np.asarray(block_cuts)
+            G[row:row + len(V), start:start + n * n] = -2.0 * (
+                V[:, :, None] * V[:, None, :]).reshape(len(V), n * n)
+            row += len(V)
+    return G, np.full(n_rows, -eps)
