@@ -56,6 +56,9 @@ def _resolve_osqp_algebra_once():
 _resolve_osqp_algebra_once()
 
 
+_MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
+
+
 class QPSolverError(RuntimeError):
     """Raised when no QP solver returns a usable solution."""
 
@@ -269,6 +272,8 @@ def solve_stable_lsq(
         for (k, v), keep in zip(flat, active):
             if keep:
                 cuts[k].append(v)
+        # near-parallel active cuts make the QP degenerate: keep the newest few
+        cuts = [block_cuts[-_MAX_WARM_CUTS:] for block_cuts in cuts]
     max_repair = 0.0
     x = x.copy()
     w_all, _ = _block_eigh(x, blocks)
