@@ -1,0 +1,85 @@
+"""Choose the number of components C and of subtasks S by cross-validation.
+
+Folds are split by demonstration (``GroupKFold`` with the sequence ids as
+groups), so a model is never tested on a trajectory it was trained on.
+
+1. ``StableLPVRegressor``: ``GridSearchCV`` over ``n_components`` scored by
+   the velocity R^2, next to the BIC of each candidate fitted on all data.
+2. ``HMMLPVSequencer``: its ``fit`` and ``score`` need the sequence ids of the
+   samples of each fold; scikit-learn's metadata routing hands the ``groups``
+   to both (``set_fit_request`` / ``set_score_request``), also through a
+   ``Pipeline``. The score is the mean per-sample log-likelihood.
+
+To run a large search on a cluster, wrap ``search.fit`` in
+``joblib.parallel_config(backend="dask")`` with a ``dask.distributed.Client``
+(see the user guide); nothing else changes.
+
+    python examples/model_selection.py
+"""
+
+import argparse
+from pathlib import Path
+
+import sklearn
+from sklearn.model_selection import GridSearchCV, GroupKFold
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import FunctionTransformer
+
+from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
+from lpv_estimators.datasets import load_lasa, make_lasa_sequence
+
+
+def select_components(shape):
+    lasa = load_lasa(shape, subsample=10)
+    grid = {"n_components": [3, 5, 7]}
+    search = GridSearchCV(StableLPVRegressor(random_state=0), grid,
+                          cv=GroupKFold(n_splits=7))          # LASA: 7 demonstrations
+    search.fit(lasa.data, lasa.target, groups=lasa.sequence_ids)
+    print(f"StableLPVRegressor on {shape}: held-out velocity R^2 by n_components")
+    for params, mean, std in zip(search.cv_results_["params"],
+                                 search.cv_results_["mean_test_score"],
+                                 search.cv_results_["std_test_score"]):
+        model = StableLPVRegressor(random_state=0, **params).fit(lasa.data, lasa.target)
+        print(f"  C={params['n_components']}: R^2 = {mean:.3f} +- {std:.3f}, "
+              f"BIC = {model.bic(lasa.data, lasa.target):.0f}")
+    print(f"  best: {search.best_params_}")
+    return search
+
+
+def select_subtasks(shapes):
+    seq = make_lasa_sequence(shapes, subsample=25, random_state=0)
+    X, y, ids = seq.data, seq.target, seq.sequence_ids
+    grid = {"n_subtasks": [1, 2, 3]}
+    with sklearn.config_context(enable_metadata_routing=True):
+        est = HMMLPVSequencer(n_components=3, random_state=0)
+        est.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")
+        search = GridSearchCV(est, grid, cv=GroupKFold(n_splits=3))
+        search.fit(X, y, groups=ids)
+        # the same through a Pipeline (any preprocessing that keeps the row order)
+        pipe = make_pipeline(FunctionTransformer(), est)
+        piped = GridSearchCV(pipe, {"hmmlpvsequencer__n_subtasks": [2, 3]},
+                             cv=GroupKFold(n_splits=3))
+        piped.fit(X, y, groups=ids)
+    print(f"HMMLPVSequencer on {'-'.join(shapes)} (truth: {len(shapes)} subtasks): "
+          "held-out log-likelihood per sample by n_subtasks")
+    for params, mean in zip(search.cv_results_["params"],
+                            search.cv_results_["mean_test_score"]):
+        print(f"  S={params['n_subtasks']}: {mean:.3f}")
+    print(f"  best: {search.best_params_}; through a Pipeline: {piped.best_params_}")
+    return search, piped
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shape", default="Angle")
+    parser.add_argument("--output", type=Path, default=None,
+                        help="accepted for symmetry with the other examples (no figure)")
+    args = parser.parse_args(argv)
+    select_components(args.shape)
+    select_subtasks(["Angle", "CShape", "Sshape"])
+    if args.output is not None:
+        args.output.mkdir(parents=True, exist_ok=True)
+
+
+if __name__ == "__main__":
+    main()

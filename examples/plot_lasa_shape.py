@@ -1,0 +1,67 @@
+"""Fit one LASA handwriting shape with the attractor unknown and look at the result.
+
+Learns a stable LPV system (LPV-EM, Medina & Billard 2017, section 2) from the
+seven demonstrations of a LASA shape, prints the learned attractor and the
+stability certificate, and draws the streamlines with the demonstrations, the
+activation regions of the local linear systems, and rollouts from the
+demonstrations' starts and from far away.
+
+    python examples/plot_lasa_shape.py                  # shows the figure
+    python examples/plot_lasa_shape.py --shape Sshape --output figures/
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from lpv_estimators import StableLPVRegressor
+from lpv_estimators.datasets import load_lasa
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shape", default="CShape", help="LASA shape name")
+    parser.add_argument("--n-components", type=int, default=7)
+    parser.add_argument("--output", type=Path, default=None,
+                        help="save the figure in this directory instead of showing it")
+    args = parser.parse_args(argv)
+
+    import matplotlib.pyplot as plt
+
+    from lpv_estimators.plotting import plot_activations, plot_rollouts, plot_streamlines
+
+    lasa = load_lasa(args.shape, subsample=4)          # positions (mm), velocities (mm/s)
+    model = StableLPVRegressor(n_components=args.n_components, random_state=0)
+    model.fit(lasa.data, lasa.target)
+    error = np.linalg.norm(model.attractor_ - lasa.attractor)
+    print(f"{args.shape}: learned attractor {np.round(model.attractor_, 2)} "
+          f"(error {error:.2f} mm), {model.n_iter_} EM iterations")
+    print(f"stability margin min_c lambda_min(A_c + A_c^T) = {model.stability_margin_:.4f} "
+          f">= eps = {model.eps}")
+    print(f"R^2 of the velocities: {model.score(lasa.data, lasa.target):.3f}")
+
+    starts = lasa.data[lasa.time == 0]
+    far = model.attractor_ + np.array([[-40.0, 60.0], [30.0, -25.0]])
+    paths = model.simulate(np.vstack([starts, far]), dt=0.02, n_steps=1500, method="rk4")
+    miss = np.linalg.norm(paths[:, -1] - model.attractor_, axis=1).max()
+    print(f"rollouts: every one ends within {miss:.3f} mm of the attractor")
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    plot_streamlines(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[0])
+    axes[0].set_title(f"{args.shape}: streamlines and demonstrations")
+    plot_activations(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[1])
+    axes[1].set_title("activation regions of the components")
+    plot_rollouts(paths, model=model, X=lasa.data, sequence_ids=lasa.sequence_ids,
+                  ax=axes[2])
+    axes[2].set_title("rollouts (from the starts and from far away)")
+    fig.tight_layout()
+    if args.output is not None:
+        args.output.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.output / f"lasa_{args.shape}.png", dpi=110)
+    else:
+        plt.show()
+
+
+if __name__ == "__main__":
+    main()

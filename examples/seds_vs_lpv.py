@@ -1,0 +1,63 @@
+"""SEDS (the paper's baseline) against LPV-EM on one LASA shape.
+
+Fits, with the attractor known and unknown: ``SEDSRegressor`` (Khansari-Zadeh
+& Billard 2011; likelihood objective) and ``StableLPVRegressor`` (LPV-EM).
+Prints the attractor error, the mean velocity error ``mean ||v - v_hat||``
+(the paper's measure) and the fit time, and draws the four velocity fields.
+
+    python examples/seds_vs_lpv.py --shape GShape --output figures/
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lpv_estimators import SEDSRegressor, StableLPVRegressor
+from lpv_estimators.datasets import load_lasa
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shape", default="Angle")
+    parser.add_argument("--n-components", type=int, default=4)
+    parser.add_argument("--output", type=Path, default=None,
+                        help="save the figure in this directory instead of showing it")
+    args = parser.parse_args(argv)
+
+    import matplotlib.pyplot as plt
+
+    from lpv_estimators.plotting import plot_streamlines
+
+    lasa = load_lasa(args.shape, subsample=8)
+    X, y, goal = lasa.data, lasa.target, lasa.attractor
+    C = args.n_components
+    models = {
+        "SEDS, known attractor": SEDSRegressor(C, attractor=goal, random_state=0),
+        "SEDS, attractor learned": SEDSRegressor(C, random_state=0),
+        "LPV-EM, known attractor": StableLPVRegressor(C, attractor=goal, random_state=0),
+        "LPV-EM, attractor learned": StableLPVRegressor(C, random_state=0),
+    }
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.6))
+    print(f"{args.shape}, {C} components, {len(X)} samples")
+    print(f"{'model':28s} {'attractor error':>16s} {'velocity error':>15s} {'fit':>7s}")
+    for ax, (name, model) in zip(axes, models.items()):
+        t0 = time.perf_counter()
+        model.fit(X, y)
+        seconds = time.perf_counter() - t0
+        att_err = np.linalg.norm(model.attractor_ - goal)
+        vel_err = np.linalg.norm(model.predict(X) - y, axis=1).mean()
+        print(f"{name:28s} {att_err:13.2f} mm {vel_err:10.2f} mm/s {seconds:6.2f}s")
+        plot_streamlines(model, X, sequence_ids=lasa.sequence_ids, ax=ax)
+        ax.set_title(f"{name}\nattractor error {att_err:.1f} mm", fontsize=10)
+    fig.tight_layout()
+    if args.output is not None:
+        args.output.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.output / f"seds_vs_lpv_{args.shape}.png", dpi=100)
+    else:
+        plt.show()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""Learn a task sequence with HMM-LPV and replay it under perturbations.
+
+Chains three real LASA shapes into demonstrations of a left-to-right task
+(``make_lasa_sequence``: each subtask ends at its own attractor), fits an
+``HMMLPVSequencer`` (Medina & Billard 2017, section 3), compares the learned
+segmentation and attractors with the truth, and simulates the stabilized
+policy (eq. 15-19) with and without random pushes every second, as in the
+paper's Figure 3.
+
+    python examples/task_sequence.py                    # shows the figure
+    python examples/task_sequence.py --output figures/
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from lpv_estimators import HMMLPVSequencer
+from lpv_estimators.datasets import make_lasa_sequence
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shapes", nargs="+", default=["Angle", "CShape", "Sshape"])
+    parser.add_argument("--output", type=Path, default=None,
+                        help="save the figures in this directory instead of showing them")
+    args = parser.parse_args(argv)
+
+    import matplotlib.pyplot as plt
+
+    from lpv_estimators.plotting import plot_rollouts, plot_subtasks
+
+    seq = make_lasa_sequence(args.shapes, subsample=15, random_state=0)
+    X, y, ids = seq.data, seq.target, seq.sequence_ids
+    S = len(args.shapes)
+    model = HMMLPVSequencer(n_subtasks=S, n_components=4, random_state=0)
+    model.fit(X, y, sequence_ids=ids)
+    labels = model.predict_subtasks(X, ids)
+    print(f"{S} subtasks from {len(np.unique(ids))} demonstrations ({len(X)} samples); "
+          f"Baum-Welch: {model.n_iter_} iterations, converged={model.converged_}")
+    print(f"Viterbi segmentation agrees with the truth on {np.mean(labels == seq.subtasks):.1%}"
+          " of the samples")
+    errors = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
+    print("attractor errors (mm):", np.round(errors, 2))
+    print(f"stability margin {model.stability_margin_:.2e} >= eps = {model.eps}")
+
+    # simulate from the demonstrations' starts, then with a random push (3 mm) every second
+    starts = X[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])][:4]
+    dt, n_steps = 0.02, 1500                       # a 50 Hz controller, 30 s
+    rng = np.random.default_rng(0)
+    push = np.zeros((len(starts), n_steps, 2))
+    every = int(round(1.0 / dt))
+    pushed = slice(every, n_steps - 10 * every, every)   # calm for the last 10 s
+    push[:, pushed] = rng.normal(0.0, 3.0, size=push[:, pushed].shape)
+    results = {}
+    runs = (("no perturbation", None, None),
+            ("paper's trigger (min_rate=0)", None, 0.0),
+            ("pushed every second", push, None))
+    for name, perturbation, min_rate in runs:
+        traj, subtasks, corrected = model.simulate(starts, dt=dt, n_steps=n_steps,
+                                                   perturbation=perturbation,
+                                                   min_rate=min_rate)
+        miss = np.linalg.norm(traj[:, -1] - model.attractors_[-1], axis=1).max()
+        closest = np.linalg.norm(traj[:, :, None] - model.attractors_, axis=3).min(axis=1)
+        print(f"{name}: final distance to the last attractor <= {miss:.3f} mm; "
+              f"stabilizing input active on {corrected.mean():.0%} of the steps; "
+              f"all end in the last subtask: {bool(np.all(subtasks[:, -1] == S - 1))}")
+        print("    closest approach to each attractor (mm, worst start):",
+              np.round(closest.max(axis=0), 1))
+        results[name] = (traj, subtasks, corrected)
+
+    sub = plot_subtasks(model, X, sequence_ids=ids)
+    sub.axes[0].figure.suptitle("learned subtasks: dynamics, termination P(b=1|s, xi), "
+                                "Viterbi segmentation")
+    sub.axes[0].figure.tight_layout()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    for ax, (name, (traj, subtasks, corrected)) in zip(axes, results.items()):
+        plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
+                      sequence_ids=ids, ax=ax)
+        ax.set_title(f"rollouts, {name}", fontsize=10)
+    fig.tight_layout()
+    if args.output is not None:
+        args.output.mkdir(parents=True, exist_ok=True)
+        sub.axes[0].figure.savefig(args.output / "task_sequence_subtasks.png", dpi=100)
+        fig.savefig(args.output / "task_sequence_rollouts.png", dpi=100)
+    else:
+        plt.show()
+
+
+if __name__ == "__main__":
+    main()

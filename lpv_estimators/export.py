@@ -1,0 +1,456 @@
+"""Export fitted policies to plain dictionaries and JSON files, and back.
+
+A controller outside Python (C++, ROS, a micro-controller) needs only the
+numbers that evaluate the learned velocity field: the attractor(s), the
+``A`` matrices, the Gaussian mixture of the scheduling parameters and, for
+a task sequence, the termination and transition parameters. :func:`to_dict`
+writes them as nested lists in a documented, versioned schema;
+:func:`from_dict` rebuilds a fitted estimator whose predictions are
+identical to the original's (floats survive JSON exactly); :func:`save_json`
+and :func:`load_json` do the same through a file. :func:`policy_velocity`
+and :class:`SequenceController` evaluate an exported dictionary with numpy
+only (the reference implementation of the schema, in
+``lpv_estimators/_policy_eval.py``).
+
+Schema, version 1 (all arrays are nested lists of floats, data units)::
+
+    {
+      "schema": "lpv-estimators/policy",
+      "schema_version": 1,
+      "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer",
+      "package_version": "0.1.0",
+      "n_state": n,                # state dimension (first n columns of X)
+      "n_features_in": p,          # columns of X
+      "scheduling": "state" | "extra_columns" | "all_columns",   # what alpha is
+      "output_1d": false,          # fitted on a 1-D y (predict returns 1-D)
+      "hyperparameters": {...},    # get_params(), JSON-able (rebuilds the estimator)
+      "fit_info": {"stability_margin": ..., "lower_bound": ..., "n_iter": ...,
+                   "converged": ...},
+      "policy": <mixture block> | <sequence block>,
+      "simulation": {...}          # sequence policies only, see below
+    }
+
+    mixture block (one stable LPV system, eq. 6; C components, m = dim alpha):
+      "attractor": (n,)            xi*
+      "A": (C, n, n)               A_c, with A_c + A_c^T >= eps I
+      "weights": (C,)              pi_c
+      "means": (C, m)              mu_c of alpha
+      "covariances": (C, m, m)     Sigma_c of alpha
+      "noise_covariances": (C, n, n)        Sigma_c,xi_dot (likelihood only)
+      "inverse_covariances": (C, n, n)      StableLPVRegressor / subtasks only
+      "joint_means": (C, 2n), "joint_covariances": (C, 2n, 2n)   SEDSRegressor only
+
+    sequence block (HMM-LPV, S subtasks):
+      "topology": "left-to-right" | "periodic"
+      "subtasks": [<mixture block>] * S     (quasi-LPV: alpha = xi)
+      "termination_means": (S, n)           mu_b,s (= the attractors, eq. 21)
+      "termination_covariances": (S, n, n)  Sigma_b,s of eq. 14
+      "startprob": (S,)                     initial subtask probabilities
+      "transmat": (S, S)                    transition after termination (a_jk)
+
+    simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19):
+      "eps_corr": gain of the stabilizing input (1 / time)
+      "min_rate": trigger of the stabilizing input (1 / time)
+      "switch_tol": the next subtask takes over at filter weight >= 1 - switch_tol
+
+The velocity of a mixture block at a state ``x`` with scheduling vector
+``alpha`` is ``-sum_c h_c(alpha) A_c (x - x*)``, ``h_c(alpha) = pi_c
+N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``. A reader
+must reject a ``schema_version`` it does not know; additions that keep the
+meaning of every existing field do not change the version.
+"""
+
+import json
+from numbers import Integral, Real
+from pathlib import Path
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from ._policy_eval import SequenceController, mixture_velocity, scheduling_vector
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "SequenceController",
+    "from_dict",
+    "load_json",
+    "policy_velocity",
+    "save_json",
+    "to_dict",
+]
+
+SCHEMA = "lpv-estimators/policy"
+SCHEMA_VERSION = 1
+
+_MIXTURE_FIELDS = ("attractor", "A", "weights", "means", "covariances")
+_OPTIONAL_FIELDS = ("noise_covariances", "inverse_covariances", "joint_means",
+                    "joint_covariances")
+
+
+def _estimator_classes():
+    from ._hmm import HMMLPVSequencer
+    from ._lpv import StableLPVRegressor
+    from ._seds import SEDSRegressor
+
+    return {"StableLPVRegressor": StableLPVRegressor, "SEDSRegressor": SEDSRegressor,
+            "HMMLPVSequencer": HMMLPVSequencer}
+
+
+def _jsonable(value):
+    """Convert numpy values to JSON types (None for what cannot be stored)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, Integral):
+        return int(value)
+    if isinstance(value, Real):
+        return float(value)
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (list, tuple)):
+        try:
+            return np.asarray(value, dtype=float).tolist()
+        except (TypeError, ValueError):
+            return None
+    return None  # e.g. a RandomState instance: irrelevant to a fitted policy
+
+
+def _scheduling_mode(model, name):
+    n_extra = model.n_features_in_ - model.n_state_
+    if name == "StableLPVRegressor" and model.scheduling == "all":
+        return "all_columns"
+    if name != "SEDSRegressor" and n_extra > 0:
+        return "extra_columns"
+    return "state"
+
+
+def _block(model, index=None):
+    out = {}
+    for field in ("attractor",) + _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
+        attr = "attractors_" if field == "attractor" and index is not None else field + "_"
+        if not hasattr(model, attr):
+            continue
+        value = np.asarray(getattr(model, attr))
+        out[field] = (value if index is None else value[index]).tolist()
+    return out
+
+
+def to_dict(model):
+    """Everything needed to evaluate a fitted policy, as a JSON-able dictionary.
+
+    Parameters
+    ----------
+    model : StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
+        A fitted estimator.
+
+    Returns
+    -------
+    dict
+        The policy in the schema of version :data:`SCHEMA_VERSION` (see the
+        module docstring and the "Policy export" page of the docs): plain
+        lists, floats, ints, strings and booleans.
+
+    See Also
+    --------
+    from_dict : Rebuild the fitted estimator.
+    save_json : Write the dictionary to a file.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> from lpv_estimators.export import from_dict, to_dict
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, size=(200, 2))
+    >>> y = -X + 0.01 * rng.standard_normal((200, 2))
+    >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
+    >>> d = to_dict(model)
+    >>> d["schema_version"], d["estimator"], np.shape(d["policy"]["A"])
+    (1, 'StableLPVRegressor', (2, 2, 2))
+    >>> bool(np.array_equal(from_dict(d).predict(X), model.predict(X)))
+    True
+    """
+    classes = _estimator_classes()
+    name = type(model).__name__
+    if name not in classes or not isinstance(model, classes[name]):
+        raise TypeError(
+            f"to_dict exports {sorted(classes)}, got {type(model).__name__}."
+        )
+    check_is_fitted(model)
+    d = {
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
+        "estimator": name,
+        "package_version": _package_version(),
+        "n_state": int(model.n_state_),
+        "n_features_in": int(model.n_features_in_),
+        "scheduling": _scheduling_mode(model, name),
+        "output_1d": bool(model._y_1d),
+        "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()},
+        "fit_info": {
+            "stability_margin": float(model.stability_margin_),
+            "lower_bound": float(model.lower_bound_),
+            "n_iter": int(model.n_iter_),
+            "converged": bool(model.converged_),
+        },
+    }
+    if hasattr(model, "feature_names_in_"):
+        d["feature_names_in"] = [str(f) for f in model.feature_names_in_]
+    if name == "SEDSRegressor":
+        d["fit_info"]["max_repair"] = float(model.max_repair_)
+        d["fit_info"]["objective_value"] = float(model.objective_value_)
+    if name == "HMMLPVSequencer":
+        S = model.A_.shape[0]
+        d["policy"] = {
+            "topology": model.topology,
+            "subtasks": [_block(model, s) for s in range(S)],
+            "termination_means": model.termination_means_.tolist(),
+            "termination_covariances": model.termination_covariances_.tolist(),
+            "startprob": model.startprob_.tolist(),
+            "transmat": model.transmat_.tolist(),
+        }
+        d["simulation"] = {
+            "eps_corr": float(model.eps_corr),
+            "min_rate": 0.1 * float(model.eps_corr),
+            "switch_tol": 1e-3,
+        }
+    else:
+        d["policy"] = _block(model)
+    return d
+
+
+def _package_version():
+    from . import __version__
+
+    return __version__
+
+
+def _check_schema(d):
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+        raise ValueError(f"Not an exported policy: expected 'schema': {SCHEMA!r}.")
+    version = d.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise ValueError(
+            f"Unsupported schema_version {version!r}; this reader knows version "
+            f"{SCHEMA_VERSION}."
+        )
+    if d.get("estimator") not in _estimator_classes():
+        raise ValueError(f"Unknown estimator {d.get('estimator')!r}.")
+
+
+def _array(x):
+    return np.array(x, dtype=np.float64)
+
+
+def from_dict(d):
+    """Rebuild a fitted estimator from :func:`to_dict`'s dictionary.
+
+    The estimator is constructed with the stored hyperparameters (a
+    ``random_state`` that was a ``RandomState`` instance is stored as None)
+    and given the stored fitted parameters, so ``predict``,
+    ``predict_proba``, ``score`` and ``simulate`` give the same numbers as
+    the original model. It can be refitted like any estimator.
+
+    Parameters
+    ----------
+    d : dict
+        A policy in the schema of version :data:`SCHEMA_VERSION`.
+
+    Returns
+    -------
+    StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
+        A fitted estimator.
+
+    Raises
+    ------
+    ValueError
+        If ``d`` is not an exported policy or its ``schema_version`` is
+        unknown.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators import SEDSRegressor
+    >>> from lpv_estimators.export import from_dict, to_dict
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, size=(200, 2))
+    >>> y = -X + 0.01 * rng.standard_normal((200, 2))
+    >>> model = SEDSRegressor(n_components=1, attractor=[0.0, 0.0]).fit(X, y)
+    >>> copy = from_dict(to_dict(model))
+    >>> bool(np.array_equal(copy.A_, model.A_))
+    True
+    """
+    _check_schema(d)
+    cls = _estimator_classes()[d["estimator"]]
+    params = dict(d["hyperparameters"])
+    if params.get("attractor") is not None:
+        params["attractor"] = _array(params["attractor"])
+    model = cls(**params)
+    model.n_features_in_ = int(d["n_features_in"])
+    if "feature_names_in" in d:
+        model.feature_names_in_ = np.asarray(d["feature_names_in"], dtype=object)
+    info = d["fit_info"]
+    model.lower_bound_ = float(info["lower_bound"])
+    model.n_iter_ = int(info["n_iter"])
+    model.converged_ = bool(info["converged"])
+    p = d["policy"]
+    if d["estimator"] == "HMMLPVSequencer":
+        _restore_sequencer(model, d)
+        return model
+    model.attractor_ = _array(p["attractor"])
+    for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
+        if field in p:
+            setattr(model, field + "_", _array(p[field]))
+    if d["estimator"] == "SEDSRegressor":
+        model.max_repair_ = float(info.get("max_repair", 0.0))
+        model.objective_value_ = float(info.get("objective_value", np.nan))
+    scheduling = "state" if d["estimator"] == "SEDSRegressor" else model.scheduling
+    # the estimators' own final step: certificate (a no-op on a fitted A_)
+    # and the precomputed Cholesky factors of the fast path
+    model._finish_fit(model.eps, bool(d["output_1d"]), scheduling)
+    return model
+
+
+def _restore_sequencer(model, d):
+    from ._gaussian import cholesky_precisions
+    from ._stable_qp import symmetric_margin
+
+    p = d["policy"]
+    blocks = p["subtasks"]
+    model.attractors_ = _array([b["attractor"] for b in blocks])
+    for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
+        if all(field in b for b in blocks):
+            setattr(model, field + "_", _array([b[field] for b in blocks]))
+    model.termination_means_ = _array(p["termination_means"])
+    model.termination_covariances_ = _array(p["termination_covariances"])
+    model.startprob_ = _array(p["startprob"])
+    model.transmat_ = _array(p["transmat"])
+    model.stability_margin_ = float(symmetric_margin(model.A_).min())
+    if not model.stability_margin_ >= model.eps:
+        raise ValueError("The exported A matrices violate A + A^T >= eps I.")
+    model.n_state_ = int(d["n_state"])
+    # private state the estimator derives at the end of fit (HMMLPVSequencer._store)
+    model._y_1d = bool(d["output_1d"])
+    model._quasi = d["scheduling"] == "state"
+    model._term_prec = np.linalg.inv(model.termination_covariances_)
+    model._precisions_chol = np.array([cholesky_precisions(c) for c in model.covariances_])
+
+
+def save_json(model, path, *, indent=None):
+    """Write a fitted policy (or an exported dictionary) to a JSON file.
+
+    Parameters
+    ----------
+    model : estimator or dict
+        A fitted estimator (exported with :func:`to_dict`) or a dictionary
+        that :func:`to_dict` returned.
+    path : str or path-like
+    indent : int or None, default=None
+        Passed to :func:`json.dump`; floats are written with 17 significant
+        digits, so the file reproduces the model exactly.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import numpy as np
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> from lpv_estimators.export import load_json, save_json
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, size=(200, 2))
+    >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, -X)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = save_json(model, pathlib.Path(tmp) / "policy.json")
+    ...     copy = load_json(path)
+    >>> bool(np.array_equal(copy.predict(X), model.predict(X)))
+    True
+    """
+    d = model if isinstance(model, dict) else to_dict(model)
+    _check_schema(d)
+    path = Path(path)
+    with path.open("w", encoding="utf-8") as f:
+        json.dump(d, f, indent=indent, allow_nan=False)
+    return path
+
+
+def load_json(path, *, as_dict=False):
+    """Read a policy written by :func:`save_json`.
+
+    Parameters
+    ----------
+    path : str or path-like
+    as_dict : bool, default=False
+        Return the dictionary instead of a fitted estimator.
+
+    Returns
+    -------
+    estimator or dict
+        The fitted estimator rebuilt by :func:`from_dict`, or the dictionary.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import numpy as np
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> from lpv_estimators.export import load_json, save_json
+    >>> X = np.random.default_rng(0).uniform(-1, 1, size=(200, 2))
+    >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, -X)
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     path = save_json(model, pathlib.Path(tmp) / "policy.json")
+    ...     d = load_json(path, as_dict=True)
+    >>> d["estimator"], len(d["policy"]["weights"])
+    ('StableLPVRegressor', 2)
+    """
+    with Path(path).open("r", encoding="utf-8") as f:
+        d = json.load(f)
+    _check_schema(d)
+    return d if as_dict else from_dict(d)
+
+
+def policy_velocity(d, X):
+    """Velocities of an exported mixture policy, with numpy only (eq. 6).
+
+    The reference evaluator of the schema for ``"StableLPVRegressor"`` and
+    ``"SEDSRegressor"`` policies; it uses nothing but the dictionary and
+    reproduces ``predict`` to rounding error. For an ``"HMMLPVSequencer"``
+    policy use :class:`SequenceController`.
+
+    Parameters
+    ----------
+    d : dict
+        An exported mixture policy.
+    X : array-like of shape (n_samples, n_features) or (n_features,)
+        Feature rows laid out as in fitting (state first, then scheduling
+        parameters).
+
+    Returns
+    -------
+    ndarray of shape (n_samples, n_state) or (n_state,)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> from lpv_estimators.export import policy_velocity, to_dict
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.uniform(-1, 1, size=(200, 2))
+    >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, -X)
+    >>> d = to_dict(model)
+    >>> bool(np.allclose(policy_velocity(d, X), model.predict(X), rtol=1e-10, atol=1e-12))
+    True
+    """
+    _check_schema(d)
+    if d["estimator"] == "HMMLPVSequencer":
+        raise ValueError("policy_velocity evaluates mixture policies; for an "
+                         "HMMLPVSequencer use SequenceController.")
+    X = np.asarray(X, dtype=float)
+    rows = np.atleast_2d(X)
+    n = d["n_state"]
+    out = np.array([mixture_velocity(d["policy"], r[:n], scheduling_vector(d, r))
+                    for r in rows])
+    return out[0] if X.ndim == 1 else out

@@ -1,0 +1,271 @@
+"""Policy export: the schema, exact round trips, and the numpy-only evaluator."""
+
+import ast
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
+from lpv_estimators.datasets import load_lasa, make_lasa_sequence
+from lpv_estimators.export import (
+    SCHEMA_VERSION, SequenceController, from_dict, load_json, policy_velocity, save_json,
+    to_dict,
+)
+
+
+@pytest.fixture(scope="module")
+def lasa():
+    return load_lasa("Angle", subsample=10)
+
+
+@pytest.fixture(scope="module")
+def mixture_models(lasa):
+    return {
+        "lpv": StableLPVRegressor(n_components=4, random_state=0).fit(lasa.data, lasa.target),
+        "lpv_known": StableLPVRegressor(n_components=3, attractor=[0.0, 0.0],
+                                        random_state=0).fit(lasa.data, lasa.target),
+        "seds": SEDSRegressor(n_components=3, random_state=0).fit(lasa.data, lasa.target),
+    }
+
+
+@pytest.fixture(scope="module", params=["left-to-right", "periodic"])
+def sequencer(request):
+    periodic = request.param == "periodic"
+    seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], periodic=periodic,
+                             subsample=20, random_state=0)
+    model = HMMLPVSequencer(n_subtasks=3, n_components=3, topology=request.param,
+                            n_init=2 if periodic else 1, random_state=0)
+    model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    return model, seq
+
+
+def _json_round_trip(d):
+    return json.loads(json.dumps(d))
+
+
+def _starts(seq):
+    ids = seq.sequence_ids
+    return seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
+
+
+@pytest.mark.parametrize("name", ["lpv", "lpv_known", "seds"])
+def test_mixture_round_trip_is_exact(mixture_models, lasa, name):
+    model = mixture_models[name]
+    d = _json_round_trip(to_dict(model))
+    assert d["schema_version"] == SCHEMA_VERSION == 1
+    assert d["estimator"] == type(model).__name__
+    assert d["scheduling"] == "state"
+    copy = from_dict(d)
+    assert type(copy) is type(model)
+    for key, value in model.get_params().items():
+        if key == "attractor" and value is not None:
+            np.testing.assert_array_equal(copy.get_params()[key], value)
+        else:
+            assert copy.get_params()[key] == value, key
+    X = lasa.data
+    np.testing.assert_array_equal(copy.predict(X), model.predict(X))
+    np.testing.assert_array_equal(copy.predict_proba(X), model.predict_proba(X))
+    assert copy.score(X, lasa.target) == model.score(X, lasa.target)
+    np.testing.assert_array_equal(copy.A_, model.A_)
+    np.testing.assert_array_equal(copy.attractor_, model.attractor_)
+    assert copy.stability_margin_ == model.stability_margin_
+    x0 = X[:3]
+    np.testing.assert_array_equal(copy.simulate(x0, dt=0.02, n_steps=200),
+                                  model.simulate(x0, dt=0.02, n_steps=200))
+    np.testing.assert_array_equal(copy.velocity_at(X[5]), model.velocity_at(X[5]))
+    if hasattr(model, "score_samples"):
+        np.testing.assert_array_equal(copy.score_samples(X, lasa.target),
+                                      model.score_samples(X, lasa.target))
+
+
+def test_fixed_attractor_hyperparameter_survives(mixture_models):
+    copy = from_dict(_json_round_trip(to_dict(mixture_models["lpv_known"])))
+    np.testing.assert_array_equal(copy.attractor, [0.0, 0.0])
+
+
+def test_rebuilt_model_can_be_refitted(mixture_models, lasa):
+    copy = from_dict(to_dict(mixture_models["lpv"]))
+    refit = copy.fit(lasa.data, lasa.target)
+    np.testing.assert_allclose(refit.predict(lasa.data),
+                               mixture_models["lpv"].predict(lasa.data))
+
+
+@pytest.mark.parametrize("name", ["lpv", "seds"])
+def test_numpy_evaluator_matches_predict(mixture_models, lasa, name):
+    model = mixture_models[name]
+    d = _json_round_trip(to_dict(model))
+    X = lasa.data[::7]
+    np.testing.assert_allclose(policy_velocity(d, X), model.predict(X), rtol=1e-10,
+                               atol=1e-10)
+    np.testing.assert_allclose(policy_velocity(d, X[0]), model.predict(X[:1])[0],
+                               rtol=1e-10, atol=1e-10)
+
+
+def test_external_scheduling_round_trip():
+    rng = np.random.default_rng(0)
+    state = rng.uniform(-1, 1, size=(300, 2))
+    alpha = rng.uniform(-1, 1, size=(300, 1))
+    X = np.hstack([state, alpha])
+    y = -state * (1.5 + alpha)
+    for scheduling, mode in (("auto", "extra_columns"), ("all", "all_columns")):
+        model = StableLPVRegressor(n_components=2, scheduling=scheduling,
+                                   random_state=0).fit(X, y)
+        d = _json_round_trip(to_dict(model))
+        assert d["scheduling"] == mode
+        assert d["n_features_in"] == 3 and d["n_state"] == 2
+        np.testing.assert_array_equal(from_dict(d).predict(X), model.predict(X))
+        np.testing.assert_allclose(policy_velocity(d, X), model.predict(X), rtol=1e-10,
+                                   atol=1e-10)
+
+
+def test_one_dimensional_target_round_trip():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-2, 2, size=(200, 1))
+    model = StableLPVRegressor(n_components=2, random_state=0).fit(x, -x[:, 0])
+    d = _json_round_trip(to_dict(model))
+    assert d["output_1d"] is True
+    copy = from_dict(d)
+    assert copy.predict(x).shape == (200,)
+    np.testing.assert_array_equal(copy.predict(x), model.predict(x))
+
+
+def test_sequencer_round_trip_is_exact(sequencer):
+    model, seq = sequencer
+    d = _json_round_trip(to_dict(model))
+    assert d["estimator"] == "HMMLPVSequencer"
+    assert len(d["policy"]["subtasks"]) == 3
+    assert d["policy"]["topology"] == model.topology
+    copy = from_dict(d)
+    X, y, ids = seq.data, seq.target, seq.sequence_ids
+    np.testing.assert_array_equal(copy.predict(X, ids), model.predict(X, ids))
+    np.testing.assert_array_equal(copy.predict_proba(X, ids), model.predict_proba(X, ids))
+    np.testing.assert_array_equal(copy.predict_subtasks(X, ids),
+                                  model.predict_subtasks(X, ids))
+    assert copy.score(X, y, ids) == model.score(X, y, ids)
+    assert copy.bic(X, y, ids) == model.bic(X, y, ids)
+    for attr in ("attractors_", "A_", "termination_covariances_", "startprob_", "transmat_"):
+        np.testing.assert_array_equal(getattr(copy, attr), getattr(model, attr))
+    x0 = _starts(seq)[:2]
+    for a, b in zip(copy.simulate(x0, dt=0.02, n_steps=600),
+                    model.simulate(x0, dt=0.02, n_steps=600)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_sequence_controller_reproduces_simulate(sequencer):
+    model, seq = sequencer
+    d = _json_round_trip(to_dict(model))
+    x0 = _starts(seq)[:2]
+    dt, n_steps = 0.02, 800
+    rng = np.random.default_rng(0)
+    push = np.zeros((len(x0), n_steps, 2))
+    push[:, 100::200] = rng.normal(0.0, 5.0, size=push[:, 100::200].shape)
+    traj, subtasks, corrected = model.simulate(x0, dt=dt, n_steps=n_steps,
+                                               perturbation=push)
+    controller = SequenceController(d)
+    for k, x in enumerate(x0):
+        assert controller.reset(x) == subtasks[k, 0]
+        path, subs, corr = [x], [], []
+        for step in range(n_steps):
+            subs.append(controller.subtask)
+            x = x + dt * controller.velocity(x, dt)
+            corr.append(controller.corrected)
+            x = x + push[k, step]
+            path.append(x)
+        np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=1e-8)
+        np.testing.assert_array_equal(subs, subtasks[k, :-1])
+        np.testing.assert_array_equal(corr, corrected[k])
+
+
+def test_save_and_load_json(tmp_path, mixture_models, sequencer, lasa):
+    model = mixture_models["lpv"]
+    path = save_json(model, tmp_path / "policy.json", indent=1)
+    assert path.exists()
+    raw = json.loads(path.read_text())
+    assert raw["schema"] == "lpv-estimators/policy"
+    np.testing.assert_array_equal(load_json(path).predict(lasa.data), model.predict(lasa.data))
+    assert load_json(path, as_dict=True) == _json_round_trip(to_dict(model))
+    hmm, seq = sequencer
+    path = save_json(to_dict(hmm), tmp_path / "sequence.json")
+    np.testing.assert_array_equal(load_json(path).predict(seq.data, seq.sequence_ids),
+                                  hmm.predict(seq.data, seq.sequence_ids))
+
+
+def test_schema_is_plain_json(mixture_models, sequencer):
+    def walk(value):
+        if isinstance(value, dict):
+            assert all(isinstance(k, str) for k in value)
+            for v in value.values():
+                walk(v)
+        elif isinstance(value, list):
+            for v in value:
+                walk(v)
+        else:
+            assert value is None or isinstance(value, (bool, int, float, str))
+
+    walk(to_dict(mixture_models["seds"]))
+    walk(to_dict(sequencer[0]))
+
+
+def test_rejects_bad_input(mixture_models, sequencer):
+    from sklearn.exceptions import NotFittedError
+    from sklearn.linear_model import LinearRegression
+
+    with pytest.raises(TypeError, match="exports"):
+        to_dict(LinearRegression())
+    with pytest.raises(NotFittedError):
+        to_dict(StableLPVRegressor())
+    d = to_dict(mixture_models["lpv"])
+    with pytest.raises(ValueError, match="schema_version"):
+        from_dict({**d, "schema_version": 99})
+    with pytest.raises(ValueError, match="Not an exported policy"):
+        from_dict({"A": [1.0]})
+    with pytest.raises(ValueError, match="SequenceController"):
+        policy_velocity(to_dict(sequencer[0]), np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="HMMLPVSequencer"):
+        SequenceController(d)
+    with pytest.raises(RuntimeError, match="reset"):
+        SequenceController(to_dict(sequencer[0])).velocity(np.zeros(2), 0.01)
+
+
+def test_evaluator_imports_only_numpy():
+    """The reference evaluator must stay portable: numpy and the standard library."""
+    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / "_policy_eval.py"
+    tree = ast.parse(source.read_text())
+    modules = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            modules.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, "no relative imports"
+            modules.add(node.module.split(".")[0])
+    assert modules <= {"numpy", "math"}
+
+
+def test_sequencer_with_external_scheduling_round_trip():
+    seq = make_lasa_sequence(["Angle", "CShape"], subsample=25, random_state=0)
+    X = np.hstack([seq.data, seq.time[:, None]])        # time as a scheduling parameter
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=10, random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit(X, seq.target, sequence_ids=seq.sequence_ids)
+    d = _json_round_trip(to_dict(model))
+    assert d["scheduling"] == "extra_columns"
+    copy = from_dict(d)
+    np.testing.assert_array_equal(copy.predict(X, seq.sequence_ids),
+                                  model.predict(X, seq.sequence_ids))
+    with pytest.raises(ValueError, match="quasi-LPV"):
+        copy.simulate(seq.data[0], dt=0.1, n_steps=2)
+
+
+def test_feature_names_survive(lasa):
+    pd = pytest.importorskip("pandas")
+    X = pd.DataFrame(lasa.data, columns=["x", "y"])
+    model = StableLPVRegressor(n_components=2, random_state=0).fit(X, lasa.target)
+    d = _json_round_trip(to_dict(model))
+    assert d["feature_names_in"] == ["x", "y"]
+    copy = from_dict(d)
+    np.testing.assert_array_equal(copy.feature_names_in_, model.feature_names_in_)
+    np.testing.assert_array_equal(copy.predict(X), model.predict(X))
