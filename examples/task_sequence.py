@@ -55,7 +55,7 @@ def main(argv=None):
     push[:, pushed] = rng.normal(0.0, 3.0, size=push[:, pushed].shape)
     results = {}
     runs = (("no perturbation", None, None),
-            ("paper's trigger (min_rate=0)", None, 0.0),
+            ("paper's trigger alone (min_rate=0)", None, 0.0),
             ("pushed every second", push, None))
     for name, perturbation, min_rate in runs:
         traj, subtasks, corrected = model.simulate(starts, dt=dt, n_steps=n_steps,

@@ -36,6 +36,8 @@ from ._validation import check_dynamics_data, check_sequence_ids, check_states, 
 __all__ = ["HMMLPVSequencer"]
 
 _MIN_WEIGHT = 1e-8
+STALL_RATE = 0.1  # default min_rate of simulate, in units of eps_corr
+DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
 
 
 # ----------------------------------------------------------------------------
@@ -97,12 +99,15 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
       forward filter of eq. 16. Passing the velocities (``y=``) to
       ``predict_proba`` / ``predict_subtasks`` uses the full emission
       ``P([alpha; xi_dot] | xi, s)`` of training.
-    - The stabilizing input of eq. 19 is triggered when the velocity's
-      approach rate to ``xi*_curr`` is below ``min_rate`` (``simulate``
-      argument, default ``0.1 * eps_corr``) instead of only when it is
-      ``<= 0``: the paper's trigger can stall at an equilibrium of the
-      filter-weighted mix of two subtasks (observed on chained LASA data);
-      ``min_rate=0`` restores it.
+    - The stabilizing input of eq. 19 is triggered, as in the paper, when the
+      velocity stops approaching ``xi*_curr`` (``l^T xi_dot <= 0``), and
+      also when the motion has stalled away from it
+      (``||xi_dot|| < min_rate ||l||``, ``simulate`` argument, default
+      ``0.1 * eps_corr``): with the paper's trigger alone the
+      filter-weighted mix of two subtasks can have an equilibrium away from
+      the attractor that is approached with ``l^T xi_dot -> 0+`` (observed:
+      rollouts stuck 54 mm from the last attractor). ``min_rate=0`` is the
+      paper's rule.
     - Eq. 19 is implemented as the projection that removes the component of
       the velocity along ``l = xi*_curr - xi`` (division by ``||l||^2``; the
       paper prints ``||l||``, which is not dimensionally consistent) before
@@ -138,7 +143,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         log-likelihood.
     n_init : int, default=1
         Restarts; the best log-likelihood is kept.
-    init_params : {"auto", "uniform", "kmeans"}, default="auto"
+    init_params : {"auto", "uniform", "speed", "kmeans"}, default="auto"
     solver : str, default="osqp"
         qpsolvers backend of the constrained M-steps.
     random_state : int, RandomState instance or None, default=None
@@ -169,8 +174,8 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
 
     Examples
     --------
-    >>> from lpv_estimators._hmm import HMMLPVSequencer
-    >>> from lpv_estimators.datasets._sequences import make_lasa_sequence
+    >>> from lpv_estimators import HMMLPVSequencer
+    >>> from lpv_estimators.datasets import make_lasa_sequence
     >>> seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], subsample=20,
     ...                          random_state=0)
     >>> model = HMMLPVSequencer(n_subtasks=3, n_components=3, random_state=0)
@@ -580,7 +585,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------ rollouts
 
     def simulate(self, x0, *, dt, n_steps, perturbation=None, min_rate=None,
-                 switch_tol=1e-3):
+                 switch_tol=DEFAULT_SWITCH_TOL):
         """Generate motions with the stabilized HMM-LPV policy (eq. 15-19).
 
         Parameters
@@ -594,11 +599,12 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
             ``(step, states) -> (n_starts, n_state_)``, or an array of shape
             ``(n_steps, n_state_)`` or ``(n_starts, n_steps, n_state_)``.
         min_rate : float or None, default=None
-            The stabilizing input is active when ``l^T xi_dot < min_rate
-            ||l||^2`` (``l = xi*_curr - xi``). None means ``0.1 * eps_corr``;
-            0 is the paper's trigger ``l^T xi_dot <= 0``, which can stall at
-            an equilibrium of the mixed dynamics of two subtasks (see
-            :mod:`lpv_estimators._sequence_rollout`).
+            The stabilizing input is active when ``l^T xi_dot <= 0`` (the
+            paper's trigger, ``l = xi*_curr - xi``) or when the motion has
+            stalled, ``||xi_dot|| < min_rate ||l||``. None means
+            ``STALL_RATE * eps_corr``; 0 is the paper's trigger alone, which
+            can stall at an equilibrium of the mixed dynamics of two
+            subtasks (see :mod:`lpv_estimators._sequence_rollout`).
         switch_tol : float, default=1e-3
             The next subtask takes over when its filter weight is
             ``>= 1 - switch_tol`` (``= 1`` in eq. 17).
@@ -621,7 +627,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         dt, n_steps = check_rollout_args(dt, n_steps, "euler")
         if not (0 < switch_tol < 1):
             raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
-        min_rate = 0.1 * self.eps_corr if min_rate is None else float(min_rate)
+        min_rate = STALL_RATE * self.eps_corr if min_rate is None else float(min_rate)
         if not (np.isfinite(min_rate) and min_rate >= 0):
             raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
         log_p0 = log_start(self.startprob_)

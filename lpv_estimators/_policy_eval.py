@@ -129,7 +129,7 @@ class SequenceController:
        ``alpha``; without a successor ``(h_curr, h_next) = (0, -inf)``;
     2. expected dynamics (eq. 15): ``v = e^h_curr f_curr(x) + e^h_next f_next(x)``;
     3. stabilizing input (eq. 19), ``l = x*_curr - x``: if
-       ``l.v <= 0`` or ``l.v < min_rate |l|^2`` (and ``l != 0``),
+       ``l.v <= 0`` or ``|v| < min_rate |l|`` (and ``l != 0``),
        ``v <- shrink * (v - (l.v / |l|^2) l) + eps_corr * l`` where
        ``shrink = min(1, cap / |v_perp|)``, ``cap = sqrt(eps_corr dt |l|^2) / dt``;
     4. subtask logic (eq. 17): if ``h_next >= log(1 - switch_tol)``,
@@ -263,7 +263,8 @@ class SequenceController:
         # eq. 19: stabilizing input towards the current attractor
         ell = self.attractors[curr] - x
         proj, sq = float(ell @ v), float(ell @ ell)
-        self.corrected = (proj <= 0 or proj < self.min_rate * sq) and sq > 0
+        stalled = float(v @ v) < self.min_rate ** 2 * sq
+        self.corrected = (proj <= 0 or stalled) and sq > 0
         if self.corrected:
             v_perp = v - (proj / sq) * ell
             cap = math.sqrt(self.eps_corr * dt * sq) / dt

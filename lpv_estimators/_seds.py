@@ -120,7 +120,7 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._seds import SEDSRegressor
+    >>> from lpv_estimators import SEDSRegressor
     >>> rng = np.random.default_rng(0)
     >>> X = rng.uniform(-1, 1, size=(200, 2)) + [2.0, 1.0]
     >>> y = -(X - [2.0, 1.0]) + 0.01 * rng.standard_normal((200, 2))

@@ -8,16 +8,18 @@ Vectorized over start states. At every step, for each start:
 2. expected dynamics (eq. 15): the filter-weighted mix of the two subtasks'
    stable LPV dynamics (eq. 6);
 3. the stabilizing input (eq. 19): when the mixed velocity does not
-   approach ``xi*_curr`` fast enough, ``l^T xi_dot < min_rate ||l||^2``
-   with ``l = xi*_curr - xi``, its component along ``l`` is replaced by
-   ``eps_corr * l``. ``min_rate = 0`` is the paper's trigger
-   (``l^T xi_dot <= 0``). It does not guarantee convergence: the mix of two
-   subtasks can have an equilibrium away from ``xi*_curr`` (the filter
-   weight of ``s_next`` settles where the emissions balance the small
-   termination probability), which the state approaches with
-   ``l^T xi_dot -> 0+`` and the correction never fires -- observed on
-   chained LASA data. Any ``min_rate > 0`` makes ``||l||`` decay at least
-   like ``exp(-min(min_rate, eps_corr) t)``, so ``xi*_curr`` is reached.
+   approach ``xi*_curr`` (``l^T xi_dot <= 0``, the paper's trigger, with
+   ``l = xi*_curr - xi``) or has stalled away from it
+   (``||xi_dot|| < min_rate ||l||``), its component along ``l`` is replaced
+   by ``eps_corr * l``. The stall guard is ours: with the paper's trigger
+   alone the mix of two subtasks can have an equilibrium away from
+   ``xi*_curr`` (the filter weight of ``s_next`` settles where the emissions
+   balance the small termination probability), which the state approaches
+   with ``l^T xi_dot -> 0+`` so the correction never fires (observed on
+   chained LASA data: rollouts stuck 54 mm from the last attractor). Near
+   such an equilibrium the speed vanishes, so the guard fires; along the
+   demonstrated paths the speed is far above ``min_rate ||l||`` and the
+   paper's behaviour is unchanged. ``min_rate = 0`` is the paper's rule.
    With an explicit Euler step the component of the velocity orthogonal to
    ``l`` (which eq. 19 keeps) can make the state circle around
    ``xi*_curr`` at a distance of order ``sqrt(dt / eps_corr) |v_perp|``;
@@ -79,7 +81,8 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
         Gain of the stabilizing input (eq. 19), in 1 / time units.
     min_rate : float, default=0.0
         Trigger of the stabilizing input: active when
-        ``l^T xi_dot < min_rate ||l||^2`` (0: the paper's ``l^T xi_dot <= 0``).
+        ``l^T xi_dot <= 0`` or ``||xi_dot|| < min_rate ||l||`` (0: the
+        paper's trigger alone).
     switch_tol : float, default=1e-3
         ``h_next >= 1 - switch_tol`` counts as ``h_next = 1`` in eq. 17.
     perturbation : None, callable or array
@@ -138,7 +141,8 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
         ell = attractors[curr] - x
         proj = np.einsum("ij,ij->i", ell, v)
         sq = np.einsum("ij,ij->i", ell, ell)
-        corr = ((proj <= 0) | (proj < min_rate * sq)) & (sq > 0)
+        speed_sq = np.einsum("ij,ij->i", v, v)
+        corr = ((proj <= 0) | (speed_sq < min_rate ** 2 * sq)) & (sq > 0)
         safe = np.where(sq > 0, sq, 1.0)
         v_perp = v - (proj / safe)[:, None] * ell
         # discrete-time safeguard (Euler): cap the component orthogonal to l so

@@ -50,7 +50,8 @@ Schema, version 1 (all arrays are nested lists of floats, data units)::
 
     simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19):
       "eps_corr": gain of the stabilizing input (1 / time)
-      "min_rate": trigger of the stabilizing input (1 / time)
+      "min_rate": stall guard of the stabilizing input, active when
+                  |xi_dot| < min_rate |l| (1 / time)
       "switch_tol": the next subtask takes over at filter weight >= 1 - switch_tol
 
 The velocity of a mixture block at a state ``x`` with scheduling vector
@@ -67,6 +68,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from ._hmm import DEFAULT_SWITCH_TOL, STALL_RATE
 from ._policy_eval import SequenceController, mixture_velocity, scheduling_vector
 
 __all__ = [
@@ -212,8 +214,8 @@ def to_dict(model):
         }
         d["simulation"] = {
             "eps_corr": float(model.eps_corr),
-            "min_rate": 0.1 * float(model.eps_corr),
-            "switch_tol": 1e-3,
+            "min_rate": STALL_RATE * float(model.eps_corr),
+            "switch_tol": DEFAULT_SWITCH_TOL,
         }
     else:
         d["policy"] = _block(model)

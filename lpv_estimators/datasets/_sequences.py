@@ -77,7 +77,7 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
 
     Examples
     --------
-    >>> from lpv_estimators.datasets._sequences import make_lasa_sequence
+    >>> from lpv_estimators.datasets import make_lasa_sequence
     >>> seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], random_state=0)
     >>> seq.data.shape, seq.attractors.shape, len(set(seq.sequence_ids))
     ((2121, 2), (3, 2), 7)
