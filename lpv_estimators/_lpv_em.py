@@ -51,6 +51,9 @@ class EMSettings:
     attractor_init: str = "sink"
     speed_offset: float = 0.1  # delta_v of the "inverse-hetero" noise scale
     dist_offset: float = 0.01  # delta_d of the "inverse-hetero" noise scale
+    # once an inverse step moves the attractor less than this, it is kept
+    # (the inverse QP is skipped; the other blocks of the M-step continue)
+    attractor_tol: float = 1e-3
 
 
 def _moments(resp, U, Y):
@@ -222,7 +225,8 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
     attractor = params.attractor
     inverse_cov = params.inverse_covariances
     mode = settings.attractor_estimator
-    if settings.fixed_attractor is None and (first or mode != "likelihood"):
+    settled = cuts.get("attractor_shift", np.inf) < settings.attractor_tol
+    if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
             W = (resp.sum(axis=0) / resp.shape[0])[:, None, None] * np.eye(state.shape[1])
         else:
@@ -233,10 +237,13 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
                 state, velocity, attractor, settings,
                 use_distance=not first or settings.attractor_init == "sink",
             )[:, None]
+        previous = attractor
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
             cuts.get("inverse"),
         )
+        if not first:
+            cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
         inv_res = state[None] - attractor + velocity @ np.swapaxes(B, 1, 2)
         # maximum-likelihood Sigma_c under the (scaled) residual model
         inverse_cov = residual_covariances(inv_res, resp_inv, settings.reg_covar,
