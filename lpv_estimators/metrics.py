@@ -4,10 +4,11 @@ The paper's velocity error (Medina & Billard 2017, §2.4), the attractor error,
 and the two standard reproduction metrics of the learning-from-demonstration
 literature that compare a rollout with the demonstration it should
 reproduce: the dynamic-time-warping distance and the swept error area
-(Khansari-Zadeh & Billard 2014). Pure numpy.
+(Khansari-Zadeh & Billard 2014). numpy and scipy only.
 """
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 __all__ = ["attractor_error", "dtw_distance", "swept_error_area", "velocity_rmse"]
 
@@ -126,8 +127,9 @@ def dtw_distance(a, b, *, normalize=False):
     n, m = len(a), len(b)
     if n == 0 or m == 0:
         raise ValueError("dtw_distance needs non-empty trajectories.")
-    cost = np.sqrt(np.maximum(
-        (a ** 2).sum(1)[:, None] + (b ** 2).sum(1)[None, :] - 2.0 * a @ b.T, 0.0))
+    # cdist, not the Gram-matrix expansion: that loses ~1e-7 to cancellation
+    # between nearby points, and DTW sums thousands of such costs.
+    cost = cdist(a, b)
     # D[i, j] = cost[i, j] + min(D[i-1, j], D[i, j-1], D[i-1, j-1]); the cells of
     # one anti-diagonal i + j = k depend only on the two previous diagonals.
     D = np.full((n + 1, m + 1), np.inf)
