@@ -13,7 +13,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._gaussian import cholesky_precisions, log_activations, log_gaussian, small_matmul
 from ._rollout import integrate
-from ._stable_qp import make_symmetric_part_definite, symmetric_margin
+from ._lyapunov import LyapunovConstraint
 from ._validation import check_states, split_state_alpha
 
 __all__ = ["MixtureDynamicsMixin"]
@@ -22,14 +22,18 @@ __all__ = ["MixtureDynamicsMixin"]
 class MixtureDynamicsMixin:
     """Prediction, activations, rollouts and a fast path for control loops."""
 
-    def _finish_fit(self, eps, y_1d, scheduling):
-        """Certify stability in data units and precompute the fast path."""
-        self.A_ = np.array(
-            [make_symmetric_part_definite(A, eps)[0] for A in self.A_]
-        )
-        self.stability_margin_ = float(symmetric_margin(self.A_).min())
-        if not self.stability_margin_ >= eps:  # also catches NaN
-            raise RuntimeError("Stability certificate failed after fitting.")
+    def _finish_fit(self, eps, y_1d, scheduling, lyapunov_matrix=None):
+        """Certify stability in data units and precompute the fast path.
+
+        The certificate is ``A_c^T P + P A_c >= eps P`` with ``P`` the
+        ``lyapunov_matrix`` (None: the identity, ``A_c + A_c^T >= eps I``),
+        stored as ``lyapunov_matrix_``.
+        """
+        n = self.A_.shape[1]
+        self.lyapunov_matrix_ = np.eye(n) if lyapunov_matrix is None else np.array(
+            lyapunov_matrix, dtype=float)
+        self.A_, self.stability_margin_ = LyapunovConstraint(
+            self.lyapunov_matrix_).certify(self.A_, eps)
         self._y_1d = y_1d
         self._scheduling = scheduling
         self.n_state_ = self.attractor_.shape[0]

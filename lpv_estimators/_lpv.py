@@ -16,7 +16,8 @@ from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin
 from ._lpv_em import (
-    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, EMSettings, LPVParams, fit_lpv_em, log_joint,
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
+    log_joint,
 )
 from ._stable_qp import check_solver
 from ._validation import check_attractor, check_dynamics_data, split_state_alpha
@@ -62,6 +63,7 @@ class _Standardizer:
             A=p.A / self.time_scale,
             noise_covariances=p.noise_covariances * self.vscale ** 2,
             inverse_covariances=p.inverse_covariances * self.scale ** 2,
+            lyapunov_matrix=p.lyapunov_matrix,  # invariant under one scalar scale
         )
 
     def from_data_units(self, p):
@@ -74,6 +76,7 @@ class _Standardizer:
             A=p.A * self.time_scale,
             noise_covariances=p.noise_covariances / self.vscale ** 2,
             inverse_covariances=p.inverse_covariances / self.scale ** 2,
+            lyapunov_matrix=p.lyapunov_matrix,
         )
 
 
@@ -179,6 +182,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     _parameter_constraints = {
         "n_components": [Interval(Integral, 1, None, closed="left")],
         "attractor": [None, "array-like"],
+        "lyapunov": [StrOptions(set(LYAPUNOV_FORMS))],
         "eps": [Interval(Real, 0, None, closed="neither")],
         "eps_inv": [Interval(Real, 0, None, closed="neither")],
         "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
@@ -196,7 +200,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         "n_jobs": [None, Integral],
     }
 
-    def __init__(self, n_components=7, *, attractor=None, eps=0.05, eps_inv=0.5,
+    def __init__(self, n_components=7, *, attractor=None, lyapunov="identity", eps=0.05,
+                 eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
                  reg_covar=1e-6, max_iter=100,
                  tol=1e-3, n_init=1, init_params="kmeans", solver="osqp",
@@ -204,6 +209,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                  n_jobs=None):
         self.n_components = n_components
         self.attractor = attractor
+        self.lyapunov = lyapunov
         self.eps = eps
         self.eps_inv = eps_inv
         self.attractor_estimator = attractor_estimator
@@ -254,7 +260,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
-            attractor_init=self.attractor_init,
+            attractor_init=self.attractor_init, lyapunov=self.lyapunov,
         )
         warm = self.warm_start and hasattr(self, "A_")
         rng = check_random_state(self.random_state)
@@ -283,7 +289,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         self.inverse_covariances_ = p.inverse_covariances
         self.lower_bound_ = lower_bound - scaler.log_jacobian(n_state)
         self.n_iter_, self.converged_ = n_iter, converged
-        self._finish_fit(self.eps, y_1d, self.scheduling)
+        self._finish_fit(self.eps, y_1d, self.scheduling, p.lyapunov_matrix)
         return self
 
     def _initial_responsibilities(self, alpha, rng):
@@ -305,7 +311,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
     def _params(self):
         return LPVParams(self.weights_, self.means_, self.covariances_, self.attractor_,
-                         self.A_, self.noise_covariances_, self.inverse_covariances_)
+                         self.A_, self.noise_covariances_, self.inverse_covariances_,
+                         self.lyapunov_matrix_)
 
     def _dynamics_data(self, X, y):
         check_is_fitted(self)
@@ -327,8 +334,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         C, n = self.A_.shape[:2]
         m = self.means_.shape[1]
         learned = 0 if self.attractor is not None else n
+        learned_p = n * (n + 1) // 2 - 1 if self.lyapunov == "learned" else 0
         return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
-            + C * n * (n + 1) // 2 + learned
+            + C * n * (n + 1) // 2 + learned + learned_p
 
     def bic(self, X, y):
         """Bayesian information criterion (lower is better)."""

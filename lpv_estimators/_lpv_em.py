@@ -19,10 +19,12 @@ from ._gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
     weighted_gaussians,
 )
-from ._stable_qp import solve_stable_lsq, symmetric_margin
+from ._lyapunov import LyapunovConstraint
+from ._stable_qp import solve_stable_lsq
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
+LYAPUNOV_FORMS = ("learned", "identity")
 
 
 @dataclass
@@ -36,6 +38,14 @@ class LPVParams:
     A: np.ndarray  # (C, n, n)           forward dynamics matrices
     noise_covariances: np.ndarray  # (C, n, n) Sigma_{c, eps} of the velocity
     inverse_covariances: np.ndarray  # (C, n, n) residual covariances of eq. 5
+    lyapunov_matrix: np.ndarray | None = None  # (n, n) P of V = d^T P d; None: identity
+
+    @property
+    def constraint(self):
+        """The stability LMI these parameters satisfy."""
+        if self.lyapunov_matrix is None:
+            return LyapunovConstraint(self.A.shape[1])
+        return LyapunovConstraint(self.lyapunov_matrix)
 
 
 @dataclass
@@ -54,6 +64,9 @@ class EMSettings:
     # once an inverse step moves the attractor less than this, it is kept
     # (the inverse QP is skipped; the other blocks of the M-step continue)
     attractor_tol: float = 1e-3
+    lyapunov: str = "identity"  # "learned": the P-step runs before the inverse step
+    lyapunov_ridge: float = 1e-4  # pull of P towards I, per sample (P-step)
+    lyapunov_margin: float = 0.02  # relative decay rate the P-step asks of V
 
 
 def _moments(resp, U, Y):
@@ -102,8 +115,12 @@ def e_step(alpha, state, velocity, params):
     return np.exp(log_p - log_norm[:, None]), float(log_norm.mean())
 
 
-def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None):
-    """Attractor and inverse dynamics (eq. 12) under ``B_c + B_c^T >= eps_inv I``.
+def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
+                   constraint=None):
+    """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
+
+    ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
+    ``B_c + B_c^T >= eps_inv I``, the paper).
 
     Minimizes ``sum_c sum_i r_ic e^T W_c e`` with ``e = xi_i - xi* + B_c xi_dot_i``
     jointly over ``xi*`` and ``B_c = A_c^{-1}``.
@@ -132,13 +149,14 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
         q[:n] -= W @ sx[c]
         q[sl] = (W @ sxv[c]).ravel()
     blocks = [(n + c * n * n, n) for c in range(n_comp)]
-    res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts)
+    res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
+                           constraint=constraint)
     return res.x[:n], res.x[n:].reshape(n_comp, n, n), res.cuts
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
-                   cuts=None):
-    """Dynamics matrices given the attractor, under ``A_c + A_c^T >= eps I``.
+                   cuts=None, constraint=None):
+    """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
     The components decouple. A component whose unconstrained least-squares
     solution is already stable keeps it (it is the constrained optimum); the
@@ -147,6 +165,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     """
     n_comp = resp.shape[1]
     n = state.shape[1]
+    constraint = constraint if constraint is not None else LyapunovConstraint(n)
     _, _, _, sdd, svd = _moments(resp, state - attractor, velocity)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
     hessians, linears, A = [], [], np.empty((n_comp, n, n))
@@ -157,7 +176,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
         linears.append((W @ svd[c]).ravel())
         # unconstrained optimum: A_c = -S_vd S_dd^{-1} (independent of W)
         A[c] = -np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
-        if symmetric_margin(A[c]) < eps:
+        if constraint.margin(A[c]) < eps:
             violated.append(c)
     if violated:
         size = n * n
@@ -165,11 +184,74 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
         q = np.concatenate([linears[c] for c in violated])
         blocks = [(k * size, n) for k in range(len(violated))]
         res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
-                               cuts=[cuts[c] for c in violated])
+                               cuts=[cuts[c] for c in violated], constraint=constraint)
         for k, c in enumerate(violated):
             A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
             cuts[c] = res.cuts[k]
     return A, cuts
+
+
+def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
+                    margin=0.02, max_rounds=30, tol=1e-4, floor=1e-3):
+    """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
+
+    Minimizes the hinge of the normalised Lyapunov derivative with a decay
+    margin ``delta``,
+
+    ``sum_i max(0, s_i(P)) + ridge n_samples |P - I|_F^2``,
+    ``s_i(P) = d_i^T P v_i / (|d_i| |v_i|) + delta d_i^T P d_i / |d_i|^2``,
+
+    with ``d_i = xi_i - xi*`` and ``v_i = xi_dot_i``, subject to ``P >= I``
+    (the normalisation ``lambda_min(P) >= 1``). Each ``s_i`` is linear in
+    ``P`` and invariant to the scale of ``d_i`` and ``v_i``, so the objective
+    measures how much of the demonstrations climbs ``V``, sample by sample;
+    the hinge (not its square) lets a few samples that no quadratic ``V`` can
+    explain stay violated rather than pull ``P`` back towards ``I``.
+
+    Convex in ``P``. Solved by majorize-minimize: ``max(0, s) = (s + |s|)/2``
+    and ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
+    round is a least squares in ``P`` under ``P >= I`` -- the shared QP
+    helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
+    antisymmetric part the ridge sets to zero.
+
+    Returns
+    -------
+    P : ndarray of shape (n, n)
+        Symmetric, ``lambda_min(P) >= 1``.
+    cuts : list
+        Cutting planes, to warm-start the next call.
+    """
+    n = state.shape[1]
+    d = state - attractor
+    d_norm = np.linalg.norm(d, axis=1)
+    norm = d_norm * np.linalg.norm(velocity, axis=1)
+    keep = norm > 1e-12 * max(norm.max(), 1e-300)
+    # s_i(P) = <P, S_i> for symmetric P
+    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    dn = d[keep] / d_norm[keep, None]
+    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
+    eye = np.eye(n).ravel()
+    lam = ridge * max(len(S), 1)
+    P = np.eye(n) if P is None else P
+    linear = 0.5 * S.sum(axis=0) - 2.0 * lam * eye
+    previous = np.inf
+    for _ in range(max_rounds):
+        s = S @ P.ravel()
+        value = np.maximum(s, 0.0).sum() + lam * np.sum((P - np.eye(n)) ** 2)
+        if previous - value <= tol * max(abs(value), 1.0):
+            break
+        previous = value
+        w = 0.5 / np.maximum(np.abs(s), floor)  # curvature of the |s| bound
+        H = (S.T * w) @ S + 2.0 * lam * np.eye(n * n)
+        res = solve_stable_lsq(H, linear, [(0, n)], eps=2.0, solver=solver, cuts=cuts)
+        cuts = res.cuts
+        P = res.x.reshape(n, n)
+        P = 0.5 * (P + P.T)
+    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
+    w, V = np.linalg.eigh(P)
+    P = (V * np.maximum(w, 1.0)) @ V.T
+    return 0.5 * (P + P.T), cuts
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):
@@ -220,12 +302,24 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
 
 
 def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
-    """One full M-step; returns new parameters and the updated cuts."""
+    """One full M-step; returns new parameters and the updated cuts.
+
+    Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
+    current attractor); the attractor with the inverse dynamics under that
+    ``P``; the forward dynamics under that ``P``; the noise covariances.
+    """
     weights, means, covariances = weighted_gaussians(alpha, resp, settings.reg_covar)
     attractor = params.attractor
     inverse_cov = params.inverse_covariances
     mode = settings.attractor_estimator
     settled = cuts.get("attractor_shift", np.inf) < settings.attractor_tol
+    lyapunov_matrix = params.lyapunov_matrix
+    if settings.lyapunov == "learned" and (first or not settled):
+        # P depends on the data and the attractor only: refreshed while it moves
+        lyapunov_matrix, cuts["lyapunov"] = m_step_lyapunov(
+            state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
+            lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin)
+    constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
             W = (resp.sum(axis=0) / resp.shape[0])[:, None, None] * np.eye(state.shape[1])
@@ -240,7 +334,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         previous = attractor
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
-            cuts.get("inverse"),
+            cuts.get("inverse"), constraint=constraint,
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
@@ -253,14 +347,14 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
     A, cuts["forward"] = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
-        cuts.get("forward"),
+        cuts.get("forward"), constraint=constraint,
     )
     noise = residual_covariances(
         dynamics_residuals(state, velocity, attractor, A), resp, settings.reg_covar
     )
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,
-                  inverse_covariances=inverse_cov)
+                  inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)
     return new, cuts
 
 

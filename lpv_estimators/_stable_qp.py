@@ -1,19 +1,20 @@
-"""Least squares under ``M + M^T >= eps I`` through a QP solver.
+"""Least squares under a Lyapunov LMI through a QP solver.
 
 The stability constraints of every constrained M-step in this package are
 linear matrix inequalities (LMIs) on square blocks of the decision vector::
 
-    minimize    0.5 z^T P z + q^T z
-    subject to  M_k(z) + M_k(z)^T >= eps_k I     for every block k,
+    minimize    0.5 z^T H z + q^T z
+    subject to  M_k(z)^T P + P M_k(z) >= eps P     for every block k,
 
-where ``M_k(z)`` is a row-major ``n x n`` slice of ``z``. An LMI is not a QP
+where ``M_k(z)`` is a row-major ``n x n`` slice of ``z`` and ``P`` the
+Lyapunov matrix of a :class:`~lpv_estimators._lyapunov.LyapunovConstraint`
+(``P = I``: ``M + M^T >= eps I``, the paper's form). An LMI is not a QP
 constraint, so it is imposed through a cutting-plane loop: solve the QP, find
-the most violated eigenvector ``v`` of each block's symmetric part, add the
-linear cut ``2 v^T M v >= eps``, solve again. The loop ends when every block
+the most violated (whitened) eigenvector of each block, add the linear cut the
+constraint object gives for it, solve again. The loop ends when every block
 is feasible within a tolerance; a final exact eigenvalue certificate then
-repairs any residual violation by raising the eigenvalues of the symmetric
-part to ``eps`` (the antisymmetric part is kept), so the returned blocks
-satisfy the constraint exactly.
+repairs any residual violation (the constraint object's repair), so the
+returned blocks satisfy the constraint exactly.
 
 When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
@@ -25,6 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
+
+from ._lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
 __all__ = [
     "QPSolverError",
@@ -100,39 +103,6 @@ def check_solver(solver):
     return solver
 
 
-def symmetric_margin(M):
-    """Smallest eigenvalue of ``M + M^T`` for each matrix in a stack."""
-    M = np.asarray(M, dtype=float)
-    return np.linalg.eigvalsh(M + np.swapaxes(M, -1, -2))[..., 0]
-
-
-def make_symmetric_part_definite(M, eps):
-    """Return ``M`` with the eigenvalues of ``M + M^T`` raised to at least ``eps``.
-
-    The antisymmetric part of ``M`` is unchanged. A tiny relative cushion makes
-    the certificate survive floating-point rounding.
-
-    Returns
-    -------
-    M_repaired : ndarray of shape (n, n)
-    shift : float
-        Largest eigenvalue increase that was applied (0 if none).
-    """
-    target = eps * (1.0 + 1e-9) + 1e-15
-    M = np.array(M, dtype=float)
-    shift = 0.0
-    for _ in range(5):
-        S = M + M.T
-        w, V = np.linalg.eigh(S)
-        if w[0] >= eps:
-            return M, shift
-        shift = max(shift, target - w[0])
-        S_new = (V * np.maximum(w, target)) @ V.T
-        M = M + 0.5 * (S_new - S)
-        target = target + eps * 1e-6 + 1e-14
-    raise QPSolverError("Could not certify M + M^T >= eps I after repair.")
-
-
 def _solver_settings(solver, attempt):
     if solver == "osqp":
         base = dict(
@@ -174,14 +144,11 @@ def _solve_qp(P, q, G, h, solver, initvals):
     )
 
 
-def _block_eigh(x, blocks):
-    """Eigen-decompositions of the symmetric parts of every block."""
-    if len({n for _, n in blocks}) == 1:
-        n = blocks[0][1]
-        M = np.stack([x[start:start + n * n].reshape(n, n) for start, _ in blocks])
-        return np.linalg.eigh(M + np.swapaxes(M, 1, 2))
-    pairs = [np.linalg.eigh(_block(x, s, n) + _block(x, s, n).T) for s, n in blocks]
-    return [p[0] for p in pairs], [p[1] for p in pairs]
+def _block_eigh(x, blocks, constraint):
+    """Whitened eigen-decompositions of every block (eigenvalues ascending)."""
+    n = constraint.n
+    M = np.stack([x[start:start + n * n].reshape(n, n) for start in blocks])
+    return constraint.eigh(M)
 
 
 def _block(x, start, n):
@@ -190,8 +157,9 @@ def _block(x, start, n):
 
 def solve_stable_lsq(
     P, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-3, max_rounds=50,
+    constraint=None,
 ):
-    """Minimize ``0.5 z^T P z + q^T z`` subject to block LMIs.
+    """Minimize ``0.5 z^T P z + q^T z`` subject to block Lyapunov LMIs.
 
     Parameters
     ----------
@@ -201,18 +169,22 @@ def solve_stable_lsq(
         Linear term.
     blocks : list of (int, int)
         ``(start, n)``: ``z[start:start + n * n]`` is a row-major ``n x n``
-        matrix ``M`` constrained by ``M + M^T >= eps I``.
+        matrix ``M`` constrained by ``M^T P_L + P_L M >= eps P_L`` (all blocks
+        share ``n`` and the constraint).
     eps : float
         Margin of the LMI, > 0.
     solver : str, default="osqp"
         qpsolvers backend; the other installed backends are fallbacks.
     cuts : list of list of ndarray, optional
-        Cut directions per block from an earlier call (warm start).
+        Whitened cut directions per block from an earlier call (warm start).
     tol : float
         Relative feasibility tolerance of the cutting-plane loop; any remaining
         violation is removed by the exact eigenvalue repair.
     max_rounds : int
         Maximum number of QP solves.
+    constraint : LyapunovConstraint, optional
+        The LMI's form (its Lyapunov matrix ``P_L``); default the identity form
+        ``M + M^T >= eps I``.
 
     Returns
     -------
@@ -230,6 +202,12 @@ def solve_stable_lsq(
     P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
     q = np.asarray(q, dtype=float)
     n_var = q.shape[0]
+    sizes = {n for _, n in blocks}
+    if len(sizes) > 1:
+        raise ValueError(f"All constrained blocks must have one size, got {sorted(sizes)}.")
+    constraint = constraint if constraint is not None else LyapunovConstraint(
+        sizes.pop() if sizes else 1)
+    starts = [start for start, _ in blocks]
     cuts = [list(c) for c in cuts] if cuts is not None else [[] for _ in blocks]
     if len(cuts) != len(blocks):
         cuts = [[] for _ in blocks]
@@ -245,7 +223,10 @@ def solve_stable_lsq(
     G_white = h = None
     for _ in range(max_rounds + 1):
         new_cut = False
-        w_all, V_all = _block_eigh(x, blocks)
+        if starts:
+            w_all, V_all = _block_eigh(x, starts, constraint)
+        else:
+            w_all = V_all = []
         for k, (w, V) in enumerate(zip(w_all, V_all)):
             if w[0] < eps - tol * max(eps, np.abs(w).max()):
                 old = np.array(cuts[k]) if cuts[k] else np.zeros((0, len(w)))
@@ -256,7 +237,7 @@ def solve_stable_lsq(
                         new_cut = True
         if not new_cut or n_solves >= max_rounds:
             break
-        G, h = _cut_rows(cuts, blocks, n_var, eps)
+        G, h = _cut_rows(cuts, starts, constraint, n_var, eps)
         G_white = G @ L_inv.T
         norms = np.linalg.norm(G_white, axis=1)
         G_white, h = G_white / norms[:, None], h / norms
@@ -276,13 +257,15 @@ def solve_stable_lsq(
         cuts = [block_cuts[-_MAX_WARM_CUTS:] for block_cuts in cuts]
     max_repair = 0.0
     x = x.copy()
-    w_all, _ = _block_eigh(x, blocks)
-    for (start, n), w in zip(blocks, w_all):
-        if w[0] >= eps:
-            continue  # certified as it is
-        M, shift = make_symmetric_part_definite(_block(x, start, n), eps)
-        x[start:start + n * n] = M.ravel()
-        max_repair = max(max_repair, shift)
+    n = constraint.n
+    if starts:
+        w_all, _ = _block_eigh(x, starts, constraint)
+        for start, w in zip(starts, w_all):
+            if w[0] >= eps:
+                continue  # certified as it is
+            M, shift = constraint.repair(_block(x, start, n), eps)
+            x[start:start + n * n] = M.ravel()
+            max_repair = max(max_repair, shift)
     return StableLSQResult(x, cuts, n_solves, used, max_repair)
 
 
@@ -300,15 +283,15 @@ def _cut_fan(V, first):
     return fan
 
 
-def _cut_rows(cuts, blocks, n_var, eps):
-    """Rows ``-2 vec(v v^T)`` of ``G z <= h`` for every cut of every block."""
+def _cut_rows(cuts, starts, constraint, n_var, eps):
+    """Rows of ``G z <= h`` (the negated cuts) for every cut of every block."""
     n_rows = sum(len(c) for c in cuts)
     G = np.zeros((n_rows, n_var))
+    n = constraint.n
     row = 0
-    for (start, n), block_cuts in zip(blocks, cuts):
+    for start, block_cuts in zip(starts, cuts):
         if block_cuts:
-            V = np.asarray(block_cuts)
-            G[row:row + len(V), start:start + n * n] = -2.0 * (
-                V[:, :, None] * V[:, None, :]).reshape(len(V), n * n)
-            row += len(V)
+            G[row:row + len(block_cuts), start:start + n * n] = -constraint.cut_rows(
+                np.asarray(block_cuts))
+            row += len(block_cuts)
     return G, np.full(n_rows, -eps)
