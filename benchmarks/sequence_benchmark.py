@@ -3,6 +3,11 @@ attractor error and rollout success (paper section 3).
 
     python benchmarks/sequence_benchmark.py            # quick (3 sequences)
     python benchmarks/sequence_benchmark.py --full     # more sequences, seeds
+    python benchmarks/sequence_benchmark.py --lyapunov learned   # one form only
+
+Each sequence is fitted with both Lyapunov forms of the subtasks
+(``lyapunov="identity"``, the paper, and ``"learned"``) unless
+``--lyapunov`` picks one.
 
 Target: a 4-subtask, 7-demonstration sequence fits in <= 10 s.
 """
@@ -66,19 +71,22 @@ def main():
                         help="restarts for periodic tasks (their initialization is fragile)")
     parser.add_argument("--subsample", type=int, default=10)
     parser.add_argument("--n-components", type=int, default=5)
+    parser.add_argument("--lyapunov", choices=["identity", "learned", "both"], default="both",
+                        help="Lyapunov form of the subtasks (default: both, side by side)")
     args = parser.parse_args()
+    forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
     warnings.simplefilter("ignore")
     cases = FULL if args.full else QUICK
     seeds = [0, 1, 2] if args.full else [0]
-    print(f"{'shapes':<40} {'top':<4} {'seed':>4} {'N':>5} {'fit s':>6} {'iter':>4} "
+    print(f"{'shapes':<40} {'top':<4} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit s':>6} {'iter':>4} "
           f"{'acc':>6} {'att err mm (max)':>16} {'roll':>5} {'roll+p':>6} {'corr':>5}")
     for shapes, periodic in cases:
-        for seed in seeds:
+        for seed, form in [(seed, form) for seed in seeds for form in forms]:
             seq = make_lasa_sequence(shapes, periodic=periodic, subsample=args.subsample,
                                      random_state=seed)
             model = HMMLPVSequencer(
                 n_subtasks=len(shapes), n_components=args.n_components,
-                topology="periodic" if periodic else "left-to-right",
+                topology="periodic" if periodic else "left-to-right", lyapunov=form,
                 n_init=args.n_init_periodic if periodic else 1, random_state=seed)
             t0 = time.perf_counter()
             model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
@@ -92,7 +100,7 @@ def main():
                            range(len(shapes))), key=lambda e: e.max())
             roll, corr = _rollout_success(model, seq, False)
             roll_p, _ = _rollout_success(model, seq, True)
-            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<4} {seed:>4} "
+            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<4} {form:<8} {seed:>4} "
                   f"{len(seq.data):>5} {fit_time:>6.2f} {model.n_iter_:>4} {acc:>6.3f} "
                   f"{np.median(err):>7.1f} ({err.max():>5.1f}) {roll:>5.2f} {roll_p:>6.2f} "
                   f"{corr:>5.2f}", flush=True)

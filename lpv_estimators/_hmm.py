@@ -27,9 +27,11 @@ from ._hmm_em import (
     log_start, order_clusters, speed_labels,
 )
 from ._lpv import _Standardizer
-from ._lpv_em import ATTRACTOR_ESTIMATORS, EMSettings, LPVParams, initial_params, m_step
+from ._lpv_em import (
+    ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams, initial_params, m_step,
+)
 from ._sequence_rollout import simulate_sequence
-from ._stable_qp import check_solver, make_symmetric_part_definite, symmetric_margin
+from ._stable_qp import check_solver
 from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
     split_state_alpha
 
@@ -49,7 +51,8 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
 
     Medina & Billard, CoRL 2017, section 3. Each subtask ``s`` is a stable
     quasi-LPV system ``xi_dot = -sum_c h_{s,c}(alpha) A_{s,c} (xi - xi*_s)``
-    with its own attractor ``xi*_s`` and ``A_{s,c} + A_{s,c}^T >= eps I``;
+    with its own attractor ``xi*_s`` and ``A_{s,c}^T P_s + P_s A_{s,c} >= eps P_s``
+    (``P_s = I`` for ``lyapunov="identity"``: ``A_{s,c} + A_{s,c}^T >= eps I``);
     subtask ``s`` ends with the state-dependent probability
     ``P(b=1 | s, xi) = exp(-(xi - mu_b,s)^T Sigma_b,s^{-1} (xi - mu_b,s))``
     (eq. 14) with ``mu_b,s = xi*_s`` (eq. 18/21), and is followed by its
@@ -120,8 +123,13 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     n_components : int, default=5
         Number of local linear systems C per subtask.
     topology : {"left-to-right", "periodic"}, default="left-to-right"
+    lyapunov : {"identity", "learned"}, default="identity"
+        Each subtask's Lyapunov function ``V_s = (xi - xi*_s)^T P_s (xi -
+        xi*_s)``: ``"identity"`` (``P_s = I``, the paper) or ``"learned"``
+        (``P_s`` learned with the subtask's attractor, as in
+        StableLPVRegressor). The stabilizing input of eq. 19 uses ``V_s``.
     eps : float, default=1e-3
-        Stability margin of every ``A_{s,c} + A_{s,c}^T`` (dimensionless
+        Stability margin of every ``A_{s,c}`` in its subtask's form (dimensionless
         during fitting; the fitted ``stability_margin_`` is ``>= eps`` in
         data units too).
     eps_inv : float, default=0.5
@@ -164,8 +172,12 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     transmat_ : ndarray of shape (S, S)
         Transition after termination, ``a_jk = 1`` for the successor (the
         last subtask of a left-to-right model is absorbing).
+    lyapunov_matrices_ : ndarray of shape (S, n_state, n_state)
+        ``P_s`` of each subtask's certificate (identities for
+        ``lyapunov="identity"``).
     stability_margin_ : float
-        ``min_{s,c} lambda_min(A_{s,c} + A_{s,c}^T)``, always ``>= eps``.
+        ``min_{s,c}`` of the smallest generalized eigenvalue of
+        ``(A_{s,c}^T P_s + P_s A_{s,c}, P_s)``, always ``>= eps``.
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
@@ -189,6 +201,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         "n_subtasks": [Interval(Integral, 1, None, closed="left")],
         "n_components": [Interval(Integral, 1, None, closed="left")],
         "topology": [StrOptions({"left-to-right", "periodic"})],
+        "lyapunov": [StrOptions(set(LYAPUNOV_FORMS))],
         "eps": [Interval(Real, 0, None, closed="neither")],
         "eps_inv": [Interval(Real, 0, None, closed="neither")],
         "eps_corr": [Interval(Real, 0, None, closed="neither")],
@@ -205,13 +218,14 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     }
 
     def __init__(self, n_subtasks=3, n_components=5, *, topology="left-to-right",
-                 eps=1e-3, eps_inv=0.5, eps_corr=1.0,
+                 lyapunov="identity", eps=1e-3, eps_inv=0.5, eps_corr=1.0,
                  attractor_estimator="inverse-hetero", reg_covar=1e-6,
                  termination_prior=1.0, max_iter=50, tol=1e-3, n_init=1,
                  init_params="auto", solver="osqp", random_state=None, verbose=0):
         self.n_subtasks = n_subtasks
         self.n_components = n_components
         self.topology = topology
+        self.lyapunov = lyapunov
         self.eps = eps
         self.eps_inv = eps_inv
         self.eps_corr = eps_corr
@@ -265,7 +279,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         settings = EMSettings(
             eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
-            attractor_estimator=self.attractor_estimator,
+            attractor_estimator=self.attractor_estimator, lyapunov=self.lyapunov,
         )
         rng = check_random_state(self.random_state)
         speed = np.linalg.norm(u, axis=1)
@@ -382,12 +396,10 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     def _store(self, best, scaler, n_state, y_1d, quasi):
         S = self.n_subtasks
         ps = [scaler.to_data_units(p) for p in best["params"]]
-        A = np.array([[make_symmetric_part_definite(Ac, self.eps)[0] for Ac in p.A]
-                      for p in ps])
-        self.A_ = A
-        self.stability_margin_ = float(symmetric_margin(A).min())
-        if not self.stability_margin_ >= self.eps:  # also catches NaN
-            raise RuntimeError("Stability certificate failed after fitting.")
+        certified = [p.constraint.certify(p.A, self.eps) for p in ps]
+        self.A_ = np.array([A for A, _ in certified])
+        self.stability_margin_ = min(margin for _, margin in certified)
+        self.lyapunov_matrices_ = np.array([p.constraint.matrix for p in ps])
         self.attractors_ = np.array([p.attractor for p in ps])
         self.weights_ = np.array([p.weights for p in ps])
         self.means_ = np.array([p.means for p in ps])
@@ -419,7 +431,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
     def _params(self):
         return [LPVParams(self.weights_[s], self.means_[s], self.covariances_[s],
                           self.attractors_[s], self.A_[s], self.noise_covariances_[s],
-                          self.inverse_covariances_[s])
+                          self.inverse_covariances_[s], self.lyapunov_matrices_[s])
                 for s in range(self.n_subtasks)]
 
     def _check_X(self, X, sequence_ids):
@@ -569,6 +581,8 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         m = self.means_.shape[2]
         per_subtask = (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
             + C * n * (n + 1) // 2 + n
+        if self.lyapunov == "learned":
+            per_subtask += n * (n + 1) // 2 - 1  # P_s, normalised
         n_term = S - 1 if self.topology == "left-to-right" else S
         return S * per_subtask + n_term * n * (n + 1) // 2 + (S - 1)
 
@@ -639,6 +653,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         return simulate_sequence(
             lambda x: self._evaluate(x, x), termination,
             self.attractors_, first, x0, dt=dt, n_steps=n_steps,
+            lyapunov_matrices=self.lyapunov_matrices_,
             topology=self.topology, eps_corr=self.eps_corr, min_rate=min_rate,
             switch_tol=switch_tol,
             perturbation=perturbation,

@@ -88,9 +88,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     """Stable Gaussian-mixture LPV dynamical system learned by LPV-EM.
 
     Learns ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with
-    ``A_c + A_c^T >= eps I`` for every component, so the system converges
-    globally to the attractor ``xi*``, which is learned from the data
-    (``attractor=None``) or fixed. Medina & Billard, CoRL 2017, section 2.
+    ``A_c^T P + P A_c >= eps P`` for every component, so the quadratic
+    Lyapunov function ``V(xi) = (xi - xi*)^T P (xi - xi*)`` decreases along
+    every trajectory and the system converges globally to the attractor
+    ``xi*``. The attractor is learned from the data (``attractor=None``) or
+    fixed; ``P`` is learned together with it (``lyapunov="learned"``) or is
+    the identity (``lyapunov="identity"``: ``A_c + A_c^T >= eps I``, the
+    paper). Medina & Billard, CoRL 2017, section 2.
 
     Parameters
     ----------
@@ -99,8 +103,23 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     attractor : array-like of shape (n_state,) or None, default=None
         None learns the attractor; an array fixes it (the inverse-dynamics
         M-step is then skipped).
+    lyapunov : {"learned", "identity"}, default="learned"
+        The Lyapunov function that certifies the model.
+        ``"learned"``: ``V = (xi - xi*)^T P (xi - xi*)`` with a symmetric
+        ``P >= I`` (``lambda_min(P) = 1``) learned in every M-step at the
+        current attractor, by a convex problem that asks ``V`` to decrease
+        along as much of the demonstrated paths as possible (see the user
+        guide); the inverse-dynamics and forward steps are then solved under
+        ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``.
+        Rollouts follow curved demonstrations (measured on LASA: median DTW
+        891 vs 2809 mm over the 26 shapes). ``"identity"``: ``P = I``, the
+        paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
+        then shrinks monotonically along every trajectory, so rollouts cut
+        inside curved shapes.
     eps : float, default=0.05
-        Stability margin of ``A_c + A_c^T`` in dimensionless units (time
+        Stability margin: the smallest eigenvalue of ``A_c^T P + P A_c``
+        relative to ``P`` (of ``A_c + A_c^T`` for the identity form; the decay
+        rate of ``V``) in dimensionless units (time
         measured in ``position scale / velocity scale`` of the data). The
         fitted ``stability_margin_`` is also ``>= eps`` in the data's units.
         The paper uses 1e-6; that is certified too, but components on the
@@ -108,8 +127,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         the data take thousands of seconds (measured on LASA); 0.05 costs
         about 4% velocity error and brings every far start in within a minute.
     eps_inv : float, default=0.5
-        Margin of ``A_c^{-1} + A_c^{-T}`` in the inverse problem (eq. 12),
-        dimensionless; the paper's value.
+        Margin of ``A_c^{-1}`` in the inverse problem (eq. 12), in the same
+        form, dimensionless; the paper's value.
     attractor_estimator : {"inverse-hetero", "inverse", "inverse-weighted", \
             "likelihood"}, default="inverse-hetero"
         How the M-step estimates the attractor (see the user guide).
@@ -157,8 +176,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     means_ : ndarray of shape (C, n_alpha)
     covariances_ : ndarray of shape (C, n_alpha, n_alpha)
     noise_covariances_ : ndarray of shape (C, n_state, n_state)
+    lyapunov_matrix_ : ndarray of shape (n_state, n_state)
+        ``P`` of the certificate, symmetric with ``lambda_min(P) >= 1`` (the
+        identity for ``lyapunov="identity"``).
     stability_margin_ : float
-        ``min_c lambda_min(A_c + A_c^T)``, always ``>= eps``.
+        ``min_c`` of the smallest generalized eigenvalue of
+        ``(A_c^T P + P A_c, P)`` (``lambda_min(A_c + A_c^T)`` for the identity
+        form), always ``>= eps``.
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
@@ -200,7 +224,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         "n_jobs": [None, Integral],
     }
 
-    def __init__(self, n_components=7, *, attractor=None, lyapunov="identity", eps=0.05,
+    def __init__(self, n_components=7, *, attractor=None, lyapunov="learned", eps=0.05,
                  eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
                  reg_covar=1e-6, max_iter=100,

@@ -1,7 +1,8 @@
 """Reference evaluator of an exported policy: numpy only, no scikit-learn.
 
 This file is the executable definition of the policy schema written by
-:func:`lpv_estimators.export.to_dict` (``schema_version`` 1). It imports
+:func:`lpv_estimators.export.to_dict` (``schema_version`` 2; it also runs
+version-1 policies, whose blocks have no ``lyapunov_matrix``: ``P = I``). It imports
 nothing but numpy and the standard library, so it can be copied next to a
 controller, and it is short enough to be read as the specification of a
 C++ / ROS port. Every quantity it uses comes from the exported dictionary;
@@ -13,6 +14,8 @@ Notation (paper: Medina & Billard, CoRL 2017)::
     x      state xi, shape (n,)               alpha  scheduling vector, shape (m,)
     h_c    activation of component c:  h_c = pi_c N(alpha | mu_c, Sigma_c) / sum_j (...)
     f(x)   = -sum_c h_c(alpha) A_c (x - x*)                              (eq. 6)
+    P      Lyapunov matrix of a mixture block: V(x) = (x - x*)^T P (x - x*),
+           A_c^T P + P A_c >= eps P; |u|_P = sqrt(u^T P u)
 
 Mixture policies (``"StableLPVRegressor"``, ``"SEDSRegressor"``) are ``f``.
 A sequence policy (``"HMMLPVSequencer"``) holds one mixture per subtask and
@@ -25,7 +28,9 @@ import math
 
 import numpy as np
 
-__all__ = ["SequenceController", "mixture_velocity", "scheduling_vector"]
+__all__ = ["SequenceController", "lyapunov_matrix", "mixture_velocity", "scheduling_vector"]
+
+_READABLE_VERSIONS = (1, 2)
 
 
 def _log_gaussians(a, means, covariances):
@@ -73,6 +78,18 @@ def _mixture(block):
             np.asarray(block["weights"], dtype=float),
             np.asarray(block["means"], dtype=float),
             np.asarray(block["covariances"], dtype=float))
+
+
+def lyapunov_matrix(block, n):
+    """The Lyapunov matrix ``P`` of a mixture block, shape (n, n).
+
+    Schema version 2 stores it as ``"lyapunov_matrix"``; a version-1 block
+    has none and is certified in the identity form, ``P = I``. ``P`` does not
+    enter eq. 6, only the stabilizing input of a sequence (eq. 19).
+    """
+    if "lyapunov_matrix" not in block:
+        return np.eye(n)
+    return np.asarray(block["lyapunov_matrix"], dtype=float)
 
 
 def _mixture_velocity_and_log_density(block, x, alpha):
@@ -128,10 +145,13 @@ class SequenceController:
        with ``log P(x | s)`` the log-density of subtask ``s``'s mixture of
        ``alpha``; without a successor ``(h_curr, h_next) = (0, -inf)``;
     2. expected dynamics (eq. 15): ``v = e^h_curr f_curr(x) + e^h_next f_next(x)``;
-    3. stabilizing input (eq. 19), ``l = x*_curr - x``: if
-       ``l.v <= 0`` or ``|v| < min_rate |l|`` (and ``l != 0``),
-       ``v <- shrink * (v - (l.v / |l|^2) l) + eps_corr * l`` where
-       ``shrink = min(1, cap / |v_perp|)``, ``cap = sqrt(eps_corr dt |l|^2) / dt``;
+    3. stabilizing input (eq. 19) in the metric of the current subtask's
+       Lyapunov matrix ``P`` (``P = I`` when the block has no
+       ``lyapunov_matrix``), ``l = x*_curr - x``, ``<u, w> = u^T P w``,
+       ``|u|_P^2 = <u, u>``: if ``<l, v> <= 0`` or ``|v|_P < min_rate |l|_P``
+       (and ``l != 0``), ``v <- shrink * v_perp + eps_corr * l`` with
+       ``v_perp = v - (<l, v> / |l|_P^2) l`` (so ``<l, v_perp> = 0``),
+       ``shrink = min(1, cap / |v_perp|_P)``, ``cap = sqrt(eps_corr dt |l|_P^2) / dt``;
     4. subtask logic (eq. 17): if ``h_next >= log(1 - switch_tol)``,
        ``s_curr <- s_next``, ``s_next <- successor``, ``(h_curr, h_next) <- (0, -inf)``.
 
@@ -146,6 +166,12 @@ class SequenceController:
         None: the exported ``simulation["min_rate"]``.
     switch_tol : float or None, default=None
         None: the exported ``simulation["switch_tol"]``.
+
+    Raises
+    ------
+    ValueError
+        If ``policy`` is not an ``"HMMLPVSequencer"`` policy or its
+        ``schema_version`` is not 1 or 2.
 
     Attributes
     ----------
@@ -176,11 +202,17 @@ class SequenceController:
     def __init__(self, policy, *, min_rate=None, switch_tol=None):
         if policy.get("estimator") != "HMMLPVSequencer":
             raise ValueError("SequenceController needs an exported HMMLPVSequencer.")
+        version = policy.get("schema_version")
+        if isinstance(version, bool) or version not in _READABLE_VERSIONS:
+            raise ValueError(f"Unsupported schema_version {version!r}; SequenceController "
+                             f"knows versions {_READABLE_VERSIONS}.")
         p = policy["policy"]
         self.n_state = policy["n_state"]
         self.topology = p["topology"]
         self.subtasks = p["subtasks"]
         self.attractors = np.array([s["attractor"] for s in self.subtasks], dtype=float)
+        self.lyapunov_matrices = np.array(
+            [lyapunov_matrix(s, self.n_state) for s in self.subtasks], dtype=float)
         self.term_means = np.asarray(p["termination_means"], dtype=float)
         self.term_precisions = np.linalg.inv(
             np.asarray(p["termination_covariances"], dtype=float))
@@ -260,15 +292,19 @@ class SequenceController:
             if np.isfinite(norm):                     # else: keep the weights
                 self.log_h = [w_curr - norm, w_next - norm]
             v = math.exp(self.log_h[0]) * f_c + math.exp(self.log_h[1]) * f_n
-        # eq. 19: stabilizing input towards the current attractor
+        # eq. 19: stabilizing input towards the current attractor, in the
+        # metric of the current subtask's P (V_curr = l^T P l)
+        P = self.lyapunov_matrices[curr]
         ell = self.attractors[curr] - x
-        proj, sq = float(ell @ v), float(ell @ ell)
-        stalled = float(v @ v) < self.min_rate ** 2 * sq
+        Pl = P @ ell
+        proj, sq = float(Pl @ v), float(ell @ Pl)     # l^T P v, l^T P l
+        speed_sq = float(v @ (P @ v))                 # v^T P v
+        stalled = speed_sq < self.min_rate ** 2 * sq
         self.corrected = (proj <= 0 or stalled) and sq > 0
         if self.corrected:
-            v_perp = v - (proj / sq) * ell
+            v_perp = v - (proj / sq) * ell            # P-orthogonal to l
             cap = math.sqrt(self.eps_corr * dt * sq) / dt
-            norm_perp = float(np.linalg.norm(v_perp))
+            norm_perp = math.sqrt(max(float(v_perp @ (P @ v_perp)), 0.0))
             shrink = cap / max(norm_perp, 1e-300) if norm_perp > cap else 1.0
             v = shrink * v_perp + self.eps_corr * ell
         # eq. 17: hand over when the next subtask holds all the weight

@@ -7,11 +7,14 @@ Vectorized over start states. At every step, for each start:
    ``s_next`` with the termination probability ``P(b=1 | s_curr, xi)``;
 2. expected dynamics (eq. 15): the filter-weighted mix of the two subtasks'
    stable LPV dynamics (eq. 6);
-3. the stabilizing input (eq. 19): when the mixed velocity does not
-   approach ``xi*_curr`` (``l^T xi_dot <= 0``, the paper's trigger, with
-   ``l = xi*_curr - xi``) or has stalled away from it
-   (``||xi_dot|| < min_rate ||l||``), its component along ``l`` is replaced
-   by ``eps_corr * l``. The stall guard is ours: with the paper's trigger
+3. the stabilizing input (eq. 19), in the metric of the current subtask's
+   Lyapunov function ``V = l^T P l`` (``l = xi*_curr - xi``; ``P = I`` is
+   the paper's): when the mixed velocity does not decrease ``V``
+   (``l^T P xi_dot <= 0``, the paper's trigger for ``P = I``) or has
+   stalled away from ``xi*_curr`` (``||xi_dot||_P < min_rate ||l||_P``), its
+   component along ``l`` (the oblique projection that leaves
+   ``l^T P xi_dot = 0``) is replaced by ``eps_corr * l``, so that
+   ``dV/dt = -2 eps_corr V``. The stall guard is ours: with the paper's trigger
    alone the mix of two subtasks can have an equilibrium away from
    ``xi*_curr`` (the filter weight of ``s_next`` settles where the emissions
    balance the small termination probability), which the state approaches
@@ -24,8 +27,8 @@ Vectorized over start states. At every step, for each start:
    ``l`` (which eq. 19 keeps) can make the state circle around
    ``xi*_curr`` at a distance of order ``sqrt(dt / eps_corr) |v_perp|``;
    while the correction is active that component is therefore capped at
-   ``sqrt(eps_corr / dt) ||l||``, so that ``||l||`` shrinks by at least the
-   factor ``sqrt(1 - dt eps_corr + (dt eps_corr)^2)`` per step (a
+   ``sqrt(eps_corr / dt) ||l||_P``, so that ``||l||_P`` shrinks by at least
+   the factor ``sqrt(1 - dt eps_corr + (dt eps_corr)^2)`` per step (a
    discretization safeguard, inactive in continuous time);
 4. the subtask logic (eq. 17): when the filter weight of ``s_next`` reaches
    one (``>= 1 - switch_tol``), ``s_curr <- s_next`` and
@@ -59,7 +62,7 @@ def _as_perturbation(perturbation, n_starts, n_steps, n):
 
 def simulate_sequence(evaluate, log_termination, attractors, first,
                       x0, *, dt, n_steps, topology, eps_corr, min_rate=0.0,
-                      switch_tol=1e-3, perturbation=None):
+                      switch_tol=1e-3, perturbation=None, lyapunov_matrices=None):
     """Roll out the HMM-LPV policy (eq. 15-19) from every row of ``x0``.
 
     Parameters
@@ -89,6 +92,8 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
         Displacement added to the state after each step: a callable
         ``(step, states) -> (m, n)`` or an array ``(n_steps, n)`` /
         ``(m, n_steps, n)``.
+    lyapunov_matrices : ndarray of shape (S, n, n), optional
+        ``P_s`` of each subtask's Lyapunov function (default: identities).
 
     Returns
     -------
@@ -100,6 +105,8 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     """
     m, n = x0.shape
     S = attractors.shape[0]
+    if lyapunov_matrices is None:
+        lyapunov_matrices = np.broadcast_to(np.eye(n), (S, n, n))
     periodic = topology == "periodic"
     perturb = _as_perturbation(perturbation, m, n_steps, n)
     traj = np.empty((m, n_steps + 1, n))
@@ -137,18 +144,21 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
                          log_h)
         h = np.exp(log_h)
         v = h[:, 0, None] * f[rows, curr] + h[:, 1, None] * f[rows, nxt_i]
-        # eq. 19: stabilizing input towards the current attractor
+        # eq. 19: stabilizing input towards the current attractor, in the
+        # metric of the current subtask's V = l^T P l
+        P = lyapunov_matrices[curr]
         ell = attractors[curr] - x
-        proj = np.einsum("ij,ij->i", ell, v)
-        sq = np.einsum("ij,ij->i", ell, ell)
-        speed_sq = np.einsum("ij,ij->i", v, v)
+        P_ell = np.einsum("ijk,ik->ij", P, ell)
+        proj = np.einsum("ij,ij->i", P_ell, v)
+        sq = np.einsum("ij,ij->i", ell, P_ell)
+        speed_sq = np.einsum("ij,ijk,ik->i", v, P, v)
         corr = ((proj <= 0) | (speed_sq < min_rate ** 2 * sq)) & (sq > 0)
         safe = np.where(sq > 0, sq, 1.0)
         v_perp = v - (proj / safe)[:, None] * ell
-        # discrete-time safeguard (Euler): cap the component orthogonal to l so
-        # that ||l|| still shrinks by the factor sqrt(1 - dt e + (dt e)^2)
+        # discrete-time safeguard (Euler): cap the component P-orthogonal to l
+        # so that ||l||_P still shrinks by the factor sqrt(1 - dt e + (dt e)^2)
         cap = np.sqrt(eps_corr * dt * sq) / dt
-        norm_perp = np.linalg.norm(v_perp, axis=1)
+        norm_perp = np.sqrt(np.einsum("ij,ijk,ik->i", v_perp, P, v_perp))
         shrink = np.where(norm_perp > cap, cap / np.maximum(norm_perp, 1e-300), 1.0)
         v = np.where(corr[:, None], shrink[:, None] * v_perp + eps_corr * ell, v)
         corrected[:, k] = corr

@@ -12,11 +12,11 @@ and :class:`SequenceController` evaluate an exported dictionary with numpy
 only (the reference implementation of the schema, in
 ``lpv_estimators/_policy_eval.py``).
 
-Schema, version 1 (all arrays are nested lists of floats, data units)::
+Schema, version 2 (all arrays are nested lists of floats, data units)::
 
     {
       "schema": "lpv-estimators/policy",
-      "schema_version": 1,
+      "schema_version": 2,
       "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer",
       "package_version": "0.1.0",
       "n_state": n,                # state dimension (first n columns of X)
@@ -32,7 +32,10 @@ Schema, version 1 (all arrays are nested lists of floats, data units)::
 
     mixture block (one stable LPV system, eq. 6; C components, m = dim alpha):
       "attractor": (n,)            xi*
-      "A": (C, n, n)               A_c, with A_c + A_c^T >= eps I
+      "A": (C, n, n)               A_c, with A_c^T P + P A_c >= eps P
+      "lyapunov_matrix": (n, n)    P: symmetric positive definite; certifies
+                                   V(x) = (x - x*)^T P (x - x*) (the identity
+                                   for lyapunov="identity" and SEDS)
       "weights": (C,)              pi_c
       "means": (C, m)              mu_c of alpha
       "covariances": (C, m, m)     Sigma_c of alpha
@@ -42,7 +45,8 @@ Schema, version 1 (all arrays are nested lists of floats, data units)::
 
     sequence block (HMM-LPV, S subtasks):
       "topology": "left-to-right" | "periodic"
-      "subtasks": [<mixture block>] * S     (quasi-LPV: alpha = xi)
+      "subtasks": [<mixture block>] * S     (quasi-LPV: alpha = xi; subtask s
+                                            carries its own P_s)
       "termination_means": (S, n)           mu_b,s (= the attractors, eq. 21)
       "termination_covariances": (S, n, n)  Sigma_b,s of eq. 14
       "startprob": (S,)                     initial subtask probabilities
@@ -51,14 +55,25 @@ Schema, version 1 (all arrays are nested lists of floats, data units)::
     simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19):
       "eps_corr": gain of the stabilizing input (1 / time)
       "min_rate": stall guard of the stabilizing input, active when
-                  |xi_dot| < min_rate |l| (1 / time)
+                  |xi_dot|_P < min_rate |l|_P (1 / time; |u|_P = sqrt(u^T P u)
+                  with the current subtask's P)
       "switch_tol": the next subtask takes over at filter weight >= 1 - switch_tol
 
 The velocity of a mixture block at a state ``x`` with scheduling vector
 ``alpha`` is ``-sum_c h_c(alpha) A_c (x - x*)``, ``h_c(alpha) = pi_c
-N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``. A reader
-must reject a ``schema_version`` it does not know; additions that keep the
-meaning of every existing field do not change the version.
+N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``; ``P`` does
+not enter it. ``P`` enters the certificate (checked again on load: a policy
+whose ``A`` violate ``A_c^T P + P A_c >= eps P``, with ``eps`` the
+hyperparameter, is rejected, never repaired) and the stabilizing input of a
+sequence policy (eq. 19, see :class:`SequenceController`).
+
+Changes from version 1: every mixture block (a single policy and each
+subtask of a sequence) has ``"lyapunov_matrix"``, and the constraint on
+``"A"`` is ``A_c^T P + P A_c >= eps P`` instead of ``A_c + A_c^T >= eps I``.
+A version-1 file has no ``"lyapunov_matrix"``; it is read with ``P = I``,
+which is exactly its version-1 meaning. A reader must reject a
+``schema_version`` it does not know (this one reads 1 and 2); additions that
+keep the meaning of every existing field do not change the version.
 """
 
 import json
@@ -69,9 +84,11 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from ._hmm import DEFAULT_SWITCH_TOL, STALL_RATE
+from ._lyapunov import LyapunovConstraint
 from ._policy_eval import SequenceController, mixture_velocity, scheduling_vector
 
 __all__ = [
+    "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "SequenceController",
     "from_dict",
@@ -82,7 +99,9 @@ __all__ = [
 ]
 
 SCHEMA = "lpv-estimators/policy"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I).
+READABLE_VERSIONS = (1, 2)
 
 _MIXTURE_FIELDS = ("attractor", "A", "weights", "means", "covariances")
 _OPTIONAL_FIELDS = ("noise_covariances", "inverse_covariances", "joint_means",
@@ -135,7 +154,19 @@ def _block(model, index=None):
             continue
         value = np.asarray(getattr(model, attr))
         out[field] = (value if index is None else value[index]).tolist()
+        if field == "A":
+            out["lyapunov_matrix"] = _lyapunov_matrix_of(model, index).tolist()
     return out
+
+
+def _lyapunov_matrix_of(model, index):
+    """P of the mixture (``index`` None) or of subtask ``index`` of a sequence."""
+    n = int(model.n_state_)
+    if index is None:
+        return np.asarray(model.lyapunov_matrix_, dtype=float)
+    matrices = getattr(model, "lyapunov_matrices_", None)
+    # a sequencer without per-subtask P is certified in the identity form
+    return np.eye(n) if matrices is None else np.asarray(matrices[index], dtype=float)
 
 
 def to_dict(model):
@@ -169,7 +200,7 @@ def to_dict(model):
     >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
     >>> d = to_dict(model)
     >>> d["schema_version"], d["estimator"], np.shape(d["policy"]["A"])
-    (1, 'StableLPVRegressor', (2, 2, 2))
+    (2, 'StableLPVRegressor', (2, 2, 2))
     >>> bool(np.array_equal(from_dict(d).predict(X), model.predict(X)))
     True
     """
@@ -232,10 +263,10 @@ def _check_schema(d):
     if not isinstance(d, dict) or d.get("schema") != SCHEMA:
         raise ValueError(f"Not an exported policy: expected 'schema': {SCHEMA!r}.")
     version = d.get("schema_version")
-    if version != SCHEMA_VERSION:
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise ValueError(
-            f"Unsupported schema_version {version!r}; this reader knows version "
-            f"{SCHEMA_VERSION}."
+            f"Unsupported schema_version {version!r}; this reader knows versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))}."
         )
     if d.get("estimator") not in _estimator_classes():
         raise ValueError(f"Unknown estimator {d.get('estimator')!r}.")
@@ -243,6 +274,65 @@ def _check_schema(d):
 
 def _array(x):
     return np.array(x, dtype=np.float64)
+
+
+def _field_array(value, field):
+    """A float array from a schema field, or a ValueError naming the field."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} must be a (nested) list of numbers.") from None
+
+
+def _checked_lyapunov_matrix(block, n, where, version):
+    """The block's P, validated: finite, (n, n), symmetric and positive definite.
+
+    A version-1 block has no ``lyapunov_matrix``: its certificate is the
+    identity form, so P = I.
+    """
+    field = f"{where}['lyapunov_matrix']"
+    if "lyapunov_matrix" not in block:
+        if version == 1:
+            return np.eye(n)
+        raise ValueError(f"{field} is missing; it is required in schema version {version}.")
+    P = _field_array(block["lyapunov_matrix"], field)
+    if P.shape != (n, n):
+        raise ValueError(f"{field} must have shape ({n}, {n}), got {P.shape}.")
+    if not np.all(np.isfinite(P)):
+        raise ValueError(f"{field} must be finite.")
+    if np.max(np.abs(P - P.T)) > 1e-9 * np.max(np.abs(P)):
+        raise ValueError(f"{field} must be symmetric (to 1e-9 relative).")
+    try:
+        np.linalg.cholesky(0.5 * (P + P.T))
+        definite = np.linalg.eigvalsh(0.5 * (P + P.T))[0] > 0
+    except np.linalg.LinAlgError:
+        definite = False
+    if not definite:
+        raise ValueError(f"{field} must be positive definite.")
+    return P
+
+
+def _checked_margin(block, P, n, eps, where, version):
+    """Re-verify ``A_c^T P + P A_c >= eps P`` for the block's A (no repair).
+
+    Returns the block's ``A`` and its margin ``min_c lambda_min`` (>= eps).
+    """
+    field = f"{where}['A']"
+    A = _field_array(block["A"], field)
+    if A.ndim != 3 or A.shape[1:] != (n, n) or A.shape[0] == 0:
+        raise ValueError(f"{field} must have shape (C, {n}, {n}), got {A.shape}.")
+    if not np.all(np.isfinite(A)):
+        raise ValueError(f"{field} must be finite.")
+    margin = float(LyapunovConstraint(P).margin(A).min())
+    if not margin >= eps:
+        form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
+                if version == 1 and "lyapunov_matrix" not in block
+                else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
+        raise ValueError(
+            f"{field} violates the stability certificate {form}: margin {margin:.6g} "
+            f"< eps = {eps:.6g}. Exported policies are verified, not repaired, on load."
+        )
+    return A, margin
 
 
 def from_dict(d):
@@ -257,7 +347,8 @@ def from_dict(d):
     Parameters
     ----------
     d : dict
-        A policy in the schema of version :data:`SCHEMA_VERSION`.
+        A policy in the schema of version :data:`SCHEMA_VERSION` (or of
+        version 1, read with ``P = I``).
 
     Returns
     -------
@@ -267,8 +358,12 @@ def from_dict(d):
     Raises
     ------
     ValueError
-        If ``d`` is not an exported policy or its ``schema_version`` is
-        unknown.
+        If ``d`` is not an exported policy, its ``schema_version`` is
+        unknown, a ``lyapunov_matrix`` is not a finite, symmetric, positive
+        definite ``(n_state, n_state)`` matrix, or the ``A`` matrices violate
+        the certificate ``A_c^T P + P A_c >= eps P`` (the loader verifies it
+        again and never repairs a policy; a version-1 policy, which has no
+        ``lyapunov_matrix``, is verified with ``P = I``).
 
     Examples
     --------
@@ -300,6 +395,9 @@ def from_dict(d):
     if d["estimator"] == "HMMLPVSequencer":
         _restore_sequencer(model, d)
         return model
+    n, version = int(d["n_state"]), d["schema_version"]
+    P = _checked_lyapunov_matrix(p, n, "policy", version)
+    _checked_margin(p, P, n, model.eps, "policy", version)
     model.attractor_ = _array(p["attractor"])
     for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
         if field in p:
@@ -308,18 +406,26 @@ def from_dict(d):
         model.max_repair_ = float(info.get("max_repair", 0.0))
         model.objective_value_ = float(info.get("objective_value", np.nan))
     scheduling = "state" if d["estimator"] == "SEDSRegressor" else model.scheduling
-    # the estimators' own final step: certificate (a no-op on a fitted A_)
-    # and the precomputed Cholesky factors of the fast path
-    model._finish_fit(model.eps, bool(d["output_1d"]), scheduling)
+    # the estimators' own final step: certificate in the P form (a no-op on
+    # the A_ verified above) and the precomputed Cholesky factors of the fast path
+    model._finish_fit(model.eps, bool(d["output_1d"]), scheduling, P)
     return model
 
 
 def _restore_sequencer(model, d):
     from ._gaussian import cholesky_precisions
-    from ._stable_qp import symmetric_margin
 
     p = d["policy"]
     blocks = p["subtasks"]
+    n, version = int(d["n_state"]), d["schema_version"]
+    # verify every subtask's certificate A_{s,c}^T P_s + P_s A_{s,c} >= eps P_s
+    # before anything is stored (no repair on load)
+    matrices, margins = [], []
+    for s, b in enumerate(blocks):
+        where = f"policy['subtasks'][{s}]"
+        P = _checked_lyapunov_matrix(b, n, where, version)
+        margins.append(_checked_margin(b, P, n, model.eps, where, version)[1])
+        matrices.append(P)
     model.attractors_ = _array([b["attractor"] for b in blocks])
     for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
         if all(field in b for b in blocks):
@@ -328,9 +434,8 @@ def _restore_sequencer(model, d):
     model.termination_covariances_ = _array(p["termination_covariances"])
     model.startprob_ = _array(p["startprob"])
     model.transmat_ = _array(p["transmat"])
-    model.stability_margin_ = float(symmetric_margin(model.A_).min())
-    if not model.stability_margin_ >= model.eps:
-        raise ValueError("The exported A matrices violate A + A^T >= eps I.")
+    model.lyapunov_matrices_ = np.array(matrices).reshape(len(blocks), n, n)
+    model.stability_margin_ = min(margins)
     model.n_state_ = int(d["n_state"])
     # private state the estimator derives at the end of fit (HMMLPVSequencer._store)
     model._y_1d = bool(d["output_1d"])

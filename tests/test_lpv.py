@@ -14,16 +14,28 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators._stable_qp import symmetric_margin
 from lpv_estimators.datasets import load_lasa
 
 from .conftest import integrate_quasi_lpv
 
 
+def generalized_margins(A, P):
+    """min eigenvalue of (A_c^T P + P A_c, P) per component, by scipy's eigh."""
+    import scipy.linalg
+
+    return np.array([scipy.linalg.eigh(Ac.T @ P + P @ Ac, P, eigvals_only=True)[0]
+                     for Ac in A])
+
+
 def assert_certified(model):
-    margins = symmetric_margin(model.A_)
-    assert np.all(margins >= model.eps)
-    assert model.stability_margin_ == pytest.approx(margins.min())
+    P = model.lyapunov_matrix_
+    np.testing.assert_array_equal(P, P.T)
+    assert np.linalg.eigvalsh(P)[0] >= 1.0 - 1e-9  # the normalisation
+    if model.lyapunov == "identity":
+        np.testing.assert_array_equal(P, np.eye(len(P)))
+    margins = generalized_margins(model.A_, P)
+    assert np.all(margins >= model.eps * (1 - 1e-9))
+    assert model.stability_margin_ == pytest.approx(margins.min(), rel=1e-7)
     assert model.stability_margin_ >= model.eps
 
 
@@ -73,8 +85,10 @@ def test_far_starts_converge_to_attractor(small_2d):
     paths = model.simulate(starts, dt=0.01, n_steps=20000)
     dist = np.linalg.norm(paths - model.attractor_, axis=2)
     assert np.all(dist[:, -1] < 1e-3 * dist[:, 0])
-    # V = |x - x*|^2 never increases along the continuous flow (Euler: tiny dt)
-    assert np.all(np.diff(dist, axis=1) <= 1e-9 * dist[:, :1])
+    # V = d^T P d never increases along the continuous flow (Euler: tiny dt)
+    d = paths - model.attractor_
+    V = np.einsum("ijk,kl,ijl->ij", d, model.lyapunov_matrix_, d)
+    assert np.all(np.diff(V, axis=1) <= 1e-9 * V[:, :1])
 
 
 def test_lyapunov_derivative_is_negative(small_2d):
@@ -82,8 +96,10 @@ def test_lyapunov_derivative_is_negative(small_2d):
     model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
     pts = model.attractor_ + np.random.default_rng(1).uniform(-100, 100, (5000, 2))
     d = pts - model.attractor_
-    vdot = np.sum(d * model.predict(pts), axis=1)
-    assert np.all(vdot <= -0.5 * model.eps * np.sum(d * d, axis=1) * (1 - 1e-9))
+    Pd = d @ model.lyapunov_matrix_
+    # dV/dt = 2 d^T P xi_dot <= -eps V: V decays at least as exp(-eps t)
+    vdot = 2 * np.sum(Pd * model.predict(pts), axis=1)
+    assert np.all(vdot <= -model.eps * np.sum(Pd * d, axis=1) * (1 - 1e-9))
 
 
 @pytest.mark.parametrize("shape", ["Angle", "Sshape", "Leaf_1", "CShape"])
