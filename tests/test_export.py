@@ -16,6 +16,22 @@ from lpv_estimators.export import (
 )
 
 
+
+def assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, atol):
+    """The numpy-only controller, stepped by hand, reproduces ``simulate``."""
+    for k, x in enumerate(x0):
+        assert controller.reset(x) == subtasks[k, 0]
+        path, subs, corr = [x], [], []
+        for step in range(push.shape[1]):
+            subs.append(controller.subtask)
+            x = x + dt * controller.velocity(x, dt)
+            corr.append(controller.corrected)
+            x = x + push[k, step]
+            path.append(x)
+        np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=atol)
+        np.testing.assert_array_equal(subs, subtasks[k, :-1])
+        np.testing.assert_array_equal(corr, corrected[k])
+
 @pytest.fixture(scope="module")
 def lasa():
     return load_lasa("Angle", subsample=10)
@@ -172,18 +188,7 @@ def test_sequence_controller_reproduces_simulate(sequencer):
     traj, subtasks, corrected = model.simulate(x0, dt=dt, n_steps=n_steps,
                                                perturbation=push)
     controller = SequenceController(d)
-    for k, x in enumerate(x0):
-        assert controller.reset(x) == subtasks[k, 0]
-        path, subs, corr = [x], [], []
-        for step in range(n_steps):
-            subs.append(controller.subtask)
-            x = x + dt * controller.velocity(x, dt)
-            corr.append(controller.corrected)
-            x = x + push[k, step]
-            path.append(x)
-        np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=1e-8)
-        np.testing.assert_array_equal(subs, subtasks[k, :-1])
-        np.testing.assert_array_equal(corr, corrected[k])
+    assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, 1e-8)
 
 
 def test_save_and_load_json(tmp_path, mixture_models, sequencer, lasa):
@@ -483,15 +488,4 @@ def test_sequence_controller_with_learned_lyapunov():
     assert corrected.any()                    # eq. 19 (with P) is exercised
     controller = SequenceController(d)
     np.testing.assert_array_equal(controller.lyapunov_matrices, P)
-    for k, x in enumerate(x0):
-        assert controller.reset(x) == subtasks[k, 0]
-        path, subs, corr = [x], [], []
-        for step in range(n_steps):
-            subs.append(controller.subtask)
-            x = x + dt * controller.velocity(x, dt)
-            corr.append(controller.corrected)
-            x = x + push[k, step]
-            path.append(x)
-        np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=1e-9)
-        np.testing.assert_array_equal(subs, subtasks[k, :-1])
-        np.testing.assert_array_equal(corr, corrected[k])
+    assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, 1e-9)
