@@ -19,7 +19,7 @@ import numpy as np
 from scipy.special import softmax
 
 from ._gaussian import cholesky_precisions, log_gaussian
-from ._stable_qp import make_symmetric_part_definite
+from ._lyapunov import LyapunovConstraint
 
 __all__ = [
     "SEDSSpec", "SEDSParams", "feasible_params", "pack", "unpack", "negative_log_likelihood",
@@ -261,6 +261,7 @@ def feasible_params(weights, mu, Sigma, attractor, spec, eps=None, velocity_mean
     C = len(weights)
     L = np.empty((C, D, D))
     shift = 0.0
+    identity_form = LyapunovConstraint(d)  # SEDS as published: A + A^T >= eps I
     for k in range(C):
         S11, S21, S22 = Sigma[k, :d, :d], Sigma[k, d:, :d], Sigma[k, d:, d:]
         A = np.linalg.solve(S11, S21.T).T
@@ -268,7 +269,7 @@ def feasible_params(weights, mu, Sigma, attractor, spec, eps=None, velocity_mean
         cond = 0.5 * (cond + cond.T)
         w, V = np.linalg.eigh(cond)
         cond = (V * np.maximum(w, spec.reg_covar)) @ V.T
-        neg_A, s = make_symmetric_part_definite(-A, eps)
+        neg_A, s = identity_form.repair(-A, eps)
         shift = max(shift, s)
         A = -neg_A
         if velocity_means is not None:
