@@ -1,9 +1,10 @@
 """What every mixture-of-stable-linear-systems model shares.
 
-``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` (paper eq. 6), with
-``h_c(alpha)`` the posterior of a Gaussian mixture over ``alpha``.
-Subclasses set ``attractor_``, ``A_``, ``weights_``, ``means_``,
-``covariances_`` and call :meth:`_finish_fit`.
+``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` (paper eq. 6), evaluated by the
+fitted :class:`~lpv_estimators._policy.MixturePolicy` in ``policy_``. A
+subclass fits into local variables and ends with :meth:`_publish`, which
+certifies the policy and sets every fitted attribute at once (so a fit that
+fails half-way leaves the previous model, or an unfitted estimator, intact).
 """
 
 import numbers
@@ -11,10 +12,9 @@ import numbers
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._gaussian import cholesky_precisions, log_activations, log_gaussian, small_matmul
+from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import integrate
-from ._lyapunov import LyapunovConstraint
-from ._validation import check_states, split_state_alpha
+from ._validation import check_states
 
 __all__ = ["MixtureDynamicsMixin"]
 
@@ -22,48 +22,74 @@ __all__ = ["MixtureDynamicsMixin"]
 class MixtureDynamicsMixin:
     """Prediction, activations, rollouts and a fast path for control loops."""
 
-    def _finish_fit(self, eps, y_1d, scheduling, lyapunov_matrix=None):
-        """Certify stability in data units and precompute the fast path.
+    def _publish(self, policy, eps, n_features_in, **fit_info):
+        """Certify ``policy`` (repairing rounding in data units) and publish it.
 
-        The certificate is ``A_c^T P + P A_c >= eps P`` with ``P`` the
-        ``lyapunov_matrix`` (None: the identity, ``A_c + A_c^T >= eps I``),
-        stored as ``lyapunov_matrix_``.
+        Sets ``policy_``, its arrays as the ``*_`` attributes (the same arrays),
+        ``stability_margin_``, ``n_state_``, ``n_features_in_`` and every
+        ``fit_info`` item as ``<name>_``.
         """
-        n = self.A_.shape[1]
-        self.lyapunov_matrix_ = np.eye(n) if lyapunov_matrix is None else np.array(
-            lyapunov_matrix, dtype=float)
-        self.A_, self.stability_margin_ = LyapunovConstraint(
-            self.lyapunov_matrix_).certify(self.A_, eps)
-        self._y_1d = y_1d
-        self._scheduling = scheduling
-        self.n_state_ = self.attractor_.shape[0]
-        self._precisions_chol = cholesky_precisions(self.covariances_)
-        log_det = np.sum(np.log(np.diagonal(self._precisions_chol, axis1=1, axis2=2)), 1)
-        m = self.means_.shape[1]
-        self._log_norm = np.log(self.weights_) + log_det - 0.5 * m * np.log(2 * np.pi)
+        A, margin = policy.constraint.certify(policy.A, eps)
+        policy.A = A
+        for name, value in fit_info.items():
+            setattr(self, name + "_", value)
+        self.policy_ = policy
+        self.attractor_ = policy.attractor
+        self.A_ = policy.A
+        self.weights_ = policy.weights
+        self.means_ = policy.means
+        self.covariances_ = policy.covariances
+        self.lyapunov_matrix_ = policy.lyapunov_matrix
+        for name, value in policy.optional.items():
+            setattr(self, name + "_", value)
+        self.stability_margin_ = margin
+        self.n_state_ = policy.n_state
+        self.n_features_in_ = n_features_in
+        return self
+
+    def _new_policy(self, params, y_1d, n_features, **optional):
+        """A :class:`MixturePolicy` of this estimator's scheduling mode."""
+        n_state = params["attractor"].shape[0]
+        scheduling = scheduling_mode(getattr(self, "scheduling", "state"), n_features,
+                                     n_state)
+        return MixturePolicy(**params, scheduling=scheduling, output_1d=y_1d, **optional)
+
+    @classmethod
+    def from_policy(cls, policy, *, params=None, n_features_in=None, **fit_info):
+        """A fitted estimator that evaluates ``policy`` (e.g. one read from a file).
+
+        Parameters
+        ----------
+        policy : MixturePolicy
+            Its certificate is checked: ``A_c^T P + P A_c >= eps P`` must hold
+            for the estimator's ``eps`` (else ``ValueError``; nothing is
+            repaired).
+        params : dict, optional
+            Hyperparameters of the estimator.
+        n_features_in : int, optional
+            Width of ``X`` (default: the state dimension, plus nothing).
+        **fit_info
+            Fit diagnostics stored as ``<name>_`` (e.g. ``lower_bound``).
+
+        Returns
+        -------
+        estimator
+        """
+        model = cls(**(params or {}))
+        margin = policy.margin()
+        if not margin >= model.eps:
+            raise ValueError(
+                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
+                f"{margin:.6g} < eps={model.eps})."
+            )
+        return model._publish(policy, model.eps,
+                              policy.n_state if n_features_in is None else n_features_in,
+                              **fit_info)
 
     def _state_alpha(self, X):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
-        return split_state_alpha(X, self.n_state_, self._scheduling)
-
-    def _velocity(self, state, alpha, chunk=4096):
-        """Eq. 6 evaluated in cache-sized chunks of rows."""
-        out = np.empty_like(state)
-        for start in range(0, state.shape[0], chunk):
-            rows = slice(start, start + chunk)
-            out[rows] = self._velocity_block(state[rows], alpha[rows])
-        return out
-
-    def _velocity_block(self, state, alpha):
-        C, n = self.A_.shape[:2]
-        log_p = log_gaussian(alpha, self.means_, self._precisions_chol)
-        log_p += np.log(self.weights_)
-        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-        h /= h.sum(axis=1, keepdims=True)
-        # local[i, c] = A_c (x_i - x*) from one product with the stacked A_c
-        local = small_matmul(state - self.attractor_, self.A_.reshape(C * n, n).T)
-        return -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n))
+        return self.policy_.split(X)
 
     def predict(self, X):
         """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).
@@ -79,8 +105,8 @@ class MixtureDynamicsMixin:
         on a 1-D ``y``.
         """
         state, alpha = self._state_alpha(X)
-        v = self._velocity(state, alpha)
-        return v[:, 0] if self._y_1d else v
+        v = self.policy_.velocity(state, alpha)
+        return v[:, 0] if self.policy_.output_1d else v
 
     def score(self, X, y, sample_weight=None):
         """Coefficient of determination R^2 of the predicted velocities.
@@ -104,7 +130,7 @@ class MixtureDynamicsMixin:
     def predict_proba(self, X):
         """Activations ``h_c(alpha)`` of the components, shape (n_samples, C)."""
         _, alpha = self._state_alpha(X)
-        return np.exp(log_activations(alpha, self.weights_, self.means_, self._precisions_chol))
+        return np.exp(self.policy_.log_activations(alpha))
 
     def velocity_at(self, state):
         """Velocity at one state without input validation (control loops).
@@ -118,14 +144,11 @@ class MixtureDynamicsMixin:
         -------
         ndarray of shape (n_state_,)
         """
-        y = np.einsum("cj,cjk->ck", state - self.means_, self._precisions_chol)
-        log_p = self._log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
-        h = np.exp(log_p - log_p.max())
-        return -(h @ (self.A_ @ (state - self.attractor_))) / h.sum()
+        return self.policy_.velocity_at(state)
 
     def _check_quasi_lpv(self):
         check_is_fitted(self)
-        if self.n_features_in_ != self.n_state_ or self._scheduling == "all":
+        if not self.policy_.is_quasi_lpv:
             raise ValueError(
                 "simulate needs a quasi-LPV model (alpha = state); this model "
                 "was fitted with external scheduling parameters."
@@ -152,7 +175,7 @@ class MixtureDynamicsMixin:
         dt, n_steps = check_rollout_args(dt, n_steps, method)
 
         def velocity(x):
-            return self._velocity(x, x)
+            return self.policy_.velocity(x, x)
 
         return integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
 

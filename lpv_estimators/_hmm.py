@@ -21,15 +21,15 @@ from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
 from ._base import check_rollout_args
-from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
 from ._hmm_em import (
-    alpha_logs, emission_logs, fit_termination_precision, floor_probabilities, hmm_e_step,
+    emission_logs, fit_termination_precision, floor_probabilities, hmm_e_step,
     log_start, order_clusters, speed_labels,
 )
 from ._lpv import _Standardizer
 from ._lpv_em import (
     ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams, initial_params, m_step,
 )
+from ._policy import MixturePolicy, SequencePolicy
 from ._sequence_rollout import simulate_sequence
 from ._stable_qp import check_solver
 from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
@@ -298,8 +298,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
             print(f"HMM-LPV: best of {self.n_init} runs, lower bound "
                   f"{best['lower_bound']:.4f}, {best['n_iter']} iterations, "
                   f"converged={best['converged']}")
-        self._store(best, scaler, n_state, y_1d, quasi)
-        return self
+        return self._store(best, scaler, n_state, y_1d, quasi, X.shape[1])
 
     def _initial_labels(self, a, speed, starts, rng, run):
         S = self.n_subtasks
@@ -393,52 +392,92 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         return dict(params=params, term_prec=term_prec, startprob=startprob,
                     lower_bound=lower_bound, n_iter=n_iter, converged=converged)
 
-    def _store(self, best, scaler, n_state, y_1d, quasi):
-        S = self.n_subtasks
-        ps = [scaler.to_data_units(p) for p in best["params"]]
-        certified = [p.constraint.certify(p.A, self.eps) for p in ps]
-        self.A_ = np.array([A for A, _ in certified])
-        self.stability_margin_ = min(margin for _, margin in certified)
-        self.lyapunov_matrices_ = np.array([p.constraint.matrix for p in ps])
-        self.attractors_ = np.array([p.attractor for p in ps])
-        self.weights_ = np.array([p.weights for p in ps])
-        self.means_ = np.array([p.means for p in ps])
-        self.covariances_ = np.array([p.covariances for p in ps])
-        self.noise_covariances_ = np.array([p.noise_covariances for p in ps])
-        self.inverse_covariances_ = np.array([p.inverse_covariances for p in ps])
-        self.termination_means_ = self.attractors_.copy()
+    def _store(self, best, scaler, n_state, y_1d, quasi, n_features):
+        """Certify the subtasks in data units and publish the fitted policy."""
+        scheduling = "state" if quasi else "extra_columns"
+        subtasks = []
+        for params in best["params"]:
+            p = scaler.to_data_units(params)
+            A, _ = p.constraint.certify(p.A, self.eps)
+            subtasks.append(MixturePolicy(
+                p.attractor, A, p.weights, p.means, p.covariances,
+                lyapunov_matrix=p.lyapunov_matrix, scheduling=scheduling,
+                noise_covariances=p.noise_covariances,
+                inverse_covariances=p.inverse_covariances))
         cov = np.linalg.inv(best["term_prec"]) * scaler.scale ** 2
-        self.termination_covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        self.startprob_ = best["startprob"]
-        T = np.zeros((S, S))
-        succ = (np.arange(S) + 1) % S
-        T[np.arange(S), succ] = 1.0
-        if self.topology == "left-to-right":
-            T[S - 1] = 0.0
-            T[S - 1, S - 1] = 1.0
-        self.transmat_ = T
-        self.lower_bound_ = best["lower_bound"] - scaler.log_jacobian(n_state)
-        self.n_iter_ = best["n_iter"]
-        self.converged_ = best["converged"]
-        self.n_state_ = n_state
-        self._y_1d = y_1d
-        self._quasi = quasi
-        self._term_prec = np.linalg.inv(self.termination_covariances_)
-        self._precisions_chol = np.array([cholesky_precisions(c) for c in self.covariances_])
+        policy = SequencePolicy(
+            subtasks, np.array([p.attractor for p in subtasks]),  # eq. 21: mu_b,s = xi*_s
+            0.5 * (cov + np.swapaxes(cov, 1, 2)), best["startprob"], self.topology,
+            scheduling=scheduling, output_1d=y_1d)
+        return self._publish(policy, n_features,
+                             lower_bound=best["lower_bound"] - scaler.log_jacobian(n_state),
+                             n_iter=best["n_iter"], converged=best["converged"])
+
+    def _publish(self, policy, n_features_in, **fit_info):
+        """Set ``policy_`` and every fitted attribute (views of its arrays) at once."""
+        margin = policy.margin()
+        if not margin >= self.eps:  # also catches NaN
+            raise ValueError(
+                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
+                f"{margin:.6g} < eps={self.eps})."
+            )
+        for name, value in fit_info.items():
+            setattr(self, name + "_", value)
+        self.policy_ = policy
+        self.attractors_ = policy.stacked_attractor
+        self.A_ = policy.stacked_A
+        self.weights_ = policy.stacked_weights
+        self.means_ = policy.stacked_means
+        self.covariances_ = policy.stacked_covariances
+        self.lyapunov_matrices_ = policy.stacked_lyapunov_matrix
+        for name, value in policy.stacked_optional.items():
+            setattr(self, name + "_", value)
+        self.termination_means_ = policy.termination_means
+        self.termination_covariances_ = policy.termination_covariances
+        self.startprob_ = policy.startprob
+        self.transmat_ = policy.transmat
+        self.stability_margin_ = margin
+        self.n_state_ = policy.n_state
+        self.n_features_in_ = n_features_in
+        return self
+
+    @classmethod
+    def from_policy(cls, policy, *, params=None, n_features_in=None, **fit_info):
+        """A fitted sequencer that evaluates ``policy`` (e.g. one read from a file).
+
+        Parameters
+        ----------
+        policy : SequencePolicy
+            Every subtask's certificate is checked for the estimator's ``eps``
+            (``ValueError`` otherwise; nothing is repaired).
+        params : dict, optional
+            Hyperparameters of the estimator.
+        n_features_in : int, optional
+            Width of ``X`` (default: the state dimension).
+        **fit_info
+            Fit diagnostics stored as ``<name>_`` (e.g. ``lower_bound``).
+
+        Returns
+        -------
+        HMMLPVSequencer
+        """
+        model = cls(**(params or {}))
+        return model._publish(policy, policy.n_state if n_features_in is None
+                              else n_features_in, **fit_info)
 
     # ------------------------------------------------------------ inference
 
     def _params(self):
-        return [LPVParams(self.weights_[s], self.means_[s], self.covariances_[s],
-                          self.attractors_[s], self.A_[s], self.noise_covariances_[s],
-                          self.inverse_covariances_[s], self.lyapunov_matrices_[s])
-                for s in range(self.n_subtasks)]
+        return [LPVParams(p.weights, p.means, p.covariances, p.attractor, p.A,
+                          p.optional["noise_covariances"], p.optional["inverse_covariances"],
+                          p.lyapunov_matrix)
+                for p in self.policy_.subtasks]
 
     def _check_X(self, X, sequence_ids):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
-        state, alpha = split_state_alpha(X, self.n_state_, "auto")
+        state, alpha = self.policy_.split(X)
         return state, alpha, starts
 
     def _check_y(self, y, state):
@@ -452,36 +491,16 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
-            return alpha_logs(alpha, self._params(), self._precisions_chol)
+            return self.policy_.log_alpha_densities(alpha)
         return emission_logs(alpha, state, Y, self._params())[0]
 
     def _padded_model(self, state, log_b, starts):
-        log_end, log_stay = passes.termination_logs(state, self.termination_means_,
-                                                    self._term_prec)
+        log_end, log_stay = self.policy_.termination(state)
         Lb, mask = passes.pad(log_b, starts)
         Le, _ = passes.pad(log_end, starts)
         Ls, _ = passes.pad(log_stay, starts)
         a_stay, a_move = passes.transition_logs(Le, Ls, self.topology, mask)
         return Lb, Le, Ls, a_stay, a_move, mask
-
-    def _subtask_velocities(self, state, alpha):
-        """Each subtask's expected dynamics (eq. 6), shape (N, S, n)."""
-        return self._evaluate(state, alpha)[0]
-
-    def _evaluate(self, state, alpha):
-        """Subtask dynamics (N, S, n) and ``log P(alpha | s)`` (N, S)."""
-        S, C, n = self.A_.shape[:3]
-        out = np.empty((state.shape[0], S, n))
-        log_p = np.empty((state.shape[0], S))
-        for s in range(S):
-            lg = log_gaussian(alpha, self.means_[s], self._precisions_chol[s])
-            lg += np.log(self.weights_[s])
-            log_p[:, s] = logsumexp_rows(lg)
-            h = np.exp(lg - log_p[:, s, None])
-            local = small_matmul(state - self.attractors_[s],
-                                 self.A_[s].reshape(C * n, n).T).reshape(-1, C, n)
-            out[:, s] = -np.einsum("ic,icj->ij", h, local)
-        return out, log_p
 
     def predict(self, X, sequence_ids=None):
         """Forward-filtered expected velocity (eq. 15-16).
@@ -501,8 +520,8 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         log_alpha, _ = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
                                       self.topology)
         h = np.exp(passes.predictive(log_alpha, Le, Ls, self.topology)[mask])
-        v = np.einsum("is,isj->ij", h, self._subtask_velocities(state, alpha))
-        return v[:, 0] if self._y_1d else v
+        v = np.einsum("is,isj->ij", h, self.policy_.evaluate(state, alpha)[0])
+        return v[:, 0] if self.policy_.output_1d else v
 
     def predict_proba(self, X, sequence_ids=None, *, y=None):
         """Posterior subtask probabilities ``P(s_i | whole sequence)``.
@@ -632,7 +651,7 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
             Whether the stabilizing input (eq. 19) was active at each step.
         """
         check_is_fitted(self)
-        if not self._quasi:
+        if not self.policy_.is_quasi_lpv:
             raise ValueError(
                 "simulate needs a quasi-LPV model (alpha = state); this model was "
                 "fitted with external scheduling parameters."
@@ -646,17 +665,14 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
             raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
         log_p0 = log_start(self.startprob_)
 
-        def termination(x):
-            return passes.termination_logs(x, self.termination_means_, self._term_prec)
-
-        first = np.argmax(log_p0 + self._evaluate(x0, x0)[1], axis=1)
+        policy = self.policy_
+        first = np.argmax(log_p0 + policy.evaluate(x0, x0)[1], axis=1)
         return simulate_sequence(
-            lambda x: self._evaluate(x, x), termination,
-            self.attractors_, first, x0, dt=dt, n_steps=n_steps,
-            lyapunov_matrices=self.lyapunov_matrices_,
+            lambda x: policy.evaluate(x, x), policy.termination,
+            policy.attractors, first, x0, dt=dt, n_steps=n_steps,
             topology=self.topology, eps_corr=self.eps_corr, min_rate=min_rate,
-            switch_tol=switch_tol,
-            perturbation=perturbation,
+            switch_tol=switch_tol, perturbation=perturbation,
+            lyapunov_matrices=policy.lyapunov_matrices,
         )
 
     def __sklearn_tags__(self):

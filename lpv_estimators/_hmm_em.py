@@ -9,11 +9,12 @@ import numpy as np
 import scipy.optimize
 
 from . import _hmm_passes as passes
-from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows
+from ._gaussian import logsumexp_rows
 from ._lpv_em import log_joint
+from ._policy import log_termination
 
 __all__ = [
-    "alpha_logs", "emission_logs", "fit_termination_precision", "floor_probabilities",
+    "emission_logs", "fit_termination_precision", "floor_probabilities",
     "hmm_e_step", "log_start", "order_clusters", "speed_labels",
 ]
 
@@ -103,17 +104,6 @@ def emission_logs(alpha, state, velocity, params):
     return np.column_stack(log_b), comp
 
 
-def alpha_logs(alpha, params, precisions_chol=None):
-    """``log P(alpha | s)`` (N, S): the alpha-marginal of each subtask."""
-    out = []
-    for s, p in enumerate(params):
-        chol = (cholesky_precisions(p.covariances) if precisions_chol is None
-                else precisions_chol[s])
-        lg = log_gaussian(alpha, p.means, chol)
-        out.append(logsumexp_rows(lg + np.log(p.weights)))
-    return np.column_stack(out)
-
-
 def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, topology):
     """E-step of Baum-Welch with the termination variable.
 
@@ -122,7 +112,7 @@ def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, top
     log_likelihood : ndarray of shape (n_sequences,)
     gamma, stay, move : ndarrays of shape (n_samples, S)
     """
-    log_end, log_stay = passes.termination_logs(state, term_means, term_precisions)
+    log_end, log_stay = log_termination(state, term_means, term_precisions)
     Lb, mask = passes.pad(log_b, starts)
     Le, _ = passes.pad(log_end, starts)
     Ls, _ = passes.pad(log_stay, starts)

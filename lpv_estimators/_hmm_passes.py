@@ -23,8 +23,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 __all__ = [
-    "backward", "forward", "pad", "posteriors", "termination_logs", "transition_logs",
-    "unpad", "viterbi",
+    "backward", "forward", "pad", "posteriors", "transition_logs", "viterbi",
 ]
 
 
@@ -48,32 +47,6 @@ def pad(values, starts, fill=0.0):
     mask = np.arange(t_max)[None, :] < lengths[:, None]
     padded[mask] = values
     return padded, mask
-
-
-def unpad(padded, mask):
-    """Inverse of :func:`pad`: the real samples, in their original order."""
-    return padded[mask]
-
-
-def termination_logs(state, means, precisions):
-    """``log P(b=1 | s, xi)`` and ``log P(b=0 | s, xi)`` of eq. 14.
-
-    Parameters
-    ----------
-    state : ndarray of shape (n_samples, n)
-    means : ndarray of shape (S, n)
-        ``mu_b,s`` (the attractors, by eq. 18/21).
-    precisions : ndarray of shape (S, n, n)
-        ``Sigma_b,s^{-1}``.
-
-    Returns
-    -------
-    log_end, log_stay : ndarrays of shape (n_samples, S)
-    """
-    diff = state[:, None, :] - means[None]
-    q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
-    q = np.maximum(q, 1e-300)
-    return -q, np.log(-np.expm1(-q))
 
 
 def transition_logs(log_end, log_stay, topology, mask):

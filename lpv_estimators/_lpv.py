@@ -307,14 +307,15 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             print(f"LPV-EM: best of {len(runs)} runs, lower bound {lower_bound:.4f}, "
                   f"{n_iter} iterations, converged={converged}")
         p = scaler.to_data_units(params)
-        self.weights_, self.means_, self.covariances_ = p.weights, p.means, p.covariances
-        self.attractor_, self.A_ = p.attractor, p.A
-        self.noise_covariances_ = p.noise_covariances
-        self.inverse_covariances_ = p.inverse_covariances
-        self.lower_bound_ = lower_bound - scaler.log_jacobian(n_state)
-        self.n_iter_, self.converged_ = n_iter, converged
-        self._finish_fit(self.eps, y_1d, self.scheduling, p.lyapunov_matrix)
-        return self
+        policy = self._new_policy(
+            dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
+                 covariances=p.covariances, lyapunov_matrix=p.lyapunov_matrix),
+            y_1d, X.shape[1], noise_covariances=p.noise_covariances,
+            inverse_covariances=p.inverse_covariances,
+        )
+        return self._publish(policy, self.eps, X.shape[1],
+                             lower_bound=lower_bound - scaler.log_jacobian(n_state),
+                             n_iter=n_iter, converged=converged)
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
@@ -334,9 +335,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
 
     def _params(self):
-        return LPVParams(self.weights_, self.means_, self.covariances_, self.attractor_,
-                         self.A_, self.noise_covariances_, self.inverse_covariances_,
-                         self.lyapunov_matrix_)
+        p = self.policy_
+        return LPVParams(p.weights, p.means, p.covariances, p.attractor, p.A,
+                         p.optional["noise_covariances"], p.optional["inverse_covariances"],
+                         p.lyapunov_matrix)
 
     def _dynamics_data(self, X, y):
         check_is_fitted(self)

@@ -220,17 +220,16 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
         # exact feasibility in dimensionless units: clip the symmetric parts
         p = unpack(theta, spec)
-        theta, self.max_repair_ = feasible_params(p.weights, p.mu, p.Sigma, p.attractor, spec)
-        self.objective_value_ = float(fun(theta, Z, U, spec)[0])
-        self._set_fitted(unpack(theta, spec), scaler)
+        theta, max_repair = feasible_params(p.weights, p.mu, p.Sigma, p.attractor, spec)
+        objective_value = float(fun(theta, Z, U, spec)[0])
         if self.objective == "likelihood":
-            self.lower_bound_ = -self.objective_value_ - n_state * np.log(
-                scaler.scale * scaler.vscale)
+            lower_bound = -objective_value - n_state * np.log(scaler.scale * scaler.vscale)
         else:
-            self.lower_bound_ = -self.objective_value_ * scaler.vscale ** 2
-        self.n_iter_, self.converged_ = int(n_iter), bool(converged)
-        self._finish_fit(self.eps, y_1d, "state")
-        return self
+            lower_bound = -objective_value * scaler.vscale ** 2
+        return self._publish(self._policy(unpack(theta, spec), scaler, y_1d), self.eps,
+                             X.shape[1], max_repair=max_repair,
+                             objective_value=objective_value, lower_bound=lower_bound,
+                             n_iter=int(n_iter), converged=bool(converged))
 
     def _initial_point(self, Z, U, spec):
         """EM on the joint data, velocity means tied, then made feasible."""
@@ -277,18 +276,19 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                                     "xtol": self.tol, "verbose": 0})
         return res.x, res.nit, res.status in (1, 2), res.message
 
-    def _set_fitted(self, p, scaler):
+    def _policy(self, p, scaler, y_1d):
+        """The fitted policy in data units."""
         d = p.mu.shape[1]
         s, vs = scaler.scale, scaler.vscale
-        self.weights_ = p.weights
-        self.means_ = scaler.offset + s * p.mu
-        self.covariances_ = p.Sigma[:, :d, :d] * s ** 2
-        self.attractor_ = scaler.offset + s * p.attractor
-        self.A_ = -p.A / scaler.time_scale
-        self.joint_means_ = np.hstack([self.means_, vs * p.joint_means[:, d:]])
+        means = scaler.offset + s * p.mu
         block = np.block([[np.full((d, d), s * s), np.full((d, d), s * vs)],
                           [np.full((d, d), s * vs), np.full((d, d), vs * vs)]])
-        self.joint_covariances_ = p.Sigma * block
+        return self._new_policy(
+            dict(attractor=scaler.offset + s * p.attractor, A=-p.A / scaler.time_scale,
+                 weights=p.weights, means=means, covariances=p.Sigma[:, :d, :d] * s ** 2),
+            y_1d, d, joint_means=np.hstack([means, vs * p.joint_means[:, d:]]),
+            joint_covariances=p.Sigma * block,
+        )
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

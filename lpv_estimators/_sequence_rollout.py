@@ -42,6 +42,8 @@ periodic model cycles through its subtasks.
 
 import numpy as np
 
+from ._policy import successors
+
 __all__ = ["simulate_sequence"]
 
 
@@ -107,7 +109,6 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     S = attractors.shape[0]
     if lyapunov_matrices is None:
         lyapunov_matrices = np.broadcast_to(np.eye(n), (S, n, n))
-    periodic = topology == "periodic"
     perturb = _as_perturbation(perturbation, m, n_steps, n)
     traj = np.empty((m, n_steps + 1, n))
     subtasks = np.empty((m, n_steps + 1), dtype=int)
@@ -116,10 +117,10 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     x = traj[:, 0] = x0
     curr = np.asarray(first, dtype=int).copy()
 
+    next_of = successors(S, topology)
+
     def successor(s):
-        if periodic:
-            return (s + 1) % S
-        return np.where(s + 1 < S, s + 1, -1)
+        return next_of[s]
 
     nxt = successor(curr)
     log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)

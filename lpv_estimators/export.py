@@ -85,6 +85,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ._hmm import DEFAULT_SWITCH_TOL, STALL_RATE
 from ._lyapunov import LyapunovConstraint
+from ._policy import MixturePolicy, SequencePolicy
 from ._policy_eval import SequenceController, mixture_velocity, scheduling_vector
 
 __all__ = [
@@ -102,10 +103,6 @@ SCHEMA = "lpv-estimators/policy"
 SCHEMA_VERSION = 2
 #: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I).
 READABLE_VERSIONS = (1, 2)
-
-_MIXTURE_FIELDS = ("attractor", "A", "weights", "means", "covariances")
-_OPTIONAL_FIELDS = ("noise_covariances", "inverse_covariances", "joint_means",
-                    "joint_covariances")
 
 
 def _estimator_classes():
@@ -135,38 +132,6 @@ def _jsonable(value):
         except (TypeError, ValueError):
             return None
     return None  # e.g. a RandomState instance: irrelevant to a fitted policy
-
-
-def _scheduling_mode(model, name):
-    n_extra = model.n_features_in_ - model.n_state_
-    if name == "StableLPVRegressor" and model.scheduling == "all":
-        return "all_columns"
-    if name != "SEDSRegressor" and n_extra > 0:
-        return "extra_columns"
-    return "state"
-
-
-def _block(model, index=None):
-    out = {}
-    for field in ("attractor",) + _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
-        attr = "attractors_" if field == "attractor" and index is not None else field + "_"
-        if not hasattr(model, attr):
-            continue
-        value = np.asarray(getattr(model, attr))
-        out[field] = (value if index is None else value[index]).tolist()
-        if field == "A":
-            out["lyapunov_matrix"] = _lyapunov_matrix_of(model, index).tolist()
-    return out
-
-
-def _lyapunov_matrix_of(model, index):
-    """P of the mixture (``index`` None) or of subtask ``index`` of a sequence."""
-    n = int(model.n_state_)
-    if index is None:
-        return np.asarray(model.lyapunov_matrix_, dtype=float)
-    matrices = getattr(model, "lyapunov_matrices_", None)
-    # a sequencer without per-subtask P is certified in the identity form
-    return np.eye(n) if matrices is None else np.asarray(matrices[index], dtype=float)
 
 
 def to_dict(model):
@@ -218,8 +183,8 @@ def to_dict(model):
         "package_version": _package_version(),
         "n_state": int(model.n_state_),
         "n_features_in": int(model.n_features_in_),
-        "scheduling": _scheduling_mode(model, name),
-        "output_1d": bool(model._y_1d),
+        "scheduling": model.policy_.scheduling,
+        "output_1d": bool(model.policy_.output_1d),
         "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()},
         "fit_info": {
             "stability_margin": float(model.stability_margin_),
@@ -233,23 +198,13 @@ def to_dict(model):
     if name == "SEDSRegressor":
         d["fit_info"]["max_repair"] = float(model.max_repair_)
         d["fit_info"]["objective_value"] = float(model.objective_value_)
+    d["policy"] = model.policy_.to_dict()
     if name == "HMMLPVSequencer":
-        S = model.A_.shape[0]
-        d["policy"] = {
-            "topology": model.topology,
-            "subtasks": [_block(model, s) for s in range(S)],
-            "termination_means": model.termination_means_.tolist(),
-            "termination_covariances": model.termination_covariances_.tolist(),
-            "startprob": model.startprob_.tolist(),
-            "transmat": model.transmat_.tolist(),
-        }
         d["simulation"] = {
             "eps_corr": float(model.eps_corr),
             "min_rate": STALL_RATE * float(model.eps_corr),
             "switch_tol": DEFAULT_SWITCH_TOL,
         }
-    else:
-        d["policy"] = _block(model)
     return d
 
 
@@ -383,65 +338,40 @@ def from_dict(d):
     params = dict(d["hyperparameters"])
     if params.get("attractor") is not None:
         params["attractor"] = _array(params["attractor"])
-    model = cls(**params)
-    model.n_features_in_ = int(d["n_features_in"])
+    eps = cls(**params).eps
+    info = d["fit_info"]
+    fit_info = dict(lower_bound=float(info["lower_bound"]), n_iter=int(info["n_iter"]),
+                    converged=bool(info["converged"]))
+    p = d["policy"]
+    n, version = int(d["n_state"]), d["schema_version"]
+    scheduling, output_1d = d["scheduling"], bool(d["output_1d"])
+    if d["estimator"] == "HMMLPVSequencer":
+        blocks = []
+        # every subtask's certificate A_{s,c}^T P_s + P_s A_{s,c} >= eps P_s is
+        # verified before anything is built (no repair on load)
+        for s, b in enumerate(p["subtasks"]):
+            where = f"policy['subtasks'][{s}]"
+            P = _checked_lyapunov_matrix(b, n, where, version)
+            _checked_margin(b, P, n, eps, where, version)
+            blocks.append(dict(b, lyapunov_matrix=P))
+        policy = SequencePolicy.from_dict(dict(p, subtasks=blocks), scheduling=scheduling,
+                                          output_1d=output_1d)
+        if "transmat" in p and not np.array_equal(_array(p["transmat"]), policy.transmat):
+            raise ValueError(
+                f"policy['transmat'] does not match the {policy.topology!r} topology.")
+    else:
+        P = _checked_lyapunov_matrix(p, n, "policy", version)
+        _checked_margin(p, P, n, eps, "policy", version)
+        policy = MixturePolicy.from_dict(dict(p, lyapunov_matrix=P), scheduling=scheduling,
+                                         output_1d=output_1d)
+        if d["estimator"] == "SEDSRegressor":
+            fit_info.update(max_repair=float(info.get("max_repair", 0.0)),
+                            objective_value=float(info.get("objective_value", np.nan)))
+    model = cls.from_policy(policy, params=params, n_features_in=int(d["n_features_in"]),
+                            **fit_info)
     if "feature_names_in" in d:
         model.feature_names_in_ = np.asarray(d["feature_names_in"], dtype=object)
-    info = d["fit_info"]
-    model.lower_bound_ = float(info["lower_bound"])
-    model.n_iter_ = int(info["n_iter"])
-    model.converged_ = bool(info["converged"])
-    p = d["policy"]
-    if d["estimator"] == "HMMLPVSequencer":
-        _restore_sequencer(model, d)
-        return model
-    n, version = int(d["n_state"]), d["schema_version"]
-    P = _checked_lyapunov_matrix(p, n, "policy", version)
-    _checked_margin(p, P, n, model.eps, "policy", version)
-    model.attractor_ = _array(p["attractor"])
-    for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
-        if field in p:
-            setattr(model, field + "_", _array(p[field]))
-    if d["estimator"] == "SEDSRegressor":
-        model.max_repair_ = float(info.get("max_repair", 0.0))
-        model.objective_value_ = float(info.get("objective_value", np.nan))
-    scheduling = "state" if d["estimator"] == "SEDSRegressor" else model.scheduling
-    # the estimators' own final step: certificate in the P form (a no-op on
-    # the A_ verified above) and the precomputed Cholesky factors of the fast path
-    model._finish_fit(model.eps, bool(d["output_1d"]), scheduling, P)
     return model
-
-
-def _restore_sequencer(model, d):
-    from ._gaussian import cholesky_precisions
-
-    p = d["policy"]
-    blocks = p["subtasks"]
-    n, version = int(d["n_state"]), d["schema_version"]
-    # verify every subtask's certificate A_{s,c}^T P_s + P_s A_{s,c} >= eps P_s
-    # before anything is stored (no repair on load)
-    matrices, margins = [], []
-    for s, b in enumerate(blocks):
-        where = f"policy['subtasks'][{s}]"
-        P = _checked_lyapunov_matrix(b, n, where, version)
-        margins.append(_checked_margin(b, P, n, model.eps, where, version)[1])
-        matrices.append(P)
-    model.attractors_ = _array([b["attractor"] for b in blocks])
-    for field in _MIXTURE_FIELDS[1:] + _OPTIONAL_FIELDS:
-        if all(field in b for b in blocks):
-            setattr(model, field + "_", _array([b[field] for b in blocks]))
-    model.termination_means_ = _array(p["termination_means"])
-    model.termination_covariances_ = _array(p["termination_covariances"])
-    model.startprob_ = _array(p["startprob"])
-    model.transmat_ = _array(p["transmat"])
-    model.lyapunov_matrices_ = np.array(matrices).reshape(len(blocks), n, n)
-    model.stability_margin_ = min(margins)
-    model.n_state_ = int(d["n_state"])
-    # private state the estimator derives at the end of fit (HMMLPVSequencer._store)
-    model._y_1d = bool(d["output_1d"])
-    model._quasi = d["scheduling"] == "state"
-    model._term_prec = np.linalg.inv(model.termination_covariances_)
-    model._precisions_chol = np.array([cholesky_precisions(c) for c in model.covariances_])
 
 
 def save_json(model, path, *, indent=None):

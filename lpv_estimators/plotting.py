@@ -14,6 +14,8 @@ import numpy as np
 from sklearn.utils import Bunch
 from sklearn.utils.validation import check_is_fitted
 
+from ._policy import SequencePolicy
+
 __all__ = [
     "plot_activations",
     "plot_demonstrations",
@@ -51,53 +53,37 @@ def _colors(n):
 
 
 def _is_sequencer(model):
-    return hasattr(model, "attractors_")
+    return isinstance(model.policy_, SequencePolicy)
 
 
 def _check_model(model, subtask=None):
-    """A fitted 2-D quasi-LPV model; returns the mixture block to draw."""
+    """A fitted 2-D quasi-LPV model; returns the mixture policy to draw."""
     check_is_fitted(model)
-    if model.n_state_ != 2:
+    policy = model.policy_
+    if policy.n_state != 2:
         raise ValueError(
-            f"The plots need a 2-D state; this model has n_state_={model.n_state_}."
+            f"The plots need a 2-D state; this model has n_state_={policy.n_state}."
         )
-    quasi = model.n_features_in_ == model.n_state_ and \
-        getattr(model, "scheduling", "auto") != "all"
-    if not quasi:
+    if not policy.is_quasi_lpv:
         raise ValueError(
             "The plots need a quasi-LPV model (alpha = state); this model was fitted "
             "with external scheduling parameters."
         )
     if _is_sequencer(model):
-        S = model.attractors_.shape[0]
+        S = policy.n_subtasks
         if subtask is None:
             raise ValueError("Pass subtask= for an HMMLPVSequencer (or use plot_subtasks).")
         if not (0 <= int(subtask) < S):
             raise ValueError(f"subtask must be in [0, {S}), got {subtask!r}.")
-        s = int(subtask)
-        return dict(attractor=model.attractors_[s], A=model.A_[s],
-                    weights=model.weights_[s], means=model.means_[s],
-                    covariances=model.covariances_[s])
+        return policy.subtasks[int(subtask)]
     if subtask is not None:
         raise ValueError("subtask= is only for an HMMLPVSequencer.")
-    return dict(attractor=model.attractor_, A=model.A_, weights=model.weights_,
-                means=model.means_, covariances=model.covariances_)
+    return policy
 
 
 def _mixture_field(block, points):
-    """Velocities (eq. 6) and activations of a mixture block at ``points``."""
-    A, weights = block["A"], block["weights"]
-    means, covariances = block["means"], block["covariances"]
-    log_p = np.empty((points.shape[0], len(weights)))
-    for c in range(len(weights)):
-        L = np.linalg.cholesky(covariances[c])
-        z = np.linalg.solve(L, (points - means[c]).T)
-        log_p[:, c] = np.log(weights[c]) - 0.5 * np.sum(z * z, axis=0) \
-            - np.sum(np.log(np.diag(L)))
-    h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-    h /= h.sum(axis=1, keepdims=True)
-    local = np.einsum("cjk,ik->icj", A, points - block["attractor"])
-    return -np.einsum("ic,icj->ij", h, local), h
+    """Velocities (eq. 6) and activations of a mixture policy at ``points``."""
+    return block.velocity(points, points), block.activations(points)
 
 
 def _extent(model, X, extent, pad=0.1):
@@ -265,7 +251,7 @@ def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
         style.update(color=color)
     stream = ax.streamplot(xs, ys, u, w, **style)
     demos = [] if X is None else _draw_demonstrations(ax, X, sequence_ids)
-    att = _draw_attractor(ax, block["attractor"])
+    att = _draw_attractor(ax, block.attractor)
     _finish(ax, extent)
     return Bunch(ax=ax, streamlines=stream, demonstrations=demos, attractor=att,
                  extent=extent)
@@ -340,25 +326,23 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
                           alpha=alpha)
     ellipses = []
     for c in range(C):
-        e = _ellipse(block["means"][c], block["covariances"][c], n_std, colors[c])
+        e = _ellipse(block.means[c], block.covariances[c], n_std, colors[c])
         ax.add_patch(e)
         ellipses.append(e)
-    means = ax.scatter(block["means"][:, 0], block["means"][:, 1], c=colors, s=30,
+    means = ax.scatter(block.means[:, 0], block.means[:, 1], c=colors, s=30,
                        edgecolors="k", zorder=4)
     for c in range(C):
-        ax.annotate(str(c), block["means"][c], textcoords="offset points",
+        ax.annotate(str(c), block.means[c], textcoords="offset points",
                     xytext=(4, 4), fontsize=8)
     demos = [] if X is None else _draw_demonstrations(ax, X, sequence_ids, alpha=0.6)
-    att = _draw_attractor(ax, block["attractor"])
+    att = _draw_attractor(ax, block.attractor)
     _finish(ax, extent)
     return Bunch(ax=ax, regions=regions, ellipses=ellipses, means=means, attractor=att,
                  demonstrations=demos, colors=colors, extent=extent)
 
 
 def _termination_probability(model, s, points):
-    d = points - model.termination_means_[s]
-    prec = np.linalg.inv(model.termination_covariances_[s])
-    return np.exp(-np.einsum("ij,jk,ik->i", d, prec, d))
+    return np.exp(model.policy_.termination(points)[0][:, s])
 
 
 def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_grid=80,
@@ -458,7 +442,7 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
             mine = labels == s
             a.scatter(P[~mine, 0], P[~mine, 1], s=3, c="0.75", zorder=2)
             samples.append(a.scatter(P[mine, 0], P[mine, 1], s=4, color="k", zorder=3))
-        atts.append(_draw_attractor(a, block["attractor"], color=colors[s], size=180))
+        atts.append(_draw_attractor(a, block.attractor, color=colors[s], size=180))
         title = f"subtask {s}"
         if absorbing and s == S - 1:
             title += " (last: never terminates)"

@@ -242,7 +242,7 @@ def test_plotted_fields_are_the_models(lpv, sequence, lasa):
     np.testing.assert_allclose(v, lpv.predict(lasa.data), rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(h, lpv.predict_proba(lasa.data), rtol=1e-9, atol=1e-12)
     model, seq = sequence
-    per_subtask = model._subtask_velocities(seq.data, seq.data)
+    per_subtask = model.policy_.evaluate(seq.data, seq.data)[0]
     for s in range(model.n_subtasks):
         v, _ = _mixture_field(_check_model(model, s), seq.data)
         np.testing.assert_allclose(v, per_subtask[:, s], rtol=1e-9, atol=1e-9)

@@ -1,0 +1,344 @@
+"""Fitted-policy objects: the one home of the equations a fitted model evaluates.
+
+* :class:`MixturePolicy` -- one stable Gaussian-mixture LPV system, eq. 6:
+  ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with the activations
+  ``h_c(alpha) = pi_c N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``,
+  certified by ``A_c^T P + P A_c >= eps P``.
+* :class:`SequencePolicy` -- an HMM-LPV task sequence: its subtasks (each a
+  :class:`MixturePolicy`), the termination of eq. 14
+  ``P(b=1 | s, xi) = exp(-(xi - mu_b,s)^T Sigma_b,s^{-1} (xi - mu_b,s))`` and the
+  topology rules (the successor of each subtask, the transition matrix).
+
+The estimators hold their policy as ``policy_`` and expose its arrays as their
+``*_`` attributes; export and plotting work from it. The numpy-only evaluator
+of exported files (``_policy_eval.py``) is a deliberately independent copy,
+tested against these objects.
+"""
+
+import numpy as np
+
+from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
+from ._lyapunov import LyapunovConstraint
+
+__all__ = [
+    "SCHEDULING_MODES", "MixturePolicy", "SequencePolicy", "log_termination",
+    "scheduling_mode", "successors", "transition_matrix",
+]
+
+# what alpha is: the state (quasi-LPV), the columns after the state, or every column
+SCHEDULING_MODES = ("state", "extra_columns", "all_columns")
+_OPTIONAL = ("noise_covariances", "inverse_covariances", "joint_means", "joint_covariances")
+
+
+def scheduling_mode(scheduling, n_features, n_state):
+    """The policy's word for an estimator's ``scheduling`` parameter and data width."""
+    if scheduling == "all":
+        return "all_columns"
+    if scheduling == "auto" and n_features > n_state:
+        return "extra_columns"
+    return "state"
+
+
+def log_termination(state, means, precisions):
+    """``log P(b=1 | s, xi)`` and ``log P(b=0 | s, xi)`` of eq. 14.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n)
+    means : ndarray of shape (S, n)
+        ``mu_b,s`` (the attractors, by eq. 18/21).
+    precisions : ndarray of shape (S, n, n)
+        ``Sigma_b,s^{-1}``.
+
+    Returns
+    -------
+    log_end, log_stay : ndarrays of shape (n_samples, S)
+    """
+    diff = state[:, None, :] - means[None]
+    q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
+    q = np.maximum(q, 1e-300)
+    return -q, np.log(-np.expm1(-q))
+
+
+def successors(n_subtasks, topology):
+    """The subtask that follows each subtask (-1: none, the end of a left-to-right task)."""
+    nxt = np.arange(1, n_subtasks + 1)
+    if topology == "periodic":
+        return nxt % n_subtasks
+    nxt[-1] = -1
+    return nxt
+
+
+def transition_matrix(n_subtasks, topology):
+    """``a_jk``: 1 for the successor; the last left-to-right subtask is absorbing."""
+    T = np.zeros((n_subtasks, n_subtasks))
+    nxt = successors(n_subtasks, topology)
+    rows = np.arange(n_subtasks)
+    T[rows, np.where(nxt >= 0, nxt, rows)] = 1.0
+    return T
+
+
+class MixturePolicy:
+    """A fitted stable mixture of linear systems (paper eq. 6), in data units.
+
+    Parameters
+    ----------
+    attractor : array-like of shape (n,)
+    A : array-like of shape (C, n, n)
+    weights : array-like of shape (C,)
+    means : array-like of shape (C, m)
+    covariances : array-like of shape (C, m, m)
+    lyapunov_matrix : array-like of shape (n, n), optional
+        ``P`` of the certificate; default the identity.
+    scheduling : {"state", "extra_columns", "all_columns"}, default="state"
+        What ``alpha`` is (see :data:`SCHEDULING_MODES`).
+    output_1d : bool, default=False
+        The model was fitted on a 1-D ``y`` (predictions are 1-D).
+    **optional : array-like
+        ``noise_covariances``, ``inverse_covariances`` (likelihood of LPV-EM),
+        ``joint_means``, ``joint_covariances`` (SEDS).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators._policy import MixturePolicy
+    >>> policy = MixturePolicy(np.zeros(2), np.eye(2)[None], [1.0], np.zeros((1, 2)),
+    ...                        np.eye(2)[None])
+    >>> policy.velocity(np.array([[1.0, 2.0]]), np.array([[1.0, 2.0]]))
+    array([[-1., -2.]])
+    """
+
+    def __init__(self, attractor, A, weights, means, covariances, *, lyapunov_matrix=None,
+                 scheduling="state", output_1d=False, **optional):
+        unknown = set(optional) - set(_OPTIONAL)
+        if unknown:
+            raise TypeError(f"Unknown policy arrays {sorted(unknown)}.")
+        self.attractor = np.asarray(attractor, dtype=float)
+        self.A = np.asarray(A, dtype=float)
+        self.weights = np.asarray(weights, dtype=float)
+        self.means = np.asarray(means, dtype=float)
+        self.covariances = np.asarray(covariances, dtype=float)
+        n = self.attractor.shape[0]
+        self.lyapunov_matrix = (np.eye(n) if lyapunov_matrix is None
+                                else np.asarray(lyapunov_matrix, dtype=float))
+        if scheduling not in SCHEDULING_MODES:
+            raise ValueError(f"scheduling must be one of {SCHEDULING_MODES}, got "
+                             f"{scheduling!r}.")
+        self.scheduling = scheduling
+        self.output_1d = bool(output_1d)
+        self.optional = {k: np.asarray(v, dtype=float) for k, v in optional.items()
+                         if v is not None}
+        # derived caches of the activations
+        self.precisions_chol = cholesky_precisions(self.covariances)
+        log_det = np.sum(np.log(np.diagonal(self.precisions_chol, axis1=1, axis2=2)), 1)
+        m = self.means.shape[1]
+        self.log_norm = np.log(self.weights) + log_det - 0.5 * m * np.log(2 * np.pi)
+
+    @property
+    def n_state(self):
+        return self.attractor.shape[0]
+
+    @property
+    def n_components(self):
+        return self.weights.shape[0]
+
+    @property
+    def constraint(self):
+        """The stability LMI ``A_c^T P + P A_c >= eps P`` of this policy."""
+        return LyapunovConstraint(self.lyapunov_matrix)
+
+    def margin(self):
+        """``min_c`` of the smallest generalized eigenvalue of ``(A_c^T P + P A_c, P)``."""
+        return float(self.constraint.margin(self.A).min())
+
+    @property
+    def is_quasi_lpv(self):
+        """``alpha`` is the state: the policy is a closed-loop vector field."""
+        return self.scheduling == "state"
+
+    def split(self, X):
+        """State and scheduling parameters ``alpha`` of validated feature rows."""
+        state = X[:, :self.n_state]
+        if self.scheduling == "all_columns":
+            return state, X
+        if self.scheduling == "extra_columns":
+            return state, X[:, self.n_state:]
+        return state, state
+
+    def log_weighted_densities(self, alpha):
+        """``log pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples, C)."""
+        return log_gaussian(alpha, self.means, self.precisions_chol) + np.log(self.weights)
+
+    def log_density(self, alpha):
+        """``log sum_c pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples,)."""
+        return logsumexp_rows(self.log_weighted_densities(alpha))
+
+    def log_activations(self, alpha):
+        """``log h_c(alpha)``, shape (n_samples, C)."""
+        log_p = self.log_weighted_densities(alpha)
+        return log_p - logsumexp_rows(log_p)[:, None]
+
+    def activations(self, alpha):
+        """``h_c(alpha)``, shape (n_samples, C); rows sum to one."""
+        log_p = self.log_weighted_densities(alpha)
+        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+        return h / h.sum(axis=1, keepdims=True)
+
+    def velocity(self, state, alpha, chunk=4096):
+        """Eq. 6 at every row, evaluated in cache-sized chunks."""
+        out = np.empty_like(state, dtype=float)
+        C, n = self.A.shape[:2]
+        stacked = self.A.reshape(C * n, n).T
+        for start in range(0, state.shape[0], chunk):
+            rows = slice(start, start + chunk)
+            h = self.activations(alpha[rows])
+            # local[i, c] = A_c (x_i - x*) from one product with the stacked A_c
+            local = small_matmul(state[rows] - self.attractor, stacked)
+            out[rows] = -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n))
+        return out
+
+    def evaluate(self, state, alpha):
+        """Eq. 6 and ``log P(alpha)`` in one pass (the sequence generator's need)."""
+        log_p = self.log_weighted_densities(alpha)
+        log_density = logsumexp_rows(log_p)
+        h = np.exp(log_p - log_density[:, None])
+        C, n = self.A.shape[:2]
+        local = small_matmul(state - self.attractor, self.A.reshape(C * n, n).T)
+        return -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n)), log_density
+
+    def velocity_at(self, state):
+        """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
+        y = np.einsum("cj,cjk->ck", state - self.means, self.precisions_chol)
+        log_p = self.log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
+        h = np.exp(log_p - log_p.max())
+        return -(h @ (self.A @ (state - self.attractor))) / h.sum()
+
+    def to_dict(self):
+        """The arrays as nested lists (the mixture block of the export schema)."""
+        out = {"attractor": self.attractor.tolist(), "A": self.A.tolist(),
+               "weights": self.weights.tolist(), "means": self.means.tolist(),
+               "covariances": self.covariances.tolist()}
+        out.update({k: v.tolist() for k, v in self.optional.items()})
+        out["lyapunov_matrix"] = self.lyapunov_matrix.tolist()
+        return out
+
+    @classmethod
+    def from_dict(cls, block, *, scheduling="state", output_1d=False):
+        """Inverse of :meth:`to_dict` (the caller validates untrusted input)."""
+        optional = {k: block[k] for k in _OPTIONAL if k in block}
+        return cls(block["attractor"], block["A"], block["weights"], block["means"],
+                   block["covariances"], lyapunov_matrix=block.get("lyapunov_matrix"),
+                   scheduling=scheduling, output_1d=output_1d, **optional)
+
+
+class SequencePolicy:
+    """A fitted HMM-LPV task sequence (paper section 3), in data units.
+
+    Parameters
+    ----------
+    subtasks : list of MixturePolicy
+        Quasi-LPV subtask policies, all of one state dimension.
+    termination_means, termination_covariances : array-like
+        ``mu_b,s`` (S, n) and ``Sigma_b,s`` (S, n, n) of eq. 14.
+    startprob : array-like of shape (S,)
+    topology : {"left-to-right", "periodic"}
+    scheduling : {"state", "extra_columns"}, default="state"
+    output_1d : bool, default=False
+    """
+
+    def __init__(self, subtasks, termination_means, termination_covariances, startprob,
+                 topology, *, scheduling="state", output_1d=False):
+        self.subtasks = list(subtasks)
+        # stacked arrays (S, ...) whose rows the subtask policies share
+        for name in ("attractor", "A", "weights", "means", "covariances", "lyapunov_matrix"):
+            stacked = np.array([getattr(p, name) for p in self.subtasks])
+            setattr(self, "stacked_" + name, stacked)
+            for k, p in enumerate(self.subtasks):
+                setattr(p, name, stacked[k])
+        self.stacked_optional = {}
+        for name in _OPTIONAL:
+            if self.subtasks and all(name in p.optional for p in self.subtasks):
+                stacked = np.array([p.optional[name] for p in self.subtasks])
+                self.stacked_optional[name] = stacked
+                for k, p in enumerate(self.subtasks):
+                    p.optional[name] = stacked[k]
+        self.termination_means = np.asarray(termination_means, dtype=float)
+        self.termination_covariances = np.asarray(termination_covariances, dtype=float)
+        self.startprob = np.asarray(startprob, dtype=float)
+        if topology not in ("left-to-right", "periodic"):
+            raise ValueError(f"Unknown topology {topology!r}.")
+        self.topology = topology
+        self.scheduling = scheduling
+        self.output_1d = bool(output_1d)
+        self.termination_precisions = np.linalg.inv(self.termination_covariances)
+
+    @property
+    def n_subtasks(self):
+        return len(self.subtasks)
+
+    @property
+    def n_state(self):
+        return self.termination_means.shape[1]
+
+    @property
+    def attractors(self):
+        return self.stacked_attractor
+
+    @property
+    def lyapunov_matrices(self):
+        return self.stacked_lyapunov_matrix
+
+    @property
+    def transmat(self):
+        return transition_matrix(self.n_subtasks, self.topology)
+
+    @property
+    def is_quasi_lpv(self):
+        return self.scheduling == "state"
+
+    def successors(self):
+        """The next subtask of each subtask (-1 for the last of a left-to-right task)."""
+        return successors(self.n_subtasks, self.topology)
+
+    def margin(self):
+        """The smallest certified margin over the subtasks."""
+        return min(p.margin() for p in self.subtasks)
+
+    def split(self, X):
+        state = X[:, :self.n_state]
+        if self.scheduling == "extra_columns":
+            return state, X[:, self.n_state:]
+        return state, state
+
+    def evaluate(self, state, alpha):
+        """Each subtask's eq. 6 (N, S, n) and ``log P(alpha | s)`` (N, S)."""
+        out = np.empty((state.shape[0], self.n_subtasks, self.n_state))
+        log_p = np.empty((state.shape[0], self.n_subtasks))
+        for s, p in enumerate(self.subtasks):
+            out[:, s], log_p[:, s] = p.evaluate(state, alpha)
+        return out, log_p
+
+    def log_alpha_densities(self, alpha):
+        """``log P(alpha | s)`` of every subtask, shape (N, S)."""
+        return np.column_stack([p.log_density(alpha) for p in self.subtasks])
+
+    def termination(self, state):
+        """``(log P(b=1 | s, xi), log P(b=0 | s, xi))`` of eq. 14, each (N, S)."""
+        return log_termination(state, self.termination_means, self.termination_precisions)
+
+    def to_dict(self):
+        return {
+            "topology": self.topology,
+            "subtasks": [p.to_dict() for p in self.subtasks],
+            "termination_means": self.termination_means.tolist(),
+            "termination_covariances": self.termination_covariances.tolist(),
+            "startprob": self.startprob.tolist(),
+            "transmat": self.transmat.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, block, *, scheduling="state", output_1d=False):
+        subtasks = [MixturePolicy.from_dict(b, scheduling=scheduling) for b in block["subtasks"]]
+        return cls(subtasks, block["termination_means"], block["termination_covariances"],
+                   block["startprob"], block["topology"], scheduling=scheduling,
+                   output_1d=output_1d)
