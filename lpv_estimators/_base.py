@@ -2,8 +2,8 @@
 
 ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` (paper eq. 6), evaluated by the
 fitted :class:`~lpv_estimators._policy.MixturePolicy` in ``policy_``. A
-subclass fits into local variables and ends with :meth:`_publish`, which
-certifies the policy and sets every fitted attribute at once (so a fit that
+subclass fits into local variables and ends with ``_certify_and_publish``,
+which certifies the policy and sets every fitted attribute at once (so a fit that
 fails half-way leaves the previous model, or an unfitted estimator, intact).
 """
 
@@ -16,43 +16,33 @@ from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import integrate
 from ._validation import check_states
 
-__all__ = ["MixtureDynamicsMixin"]
+__all__ = ["FittedPolicyMixin", "MixtureDynamicsMixin"]
 
 
-class MixtureDynamicsMixin:
-    """Prediction, activations, rollouts and a fast path for control loops."""
+class FittedPolicyMixin:
+    """Publishing a fitted policy: ``policy_`` and its arrays as ``*_`` attributes."""
 
-    def _publish(self, policy, eps, n_features_in, **fit_info):
-        """Certify ``policy`` (repairing rounding in data units) and publish it.
+    def _publish(self, policy, n_features_in, **fit_info):
+        """Verify ``policy``'s certificate for ``eps`` and set every fitted attribute.
 
-        Sets ``policy_``, its arrays as the ``*_`` attributes (the same arrays),
-        ``stability_margin_``, ``n_state_``, ``n_features_in_`` and every
-        ``fit_info`` item as ``<name>_``.
+        ``policy_``, the policy's arrays as the ``*_`` attributes (the same
+        arrays, see ``fitted_arrays``), ``stability_margin_``, ``n_state_``,
+        ``n_features_in_`` and every ``fit_info`` item as ``<name>_`` are set
+        together, after the check, so a failure changes nothing.
         """
-        A, margin = policy.constraint.certify(policy.A, eps)
-        policy.A = A
-        for name, value in fit_info.items():
+        margin = policy.margin()
+        if not margin >= self.eps:  # also catches NaN
+            raise ValueError(
+                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
+                f"{margin:.6g} < eps={self.eps}); nothing is repaired."
+            )
+        for name, value in {**fit_info, **policy.fitted_arrays()}.items():
             setattr(self, name + "_", value)
         self.policy_ = policy
-        self.attractor_ = policy.attractor
-        self.A_ = policy.A
-        self.weights_ = policy.weights
-        self.means_ = policy.means
-        self.covariances_ = policy.covariances
-        self.lyapunov_matrix_ = policy.lyapunov_matrix
-        for name, value in policy.optional.items():
-            setattr(self, name + "_", value)
         self.stability_margin_ = margin
         self.n_state_ = policy.n_state
         self.n_features_in_ = n_features_in
         return self
-
-    def _new_policy(self, params, y_1d, n_features, **optional):
-        """A :class:`MixturePolicy` of this estimator's scheduling mode."""
-        n_state = params["attractor"].shape[0]
-        scheduling = scheduling_mode(getattr(self, "scheduling", "state"), n_features,
-                                     n_state)
-        return MixturePolicy(**params, scheduling=scheduling, output_1d=y_1d, **optional)
 
     @classmethod
     def from_policy(cls, policy, *, params=None, n_features_in=None, **fit_info):
@@ -60,14 +50,13 @@ class MixtureDynamicsMixin:
 
         Parameters
         ----------
-        policy : MixturePolicy
-            Its certificate is checked: ``A_c^T P + P A_c >= eps P`` must hold
-            for the estimator's ``eps`` (else ``ValueError``; nothing is
-            repaired).
+        policy : MixturePolicy or SequencePolicy
+            Its certificate ``A_c^T P + P A_c >= eps P`` is checked for the
+            estimator's ``eps`` (``ValueError`` otherwise; nothing is repaired).
         params : dict, optional
             Hyperparameters of the estimator.
         n_features_in : int, optional
-            Width of ``X`` (default: the state dimension, plus nothing).
+            Width of ``X`` (default: the state dimension).
         **fit_info
             Fit diagnostics stored as ``<name>_`` (e.g. ``lower_bound``).
 
@@ -76,15 +65,24 @@ class MixtureDynamicsMixin:
         estimator
         """
         model = cls(**(params or {}))
-        margin = policy.margin()
-        if not margin >= model.eps:
-            raise ValueError(
-                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
-                f"{margin:.6g} < eps={model.eps})."
-            )
-        return model._publish(policy, model.eps,
-                              policy.n_state if n_features_in is None else n_features_in,
-                              **fit_info)
+        return model._publish(policy, policy.n_state if n_features_in is None
+                              else n_features_in, **fit_info)
+
+
+class MixtureDynamicsMixin(FittedPolicyMixin):
+    """Prediction, activations, rollouts and a fast path for control loops."""
+
+    def _certify_and_publish(self, policy, n_features_in, **fit_info):
+        """Repair rounding of the certificate in data units, then publish."""
+        policy.A, _ = policy.constraint.certify(policy.A, self.eps)
+        return self._publish(policy, n_features_in, **fit_info)
+
+    def _new_policy(self, params, y_1d, n_features, **optional):
+        """A :class:`MixturePolicy` of this estimator's scheduling mode."""
+        n_state = params["attractor"].shape[0]
+        scheduling = scheduling_mode(getattr(self, "scheduling", "state"), n_features,
+                                     n_state)
+        return MixturePolicy(**params, scheduling=scheduling, output_1d=y_1d, **optional)
 
     def _state_alpha(self, X):
         check_is_fitted(self)

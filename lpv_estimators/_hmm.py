@@ -20,7 +20,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
-from ._base import check_rollout_args
+from ._base import FittedPolicyMixin, check_rollout_args
 from ._hmm_em import (
     emission_logs, fit_termination_precision, floor_probabilities, hmm_e_step,
     log_start, order_clusters, speed_labels,
@@ -46,7 +46,7 @@ DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
 # the estimator
 # ----------------------------------------------------------------------------
 
-class HMMLPVSequencer(RegressorMixin, BaseEstimator):
+class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     """HMM whose hidden states are stable LPV subtasks (HMM-LPV).
 
     Medina & Billard, CoRL 2017, section 3. Each subtask ``s`` is a stable
@@ -412,58 +412,6 @@ class HMMLPVSequencer(RegressorMixin, BaseEstimator):
         return self._publish(policy, n_features,
                              lower_bound=best["lower_bound"] - scaler.log_jacobian(n_state),
                              n_iter=best["n_iter"], converged=best["converged"])
-
-    def _publish(self, policy, n_features_in, **fit_info):
-        """Set ``policy_`` and every fitted attribute (views of its arrays) at once."""
-        margin = policy.margin()
-        if not margin >= self.eps:  # also catches NaN
-            raise ValueError(
-                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
-                f"{margin:.6g} < eps={self.eps})."
-            )
-        for name, value in fit_info.items():
-            setattr(self, name + "_", value)
-        self.policy_ = policy
-        self.attractors_ = policy.stacked_attractor
-        self.A_ = policy.stacked_A
-        self.weights_ = policy.stacked_weights
-        self.means_ = policy.stacked_means
-        self.covariances_ = policy.stacked_covariances
-        self.lyapunov_matrices_ = policy.stacked_lyapunov_matrix
-        for name, value in policy.stacked_optional.items():
-            setattr(self, name + "_", value)
-        self.termination_means_ = policy.termination_means
-        self.termination_covariances_ = policy.termination_covariances
-        self.startprob_ = policy.startprob
-        self.transmat_ = policy.transmat
-        self.stability_margin_ = margin
-        self.n_state_ = policy.n_state
-        self.n_features_in_ = n_features_in
-        return self
-
-    @classmethod
-    def from_policy(cls, policy, *, params=None, n_features_in=None, **fit_info):
-        """A fitted sequencer that evaluates ``policy`` (e.g. one read from a file).
-
-        Parameters
-        ----------
-        policy : SequencePolicy
-            Every subtask's certificate is checked for the estimator's ``eps``
-            (``ValueError`` otherwise; nothing is repaired).
-        params : dict, optional
-            Hyperparameters of the estimator.
-        n_features_in : int, optional
-            Width of ``X`` (default: the state dimension).
-        **fit_info
-            Fit diagnostics stored as ``<name>_`` (e.g. ``lower_bound``).
-
-        Returns
-        -------
-        HMMLPVSequencer
-        """
-        model = cls(**(params or {}))
-        return model._publish(policy, policy.n_state if n_features_in is None
-                              else n_features_in, **fit_info)
 
     # ------------------------------------------------------------ inference
 

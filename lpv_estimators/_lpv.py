@@ -313,7 +313,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             y_1d, X.shape[1], noise_covariances=p.noise_covariances,
             inverse_covariances=p.inverse_covariances,
         )
-        return self._publish(policy, self.eps, X.shape[1],
+        return self._certify_and_publish(policy, X.shape[1],
                              lower_bound=lower_bound - scaler.log_jacobian(n_state),
                              n_iter=n_iter, converged=converged)
 

@@ -213,6 +213,12 @@ class MixturePolicy:
         h = np.exp(log_p - log_p.max())
         return -(h @ (self.A @ (state - self.attractor))) / h.sum()
 
+    def fitted_arrays(self):
+        """The estimator's ``*_`` attributes (names without the underscore)."""
+        return dict(attractor=self.attractor, A=self.A, weights=self.weights,
+                    means=self.means, covariances=self.covariances,
+                    lyapunov_matrix=self.lyapunov_matrix, **self.optional)
+
     def to_dict(self):
         """The arrays as nested lists (the mixture block of the export schema)."""
         out = {"attractor": self.attractor.tolist(), "A": self.A.tolist(),
@@ -325,6 +331,16 @@ class SequencePolicy:
     def termination(self, state):
         """``(log P(b=1 | s, xi), log P(b=0 | s, xi))`` of eq. 14, each (N, S)."""
         return log_termination(state, self.termination_means, self.termination_precisions)
+
+    def fitted_arrays(self):
+        """The sequencer's ``*_`` attributes (names without the underscore)."""
+        return dict(attractors=self.stacked_attractor, A=self.stacked_A,
+                    weights=self.stacked_weights, means=self.stacked_means,
+                    covariances=self.stacked_covariances,
+                    lyapunov_matrices=self.stacked_lyapunov_matrix, **self.stacked_optional,
+                    termination_means=self.termination_means,
+                    termination_covariances=self.termination_covariances,
+                    startprob=self.startprob, transmat=self.transmat)
 
     def to_dict(self):
         return {

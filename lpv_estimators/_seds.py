@@ -226,10 +226,11 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             lower_bound = -objective_value - n_state * np.log(scaler.scale * scaler.vscale)
         else:
             lower_bound = -objective_value * scaler.vscale ** 2
-        return self._publish(self._policy(unpack(theta, spec), scaler, y_1d), self.eps,
-                             X.shape[1], max_repair=max_repair,
-                             objective_value=objective_value, lower_bound=lower_bound,
-                             n_iter=int(n_iter), converged=bool(converged))
+        return self._certify_and_publish(self._policy(unpack(theta, spec), scaler, y_1d),
+                                         X.shape[1], max_repair=max_repair,
+                                         objective_value=objective_value,
+                                         lower_bound=lower_bound, n_iter=int(n_iter),
+                                         converged=bool(converged))
 
     def _initial_point(self, Z, U, spec):
         """EM on the joint data, velocity means tied, then made feasible."""
