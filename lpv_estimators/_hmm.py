@@ -6,38 +6,32 @@ M-step, reused per subtask with the HMM's responsibilities) and
 :mod:`._sequence_rollout` (motion generation, eq. 15-19).
 """
 
-import warnings
 from numbers import Integral, Real
 
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted, validate_data
-from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
 from ._base import FittedPolicyMixin, check_rollout_args
-from ._hmm_em import (
-    emission_logs, fit_termination_precision, floor_probabilities, hmm_e_step,
-    log_start, order_clusters, speed_labels,
-)
-from ._lpv import _Standardizer
+from ._em import best_of_restarts
+from ._hmm_em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
 from ._lpv_em import (
-    ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams, initial_params, m_step,
+    ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
 )
 from ._policy import MixturePolicy, SequencePolicy
 from ._sequence_rollout import simulate_sequence
 from ._stable_qp import check_solver
+from ._units import Standardizer
 from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
     split_state_alpha
 
 __all__ = ["HMMLPVSequencer"]
 
-_MIN_WEIGHT = 1e-8
 STALL_RATE = 0.1  # default min_rate of simulate, in units of eps_corr
 DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
 
@@ -274,129 +268,36 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         n_state = Y.shape[1]
         state, alpha = split_state_alpha(X, n_state, "auto")
         quasi = alpha is state
-        scaler = _Standardizer(state, Y, alpha, quasi)
+        scaler = Standardizer(state, Y, alpha, quasi)
         z, u, a = scaler.transform(state, Y, alpha)
         settings = EMSettings(
-            eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
+            eps=scaler.dimensionless_eps(self.eps), eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, lyapunov=self.lyapunov,
         )
+        init = self.init_params
+        if init == "auto":
+            init = "uniform" if self.topology == "left-to-right" else "speed"
+        config = BaumWelchSettings(
+            n_subtasks=S, n_components=C, topology=self.topology, init_params=init,
+            emission=settings, termination_prior=self.termination_prior,
+            max_iter=self.max_iter, tol=self.tol, verbose=self.verbose,
+        )
         rng = check_random_state(self.random_state)
-        speed = np.linalg.norm(u, axis=1)
-        best = None
-        for run in range(self.n_init):
-            labels = self._initial_labels(a, speed, starts, rng, run)
-            result = self._fit_one(a, z, u, starts, labels, settings, rng)
-            if best is None or result["lower_bound"] > best["lower_bound"]:
-                best = result
-        if not best["converged"]:
-            warnings.warn(
-                "Best Baum-Welch run did not converge; try a larger max_iter, a larger "
-                "tol or other initializations.", ConvergenceWarning,
-            )
-        if self.verbose:
-            print(f"HMM-LPV: best of {self.n_init} runs, lower bound "
-                  f"{best['lower_bound']:.4f}, {best['n_iter']} iterations, "
-                  f"converged={best['converged']}")
+        # sequential: the restarts share one random generator, in order
+        best = best_of_restarts(
+            (delayed(fit_baum_welch)(a, z, u, starts, config, rng, run)
+             for run in range(self.n_init)),
+            name="Baum-Welch", verbose=self.verbose,
+        )
         return self._store(best, scaler, n_state, y_1d, quasi, X.shape[1])
-
-    def _initial_labels(self, a, speed, starts, rng, run):
-        S = self.n_subtasks
-        mode = self.init_params
-        if mode == "auto":
-            mode = "uniform" if self.topology == "left-to-right" else "speed"
-        if mode == "speed":
-            return speed_labels(speed, starts, S, self.topology, rng, run)
-        N = a.shape[0]
-        if mode == "uniform":
-            labels = np.empty(N, dtype=int)
-            for lo, hi in zip(starts[:-1], starts[1:]):
-                T = hi - lo
-                cuts = np.arange(1, S) / S
-                if run > 0:  # restarts: jitter the split points
-                    cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
-                bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
-                labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
-            return labels
-        km = KMeans(S, n_init=1, random_state=rng.randint(2**31 - 1))
-        with threadpool_limits(1):
-            raw = km.fit(a).labels_
-        return order_clusters(raw, starts, S, self.topology)
-
-    def _fit_one(self, a, z, u, starts, labels, settings, rng):
-        S, C = self.n_subtasks, self.n_components
-        N = a.shape[0]
-        params, cuts, term_prec, prior_cov = [], [], [], []
-        for s in range(S):
-            idx = np.flatnonzero(labels == s)
-            if len(idx) < max(C, 2):
-                centre = z[idx].mean(axis=0) if len(idx) else z[rng.randint(N)]
-                idx = np.argsort(np.sum((z - centre) ** 2, axis=1))[:max(C, 2, N // S)]
-            km = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1))
-            with threadpool_limits(1):
-                comp = km.fit(a[idx]).labels_
-            resp = np.zeros((len(idx), C))
-            resp[np.arange(len(idx)), comp] = 1.0
-            p0 = initial_params(z[idx], resp, settings, velocity=u[idx])
-            ck = {}
-            p, ck = m_step(a[idx], z[idx], u[idx], resp, p0, settings, ck, first=True)
-            params.append(p)
-            cuts.append(ck)
-            cov = np.atleast_2d(np.cov(z[idx].T)) + 1e-6 * np.eye(z.shape[1])
-            prior_cov.append(cov)
-            term_prec.append(np.linalg.inv(cov))
-        counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
-        startprob = floor_probabilities(counts / counts.sum())
-        term_prec = np.array(term_prec)
-        lower_bound = -np.inf
-        converged = False
-        n_iter = 0
-        for n_iter in range(1, self.max_iter + 1):
-            log_b, comp_resp = emission_logs(a, z, u, params)
-            means = np.array([p.attractor for p in params])
-            ll, gamma, stay, move = hmm_e_step(log_b, z, means, term_prec,
-                                               log_start(startprob), starts,
-                                               self.topology)
-            new_bound = float(ll.sum() / N)
-            if self.verbose > 1:
-                print(f"  iteration {n_iter}: {new_bound:.5f}")
-            if abs(new_bound - lower_bound) < self.tol:
-                lower_bound = new_bound
-                converged = True
-                break
-            lower_bound = new_bound
-            startprob = floor_probabilities(gamma[starts[:-1]].mean(axis=0))
-            for s in range(S):
-                rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
-                if len(rows) < 2:
-                    continue
-                resp = gamma[rows, s, None] * comp_resp[s][rows]
-                params[s], cuts[s] = m_step(a[rows], z[rows], u[rows], resp, params[s],
-                                            settings, cuts[s])
-            for s in range(S):
-                if self.topology == "left-to-right" and s == S - 1:
-                    continue
-                rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
-                if len(rows) == 0:
-                    continue
-                term_prec[s] = fit_termination_precision(
-                    z[rows] - params[s].attractor, move[rows, s], stay[rows, s],
-                    term_prec[s], prior_cov[s], self.termination_prior,
-                )
-        else:
-            log_b, _ = emission_logs(a, z, u, params)
-            means = np.array([p.attractor for p in params])
-            ll = hmm_e_step(log_b, z, means, term_prec, log_start(startprob), starts,
-                            self.topology)[0]
-            lower_bound = float(ll.sum() / N)
-        return dict(params=params, term_prec=term_prec, startprob=startprob,
-                    lower_bound=lower_bound, n_iter=n_iter, converged=converged)
 
     def _store(self, best, scaler, n_state, y_1d, quasi, n_features):
         """Certify the subtasks in data units and publish the fitted policy."""
         scheduling = "state" if quasi else "extra_columns"
+        fitted = best.params
         subtasks = []
-        for params in best["params"]:
+        for params in fitted["params"]:
             p = scaler.to_data_units(params)
             A, _ = p.constraint.certify(p.A, self.eps)
             subtasks.append(MixturePolicy(
@@ -404,14 +305,14 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 lyapunov_matrix=p.lyapunov_matrix, scheduling=scheduling,
                 noise_covariances=p.noise_covariances,
                 inverse_covariances=p.inverse_covariances))
-        cov = np.linalg.inv(best["term_prec"]) * scaler.scale ** 2
+        cov = np.linalg.inv(fitted["term_prec"]) * scaler.scale ** 2
         policy = SequencePolicy(
             subtasks, np.array([p.attractor for p in subtasks]),  # eq. 21: mu_b,s = xi*_s
-            0.5 * (cov + np.swapaxes(cov, 1, 2)), best["startprob"], self.topology,
+            0.5 * (cov + np.swapaxes(cov, 1, 2)), fitted["startprob"], self.topology,
             scheduling=scheduling, output_1d=y_1d)
         return self._publish(policy, n_features,
-                             lower_bound=best["lower_bound"] - scaler.log_jacobian(n_state),
-                             n_iter=best["n_iter"], converged=best["converged"])
+                             lower_bound=best.lower_bound - scaler.log_jacobian(n_state),
+                             n_iter=best.n_iter, converged=best.converged)
 
     # ------------------------------------------------------------ inference
 

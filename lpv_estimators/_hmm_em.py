@@ -1,21 +1,28 @@
-"""Baum-Welch pieces of HMM-LPV as pure functions (standardized units).
+"""Baum-Welch for HMM-LPV as pure functions (standardized units).
 
 Emission log-likelihoods per subtask (reusing the LPV-EM E-step), the E-step
 with the termination variable over :mod:`._hmm_passes`, the termination
-M-step, and the initial segmentations.
+M-step, the initial segmentations, and one Baum-Welch run
+(:func:`fit_baum_welch`) on the shared convergence monitor of :mod:`._em`.
 """
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
+from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
+from ._em import EMResult, em_loop
 from ._gaussian import logsumexp_rows
-from ._lpv_em import log_joint
+from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
 
 __all__ = [
-    "emission_logs", "fit_termination_precision", "floor_probabilities",
-    "hmm_e_step", "log_start", "order_clusters", "speed_labels",
+    "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
+    "floor_probabilities", "hmm_e_step", "initial_labels", "log_start", "order_clusters",
+    "speed_labels",
 ]
 
 # ----------------------------------------------------------------------------
@@ -192,3 +199,128 @@ def order_clusters(raw, starts, S, topology):
     relabel = np.empty(S, dtype=int)
     relabel[order] = np.arange(S)
     return relabel[raw]
+
+
+# ----------------------------------------------------------------------------
+# initial segmentations and the Baum-Welch run
+# ----------------------------------------------------------------------------
+
+_MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
+
+
+@dataclass
+class BaumWelchSettings:
+    """Constants of one HMM-LPV fit (standardized units)."""
+
+    n_subtasks: int
+    n_components: int
+    topology: str
+    init_params: str  # "uniform", "speed" or "kmeans" (resolved from "auto")
+    emission: EMSettings
+    termination_prior: float
+    max_iter: int
+    tol: float
+    verbose: int = 0
+
+
+def initial_labels(alpha, speed, starts, config, rng, run):
+    """Initial subtask of every sample: equal parts, speed minima or ordered k-means.
+
+    Restarts (``run > 0``) jitter the split points / reseed k-means.
+    """
+    S, topology = config.n_subtasks, config.topology
+    if config.init_params == "speed":
+        return speed_labels(speed, starts, S, topology, rng, run)
+    if config.init_params == "uniform":
+        labels = np.empty(alpha.shape[0], dtype=int)
+        for lo, hi in zip(starts[:-1], starts[1:]):
+            T = hi - lo
+            cuts = np.arange(1, S) / S
+            if run > 0:
+                cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
+            bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
+            labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
+        return labels
+    return order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology)
+
+
+def _kmeans_labels(X, k, rng):
+    km = KMeans(k, n_init=1, random_state=rng.randint(2**31 - 1))
+    with threadpool_limits(1):  # tiny problem: threads only add overhead
+        return km.fit(X).labels_
+
+
+def _initial_model(alpha, state, velocity, starts, labels, config, rng):
+    """Per-subtask first M-steps from the labels; termination from their spread."""
+    S, C = config.n_subtasks, config.n_components
+    N = alpha.shape[0]
+    params, cuts, term_prec, prior_cov = [], [], [], []
+    for s in range(S):
+        idx = np.flatnonzero(labels == s)
+        if len(idx) < max(C, 2):
+            centre = state[idx].mean(axis=0) if len(idx) else state[rng.randint(N)]
+            idx = np.argsort(np.sum((state - centre) ** 2, axis=1))[:max(C, 2, N // S)]
+        comp = _kmeans_labels(alpha[idx], C, rng)
+        resp = np.zeros((len(idx), C))
+        resp[np.arange(len(idx)), comp] = 1.0
+        p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
+        p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
+                       first=True)
+        params.append(p)
+        cuts.append(ck)
+        cov = np.atleast_2d(np.cov(state[idx].T)) + 1e-6 * np.eye(state.shape[1])
+        prior_cov.append(cov)
+        term_prec.append(np.linalg.inv(cov))
+    counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
+    startprob = floor_probabilities(counts / counts.sum())
+    return params, cuts, np.array(term_prec), prior_cov, startprob
+
+
+def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
+    """One Baum-Welch run from the ``run``-th initial segmentation.
+
+    Returns
+    -------
+    EMResult
+        ``params`` is a dict with the subtasks' ``LPVParams``, the termination
+        precisions and the initial probabilities.
+    """
+    speed = np.linalg.norm(velocity, axis=1)
+    labels = initial_labels(alpha, speed, starts, config, rng, run)
+    params, cuts, term_prec, prior_cov, startprob = _initial_model(
+        alpha, state, velocity, starts, labels, config, rng)
+    S, N = config.n_subtasks, alpha.shape[0]
+
+    def e_step():
+        log_b, comp_resp = emission_logs(alpha, state, velocity, params)
+        means = np.array([p.attractor for p in params])
+        ll, gamma, stay, move = hmm_e_step(log_b, state, means, term_prec,
+                                           log_start(startprob), starts, config.topology)
+        return float(ll.sum() / N), (gamma, stay, move, comp_resp)
+
+    def m_step_all(statistics):
+        nonlocal startprob
+        gamma, stay, move, comp_resp = statistics
+        startprob = floor_probabilities(gamma[starts[:-1]].mean(axis=0))
+        for s in range(S):
+            rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
+            if len(rows) < 2:
+                continue
+            resp = gamma[rows, s, None] * comp_resp[s][rows]
+            params[s], cuts[s] = m_step(alpha[rows], state[rows], velocity[rows], resp,
+                                        params[s], config.emission, cuts[s])
+        for s in range(S):
+            if config.topology == "left-to-right" and s == S - 1:
+                continue  # the last subtask never ends
+            rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
+            if len(rows) == 0:
+                continue
+            term_prec[s] = fit_termination_precision(
+                state[rows] - params[s].attractor, move[rows, s], stay[rows, s],
+                term_prec[s], prior_cov[s], config.termination_prior,
+            )
+
+    lower_bound, n_iter, converged = em_loop(e_step, m_step_all, config.max_iter,
+                                             config.tol, config.verbose)
+    return EMResult(dict(params=params, term_prec=term_prec, startprob=startprob),
+                    lower_bound, n_iter, converged)

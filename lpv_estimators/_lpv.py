@@ -1,87 +1,28 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
-import warnings
 from numbers import Integral, Real
 
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.parallel import Parallel, delayed
+from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin
+from ._em import best_of_restarts
 from ._lpv_em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
     log_joint,
 )
 from ._stable_qp import check_solver
+from ._units import Standardizer
 from ._validation import check_attractor, check_dynamics_data, split_state_alpha
 
 __all__ = ["StableLPVRegressor"]
-
-
-class _Standardizer:
-    """Affine change to dimensionless units: one scale for the state, one
-    for the velocity (so ``A`` only changes by a scalar and the LMIs keep
-    their meaning), one per column for external scheduling parameters."""
-
-    def __init__(self, state, velocity, alpha, quasi):
-        self.offset = state.mean(axis=0)
-        self.scale = _positive(np.sqrt(state.var(axis=0).mean()))
-        self.vscale = _positive(np.sqrt(np.mean(velocity ** 2)))
-        self.quasi = quasi
-        if quasi:
-            self.a_offset, self.a_scale = self.offset, np.full(state.shape[1], self.scale)
-        else:
-            self.a_offset = alpha.mean(axis=0)
-            self.a_scale = np.array([_positive(s) for s in alpha.std(axis=0)])
-
-    def transform(self, state, velocity, alpha):
-        z = (state - self.offset) / self.scale
-        a = z if self.quasi else (alpha - self.a_offset) / self.a_scale
-        return z, velocity / self.vscale, a
-
-    @property
-    def time_scale(self):
-        return self.scale / self.vscale
-
-    def log_jacobian(self, n_state):
-        return np.log(self.a_scale).sum() + n_state * np.log(self.vscale)
-
-    def to_data_units(self, p):
-        a_outer = np.outer(self.a_scale, self.a_scale)
-        return LPVParams(
-            weights=p.weights,
-            means=self.a_offset + self.a_scale * p.means,
-            covariances=p.covariances * a_outer,
-            attractor=self.offset + self.scale * p.attractor,
-            A=p.A / self.time_scale,
-            noise_covariances=p.noise_covariances * self.vscale ** 2,
-            inverse_covariances=p.inverse_covariances * self.scale ** 2,
-            lyapunov_matrix=p.lyapunov_matrix,  # invariant under one scalar scale
-        )
-
-    def from_data_units(self, p):
-        a_outer = np.outer(self.a_scale, self.a_scale)
-        return LPVParams(
-            weights=p.weights,
-            means=(p.means - self.a_offset) / self.a_scale,
-            covariances=p.covariances / a_outer,
-            attractor=(p.attractor - self.offset) / self.scale,
-            A=p.A * self.time_scale,
-            noise_covariances=p.noise_covariances / self.vscale ** 2,
-            inverse_covariances=p.inverse_covariances / self.scale ** 2,
-            lyapunov_matrix=p.lyapunov_matrix,
-        )
-
-
-def _positive(s):
-    return float(s) if s > 1e-12 * max(abs(s), 1.0) and np.isfinite(s) and s > 0 else 1.0
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -275,13 +216,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         n_state = Y.shape[1]
         state, alpha = split_state_alpha(X, n_state, self.scheduling)
         quasi = alpha is state
-        scaler = _Standardizer(state, Y, alpha, quasi)
+        scaler = Standardizer(state, Y, alpha, quasi)
         z, u, a = scaler.transform(state, Y, alpha)
         fixed = None
         if self.attractor is not None:
             fixed = (check_attractor(self.attractor, n_state) - scaler.offset) / scaler.scale
         settings = EMSettings(
-            eps=self.eps * max(1.0, scaler.time_scale), eps_inv=self.eps_inv,
+            eps=scaler.dimensionless_eps(self.eps), eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
             attractor_init=self.attractor_init, lyapunov=self.lyapunov,
@@ -292,20 +233,12 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             inits = [self._warm_responsibilities(state, Y, alpha, scaler)]
         else:
             inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
-        runs = Parallel(n_jobs=self.n_jobs)(
-            delayed(fit_lpv_em)(a, z, u, resp, settings, self.max_iter, self.tol)
-            for resp in inits
+        best = best_of_restarts(
+            (delayed(fit_lpv_em)(a, z, u, resp, settings, self.max_iter, self.tol)
+             for resp in inits),
+            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose,
         )
-        best = int(np.argmax([r[1] for r in runs]))
-        params, lower_bound, n_iter, converged = runs[best]
-        if not converged:
-            warnings.warn(
-                "Best LPV-EM run did not converge; try a larger max_iter, a larger "
-                "tol or other initializations.", ConvergenceWarning,
-            )
-        if self.verbose:
-            print(f"LPV-EM: best of {len(runs)} runs, lower bound {lower_bound:.4f}, "
-                  f"{n_iter} iterations, converged={converged}")
+        params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
         policy = self._new_policy(
             dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
@@ -315,7 +248,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         )
         return self._certify_and_publish(policy, X.shape[1],
                              lower_bound=lower_bound - scaler.log_jacobian(n_state),
-                             n_iter=n_iter, converged=converged)
+                             n_iter=best.n_iter, converged=best.converged)
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components

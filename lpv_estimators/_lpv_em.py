@@ -15,6 +15,7 @@ import numpy as np
 import scipy.linalg
 from sklearn.neighbors import NearestNeighbors
 
+from ._em import EMResult, em_loop
 from ._gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
     weighted_gaussians,
@@ -428,26 +429,20 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
 
     Returns
     -------
-    params : LPVParams
-    lower_bound : float
-        Mean per-sample log-likelihood at the final parameters.
-    n_iter : int
-    converged : bool
+    EMResult
+        ``params`` (LPVParams) and the mean per-sample log-likelihood at them.
     """
     params = initial_params(state, resp, settings, velocity=velocity)
     cuts = {}
     params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True)
-    lower_bound = -np.inf
-    converged = False
-    n_iter = 0
-    for n_iter in range(1, max_iter + 1):
-        resp, new_bound = e_step(alpha, state, velocity, params)
-        if abs(new_bound - lower_bound) < tol:
-            lower_bound = new_bound
-            converged = True
-            break
-        lower_bound = new_bound
+
+    def e_step_at_params():
+        resp, lower_bound = e_step(alpha, state, velocity, params)
+        return lower_bound, resp
+
+    def m_step_at_resp(resp):
+        nonlocal params, cuts
         params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts)
-    else:
-        lower_bound = e_step(alpha, state, velocity, params)[1]
-    return params, lower_bound, n_iter, converged
+
+    lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
+    return EMResult(params, lower_bound, n_iter, converged)

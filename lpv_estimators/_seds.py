@@ -12,11 +12,11 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin
-from ._lpv import _Standardizer
 from ._seds_opt import (
     OBJECTIVES, SEDSSpec, constraint_violation, feasible_params, stability_constraints,
     stability_constraints_values, unpack,
 )
+from ._units import Standardizer
 from ._validation import check_attractor, check_dynamics_data
 
 __all__ = ["SEDSRegressor"]
@@ -187,12 +187,12 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             raise ValueError(
                 f"n_samples={X.shape[0]} should be >= n_components={self.n_components}."
             )
-        scaler = _Standardizer(X, Y, X, True)
+        scaler = Standardizer(X, Y, X, True)
         Z, U, _ = scaler.transform(X, Y, X)
         fixed = None
         if self.attractor is not None:
             fixed = (check_attractor(self.attractor, n_state) - scaler.offset) / scaler.scale
-        eps_std = self.eps * max(1.0, scaler.time_scale)
+        eps_std = scaler.dimensionless_eps(self.eps)
         spec = SEDSSpec(self.n_components, n_state, float(self.reg_covar), eps_std, fixed)
 
         theta0 = self._initial_point(Z, U, spec)

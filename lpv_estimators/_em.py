@@ -1,0 +1,83 @@
+"""The EM driver shared by LPV-EM and HMM-LPV (Baum-Welch).
+
+* :func:`em_loop` -- the convergence monitor: alternate E- and M-steps until
+  the mean per-sample log-likelihood changes by less than ``tol`` (as
+  :class:`sklearn.mixture.GaussianMixture`), at most ``max_iter`` times.
+* :func:`best_of_restarts` -- run restarts (in parallel through joblib when
+  ``n_jobs`` asks for it), keep the best lower bound, warn with a
+  :class:`~sklearn.exceptions.ConvergenceWarning` when that run did not
+  converge, and report at ``verbose``.
+"""
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils.parallel import Parallel
+
+__all__ = ["EMResult", "best_of_restarts", "em_loop"]
+
+
+@dataclass
+class EMResult:
+    """One EM run: its parameters and how it ended."""
+
+    params: Any
+    lower_bound: float  # mean per-sample log-likelihood at ``params``
+    n_iter: int
+    converged: bool
+
+
+def em_loop(e_step, m_step, max_iter, tol, verbose=0):
+    """Alternate ``e_step`` and ``m_step`` until the lower bound settles.
+
+    Parameters
+    ----------
+    e_step : callable
+        ``() -> (lower_bound, statistics)`` at the current parameters.
+    m_step : callable
+        ``statistics -> None``: updates the parameters the closures share.
+    max_iter : int
+    tol : float
+        Convergence threshold on the change of the lower bound.
+    verbose : int, default=0
+        ``> 1`` prints the lower bound of every iteration.
+
+    Returns
+    -------
+    lower_bound : float
+        At the final parameters.
+    n_iter : int
+    converged : bool
+    """
+    lower_bound = -np.inf
+    n_iter = 0
+    for n_iter in range(1, max_iter + 1):
+        new_bound, statistics = e_step()
+        if verbose > 1:
+            print(f"  iteration {n_iter}: {new_bound:.5f}")
+        if abs(new_bound - lower_bound) < tol:
+            return new_bound, n_iter, True
+        lower_bound = new_bound
+        m_step(statistics)
+    return e_step()[0], n_iter, False
+
+
+def best_of_restarts(runs, *, name, n_jobs=None, verbose=0):
+    """The run with the best lower bound among ``runs`` (``joblib.delayed`` calls).
+
+    Ties go to the first run. Each run returns an :class:`EMResult`.
+    """
+    results = Parallel(n_jobs=n_jobs)(runs)
+    best = results[int(np.argmax([r.lower_bound for r in results]))]
+    if not best.converged:
+        warnings.warn(
+            f"Best {name} run did not converge; try a larger max_iter, a larger tol or "
+            "other initializations.", ConvergenceWarning,
+        )
+    if verbose:
+        print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "
+              f"{best.n_iter} iterations, converged={best.converged}")
+    return best
