@@ -412,7 +412,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
         paths, _ = passes.viterbi(log_start(self.startprob_), Lb, a_stay, a_move,
-                                  self.topology, np.diff(starts))
+                                  self.topology)
         return paths[mask]
 
     def _sequence_log_likelihood(self, X, y, sequence_ids):

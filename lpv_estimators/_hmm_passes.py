@@ -156,7 +156,7 @@ def posteriors(log_alpha, log_beta, log_b, log_a_stay, log_a_move, log_likelihoo
     return np.nan_to_num(gamma), np.nan_to_num(stay), np.nan_to_num(move)
 
 
-def viterbi(log_start, log_b, log_a_stay, log_a_move, topology, lengths):
+def viterbi(log_start, log_b, log_a_stay, log_a_move, topology):
     """Most likely subtask sequence of every sequence.
 
     Returns

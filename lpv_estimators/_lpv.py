@@ -230,7 +230,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         warm = self.warm_start and hasattr(self, "A_")
         rng = check_random_state(self.random_state)
         if warm:
-            inits = [self._warm_responsibilities(state, Y, alpha, scaler)]
+            inits = [self._warm_responsibilities(state, Y, alpha)]
         else:
             inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
         best = best_of_restarts(
@@ -263,7 +263,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             resp /= resp.sum(axis=1, keepdims=True)
         return resp
 
-    def _warm_responsibilities(self, state, velocity, alpha, scaler):
+    def _warm_responsibilities(self, state, velocity, alpha):
         log_p = log_joint(alpha, state, velocity, self._params())
         return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
 

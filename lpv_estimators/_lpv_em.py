@@ -193,7 +193,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=30, tol=1e-4, floor=1e-3):
+                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
     Minimizes the speed-weighted hinge of the normalised Lyapunov derivative

@@ -1,6 +1,5 @@
 """Input checks shared by every estimator of the package."""
 
-import numbers
 
 import numpy as np
 from sklearn.utils.validation import check_array, validate_data
@@ -120,9 +119,3 @@ def check_sequence_ids(sequence_ids, n_samples):
         )
     codes = np.repeat(np.arange(len(labels)), np.diff(starts))
     return codes, starts
-
-
-def check_positive_int(value, name):
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}.")
-    return int(value)

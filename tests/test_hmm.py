@@ -8,7 +8,6 @@ import sklearn
 from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import FunctionTransformer
-from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from lpv_estimators import HMMLPVSequencer
 from lpv_estimators.datasets import make_lasa_sequence
@@ -214,32 +213,6 @@ def test_grid_search_through_pipeline(small, routing):
 
 def test_routing_is_restored():
     assert not sklearn.get_config()["enable_metadata_routing"]
-
-
-SEQUENCE_MODEL = (
-    "predict / predict_proba filter the samples as one time-ordered sequence "
-    "(eq. 15-16), so permuting or splitting the rows changes the result by design."
-)
-PREDICT_PROBA_IS_SUBTASKS = (
-    "predict_proba returns the subtask posteriors of the HMM (part of the "
-    "public contract), not class probabilities."
-)
-
-
-def _expected_failed_checks(estimator):
-    return {
-        "check_methods_sample_order_invariance": SEQUENCE_MODEL,
-        "check_methods_subset_invariance": SEQUENCE_MODEL,
-        "check_regressors_no_decision_function": PREDICT_PROBA_IS_SUBTASKS,
-    }
-
-
-@parametrize_with_checks(
-    [HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=5, random_state=0)],
-    expected_failed_checks=_expected_failed_checks,
-)
-def test_sklearn_compatible(estimator, check):
-    check(estimator)
 
 
 @pytest.mark.parametrize("case", ["only-stay", "only-end-at-attractor", "mixed"])

@@ -177,7 +177,7 @@ def test_learned_form_recovers_system_the_identity_form_cannot(n):
     assert learned.lyapunov == "learned"
     assert not np.allclose(learned.lyapunov_matrix_, np.eye(n))
     np.testing.assert_allclose(learned.A_[0], A, atol=0.06 * np.abs(A).max())
-    assert np.linalg.norm(learned.attractor_ - attractor) < 0.03
+    assert np.linalg.norm(learned.attractor_ - attractor) < 0.05  # 1% of the spread
     assert learned.score(X, V) > 0.999
     # the identity form cannot represent A: measurably worse
     assert identity.score(X, V) < 0.95

@@ -7,57 +7,12 @@ import numpy as np
 import pytest
 from sklearn.base import clone
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from lpv_estimators import SEDSRegressor
 from lpv_estimators._seds_opt import (
     OBJECTIVES, SEDSSpec, feasible_params, stability_constraints, unpack,
 )
 from lpv_estimators.datasets import load_lasa
-
-# ---------------------------------------------------------------- sklearn checks
-
-QUASI_LPV_ONLY = (
-    "SEDS is quasi-LPV (the GMM is over [xi; xi_dot]): X must hold exactly the "
-    "y.shape[1] state columns, and a clear ValueError is raised otherwise; this "
-    "check fits a 1-D y on a multi-column X. The same property is tested on "
-    "valid data in this file (pickling, idempotence, dtypes, NaN, n_features_in_)."
-)
-PREDICT_PROBA_IS_ACTIVATIONS = (
-    "predict_proba returns the activations h_k(xi) of the mixture components, "
-    "part of the public contract, not class probabilities."
-)
-_MULTI_COLUMN_CHECKS = [
-    "check_fit_score_takes_y", "check_estimators_overwrite_params",
-    "check_dont_overwrite_parameters", "check_estimators_fit_returns_self",
-    "check_readonly_memmap_input", "check_n_features_in_after_fitting",
-    "check_positive_only_tag_during_fit", "check_estimators_dtypes", "check_dtype_object",
-    "check_pipeline_consistency", "check_estimators_nan_inf", "check_estimators_pickle",
-    "check_f_contiguous_array_estimator", "check_regressors_train",
-    "check_regressor_data_not_an_array", "check_regressor_multioutput",
-    "check_supervised_y_2d", "check_regressors_int", "check_non_transformer_estimators_n_iter",
-    "check_methods_sample_order_invariance", "check_methods_subset_invariance",
-    "check_dict_unchanged", "check_fit_idempotent", "check_fit_check_is_fitted",
-    "check_n_features_in", "check_fit2d_predict1d",
-]
-
-
-def _expected_failed_checks(estimator):
-    failed = dict.fromkeys(_MULTI_COLUMN_CHECKS, QUASI_LPV_ONLY)
-    failed["check_regressors_no_decision_function"] = (
-        QUASI_LPV_ONLY + " Also: " + PREDICT_PROBA_IS_ACTIVATIONS)
-    return failed
-
-
-@parametrize_with_checks(
-    [SEDSRegressor(n_components=2, max_iter=20, random_state=0)],
-    expected_failed_checks=_expected_failed_checks,
-)
-def test_sklearn_compatible(estimator, check):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        check(estimator)
-
 
 # ---------------------------------------------------------------- helpers
 

@@ -1,0 +1,186 @@
+"""The pure kernels on problems small enough to check by brute force."""
+
+import itertools
+
+import numpy as np
+import pytest
+import qpsolvers
+from scipy.special import logsumexp
+
+from lpv_estimators import _hmm_passes as passes
+from lpv_estimators._gaussian import weighted_gaussians
+from lpv_estimators._lpv_em import _moments, m_step_forward, m_step_inverse, m_step_lyapunov
+from lpv_estimators._lyapunov import LyapunovConstraint, symmetric_margin
+from lpv_estimators._policy import successors
+
+# ---------------------------------------------------------------- HMM passes
+
+
+def brute_force(log_start, log_b, log_end, log_stay, lengths, topology):
+    """Enumerate every subtask path of every sequence."""
+    S = log_b.shape[2]
+    nxt = successors(S, topology)
+    out = []
+    for k, T in enumerate(lengths):
+        paths, logs = [], []
+        for path in itertools.product(range(S), repeat=T):
+            lp = log_start[path[0]] + log_b[k, 0, path[0]]
+            for t in range(1, T):
+                a, b = path[t - 1], path[t]
+                if b == a and not (topology == "left-to-right" and a == S - 1):
+                    lp += log_stay[k, t - 1, a]
+                elif b == a:  # the last left-to-right subtask is absorbing
+                    pass
+                elif b == nxt[a]:
+                    lp += log_end[k, t - 1, a]
+                else:
+                    lp = -np.inf
+                lp += log_b[k, t, b]
+            paths.append(path)
+            logs.append(lp)
+        out.append((paths, np.array(logs)))
+    return out
+
+
+@pytest.mark.parametrize("topology", ["left-to-right", "periodic"])
+def test_passes_match_enumeration(topology):
+    rng = np.random.default_rng(0)
+    S, lengths = 3, [5, 3]
+    starts = np.concatenate([[0], np.cumsum(lengths)])
+    N = starts[-1]
+    log_b_flat = rng.normal(size=(N, S))
+    p_end = rng.uniform(0.05, 0.95, size=(N, S))
+    log_start = np.log(rng.dirichlet(np.ones(S)))
+    Lb, mask = passes.pad(log_b_flat, starts)
+    Le, _ = passes.pad(np.log(p_end), starts)
+    Ls, _ = passes.pad(np.log1p(-p_end), starts)
+    a_stay, a_move = passes.transition_logs(Le, Ls, topology, mask)
+    log_alpha, ll = passes.forward(log_start, Lb, a_stay, a_move, topology)
+    log_beta = passes.backward(Lb, a_stay, a_move, topology)
+    gamma, stay, move = passes.posteriors(log_alpha, log_beta, Lb, a_stay, a_move, ll,
+                                          topology)
+    best, best_lp = passes.viterbi(log_start, Lb, a_stay, a_move, topology)
+    for k, (paths, logs) in enumerate(brute_force(log_start, Lb, Le, Ls, lengths, topology)):
+        T = lengths[k]
+        assert ll[k] == pytest.approx(logsumexp(logs), rel=1e-12)
+        post = np.exp(logs - logsumexp(logs))
+        P = np.array(paths)
+        for t in range(T):
+            expected = [post[P[:, t] == s].sum() for s in range(S)]
+            np.testing.assert_allclose(gamma[k, t], expected, atol=1e-12)
+        for t in range(T - 1):
+            for s in range(S):
+                at_s = P[:, t] == s
+                np.testing.assert_allclose(stay[k, t, s], post[at_s & (P[:, t + 1] == s)].sum(),
+                                           atol=1e-12)
+                nxt = successors(S, topology)[s]
+                moved = post[at_s & (P[:, t + 1] == nxt)].sum() if nxt >= 0 else 0.0
+                np.testing.assert_allclose(move[k, t, s], moved, atol=1e-12)
+        i = int(np.argmax(logs))
+        assert best_lp[k] == pytest.approx(logs[i], rel=1e-12)
+        np.testing.assert_array_equal(best[k, :T], paths[i])
+
+
+# ---------------------------------------------------------------- M-steps
+
+
+def _dense_cut_reference(H, q, starts, eps, constraint, n=2):
+    """The LMI QP with a dense fan of cuts, solved by an interior-point solver."""
+    angles = np.linspace(0, np.pi, 361)[:-1]
+    U = np.column_stack([np.cos(angles), np.sin(angles)])
+    rows = []
+    for start in starts:
+        G = np.zeros((len(U), len(q)))
+        G[:, start:start + n * n] = -constraint.cut_rows(U)
+        rows.append(G)
+    G = np.vstack(rows)
+    return qpsolvers.solve_qp(H, q, G, np.full(len(G), -eps), solver="clarabel")
+
+
+def _spiral_data(rng, n_samples=300):
+    A_true = np.array([[0.5, -3.0], [3.0, 0.5]])  # A + A^T > 0 barely: eps binds
+    X = rng.uniform(-2, 2, (n_samples, 2))
+    V = -X @ A_true.T + 0.3 * rng.standard_normal((n_samples, 2))
+    return X, V
+
+
+@pytest.mark.parametrize("P", [None, np.array([[1.0, 0.3], [0.3, 2.0]])])
+def test_forward_step_is_the_constrained_optimum(P):
+    rng = np.random.default_rng(1)
+    X, V = _spiral_data(rng)
+    resp = np.ones((len(X), 1))
+    constraint = LyapunovConstraint(2 if P is None else P)
+    W = np.linalg.inv(np.array([[0.5, 0.1], [0.1, 0.3]]))
+    eps = 2.0  # binding
+    A, _ = m_step_forward(X, V, resp, np.zeros(2), W[None], eps, "osqp",
+                          constraint=constraint)
+    assert constraint.margin(A[0]) >= eps
+    _, _, _, sdd, svd = _moments(resp, X, V)
+    H, q = 2 * np.kron(W, sdd[0]), 2 * (W @ svd[0]).ravel()
+    ref = _dense_cut_reference(H, q, [0], eps, constraint)
+    obj = lambda a: 0.5 * a @ H @ a + q @ a  # noqa: E731
+    assert obj(A[0].ravel()) == pytest.approx(obj(ref), rel=1e-3)
+
+
+def test_inverse_step_is_the_constrained_optimum():
+    rng = np.random.default_rng(2)
+    X, V = _spiral_data(rng)
+    X = X + [1.0, -0.5]  # attractor to find
+    resp = rng.dirichlet(np.ones(2), size=len(X))
+    W = np.stack([np.eye(2), np.diag([2.0, 0.5])])
+    eps_inv = 1.0
+    attractor, B, _ = m_step_inverse(X, V, resp, W, eps_inv, "osqp")
+    assert np.all(symmetric_margin(B) >= eps_inv)
+
+    def objective(z):  # sum_c sum_i r_ic e^T W_c e, e = x_i - x* + B_c v_i
+        x_star, Bs = z[:2], z[2:].reshape(2, 2, 2)
+        return sum(np.sum(resp[:, c] * np.einsum(
+            "ij,jk,ik->i", e := X - x_star + V @ Bs[c].T, W[c], e)) for c in range(2))
+
+    # reference: the same least squares, written out, with a dense fan of cuts
+    n_var = 2 + 8
+    basis = np.eye(n_var)
+    f0 = objective(np.zeros(n_var))
+    g = np.array([(objective(b) - objective(-b)) / 2 for b in basis])
+    H = np.array([[(objective(bi + bj) - objective(bi) - objective(bj) + f0)
+                   for bj in basis] for bi in basis])
+    ref = _dense_cut_reference(H, g, [2, 6], eps_inv, LyapunovConstraint(2))
+    z = np.concatenate([attractor, B.ravel()])
+    assert objective(z) == pytest.approx(objective(ref), rel=1e-3)
+    np.testing.assert_allclose(attractor, ref[:2], atol=1e-2)
+
+
+def test_gaussians_are_the_weighted_moments():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(50, 2))
+    resp = rng.dirichlet(np.ones(3), size=50)
+    weights, means, covs = weighted_gaussians(X, resp, reg_covar=0.0)
+    np.testing.assert_allclose(weights, resp.mean(axis=0))
+    for c in range(3):
+        np.testing.assert_allclose(means[c], np.average(X, axis=0, weights=resp[:, c]))
+        np.testing.assert_allclose(
+            covs[c], np.cov(X.T, aweights=resp[:, c], bias=True), atol=1e-12)
+
+
+def test_lyapunov_step_beats_a_grid_over_p():
+    rng = np.random.default_rng(4)
+    A = np.array([[1.0, -4.0], [0.0, 1.0]])  # needs a non-identity P
+    X = rng.uniform(-1, 1, (200, 2))
+    V = -X @ A.T + 0.5 * rng.standard_normal((200, 2))
+    ridge, margin = 1e-4, 0.02
+    P, _ = m_step_lyapunov(X, V, np.zeros(2), ridge, "osqp", margin=margin)
+
+    def objective(P):
+        nd, nv = np.linalg.norm(X, axis=1), np.linalg.norm(V, axis=1)
+        s = np.einsum("ij,jk,ik->i", X, P, V) / (nd * nv) + margin * np.einsum(
+            "ij,jk,ik->i", X, P, X) / nd ** 2
+        return np.sum(nv / nv.mean() * np.maximum(s, 0)) + ridge * len(X) * np.sum(
+            (P - np.eye(2)) ** 2)
+
+    best = np.inf
+    for th in np.linspace(0, np.pi, 60, endpoint=False):
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        for k in np.exp(np.linspace(0, np.log(50), 60)):
+            best = min(best, objective(R @ np.diag([1.0, k]) @ R.T))
+    assert np.linalg.eigvalsh(P)[0] >= 1 - 1e-9
+    assert objective(P) <= best * (1 + 1e-3) + 1e-9
