@@ -28,6 +28,7 @@ class EMResult:
     lower_bound: float  # mean per-sample log-likelihood at ``params``
     n_iter: int
     converged: bool
+    diagnostics: Any = None  # SolverDiagnostics of the run's constrained M-steps
 
 
 def em_loop(e_step, m_step, max_iter, tol, verbose=0):
@@ -80,4 +81,10 @@ def best_of_restarts(runs, *, name, n_jobs=None, verbose=0):
     if verbose:
         print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "
               f"{best.n_iter} iterations, converged={best.converged}")
+        d = best.diagnostics
+        if d is not None:
+            used = ", ".join(f"{k}: {v}" for k, v in sorted(d.solvers_used.items())) or "none"
+            print(f"  QP solves {d.n_solves} in {d.n_calls} problems ({used}); "
+                  f"{d.n_fallbacks} answered by a fallback backend instead of "
+                  f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
     return best

@@ -172,6 +172,13 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     stability_margin_ : float
         ``min_{s,c}`` of the smallest generalized eigenvalue of
         ``(A_{s,c}^T P_s + P_s A_{s,c}, P_s)``, always ``>= eps``.
+    solver_info_ : dict
+        What the QP solver did over the fit: ``solver`` (requested),
+        ``n_calls`` (constrained least-squares problems), ``n_solves`` (QP
+        solves), ``n_fallbacks`` (solves answered by another installed backend
+        after the requested one failed), ``solvers_used`` (backend -> solves)
+        and ``max_repair`` (largest eigenvalue shift of the exact certificate,
+        dimensionless).
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
@@ -312,7 +319,8 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             scheduling=scheduling, output_1d=y_1d)
         return self._publish(policy, n_features,
                              lower_bound=best.lower_bound - scaler.log_jacobian(n_state),
-                             n_iter=best.n_iter, converged=best.converged)
+                             n_iter=best.n_iter, converged=best.converged,
+                             solver_info=best.diagnostics.as_dict())
 
     # ------------------------------------------------------------ inference
 

@@ -18,6 +18,7 @@ from ._em import EMResult, em_loop
 from ._gaussian import logsumexp_rows
 from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
+from ._stable_qp import SolverDiagnostics
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
@@ -322,5 +323,8 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
 
     lower_bound, n_iter, converged = em_loop(e_step, m_step_all, config.max_iter,
                                              config.tol, config.verbose)
+    diagnostics = SolverDiagnostics(config.emission.solver)
+    for ck in cuts:
+        diagnostics.merge(ck["diagnostics"])
     return EMResult(dict(params=params, term_prec=term_prec, startprob=startprob),
-                    lower_bound, n_iter, converged)
+                    lower_bound, n_iter, converged, diagnostics)

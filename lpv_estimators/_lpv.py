@@ -124,6 +124,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ``min_c`` of the smallest generalized eigenvalue of
         ``(A_c^T P + P A_c, P)`` (``lambda_min(A_c + A_c^T)`` for the identity
         form), always ``>= eps``.
+    solver_info_ : dict
+        What the QP solver did over the fit: ``solver`` (requested),
+        ``n_calls`` (constrained least-squares problems), ``n_solves`` (QP
+        solves), ``n_fallbacks`` (solves answered by another installed backend
+        after the requested one failed), ``solvers_used`` (backend -> solves)
+        and ``max_repair`` (largest eigenvalue shift of the exact certificate,
+        dimensionless).
     converged_ : bool
     n_iter_ : int
     lower_bound_ : float
@@ -248,7 +255,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         )
         return self._certify_and_publish(policy, X.shape[1],
                              lower_bound=lower_bound - scaler.log_jacobian(n_state),
-                             n_iter=best.n_iter, converged=best.converged)
+                             n_iter=best.n_iter, converged=best.converged,
+                             solver_info=best.diagnostics.as_dict())
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components

@@ -21,7 +21,7 @@ from ._gaussian import (
     weighted_gaussians,
 )
 from ._lyapunov import LyapunovConstraint
-from ._stable_qp import solve_stable_lsq
+from ._stable_qp import SolverDiagnostics, solve_stable_lsq
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
@@ -117,7 +117,7 @@ def e_step(alpha, state, velocity, params):
 
 
 def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
-                   constraint=None):
+                   constraint=None, diagnostics=None):
     """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
 
     ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
@@ -152,11 +152,13 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     blocks = [(n + c * n * n, n) for c in range(n_comp)]
     res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
                            constraint=constraint)
+    if diagnostics is not None:
+        diagnostics.add(res)
     return res.x[:n], res.x[n:].reshape(n_comp, n, n), res.cuts
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
-                   cuts=None, constraint=None):
+                   cuts=None, constraint=None, diagnostics=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
     The components decouple. A component whose unconstrained least-squares
@@ -186,6 +188,8 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
         blocks = [(k * size, n) for k in range(len(violated))]
         res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
                                cuts=[cuts[c] for c in violated], constraint=constraint)
+        if diagnostics is not None:
+            diagnostics.add(res)
         for k, c in enumerate(violated):
             A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
             cuts[c] = res.cuts[k]
@@ -193,7 +197,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3):
+                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
     Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
@@ -254,6 +258,8 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
         w = 0.5 / np.maximum(np.abs(s), floor)  # curvature of the |s| bound
         H = (S.T * w) @ S + 2.0 * lam * np.eye(n * n)
         res = solve_stable_lsq(H, linear, [(0, n)], eps=2.0, solver=solver, cuts=cuts)
+        if diagnostics is not None:
+            diagnostics.add(res)
         cuts = res.cuts
         P = res.x.reshape(n, n)
         P = 0.5 * (P + P.T)
@@ -323,11 +329,13 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
     mode = settings.attractor_estimator
     settled = cuts.get("attractor_shift", np.inf) < settings.attractor_tol
     lyapunov_matrix = params.lyapunov_matrix
+    diagnostics = cuts.setdefault("diagnostics", SolverDiagnostics(settings.solver))
     if settings.lyapunov == "learned" and (first or not settled):
         # P depends on the data and the attractor only: refreshed while it moves
         lyapunov_matrix, cuts["lyapunov"] = m_step_lyapunov(
             state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
-            lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin)
+            lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin,
+            diagnostics=diagnostics)
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
@@ -343,7 +351,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         previous = attractor
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
-            cuts.get("inverse"), constraint=constraint,
+            cuts.get("inverse"), constraint=constraint, diagnostics=diagnostics,
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
@@ -356,7 +364,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
     A, cuts["forward"] = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
-        cuts.get("forward"), constraint=constraint,
+        cuts.get("forward"), constraint=constraint, diagnostics=diagnostics,
     )
     noise = residual_covariances(
         dynamics_residuals(state, velocity, attractor, A), resp, settings.reg_covar
@@ -445,4 +453,4 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
         params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts)
 
     lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
-    return EMResult(params, lower_bound, n_iter, converged)
+    return EMResult(params, lower_bound, n_iter, converged, cuts["diagnostics"])

@@ -31,6 +31,7 @@ from ._lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetr
 
 __all__ = [
     "QPSolverError",
+    "SolverDiagnostics",
     "StableLSQResult",
     "check_solver",
     "make_symmetric_part_definite",
@@ -89,6 +90,44 @@ class StableLSQResult:
     n_solves: int = 0
     solver: str | None = None
     max_repair: float = 0.0
+    n_fallbacks: int = 0  # solves answered by another backend than the requested one
+    by_solver: dict = field(default_factory=dict)  # backend -> number of solves
+
+
+@dataclass
+class SolverDiagnostics:
+    """What the QP solver did over a fit: reaches the estimator as ``solver_info_``."""
+
+    requested: str
+    n_calls: int = 0  # constrained least-squares problems
+    n_solves: int = 0  # QP solves (cutting-plane rounds)
+    n_fallbacks: int = 0
+    max_repair: float = 0.0
+    solvers_used: dict = field(default_factory=dict)
+
+    def add(self, result):
+        """Account for one :class:`StableLSQResult`."""
+        self.n_calls += 1
+        self.n_solves += result.n_solves
+        self.n_fallbacks += result.n_fallbacks
+        self.max_repair = max(self.max_repair, result.max_repair)
+        for name, count in result.by_solver.items():
+            self.solvers_used[name] = self.solvers_used.get(name, 0) + count
+
+    def merge(self, other):
+        """Accumulate another fit stage's diagnostics (e.g. an HMM subtask's)."""
+        self.n_calls += other.n_calls
+        self.n_solves += other.n_solves
+        self.n_fallbacks += other.n_fallbacks
+        self.max_repair = max(self.max_repair, other.max_repair)
+        for name, count in other.solvers_used.items():
+            self.solvers_used[name] = self.solvers_used.get(name, 0) + count
+        return self
+
+    def as_dict(self):
+        return dict(solver=self.requested, n_calls=self.n_calls, n_solves=self.n_solves,
+                    n_fallbacks=self.n_fallbacks, solvers_used=dict(self.solvers_used),
+                    max_repair=float(self.max_repair))
 
 
 def check_solver(solver):
@@ -134,8 +173,8 @@ def _solve_qp(P, q, G, h, solver, initvals):
             except Exception as exc:  # solver-specific errors
                 failures.append(f"{name}: {exc}")
                 continue
-            x = solution.x
-            if solution.found and x is not None and np.all(np.isfinite(x)):
+            x = getattr(solution, "x", None)  # a backend may return no solution object
+            if getattr(solution, "found", False) and x is not None and np.all(np.isfinite(x)):
                 return x, name
             failures.append(f"{name}: no solution (attempt {attempt + 1})")
     raise QPSolverError(
@@ -219,7 +258,7 @@ def solve_stable_lsq(
     L_inv = np.linalg.inv(L)  # tiny and dense: matmuls beat triangular solves
     q_white = L_inv @ (q / scale)
     x = -L_inv.T @ q_white
-    n_solves, used = 0, None
+    n_solves, used, by_solver = 0, None, {}
     G_white = h = None
     for _ in range(max_rounds + 1):
         new_cut = False
@@ -243,6 +282,7 @@ def solve_stable_lsq(
         G_white, h = G_white / norms[:, None], h / norms
         y, used = _solve_qp(sp.identity(n_var, format="csc"), q_white, G_white, h,
                             solver, None)
+        by_solver[used] = by_solver.get(used, 0) + 1
         x = L_inv.T @ y
         n_solves += 1
     if G_white is not None:
@@ -266,7 +306,9 @@ def solve_stable_lsq(
             M, shift = constraint.repair(_block(x, start, n), eps)
             x[start:start + n * n] = M.ravel()
             max_repair = max(max_repair, shift)
-    return StableLSQResult(x, cuts, n_solves, used, max_repair)
+    return StableLSQResult(x, cuts, n_solves, used, max_repair,
+                           n_fallbacks=sum(c for k, c in by_solver.items() if k != solver),
+                           by_solver=by_solver)
 
 
 def _cut_fan(V, first):

@@ -107,3 +107,35 @@ def test_check_solver():
         check_solver("gurobi-but-not-installed")
     with pytest.raises(TypeError):
         check_solver(None)
+
+
+def test_backend_returning_none_falls_back(monkeypatch):
+    real = qpsolvers.solve_problem
+
+    def none_for_osqp(problem, solver, **kwargs):
+        return None if solver == "osqp" else real(problem, solver=solver, **kwargs)
+
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", none_for_osqp)
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    assert res.solver != "osqp" and res.n_fallbacks == res.n_solves > 0
+    assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
+
+
+def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys):
+    from lpv_estimators import StableLPVRegressor
+    from lpv_estimators.datasets import load_lasa
+
+    real = qpsolvers.solve_problem
+    monkeypatch.setattr(
+        _stable_qp.qpsolvers, "solve_problem",
+        lambda problem, solver, **kw: (qpsolvers.Solution(problem) if solver == "osqp"
+                                       else real(problem, solver=solver, **kw)))
+    lasa = load_lasa("CShape", subsample=8)
+    model = StableLPVRegressor(n_components=4, random_state=0, verbose=1)
+    model.fit(lasa.data, lasa.target)
+    info = model.solver_info_
+    assert info["solver"] == "osqp" and "osqp" not in info["solvers_used"]
+    assert info["n_fallbacks"] == info["n_solves"] > 0
+    assert "answered by a fallback backend" in capsys.readouterr().out
+    assert model.stability_margin_ >= model.eps
