@@ -1,9 +1,24 @@
 """Reproduce the LASA evaluation of Medina & Billard (CoRL 2017, §2.4, Fig. 1 and Fig. 2).
 
-Four conditions -- SEDS and LPV-EM, each with the attractor known and unknown --
-over a grid of numbers of components C, on the single-pattern LASA shapes
-with all 7 demonstrations, every 2nd sample (``--subsample 2``, the
-paper-like workload). Per fit the benchmark measures
+The paper's four conditions -- SEDS and LPV-EM, each with the attractor known
+and unknown -- plus LPV-EM with a learned quadratic Lyapunov function, over a
+grid of numbers of components C, on the single-pattern LASA shapes with all 7
+demonstrations, every 2nd sample (``--subsample 2``, the paper-like workload).
+
+Conditions (``condition`` column):
+
+* ``SEDS-known`` / ``SEDS-unknown``: :class:`SEDSRegressor` with the attractor
+  given / learned (objective below);
+* ``LPV-EM-known`` / ``LPV-EM-unknown``: :class:`StableLPVRegressor` with
+  ``lyapunov="identity"`` (``A_c + A_c^T >= eps I``, the paper's form); the
+  paper's claims are evaluated on these;
+* ``LPV-EM-P-known`` / ``LPV-EM-P-unknown``: :class:`StableLPVRegressor` with
+  ``lyapunov="learned"`` (``V = (x - x*)^T P (x - x*)`` with ``P`` learned
+  jointly with the attractor, ``A_c^T P + P A_c >= eps P``, the package's
+  default); the summary compares them with the identity form, paired;
+* ``SEDS-unknown-mse``: see below (C=7 only by default).
+
+Per fit the benchmark measures
 
 * the paper's velocity error ``mean_i ||xi_dot_i - xi_dot_hat_i||`` (mm/s),
 * the attractor error ``||xi*_hat - xi*||`` (mm; 0 by construction when known),
@@ -17,6 +32,23 @@ paper-like workload). Per fit the benchmark measures
   of every rollout: continued for ``ROLLOUT_HORIZON`` times the demo's
   duration, does it end within ``CONVERGENCE_TOL`` mm of the model's
   attractor?
+* the arrival ratio (``arrival_ratio_max``): for each test demo, an explicit
+  Euler rollout from the demo's start at the demo's own median time step; the
+  first time it is within ``CONVERGENCE_TOL`` mm of the model's attractor,
+  divided by the demo's duration; the maximum over the test demos (``inf`` if
+  some rollout is not there within ``ARRIVAL_HORIZON`` = 20 durations). 1 means
+  the slowest rollout arrives as fast as its demonstration;
+* far starts (``far_starts_converged``, ``far_final_distance_max``): 3 starts
+  at a Euclidean distance of ``FAR_DISTANCE`` = 150 mm from the bounding box
+  ``[lo, hi]`` of the training states: ``(hi_x + 150, mid_y)`` (right of the
+  box), ``(mid_x, hi_y + 150)`` (above it) and ``(lo_x - 150/sqrt 2,
+  lo_y - 150/sqrt 2)`` (beyond its lower-left corner, on the diagonal), where
+  ``mid`` is the box's centre (further state dimensions, if any, at the
+  centre). They are integrated (LSODA) for ``ROLLOUT_HORIZON`` times the
+  longest test demo's duration, stopping early once all are within half of
+  ``CONVERGENCE_TOL``; converged = all end within ``CONVERGENCE_TOL`` mm of
+  the model's attractor; ``far_final_distance_max`` is the largest end
+  distance (mm).
 
 Two protocols: ``all7`` trains and tests on all 7 demonstrations (the
 paper's protocol: training error); ``split`` trains on demos 1-4 and tests on
@@ -31,7 +63,7 @@ comparison.
 
 Usage::
 
-    python benchmarks/lasa_benchmark.py                  # --quick: 4 shapes, C in {3, 7}
+    python benchmarks/lasa_benchmark.py                  # --quick: 4 shapes, C in {3, 7}, ~2 min
     python benchmarks/lasa_benchmark.py --full --out results/
     python benchmarks/lasa_benchmark.py --full --c-values $(seq 1 25)  # the paper's grid
     python benchmarks/lasa_benchmark.py --shapes Angle --c-values 2 --protocols all7
@@ -62,11 +94,12 @@ a file system the workers share.)
 
 Outputs in ``--out DIR``: ``lasa_results.csv`` (one row per shape, condition,
 C and protocol, with a ``condition`` column), ``summary.md`` (tables and the
-paper's four claims with verdicts), ``fig1_lasa_vs_C.png`` (Fig. 1 analogue:
-velocity error, training time and attractor error against C, median and
-interquartile range over shapes) and ``fig2_streamlines.png`` (Fig. 2
-analogue: streamlines and estimated attractors of SEDS and LPV-EM with the
-attractor unknown, C=7, four shapes).
+paper's four claims with verdicts, and the learned-vs-identity paired
+comparison), ``fig1_lasa_vs_C.png`` (Fig. 1 analogue: velocity error, training
+time and attractor error against C, median and interquartile range over
+shapes) and ``fig2_streamlines.png`` (Fig. 2 analogue: streamlines and
+estimated attractors of SEDS, LPV-EM with the identity form and LPV-EM with
+the learned P, attractor unknown, C=7, four shapes).
 """
 
 import os
@@ -99,19 +132,30 @@ QUICK_C = [3, 7]
 FULL_C = [1, 3, 5, 7, 10, 15, 20, 25]
 FIG2_SHAPES = ["Angle", "CShape", "GShape", "Sshape"]
 FIG2_C = 7
+FIG2_CONDITIONS = ["SEDS-unknown", "LPV-EM-unknown", "LPV-EM-P-unknown"]  # the rows of Fig. 2
+FIG2_LABELS = {"SEDS-unknown": "likelihood", "LPV-EM-unknown": "identity P",
+               "LPV-EM-P-unknown": "learned P"}
 PROTOCOLS = {"all7": (range(7), range(7)), "split": (range(4), range(4, 7))}
-# condition -> (method, attractor known?, SEDS objective)
+# condition -> (method, attractor known?, SEDS objective, LPV-EM lyapunov form)
 CONDITIONS = {
-    "SEDS-known": ("SEDS", True, "mse"),
-    "SEDS-unknown": ("SEDS", False, "likelihood"),
-    "LPV-EM-known": ("LPV-EM", True, None),
-    "LPV-EM-unknown": ("LPV-EM", False, None),
-    "SEDS-unknown-mse": ("SEDS", False, "mse"),
+    "SEDS-known": ("SEDS", True, "mse", None),
+    "SEDS-unknown": ("SEDS", False, "likelihood", None),
+    "LPV-EM-known": ("LPV-EM", True, None, "identity"),
+    "LPV-EM-unknown": ("LPV-EM", False, None, "identity"),
+    "LPV-EM-P-known": ("LPV-EM", True, None, "learned"),
+    "LPV-EM-P-unknown": ("LPV-EM", False, None, "learned"),
+    "SEDS-unknown-mse": ("SEDS", False, "mse", None),
 }
-MAIN_CONDITIONS = ["SEDS-known", "SEDS-unknown", "LPV-EM-known", "LPV-EM-unknown"]
+# The paper's four conditions: its claims are evaluated on these.
+PAPER_CONDITIONS = ["SEDS-known", "SEDS-unknown", "LPV-EM-known", "LPV-EM-unknown"]
+MAIN_CONDITIONS = PAPER_CONDITIONS + ["LPV-EM-P-known", "LPV-EM-P-unknown"]
+# learned-P condition -> its identity-form counterpart
+LEARNED_VS_IDENTITY = {"LPV-EM-P-known": "LPV-EM-known", "LPV-EM-P-unknown": "LPV-EM-unknown"}
 ROLLOUT_HORIZON = 10.0  # convergence: integrate on (LSODA) for this many demo durations
 CONVERGENCE_TOL = 1.0  # mm from the model's attractor
-CACHE_VERSION = 1
+ARRIVAL_HORIZON = 20.0  # arrival ratio: Euler rollouts for at most this many demo durations
+FAR_DISTANCE = 150.0  # mm beyond the training states' bounding box
+CACHE_VERSION = 2
 
 FIELDS = [
     "shape", "condition", "method", "attractor_known", "objective", "C", "protocol",
@@ -119,7 +163,8 @@ FIELDS = [
     "attractor_error", "attractor_x", "attractor_y", "fit_time", "n_iter", "fit_converged",
     "stability_margin", "eps", "certified", "dtw_mean", "dtw_normalized_mean", "sea_mean",
     "n_rollouts", "n_rollouts_converged", "rollouts_converged", "final_distance_max",
-    "final_goal_distance_max", "n_warnings", "error",
+    "final_goal_distance_max", "arrival_ratio_max", "far_starts_converged",
+    "far_final_distance_max", "lyapunov", "n_warnings", "error",
 ]
 
 
@@ -137,12 +182,13 @@ def _lasa(shape, subsample):
 
 def make_estimator(condition, C, attractor, seed):
     """The estimator of one condition (``attractor`` is the true goal)."""
-    method, known, objective = CONDITIONS[condition]
+    method, known, objective, lyapunov = CONDITIONS[condition]
     att = np.asarray(attractor, dtype=float) if known else None
     if method == "SEDS":
         return SEDSRegressor(n_components=C, attractor=att, objective=objective,
                              random_state=seed)
-    return StableLPVRegressor(n_components=C, attractor=att, random_state=seed)
+    return StableLPVRegressor(n_components=C, attractor=att, lyapunov=lyapunov,
+                              random_state=seed)
 
 
 def _demos(lasa, which):
@@ -154,13 +200,13 @@ def _demos(lasa, which):
 
 
 def _velocity_fn(model):
-    # The estimators' internal batched velocity (the quasi-LPV dynamics that
+    # The fitted policy's batched velocity (the quasi-LPV dynamics that
     # ``simulate`` integrates) skips predict's per-call input validation, which
-    # dominates for a handful of states per step; fall back to ``predict``.
-    fast = getattr(model, "_velocity", None)
-    if fast is not None:
-        return lambda x: fast(x, x)
-    return model.predict
+    # dominates for a handful of states per step.
+    policy = model.policy_
+    if not policy.is_quasi_lpv:
+        return model.predict
+    return lambda x: policy.velocity(x, x)
 
 
 def rollouts(model, demos):
@@ -189,20 +235,84 @@ def rollouts(model, demos):
     return [path[:len(d[0]), i] for i, d in enumerate(demos)]
 
 
-def _settle(model, x0, horizon):
-    """Integrate from ``x0`` (n_starts, n) for ``horizon`` seconds (LSODA); the end states."""
+def _settle(model, x0, horizon, stop_within=None):
+    """Integrate from ``x0`` (n_starts, n) for ``horizon`` seconds (LSODA); the end states.
+
+    With ``stop_within`` (mm), integration stops early once every state is
+    within that distance of the model's attractor.
+    """
     from scipy.integrate import solve_ivp
 
     f = _velocity_fn(model)
     shape = np.shape(x0)
     if not np.all(np.isfinite(x0)):
         return np.full(shape, np.inf)
+    events = None
+    if stop_within is not None:
+        goal = np.asarray(model.attractor_, dtype=float)
+
+        def arrived(t, z):
+            return np.max(np.linalg.norm(z.reshape(shape) - goal, axis=1)) - stop_within
+        arrived.terminal = True
+        events = arrived
     with np.errstate(all="ignore"):
         sol = solve_ivp(lambda t, z: f(z.reshape(shape)).ravel(), (0.0, horizon),
-                        np.ravel(x0), method="LSODA", rtol=1e-6, atol=1e-6)
+                        np.ravel(x0), method="LSODA", rtol=1e-6, atol=1e-6, events=events)
     if not sol.success:
         return np.full(shape, np.inf)
     return sol.y[:, -1].reshape(shape)
+
+
+def arrival_ratios(model, demos, *, tol=CONVERGENCE_TOL, horizon=ARRIVAL_HORIZON):
+    """Per demo: first arrival within ``tol`` mm of the model's attractor / the demo's duration.
+
+    Explicit Euler from the demo's start at the demo's own median time step,
+    for at most ``horizon`` demo durations (``inf`` if not there by then).
+    """
+    f = _velocity_fn(model)
+    goal = np.asarray(model.attractor_, dtype=float)
+    x = np.array([d[0][0] for d in demos], dtype=float)
+    dt = np.array([float(np.median(np.diff(d[2]))) for d in demos])
+    duration = np.array([float(d[2][-1] - d[2][0]) for d in demos])
+    max_steps = np.ceil(horizon * duration / dt).astype(int)
+    arrival = np.full(len(demos), np.inf)
+    done = np.linalg.norm(x - goal, axis=1) < tol
+    arrival[done] = 0.0
+    with np.errstate(all="ignore"):
+        for k in range(1, int(max_steps.max()) + 1):
+            if done.all():
+                break
+            x = x + dt[:, None] * f(x)
+            dist = np.linalg.norm(x - goal, axis=1)
+            new = ~done & (dist < tol) & (k <= max_steps)
+            arrival[new] = k * dt[new]
+            done |= new | (k >= max_steps) | ~np.isfinite(dist)
+    return arrival / duration
+
+
+def far_starts(X_train, distance=FAR_DISTANCE):
+    """The 3 far starts: ``distance`` mm from the training states' bounding box.
+
+    Right of the box at mid height, above it at mid width, and beyond its
+    lower-left corner on the diagonal (further dimensions at the box centre).
+    """
+    lo, hi = np.min(X_train, axis=0), np.max(X_train, axis=0)
+    mid = 0.5 * (lo + hi)
+    starts = np.tile(mid, (3, 1))
+    starts[0, 0] = hi[0] + distance
+    starts[1, 1] = hi[1] + distance
+    starts[2, :2] = lo[:2] - distance / np.sqrt(2.0)
+    return starts
+
+
+def far_start_metrics(model, X_train, demos):
+    """Convergence of the 3 far starts (LSODA, ``ROLLOUT_HORIZON`` longest-demo durations)."""
+    horizon = ROLLOUT_HORIZON * max(float(d[2][-1] - d[2][0]) for d in demos)
+    ends = _settle(model, far_starts(X_train), horizon, stop_within=0.5 * CONVERGENCE_TOL)
+    final = np.linalg.norm(ends - model.attractor_, axis=1)
+    final = np.where(np.isfinite(final), final, np.inf)
+    return dict(far_starts_converged=bool(np.all(final < CONVERGENCE_TOL)),
+                far_final_distance_max=float(final.max()))
 
 
 def rollout_metrics(model, demos):
@@ -222,11 +332,13 @@ def rollout_metrics(model, demos):
     goal = np.linalg.norm(ends, axis=1)
     final = np.where(np.isfinite(final), final, np.inf)
     ok = final < CONVERGENCE_TOL
+    arrival = arrival_ratios(model, demos)
     return dict(
         dtw_mean=float(np.mean(dtws)), dtw_normalized_mean=float(np.mean(dtwn)),
         sea_mean=float(np.mean(seas)), n_rollouts=len(ok), n_rollouts_converged=int(ok.sum()),
         rollouts_converged=bool(ok.all()), final_distance_max=float(final.max()),
         final_goal_distance_max=float(np.where(np.isfinite(goal), goal, np.inf).max()),
+        arrival_ratio_max=float(np.max(arrival)),
     )
 
 
@@ -234,13 +346,14 @@ def run_task(task):
     """Fit one (shape, condition, C, protocol) and measure it; returns a CSV row."""
     shape, condition, C, protocol, subsample, seed = (
         task[k] for k in ("shape", "condition", "C", "protocol", "subsample", "seed"))
-    method, known, objective = CONDITIONS[condition]
+    method, known, objective, lyapunov = CONDITIONS[condition]
     lasa = _lasa(shape, subsample)
     train_ids, test_ids = PROTOCOLS[protocol]
     tr = np.isin(lasa.sequence_ids, list(train_ids))
     te = np.isin(lasa.sequence_ids, list(test_ids))
     row = dict(task, method=method, attractor_known=known, objective=objective or "",
-               n_train=int(tr.sum()), n_test=int(te.sum()), error="")
+               lyapunov=lyapunov or "identity", n_train=int(tr.sum()), n_test=int(te.sum()),
+               error="")
     model = make_estimator(condition, C, lasa.attractor, seed)
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -259,7 +372,9 @@ def run_task(task):
             stability_margin=float(model.stability_margin_), eps=float(model.eps),
             certified=bool(model.stability_margin_ >= model.eps),
         )
-        row.update(rollout_metrics(model, _demos(lasa, test_ids)))
+        test_demos = _demos(lasa, test_ids)
+        row.update(rollout_metrics(model, test_demos))
+        row.update(far_start_metrics(model, lasa.data[tr], test_demos))
     except Exception as exc:  # a failed fit is a result, not a crash
         row["error"] = f"{type(exc).__name__}: {exc}"[:300]
     return row
@@ -390,12 +505,20 @@ def _paired(rows, key, cond_a, cond_b, **match):
     return np.array(a), np.array(b)
 
 
-def _med_iqr(v, fmt="{:.2f}"):
+def _med_iqr(v, fmt="{:.2f}", keep_inf=False):
+    """Median [interquartile range]; non-finite values are dropped unless ``keep_inf``.
+
+    With ``keep_inf`` (the arrival ratio, where inf means "never arrived"),
+    +inf counts as the largest value and a quantile that reaches it prints inf.
+    """
+    if keep_inf:
+        v = np.where(np.isposinf(v), 1e300, v) if len(v) else v
     v = v[np.isfinite(v)] if len(v) else v
     if len(v) == 0:
         return "n/a"
-    q1, q2, q3 = np.percentile(v, [25, 50, 75])
-    return f"{fmt.format(q2)} [{fmt.format(q1)}, {fmt.format(q3)}]"
+    q = np.percentile(v, [25, 50, 75])
+    q1, q2, q3 = (fmt.format(x) if x < 1e299 else "inf" for x in q)
+    return f"{q2} [{q1}, {q3}]"
 
 
 def _wilcoxon_p(a, b):
@@ -423,7 +546,8 @@ def evaluate_claims(rows):
     wins, details = 0, []
     for C in cs:
         med = {c: np.median(_values(p1, "velocity_error", condition=c, C=C))
-               for c in MAIN_CONDITIONS if len(_values(p1, "velocity_error", condition=c, C=C))}
+               for c in PAPER_CONDITIONS
+               if len(_values(p1, "velocity_error", condition=c, C=C))}
         if "SEDS-known" not in med:
             continue
         best = min(med, key=med.get)
@@ -535,8 +659,9 @@ def evaluate_claims(rows):
 
 def _table(rows, protocol, C, conditions):
     lines = ["| condition | velocity error (mm/s) | attractor error (mm) | fit time (s) | "
-             "DTW (mm) | swept area (mm²) | certified | all rollouts converged | failed |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "DTW (mm) | swept area (mm²) | arrival ratio | certified | "
+             "all rollouts converged | far starts converged | failed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in conditions:
         sel = [r for r in rows if r["protocol"] == protocol and r["C"] == C
                and r["condition"] == c]
@@ -546,14 +671,67 @@ def _table(rows, protocol, C, conditions):
 
         def v(key):
             return np.array([float(r[key]) for r in ok])
-        cert = sum(bool(r["certified"]) for r in ok)
-        conv = sum(bool(r["rollouts_converged"]) for r in ok)
+        cert = sum(_truthy(r["certified"]) for r in ok)
+        conv = sum(_truthy(r["rollouts_converged"]) for r in ok)
+        far = sum(_truthy(r.get("far_starts_converged")) for r in ok)
         lines.append(
             f"| {c} | {_med_iqr(v('velocity_error'))} | "
             f"{_med_iqr(v('attractor_error')) if not CONDITIONS[c][1] else '0 (given)'} | "
             f"{_med_iqr(v('fit_time'), '{:.3g}')} | {_med_iqr(v('dtw_mean'), '{:.0f}')} | "
-            f"{_med_iqr(v('sea_mean'), '{:.0f}')} | {cert}/{len(ok)} | {conv}/{len(ok)} | "
-            f"{len(sel) - len(ok)} |")
+            f"{_med_iqr(v('sea_mean'), '{:.0f}')} | "
+            f"{_med_iqr(v('arrival_ratio_max'), keep_inf=True)} | "
+            f"{cert}/{len(ok)} | {conv}/{len(ok)} | {far}/{len(ok)} | {len(sel) - len(ok)} |")
+    return lines
+
+
+def _truthy(v):
+    # Rows come as Python values (fits, cache) or as CSV strings.
+    return v is True or (isinstance(v, str) and v == "True")
+
+
+LVI_METRICS = [("dtw_mean", "DTW (mm)", "{:.0f}"), ("sea_mean", "swept area (mm²)", "{:.0f}"),
+               ("velocity_error", "velocity error (mm/s)", "{:.2f}"),
+               ("attractor_error", "attractor error (mm)", "{:.2f}"),
+               ("fit_time", "fit time (s)", "{:.3g}"),
+               ("arrival_ratio_max", "arrival ratio", "{:.2f}")]
+
+
+def learned_vs_identity(rows):
+    """Paired comparison of the learned-P conditions with their identity-form counterparts.
+
+    One dict per (protocol, pair, metric): medians of both forms over the
+    (shape, C) pairs, the share of pairs where the learned form is lower, and
+    the paired Wilcoxon p-value.
+    """
+    out = []
+    for protocol in PROTOCOLS:
+        for learned, identity in LEARNED_VS_IDENTITY.items():
+            for key, label, fmt in LVI_METRICS:
+                if key == "attractor_error" and CONDITIONS[learned][1]:
+                    continue  # 0 by construction
+                a, b = _paired(rows, key, learned, identity, protocol=protocol)
+                fin = np.isfinite(a) & np.isfinite(b)  # pairs with a diverged/never-arrived value
+                # are left out (and counted out of "pairs")
+                a, b = a[fin], b[fin]
+                if not len(a):
+                    continue
+                out.append(dict(protocol=protocol, learned=learned, identity=identity,
+                                key=key, label=label, fmt=fmt, n=len(a),
+                                median_identity=float(np.median(b)),
+                                median_learned=float(np.median(a)),
+                                learned_lower=float(np.mean(a < b)),
+                                p=_wilcoxon_p(a, b)))
+    return out
+
+
+def _lvi_table(rows):
+    lines = ["| protocol | learned vs identity | metric | identity median | learned median | "
+             "learned lower in | pairs | Wilcoxon p |", "|---|---|---|---|---|---|---|---|"]
+    for d in learned_vs_identity(rows):
+        lines.append(
+            f"| {d['protocol']} | {d['learned']} vs {d['identity']} | {d['label']} | "
+            f"{d['fmt'].format(d['median_identity'])} | {d['fmt'].format(d['median_learned'])} | "
+            f"{100 * d['learned_lower']:.0f}% | {d['n']} | {_fmt_p(d['p'])} |")
     return lines
 
 
@@ -591,11 +769,20 @@ def write_summary(rows, path, *, command, args, wall_time, machine):
         f"{len(rows)} fits, {n_fail} failed",
         "- conditions: SEDS-known (objective mse, as in the paper), SEDS-unknown (objective "
         "likelihood: SEDS-mse is poorly posed with the attractor unknown), LPV-EM-known, "
-        "LPV-EM-unknown; SEDS-unknown-mse at C in "
-        f"{sorted(set(args.mse_unknown_c))} for comparison",
+        "LPV-EM-unknown (lyapunov='identity', the paper's A + A^T >= eps I), LPV-EM-P-known, "
+        "LPV-EM-P-unknown (lyapunov='learned': A^T P + P A >= eps P with P learned); "
+        + (f"SEDS-unknown-mse at C in {sorted(set(args.mse_unknown_c))} for comparison"
+         if args.mse_unknown_c else "SEDS-unknown-mse not run"),
         f"- rollouts: RK4 from each test demo's start at its own time step for its duration "
         f"(DTW, swept area); convergence = within {CONVERGENCE_TOL} mm of the model's "
         f"attractor after {ROLLOUT_HORIZON:g} demo durations",
+        f"- arrival ratio: Euler rollout from each test demo's start at its own median time "
+        f"step, first time within {CONVERGENCE_TOL} mm of the model's attractor / the demo's "
+        f"duration, max over demos (inf: not within {ARRIVAL_HORIZON:g} durations)",
+        f"- far starts: 3 starts {FAR_DISTANCE:g} mm from the training states' bounding box "
+        f"(right of it, above it, beyond its lower-left corner), LSODA for "
+        f"{ROLLOUT_HORIZON:g} demo durations; converged = all within {CONVERGENCE_TOL} mm of "
+        f"the model's attractor",
         "- cells: median [interquartile range] over shapes", "",
         f"## Protocol all7 (train and test on all 7 demos), C={table_c}", "",
         *_table(rows, "all7", table_c, CONDITIONS), "",
@@ -611,7 +798,13 @@ def write_summary(rows, path, *, command, args, wall_time, machine):
             "## Median attractor error (mm) against C, protocol all7", "",
             *_by_c_table(rows, "attractor_error",
                          [c for c in CONDITIONS if not CONDITIONS[c][1]], "{:.2f}"), "",
-            "## The paper's four claims", ""]
+            "## Learned vs identity Lyapunov function (paired over shape and C)", "",
+            "LPV-EM with lyapunov='learned' against the same condition with "
+            "lyapunov='identity', matched on shape, C and protocol; median over the pairs, the "
+            "share of pairs where the learned form is lower, and the paired Wilcoxon "
+            "signed-rank p-value.", "",
+            *_lvi_table(rows), "",
+            "## The paper's four claims (identity-form LPV-EM)", ""]
     for cl in evaluate_claims(rows):
         out += [f"**{cl['claim']}** — *{cl['verdict']}*. {cl['evidence']}", ""]
     fails = [r for r in rows if r.get("error")]
@@ -619,7 +812,7 @@ def write_summary(rows, path, *, command, args, wall_time, machine):
         out += ["## Failed fits", ""] + [
             f"- {r['shape']} {r['condition']} C={r['C']} {r['protocol']}: {r['error']}"
             for r in fails] + [""]
-    not_conv = [r for r in rows if not r.get("error") and not r["rollouts_converged"]]
+    not_conv = [r for r in rows if not r.get("error") and not _truthy(r["rollouts_converged"])]
     out += ["## Rollouts that did not converge", "",
             f"{len(not_conv)} fits have at least one rollout that does not end within "
             f"{CONVERGENCE_TOL} mm of the model's attractor."]
@@ -630,6 +823,19 @@ def write_summary(rows, path, *, command, args, wall_time, machine):
         worst = max(rs, key=lambda r: r["final_distance_max"])
         out.append(f"- {c}: {len(rs)} fits; worst {worst['shape']} C={worst['C']} "
                    f"{worst['protocol']}, {worst['final_distance_max']:.3g} mm")
+    not_far = [r for r in rows if not r.get("error")
+               and not _truthy(r.get("far_starts_converged"))]
+    out += ["", "## Far starts that did not converge", "",
+            f"{len(not_far)} fits have at least one of the 3 far starts not within "
+            f"{CONVERGENCE_TOL} mm of the model's attractor after {ROLLOUT_HORIZON:g} demo "
+            "durations."]
+    by_cond = {}
+    for r in not_far:
+        by_cond.setdefault(r["condition"], []).append(r)
+    for c, rs in by_cond.items():
+        worst = max(rs, key=lambda r: float(r["far_final_distance_max"]))
+        out.append(f"- {c}: {len(rs)} fits; worst {worst['shape']} C={worst['C']} "
+                   f"{worst['protocol']}, {float(worst['far_final_distance_max']):.3g} mm")
     out.append("")
     Path(path).write_text("\n".join(out))
 
@@ -637,7 +843,8 @@ def write_summary(rows, path, *, command, args, wall_time, machine):
 # --------------------------------------------------------------------------- figures
 
 COLORS = {"SEDS-known": "tab:red", "SEDS-unknown": "tab:orange", "LPV-EM-known": "tab:blue",
-          "LPV-EM-unknown": "tab:cyan", "SEDS-unknown-mse": "tab:brown"}
+          "LPV-EM-unknown": "tab:cyan", "LPV-EM-P-known": "tab:olive",
+          "LPV-EM-P-unknown": "tab:green", "SEDS-unknown-mse": "tab:brown"}
 
 
 def figure1(rows, path):
@@ -650,8 +857,8 @@ def figure1(rows, path):
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     panels = [("velocity_error", "velocity error (mm/s)", MAIN_CONDITIONS, False),
               ("fit_time", "training time (s)", MAIN_CONDITIONS, True),
-              ("attractor_error", "attractor error (mm)", ["SEDS-unknown", "LPV-EM-unknown"],
-               True)]
+              ("attractor_error", "attractor error (mm)",
+               ["SEDS-unknown", "LPV-EM-unknown", "LPV-EM-P-unknown"], True)]
     for ax, (key, label, conds, logy) in zip(axes, panels):
         for c in conds:
             med, lo, hi, xs = [], [], [], []
@@ -683,8 +890,9 @@ def figure2(shapes, path, *, subsample, seed, C=FIG2_C, rows=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    conds = ["SEDS-unknown", "LPV-EM-unknown"]
-    fig, axes = plt.subplots(2, len(shapes), figsize=(4 * len(shapes), 8), squeeze=False)
+    conds = FIG2_CONDITIONS
+    fig, axes = plt.subplots(len(conds), len(shapes), figsize=(4 * len(shapes), 4 * len(conds)),
+                             squeeze=False)
     for j, shape in enumerate(shapes):
         lasa = _lasa(shape, subsample)
         lo, hi = lasa.data.min(0), lasa.data.max(0)
@@ -711,13 +919,14 @@ def figure2(shapes, path, *, subsample, seed, C=FIG2_C, rows=None):
             ax.plot(*model.attractor_, "*", color="magenta", ms=13, mec="k",
                     label="estimated attractor")
             err = attractor_error(lasa.attractor, model.attractor_)
-            objective = " (likelihood)" if c == "SEDS-unknown" else ""
-            ax.set_title(f"{shape}: {c}{objective}\nC={C}, attractor error {err:.2f} mm",
-                         fontsize=9)
+            ax.set_title(f"{shape}: {c} ({FIG2_LABELS[c]})\nC={C}, attractor error "
+                         f"{err:.2f} mm", fontsize=9)
             ax.set_xlim(gx[0], gx[-1])
             ax.set_ylim(gy[0], gy[-1])
             ax.set_aspect("equal", adjustable="box")
             ax.tick_params(labelsize=7)
+            ax.set_xlabel("x (mm)", fontsize=8)
+            ax.set_ylabel("y (mm)", fontsize=8)
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle("Streamlines (grey), demos (black), rollouts from the demo starts (colour), "
                  "attractor unknown", fontsize=10)
@@ -744,33 +953,82 @@ def machine_description():
             f"scipy {scipy.__version__}, scikit-learn {sklearn.__version__}")
 
 
+EPILOG = """\
+conditions (the condition column of lasa_results.csv):
+  SEDS-known        SEDSRegressor, attractor given, objective="mse" (as in the paper)
+  SEDS-unknown      SEDSRegressor, attractor learned, objective="likelihood"
+  LPV-EM-known      StableLPVRegressor, attractor given, lyapunov="identity" (the paper)
+  LPV-EM-unknown    StableLPVRegressor, attractor learned, lyapunov="identity" (the paper)
+  LPV-EM-P-known    StableLPVRegressor, attractor given, lyapunov="learned"
+  LPV-EM-P-unknown  StableLPVRegressor, attractor learned, lyapunov="learned"
+  SEDS-unknown-mse  SEDSRegressor, attractor learned, objective="mse" (at --mse-unknown-c)
+
+protocols:
+  all7   train and test on all 7 demonstrations (the paper's protocol)
+  split  train on demos 1-4, test on demos 5-7
+
+per-fit measures: velocity error (mm/s), attractor error (mm), fit time (s),
+DTW (mm) and swept area (mm^2) of RK4 rollouts from the test demos' starts,
+certificate stability_margin_ >= eps, rollout convergence (within 1 mm of the
+model's attractor after 10 demo durations), arrival ratio (Euler rollouts:
+first time within 1 mm of the attractor / demo duration, max over demos, inf
+after 20 durations) and 3 far starts 150 mm outside the training states'
+bounding box (right, above, beyond the lower-left corner; converged within
+1 mm after 10 demo durations). See the module docstring for details.
+
+outputs in --out: lasa_results.csv, summary.md, fig1_lasa_vs_C.png,
+fig2_streamlines.png, cache/ (one JSON file per fit; delete to recompute).
+
+examples:
+  python benchmarks/lasa_benchmark.py                    # quick: 4 shapes, C in {3, 7}, ~2 min
+  python benchmarks/lasa_benchmark.py --full --out results/
+  python benchmarks/lasa_benchmark.py --full --c-values 7 --split-c-values 7 --out /tmp/lasa_c7
+  python benchmarks/lasa_benchmark.py --shapes Angle --c-values 2 --protocols all7
+"""
+
+
 def parse_args(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true",
-                      help="the default: shapes %s, C in %s" % (QUICK_SHAPES, QUICK_C))
+                      help="the default: shapes %s, C in %s, both protocols, every main "
+                           "condition" % (QUICK_SHAPES, QUICK_C))
     mode.add_argument("--full", action="store_true",
-                      help="all 26 shapes, C in %s (split protocol: C=7)" % FULL_C)
-    parser.add_argument("--shapes", nargs="+", help="override the shapes")
-    parser.add_argument("--c-values", nargs="+", type=int, help="override the C grid")
-    parser.add_argument("--split-c-values", nargs="*", type=int,
+                      help="all 26 single shapes, C in %s (split protocol: C=7)" % FULL_C)
+    parser.add_argument("--shapes", nargs="+", metavar="SHAPE",
+                        help="override the shapes (LASA names, e.g. Angle CShape)")
+    parser.add_argument("--c-values", nargs="+", type=int, metavar="C",
+                        help="override the C grid of the all7 protocol (quick: %s, full: %s)"
+                             % (QUICK_C, FULL_C))
+    parser.add_argument("--split-c-values", nargs="*", type=int, metavar="C",
                         help="C grid of the split protocol (default: --c-values in quick "
                              "mode, 7 in full mode)")
     parser.add_argument("--protocols", nargs="+", choices=list(PROTOCOLS),
-                        default=list(PROTOCOLS))
-    parser.add_argument("--seds-c-values", nargs="+", type=int, default=None,
+                        default=list(PROTOCOLS),
+                        help="protocols to run (default: both)")
+    parser.add_argument("--seds-c-values", nargs="+", type=int, default=None, metavar="C",
                         help="run SEDS only at these C values of the all7 grid (default: "
                              "all); SEDS fits take ~1 min each at C=25 on a shared core")
-    parser.add_argument("--mse-unknown-c", nargs="*", type=int, default=[7],
-                        help="C values at which SEDS-unknown-mse is also run (both protocols)")
-    parser.add_argument("--subsample", type=int, default=2)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-jobs", type=int, default=-1, help="-1: every core")
-    parser.add_argument("--out", default="lasa_benchmark_results")
-    parser.add_argument("--cache-dir", default=None, help="default: OUT/cache")
-    parser.add_argument("--fig2-shapes", nargs="*", default=None)
-    parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--mse-unknown-c", nargs="*", type=int, default=[7], metavar="C",
+                        help="C values at which SEDS-unknown-mse is also run (both protocols; "
+                             "default: 7; give none to skip it)")
+    parser.add_argument("--subsample", type=int, default=2,
+                        help="keep every k-th sample of each demonstration (default: 2)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="random_state of every estimator (default: 0)")
+    parser.add_argument("--n-jobs", type=int, default=-1,
+                        help="parallel worker processes (joblib); -1: every core (default)")
+    parser.add_argument("--out", default="lasa_benchmark_results", metavar="DIR",
+                        help="output folder (default: lasa_benchmark_results)")
+    parser.add_argument("--cache-dir", default=None, metavar="DIR",
+                        help="per-fit JSON cache (default: OUT/cache)")
+    parser.add_argument("--fig2-shapes", nargs="*", default=None, metavar="SHAPE",
+                        help="shapes of Fig. 2, at most 4 (default: %s, those that are run)"
+                             % FIG2_SHAPES)
+    parser.add_argument("--no-figures", action="store_true",
+                        help="skip fig1_lasa_vs_C.png and fig2_streamlines.png")
     return parser.parse_args(argv)
 
 

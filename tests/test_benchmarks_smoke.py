@@ -1,4 +1,4 @@
-"""The LASA benchmark in its smallest mode: one shape, one C, both protocols."""
+"""The LASA benchmark in its smallest mode: one shape, one C, both protocols, every condition."""
 
 import csv
 import importlib.util
@@ -26,9 +26,11 @@ def test_lasa_benchmark_smallest_mode(tmp_path, capsys):
     bench.main(argv)
     with open(tmp_path / "lasa_results.csv") as f:
         rows = list(csv.DictReader(f))
-    # 5 conditions (the 4 of the paper + SEDS-unknown-mse) x 2 protocols.
-    assert len(rows) == 10
+    # 7 conditions (the 4 of the paper, the 2 learned-P LPV-EM ones, SEDS-unknown-mse)
+    # x 2 protocols.
+    assert len(rows) == 14
     assert {r["condition"] for r in rows} == set(bench.CONDITIONS)
+    assert {"LPV-EM-P-known", "LPV-EM-P-unknown"} <= set(bench.MAIN_CONDITIONS)
     assert {r["protocol"] for r in rows} == {"all7", "split"}
     for r in rows:
         assert r["error"] == ""
@@ -40,17 +42,61 @@ def test_lasa_benchmark_smallest_mode(tmp_path, capsys):
         assert int(r["n_train"]) == (3500 if r["protocol"] == "all7" else 2000)
         if r["attractor_known"] == "True":
             assert float(r["attractor_error"]) == 0.0
-    lpv = [r for r in rows if r["condition"] == "LPV-EM-unknown"]
-    assert all(float(r["attractor_error"]) < 5.0 for r in lpv)
+        assert r["lyapunov"] == bench.CONDITIONS[r["condition"]][3] or (
+            r["method"] == "SEDS" and r["lyapunov"] == "identity")
+        # Arrival ratio: positive, finite or inf (never reached); far starts: 3 of them.
+        assert float(r["arrival_ratio_max"]) > 0
+        assert r["far_starts_converged"] in ("True", "False")
+        assert float(r["far_final_distance_max"]) >= 0
+        assert (r["far_starts_converged"] == "True") == (
+            float(r["far_final_distance_max"]) < bench.CONVERGENCE_TOL)
+        if r["method"] == "LPV-EM":  # globally stable: finite, arrives within the horizon
+            assert float(r["far_final_distance_max"]) < bench.FAR_DISTANCE
+            assert float(r["arrival_ratio_max"]) < bench.ARRIVAL_HORIZON
+    for c in ("LPV-EM-unknown", "LPV-EM-P-unknown"):
+        lpv = [r for r in rows if r["condition"] == c]
+        assert all(float(r["attractor_error"]) < 5.0 for r in lpv)
     summary = (tmp_path / "summary.md").read_text()
     for k in range(1, 5):
         assert f"**({k})" in summary
     assert "supported" in summary
+    assert "LPV-EM-P-unknown" in summary and "arrival ratio" in summary
+    assert "Learned vs identity" in summary
     for name in ("fig1_lasa_vs_C.png", "fig2_streamlines.png"):
         assert (tmp_path / name).stat().st_size > 10_000
     # Resume: every fit is cached, nothing is re-run.
     capsys.readouterr()
     bench.main(argv + ["--no-figures"])
     out = capsys.readouterr().out
-    assert "10 of 10 fits loaded from the cache" in out
+    assert "14 of 14 fits loaded from the cache" in out
     assert "running" not in out
+
+
+def test_far_starts_are_150_mm_from_the_box():
+    bench = load_benchmark()
+    X = [[0.0, 0.0], [100.0, 50.0], [-20.0, 10.0]]
+    starts = bench.far_starts(X)
+    assert starts.shape == (3, 2)
+    lo, hi = [-20.0, 0.0], [100.0, 50.0]
+    for s in starts:  # Euclidean distance to the box [lo, hi]
+        gap = [max(lo[i] - s[i], 0.0, s[i] - hi[i]) for i in range(2)]
+        assert abs(sum(g * g for g in gap) ** 0.5 - bench.FAR_DISTANCE) < 1e-9
+
+
+def test_lyapunov_shapes_one_shape(tmp_path, capsys):
+    path = BENCH.parent / "lyapunov_shapes.py"
+    spec = importlib.util.spec_from_file_location("lyapunov_shapes", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rows = module.main(["--shapes", "Angle", "--n-components", "3", "--out", str(tmp_path)])
+    assert [r["lyapunov"] for r in rows] == ["identity", "learned"]
+    for r in rows:
+        assert r["certified"]
+        assert r["dtw"] > 0 and r["velocity_rmse"] > 0 and 0 < r["arrival_ratio"] < 20
+    identity = rows[0]
+    assert (identity["P_11"], identity["P_12"], identity["P_22"]) == (1.0, 0.0, 1.0)
+    out = capsys.readouterr().out
+    for name in ("lyapunov_shapes.csv", "lyapunov_shapes.md", "lyapunov_shapes.png"):
+        assert f"wrote {tmp_path / name}" in out
+        assert (tmp_path / name).stat().st_size > 100
+    assert "median (1 shapes)" in (tmp_path / "lyapunov_shapes.md").read_text()
