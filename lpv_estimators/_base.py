@@ -8,6 +8,8 @@ fails half-way leaves the previous model, or an unfitted estimator, intact).
 """
 
 import numbers
+import warnings
+from contextlib import contextmanager
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
@@ -16,11 +18,67 @@ from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import integrate
 from ._validation import check_states
 
-__all__ = ["FittedPolicyMixin", "MixtureDynamicsMixin"]
+__all__ = [
+    "FittedPolicyMixin", "MixtureDynamicsMixin", "drop_stationary", "keep_state_on_failure",
+]
+
+STATIONARY_SPEED = 1e-3  # samples slower than this times the RMS speed are pauses
+
+
+@contextmanager
+def keep_state_on_failure(estimator):
+    """Undo what input validation set on ``estimator`` if the fit then fails.
+
+    Every fitted attribute is published at the end of a fit; only
+    ``validate_data`` writes earlier (``n_features_in_``,
+    ``feature_names_in_``). A fit that raises (or is interrupted) restores
+    them, so the estimator stays as it was: fitted with its previous model,
+    or unfitted.
+    """
+    names = ("n_features_in_", "feature_names_in_")
+    saved = {k: estimator.__dict__[k] for k in names if k in estimator.__dict__}
+    try:
+        yield
+    except BaseException:
+        for k in names:
+            estimator.__dict__.pop(k, None)
+        estimator.__dict__.update(saved)
+        raise
+
+
+def drop_stationary(X, Y, sequence_ids, min_samples):
+    """Leave out samples that do not move (pauses in a demonstration).
+
+    A sample with ``|xi_dot| <= 1e-3 * RMS speed`` says only that the state
+    is at rest; a stable time-invariant system rests only at its attractor, so
+    a pause in the middle of a demonstration would pull the attractor
+    estimate to it. Such samples are dropped with a warning.
+    """
+    speed = np.linalg.norm(Y, axis=1)
+    if not np.any(speed > 0):
+        raise ValueError("Every velocity in y is zero: there is no motion to learn.")
+    moving = speed > STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
+    if moving.all():
+        return X, Y, sequence_ids
+    n_drop = int((~moving).sum())
+    if moving.sum() < min_samples:
+        raise ValueError(
+            f"Only {int(moving.sum())} of {len(Y)} samples move (|y| > {STATIONARY_SPEED} x "
+            f"RMS speed); at least {min_samples} are needed.")
+    warnings.warn(
+        f"{n_drop} of {len(Y)} samples have (near) zero velocity (pauses) and were left "
+        "out of the fit: a stable dynamical system rests only at its attractor.",
+        UserWarning,
+    )
+    ids = None if sequence_ids is None else np.asarray(sequence_ids)[moving]
+    return X[moving], Y[moving], ids
 
 
 class FittedPolicyMixin:
     """Publishing a fitted policy: ``policy_`` and its arrays as ``*_`` attributes."""
+
+    def __sklearn_is_fitted__(self):
+        return hasattr(self, "policy_")
 
     def _publish(self, policy, n_features_in, **fit_info):
         """Verify ``policy``'s certificate for ``eps`` and set every fitted attribute.
@@ -33,12 +91,14 @@ class FittedPolicyMixin:
         margin = policy.margin()
         if not margin >= self.eps:  # also catches NaN
             raise ValueError(
-                f"The policy's A matrices violate A^T P + P A >= eps P (margin "
-                f"{margin:.6g} < eps={self.eps}); nothing is repaired."
+                f"The policy's A matrices violate A^T P + P A >= (eps / time_scale) P "
+                f"(dimensionless margin {margin:.6g} < eps={self.eps}); nothing is "
+                "repaired."
             )
         for name, value in {**fit_info, **policy.fitted_arrays()}.items():
             setattr(self, name + "_", value)
         self.policy_ = policy
+        self.time_scale_ = policy.time_scale
         self.stability_margin_ = margin
         self.n_state_ = policy.n_state
         self.n_features_in_ = n_features_in
@@ -74,15 +134,16 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
     def _certify_and_publish(self, policy, n_features_in, **fit_info):
         """Repair rounding of the certificate in data units, then publish."""
-        policy.A, _ = policy.constraint.certify(policy.A, self.eps)
+        policy.A, _ = policy.constraint.certify(policy.A, self.eps / policy.time_scale)
         return self._publish(policy, n_features_in, **fit_info)
 
-    def _new_policy(self, params, y_1d, n_features, **optional):
+    def _new_policy(self, params, y_1d, n_features, time_scale, **optional):
         """A :class:`MixturePolicy` of this estimator's scheduling mode."""
         n_state = params["attractor"].shape[0]
         scheduling = scheduling_mode(getattr(self, "scheduling", "state"), n_features,
                                      n_state)
-        return MixturePolicy(**params, scheduling=scheduling, output_1d=y_1d, **optional)
+        return MixturePolicy(**params, scheduling=scheduling, output_1d=y_1d,
+                             time_scale=time_scale, **optional)
 
     def _state_alpha(self, X):
         check_is_fitted(self)

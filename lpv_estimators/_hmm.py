@@ -17,7 +17,7 @@ from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _hmm_passes as passes
-from ._base import FittedPolicyMixin, check_rollout_args
+from ._base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
 from ._em import best_of_restarts
 from ._hmm_em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
 from ._lpv_em import (
@@ -123,9 +123,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         (``P_s`` learned with the subtask's attractor, as in
         StableLPVRegressor). The stabilizing input of eq. 19 uses ``V_s``.
     eps : float, default=1e-3
-        Stability margin of every ``A_{s,c}`` in its subtask's form (dimensionless
-        during fitting; the fitted ``stability_margin_`` is ``>= eps`` in
-        data units too).
+        Stability margin of every ``A_{s,c}`` in its subtask's form,
+        dimensionless (time in ``time_scale_``, see StableLPVRegressor): the
+        fitted model does not depend on the data's units.
     eps_inv : float, default=0.5
         Margin of the inverse-dynamics problem (eq. 12).
     eps_corr : float, default=1.0
@@ -170,8 +170,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         ``P_s`` of each subtask's certificate (identities for
         ``lyapunov="identity"``).
     stability_margin_ : float
-        ``min_{s,c}`` of the smallest generalized eigenvalue of
-        ``(A_{s,c}^T P_s + P_s A_{s,c}, P_s)``, always ``>= eps``.
+        ``time_scale_`` times ``min_{s,c}`` of the smallest generalized
+        eigenvalue of ``(A_{s,c}^T P_s + P_s A_{s,c}, P_s)``, always ``>= eps``.
+    time_scale_ : float
+        RMS spread of the states / RMS speed, in the data's time unit.
     solver_info_ : dict
         What the QP solver did over the fit: ``solver`` (requested),
         ``n_calls`` (constrained least-squares problems), ``n_solves`` (QP
@@ -264,6 +266,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         -------
         self
         """
+        with keep_state_on_failure(self):
+            return self._fit(X, y, sequence_ids)
+
+    def _fit(self, X, y, sequence_ids):
         check_solver(self.solver)
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
@@ -278,7 +284,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         scaler = Standardizer(state, Y, alpha, quasi)
         z, u, a = scaler.transform(state, Y, alpha)
         settings = EMSettings(
-            eps=scaler.dimensionless_eps(self.eps), eps_inv=self.eps_inv,
+            eps=self.eps, eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, lyapunov=self.lyapunov,
         )
@@ -306,10 +312,11 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         subtasks = []
         for params in fitted["params"]:
             p = scaler.to_data_units(params)
-            A, _ = p.constraint.certify(p.A, self.eps)
+            A, _ = p.constraint.certify(p.A, self.eps / scaler.time_scale)
             subtasks.append(MixturePolicy(
                 p.attractor, A, p.weights, p.means, p.covariances,
                 lyapunov_matrix=p.lyapunov_matrix, scheduling=scheduling,
+                time_scale=scaler.time_scale,
                 noise_covariances=p.noise_covariances,
                 inverse_covariances=p.inverse_covariances))
         cov = np.linalg.inv(fitted["term_prec"]) * scaler.scale ** 2

@@ -1,5 +1,6 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
+import warnings
 from numbers import Integral, Real
 
 import numpy as np
@@ -12,7 +13,7 @@ from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from ._base import MixtureDynamicsMixin
+from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
 from ._em import best_of_restarts
 from ._lpv_em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
@@ -20,7 +21,9 @@ from ._lpv_em import (
 )
 from ._stable_qp import check_solver
 from ._units import Standardizer
-from ._validation import check_attractor, check_dynamics_data, split_state_alpha
+from ._validation import (
+    check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
+)
 
 __all__ = ["StableLPVRegressor"]
 
@@ -60,9 +63,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     eps : float, default=0.05
         Stability margin: the smallest eigenvalue of ``A_c^T P + P A_c``
         relative to ``P`` (of ``A_c + A_c^T`` for the identity form; the decay
-        rate of ``V``) in dimensionless units (time
-        measured in ``position scale / velocity scale`` of the data). The
-        fitted ``stability_margin_`` is also ``>= eps`` in the data's units.
+        rate of ``V``) in dimensionless units: time is measured in
+        ``time_scale_ = position scale / velocity scale`` of the data (RMS
+        spread of the states over RMS speed), so the fitted model is the same
+        whether the data are in seconds or milliseconds, metres or millimetres.
+        In the data's own time unit the margin is ``eps / time_scale_``.
         The paper uses 1e-6; that is certified too, but components on the
         boundary then converge so slowly that rollouts started far outside
         the data take thousands of seconds (measured on LASA); 0.05 costs
@@ -121,9 +126,12 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ``P`` of the certificate, symmetric with ``lambda_min(P) >= 1`` (the
         identity for ``lyapunov="identity"``).
     stability_margin_ : float
-        ``min_c`` of the smallest generalized eigenvalue of
-        ``(A_c^T P + P A_c, P)`` (``lambda_min(A_c + A_c^T)`` for the identity
-        form), always ``>= eps``.
+        ``time_scale_`` times ``min_c`` of the smallest generalized eigenvalue
+        of ``(A_c^T P + P A_c, P)`` (``lambda_min(A_c + A_c^T)`` for the
+        identity form): the certified margin, dimensionless, always ``>= eps``.
+    time_scale_ : float
+        The unit of the dimensionless time, RMS spread of the states / RMS
+        speed, in the data's time unit.
     solver_info_ : dict
         What the QP solver did over the fit: ``solver`` (requested),
         ``n_calls`` (constrained least-squares problems), ``n_solves`` (QP
@@ -199,7 +207,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         self.n_jobs = n_jobs
 
     @_fit_context(prefer_skip_nested_validation=True)
-    def fit(self, X, y):
+    def fit(self, X, y, sequence_ids=None):
         """Fit the LPV system to states/scheduling ``X`` and velocities ``y``.
 
         Parameters
@@ -209,13 +217,35 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             columns are scheduling parameters (see ``scheduling``).
         y : array-like of shape (n_samples, n_state) or (n_samples,)
             Velocities of the state.
+        sequence_ids : array-like of shape (n_samples,), default=None
+            Demonstration label of each sample (samples of a demonstration
+            contiguous, in time order). Optional: when given, the last sample
+            of every demonstration is a candidate for the attractor's start
+            (``attractor_init="sink"``). Route it in cross-validation with
+            ``set_fit_request(sequence_ids="groups")``.
 
         Returns
         -------
         self
+
+        Notes
+        -----
+        Samples with (near) zero velocity, ``|y| <= 1e-3`` times the RMS
+        speed, are left out with a warning: a stable system rests only at its
+        attractor, so a pause in a demonstration would pull the attractor to
+        it. A fit that fails (or is interrupted) leaves the estimator as it
+        was.
         """
+        previous = self.policy_ if self.__sklearn_is_fitted__() else None
+        with keep_state_on_failure(self):
+            return self._fit(X, y, sequence_ids, previous)
+
+    def _fit(self, X, y, sequence_ids, previous):
         check_solver(self.solver)
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
+        check_sequence_ids(sequence_ids, X.shape[0])
+        X, Y, sequence_ids = drop_stationary(X, Y, sequence_ids, max(2, self.n_components))
+        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         if X.shape[0] < self.n_components:
             raise ValueError(
                 f"n_samples={X.shape[0]} should be >= n_components={self.n_components}."
@@ -229,12 +259,20 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         if self.attractor is not None:
             fixed = (check_attractor(self.attractor, n_state) - scaler.offset) / scaler.scale
         settings = EMSettings(
-            eps=scaler.dimensionless_eps(self.eps), eps_inv=self.eps_inv,
+            eps=self.eps, eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
             attractor_init=self.attractor_init, lyapunov=self.lyapunov,
+            demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
-        warm = self.warm_start and hasattr(self, "A_")
+        warm = self.warm_start and previous is not None
+        if warm and (previous.n_components != self.n_components
+                     or previous.n_state != n_state
+                     or previous.means.shape[1] != a.shape[1]):
+            warnings.warn(
+                "warm_start=True but n_components or the data's dimensions changed since "
+                "the last fit: fitting from a new initialization.", UserWarning)
+            warm = False
         rng = check_random_state(self.random_state)
         if warm:
             inits = [self._warm_responsibilities(state, Y, alpha)]
@@ -250,8 +288,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         policy = self._new_policy(
             dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
                  covariances=p.covariances, lyapunov_matrix=p.lyapunov_matrix),
-            y_1d, X.shape[1], noise_covariances=p.noise_covariances,
-            inverse_covariances=p.inverse_covariances,
+            y_1d, X.shape[1], time_scale=scaler.time_scale,
+            noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,
         )
         return self._certify_and_publish(policy, X.shape[1],
                              lower_bound=lower_bound - scaler.log_jacobian(n_state),

@@ -66,6 +66,7 @@ class EMSettings:
     # (the inverse QP is skipped; the other blocks of the M-step continue)
     attractor_tol: float = 1e-3
     lyapunov: str = "identity"  # "learned": the P-step runs before the inverse step
+    demo_ends: np.ndarray | None = None  # last sample of each demonstration, if known
     lyapunov_ridge: float = 1e-4  # pull of P towards I, per sample (P-step)
     lyapunov_margin: float = 0.02  # relative decay rate the P-step asks of V
 
@@ -375,7 +376,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
     return new, cuts
 
 
-def sink_point(state, velocity, n_candidates=2000):
+def sink_point(state, velocity, n_candidates=2000, ends=None):
     """The sample where the demonstrations end: the best-aligned sink.
 
     Each candidate sample is scored by how well the velocities of its nearest
@@ -385,15 +386,30 @@ def sink_point(state, velocity, n_candidates=2000):
     (a demonstration accelerating from rest) do not look like sinks. Where
     demonstrations end every neighbour moves towards the point (score near
     1); along a path the neighbours behind approach and those ahead leave
-    (near 0); at a start they leave (near -1). Uses only the samples, not
-    their order or demonstration labels.
+    (near 0); at a start they leave (near -1).
+
+    Candidates: every sample when there are at most ``n_candidates``;
+    otherwise the slowest half of that budget (demonstrations slow down at
+    their goal) and an even spread over the samples sorted by position, so
+    the choice depends on the set of samples, not on their order. ``ends``
+    (indices of the demonstrations' last samples, when known) are always
+    candidates.
     """
     n_samples = state.shape[0]
     if n_samples < 3:
         return state.mean(axis=0)
-    k = min(n_samples - 1, max(5, n_samples // 100))
-    step = max(1, int(np.ceil(n_samples / n_candidates)))
-    candidates = np.arange(0, n_samples, step)
+    k = min(n_samples - 1, max(5, min(n_samples // 100, 500)))  # 1% of the samples, <= 500
+    if n_samples <= n_candidates:
+        candidates = np.arange(n_samples)
+    else:
+        speed = np.linalg.norm(velocity, axis=1)
+        by_position = np.lexsort(state.T[::-1])
+        by_speed = np.lexsort(tuple(state.T[::-1]) + (speed,))  # ties by position
+        half = n_candidates // 2
+        spread = by_position[np.linspace(0, n_samples - 1, half).astype(int)]
+        candidates = np.union1d(by_speed[:half], spread)
+    if ends is not None:
+        candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
     _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
     towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
     dist = np.linalg.norm(towards, axis=2)
@@ -412,7 +428,7 @@ def initial_attractor(state, velocity, settings):
     if settings.fixed_attractor is not None:
         return np.asarray(settings.fixed_attractor, dtype=float)
     if settings.attractor_init == "sink" and velocity is not None:
-        return sink_point(state, velocity)
+        return sink_point(state, velocity, ends=settings.demo_ends)
     return state.mean(axis=0)
 
 

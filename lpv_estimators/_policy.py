@@ -94,6 +94,11 @@ class MixturePolicy:
         What ``alpha`` is (see :data:`SCHEDULING_MODES`).
     output_1d : bool, default=False
         The model was fitted on a 1-D ``y`` (predictions are 1-D).
+    time_scale : float, default=1.0
+        The unit of time in which the margin is dimensionless (the fit's
+        position scale / velocity scale, in the data's time unit): the
+        certified margin is ``time_scale * min_c lambda_min``, so it does not
+        change with the data's units.
     **optional : array-like
         ``noise_covariances``, ``inverse_covariances`` (likelihood of LPV-EM),
         ``joint_means``, ``joint_covariances`` (SEDS).
@@ -109,7 +114,7 @@ class MixturePolicy:
     """
 
     def __init__(self, attractor, A, weights, means, covariances, *, lyapunov_matrix=None,
-                 scheduling="state", output_1d=False, **optional):
+                 scheduling="state", output_1d=False, time_scale=1.0, **optional):
         unknown = set(optional) - set(_OPTIONAL)
         if unknown:
             raise TypeError(f"Unknown policy arrays {sorted(unknown)}.")
@@ -126,6 +131,7 @@ class MixturePolicy:
                              f"{scheduling!r}.")
         self.scheduling = scheduling
         self.output_1d = bool(output_1d)
+        self.time_scale = float(time_scale)
         self.optional = {k: np.asarray(v, dtype=float) for k, v in optional.items()
                          if v is not None}
         # derived caches of the activations
@@ -148,8 +154,9 @@ class MixturePolicy:
         return LyapunovConstraint(self.lyapunov_matrix)
 
     def margin(self):
-        """``min_c`` of the smallest generalized eigenvalue of ``(A_c^T P + P A_c, P)``."""
-        return float(self.constraint.margin(self.A).min())
+        """Dimensionless certified margin: ``time_scale`` times ``min_c`` of the
+        smallest generalized eigenvalue of ``(A_c^T P + P A_c, P)``."""
+        return float(self.constraint.margin(self.A).min()) * self.time_scale
 
     @property
     def is_quasi_lpv(self):
@@ -226,6 +233,7 @@ class MixturePolicy:
                "covariances": self.covariances.tolist()}
         out.update({k: v.tolist() for k, v in self.optional.items()})
         out["lyapunov_matrix"] = self.lyapunov_matrix.tolist()
+        out["time_scale"] = self.time_scale
         return out
 
     @classmethod
@@ -234,7 +242,8 @@ class MixturePolicy:
         optional = {k: block[k] for k in _OPTIONAL if k in block}
         return cls(block["attractor"], block["A"], block["weights"], block["means"],
                    block["covariances"], lyapunov_matrix=block.get("lyapunov_matrix"),
-                   scheduling=scheduling, output_1d=output_1d, **optional)
+                   scheduling=scheduling, output_1d=output_1d,
+                   time_scale=block.get("time_scale", 1.0), **optional)
 
 
 class SequencePolicy:
@@ -301,6 +310,10 @@ class SequencePolicy:
     @property
     def is_quasi_lpv(self):
         return self.scheduling == "state"
+
+    @property
+    def time_scale(self):
+        return self.subtasks[0].time_scale
 
     def successors(self):
         """The next subtask of each subtask (-1 for the last of a left-to-right task)."""

@@ -11,13 +11,13 @@ from sklearn.mixture import GaussianMixture
 from sklearn.utils._param_validation import Interval, StrOptions
 from threadpoolctl import threadpool_limits
 
-from ._base import MixtureDynamicsMixin
+from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
 from ._seds_opt import (
     OBJECTIVES, SEDSSpec, constraint_violation, feasible_params, stability_constraints,
     stability_constraints_values, unpack,
 )
 from ._units import Standardizer
-from ._validation import check_attractor, check_dynamics_data
+from ._validation import check_attractor, check_dynamics_data, check_sequence_ids
 
 __all__ = ["SEDSRegressor"]
 
@@ -66,7 +66,8 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ``"mse"``: mean squared velocity error of the GMR.
     eps : float, default=1e-3
         Stability margin: ``A_k + A_k^T >= eps I`` in dimensionless units
-        and in the data's units (``stability_margin_ >= eps``).
+        (time in ``time_scale_``, see StableLPVRegressor), so the fitted
+        model does not depend on the data's units.
     max_iter : int, default=1000
         Maximum number of optimizer iterations.
     tol : float, default=1e-6
@@ -96,7 +97,9 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Means of ``[xi; xi_dot]`` (data units).
     joint_covariances_ : ndarray of shape (K, 2 n_state, 2 n_state)
     stability_margin_ : float
-        ``min_k lambda_min(A_k + A_k^T)``, always ``>= eps``.
+        ``time_scale_ * min_k lambda_min(A_k + A_k^T)``, always ``>= eps``.
+    time_scale_ : float
+        RMS spread of the states / RMS speed, in the data's time unit.
     max_repair_ : float
         Largest eigenvalue shift (dimensionless) needed to make the
         optimizer's solution satisfy the constraint exactly; 0 if the solver
@@ -161,7 +164,7 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         self.verbose = verbose
 
     @_fit_context(prefer_skip_nested_validation=True)
-    def fit(self, X, y):
+    def fit(self, X, y, sequence_ids=None):
         """Fit SEDS to positions ``X`` and velocities ``y``.
 
         Parameters
@@ -170,12 +173,29 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             Positions (the state; no scheduling columns).
         y : array-like of shape (n_samples, n_state) or (n_samples,)
             Velocities.
+        sequence_ids : array-like of shape (n_samples,), default=None
+            Demonstration label of each sample (contiguous, in time order).
+            Optional: with the attractor unknown, the optimizer then starts
+            from the mean of the demonstrations' last samples instead of the
+            mean state. Route it with ``set_fit_request(sequence_ids="groups")``.
 
         Returns
         -------
         self
+
+        Notes
+        -----
+        Samples with (near) zero velocity are left out with a warning, and a
+        failed fit leaves the estimator as it was (see StableLPVRegressor.fit).
         """
+        with keep_state_on_failure(self):
+            return self._fit(X, y, sequence_ids)
+
+    def _fit(self, X, y, sequence_ids):
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
+        check_sequence_ids(sequence_ids, X.shape[0])
+        X, Y, sequence_ids = drop_stationary(X, Y, sequence_ids, max(2, self.n_components))
+        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         n_state = Y.shape[1]
         if X.shape[1] != n_state:
             raise ValueError(
@@ -192,10 +212,11 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         fixed = None
         if self.attractor is not None:
             fixed = (check_attractor(self.attractor, n_state) - scaler.offset) / scaler.scale
-        eps_std = scaler.dimensionless_eps(self.eps)
+        eps_std = self.eps  # dimensionless (see Standardizer.time_scale)
         spec = SEDSSpec(self.n_components, n_state, float(self.reg_covar), eps_std, fixed)
 
-        theta0 = self._initial_point(Z, U, spec)
+        start = None if sequence_ids is None else Z[starts[1:] - 1].mean(axis=0)
+        theta0 = self._initial_point(Z, U, spec, start)
         fun = OBJECTIVES[self.objective]
         f0 = fun(theta0, Z, U, spec)[0]
         with threadpool_limits(1):  # tiny dense algebra: threads only add overhead
@@ -232,7 +253,7 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                                          lower_bound=lower_bound, n_iter=int(n_iter),
                                          converged=bool(converged))
 
-    def _initial_point(self, Z, U, spec):
+    def _initial_point(self, Z, U, spec, start=None):
         """EM on the joint data, velocity means tied, then made feasible."""
         gmm = GaussianMixture(
             self.n_components, covariance_type="full", reg_covar=spec.reg_covar,
@@ -243,7 +264,10 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             with threadpool_limits(1):
                 gmm.fit(np.hstack([Z, U]))
         d = spec.n_state
-        attractor = np.zeros(d) if spec.fixed_attractor is None else spec.fixed_attractor
+        if spec.fixed_attractor is not None:
+            attractor = spec.fixed_attractor
+        else:  # the demonstrations' mean end, else the mean state (the origin)
+            attractor = np.zeros(d) if start is None else start
         # the states are centered: their mean is the origin of the dimensionless units
         theta0, _ = feasible_params(gmm.weights_, gmm.means_[:, :d], gmm.covariances_,
                                     attractor, spec, velocity_means=gmm.means_[:, d:])
@@ -287,7 +311,8 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         return self._new_policy(
             dict(attractor=scaler.offset + s * p.attractor, A=-p.A / scaler.time_scale,
                  weights=p.weights, means=means, covariances=p.Sigma[:, :d, :d] * s ** 2),
-            y_1d, d, joint_means=np.hstack([means, vs * p.joint_means[:, d:]]),
+            y_1d, d, time_scale=scaler.time_scale,
+            joint_means=np.hstack([means, vs * p.joint_means[:, d:]]),
             joint_covariances=p.Sigma * block,
         )
 

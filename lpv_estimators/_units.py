@@ -20,14 +20,20 @@ class Standardizer:
 
     def __init__(self, state, velocity, alpha, quasi):
         self.offset = state.mean(axis=0)
-        self.scale = _positive(np.sqrt(state.var(axis=0).mean()))
-        self.vscale = _positive(np.sqrt(np.mean(velocity ** 2)))
+        self.scale = float(np.sqrt(state.var(axis=0).mean()))
+        self.vscale = float(np.sqrt(np.mean(velocity ** 2)))
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError("The states do not vary: every sample is at one point, so "
+                             "there is no motion to learn.")
+        if not (np.isfinite(self.vscale) and self.vscale > 0):
+            raise ValueError("Every velocity in y is zero: there is no motion to learn.")
         self.quasi = quasi
         if quasi:
             self.a_offset, self.a_scale = self.offset, np.full(state.shape[1], self.scale)
         else:
             self.a_offset = alpha.mean(axis=0)
-            self.a_scale = np.array([_positive(s) for s in alpha.std(axis=0)])
+            # a constant scheduling column is harmless: it is only centred
+            self.a_scale = np.array([s if s > 0 else 1.0 for s in alpha.std(axis=0)])
 
     def transform(self, state, velocity, alpha):
         z = (state - self.offset) / self.scale
@@ -36,17 +42,14 @@ class Standardizer:
 
     @property
     def time_scale(self):
-        """The dimensionless unit of time, ``position scale / velocity scale``."""
-        return self.scale / self.vscale
+        """The dimensionless unit of time, ``position scale / velocity scale``.
 
-    def dimensionless_eps(self, eps):
-        """The stability margin to impose in dimensionless units.
-
-        A margin ``e`` on ``A`` in dimensionless units is ``e / time_scale``
-        in the data's units; raising it to ``eps * max(1, time_scale)`` keeps
-        ``stability_margin_ >= eps`` in the data's units as well.
+        Stability margins are dimensionless in this unit: a margin ``e`` of
+        the dimensionless ``A`` is ``e / time_scale`` in the data's units, so
+        ``eps`` means the same for data in seconds or milliseconds, metres or
+        millimetres.
         """
-        return eps * max(1.0, self.time_scale)
+        return self.scale / self.vscale
 
     def log_jacobian(self, n_state):
         return np.log(self.a_scale).sum() + n_state * np.log(self.vscale)
@@ -77,6 +80,3 @@ class Standardizer:
             lyapunov_matrix=p.lyapunov_matrix,
         )
 
-
-def _positive(s):
-    return float(s) if s > 1e-12 * max(abs(s), 1.0) and np.isfinite(s) and s > 0 else 1.0

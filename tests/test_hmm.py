@@ -69,7 +69,8 @@ def test_every_dynamics_matrix_certified(fitted):
     model, _ = fitted
     S, C, n, _ = model.A_.shape
     sym = model.A_ + np.swapaxes(model.A_, -1, -2)
-    assert np.all(np.linalg.eigvalsh(sym)[..., 0] >= model.eps)
+    # dimensionless margin: per the fit's time scale
+    assert np.all(np.linalg.eigvalsh(sym)[..., 0] * model.time_scale_ >= model.eps)
     assert model.stability_margin_ >= model.eps
     assert model.termination_covariances_.shape == (S, n, n)
     assert np.all(np.linalg.eigvalsh(model.termination_covariances_) > 0)

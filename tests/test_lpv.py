@@ -33,7 +33,9 @@ def assert_certified(model):
     assert np.linalg.eigvalsh(P)[0] >= 1.0 - 1e-9  # the normalisation
     if model.lyapunov == "identity":
         np.testing.assert_array_equal(P, np.eye(len(P)))
-    margins = generalized_margins(model.A_, P)
+    # the margin is dimensionless: per the fit's time scale (position scale /
+    # velocity scale), so that it does not depend on the data's units
+    margins = generalized_margins(model.A_, P) * model.time_scale_
     assert np.all(margins >= model.eps * (1 - 1e-9))
     assert model.stability_margin_ == pytest.approx(margins.min(), rel=1e-7)
     assert model.stability_margin_ >= model.eps
@@ -97,9 +99,11 @@ def test_lyapunov_derivative_is_negative(small_2d):
     pts = model.attractor_ + np.random.default_rng(1).uniform(-100, 100, (5000, 2))
     d = pts - model.attractor_
     Pd = d @ model.lyapunov_matrix_
-    # dV/dt = 2 d^T P xi_dot <= -eps V: V decays at least as exp(-eps t)
+    # dV/dt = 2 d^T P xi_dot <= -(eps / time_scale) V: V decays at least as
+    # exp(-eps t / time_scale)
     vdot = 2 * np.sum(Pd * model.predict(pts), axis=1)
-    assert np.all(vdot <= -model.eps * np.sum(Pd * d, axis=1) * (1 - 1e-9))
+    rate = model.eps / model.time_scale_
+    assert np.all(vdot <= -rate * np.sum(Pd * d, axis=1) * (1 - 1e-9))
 
 
 @pytest.mark.parametrize("shape", ["Angle", "Sshape", "Leaf_1", "CShape"])

@@ -213,7 +213,7 @@ def test_sequencer_learned_subtasks_are_certified_and_converge():
     S, C, n, _ = model.A_.shape
     assert model.lyapunov_matrices_.shape == (S, n, n)
     margins = [generalized_margins(model.A_[s], model.lyapunov_matrices_[s]).min()
-               for s in range(S)]
+               * model.time_scale_ for s in range(S)]
     assert min(margins) >= model.eps * (1 - 1e-9)
     assert model.stability_margin_ == pytest.approx(min(margins), rel=1e-7)
     assert any(not np.allclose(P, np.eye(n)) for P in model.lyapunov_matrices_)

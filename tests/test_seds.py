@@ -40,7 +40,8 @@ def demo_starts(lasa):
 
 def assert_certified(model):
     sym = model.A_ + np.swapaxes(model.A_, 1, 2)
-    assert np.linalg.eigvalsh(sym)[:, 0].min() >= model.eps
+    # dimensionless margin: per the fit's time scale
+    assert np.linalg.eigvalsh(sym)[:, 0].min() * model.time_scale_ >= model.eps
     assert model.stability_margin_ >= model.eps
     assert model.max_repair_ >= 0
 

@@ -1,0 +1,178 @@
+"""No silent wrong model: units, row order, pauses, demonstrations, failed fits."""
+
+import warnings
+
+import numpy as np
+import pytest
+import sklearn
+from sklearn.exceptions import NotFittedError
+from sklearn.model_selection import GridSearchCV, GroupKFold
+
+from lpv_estimators import HMMLPVSequencer, QPSolverError, SEDSRegressor, StableLPVRegressor
+from lpv_estimators import _lpv_em
+from lpv_estimators._lpv_em import sink_point
+from lpv_estimators.datasets import load_lasa
+
+
+@pytest.fixture(scope="module")
+def angle():
+    return load_lasa("Angle", subsample=4)
+
+
+def with_pauses(lasa, length=0.1):
+    """Every demonstration stops half-way for ``length`` of its samples."""
+    X, Y, ids = [], [], []
+    for k in np.unique(lasa.sequence_ids):
+        m = lasa.sequence_ids == k
+        x, v = lasa.data[m], lasa.target[m]
+        h, n_pause = len(x) // 2, int(length * len(x))
+        X.append(np.vstack([x[:h], np.repeat(x[h:h + 1], n_pause, 0), x[h:]]))
+        Y.append(np.vstack([v[:h], np.zeros((n_pause, 2)), v[h:]]))
+        ids.append(np.full(len(X[-1]), k))
+    return np.vstack(X), np.vstack(Y), np.concatenate(ids)
+
+
+# ---------------------------------------------------------------- units and order
+
+@pytest.mark.parametrize("estimator", [
+    StableLPVRegressor(n_components=5, random_state=0),
+    StableLPVRegressor(n_components=5, lyapunov="identity", random_state=0),
+    SEDSRegressor(n_components=3, max_iter=100, random_state=0),
+])
+@pytest.mark.parametrize("length, time", [(1.0, 1e-3), (1e-3, 1.0), (1e-3, 1e-3)])
+def test_model_does_not_depend_on_units(angle, estimator, length, time):
+    """Seconds vs milliseconds, metres vs millimetres: the same model."""
+    base = sklearn.clone(estimator).fit(angle.data, angle.target)
+    X, y = angle.data * length, angle.target * length / time
+    other = sklearn.clone(estimator).fit(X, y)
+    np.testing.assert_allclose(other.attractor_, length * base.attractor_,
+                               atol=1e-9 * length * np.abs(angle.data).max())
+    np.testing.assert_allclose(other.A_, base.A_ / time, rtol=1e-6,
+                               atol=1e-9 * np.abs(base.A_).max() / time)
+    np.testing.assert_allclose(other.lyapunov_matrix_, base.lyapunov_matrix_, rtol=1e-7,
+                               atol=1e-9)
+    assert other.stability_margin_ == pytest.approx(base.stability_margin_, rel=1e-7)
+    assert other.score(X, y) == pytest.approx(base.score(angle.data, angle.target), rel=1e-7)
+
+
+def test_tiny_position_spread_is_still_standardized(angle):
+    base = StableLPVRegressor(n_components=5, random_state=0).fit(angle.data, angle.target)
+    tiny = StableLPVRegressor(n_components=5, random_state=0).fit(
+        angle.data * 1e-15, angle.target * 1e-15)
+    np.testing.assert_allclose(tiny.attractor_ * 1e15, base.attractor_, atol=1e-6)
+
+
+def test_sink_point_does_not_depend_on_row_order():
+    # 100 demonstrations of 100 samples in demo order: with every 5th row as a
+    # candidate (the old rule) no demonstration's end would be a candidate
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 100)[:, None]
+    starts = rng.uniform(-1, 1, (100, 2)) * 10
+    state = np.vstack([s * (1 - t) ** 2 for s in starts])
+    velocity = np.vstack([-2 * s * (1 - t) for s in starts])
+    perm = rng.permutation(len(state))
+    ordered = sink_point(state, velocity)
+    shuffled = sink_point(state[perm], velocity[perm])
+    np.testing.assert_array_equal(ordered, shuffled)
+    assert np.linalg.norm(ordered) < 1e-3 * np.abs(state).max()
+
+
+def test_states_that_do_not_vary_raise():
+    X = np.ones((20, 2))
+    y = np.random.default_rng(0).normal(size=(20, 2))
+    with pytest.raises(ValueError, match="do not vary"):
+        StableLPVRegressor(n_components=2).fit(X, y)
+
+
+# ---------------------------------------------------------------- demonstrations
+
+@pytest.mark.parametrize("cls", [StableLPVRegressor, SEDSRegressor])
+def test_sequence_ids_are_accepted_and_routed(angle, cls):
+    model = cls(n_components=3, random_state=0)
+    model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
+    assert np.linalg.norm(model.attractor_ - angle.attractor) < 15.0
+    with pytest.raises(ValueError, match="one label per sample"):
+        cls(n_components=3).fit(angle.data, angle.target, sequence_ids=[0, 1])
+    with sklearn.config_context(enable_metadata_routing=True):
+        est = cls(n_components=3, random_state=0).set_fit_request(sequence_ids="groups")
+        grid = GridSearchCV(est, {"n_components": [2, 3]}, cv=GroupKFold(n_splits=3))
+        grid.fit(angle.data, angle.target, groups=angle.sequence_ids)
+    assert np.isfinite(grid.best_score_)
+
+
+def test_demo_ends_are_attractor_candidates():
+    lasa = load_lasa("Sshape", subsample=2)
+    model = StableLPVRegressor(n_components=7, random_state=0)
+    model.fit(lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+    assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm
+
+
+@pytest.mark.parametrize("shape", ["Angle", "CShape"])
+def test_pauses_do_not_move_the_attractor(shape):
+    lasa = load_lasa(shape, subsample=2)
+    X, Y, ids = with_pauses(lasa, 0.1)
+    with pytest.warns(UserWarning, match="zero velocity"):
+        model = StableLPVRegressor(n_components=7, random_state=0).fit(X, Y)
+    # measured: 40 mm off before pauses were left out; ~0.45 mm now
+    assert np.linalg.norm(model.attractor_ - lasa.attractor) < 2.0
+
+
+def test_all_zero_velocities_raise(angle):
+    with pytest.raises(ValueError, match="zero"):
+        StableLPVRegressor(n_components=2).fit(angle.data, np.zeros_like(angle.target))
+
+
+# ---------------------------------------------------------------- failed fits
+
+def _failing(*args, **kwargs):
+    raise QPSolverError("injected solver failure")
+
+
+@pytest.mark.parametrize("error", [QPSolverError, KeyboardInterrupt])
+def test_failed_fit_leaves_a_fresh_estimator_unfitted(angle, monkeypatch, error):
+    def fail(*args, **kwargs):
+        raise error("injected")
+
+    monkeypatch.setattr(_lpv_em, "m_step", fail)
+    model = StableLPVRegressor(n_components=3)
+    with pytest.raises(error):
+        model.fit(angle.data, angle.target)
+    assert not hasattr(model, "n_features_in_")
+    with pytest.raises(NotFittedError):
+        model.predict(angle.data)
+
+
+def test_failed_refit_keeps_the_previous_model(angle, monkeypatch):
+    model = StableLPVRegressor(n_components=3, random_state=0).fit(angle.data, angle.target)
+    before = model.predict(angle.data)
+    monkeypatch.setattr(_lpv_em, "m_step", _failing)
+    wider = np.hstack([angle.data, np.random.default_rng(0).normal(size=(len(angle.data), 1))])
+    with pytest.raises(QPSolverError):
+        model.fit(wider, angle.target)
+    assert model.n_features_in_ == 2
+    np.testing.assert_array_equal(model.predict(angle.data), before)
+
+
+def test_failed_sequencer_fit_leaves_it_unfitted(angle, monkeypatch):
+    from lpv_estimators import _hmm_em
+
+    monkeypatch.setattr(_hmm_em, "m_step", _failing)
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2)
+    with pytest.raises(QPSolverError):
+        model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
+    with pytest.raises(NotFittedError):
+        model.predict(angle.data)
+
+
+def test_warm_start_with_changed_components_refits_cleanly(angle):
+    model = StableLPVRegressor(n_components=3, warm_start=True, random_state=0)
+    model.fit(angle.data, angle.target)
+    model.set_params(n_components=5)
+    with pytest.warns(UserWarning, match="warm_start"):
+        model.fit(angle.data, angle.target)
+    assert model.A_.shape[0] == 5
+    fresh = StableLPVRegressor(n_components=5, random_state=0).fit(angle.data, angle.target)
+    np.testing.assert_allclose(model.predict(angle.data), fresh.predict(angle.data))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a compatible warm start is silent
+        model.fit(angle.data, angle.target)
