@@ -11,4 +11,4 @@ from ._seds import SEDSRegressor
 from ._stable_qp import QPSolverError
 
 __all__ = ["HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -15,12 +15,23 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._policy import MixturePolicy, scheduling_mode
-from ._rollout import integrate
+from ._rollout import check_step, integrate, max_stable_step, raise_if_diverged
 from ._validation import check_states
 
 __all__ = [
-    "FittedPolicyMixin", "MixtureDynamicsMixin", "drop_stationary", "keep_state_on_failure",
+    "FittedPolicyMixin", "InconsistentVersionWarning", "MixtureDynamicsMixin",
+    "drop_stationary", "keep_state_on_failure",
 ]
+
+class InconsistentVersionWarning(UserWarning):
+    """An estimator pickled by another version of lpv-estimators was loaded."""
+
+
+def _package_version():
+    from . import __version__
+
+    return __version__
+
 
 STATIONARY_SPEED = 1e-3  # samples slower than this times the RMS speed are pauses
 
@@ -79,6 +90,21 @@ class FittedPolicyMixin:
 
     def __sklearn_is_fitted__(self):
         return hasattr(self, "policy_")
+
+    def __getstate__(self):
+        state = super().__getstate__()
+        state["_lpv_estimators_version"] = _package_version()
+        return state
+
+    def __setstate__(self, state):
+        version = state.pop("_lpv_estimators_version", "pre-0.2")
+        if version != _package_version():
+            warnings.warn(
+                f"Trying to unpickle {type(self).__name__} from lpv-estimators version "
+                f"{version} when using version {_package_version()}. This might lead "
+                "to breaking code or invalid results. Use at your own risk.",
+                InconsistentVersionWarning, stacklevel=2)
+        super().__setstate__(state)
 
     def _publish(self, policy, n_features_in, **fit_info):
         """Verify ``policy``'s certificate for ``eps`` and set every fitted attribute.
@@ -202,8 +228,18 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         Returns
         -------
         ndarray of shape (n_state_,)
+
+        Raises
+        ------
+        ValueError
+            For a model with external scheduling parameters (its velocity
+            depends on more than the state).
         """
-        return self.policy_.velocity_at(state)
+        policy = self.policy_
+        if not policy.is_quasi_lpv:
+            raise ValueError("velocity_at needs a quasi-LPV model (alpha = state); use "
+                             "predict for a model with scheduling parameters.")
+        return policy.velocity_at(np.asarray(state, dtype=float))
 
     def _check_quasi_lpv(self):
         check_is_fitted(self)
@@ -228,15 +264,44 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         Returns
         -------
         ndarray of shape (n_starts, n_steps + 1, n_state_)
+
+        Notes
+        -----
+        A ``dt`` above the largest stable step of the integrator for the
+        local systems (:meth:`max_stable_step`) gives a warning, and a rollout
+        that diverges to non-finite states raises ``ValueError``. The cost is
+        linear in ``n_steps * n_starts`` (measured: about 25 us per Euler step
+        for one start at C=7 in 2-D, so ``n_steps=10**7`` takes some four
+        minutes; many starts share one step's work).
         """
         self._check_quasi_lpv()
         x0 = check_states(x0, self.n_state_)
         dt, n_steps = check_rollout_args(dt, n_steps, method)
+        dt_max = self.max_stable_step(method)
+        check_step(dt, dt_max, method)
 
         def velocity(x):
             return self.policy_.velocity(x, x)
 
-        return integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
+        with np.errstate(all="ignore"):  # a divergence raises below
+            paths = integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
+        return raise_if_diverged(paths, dt, dt_max)
+
+    def max_stable_step(self, method="euler"):
+        """The ``dt`` above which ``simulate``'s integrator is unstable for the fastest
+        local system (``2 / rho`` for Euler, ``2.785 / rho`` for RK4, ``rho`` the
+        largest eigenvalue modulus of the ``A_c``).
+
+        Parameters
+        ----------
+        method : {"euler", "rk4"}, default="euler"
+
+        Returns
+        -------
+        float
+        """
+        check_is_fitted(self)
+        return max_stable_step(self.A_, method)
 
 
 def check_rollout_args(dt, n_steps, method):

@@ -18,6 +18,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _hmm_passes as passes
 from ._base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
+from ._rollout import check_step, max_stable_step, raise_if_diverged
 from ._em import best_of_restarts
 from ._hmm_em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
 from ._lpv_em import (
@@ -509,6 +510,8 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         Returns
         -------
         trajectory : ndarray of shape (n_starts, n_steps + 1, n_state_)
+            A ``dt`` above :meth:`max_stable_step` warns; a rollout that
+            diverges to non-finite states raises ``ValueError``.
         subtasks : ndarray of shape (n_starts, n_steps + 1) of int
             Current subtask ``s_curr`` at each state.
         corrected : ndarray of shape (n_starts, n_steps) of bool
@@ -529,15 +532,32 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
         log_p0 = log_start(self.startprob_)
 
+        dt_max = self.max_stable_step()
+        check_step(dt, dt_max, "euler")
         policy = self.policy_
         first = np.argmax(log_p0 + policy.evaluate(x0, x0)[1], axis=1)
-        return simulate_sequence(
-            lambda x: policy.evaluate(x, x), policy.termination,
-            policy.attractors, first, x0, dt=dt, n_steps=n_steps,
-            topology=self.topology, eps_corr=self.eps_corr, min_rate=min_rate,
-            switch_tol=switch_tol, perturbation=perturbation,
-            lyapunov_matrices=policy.lyapunov_matrices,
-        )
+        with np.errstate(all="ignore"):  # a divergence raises below
+            out = simulate_sequence(
+                lambda x: policy.evaluate(x, x), policy.termination,
+                policy.attractors, first, x0, dt=dt, n_steps=n_steps,
+                topology=self.topology, eps_corr=self.eps_corr, min_rate=min_rate,
+                switch_tol=switch_tol, perturbation=perturbation,
+                lyapunov_matrices=policy.lyapunov_matrices,
+            )
+        raise_if_diverged(out[0], dt, dt_max)
+        return out
+
+    def max_stable_step(self):
+        """The Euler step above which ``simulate`` is unstable: for the fastest local
+        system of any subtask (``2 / rho``), or ``1 / eps_corr`` for the
+        stabilizing input of eq. 19, whichever is smaller.
+
+        Returns
+        -------
+        float
+        """
+        check_is_fitted(self)
+        return min(max_stable_step(self.A_, "euler"), 1.0 / self.eps_corr)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

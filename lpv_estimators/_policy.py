@@ -174,7 +174,33 @@ class MixturePolicy:
 
     def log_weighted_densities(self, alpha):
         """``log pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples, C)."""
-        return log_gaussian(alpha, self.means, self.precisions_chol) + np.log(self.weights)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return log_gaussian(alpha, self.means, self.precisions_chol) + np.log(self.weights)
+
+    def _activation_logs(self, alpha):
+        """Unnormalized log activations, finite in every row.
+
+        Far from every component (``|alpha| ~ 1e154``) the squared distances
+        overflow; there the nearest component (in its own metric) gets 0 and
+        the others ``-inf``, the limit of the activations, so predictions stay
+        finite.
+        """
+        log_p = self.log_weighted_densities(alpha)
+        far = ~np.isfinite(log_p.max(axis=1))
+        if np.any(far):
+            log_p[far] = self._nearest_component_logs(alpha[far])
+        return log_p
+
+    def _nearest_component_logs(self, alpha):
+        """0 at the component nearest in its own metric, ``-inf`` elsewhere."""
+        diff = alpha[:, None, :] - self.means[None]  # (N, C, m)
+        scale = np.abs(diff).max(axis=(1, 2), keepdims=True)
+        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+        white = np.einsum("icj,cjk->ick", diff / scale, self.precisions_chol)
+        nearest = np.argmin(np.sum(white ** 2, axis=2), axis=1)
+        out = np.full((alpha.shape[0], self.n_components), -np.inf)
+        out[np.arange(alpha.shape[0]), nearest] = 0.0
+        return out
 
     def log_density(self, alpha):
         """``log sum_c pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples,)."""
@@ -182,12 +208,12 @@ class MixturePolicy:
 
     def log_activations(self, alpha):
         """``log h_c(alpha)``, shape (n_samples, C)."""
-        log_p = self.log_weighted_densities(alpha)
+        log_p = self._activation_logs(alpha)
         return log_p - logsumexp_rows(log_p)[:, None]
 
     def activations(self, alpha):
         """``h_c(alpha)``, shape (n_samples, C); rows sum to one."""
-        log_p = self.log_weighted_densities(alpha)
+        log_p = self._activation_logs(alpha)
         h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
         return h / h.sum(axis=1, keepdims=True)
 
@@ -208,7 +234,10 @@ class MixturePolicy:
         """Eq. 6 and ``log P(alpha)`` in one pass (the sequence generator's need)."""
         log_p = self.log_weighted_densities(alpha)
         log_density = logsumexp_rows(log_p)
-        h = np.exp(log_p - log_density[:, None])
+        far = ~np.isfinite(log_density)
+        if np.any(far):
+            log_p[far] = self._nearest_component_logs(alpha[far])
+        h = np.exp(log_p - np.where(far, 0.0, log_density)[:, None])
         C, n = self.A.shape[:2]
         local = small_matmul(state - self.attractor, self.A.reshape(C * n, n).T)
         return -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n)), log_density
@@ -217,7 +246,10 @@ class MixturePolicy:
         """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
         y = np.einsum("cj,cjk->ck", state - self.means, self.precisions_chol)
         log_p = self.log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
-        h = np.exp(log_p - log_p.max())
+        top = log_p.max()
+        if not np.isfinite(top):  # far from every component: see log_weighted_densities
+            return self.velocity(state[None], state[None])[0]
+        h = np.exp(log_p - top)
         return -(h @ (self.A @ (state - self.attractor))) / h.sum()
 
     def fitted_arrays(self):

@@ -1,8 +1,49 @@
 """Time integration of learned velocity fields (vectorized over starts)."""
 
+import warnings
+
 import numpy as np
 
-__all__ = ["integrate"]
+__all__ = ["check_step", "integrate", "max_stable_step"]
+
+# |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 holds on the negative real axis up to 2.785
+_RK4_REAL_LIMIT = 2.785
+
+
+def max_stable_step(A, method="euler"):
+    """The step above which the integrator is unstable for the fastest ``-A_c``.
+
+    For ``x_dot = -A (x - x*)`` with ``rho`` the largest ``|lambda|`` over the
+    eigenvalues of every ``A_c``: ``2 / rho`` for explicit Euler and
+    ``2.785 / rho`` for RK4 (their stability intervals on the real axis);
+    above it the fastest local system grows in every direction. (A strongly
+    rotating local system, ``lambda = a + ib`` with ``b >> a``, is already
+    mildly unstable under Euler from ``dt = 2 a / |lambda|^2``; rollouts only
+    pass through such regions, and the bound does not flag it.)
+    """
+    lam = np.linalg.eigvals(np.asarray(A, dtype=float)).ravel()
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    if rho == 0.0:
+        return np.inf
+    return (2.0 if method == "euler" else _RK4_REAL_LIMIT) / rho
+
+
+def check_step(dt, dt_max, method):
+    """Warn when ``dt`` exceeds the largest stable step of the integrator."""
+    if dt > dt_max:
+        warnings.warn(
+            f"dt={dt:g} is larger than the stable step of the {method} integrator "
+            f"for this model's fastest local system, about {dt_max:.4g}: the rollout "
+            "would oscillate or diverge. Use a smaller dt.", UserWarning, stacklevel=3)
+
+
+def raise_if_diverged(trajectory, dt, dt_max):
+    """A rollout that left the floating-point range is an error, not a result."""
+    if not np.all(np.isfinite(trajectory)):
+        raise ValueError(
+            f"The rollout diverged (non-finite states) with dt={dt:g}; the stable "
+            f"step for this model's fastest local system is about {dt_max:.4g}.")
+    return trajectory
 
 
 def integrate(velocity, x0, *, dt, n_steps, method="euler"):
@@ -27,6 +68,9 @@ def integrate(velocity, x0, *, dt, n_steps, method="euler"):
     out = np.empty((x0.shape[0], n_steps + 1, x0.shape[1]))
     x = out[:, 0] = x0
     for k in range(n_steps):
+        if not np.all(np.isfinite(x)):
+            out[:, k + 1:] = np.nan  # diverged: the caller raises
+            break
         if method == "euler":
             x = x + dt * velocity(x)
         else:

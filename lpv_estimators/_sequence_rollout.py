@@ -53,12 +53,14 @@ def _as_perturbation(perturbation, n_starts, n_steps, n):
     p = np.asarray(perturbation, dtype=float)
     if p.shape == (n_steps, n):
         p = np.broadcast_to(p, (n_starts, n_steps, n))
-    if p.shape != (n_starts, n_steps, n) or not np.all(np.isfinite(p)):
+    if p.shape != (n_starts, n_steps, n):
         raise ValueError(
             "perturbation must be None, a callable (step, states) -> displacements, "
             f"or a finite array of shape ({n_steps}, {n}) or ({n_starts}, {n_steps}, "
             f"{n}); got shape {p.shape}."
         )
+    if not np.all(np.isfinite(p)):
+        raise ValueError("perturbation contains NaN or infinity.")
     return lambda k, x: p[:, k]
 
 

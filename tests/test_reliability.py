@@ -176,3 +176,76 @@ def test_warm_start_with_changed_components_refits_cleanly(angle):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a compatible warm start is silent
         model.fit(angle.data, angle.target)
+
+
+# ---------------------------------------------------------------- integration and small ones
+
+@pytest.fixture(scope="module")
+def fitted(angle):
+    return StableLPVRegressor(n_components=5, random_state=0).fit(angle.data, angle.target)
+
+
+def test_too_large_step_warns_and_a_divergence_raises(fitted, angle):
+    dt_max = fitted.max_stable_step()
+    assert 0 < dt_max < np.inf
+    with pytest.warns(UserWarning, match="stable step"), \
+            pytest.raises(ValueError, match="diverged"):
+        fitted.simulate(angle.data[:2], dt=10.0, n_steps=2000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fitted.simulate(angle.data[:2], dt=0.5 * dt_max, n_steps=10)
+
+
+def test_sequencer_too_large_step(angle):
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0)
+    model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
+    assert model.max_stable_step() <= 1.0 / model.eps_corr
+    with pytest.warns(UserWarning, match="stable step"), \
+            pytest.raises(ValueError, match="diverged"):
+        model.simulate(angle.data[:2], dt=5.0, n_steps=2000)
+
+
+@pytest.mark.parametrize("far", [1e154, 1e200, 1e300])
+def test_predictions_far_away_are_finite(fitted, far):
+    x = np.array([[far, -far], [-far, 0.5 * far]])
+    v = fitted.predict(x)
+    assert np.all(np.isfinite(v))
+    h = fitted.predict_proba(x)
+    np.testing.assert_allclose(h.sum(axis=1), 1.0)
+    np.testing.assert_allclose(fitted.velocity_at(x[0]), v[0])
+
+
+def test_velocity_at_checks_the_model_and_converts_input(fitted, angle):
+    np.testing.assert_allclose(fitted.velocity_at(list(angle.data[3])),
+                               fitted.predict(angle.data[3:4])[0])
+    X = np.hstack([angle.data, angle.time[:, None]])
+    model = StableLPVRegressor(n_components=2, random_state=0).fit(X, angle.target)
+    with pytest.raises(ValueError, match="quasi-LPV"):
+        model.velocity_at(angle.data[0])
+
+
+def test_nan_perturbation_is_named(angle):
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0, max_iter=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
+    push = np.zeros((5, 2))
+    push[2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        model.simulate(angle.data[0], dt=0.01, n_steps=5, perturbation=push)
+
+
+def test_pickles_carry_the_package_version(fitted):
+    import pickle
+
+    import lpv_estimators
+    from lpv_estimators._base import InconsistentVersionWarning
+
+    state = fitted.__getstate__()
+    assert state["_lpv_estimators_version"] == lpv_estimators.__version__
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pickle.loads(pickle.dumps(fitted))
+    blob = pickle.dumps(fitted).replace(lpv_estimators.__version__.encode(), b"0.0.9")
+    with pytest.warns(InconsistentVersionWarning, match="0.0.9"):
+        pickle.loads(blob)
