@@ -249,7 +249,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
                 "was fitted with external scheduling parameters."
             )
 
-    def simulate(self, x0, *, dt, n_steps, method="euler"):
+    def simulate(self, x0, *, dt=None, n_steps=None, method="euler"):
         """Roll out the learned dynamics from one or many start states.
 
         Parameters
@@ -274,9 +274,9 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         for one start at C=7 in 2-D, so ``n_steps=10**7`` takes some four
         minutes; many starts share one step's work).
         """
+        dt, n_steps = check_rollout_args(dt, n_steps, method, type(self).__name__)
         self._check_quasi_lpv()
         x0 = check_states(x0, self.n_state_)
-        dt, n_steps = check_rollout_args(dt, n_steps, method)
         dt_max = self.max_stable_step(method)
         check_step(dt, dt_max, method)
 
@@ -304,8 +304,13 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         return max_stable_step(self.A_, method)
 
 
-def check_rollout_args(dt, n_steps, method):
+def check_rollout_args(dt, n_steps, method, owner="simulate"):
     """Validate the time step, the number of steps and the integrator."""
+    for name, value, example in (("dt", dt, "dt=0.01, the time step"),
+                                 ("n_steps", n_steps, "n_steps=1000")):
+        if value is None:
+            raise TypeError(f"{owner}.simulate() needs the keyword argument {name!r} "
+                            f"(e.g. {example}).")
     if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not np.isfinite(dt) \
             or dt <= 0:
         raise ValueError(f"dt must be a positive finite float, got {dt!r}.")

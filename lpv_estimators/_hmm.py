@@ -482,7 +482,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     # ------------------------------------------------------------ rollouts
 
-    def simulate(self, x0, *, dt, n_steps, perturbation=None, min_rate=None,
+    def simulate(self, x0, *, dt=None, n_steps=None, perturbation=None, min_rate=None,
                  switch_tol=DEFAULT_SWITCH_TOL):
         """Generate motions with the stabilized HMM-LPV policy (eq. 15-19).
 
@@ -524,7 +524,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 "fitted with external scheduling parameters."
             )
         x0 = check_states(x0, self.n_state_)
-        dt, n_steps = check_rollout_args(dt, n_steps, "euler")
+        dt, n_steps = check_rollout_args(dt, n_steps, "euler", type(self).__name__)
         if not (0 < switch_tol < 1):
             raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
         min_rate = STALL_RATE * self.eps_corr if min_rate is None else float(min_rate)

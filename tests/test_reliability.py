@@ -249,3 +249,10 @@ def test_pickles_carry_the_package_version(fitted):
     blob = pickle.dumps(fitted).replace(lpv_estimators.__version__.encode(), b"0.0.9")
     with pytest.warns(InconsistentVersionWarning, match="0.0.9"):
         pickle.loads(blob)
+
+
+def test_simulate_without_step_names_the_estimator(fitted):
+    with pytest.raises(TypeError, match=r"StableLPVRegressor.simulate\(\) needs .*'dt'"):
+        fitted.simulate([0.0, 0.0], n_steps=3)
+    with pytest.raises(TypeError, match="'n_steps'"):
+        fitted.simulate([0.0, 0.0], dt=0.1)
