@@ -32,10 +32,13 @@ Schema, version 2 (all arrays are nested lists of floats, data units)::
 
     mixture block (one stable LPV system, eq. 6; C components, m = dim alpha):
       "attractor": (n,)            xi*
-      "A": (C, n, n)               A_c, with A_c^T P + P A_c >= eps P
+      "A": (C, n, n)               A_c, with A_c^T P + P A_c >= (eps / time_scale) P
       "lyapunov_matrix": (n, n)    P: symmetric positive definite; certifies
                                    V(x) = (x - x*)^T P (x - x*) (the identity
                                    for lyapunov="identity" and SEDS)
+      "time_scale": float > 0      optional, default 1: the fit's unit of time
+                                   (position scale / velocity scale) in which
+                                   eps is dimensionless
       "weights": (C,)              pi_c
       "means": (C, m)              mu_c of alpha
       "covariances": (C, m, m)     Sigma_c of alpha
@@ -63,9 +66,9 @@ The velocity of a mixture block at a state ``x`` with scheduling vector
 ``alpha`` is ``-sum_c h_c(alpha) A_c (x - x*)``, ``h_c(alpha) = pi_c
 N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``; ``P`` does
 not enter it. ``P`` enters the certificate (checked again on load: a policy
-whose ``A`` violate ``A_c^T P + P A_c >= eps P``, with ``eps`` the
-hyperparameter, is rejected, never repaired) and the stabilizing input of a
-sequence policy (eq. 19, see :class:`SequenceController`).
+whose ``A`` violate ``A_c^T P + P A_c >= (eps / time_scale) P``, with ``eps``
+the hyperparameter, is rejected, never repaired) and the stabilizing input of
+a sequence policy (eq. 19, see :class:`SequenceController`).
 
 Changes from version 1: every mixture block (a single policy and each
 subtask of a sequence) has ``"lyapunov_matrix"``, and the constraint on
@@ -74,6 +77,65 @@ A version-1 file has no ``"lyapunov_matrix"``; it is read with ``P = I``,
 which is exactly its version-1 meaning. A reader must reject a
 ``schema_version`` it does not know (this one reads 1 and 2); additions that
 keep the meaning of every existing field do not change the version.
+
+Reading untrusted files
+-----------------------
+A policy file is untrusted input: :func:`load_json` and :func:`from_dict`
+(also :func:`policy_velocity`, :class:`SequenceController` and
+``load_json(..., as_dict=True)``) validate it completely and raise
+``ValueError`` naming the offending field (``policy['subtasks'][1]['A']``,
+``hyperparameters['eps']``, ``fit_info['n_iter']``, ...) at the first
+violation. Nothing is repaired, renormalised or defaulted.
+
+* Keys: every key of the schema is required at every level (top level,
+  ``hyperparameters``, ``fit_info``, the mixture or sequence block, each
+  subtask, ``simulation``); unknown keys are rejected. Optional: the top-level
+  ``feature_names_in`` and a block's ``time_scale`` (default 1). Every
+  hyperparameter of the estimator is required (a version-1 file may lack
+  ``lyapunov``, which it predates: it is read as ``"identity"``, P = I).
+* Hyperparameters: each against the estimator's own
+  ``_parameter_constraints`` (what ``fit`` checks); a bool only where the
+  constraint is boolean. They must agree with the arrays: ``n_components``
+  = ``C`` of every block, ``n_subtasks`` = ``S``, ``topology``,
+  ``simulation['eps_corr']`` = ``eps_corr``, a fixed ``attractor`` equal to
+  the policy's, ``scheduling`` giving the stored scheduling mode.
+* Types: integers are integers, numbers are numbers (not bools or strings,
+  also inside arrays), bools are bools, strings come from the allowed sets.
+* Shapes: ``n = n_state``, ``C = len(weights)``, ``m`` from ``scheduling``
+  and ``n_features_in`` (``"state"``: ``m = n = n_features_in``;
+  ``"extra_columns"``: ``m = n_features_in - n > 0``; ``"all_columns"``:
+  ``m = n_features_in``), ``S = len(subtasks)``; every array exactly as in
+  the schema above (a nested list of the wrong depth names its field);
+  ``n_features_in >= n_state``; ``feature_names_in``: ``n_features_in``
+  strings; ``output_1d`` only for ``n_state == 1``.
+* Values: finite; ``weights > 0`` and ``startprob >= 0``, each summing to 1
+  to ``1e-9``; covariances, noise, inverse, joint and termination
+  covariances and ``lyapunov_matrix`` symmetric (``1e-9`` relative) and
+  positive definite (``lyapunov_matrix`` with a condition number at most
+  ``1e12``); ``transmat`` equal to the topology's; ``termination_means``
+  equal to the subtask attractors (eq. 21, ``1e-9`` relative);
+  ``simulation``: ``eps_corr > 0``, ``min_rate >= 0``, ``0 < switch_tol < 1``;
+  ``fit_info``: finite numbers, ``n_iter >= 0``, ``max_repair >= 0``
+  (``stability_margin`` is informational: the loaded model's
+  ``stability_margin_`` is recomputed from ``A`` and ``P``).
+* Certificate: every block's ``A_c^T P + P A_c >= (eps / time_scale) P``
+  exactly as the estimators compute it, with a margin above rounding
+  (``1e-12`` of the largest eigenvalue of the whitened ``N + N^T``).
+* Bounded work: :func:`load_json` rejects a file over ``max_bytes``
+  (:data:`MAX_BYTES`, 64 MiB) before reading it, and reads at most
+  ``max_bytes + 1`` bytes; it rejects non-UTF-8 text, ``NaN`` / ``Infinity``,
+  repeated keys and nesting too deep for the parser (``ValueError``, not
+  ``RecursionError``). Before any nested list is converted to an array the
+  sizes are checked: ``n <= MAX_STATE`` (100), ``m <= MAX_ALPHA`` (100),
+  ``n_features_in <= MAX_FEATURES`` (200), ``C <= MAX_COMPONENTS`` (1000) per
+  block, ``S <= MAX_SUBTASKS`` (100), and at most ``MAX_NUMBERS``
+  (4,000,000) numbers in all; nested lists are walked level by level against
+  the expected shape, never recursively.
+
+The structural part of these checks is numpy-only,
+``lpv_estimators._policy_eval.check_policy`` (re-exported here as
+:func:`check_policy`), so that the reference evaluator validates its input
+without the package; :func:`from_dict` adds the checks that need it.
 """
 
 import json
@@ -81,17 +143,30 @@ from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
+from sklearn.utils._param_validation import InvalidParameterError, validate_parameter_constraints
 from sklearn.utils.validation import check_is_fitted
 
 from ._hmm import DEFAULT_SWITCH_TOL, STALL_RATE
 from ._lyapunov import LyapunovConstraint
-from ._policy import MixturePolicy, SequencePolicy
-from ._policy_eval import SequenceController, mixture_velocity, scheduling_vector
+from ._policy import MixturePolicy, SequencePolicy, scheduling_mode
+from ._policy_eval import (
+    _EQ_TOL, _ROUNDING, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE,
+    MAX_SUBTASKS, SequenceController, _float_array, check_policy, mixture_velocity,
+    scheduling_vector, whitened_margins,
+)
 
 __all__ = [
+    "MAX_ALPHA",
+    "MAX_BYTES",
+    "MAX_COMPONENTS",
+    "MAX_FEATURES",
+    "MAX_NUMBERS",
+    "MAX_STATE",
+    "MAX_SUBTASKS",
     "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "SequenceController",
+    "check_policy",
     "from_dict",
     "load_json",
     "policy_velocity",
@@ -103,6 +178,8 @@ SCHEMA = "lpv-estimators/policy"
 SCHEMA_VERSION = 2
 #: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I).
 READABLE_VERSIONS = (1, 2)
+#: Default ``max_bytes`` of :func:`load_json`: larger files are rejected unread.
+MAX_BYTES = 64 * 2**20
 
 
 def _estimator_classes():
@@ -223,71 +300,151 @@ def _check_schema(d):
             f"Unsupported schema_version {version!r}; this reader knows versions "
             f"{', '.join(map(str, READABLE_VERSIONS))}."
         )
-    if d.get("estimator") not in _estimator_classes():
-        raise ValueError(f"Unknown estimator {d.get('estimator')!r}.")
+    estimator = d.get("estimator")
+    if not isinstance(estimator, str) or estimator not in _estimator_classes():
+        raise ValueError(f"Unknown estimator {estimator!r}.")
 
 
-def _array(x):
-    return np.array(x, dtype=np.float64)
+def _checked_hyperparameters(raw, cls, version):
+    """The stored hyperparameters, validated with the estimator's own constraints.
 
-
-def _field_array(value, field):
-    """A float array from a schema field, or a ValueError naming the field."""
-    try:
-        return np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field} must be a (nested) list of numbers.") from None
-
-
-def _checked_lyapunov_matrix(block, n, where, version):
-    """The block's P, validated: finite, (n, n), symmetric and positive definite.
-
-    A version-1 block has no ``lyapunov_matrix``: its certificate is the
-    identity form, so P = I.
+    Every parameter of ``cls`` is required and no other key is allowed; each
+    value must satisfy ``cls._parameter_constraints`` (what ``fit`` would
+    check) and a bool is accepted only where the constraint is boolean. A
+    version-1 file predates ``lyapunov``: it is read as ``"identity"``, its
+    version-1 meaning (``P = I``).
     """
-    field = f"{where}['lyapunov_matrix']"
-    if "lyapunov_matrix" not in block:
-        if version == 1:
-            return np.eye(n)
-        raise ValueError(f"{field} is missing; it is required in schema version {version}.")
-    P = _field_array(block["lyapunov_matrix"], field)
-    if P.shape != (n, n):
-        raise ValueError(f"{field} must have shape ({n}, {n}), got {P.shape}.")
-    if not np.all(np.isfinite(P)):
-        raise ValueError(f"{field} must be finite.")
-    if np.max(np.abs(P - P.T)) > 1e-9 * np.max(np.abs(P)):
-        raise ValueError(f"{field} must be symmetric (to 1e-9 relative).")
-    try:
-        np.linalg.cholesky(0.5 * (P + P.T))
-        definite = np.linalg.eigvalsh(0.5 * (P + P.T))[0] > 0
-    except np.linalg.LinAlgError:
-        definite = False
-    if not definite:
-        raise ValueError(f"{field} must be positive definite.")
-    return P
+    if not isinstance(raw, dict):
+        raise ValueError("hyperparameters must be a JSON object (a dict).")
+    names = list(cls().get_params(deep=False))
+    unknown = [k for k in raw if k not in names]
+    if unknown:
+        shown = ", ".join(repr(k) for k in unknown[:5]) + (", ..." if len(unknown) > 5 else "")
+        raise ValueError(f"hyperparameters has unknown key(s) {shown}: {cls.__name__} has no "
+                         "such parameter.")
+    params = dict(raw)
+    if version == 1 and "lyapunov" in names and "lyapunov" not in params:
+        params["lyapunov"] = "identity"
+    constraints = cls._parameter_constraints
+    for key in names:
+        field = f"hyperparameters[{key!r}]"
+        if key not in params:
+            raise ValueError(f"{field} is missing (a required key).")
+        value, allowed = params[key], constraints.get(key)
+        if allowed is None:
+            continue
+        if isinstance(value, (bool, np.bool_)) and not any(
+                isinstance(c, str) and c in ("boolean", "verbose") for c in allowed):
+            raise ValueError(f"{field} must not be a bool, got {value!r}.")
+        try:
+            validate_parameter_constraints({key: allowed}, {key: value},
+                                           caller_name=cls.__name__)
+        except InvalidParameterError as e:
+            raise ValueError(f"{field}: {e}") from None
+    return params
 
 
-def _checked_margin(block, P, n, eps, where, version):
-    """Re-verify ``A_c^T P + P A_c >= eps P`` for the block's A (no repair).
+def _fixed_attractor(value, n):
+    """A fixed ``attractor`` hyperparameter: finite, of length ``n`` (fit's squeeze rule)."""
+    field = "hyperparameters['attractor']"
+    for shape in ((n,), (1, n), (n, 1)):
+        try:
+            return _float_array(value, shape, field).reshape(n)
+        except ValueError as e:
+            if "finite" in str(e):
+                raise
+    raise ValueError(f"{field} must be null or a list of n_state = {n} finite numbers.")
 
-    Returns the block's ``A`` and its margin ``min_c lambda_min`` (>= eps).
+
+def _checked_margin(block, n, eps, version):
+    """Re-verify ``A_c^T P + P A_c >= (eps / time_scale) P`` exactly (no repair).
+
+    The margin is computed as the estimators compute it (``LyapunovConstraint``),
+    so a policy that loads is one that ``from_policy`` accepts. A margin
+    within rounding of zero (``1e-12`` of the largest eigenvalue of the
+    whitened ``N + N^T``) certifies nothing and is rejected too.
     """
-    field = f"{where}['A']"
-    A = _field_array(block["A"], field)
-    if A.ndim != 3 or A.shape[1:] != (n, n) or A.shape[0] == 0:
-        raise ValueError(f"{field} must have shape (C, {n}, {n}), got {A.shape}.")
-    if not np.all(np.isfinite(A)):
-        raise ValueError(f"{field} must be finite.")
-    margin = float(LyapunovConstraint(P).margin(A).min())
-    if not margin >= eps:
+    where = block["where"]
+    P = block.get("lyapunov_matrix")
+    P = np.eye(n) if P is None else P
+    time_scale = block["time_scale"]
+    margin = float(LyapunovConstraint(P).margin(block["A"]).min()) * time_scale
+    scale = float(np.max(np.abs(whitened_margins(block["A"], P)))) * time_scale
+    if not (margin >= eps and margin > _ROUNDING * scale):
         form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
                 if version == 1 and "lyapunov_matrix" not in block
                 else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
+        scaled = "" if time_scale == 1.0 else f" (time_scale {time_scale:.6g})"
         raise ValueError(
-            f"{field} violates the stability certificate {form}: margin {margin:.6g} "
-            f"< eps = {eps:.6g}. Exported policies are verified, not repaired, on load."
+            f"{where}['A'] violates the stability certificate {form}: margin {margin:.6g}"
+            f"{scaled} < eps = {eps:.6g}. Exported policies are verified, not repaired, "
+            "on load."
         )
-    return A, margin
+    return margin
+
+
+def _check_consistency(cls, params, checked):
+    """The policy's arrays agree with the hyperparameters that produced them."""
+    name = cls.__name__
+    n, p, mode = checked["n_state"], checked["n_features_in"], checked["scheduling"]
+    if name == "StableLPVRegressor":
+        expected = scheduling_mode(params["scheduling"], p, n)
+        if mode != expected:
+            raise ValueError(
+                f"scheduling {mode!r} does not match hyperparameters['scheduling'] = "
+                f"{params['scheduling']!r} with n_features_in = {p}, n_state = {n} "
+                f"(expected {expected!r}).")
+    if params.get("attractor") is not None:
+        fixed = _fixed_attractor(params["attractor"], n)
+        attractor = checked["blocks"][0]["attractor"]
+        if not np.all(np.abs(attractor - fixed) <= _EQ_TOL * np.maximum(1.0, np.abs(fixed))):
+            raise ValueError("policy['attractor'] must equal the fixed "
+                             f"hyperparameters['attractor'] (to {_EQ_TOL:g} relative).")
+    for block in checked["blocks"]:
+        C = block["weights"].shape[0]
+        if C != params["n_components"]:
+            raise ValueError(f"{block['where']} has {C} components but "
+                             f"hyperparameters['n_components'] = {params['n_components']}.")
+    if name == "HMMLPVSequencer":
+        S = len(checked["blocks"])
+        if S != params["n_subtasks"]:
+            raise ValueError(f"policy['subtasks'] has {S} subtasks but "
+                             f"hyperparameters['n_subtasks'] = {params['n_subtasks']}.")
+        if checked["sequence"]["topology"] != params["topology"]:
+            raise ValueError(f"policy['topology'] = {checked['sequence']['topology']!r} does "
+                             f"not match hyperparameters['topology'] = {params['topology']!r}.")
+        if checked["simulation"]["eps_corr"] != float(params["eps_corr"]):
+            raise ValueError("simulation['eps_corr'] must equal hyperparameters['eps_corr'] "
+                             f"= {params['eps_corr']!r}.")
+
+
+def _validated(d):
+    """Validate an exported policy completely; returns ``(cls, params, checked)``.
+
+    ``checked`` is :func:`~lpv_estimators._policy_eval.check_policy`'s result
+    (every key, type, shape, sign and size, within the limits, before any
+    conversion); on top of it: the hyperparameters against the estimator's
+    ``_parameter_constraints``, the exact certificate of every block, and the
+    consistency of the arrays with the hyperparameters.
+    """
+    _check_schema(d)
+    cls = _estimator_classes()[d["estimator"]]
+    if "hyperparameters" not in d:
+        raise ValueError("hyperparameters is missing (a required key).")
+    params = _checked_hyperparameters(d["hyperparameters"], cls, d["schema_version"])
+    checked = check_policy(d, certificate=False)
+    eps = float(params["eps"])
+    # every block's certificate A_c^T P + P A_c >= (eps / time_scale) P is
+    # verified before anything is built (no repair on load)
+    for block in checked["blocks"]:
+        _checked_margin(block, checked["n_state"], eps, checked["version"])
+    _check_consistency(cls, params, checked)
+    return cls, params, checked
+
+
+def _policy_block(block):
+    """A validated block as the keyword arrays of ``MixturePolicy.from_dict``."""
+    return {k: v for k, v in block.items() if k != "where"}
 
 
 def from_dict(d):
@@ -298,6 +455,12 @@ def from_dict(d):
     and given the stored fitted parameters, so ``predict``,
     ``predict_proba``, ``score`` and ``simulate`` give the same numbers as
     the original model. It can be refitted like any estimator.
+
+    The dictionary is treated as untrusted input and validated completely
+    before anything is built (see "Reading untrusted files" in the module
+    docstring): every key, type, shape, sign and size, the hyperparameters
+    against the estimator's own parameter constraints, and the stability
+    certificate of every mixture block. Nothing is repaired or renormalised.
 
     Parameters
     ----------
@@ -313,10 +476,14 @@ def from_dict(d):
     Raises
     ------
     ValueError
-        If ``d`` is not an exported policy, its ``schema_version`` is
-        unknown, a ``lyapunov_matrix`` is not a finite, symmetric, positive
-        definite ``(n_state, n_state)`` matrix, or the ``A`` matrices violate
-        the certificate ``A_c^T P + P A_c >= eps P`` (the loader verifies it
+        Naming the field, if ``d`` is not an exported policy, its
+        ``schema_version`` is unknown, a key is missing or unknown, a value
+        has the wrong type, shape or sign, a size exceeds its limit, a
+        hyperparameter violates the estimator's constraints, a covariance or
+        a ``lyapunov_matrix`` is not symmetric positive definite, the weights
+        are not a probability vector, the arrays disagree with the
+        hyperparameters, or the ``A`` matrices violate the certificate
+        ``A_c^T P + P A_c >= (eps / time_scale) P`` (the loader verifies it
         again and never repairs a policy; a version-1 policy, which has no
         ``lyapunov_matrix``, is verified with ``P = I``).
 
@@ -333,41 +500,29 @@ def from_dict(d):
     >>> bool(np.array_equal(copy.A_, model.A_))
     True
     """
-    _check_schema(d)
-    cls = _estimator_classes()[d["estimator"]]
-    params = dict(d["hyperparameters"])
+    cls, params, checked = _validated(d)
     if params.get("attractor") is not None:
-        params["attractor"] = _array(params["attractor"])
-    eps = cls(**params).eps
+        params["attractor"] = np.array(params["attractor"], dtype=np.float64)
     info = d["fit_info"]
     fit_info = dict(lower_bound=float(info["lower_bound"]), n_iter=int(info["n_iter"]),
                     converged=bool(info["converged"]))
-    p = d["policy"]
-    n, version = int(d["n_state"]), d["schema_version"]
-    scheduling, output_1d = d["scheduling"], bool(d["output_1d"])
-    if d["estimator"] == "HMMLPVSequencer":
-        blocks = []
-        # every subtask's certificate A_{s,c}^T P_s + P_s A_{s,c} >= eps P_s is
-        # verified before anything is built (no repair on load)
-        for s, b in enumerate(p["subtasks"]):
-            where = f"policy['subtasks'][{s}]"
-            P = _checked_lyapunov_matrix(b, n, where, version)
-            _checked_margin(b, P, n, eps, where, version)
-            blocks.append(dict(b, lyapunov_matrix=P))
-        policy = SequencePolicy.from_dict(dict(p, subtasks=blocks), scheduling=scheduling,
-                                          output_1d=output_1d)
-        if "transmat" in p and not np.array_equal(_array(p["transmat"]), policy.transmat):
-            raise ValueError(
-                f"policy['transmat'] does not match the {policy.topology!r} topology.")
+    scheduling, output_1d = checked["scheduling"], bool(d["output_1d"])
+    blocks = [_policy_block(b) for b in checked["blocks"]]
+    if checked["sequence"] is not None:
+        seq = checked["sequence"]
+        policy = SequencePolicy.from_dict(
+            dict(topology=seq["topology"], subtasks=blocks,
+                 termination_means=seq["termination_means"],
+                 termination_covariances=seq["termination_covariances"],
+                 startprob=seq["startprob"]),
+            scheduling=scheduling, output_1d=output_1d)
     else:
-        P = _checked_lyapunov_matrix(p, n, "policy", version)
-        _checked_margin(p, P, n, eps, "policy", version)
-        policy = MixturePolicy.from_dict(dict(p, lyapunov_matrix=P), scheduling=scheduling,
+        policy = MixturePolicy.from_dict(blocks[0], scheduling=scheduling,
                                          output_1d=output_1d)
-        if d["estimator"] == "SEDSRegressor":
-            fit_info.update(max_repair=float(info.get("max_repair", 0.0)),
-                            objective_value=float(info.get("objective_value", np.nan)))
-    model = cls.from_policy(policy, params=params, n_features_in=int(d["n_features_in"]),
+        if cls.__name__ == "SEDSRegressor":
+            fit_info.update(max_repair=float(info["max_repair"]),
+                            objective_value=float(info["objective_value"]))
+    model = cls.from_policy(policy, params=params, n_features_in=checked["n_features_in"],
                             **fit_info)
     if "feature_names_in" in d:
         model.feature_names_in_ = np.asarray(d["feature_names_in"], dtype=object)
@@ -407,27 +562,60 @@ def save_json(model, path, *, indent=None):
     >>> bool(np.array_equal(copy.predict(X), model.predict(X)))
     True
     """
-    d = model if isinstance(model, dict) else to_dict(model)
-    _check_schema(d)
+    if isinstance(model, dict):
+        _validated(model)           # never write a file that load_json would reject
+        d = model
+    else:
+        d = to_dict(model)
     path = Path(path)
     with path.open("w", encoding="utf-8") as f:
         json.dump(d, f, indent=indent, allow_nan=False)
     return path
 
 
-def load_json(path, *, as_dict=False):
-    """Read a policy written by :func:`save_json`.
+def _reject_constant(name):
+    raise ValueError(f"The file contains {name}; a policy holds finite numbers only.")
+
+
+def _unique_keys(pairs):
+    d = {}
+    for key, value in pairs:
+        if key in d:
+            raise ValueError(f"The file repeats the key {key!r} in one object; a policy "
+                             "file must not (readers would disagree on its value).")
+        d[key] = value
+    return d
+
+
+def load_json(path, *, as_dict=False, max_bytes=MAX_BYTES):
+    """Read a policy written by :func:`save_json` (an untrusted input).
+
+    The work is bounded before anything is parsed: a file larger than
+    ``max_bytes`` is rejected unread (and at most ``max_bytes + 1`` bytes are
+    ever read). The text must be UTF-8 JSON without ``NaN`` / ``Infinity``
+    constants or repeated keys; a malformed, or too deeply nested, file
+    raises ``ValueError`` (never ``RecursionError``). The dictionary is then
+    validated completely, as :func:`from_dict` does, also with
+    ``as_dict=True``.
 
     Parameters
     ----------
     path : str or path-like
     as_dict : bool, default=False
-        Return the dictionary instead of a fitted estimator.
+        Return the (validated) dictionary instead of a fitted estimator.
+    max_bytes : int, default=MAX_BYTES
+        Largest accepted file size in bytes (64 MiB by default).
 
     Returns
     -------
     estimator or dict
         The fitted estimator rebuilt by :func:`from_dict`, or the dictionary.
+
+    Raises
+    ------
+    ValueError
+        If the file is too large, not UTF-8, not JSON, too deeply nested, or
+        not a valid policy (see :func:`from_dict`).
 
     Examples
     --------
@@ -443,10 +631,32 @@ def load_json(path, *, as_dict=False):
     >>> d["estimator"], len(d["policy"]["weights"])
     ('StableLPVRegressor', 2)
     """
-    with Path(path).open("r", encoding="utf-8") as f:
-        d = json.load(f)
-    _check_schema(d)
-    return d if as_dict else from_dict(d)
+    if isinstance(max_bytes, bool) or not isinstance(max_bytes, Integral) or max_bytes < 1:
+        raise ValueError(f"max_bytes must be a positive int, got {max_bytes!r}.")
+    path = Path(path)
+    size = path.stat().st_size
+    if size > max_bytes:
+        raise ValueError(f"{path} has {size} bytes, more than max_bytes={max_bytes}; it is "
+                         "not read.")
+    with path.open("rb") as f:
+        data = f.read(max_bytes + 1)    # a file that grew, or a device, stops here
+    if len(data) > max_bytes:
+        raise ValueError(f"{path} has more than max_bytes={max_bytes} bytes; it is not read.")
+    try:
+        d = json.loads(data.decode("utf-8"), object_pairs_hook=_unique_keys,
+                       parse_constant=_reject_constant)
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path} is not UTF-8 text: {e}") from None
+    except RecursionError:
+        raise ValueError(f"{path} is nested too deeply to be a policy.") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
+    except ValueError as e:             # NaN / Infinity, repeated keys, huge integers
+        raise ValueError(f"{path}: {e}") from None
+    if as_dict:
+        _validated(d)
+        return d
+    return from_dict(d)
 
 
 def policy_velocity(d, X):
@@ -460,14 +670,22 @@ def policy_velocity(d, X):
     Parameters
     ----------
     d : dict
-        An exported mixture policy.
-    X : array-like of shape (n_samples, n_features) or (n_features,)
+        An exported mixture policy. It is validated as by :func:`from_dict`
+        on every call (about half a millisecond for a small policy); a
+        control loop that calls this per step pays that each time.
+    X : array-like of shape (n_samples, n_features_in) or (n_features_in,)
         Feature rows laid out as in fitting (state first, then scheduling
-        parameters).
+        parameters); a 1-D ``X`` is one row.
 
     Returns
     -------
     ndarray of shape (n_samples, n_state) or (n_state,)
+
+    Raises
+    ------
+    ValueError
+        If ``d`` is not a valid mixture policy (see :func:`from_dict`), or
+        ``X`` does not have ``n_features_in`` columns or is not finite.
 
     Examples
     --------
@@ -485,9 +703,19 @@ def policy_velocity(d, X):
     if d["estimator"] == "HMMLPVSequencer":
         raise ValueError("policy_velocity evaluates mixture policies; for an "
                          "HMMLPVSequencer use SequenceController.")
-    X = np.asarray(X, dtype=float)
+    _, _, checked = _validated(d)
+    n, p = checked["n_state"], checked["n_features_in"]
+    try:
+        X = np.asarray(X, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("X must be an array of numbers.") from None
+    if X.ndim not in (1, 2) or X.shape[-1] != p:
+        raise ValueError(f"X must have shape (n_samples, {p}) or ({p},): the policy has "
+                         f"n_features_in = {p} features, got X of shape {X.shape}.")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("X contains NaN or infinity.")
     rows = np.atleast_2d(X)
-    n = d["n_state"]
-    out = np.array([mixture_velocity(d["policy"], r[:n], scheduling_vector(d, r))
-                    for r in rows])
+    block = checked["blocks"][0]
+    out = np.array([mixture_velocity(block, r[:n], scheduling_vector(d, r))
+                    for r in rows]).reshape(len(rows), n)
     return out[0] if X.ndim == 1 else out

@@ -72,6 +72,12 @@ def attractor_error(attractor_true, attractor_pred):
         ``||attractor_pred - attractor_true||`` (one value per row for 2-D
         input, e.g. the subtask attractors of an HMM-LPV model).
 
+    Raises
+    ------
+    ValueError
+        If the shapes differ, are not 1-D or 2-D, or an input contains NaN
+        or infinity (like the other metrics; no NaN is returned).
+
     Examples
     --------
     >>> from lpv_estimators.metrics import attractor_error
@@ -86,6 +92,9 @@ def attractor_error(attractor_true, attractor_pred):
         raise ValueError(f"attractor shapes differ: {t.shape} vs {p.shape}.")
     if t.ndim not in (1, 2):
         raise ValueError(f"attractors must be 1-D or 2-D, got shape {t.shape}.")
+    for a, name in ((t, "attractor_true"), (p, "attractor_pred")):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} contains NaN or infinity.")
     d = np.linalg.norm(p - t, axis=-1)
     return float(d) if t.ndim == 1 else d
 

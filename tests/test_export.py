@@ -2,6 +2,8 @@
 
 import ast
 import json
+import re
+import time
 import warnings
 from pathlib import Path
 
@@ -11,8 +13,8 @@ import pytest
 from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 from lpv_estimators.export import (
-    SCHEMA_VERSION, SequenceController, from_dict, load_json, policy_velocity, save_json,
-    to_dict,
+    MAX_BYTES, MAX_COMPONENTS, MAX_STATE, MAX_SUBTASKS, SCHEMA_VERSION, SequenceController,
+    from_dict, load_json, policy_velocity, save_json, to_dict,
 )
 
 
@@ -394,6 +396,7 @@ def test_rejects_forged_certificate(learned_p_model, sequencer):
     d["policy"]["subtasks"][1]["A"] = [(A - A.T + 0.01 * np.eye(2)).tolist()]
     for key in ("weights", "means", "covariances", "noise_covariances", "inverse_covariances"):
         d["policy"]["subtasks"][1][key] = d["policy"]["subtasks"][1][key][:1]
+    d["policy"]["subtasks"][1]["weights"] = [1.0]   # a valid one-component mixture
     d["policy"]["subtasks"][1]["lyapunov_matrix"] = [[1.0, 0.0], [0.0, 100.0]]
     with pytest.raises(ValueError, match=r"policy\['subtasks'\]\[1\]\['A'\] violates"):
         from_dict(d)
@@ -489,3 +492,526 @@ def test_sequence_controller_with_learned_lyapunov():
     controller = SequenceController(d)
     np.testing.assert_array_equal(controller.lyapunov_matrices, P)
     assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, 1e-9)
+
+
+# ------------------------------------------------- a policy file is untrusted input
+
+
+@pytest.fixture(scope="module")
+def small():
+    """Exported dictionaries of three quick fits (the valid baselines of the tests below)."""
+    lasa = load_lasa("Angle", subsample=20)
+    seq = make_lasa_sequence(["Angle", "CShape"], subsample=25, random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        models = {
+            "lpv": StableLPVRegressor(n_components=2, max_iter=20, random_state=0)
+            .fit(lasa.data, lasa.target),
+            "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity",
+                                               max_iter=20, random_state=0)
+            .fit(lasa.data, lasa.target),
+            "seds": SEDSRegressor(n_components=2, max_iter=50, random_state=0)
+            .fit(lasa.data, lasa.target),
+            "hmm": HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=10, random_state=0)
+            .fit(seq.data, seq.target, sequence_ids=seq.sequence_ids),
+        }
+    dicts = {name: _json_round_trip(to_dict(m)) for name, m in models.items()}
+    for d in dicts.values():        # the baselines are valid: each test breaks one thing
+        from_dict(_json_round_trip(d))
+    SequenceController(_json_round_trip(dicts["hmm"]))
+    return dicts
+
+
+def _copy(small, name):
+    return _json_round_trip(small[name])
+
+
+def _get(d, path):
+    for key in path:
+        d = d[key]
+    return d
+
+
+def _set(d, path, value):
+    _get(d, path[:-1])[path[-1]] = value
+
+
+def _field(path):
+    """The name the loader gives a field: policy['subtasks'][1]['A'], n_state, ..."""
+    head, *rest = path
+    return head + "".join(f"[{k!r}]" for k in rest)
+
+
+def _rejected(d, *patterns):
+    """from_dict raises ValueError (not KeyError, TypeError, ...) matching every pattern."""
+    with pytest.raises(ValueError) as info:
+        from_dict(d)
+    for pattern in patterns:
+        assert re.search(pattern, str(info.value)), str(info.value)
+    return str(info.value)
+
+
+def test_rejects_negative_eps_file(small, tmp_path):
+    """The issue's file: eps=-10 and A = -I (diverges) loaded before."""
+    d = _copy(small, "lpv")
+    C = len(d["policy"]["weights"])
+    d["hyperparameters"]["eps"] = -10
+    d["policy"]["A"] = [(-np.eye(2)).tolist()] * C
+    d["policy"]["lyapunov_matrix"] = np.eye(2).tolist()
+    path = tmp_path / "forged.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(ValueError, match=r"hyperparameters\['eps'\]"):
+        load_json(path)
+    with pytest.raises(ValueError, match=r"hyperparameters\['eps'\]"):
+        load_json(path, as_dict=True)
+    with pytest.raises(ValueError, match=r"hyperparameters\['eps'\]"):
+        save_json(d, tmp_path / "never.json")
+    assert not (tmp_path / "never.json").exists()
+    # with a valid eps the same A's fail their certificate
+    d["hyperparameters"]["eps"] = small["lpv"]["hyperparameters"]["eps"]
+    _rejected(d, r"policy\['A'\] violates")
+    # and the numpy-only controller refuses a sequence with eps <= 0
+    h = _copy(small, "hmm")
+    h["hyperparameters"]["eps"] = -10
+    with pytest.raises(ValueError, match=r"hyperparameters\['eps'\]"):
+        SequenceController(h)
+    _rejected(h, r"hyperparameters\['eps'\]")
+
+
+@pytest.mark.parametrize("weights, message", [
+    ([-0.5, 1.5], "positive"),
+    ([0.0, 1.0], "positive"),
+    ([0.5, 0.4], "sum to 1"),
+    ([0.5, 0.5 + 1e-6], "sum to 1"),
+    ([0.5, float("nan")], "finite"),
+])
+@pytest.mark.parametrize("name, path", [
+    ("lpv", ("policy", "weights")),
+    ("seds", ("policy", "weights")),
+    ("hmm", ("policy", "subtasks", 1, "weights")),
+])
+def test_rejects_bad_weights(small, name, path, weights, message):
+    d = _copy(small, name)
+    _set(d, path, weights)
+    _rejected(d, re.escape(_field(path)), message)
+
+
+@pytest.mark.parametrize("startprob, message", [
+    ([1.2, -0.2], "non-negative"), ([0.5, 0.4], "sum to 1"), ([1.0], "shape")])
+def test_rejects_bad_startprob(small, startprob, message):
+    d = _copy(small, "hmm")
+    d["policy"]["startprob"] = startprob
+    _rejected(d, re.escape("policy['startprob']"), message)
+    with pytest.raises(ValueError, match=re.escape("policy['startprob']")):
+        SequenceController(d)
+
+
+_ARRAY_FIELDS = [
+    ("lpv", ("policy", "attractor")),
+    ("lpv", ("policy", "A")),
+    ("lpv", ("policy", "lyapunov_matrix")),
+    ("lpv", ("policy", "means")),
+    ("lpv", ("policy", "covariances")),
+    ("lpv", ("policy", "noise_covariances")),
+    ("lpv", ("policy", "inverse_covariances")),
+    ("seds", ("policy", "joint_means")),
+    ("seds", ("policy", "joint_covariances")),
+    ("hmm", ("policy", "subtasks", 1, "A")),
+    ("hmm", ("policy", "subtasks", 0, "means")),
+    ("hmm", ("policy", "termination_means")),
+    ("hmm", ("policy", "termination_covariances")),
+    ("hmm", ("policy", "startprob")),
+    ("hmm", ("policy", "transmat")),
+]
+
+
+def _first_row_holder(value):
+    """The innermost list holding the first number, and its parent (or None)."""
+    parent, row = None, value
+    while isinstance(row[0], list):
+        parent, row = row, row[0]
+    return parent, row
+
+
+@pytest.mark.parametrize("mutation", ["ragged", "longer", "too_deep", "too_shallow"])
+@pytest.mark.parametrize("name, path", _ARRAY_FIELDS)
+def test_rejects_wrong_shapes(small, name, path, mutation):
+    d = _copy(small, name)
+    value = _get(d, path)
+    parent, row = _first_row_holder(value)
+    if mutation == "ragged":
+        row.pop()
+    elif mutation == "longer":
+        row.append(0.0)
+    elif mutation == "too_deep":
+        row[0] = [row[0]]
+    elif parent is None:                       # too shallow, a vector: a number
+        _set(d, path, row[0])
+    else:                                      # too shallow: a row becomes a number
+        parent[0] = row[0]
+    _rejected(d, re.escape(_field(path)), r"shape \(")
+
+
+def test_rejects_inconsistent_dimensions(small):
+    # n_features_in must be n_state for scheduling 'state'
+    d = _copy(small, "lpv")
+    d["n_features_in"] = 3
+    _rejected(d, "n_features_in")
+    d = _copy(small, "lpv")
+    d["n_features_in"] = 1                     # < n_state
+    _rejected(d, "n_features_in")
+    # an alpha dimension that the scheduling mode does not give
+    d = _copy(small, "lpv")
+    d["scheduling"] = "all_columns"            # hyperparameters say 'auto': alpha = state
+    _rejected(d, "scheduling")
+    d = _copy(small, "seds")
+    d["scheduling"] = "extra_columns"          # SEDS is quasi-LPV
+    _rejected(d, "scheduling")
+    # one more component in every array but n_components says otherwise
+    d = _copy(small, "lpv")
+    for key, value in d["policy"].items():
+        if key not in ("attractor", "lyapunov_matrix", "time_scale"):
+            value.append(value[0])
+    d["policy"]["weights"] = [1 / 3] * 3
+    d["policy"]["weights"][0] = 1 - 2 / 3
+    _rejected(d, "n_components")
+    # output_1d for a two-dimensional state
+    d = _copy(small, "lpv")
+    d["output_1d"] = True
+    _rejected(d, "output_1d")
+    # subtasks against n_subtasks, feature names against n_features_in
+    d = _copy(small, "hmm")
+    d["hyperparameters"]["n_subtasks"] = 3
+    _rejected(d, "n_subtasks")
+    d = _copy(small, "lpv")
+    d["feature_names_in"] = ["x"]
+    _rejected(d, "feature_names_in")
+
+
+_SPD_FIELDS = [
+    ("lpv", ("policy", "covariances")),
+    ("lpv", ("policy", "noise_covariances")),
+    ("lpv", ("policy", "inverse_covariances")),
+    ("seds", ("policy", "joint_covariances")),
+    ("hmm", ("policy", "subtasks", 1, "covariances")),
+    ("hmm", ("policy", "termination_covariances")),
+]
+
+
+@pytest.mark.parametrize("defect, message", [
+    ("indefinite", "positive definite"), ("asymmetric", "symmetric")])
+@pytest.mark.parametrize("name, path", _SPD_FIELDS)
+def test_rejects_non_spd_covariance(small, name, path, defect, message):
+    d = _copy(small, name)
+    stack = np.asarray(_get(d, path))
+    M = stack[0]
+    if defect == "indefinite":
+        w, V = np.linalg.eigh(M)
+        stack[0] = (V * np.r_[-w[0], w[1:]]) @ V.T
+        stack[0] = 0.5 * (stack[0] + stack[0].T)
+    else:
+        stack[0, 0, -1] += 1e-3 * np.abs(M).max()
+    _set(d, path, stack.tolist())
+    _rejected(d, re.escape(_field(path)), message)
+    if name == "hmm":
+        with pytest.raises(ValueError, match=message):
+            SequenceController(d)
+
+
+_TOP = ["schema", "schema_version", "estimator", "package_version", "n_state",
+        "n_features_in", "scheduling", "output_1d", "hyperparameters", "fit_info", "policy"]
+_FIT_INFO = ["stability_margin", "lower_bound", "n_iter", "converged"]
+_BLOCK = ["attractor", "A", "weights", "means", "covariances", "lyapunov_matrix"]
+_MISSING = (
+    [("lpv", (k,)) for k in _TOP] + [("hmm", ("simulation",))]
+    + [("lpv", ("fit_info", k)) for k in _FIT_INFO]
+    + [("seds", ("fit_info", k)) for k in ("max_repair", "objective_value")]
+    + [("lpv", ("policy", k)) for k in _BLOCK + ["noise_covariances", "inverse_covariances"]]
+    + [("seds", ("policy", k)) for k in ("joint_means", "joint_covariances")]
+    + [("hmm", ("policy", k)) for k in ("topology", "subtasks", "termination_means",
+                                        "termination_covariances", "startprob", "transmat")]
+    + [("hmm", ("policy", "subtasks", 1, k)) for k in _BLOCK + ["noise_covariances"]]
+    + [("hmm", ("simulation", k)) for k in ("eps_corr", "min_rate", "switch_tol")]
+    + [("lpv", ("hyperparameters", k)) for k in ("eps", "n_components", "random_state")]
+    + [("hmm", ("hyperparameters", k)) for k in ("eps", "topology", "n_subtasks", "eps_corr")]
+)
+
+
+@pytest.mark.parametrize("name, path", _MISSING)
+def test_missing_keys_raise_value_error(small, name, path):
+    d = _copy(small, name)
+    del _get(d, path[:-1])[path[-1]]
+    _rejected(d, re.escape(path[-1]))
+    if name == "hmm" and path[0] != "hyperparameters" or path[-1] == "eps":
+        with pytest.raises(ValueError):
+            SequenceController(d)
+
+
+@pytest.mark.parametrize("name, path", [
+    ("lpv", ()), ("lpv", ("fit_info",)), ("lpv", ("policy",)), ("seds", ("policy",)),
+    ("hmm", ("policy",)), ("hmm", ("policy", "subtasks", 0)), ("hmm", ("simulation",)),
+])
+def test_rejects_unknown_keys(small, name, path):
+    d = _copy(small, name)
+    _get(d, path)["controller_gain"] = 1.0
+    _rejected(d, "unknown", "controller_gain")
+    d = _copy(small, name)
+    if name != "hmm":
+        d["simulation"] = small["hmm"]["simulation"]   # only sequences have one
+        _rejected(d, "unknown", "simulation")
+
+
+@pytest.mark.parametrize("name, path, value", [
+    ("lpv", ("n_state",), "2"),
+    ("lpv", ("n_state",), 2.0),
+    ("lpv", ("n_state",), True),
+    ("lpv", ("n_state",), 0),
+    ("lpv", ("n_features_in",), 2.5),
+    ("lpv", ("output_1d",), 0),
+    ("lpv", ("output_1d",), "false"),
+    ("lpv", ("scheduling",), 3),
+    ("lpv", ("scheduling",), "time"),
+    ("lpv", ("package_version",), 1),
+    ("lpv", ("feature_names_in",), [1, 2]),
+    ("lpv", ("hyperparameters",), [1, 2]),
+    ("lpv", ("fit_info",), None),
+    ("lpv", ("fit_info", "converged"), "yes"),
+    ("lpv", ("fit_info", "n_iter"), 1.5),
+    ("lpv", ("fit_info", "n_iter"), True),
+    ("lpv", ("fit_info", "n_iter"), -1),
+    ("lpv", ("fit_info", "lower_bound"), "-3"),
+    ("lpv", ("fit_info", "stability_margin"), None),
+    ("seds", ("fit_info", "max_repair"), -1.0),
+    ("lpv", ("policy",), []),
+    ("lpv", ("policy", "A"), "identity"),
+    ("lpv", ("policy", "time_scale"), -1.0),
+    ("lpv", ("policy", "time_scale"), "1"),
+    ("hmm", ("policy", "topology"), 5),
+    ("hmm", ("policy", "topology"), "tree"),
+    ("hmm", ("policy", "subtasks"), {"0": {}}),
+    ("hmm", ("policy", "subtasks", 0), [1.0]),
+    ("hmm", ("simulation", "eps_corr"), "1"),
+    ("hmm", ("simulation", "eps_corr"), 0.0),
+    ("hmm", ("simulation", "switch_tol"), 1.0),
+    ("hmm", ("simulation", "min_rate"), -0.1),
+])
+def test_rejects_wrong_types(small, name, path, value):
+    d = _copy(small, name)
+    _set(d, path, value)
+    _rejected(d, re.escape(_field(path)))
+
+
+@pytest.mark.parametrize("leaf", ["1.0", True, None, {"re": 1.0}])
+def test_rejects_non_numbers_inside_arrays(small, leaf):
+    d = _copy(small, "lpv")
+    d["policy"]["A"][0][0][0] = leaf           # numpy would turn "1.0" and True into 1.0
+    _rejected(d, re.escape("policy['A']"), "number")
+
+
+@pytest.mark.parametrize("name, key, value, field", [
+    ("lpv", "max_stretch", 2.0, "max_stretch"),
+    ("lpv", "eps", True, r"hyperparameters\['eps'\]"),
+    ("lpv", "eps", "0.05", r"hyperparameters\['eps'\]"),
+    ("lpv", "n_components", "2", r"hyperparameters\['n_components'\]"),
+    ("lpv", "n_components", 0, r"hyperparameters\['n_components'\]"),
+    ("lpv", "lyapunov", "cubic", r"hyperparameters\['lyapunov'\]"),
+    ("lpv", "tol", -1.0, r"hyperparameters\['tol'\]"),
+    ("lpv", "random_state", True, r"hyperparameters\['random_state'\]"),
+    ("lpv", "attractor", [0.0, 0.0, 0.0], r"hyperparameters\['attractor'\]"),
+    ("lpv", "attractor", "origin", r"hyperparameters\['attractor'\]"),
+    ("seds", "objective", "hinge", r"hyperparameters\['objective'\]"),
+    ("hmm", "topology", "tree", r"hyperparameters\['topology'\]"),
+    ("hmm", "eps_corr", -1.0, r"hyperparameters\['eps_corr'\]"),
+])
+def test_rejects_bad_hyperparameters(small, name, key, value, field):
+    d = _copy(small, name)
+    d["hyperparameters"][key] = value
+    _rejected(d, field)
+
+
+def test_hyperparameters_agree_with_the_policy(small):
+    # a fixed attractor hyperparameter that is not the policy's attractor
+    d = _copy(small, "lpv")
+    d["hyperparameters"]["attractor"] = [1.0, 2.0]
+    _rejected(d, re.escape("policy['attractor']"), "fixed")
+    d["hyperparameters"]["attractor"] = list(d["policy"]["attractor"])
+    from_dict(d)
+    # eps_corr of the stabilizing input
+    d = _copy(small, "hmm")
+    d["simulation"]["eps_corr"] = 2 * d["simulation"]["eps_corr"]
+    _rejected(d, re.escape("simulation['eps_corr']"))
+
+
+def test_rejects_transmat_and_topology_mismatch(small):
+    d = _copy(small, "hmm")
+    d["policy"]["transmat"] = [[0.5, 0.5], [0.0, 1.0]]
+    _rejected(d, re.escape("policy['transmat']"), "topology")
+    with pytest.raises(ValueError, match="transmat"):
+        SequenceController(d)
+    # a consistent periodic block under a left-to-right estimator
+    d = _copy(small, "hmm")
+    assert d["hyperparameters"]["topology"] == "left-to-right"
+    d["policy"]["topology"] = "periodic"
+    d["policy"]["transmat"] = [[0.0, 1.0], [1.0, 0.0]]
+    _rejected(d, re.escape("policy['topology']"))
+
+
+def test_rejects_termination_means_off_the_attractors(small):
+    d = _copy(small, "hmm")
+    d["policy"]["termination_means"][0][0] += 1.0
+    _rejected(d, re.escape("policy['termination_means']"), "attractors")
+    with pytest.raises(ValueError, match="termination_means"):
+        SequenceController(d)
+
+
+def test_rejects_forged_certificate_in_the_controller(small):
+    d = _copy(small, "hmm")
+    A = d["policy"]["subtasks"][1]["A"]
+    A[0] = (-np.asarray(A[0])).tolist()
+    with pytest.raises(ValueError, match=r"policy\['subtasks'\]\[1\]\['A'\] violates"):
+        SequenceController(d)
+    _rejected(d, r"policy\['subtasks'\]\[1\]\['A'\] violates")
+
+
+def test_rejects_json_constants_and_repeated_keys(small, tmp_path):
+    text = json.dumps(small["lpv"])
+    path = tmp_path / "nan.json"
+    path.write_text(text.replace('"lower_bound": ', '"lower_bound": NaN, "x": ', 1))
+    with pytest.raises(ValueError, match="NaN"):
+        load_json(path)
+    path.write_text(text.replace('"n_state": ', '"n_state": 3, "n_state": ', 1))
+    with pytest.raises(ValueError, match="repeats the key 'n_state'"):
+        load_json(path)
+    path.write_bytes(b'{"schema": "\xff"}')
+    with pytest.raises(ValueError, match="UTF-8"):
+        load_json(path)
+    path.write_text(text[:-10])
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_json(path)
+
+
+def test_oversize_file_is_rejected_unread(small, tmp_path):
+    path = save_json(small["lpv"], tmp_path / "policy.json")
+    size = path.stat().st_size
+    assert load_json(path, max_bytes=size, as_dict=True) == small["lpv"]
+    with pytest.raises(ValueError, match="max_bytes"):
+        load_json(path, max_bytes=size - 1)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="max_bytes"):
+            load_json(path, max_bytes=bad)
+    # a file over the default limit (sparse: nothing is written or read)
+    big = tmp_path / "big.json"
+    with big.open("wb") as f:
+        f.truncate(MAX_BYTES + 1)
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match="max_bytes"):
+        load_json(big)
+    assert time.perf_counter() - start < 0.1
+
+
+def test_many_matrices_fail_fast(small, tmp_path):
+    """The issue's 5 MB file of 200,000 matrices took 18 s to fail."""
+    K = 200_000
+    minus_identity = [[-1.0, 0.0], [0.0, -1.0]]
+    d = _copy(small, "lpv")
+    d["policy"]["A"] = [minus_identity] * K           # cheap: one list, K references
+    start = time.perf_counter()
+    _rejected(d, re.escape("policy['A']"), "shape")
+    # every array with K components: the size limit fires before any conversion
+    for key, value in d["policy"].items():
+        if key not in ("attractor", "lyapunov_matrix", "time_scale", "weights"):
+            d["policy"][key] = [value[0]] * K
+    d["policy"]["weights"] = [1.0 / K] * K
+    _rejected(d, re.escape("policy['weights']"), f"{K} components", str(MAX_COMPONENTS))
+    assert time.perf_counter() - start < 0.5
+    # the same through a file of about 5 MB (built as text, without json.dumps of K items)
+    e = _copy(small, "lpv")
+    e["policy"]["A"] = "@A@"
+    text = json.dumps(e).replace('"@A@"', "[" + ", ".join([json.dumps(minus_identity)] * K)
+                                 + "]")
+    path = tmp_path / "many.json"
+    path.write_text(text)
+    assert path.stat().st_size > 5_000_000
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=re.escape("policy['A']")):
+        load_json(path)
+    assert time.perf_counter() - start < 1.0
+
+
+def test_sizes_are_limited_before_conversion(small):
+    d = _copy(small, "lpv")
+    d["n_state"] = MAX_STATE + 1
+    _rejected(d, "n_state", str(MAX_STATE))
+    d = _copy(small, "hmm")
+    d["policy"]["subtasks"] = d["policy"]["subtasks"] * (MAX_SUBTASKS // 2 + 1)
+    _rejected(d, re.escape("policy['subtasks']"), str(MAX_SUBTASKS))
+
+
+def test_deep_nesting_is_a_value_error(small, tmp_path):
+    depth = 100_000
+    e = _copy(small, "lpv")
+    e["policy"]["A"] = "@A@"
+    path = tmp_path / "deep.json"
+    path.write_text(json.dumps(e).replace('"@A@"', "[" * depth + "]" * depth))
+    with pytest.raises(ValueError, match="nested too deeply"):
+        load_json(path)
+    # the same nesting already in memory: the field is named, nothing recurses
+    nested = 1.0
+    for _ in range(depth):
+        nested = [nested]
+    d = _copy(small, "lpv")
+    d["policy"]["A"] = nested
+    _rejected(d, re.escape("policy['A']"), "shape")
+    d = _copy(small, "lpv")
+    d["hyperparameters"]["attractor"] = nested
+    _rejected(d, re.escape("hyperparameters['attractor']"))
+
+
+def test_policy_velocity_rejects_wrong_feature_count(small):
+    d = _copy(small, "lpv")
+    X = np.zeros((4, 2))
+    assert policy_velocity(d, X).shape == (4, 2)
+    for bad in (np.zeros((4, 3)), np.zeros((4, 1)), np.zeros(3), np.zeros((2, 2, 2))):
+        with pytest.raises(ValueError, match="n_features_in = 2"):
+            policy_velocity(d, bad)
+    with pytest.raises(ValueError, match="NaN"):
+        policy_velocity(d, [[np.nan, 0.0]])
+    d["policy"]["weights"] = [-0.5, 1.5]
+    with pytest.raises(ValueError, match="weights"):
+        policy_velocity(d, X)
+
+
+def test_sequence_controller_validates_its_input(small):
+    for mutate in (lambda d: d["policy"].pop("startprob"),
+                   lambda d: d["simulation"].update(extra=1.0),
+                   lambda d: d["policy"]["subtasks"][0].update(A=[[1.0]]),
+                   lambda d: d.update(n_state="2")):
+        d = _copy(small, "hmm")
+        mutate(d)
+        with pytest.raises(ValueError):
+            SequenceController(d)
+    controller = SequenceController(_copy(small, "hmm"))
+    with pytest.raises(ValueError, match="switch_tol"):
+        SequenceController(_copy(small, "hmm"), switch_tol=1.5)
+    with pytest.raises(ValueError, match="x0"):
+        controller.reset(np.zeros(3))
+    x0 = np.asarray(small["hmm"]["policy"]["subtasks"][0]["attractor"]) + 1.0
+    controller.reset(x0)
+    with pytest.raises(ValueError, match="shape"):
+        controller.velocity(np.zeros(3), 0.01)
+    with pytest.raises(ValueError, match="dt"):
+        controller.velocity(x0, -0.01)
+
+
+def test_version_1_file_without_lyapunov_hyperparameter(small):
+    # version-1 files predate the 'lyapunov' hyperparameter: it is read as
+    # "identity", the meaning of version 1 (P = I), not as today's default
+    assert StableLPVRegressor().lyapunov != "identity"
+    d = _as_version_1(small["lpv_identity"])
+    del d["hyperparameters"]["lyapunov"]
+    copy = from_dict(d)
+    assert copy.lyapunov == "identity"
+    np.testing.assert_array_equal(copy.lyapunov_matrix_, np.eye(2))
+    # any other missing hyperparameter is an error, also in version 1
+    del d["hyperparameters"]["tol"]
+    _rejected(d, re.escape("hyperparameters['tol']"), "missing")

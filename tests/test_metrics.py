@@ -42,6 +42,18 @@ def test_attractor_error():
         attractor_error([0.0, 0.0], [0.0, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("true, pred, name", [
+    ([np.nan, 0.0], [0.0, 0.0], "attractor_true"),
+    ([0.0, 0.0], [0.0, np.inf], "attractor_pred"),
+    ([[0.0, 0.0], [1.0, 1.0]], [[0.0, 0.0], [np.nan, 1.0]], "attractor_pred"),
+])
+def test_attractor_error_rejects_nan_like_the_other_metrics(true, pred, name):
+    with pytest.raises(ValueError, match=f"{name} contains NaN"):
+        attractor_error(true, pred)
+    with pytest.raises(ValueError, match="NaN"):        # the other metrics, for reference
+        velocity_rmse(np.atleast_2d(true), np.atleast_2d(pred))
+
+
 # ------------------------------------------------------------------- dtw_distance
 
 def dtw_reference(a, b):
