@@ -14,6 +14,7 @@ from contextlib import contextmanager
 import numpy as np
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ._lpv_em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import check_step, integrate, max_stable_step, raise_if_diverged
 from ._validation import check_states
@@ -33,7 +34,6 @@ def _package_version():
     return __version__
 
 
-STATIONARY_SPEED = 1e-3  # samples slower than this times the RMS speed are pauses
 
 
 @contextmanager

@@ -143,21 +143,27 @@ def floor_probabilities(p, floor=1e-10):
     return p / p.sum()
 
 
-def speed_labels(speed, starts, S, topology, rng, run):
-    """Initial labels from the deep minima of the speed of each sequence."""
+def speed_labels(speed, starts, S, topology, rng, run, depth=0.1):
+    """Initial labels from the stops of each sequence (its deepest speed minima).
+
+    Goal-directed subtasks come to (near) rest at their attractors. Cut
+    candidates are the samples slower than ``depth`` times the sequence's
+    median speed, taken deepest first and at least ``T / (8 S)`` samples
+    apart (and from the ends), which keeps one cut per stop: a stop is often
+    a single sample at rest between a slow approach and a finite-difference
+    spike, so the raw speed is used (a moving average blurs it away).
+    """
     labels = np.empty(len(speed), dtype=int)
     for lo, hi in zip(starts[:-1], starts[1:]):
         T = hi - lo
         v = speed[lo:hi]
-        width = max(1, T // (20 * S))
-        sm = np.convolve(v, np.ones(2 * width + 1) / (2 * width + 1), mode="same")
-        interior = np.arange(1, T - 1)
-        is_min = (sm[interior] <= sm[interior - 1]) & (sm[interior] <= sm[interior + 1])
-        cand = interior[is_min & (sm[interior] < 0.25 * np.median(sm))]
         gap = max(2, T // (8 * S))
+        threshold = depth * np.median(v)
         cuts = []
-        for c in cand[np.argsort(sm[cand])]:  # deepest first, keep separated ones
-            if all(abs(c - k) >= gap for k in cuts) and gap <= c <= T - gap:
+        for c in np.argsort(v, kind="stable"):  # deepest first, keep separated ones
+            if v[c] >= threshold:
+                break
+            if gap <= c <= T - gap and all(abs(c - k) >= gap for k in cuts):
                 cuts.append(int(c))
         if topology == "left-to-right":
             cuts = sorted(cuts[:S - 1])

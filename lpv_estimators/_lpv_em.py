@@ -26,6 +26,7 @@ from ._stable_qp import SolverDiagnostics, solve_stable_lsq
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "identity")
+STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
 
 
 @dataclass
@@ -349,6 +350,12 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
                 state, velocity, attractor, settings,
                 use_distance=not first or settings.attractor_init == "sink",
             )[:, None]
+        # a sample at rest says only "this is an equilibrium": away from the
+        # attractor (a pause, or an HMM subtask's boundary sample that belongs
+        # to the previous subtask) it would drag the attractor to itself
+        resting = np.sum(velocity ** 2, axis=1) <= STATIONARY_SPEED ** 2
+        if np.any(resting):
+            resp_inv = np.where(resting[:, None], 0.0, resp_inv)
         previous = attractor
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,

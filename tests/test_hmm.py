@@ -1,10 +1,12 @@
 """Tests of HMMLPVSequencer (paper section 3) on chained LASA sequences."""
 
 import pickle
+import warnings
 
 import numpy as np
 import pytest
 import sklearn
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import FunctionTransformer
@@ -229,3 +231,32 @@ def test_termination_m_step_is_robust(case):
     P = fit_termination_precision(diff, w_end, w_stay, np.eye(2), np.eye(2), 1e-8)
     assert np.all(np.isfinite(P))
     assert np.linalg.eigvalsh(P).min() > 0
+
+
+def test_speed_initialization_finds_single_sample_stops():
+    """A stop between a slow approach and a finite-difference spike is one sample at
+    rest; the periodic initialization must cut there (a moving average missed it)."""
+    from lpv_estimators._hmm_em import speed_labels
+
+    T, S = 600, 3
+    rng = np.random.default_rng(0)
+    speed = 1.0 + 0.1 * rng.random(T)
+    truth = np.repeat(np.arange(6) % S, 100)
+    for c in range(100, T, 100):
+        speed[c - 4:c] = [0.7, 0.5, 0.3, 0.3]  # slow approach
+        speed[c] = 0.0                           # at rest
+        speed[c + 1] = 1.4                       # finite-difference spike
+    labels = speed_labels(speed, np.array([0, T]), S, "periodic", np.random.RandomState(0), 0)
+    assert np.mean(labels == truth) > 0.99
+
+
+def test_periodic_chain_segments_with_defaults():
+    seq = make_lasa_sequence(["GShape", "Line", "Sine"], periodic=True, subsample=10,
+                             random_state=0)
+    model = HMMLPVSequencer(n_subtasks=3, topology="periodic", random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    labels = model.predict_subtasks(seq.data, seq.sequence_ids)
+    acc = max(np.mean((labels + k) % 3 == seq.subtasks) for k in range(3))
+    assert acc > 0.95  # measured 0.976 (0.84 before the stop-based initialization)
