@@ -199,7 +199,8 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None):
+                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
+                    max_samples=20000):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
     Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
@@ -232,6 +233,13 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
         Cutting planes, to warm-start the next call.
     """
     n = state.shape[1]
+    if state.shape[0] > max_samples:
+        # P has n (n + 1) / 2 entries: a spread of max_samples samples pins it
+        # down; the subset is taken in position order, so it does not depend
+        # on the order of the rows
+        keep = np.lexsort(state.T[::-1])[
+            np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
+        state, velocity = state[keep], velocity[keep]
     d = state - attractor
     d_norm = np.linalg.norm(d, axis=1)
     norm = d_norm * np.linalg.norm(velocity, axis=1)
