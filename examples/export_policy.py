@@ -7,12 +7,12 @@ exported policies with the numpy-only reference evaluator
 C++ / ROS controller implements): a 100 Hz control loop that integrates the
 commanded velocity, next to the estimator's own ``simulate``.
 
-    python examples/export_policy.py --output policies/
+    python examples/export_policy.py                    # writes ./policies/*.json
+    python examples/export_policy.py --output /tmp/policies
 """
 
 import argparse
 import json
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ def export_single(out):
     model = StableLPVRegressor(n_components=6, random_state=0).fit(lasa.data, lasa.target)
     path = save_json(model, out / "sshape_policy.json", indent=1)
     d = load_json(path, as_dict=True)
-    print(f"{path.name}: schema v{d['schema_version']}, {d['estimator']}, "
+    print(f"{path.resolve()}: schema v{d['schema_version']}, {d['estimator']}, "
           f"{len(d['policy']['A'])} components, {path.stat().st_size / 1024:.1f} kB")
     rebuilt = load_json(path)
     same = np.array_equal(rebuilt.predict(lasa.data), model.predict(lasa.data))
@@ -49,7 +49,7 @@ def export_sequence(out):
     model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
     path = save_json(model, out / "sequence_policy.json")
     d = json.loads(path.read_text())
-    print(f"{path.name}: {d['estimator']}, {d['policy']['topology']}, "
+    print(f"{path.resolve()}: {d['estimator']}, {d['policy']['topology']}, "
           f"{len(d['policy']['subtasks'])} subtasks, {path.stat().st_size / 1024:.1f} kB")
     rebuilt = load_json(path)
     ids = seq.sequence_ids
@@ -70,19 +70,17 @@ def export_sequence(out):
     gap = np.abs(np.array(path_xy) - traj[0]).max()
     print(f"  numpy-only controller vs simulate: max difference {gap:.1e} mm, same "
           f"subtasks: {np.array_equal(subtasks, sim_subtasks[0, :-1])}, ends in subtask "
-          f"{controller.subtask} at {np.round(x, 3)}")
+          f"{controller.subtask + 1} of {model.n_subtasks} at {np.round(x, 3)}")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--output", type=Path, default=None,
-                        help="directory for the JSON files (default: a temporary one)")
+    parser.add_argument("--output", type=Path, default=Path("policies"),
+                        help="directory for the JSON files (default: ./policies)")
     args = parser.parse_args(argv)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) if args.output is None else args.output
-        out.mkdir(parents=True, exist_ok=True)
-        export_single(out)
-        export_sequence(out)
+    args.output.mkdir(parents=True, exist_ok=True)
+    export_single(args.output)
+    export_sequence(args.output)
 
 
 if __name__ == "__main__":

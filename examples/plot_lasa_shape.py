@@ -8,6 +8,9 @@ demonstrations' starts and from far away.
 
     python examples/plot_lasa_shape.py                  # shows the figure
     python examples/plot_lasa_shape.py --shape Sshape --output figures/
+
+Without a display (e.g. over ssh) the figure is saved in the current directory
+and its path printed.
 """
 
 import argparse
@@ -17,6 +20,30 @@ import numpy as np
 
 from lpv_estimators import StableLPVRegressor
 from lpv_estimators.datasets import load_lasa
+
+
+def show_or_save(figures, output):
+    """Show the figures, or save them (``{file name: figure}``) and print their paths.
+
+    They are saved in ``output`` when it is given, and in the current directory when
+    there is no display to show them on (a headless machine, where matplotlib falls
+    back to a non-interactive backend and ``plt.show()`` would do nothing).
+    """
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    backend = matplotlib.get_backend().lower()
+    if output is None:
+        if backend not in {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}:
+            plt.show()
+            return
+        output = Path.cwd()
+        print(f"No display (matplotlib backend {backend!r}): saving the figures instead.")
+    output.mkdir(parents=True, exist_ok=True)
+    for name, fig in figures.items():
+        path = output / name
+        fig.savefig(path, dpi=110)
+        print(f"figure saved: {path.resolve()}")
 
 
 def main(argv=None):
@@ -37,8 +64,9 @@ def main(argv=None):
     error = np.linalg.norm(model.attractor_ - lasa.attractor)
     print(f"{args.shape}: learned attractor {np.round(model.attractor_, 2)} "
           f"(error {error:.2f} mm), {model.n_iter_} EM iterations")
-    print(f"stability margin min_c lambda_min(A_c + A_c^T) = {model.stability_margin_:.4f} "
-          f">= eps = {model.eps}")
+    print(f"certified: every A_c^T P + P A_c >= margin * P with margin "
+          f"{model.stability_margin_:.4f} >= eps = {model.eps} (dimensionless; P is the "
+          "learned lyapunov_matrix_)")
     print(f"R^2 of the velocities: {model.score(lasa.data, lasa.target):.3f}")
 
     starts = lasa.data[lasa.time == 0]
@@ -47,7 +75,7 @@ def main(argv=None):
     miss = np.linalg.norm(paths[:, -1] - model.attractor_, axis=1).max()
     print(f"rollouts: every one ends within {miss:.3f} mm of the attractor")
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     plot_streamlines(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[0])
     axes[0].set_title(f"{args.shape}: streamlines and demonstrations")
     plot_activations(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[1])
@@ -55,12 +83,7 @@ def main(argv=None):
     plot_rollouts(paths, model=model, X=lasa.data, sequence_ids=lasa.sequence_ids,
                   ax=axes[2])
     axes[2].set_title("rollouts (from the starts and from far away)")
-    fig.tight_layout()
-    if args.output is not None:
-        args.output.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.output / f"lasa_{args.shape}.png", dpi=110)
-    else:
-        plt.show()
+    show_or_save({f"lasa_{args.shape}.png": fig}, args.output)
 
 
 if __name__ == "__main__":

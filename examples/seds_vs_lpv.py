@@ -6,6 +6,9 @@ Prints the attractor error, the mean velocity error ``mean ||v - v_hat||``
 (the paper's measure) and the fit time, and draws the four velocity fields.
 
     python examples/seds_vs_lpv.py --shape GShape --output figures/
+
+Without a display the figure is saved in the current directory and its path
+printed.
 """
 
 import argparse
@@ -16,6 +19,30 @@ import numpy as np
 
 from lpv_estimators import SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import load_lasa
+
+
+def show_or_save(figures, output):
+    """Show the figures, or save them (``{file name: figure}``) and print their paths.
+
+    They are saved in ``output`` when it is given, and in the current directory when
+    there is no display to show them on (a headless machine, where matplotlib falls
+    back to a non-interactive backend and ``plt.show()`` would do nothing).
+    """
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    backend = matplotlib.get_backend().lower()
+    if output is None:
+        if backend not in {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}:
+            plt.show()
+            return
+        output = Path.cwd()
+        print(f"No display (matplotlib backend {backend!r}): saving the figures instead.")
+    output.mkdir(parents=True, exist_ok=True)
+    for name, fig in figures.items():
+        path = output / name
+        fig.savefig(path, dpi=110)
+        print(f"figure saved: {path.resolve()}")
 
 
 def main(argv=None):
@@ -39,7 +66,7 @@ def main(argv=None):
         "LPV-EM, known attractor": StableLPVRegressor(C, attractor=goal, random_state=0),
         "LPV-EM, attractor learned": StableLPVRegressor(C, random_state=0),
     }
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.6))
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.8), layout="constrained")
     print(f"{args.shape}, {C} components, {len(X)} samples")
     print(f"{'model':28s} {'attractor error':>16s} {'velocity error':>15s} {'fit':>7s}")
     for ax, (name, model) in zip(axes, models.items()):
@@ -51,12 +78,7 @@ def main(argv=None):
         print(f"{name:28s} {att_err:13.2f} mm {vel_err:10.2f} mm/s {seconds:6.2f}s")
         plot_streamlines(model, X, sequence_ids=lasa.sequence_ids, ax=ax)
         ax.set_title(f"{name}\nattractor error {att_err:.1f} mm", fontsize=10)
-    fig.tight_layout()
-    if args.output is not None:
-        args.output.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.output / f"seds_vs_lpv_{args.shape}.png", dpi=100)
-    else:
-        plt.show()
+    show_or_save({f"seds_vs_lpv_{args.shape}.png": fig}, args.output)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,9 @@ paper's Figure 3.
 
     python examples/task_sequence.py                    # shows the figure
     python examples/task_sequence.py --output figures/
+
+Without a display the figures are saved in the current directory and their
+paths printed. Subtasks are numbered 1..S, as in the paper.
 """
 
 import argparse
@@ -18,6 +21,30 @@ import numpy as np
 
 from lpv_estimators import HMMLPVSequencer
 from lpv_estimators.datasets import make_lasa_sequence
+
+
+def show_or_save(figures, output):
+    """Show the figures, or save them (``{file name: figure}``) and print their paths.
+
+    They are saved in ``output`` when it is given, and in the current directory when
+    there is no display to show them on (a headless machine, where matplotlib falls
+    back to a non-interactive backend and ``plt.show()`` would do nothing).
+    """
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    backend = matplotlib.get_backend().lower()
+    if output is None:
+        if backend not in {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}:
+            plt.show()
+            return
+        output = Path.cwd()
+        print(f"No display (matplotlib backend {backend!r}): saving the figures instead.")
+    output.mkdir(parents=True, exist_ok=True)
+    for name, fig in figures.items():
+        path = output / name
+        fig.savefig(path, dpi=110)
+        print(f"figure saved: {path.resolve()}")
 
 
 def main(argv=None):
@@ -71,21 +98,15 @@ def main(argv=None):
         results[name] = (traj, subtasks, corrected)
 
     sub = plot_subtasks(model, X, sequence_ids=ids)
-    sub.axes[0].figure.suptitle("learned subtasks: dynamics, termination P(b=1|s, xi), "
-                                "Viterbi segmentation")
-    sub.axes[0].figure.tight_layout()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    sub.axes[0].figure.suptitle(r"learned subtasks: dynamics, termination "
+                                r"$P(b=1 \mid s, \xi)$, Viterbi segmentation")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
     for ax, (name, (traj, subtasks, corrected)) in zip(axes, results.items()):
         plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
                       sequence_ids=ids, ax=ax)
         ax.set_title(f"rollouts, {name}", fontsize=10)
-    fig.tight_layout()
-    if args.output is not None:
-        args.output.mkdir(parents=True, exist_ok=True)
-        sub.axes[0].figure.savefig(args.output / "task_sequence_subtasks.png", dpi=100)
-        fig.savefig(args.output / "task_sequence_rollouts.png", dpi=100)
-    else:
-        plt.show()
+    show_or_save({"task_sequence_subtasks.png": sub.axes[0].figure,
+                  "task_sequence_rollouts.png": fig}, args.output)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Plots of fitted 2-D policies (matplotlib, the optional ``plot`` extra).
+"""Plots of fitted policies (matplotlib, the optional ``plot`` extra).
 
 Every function draws on an existing :class:`~matplotlib.axes.Axes` when
 ``ax`` is given (or creates a figure when ``ax=None``) and returns a
@@ -6,8 +6,22 @@ Every function draws on an existing :class:`~matplotlib.axes.Axes` when
 be restyled or tested. matplotlib is imported only when a function is
 called; install it with ``pip install 'lpv-estimators[plot]'``.
 
-The plotting functions need a quasi-LPV model of a 2-D state (``alpha =
-xi``, the case that can be simulated), e.g. a model of a LASA shape.
+The field plots (:func:`plot_streamlines`, :func:`plot_activations`,
+:func:`plot_subtasks`) need a quasi-LPV model (``alpha = xi``, the case that
+can be simulated). For a 2-D state they draw the whole field. For a state of
+more dimensions they draw a **2-D slice through the attractor**: the plane
+``{xi : xi_k = xi*_k for every k not in dims}`` spanned by the two state
+coordinates ``dims`` (default ``(0, 1)``), passing through the attractor
+``xi*`` (or the point ``through``). At every point of the plane they show the
+``dims`` components of the model's velocity (its projection onto the plane)
+and the activations there; demonstrations are drawn as their projections onto
+the plane. :func:`plot_rollouts` and :func:`plot_demonstrations` draw 2-D
+states on ordinary axes and 3-D states on 3-D axes.
+
+Subtasks and components are numbered from 1 in the figures (``subtask 1 ..
+S``, as in the paper), while the ``subtask=`` arguments and
+``predict_subtasks`` use Python indices ``0 .. S-1``: index ``k`` is drawn as
+subtask ``k + 1``.
 """
 
 import numpy as np
@@ -38,10 +52,24 @@ def _pyplot():
     return plt
 
 
-def _axes(ax):
+def _is_3d(ax):
+    return getattr(ax, "name", "") == "3d"
+
+
+def _axes(ax, three_d=False):
     plt = _pyplot()
     if ax is None:
-        _, ax = plt.subplots(figsize=(5.0, 4.5))
+        if three_d:
+            fig = plt.figure(figsize=(6.0, 5.0))
+            ax = fig.add_subplot(projection="3d")
+        else:
+            _, ax = plt.subplots(figsize=(5.0, 4.5))
+    elif three_d and not _is_3d(ax):
+        raise ValueError(
+            "A 3-D state needs 3-D axes: create them with "
+            "fig.add_subplot(projection='3d'), or pass ax=None.")
+    elif not three_d and _is_3d(ax):
+        raise ValueError("A 2-D state is drawn on 2-D axes; ax is a 3-D Axes.")
     return ax
 
 
@@ -57,12 +85,14 @@ def _is_sequencer(model):
 
 
 def _check_model(model, subtask=None):
-    """A fitted 2-D quasi-LPV model; returns the mixture policy to draw."""
+    """A fitted quasi-LPV model of a state of 2 or more dimensions; returns
+    the mixture policy to draw (the subtask's for an HMMLPVSequencer)."""
     check_is_fitted(model)
     policy = model.policy_
-    if policy.n_state != 2:
+    if policy.n_state < 2:
         raise ValueError(
-            f"The plots need a 2-D state; this model has n_state_={policy.n_state}."
+            f"The plots need a state of at least 2 dimensions; this model has "
+            f"n_state_={policy.n_state}."
         )
     if not policy.is_quasi_lpv:
         raise ValueError(
@@ -74,7 +104,8 @@ def _check_model(model, subtask=None):
         if subtask is None:
             raise ValueError("Pass subtask= for an HMMLPVSequencer (or use plot_subtasks).")
         if not (0 <= int(subtask) < S):
-            raise ValueError(f"subtask must be in [0, {S}), got {subtask!r}.")
+            raise ValueError(f"subtask must be in [0, {S}), got {subtask!r} (figures "
+                             "label subtask index k as 'subtask k+1').")
         return policy.subtasks[int(subtask)]
     if subtask is not None:
         raise ValueError("subtask= is only for an HMMLPVSequencer.")
@@ -86,20 +117,64 @@ def _mixture_field(block, points):
     return block.velocity(points, points), block.activations(points)
 
 
-def _extent(model, X, extent, pad=0.1):
+class _Plane:
+    """The 2-D slice of the state space that a field plot draws.
+
+    ``{xi : xi_k = through_k for k not in dims}``: the plane through
+    ``through`` spanned by the state coordinates ``dims``. For a 2-D state
+    with ``dims=(0, 1)`` it is the whole state space.
+    """
+
+    def __init__(self, n_state, dims, through):
+        dims = tuple(int(d) for d in dims)
+        if len(dims) != 2 or dims[0] == dims[1] or not all(0 <= d < n_state for d in dims):
+            raise ValueError(f"dims must be two different state coordinates in [0, "
+                             f"{n_state}), got {dims!r}.")
+        through = np.asarray(through, dtype=float).ravel()
+        if through.shape != (n_state,) or not np.all(np.isfinite(through)):
+            raise ValueError(f"through must be a finite point of shape ({n_state},), "
+                             f"got shape {through.shape}.")
+        self.dims, self.through, self.n_state = dims, through, n_state
+        self.fixed = [k for k in range(n_state) if k not in dims]
+
+    def lift(self, uv):
+        """Full states of the plane's points ``uv`` (n, 2)."""
+        points = np.tile(self.through, (uv.shape[0], 1))
+        points[:, self.dims[0]] = uv[:, 0]
+        points[:, self.dims[1]] = uv[:, 1]
+        return points
+
+    def project(self, X):
+        """The ``dims`` coordinates of states ``X`` (n, >= n_state)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        return X[:, list(self.dims)]
+
+    def describe(self):
+        """'xi_3 = 0.12' for the coordinates held fixed (empty for the full plane)."""
+        return ", ".join(rf"$\xi_{k + 1}$ = {self.through[k]:.3g}" for k in self.fixed)
+
+
+def _plane(block, dims, through):
+    return _Plane(block.n_state, dims, block.attractor if through is None else through)
+
+
+def _extent(model, X, extent, plane, pad=0.1):
     if extent is not None:
         extent = np.asarray(extent, dtype=float)
         if extent.shape != (4,):
             raise ValueError("extent must be (xmin, xmax, ymin, ymax).")
         return extent
+    d = list(plane.dims)
     if X is not None:
-        pts = np.asarray(X, dtype=float)[:, :2]
+        pts = plane.project(X)
     else:
-        means = model.means_.reshape(-1, 2)
-        sd = np.sqrt(np.diagonal(model.covariances_.reshape(-1, 2, 2), axis1=1, axis2=2))
+        n = plane.n_state
+        means = model.means_.reshape(-1, n)[:, d]
+        variances = np.diagonal(model.covariances_.reshape(-1, n, n), axis1=1, axis2=2)
+        sd = np.sqrt(variances[:, d])
         pts = np.vstack([means - 2 * sd, means + 2 * sd])
     att = model.attractors_ if _is_sequencer(model) else model.attractor_[None]
-    pts = np.vstack([pts, att])
+    pts = np.vstack([pts, att[:, d]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     span = np.maximum(hi - lo, 1e-9)
     lo, hi = lo - pad * span, hi + pad * span
@@ -113,59 +188,104 @@ def _grid(extent, n_grid):
     return xs, ys, xx, yy, np.column_stack([xx.ravel(), yy.ravel()])
 
 
-def _sequences(X, sequence_ids):
-    X = np.asarray(X, dtype=float)[:, :2]
+def _segments(P, sequence_ids):
+    """Split the rows of ``P`` into one array per demonstration."""
     if sequence_ids is None:
-        return [X]
+        return [P]
     ids = np.asarray(sequence_ids)
+    if ids.shape != (P.shape[0],):
+        raise ValueError(f"sequence_ids must have shape ({P.shape[0]},), got {ids.shape}.")
     change = np.flatnonzero(ids[1:] != ids[:-1]) + 1
-    return np.split(X, change)
+    return np.split(P, change)
 
 
-def _draw_demonstrations(ax, X, sequence_ids, color="k", **kwargs):
+def _draw_lines(ax, P, sequence_ids, color="k", label="demonstrations", **kwargs):
+    """One line per demonstration of the (n, 2) or (n, 3) points ``P``."""
     style = dict(color=color, linewidth=1.0, alpha=0.8)
     style.update(kwargs)
     lines = []
-    for k, seg in enumerate(_sequences(X, sequence_ids)):
-        label = "demonstrations" if k == 0 else None
-        lines.extend(ax.plot(seg[:, 0], seg[:, 1], label=label, **style))
+    for k, seg in enumerate(_segments(P, sequence_ids)):
+        lines.extend(ax.plot(*seg.T, label=label if k == 0 else None, **style))
     return lines
 
 
 def _draw_attractor(ax, points, color="tab:red", label="attractor", size=220):
     points = np.atleast_2d(points)
-    return ax.scatter(points[:, 0], points[:, 1], marker="*", s=size, c=[color],
-                      edgecolors="k", linewidths=0.8, zorder=5, label=label)
+    return ax.scatter(*points.T, marker="*", s=size, c=[color], edgecolors="k",
+                      linewidths=0.8, zorder=5, label=label)
 
 
-def _finish(ax, extent):
+def _label_axes(ax, dims=(0, 1, 2)):
+    ax.set_xlabel(rf"$\xi_{dims[0] + 1}$")
+    ax.set_ylabel(rf"$\xi_{dims[1] + 1}$")
+    if _is_3d(ax):
+        ax.set_zlabel(rf"$\xi_{dims[2] + 1}$")
+
+
+def _finish(ax, extent, plane):
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel(r"$\xi_1$")
-    ax.set_ylabel(r"$\xi_2$")
+    _label_axes(ax, plane.dims)
+    text = plane.describe()
+    if not text:
+        return None
+    return ax.text(0.01, 0.01, "slice " + text, transform=ax.transAxes, fontsize=8,
+                   va="bottom", ha="left",
+                   bbox=dict(boxstyle="round,pad=0.2", facecolor="w", alpha=0.7,
+                             edgecolor="none"))
 
 
-def plot_demonstrations(X, sequence_ids=None, *, ax=None, color="k", **kwargs):
-    """Draw demonstrated trajectories (the first two columns of ``X``).
+def _equal_3d(ax, points):
+    """Equal scale on the three axes of a 3-D plot of ``points``."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-9) * 1.05
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def _state_width(X, n_state, ax):
+    """How many leading columns of ``X`` are the drawn state (2 or 3)."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2:
+        raise ValueError(f"X must be 2-D (n_samples, n_features), got shape {X.shape}.")
+    if n_state is None:
+        n_state = 3 if (_is_3d(ax) if ax is not None else X.shape[1] == 3) else 2
+    if n_state not in (2, 3):
+        raise ValueError(f"n_state must be 2 or 3 (the drawn state), got {n_state!r}.")
+    if X.shape[1] < n_state:
+        raise ValueError(f"X has {X.shape[1]} columns; the state to draw has {n_state}.")
+    return X[:, :n_state], n_state
+
+
+def plot_demonstrations(X, sequence_ids=None, *, ax=None, color="k", n_state=None,
+                        **kwargs):
+    """Draw demonstrated trajectories, in 2-D or 3-D.
 
     Parameters
     ----------
     X : array-like of shape (n_samples, n_features)
-        Samples; the first two columns are the 2-D state.
+        Samples; the first ``n_state`` columns are the state drawn.
     sequence_ids : array-like of shape (n_samples,), default=None
         Demonstration label of each sample (contiguous, in time order); one
         line per demonstration. None draws one line.
     ax : matplotlib Axes, default=None
-        Axes to draw on; None creates a figure.
+        Axes to draw on (3-D axes for a 3-D state); None creates a figure.
     color : color, default="k"
+    n_state : {2, 3}, default=None
+        How many leading columns of ``X`` are the state. None: 3 if ``ax`` is
+        a 3-D Axes, or if ``ax`` is None and ``X`` has exactly 3 columns;
+        otherwise 2.
     **kwargs
         Passed to :meth:`matplotlib.axes.Axes.plot`.
 
     Returns
     -------
     Bunch
-        ``ax`` and ``lines`` (list of :class:`~matplotlib.lines.Line2D`).
+        ``ax`` and ``lines`` (list of :class:`~matplotlib.lines.Line2D`, one
+        per demonstration).
 
     Examples
     --------
@@ -178,34 +298,50 @@ def plot_demonstrations(X, sequence_ids=None, *, ax=None, color="k", **kwargs):
     >>> len(out.lines)
     7
     """
-    ax = _axes(ax)
-    lines = _draw_demonstrations(ax, X, sequence_ids, color=color, **kwargs)
-    ax.set_aspect("equal", adjustable="datalim")
+    P, n = _state_width(X, n_state, ax)
+    ax = _axes(ax, three_d=n == 3)
+    lines = _draw_lines(ax, P, sequence_ids, color=color, **kwargs)
+    if n == 3:
+        _equal_3d(ax, P)
+    else:
+        ax.set_aspect("equal", adjustable="datalim")
+    _label_axes(ax)
     return Bunch(ax=ax, lines=lines)
 
 
 def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
                      extent=None, n_grid=100, density=1.2, color="tab:blue",
-                     color_by_speed=False, cmap="viridis"):
-    """Streamlines of a fitted 2-D model, with demonstrations and attractor.
+                     color_by_speed=False, cmap="viridis", dims=(0, 1), through=None):
+    """Streamlines of a fitted model, with demonstrations and attractor.
+
+    For a 2-D state, the streamlines of the learned field. For a state of
+    more dimensions, the streamlines of its projection onto a 2-D slice
+    through the attractor: at every point of the plane spanned by the state
+    coordinates ``dims`` that passes through the attractor, the ``dims``
+    components of the velocity (the other coordinates of the point held at
+    the attractor's). Trajectories leave such a plane, so its streamlines are
+    a picture of the field, not of rollouts (use :func:`plot_rollouts` in
+    3-D for those).
 
     Parameters
     ----------
     model : StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
-        A fitted quasi-LPV model of a 2-D state. For an HMMLPVSequencer,
-        ``subtask`` selects the subtask whose dynamics are drawn.
-    X : array-like of shape (n_samples, 2), default=None
-        Demonstrations to overlay (and the plotted region); None draws only
-        the field, over the region of the mixture components.
+        A fitted quasi-LPV model. For an HMMLPVSequencer, ``subtask``
+        selects the subtask whose dynamics are drawn.
+    X : array-like of shape (n_samples, n_state), default=None
+        Demonstrations to overlay (projected onto the plane: their ``dims``
+        coordinates); they also set the plotted region. None draws only the
+        field, over the region of the mixture components.
     sequence_ids : array-like of shape (n_samples,), default=None
         Demonstration label of each row of ``X`` (one line each).
     subtask : int, default=None
-        Subtask of an HMMLPVSequencer; must be None for the other models.
+        Subtask index (0-based) of an HMMLPVSequencer; must be None for the
+        other models.
     ax : matplotlib Axes, default=None
         Axes to draw on; None creates a figure.
     extent : (xmin, xmax, ymin, ymax), default=None
-        Plotted region; None fits ``X`` (or the components) and the
-        attractor(s) with a 10% margin.
+        Plotted region of the ``dims`` coordinates; None fits ``X`` (or the
+        components) and the attractor(s) with a 10% margin.
     n_grid : int, default=100
         Grid points per axis where the velocity is evaluated.
     density : float, default=1.2
@@ -213,8 +349,17 @@ def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     color : color, default="tab:blue"
         Streamline colour when ``color_by_speed`` is False.
     color_by_speed : bool, default=False
-        Colour the streamlines by the speed of the field (with ``cmap``).
+        Colour the streamlines by the speed of the (projected) field, with
+        ``cmap``.
     cmap : str, default="viridis"
+    dims : (int, int), default=(0, 1)
+        The two state coordinates (0-based) spanning the plotted plane; for a
+        state of more than 2 dimensions, the slice through the attractor
+        described in :func:`plot_streamlines`.
+    through : array-like of shape (n_state,), default=None
+        A point of the plotted plane: the coordinates not in ``dims`` are
+        held at its values. None: the attractor (the subtask's attractor for
+        an HMMLPVSequencer). Irrelevant for a 2-D state.
 
     Returns
     -------
@@ -222,7 +367,9 @@ def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
         ``ax``; ``streamlines`` (:class:`~matplotlib.streamplot.StreamplotSet`);
         ``demonstrations`` (list of Line2D, empty without ``X``);
         ``attractor`` (:class:`~matplotlib.collections.PathCollection`);
-        ``extent``.
+        ``extent``; ``dims`` and ``through`` (the plane drawn);
+        ``slice_label`` (the Text naming the fixed coordinates, None for a
+        2-D state).
 
     Examples
     --------
@@ -239,10 +386,12 @@ def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     (7, 1.0)
     """
     block = _check_model(model, subtask)
+    plane = _plane(block, dims, through)
     ax = _axes(ax)
-    extent = _extent(model, X, extent)
-    xs, ys, xx, yy, points = _grid(extent, int(n_grid))
-    v, _ = _mixture_field(block, points)
+    extent = _extent(model, X, extent, plane)
+    xs, ys, xx, yy, uv = _grid(extent, int(n_grid))
+    v, _ = _mixture_field(block, plane.lift(uv))
+    v = plane.project(v)
     u, w = v[:, 0].reshape(xx.shape), v[:, 1].reshape(xx.shape)
     style = dict(density=density, linewidth=0.8, arrowsize=0.9)
     if color_by_speed:
@@ -250,11 +399,12 @@ def plot_streamlines(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     else:
         style.update(color=color)
     stream = ax.streamplot(xs, ys, u, w, **style)
-    demos = [] if X is None else _draw_demonstrations(ax, X, sequence_ids)
-    att = _draw_attractor(ax, block.attractor)
-    _finish(ax, extent)
+    demos = [] if X is None else _draw_lines(ax, plane.project(X), sequence_ids)
+    att = _draw_attractor(ax, plane.project(block.attractor))
+    label = _finish(ax, extent, plane)
     return Bunch(ax=ax, streamlines=stream, demonstrations=demos, attractor=att,
-                 extent=extent)
+                 extent=extent, dims=plane.dims, through=plane.through,
+                 slice_label=label)
 
 
 def _ellipse(mean, cov, n_std, color):
@@ -268,22 +418,27 @@ def _ellipse(mean, cov, n_std, color):
 
 
 def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
-                     extent=None, n_grid=200, n_std=2.0, alpha=0.35):
-    """Activation regions ``argmax_c h_c(xi)`` of the components of a 2-D model.
+                     extent=None, n_grid=200, n_std=2.0, alpha=0.35, dims=(0, 1),
+                     through=None):
+    """Activation regions ``argmax_c h_c(xi)`` of the components of a model.
 
     Each region is where one local linear system dominates the mixture
     (eq. 6); the ellipses are the components' Gaussians ``mu_c, Sigma_c``
-    at ``n_std`` standard deviations.
+    at ``n_std`` standard deviations, labelled 1..C. For a state of more
+    than 2 dimensions, the regions are those on the slice through the
+    attractor (see :func:`plot_streamlines`) and the ellipses are the
+    Gaussians' marginals on the ``dims`` coordinates.
 
     Parameters
     ----------
     model : StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
-        A fitted quasi-LPV model of a 2-D state (``subtask`` selects the
-        subtask of an HMMLPVSequencer).
-    X : array-like of shape (n_samples, 2), default=None
-        Demonstrations to overlay.
+        A fitted quasi-LPV model (``subtask`` selects the subtask of an
+        HMMLPVSequencer).
+    X : array-like of shape (n_samples, n_state), default=None
+        Demonstrations to overlay (projected onto the plane).
     sequence_ids : array-like of shape (n_samples,), default=None
     subtask : int, default=None
+        Subtask index (0-based) of an HMMLPVSequencer.
     ax : matplotlib Axes, default=None
     extent : (xmin, xmax, ymin, ymax), default=None
     n_grid : int, default=200
@@ -291,6 +446,14 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
         Size of the ellipses in standard deviations.
     alpha : float, default=0.35
         Opacity of the filled regions.
+    dims : (int, int), default=(0, 1)
+        The two state coordinates (0-based) spanning the plotted plane; for a
+        state of more than 2 dimensions, the slice through the attractor
+        described in :func:`plot_streamlines`.
+    through : array-like of shape (n_state,), default=None
+        A point of the plotted plane: the coordinates not in ``dims`` are
+        held at its values. None: the attractor (the subtask's attractor for
+        an HMMLPVSequencer). Irrelevant for a 2-D state.
 
     Returns
     -------
@@ -298,7 +461,9 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
         ``ax``; ``regions`` (:class:`~matplotlib.contour.QuadContourSet`);
         ``ellipses`` (list of :class:`~matplotlib.patches.Ellipse`, one per
         component); ``means`` (PathCollection); ``attractor``;
-        ``demonstrations``; ``colors`` (one per component); ``extent``.
+        ``demonstrations``; ``colors`` (one per component); ``extent``;
+        ``dims``, ``through`` and ``slice_label`` (see
+        :func:`plot_streamlines`).
 
     Examples
     --------
@@ -315,30 +480,35 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     5
     """
     block = _check_model(model, subtask)
+    plane = _plane(block, dims, through)
     ax = _axes(ax)
-    extent = _extent(model, X, extent)
-    _, _, xx, yy, points = _grid(extent, int(n_grid))
-    _, h = _mixture_field(block, points)
+    extent = _extent(model, X, extent, plane)
+    _, _, xx, yy, uv = _grid(extent, int(n_grid))
+    _, h = _mixture_field(block, plane.lift(uv))
     C = h.shape[1]
     colors = _colors(C)
     label = np.argmax(h, axis=1).reshape(xx.shape)
     regions = ax.contourf(xx, yy, label, levels=np.arange(C + 1) - 0.5, colors=colors,
                           alpha=alpha)
+    d = list(plane.dims)
+    means2 = block.means[:, d]
     ellipses = []
     for c in range(C):
-        e = _ellipse(block.means[c], block.covariances[c], n_std, colors[c])
+        e = _ellipse(means2[c], block.covariances[c][np.ix_(d, d)], n_std, colors[c])
         ax.add_patch(e)
         ellipses.append(e)
-    means = ax.scatter(block.means[:, 0], block.means[:, 1], c=colors, s=30,
-                       edgecolors="k", zorder=4)
+    means = ax.scatter(means2[:, 0], means2[:, 1], c=colors, s=30, edgecolors="k",
+                       zorder=4)
     for c in range(C):
-        ax.annotate(str(c), block.means[c], textcoords="offset points",
-                    xytext=(4, 4), fontsize=8)
-    demos = [] if X is None else _draw_demonstrations(ax, X, sequence_ids, alpha=0.6)
-    att = _draw_attractor(ax, block.attractor)
-    _finish(ax, extent)
+        ax.annotate(str(c + 1), means2[c], textcoords="offset points", xytext=(4, 4),
+                    fontsize=8)
+    demos = [] if X is None else _draw_lines(ax, plane.project(X), sequence_ids,
+                                             alpha=0.6)
+    att = _draw_attractor(ax, plane.project(block.attractor))
+    text = _finish(ax, extent, plane)
     return Bunch(ax=ax, regions=regions, ellipses=ellipses, means=means, attractor=att,
-                 demonstrations=demos, colors=colors, extent=extent)
+                 demonstrations=demos, colors=colors, extent=extent, dims=plane.dims,
+                 through=plane.through, slice_label=text)
 
 
 def _termination_probability(model, s, points):
@@ -346,21 +516,24 @@ def _termination_probability(model, s, points):
 
 
 def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_grid=80,
-                  density=0.8, levels=(0.1, 0.5, 0.9)):
+                  density=0.8, levels=(0.1, 0.5, 0.9), dims=(0, 1), through=None):
     """Per-subtask dynamics and termination regions of a fitted HMMLPVSequencer.
 
-    One panel per subtask ``s``: the streamlines of its stable LPV system
-    (eq. 6, attractor ``xi*_s``), the contours of its termination
-    probability ``P(b=1 | s, xi)`` (eq. 14; it is 1 at ``xi*_s``) and, with
-    ``X``, the samples that the Viterbi path assigns to ``s`` (in the
-    subtask's colour; the other samples in grey). The last subtask of a
+    One panel per subtask, titled ``subtask 1`` .. ``subtask S``: the
+    streamlines of its stable LPV system (eq. 6, attractor ``xi*_s``), the
+    contours of its termination probability ``P(b=1 | s, xi)`` (eq. 14; it
+    is 1 at ``xi*_s``) and, with ``X``, the samples that the Viterbi path
+    assigns to it (black; the other samples in grey). The last subtask of a
     left-to-right model never terminates and has no termination contours.
+    For a state of more than 2 dimensions each panel is the slice through
+    its own subtask's attractor (or through ``through``), see
+    :func:`plot_streamlines`.
 
     Parameters
     ----------
     model : HMMLPVSequencer
-        Fitted on a 2-D state, quasi-LPV.
-    X : array-like of shape (n_samples, 2), default=None
+        Fitted, quasi-LPV.
+    X : array-like of shape (n_samples, n_state), default=None
         Demonstrations (samples of each sequence in time order).
     sequence_ids : array-like of shape (n_samples,), default=None
         Demonstration label of each sample, used for the Viterbi path.
@@ -373,6 +546,14 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
     density : float, default=0.8
     levels : sequence of float, default=(0.1, 0.5, 0.9)
         Termination-probability contour levels, in (0, 1].
+    dims : (int, int), default=(0, 1)
+        The two state coordinates (0-based) spanning the plotted plane; for a
+        state of more than 2 dimensions, the slice through the attractor
+        described in :func:`plot_streamlines`.
+    through : array-like of shape (n_state,), default=None
+        A point of the plotted plane: the coordinates not in ``dims`` are
+        held at its values. None: the attractor (the subtask's attractor for
+        an HMMLPVSequencer). Irrelevant for a 2-D state.
 
     Returns
     -------
@@ -381,7 +562,8 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
         ``termination`` (list of QuadContourSet, None for an absorbing
         subtask); ``attractors`` (list of PathCollection); ``samples``
         (list of PathCollection, empty without ``X``); ``labels`` (Viterbi
-        subtask of each sample, or None); ``colors``; ``extent``.
+        subtask index of each sample, 0-based, or None); ``colors``;
+        ``extent``.
 
     Examples
     --------
@@ -397,6 +579,8 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
     >>> out = plot_subtasks(model, seq.data, sequence_ids=seq.sequence_ids)
     >>> len(out.axes), out.termination[-1] is None
     (3, True)
+    >>> out.axes[0].get_title()
+    'subtask 1'
     """
     if not _is_sequencer(model):
         raise TypeError("plot_subtasks needs a fitted HMMLPVSequencer.")
@@ -404,7 +588,8 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
     plt = _pyplot()
     S = model.attractors_.shape[0]
     if ax is None:
-        _, axes = plt.subplots(1, S, figsize=(4.2 * S, 4.2), squeeze=False)
+        _, axes = plt.subplots(1, S, figsize=(4.2 * S, 4.4), squeeze=False,
+                               layout="constrained")
         axes = axes.ravel()
     else:
         axes = np.ravel(np.asarray(ax, dtype=object))
@@ -413,8 +598,9 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
     levels = np.sort(np.asarray(levels, dtype=float))
     if levels.size == 0 or levels[0] <= 0 or levels[-1] > 1:
         raise ValueError("levels must be probabilities in (0, 1].")
-    extent = _extent(model, X, extent)
-    xs, ys, xx, yy, points = _grid(extent, int(n_grid))
+    planes = [_plane(_check_model(model, s), dims, through) for s in range(S)]
+    extent = _extent(model, X, extent, planes[0])
+    xs, ys, xx, yy, uv = _grid(extent, int(n_grid))
     colors = _colors(S)
     labels = None
     if X is not None:
@@ -422,8 +608,9 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
     streams, terms, atts, samples = [], [], [], []
     absorbing = model.topology == "left-to-right"
     for s, a in enumerate(axes):
-        block = _check_model(model, s)
-        v, _ = _mixture_field(block, points)
+        block, plane = _check_model(model, s), planes[s]
+        points = plane.lift(uv)
+        v = plane.project(_mixture_field(block, points)[0])
         streams.append(a.streamplot(xs, ys, v[:, 0].reshape(xx.shape),
                                     v[:, 1].reshape(xx.shape), density=density,
                                     color=colors[s], linewidth=0.7, arrowsize=0.8))
@@ -438,43 +625,52 @@ def plot_subtasks(model, X=None, *, sequence_ids=None, ax=None, extent=None, n_g
             a.clabel(cs, fontsize=7, fmt="%.1f")
             terms.append(cs)
         if X is not None:
-            P = np.asarray(X, dtype=float)[:, :2]
+            P = plane.project(X)
             mine = labels == s
             a.scatter(P[~mine, 0], P[~mine, 1], s=3, c="0.75", zorder=2)
             samples.append(a.scatter(P[mine, 0], P[mine, 1], s=4, color="k", zorder=3))
-        atts.append(_draw_attractor(a, block.attractor, color=colors[s], size=180))
-        title = f"subtask {s}"
+        atts.append(_draw_attractor(a, plane.project(block.attractor), color=colors[s],
+                                    size=180))
+        title = f"subtask {s + 1}"
         if absorbing and s == S - 1:
             title += " (last: never terminates)"
         a.set_title(title, fontsize=10)
-        _finish(a, extent)
+        _finish(a, extent, plane)
     return Bunch(axes=axes, streamlines=streams, termination=terms, attractors=atts,
                  samples=samples, labels=labels, colors=colors, extent=extent)
 
 
 def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=None,
                   linewidth=2.0, color="tab:green", X=None, sequence_ids=None):
-    """Simulated trajectories, coloured by the current subtask.
+    """Simulated trajectories of a 2-D or 3-D state, coloured by the current subtask.
+
+    A 2-D state is drawn on ordinary axes, a 3-D state on 3-D axes
+    (:mod:`mpl_toolkits.mplot3d`; created when ``ax`` is None). For a state
+    of more dimensions, pass the coordinates to draw
+    (``trajectory[..., [0, 2, 3]]``).
 
     Parameters
     ----------
-    trajectory : array-like of shape (n_starts, n_steps + 1, 2) or (n_steps + 1, 2)
-        Rollouts, e.g. from ``simulate``.
+    trajectory : array-like of shape (n_starts, n_steps + 1, n_state) or (n_steps + 1, n_state)
+        Rollouts, e.g. from ``simulate``; ``n_state`` is 2 or 3.
     subtasks : array-like of shape (n_starts, n_steps + 1), default=None
-        Current subtask of every state (``HMMLPVSequencer.simulate``'s
-        second output); each segment is coloured by the subtask at its
-        start. None draws each rollout in ``color``.
+        Current subtask index of every state (``HMMLPVSequencer.simulate``'s
+        second output, 0-based; the legend numbers subtasks from 1); each
+        segment is coloured by the subtask at its start. None draws each
+        rollout in ``color``.
     model : fitted estimator, default=None
         Draws its attractor(s), an HMMLPVSequencer's in the subtasks'
-        colours.
+        colours (its first ``n_state`` coordinates).
     corrected : array-like of shape (n_starts, n_steps), default=None
         Where the stabilizing input was active (``simulate``'s third
         output of an HMMLPVSequencer), marked with small crosses.
     ax : matplotlib Axes, default=None
+        2-D axes for a 2-D state, 3-D axes for a 3-D state; None creates
+        them.
     linewidth : float, default=2.0
     color : color, default="tab:green"
         Colour of the rollouts without ``subtasks``.
-    X : array-like of shape (n_samples, 2), default=None
+    X : array-like of shape (n_samples, n_state), default=None
         Demonstrations to draw underneath (in light grey).
     sequence_ids : array-like of shape (n_samples,), default=None
 
@@ -482,9 +678,9 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     -------
     Bunch
         ``ax``; ``lines`` (list of :class:`~matplotlib.collections.LineCollection`,
-        one per rollout); ``starts`` (PathCollection); ``corrections``
-        (PathCollection or None); ``attractors`` (PathCollection or None);
-        ``demonstrations``.
+        or Line3DCollection in 3-D, one per rollout); ``starts``
+        (PathCollection); ``corrections`` (PathCollection or None);
+        ``attractors`` (PathCollection or None); ``demonstrations``.
 
     Examples
     --------
@@ -503,15 +699,21 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     >>> len(out.lines)
     1
     """
-    from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
 
-    ax = _axes(ax)
     traj = np.asarray(trajectory, dtype=float)
     if traj.ndim == 2:
         traj = traj[None]
-    if traj.ndim != 3 or traj.shape[2] != 2:
-        raise ValueError(f"trajectory must be (n_starts, n_steps + 1, 2), got {traj.shape}.")
+    if traj.ndim != 3 or traj.shape[2] not in (2, 3):
+        raise ValueError("trajectory must be (n_starts, n_steps + 1, n_state) with "
+                         f"n_state 2 or 3, got {traj.shape}.")
+    n = traj.shape[2]
+    three_d = n == 3
+    ax = _axes(ax, three_d=three_d)
+    if three_d:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection as Collection
+    else:
+        from matplotlib.collections import LineCollection as Collection
     sub = None
     if subtasks is not None:
         sub = np.asarray(subtasks, dtype=int).reshape(traj.shape[:2])
@@ -523,7 +725,8 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     colors = _colors(max(n_colors, 1))
     demos = []
     if X is not None:
-        demos = _draw_demonstrations(ax, X, sequence_ids, color="0.7", linewidth=0.8)
+        demos = _draw_lines(ax, np.asarray(X, dtype=float)[:, :n], sequence_ids,
+                            color="0.7", linewidth=0.8)
     lines = []
     for k, path in enumerate(traj):
         if sub is None:  # one polyline per rollout
@@ -531,39 +734,48 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
         else:  # one segment per step, coloured by the subtask at its start
             segments = np.stack([path[:-1], path[1:]], axis=1)
             seg_colors = [colors[s] for s in sub[k, :-1]]
-        lc = LineCollection(segments, colors=seg_colors, linewidths=linewidth, zorder=3,
-                            capstyle="round", joinstyle="round")
-        ax.add_collection(lc)
+        lc = Collection(segments, colors=seg_colors, linewidths=linewidth, zorder=3,
+                        capstyle="round", joinstyle="round")
+        if three_d:
+            ax.add_collection3d(lc)
+        else:
+            ax.add_collection(lc)
         lines.append(lc)
-    starts = ax.scatter(traj[:, 0, 0], traj[:, 0, 1], marker="o", s=40, facecolors="w",
+    starts = ax.scatter(*traj[:, 0].T, marker="o", s=40, facecolors="w",
                         edgecolors="k", zorder=4, label="start")
-    corrections = None
+    corrections, pts = None, np.empty((0, n))
     if corrected is not None:
         mask = np.asarray(corrected, dtype=bool).reshape(traj.shape[0], -1)
         pts = traj[:, :-1][mask]
-        corrections = ax.scatter(pts[:, 0], pts[:, 1], marker="x", s=12, c="tab:red",
+        corrections = ax.scatter(*pts.T, marker="x", s=12, c="tab:red",
                                  linewidths=0.8, zorder=4, label="stabilizing input")
-    attractors = None
+    attractors, att = None, np.empty((0, n))
     if model is not None:
         check_is_fitted(model)
         if _is_sequencer(model):
-            att = model.attractors_
-            attractors = ax.scatter(att[:, 0], att[:, 1], marker="*", s=200,
-                                    c=colors[:len(att)], edgecolors="k", zorder=5,
-                                    label="attractors")
+            att = model.attractors_[:, :n]
+            attractors = ax.scatter(*att.T, marker="*", s=200, c=colors[:len(att)],
+                                    edgecolors="k", zorder=5, label="attractors")
         else:
-            attractors = _draw_attractor(ax, model.attractor_)
+            att = model.attractor_[None, :n]
+            attractors = _draw_attractor(ax, att)
     handles = []
     if sub is not None:
         handles = [Line2D([], [], color=colors[s], linewidth=linewidth,
-                          label=f"subtask {s}") for s in range(n_colors)]
+                          label=f"subtask {s + 1}") for s in range(n_colors)]
     handles.append(starts)
     if corrections is not None and len(pts):
         handles.append(corrections)
     ax.legend(handles=handles, fontsize=8, loc="best")
-    ax.autoscale_view()
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel(r"$\xi_1$")
-    ax.set_ylabel(r"$\xi_2$")
+    if three_d:
+        everything = [traj.reshape(-1, 3), att]
+        if X is not None:
+            everything.append(np.asarray(X, dtype=float)[:, :3])
+        _equal_3d(ax, np.vstack(everything))
+    else:
+        ax.autoscale_view()
+        ax.set_aspect("equal", adjustable="datalim")
+    _label_axes(ax)
     return Bunch(ax=ax, lines=lines, starts=starts, corrections=corrections,
                  attractors=attractors, demonstrations=demos)
+

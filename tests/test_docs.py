@@ -1,7 +1,10 @@
-"""The Sphinx documentation builds without warnings."""
+"""The Sphinx documentation builds without warnings, offline, with a page per method."""
 
+import inspect
+import re
 import subprocess
 import sys
+from html import unescape
 from pathlib import Path
 
 import pytest
@@ -9,12 +12,77 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_docs_build_without_warnings(tmp_path):
+@pytest.fixture(scope="module")
+def html(tmp_path_factory):
     pytest.importorskip("sphinx")
     pytest.importorskip("numpydoc")
+    out = tmp_path_factory.mktemp("docs")
     result = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "-q", "-b", "html", "-d",
-         str(tmp_path / "doctrees"), str(ROOT / "docs"), str(tmp_path / "html")],
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", "-d",
+         str(out / "doctrees"), str(ROOT / "docs"), str(out / "html")],
         capture_output=True, text=True, cwd=ROOT,
     )
     assert result.returncode == 0, result.stderr + result.stdout
+    return out / "html"
+
+
+def test_docs_build_without_warnings(html):
+    assert (html / "index.html").is_file()
+    assert (html / "own_data.html").is_file()
+
+
+def _text(path):
+    return unescape(re.sub(r"<[^>]+>", "", path.read_text(encoding="utf-8")))
+
+
+def _public_methods(cls):
+    return sorted(name for name, member in inspect.getmembers(cls)
+                  if not name.startswith("_") and callable(member)
+                  and not inspect.isclass(member))
+
+
+@pytest.mark.parametrize("name", ["StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer"])
+def test_every_public_method_has_its_own_page(html, name):
+    import lpv_estimators
+
+    cls = getattr(lpv_estimators, name)
+    methods = _public_methods(cls)
+    expected = {"fit", "predict", "predict_proba", "score", "simulate", "max_stable_step",
+                "from_policy", "set_fit_request", "set_score_request", "get_params"}
+    assert expected <= set(methods)
+    class_page = (html / "generated" / f"lpv_estimators.{name}.html").read_text()
+    for method in methods:
+        page = html / "generated" / f"lpv_estimators.{name}.{method}.html"
+        assert page.is_file(), f"no page for {name}.{method}"
+        assert f'href="lpv_estimators.{name}.{method}.html#' in class_page, method
+        text = _text(page)
+        # the signature with every parameter, e.g. simulate(x0, *, dt=None, n_steps=None, ...)
+        for param in inspect.signature(getattr(cls, method)).parameters:
+            if param not in ("self", "kwargs", "args"):
+                assert param in text, f"{name}.{method}: parameter {param} not shown"
+
+
+def test_simulate_pages_document_their_arguments_and_outputs(html):
+    generated = html / "generated"
+    lpv = _text(generated / "lpv_estimators.StableLPVRegressor.simulate.html")
+    for word in ("dt", "n_steps", "method", "rk4", "(n_starts, n_steps + 1, n_state_)"):
+        assert word in lpv, word
+    hmm = _text(generated / "lpv_estimators.HMMLPVSequencer.simulate.html")
+    for word in ("perturbation", "min_rate", "switch_tol", "trajectory", "subtasks",
+                 "corrected", "Returns"):
+        assert word in hmm, word
+    fit = _text(generated / "lpv_estimators.StableLPVRegressor.fit.html")
+    assert "sequence_ids" in fit and "Parameters" in fit
+
+
+def test_pages_need_no_network(html):
+    """Scripts and style sheets are local; the math is rendered by the bundled MathJax."""
+    external = re.compile(r"<(?:script|link)[^>]+(?:src|href)=\"(?:https?:)?//", re.I)
+    for page in html.rglob("*.html"):
+        assert not external.search(page.read_text(encoding="utf-8")), page.name
+    guide = (html / "user_guide.html").read_text(encoding="utf-8")
+    assert 'src="_static/mathjax/tex-chtml.js' in guide
+    assert (html / "_static" / "mathjax" / "tex-chtml.js").stat().st_size > 500_000
+    fonts = html / "_static" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2"
+    assert len(list(fonts.glob("*.woff"))) >= 20
+    assert (html / "_static" / "lpv.css").is_file()

@@ -103,6 +103,9 @@ def test_activations(lpv, lasa, out_dir):
     out = plot_activations(lpv, lasa.data, sequence_ids=lasa.sequence_ids)
     assert isinstance(out.regions, QuadContourSet)
     assert len(out.ellipses) == lpv.n_components
+    assert out.slice_label is None  # a 2-D state: the whole plane, nothing held fixed
+    numbers = sorted(int(t.get_text()) for t in out.ax.texts)
+    assert numbers == list(range(1, lpv.n_components + 1))  # components 1..C
     assert all(isinstance(e, Ellipse) for e in out.ellipses)
     np.testing.assert_allclose([e.center for e in out.ellipses], lpv.means_)
     np.testing.assert_allclose(out.means.get_offsets(), lpv.means_)
@@ -146,6 +149,9 @@ def test_subtasks(sequence, out_dir):
         assert "never terminates" in out.axes[-1].get_title()
     else:
         assert all(isinstance(t, QuadContourSet) for t in out.termination)
+    # subtasks are numbered 1..S in the figures, as in the paper and the docs
+    assert [a.get_title().split(" (")[0] for a in out.axes] == [
+        f"subtask {s}" for s in range(1, S + 1)]
     _save(out.axes[0].figure, out_dir, f"subtasks_{model.topology}")
 
 
@@ -189,6 +195,8 @@ def test_rollouts_coloured_by_subtask(sequence, out_dir):
     np.testing.assert_allclose(out.attractors.get_offsets(), model.attractors_)
     np.testing.assert_allclose(out.starts.get_offsets(), x0)
     assert len(out.demonstrations) == len(np.unique(ids))
+    legend = [t.get_text() for t in out.ax.get_legend().get_texts()]
+    assert legend[:3] == ["subtask 1", "subtask 2", "subtask 3"]
     _save(out.ax.figure, out_dir, f"rollouts_{model.topology}")
 
 
@@ -202,7 +210,9 @@ def test_rollouts_of_a_single_system(lpv, lasa, out_dir):
     single = plot_rollouts(paths[0])
     assert len(single.lines) == 1 and single.attractors is None
     with pytest.raises(ValueError, match="trajectory"):
-        plot_rollouts(np.zeros((2, 5, 3)))
+        plot_rollouts(np.zeros((2, 5, 4)))
+    with pytest.raises(ValueError, match="3-D axes"):
+        plot_rollouts(np.zeros((2, 5, 3)), ax=plt.subplots()[1])
     _save(out.ax.figure, out_dir, "rollouts_lpv")
 
 
@@ -216,9 +226,9 @@ def test_demonstrations(lasa, out_dir):
 def test_rejects_unsupported_models():
     rng = np.random.default_rng(0)
     X3 = rng.uniform(-1, 1, size=(200, 3))
-    model3 = StableLPVRegressor(n_components=2, random_state=0).fit(X3, -X3)
-    with pytest.raises(ValueError, match="2-D state"):
-        plot_streamlines(model3)
+    model1 = StableLPVRegressor(n_components=2, random_state=0).fit(X3[:, :1], -X3[:, 0])
+    with pytest.raises(ValueError, match="at least 2 dimensions"):
+        plot_streamlines(model1)
     X = np.hstack([X3[:, :2], X3[:, 2:]])
     external = StableLPVRegressor(n_components=2, random_state=0).fit(X, -X[:, :2])
     with pytest.raises(ValueError, match="quasi-LPV"):
@@ -246,3 +256,145 @@ def test_plotted_fields_are_the_models(lpv, sequence, lasa):
     for s in range(model.n_subtasks):
         v, _ = _mixture_field(_check_model(model, s), seq.data)
         np.testing.assert_allclose(v, per_subtask[:, s], rtol=1e-9, atol=1e-9)
+
+
+# ------------------------------------------------------------------ 3-D states
+
+ATTRACTOR_3D = np.array([1.0, -2.0, 0.5])
+
+
+def _spiral_demos(attractor, starts, n_steps=150, dt=0.03, seed=0):
+    """Demonstrations of a 3-D stable linear system that spirals into ``attractor``."""
+    A = np.array([[1.0, -2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 0.8]])
+    rng = np.random.default_rng(seed)
+    X, Y, ids = [], [], []
+    for k, x in enumerate(np.asarray(starts, dtype=float)):
+        for _ in range(n_steps):
+            v = -A @ (x - attractor)
+            X.append(x.copy())
+            Y.append(v + 0.01 * rng.standard_normal(3))
+            ids.append(k)
+            x = x + dt * v
+    return np.array(X), np.array(Y), np.array(ids)
+
+
+@pytest.fixture(scope="module")
+def spiral3d():
+    starts = ATTRACTOR_3D + np.array([[3.0, 0.0, 2.0], [-2.0, 2.5, -1.5], [0.5, -3.0, 2.5]])
+    X, Y, ids = _spiral_demos(ATTRACTOR_3D, starts)
+    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, Y, sequence_ids=ids)
+    return model, X, Y, ids
+
+
+def test_3d_demonstrations(spiral3d, out_dir):
+    _, X, _, ids = spiral3d
+    out = plot_demonstrations(X, ids)
+    assert out.ax.name == "3d"
+    assert len(out.lines) == 3
+    np.testing.assert_allclose(np.array(out.lines[0].get_data_3d()).T, X[ids == 0])
+    assert out.ax.get_zlabel() == r"$\xi_3$"
+    # the first two columns on ordinary axes, when asked for
+    flat = plot_demonstrations(X, ids, n_state=2)
+    assert flat.ax.name != "3d"
+    np.testing.assert_allclose(np.array(flat.lines[0].get_data()).T, X[ids == 0, :2])
+    with pytest.raises(ValueError, match="n_state"):
+        plot_demonstrations(X, n_state=4)
+    _save(out.ax.figure, out_dir, "demonstrations_3d")
+
+
+def test_3d_rollouts(spiral3d, out_dir):
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    model, X, _, ids = spiral3d
+    starts = X[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
+    paths = model.simulate(starts, dt=0.03, n_steps=300, method="rk4")
+    out = plot_rollouts(paths, model=model, X=X, sequence_ids=ids)
+    assert out.ax.name == "3d"
+    assert len(out.lines) == 3 and all(isinstance(lc, Line3DCollection) for lc in out.lines)
+    assert len(out.demonstrations) == 3
+    np.testing.assert_allclose(np.array(out.attractors._offsets3d).ravel(), model.attractor_)
+    np.testing.assert_allclose(np.column_stack(out.starts._offsets3d), starts)
+    # every rollout converges to the learned attractor
+    assert np.linalg.norm(paths[:, -1] - model.attractor_, axis=1).max() < 0.05
+    with pytest.raises(ValueError, match="2-D axes"):
+        plot_rollouts(paths[..., :2], ax=out.ax)
+    _save(out.ax.figure, out_dir, "rollouts_3d")
+
+
+@pytest.mark.parametrize("dims", [(0, 1), (0, 2), (2, 1)])
+def test_3d_streamlines_are_a_slice_through_the_attractor(spiral3d, dims, out_dir):
+    model, X, _, ids = spiral3d
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    out = plot_streamlines(model, X, sequence_ids=ids, dims=dims, ax=axes[0], n_grid=40)
+    act = plot_activations(model, X, sequence_ids=ids, dims=dims, ax=axes[1], n_grid=60)
+    d = list(dims)
+    (fixed,) = {0, 1, 2} - set(dims)
+    assert out.dims == dims
+    np.testing.assert_allclose(out.through, model.attractor_)
+    np.testing.assert_allclose(out.attractor.get_offsets()[0], model.attractor_[d])
+    assert f"xi_{fixed + 1}" in out.slice_label.get_text()
+    assert f"{model.attractor_[fixed]:.3g}" in out.slice_label.get_text()
+    assert out.ax.get_xlabel() == rf"$\xi_{dims[0] + 1}$"
+    np.testing.assert_allclose(np.array(out.demonstrations[0].get_data()).T, X[ids == 0][:, d])
+    assert len(out.streamlines.lines.get_segments()) > 20
+    # the ellipses are the components' marginals on dims
+    np.testing.assert_allclose([e.center for e in act.ellipses], model.means_[:, d])
+    _save(fig, out_dir, f"streamlines_3d_slice_{dims[0]}{dims[1]}")
+
+
+def test_3d_slice_evaluates_the_model_on_the_plane(spiral3d):
+    """The plotted field at a point of the plane is the dims part of predict there."""
+    from lpv_estimators.plotting import _check_model, _mixture_field, _Plane
+
+    model, *_ = spiral3d
+    plane = _Plane(3, (2, 0), model.attractor_)
+    uv = np.array([[0.3, -1.0], [2.0, 4.0], [model.attractor_[2], model.attractor_[0]]])
+    points = plane.lift(uv)
+    np.testing.assert_allclose(points[:, 1], model.attractor_[1])
+    np.testing.assert_allclose(points[:, [2, 0]], uv)
+    v, _ = _mixture_field(_check_model(model), points)
+    np.testing.assert_allclose(plane.project(v), model.predict(points)[:, [2, 0]],
+                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(plane.project(v)[2], 0.0, atol=1e-12)  # at the attractor
+    through = model.attractor_ + [0.0, 1.5, 0.0]
+    out = plot_streamlines(model, dims=(0, 2), through=through, n_grid=20)
+    np.testing.assert_allclose(out.through, through)
+    with pytest.raises(ValueError, match="dims"):
+        plot_streamlines(model, dims=(0, 3))
+    with pytest.raises(ValueError, match="dims"):
+        plot_streamlines(model, dims=(1, 1))
+    with pytest.raises(ValueError, match="through"):
+        plot_streamlines(model, through=[0.0, 1.0])
+
+
+def test_3d_sequence(out_dir):
+    """A 3-D two-subtask sequence: subtasks, slices and coloured 3-D rollouts."""
+    a1, a2 = np.array([2.0, 0.0, 1.0]), np.array([-1.0, 2.0, -1.0])
+    rng = np.random.default_rng(1)
+    X, Y, ids = [], [], []
+    for k in range(4):
+        start = np.array([5.0, -3.0, 3.0]) + rng.normal(0, 0.3, 3)
+        X1, Y1, _ = _spiral_demos(a1, [start], n_steps=120, seed=k)
+        X2, Y2, _ = _spiral_demos(a2, [X1[-1]], n_steps=120, seed=10 + k)
+        X += [X1, X2]
+        Y += [Y1, Y2]
+        ids += [np.full(240, k)]
+    X, Y, ids = np.vstack(X), np.vstack(Y), np.concatenate(ids)
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0)
+    model.fit(X, Y, sequence_ids=ids)
+    sub = plot_subtasks(model, X, sequence_ids=ids, dims=(0, 2), n_grid=30)
+    assert [a.get_title().split(" (")[0] for a in sub.axes] == ["subtask 1", "subtask 2"]
+    for s in range(2):
+        np.testing.assert_allclose(sub.attractors[s].get_offsets()[0],
+                                   model.attractors_[s][[0, 2]])
+    _save(sub.axes[0].figure, out_dir, "subtasks_3d_slice")
+    traj, subtasks, corrected = model.simulate(X[:1], dt=0.03, n_steps=600)
+    out = plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
+                        sequence_ids=ids)
+    assert out.ax.name == "3d"
+    assert len(out.lines[0].get_colors()) == 600  # one segment per step
+    legend = [t.get_text() for t in out.ax.get_legend().get_texts()]
+    assert legend[:2] == ["subtask 1", "subtask 2"]
+    np.testing.assert_allclose(np.column_stack(out.attractors._offsets3d),
+                               model.attractors_)
+    _save(out.ax.figure, out_dir, "rollouts_3d_sequence")
