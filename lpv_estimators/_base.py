@@ -213,7 +213,18 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         return r2_score(y, self.predict(X), sample_weight=sample_weight)
 
     def predict_proba(self, X):
-        """Activations ``h_c(alpha)`` of the components, shape (n_samples, C)."""
+        """Activations ``h_c(alpha)`` of the components (paper eq. 6).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``n_state_`` columns) and scheduling parameters.
+
+        Returns
+        -------
+        ndarray of shape (n_samples, n_components)
+            Rows sum to one.
+        """
         _, alpha = self._state_alpha(X)
         return np.exp(self.policy_.log_activations(alpha))
 
@@ -288,9 +299,10 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         return raise_if_diverged(paths, dt, dt_max)
 
     def max_stable_step(self, method="euler"):
-        """The ``dt`` above which ``simulate``'s integrator is unstable for the fastest
-        local system (``2 / rho`` for Euler, ``2.785 / rho`` for RK4, ``rho`` the
-        largest eigenvalue modulus of the ``A_c``).
+        """The ``dt`` above which ``simulate``'s integrator is unstable.
+
+        For the fastest local system: ``2 / rho`` for Euler, ``2.785 / rho``
+        for RK4, with ``rho`` the largest eigenvalue modulus of the ``A_c``.
 
         Parameters
         ----------

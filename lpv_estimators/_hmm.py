@@ -374,6 +374,13 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         mixed with ``P(s_{i+1} | alpha_1..alpha_i)`` (eq. 16), which uses the
         samples up to ``i`` only, as a controller would.
 
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+        sequence_ids : array-like of shape (n_samples,), default=None
+            Demonstration label of each sample (contiguous, in time order);
+            None: one sequence.
+
         Returns
         -------
         ndarray of shape (n_samples, n_state_), or (n_samples,) if fitted on
@@ -417,7 +424,15 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     def predict_subtasks(self, X, sequence_ids=None, *, y=None):
         """Most likely subtask of every sample (Viterbi).
 
-        Parameters are as in :meth:`predict_proba`.
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+        sequence_ids : array-like of shape (n_samples,), default=None
+            Demonstration label of each sample (contiguous, in time order);
+            None: one sequence.
+        y : array-like of shape (n_samples, n_state), default=None
+            Velocities; when given, the full emission of training is used,
+            otherwise the alpha-marginal ``P(alpha | s)``.
 
         Returns
         -------
@@ -471,12 +486,30 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         return S * per_subtask + n_term * n * (n + 1) // 2 + (S - 1)
 
     def bic(self, X, y, sequence_ids=None):
-        """Bayesian information criterion (lower is better)."""
+        """Bayesian information criterion (lower is better).
+
+        Parameters
+        ----------
+        X, y, sequence_ids : as in :meth:`fit`.
+
+        Returns
+        -------
+        float
+        """
         ll, n = self._sequence_log_likelihood(X, y, sequence_ids)
         return float(-2 * ll.sum() + self._n_parameters() * np.log(n))
 
     def aic(self, X, y, sequence_ids=None):
-        """Akaike information criterion (lower is better)."""
+        """Akaike information criterion (lower is better).
+
+        Parameters
+        ----------
+        X, y, sequence_ids : as in :meth:`fit`.
+
+        Returns
+        -------
+        float
+        """
         ll, _ = self._sequence_log_likelihood(X, y, sequence_ids)
         return float(-2 * ll.sum() + 2 * self._n_parameters())
 
@@ -548,9 +581,11 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         return out
 
     def max_stable_step(self):
-        """The Euler step above which ``simulate`` is unstable: for the fastest local
-        system of any subtask (``2 / rho``), or ``1 / eps_corr`` for the
-        stabilizing input of eq. 19, whichever is smaller.
+        """The Euler step above which ``simulate`` is unstable.
+
+        For the fastest local system of any subtask (``2 / rho``, ``rho`` the
+        largest eigenvalue modulus of the ``A_{s,c}``), or ``1 / eps_corr``
+        for the stabilizing input of eq. 19, whichever is smaller.
 
         Returns
         -------

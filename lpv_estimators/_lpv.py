@@ -331,7 +331,19 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         return state, alpha, Y
 
     def score_samples(self, X, y):
-        """Log-likelihood ``log P([alpha; xi_dot] | xi)`` of each sample (eq. 3)."""
+        """Log-likelihood ``log P([alpha; xi_dot] | xi)`` of each sample (eq. 3).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``n_state_`` columns) and scheduling parameters.
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            Velocities.
+
+        Returns
+        -------
+        ndarray of shape (n_samples,)
+        """
         state, alpha, Y = self._dynamics_data(X, y)
         return logsumexp(log_joint(alpha, state, Y, self._params()), axis=1)
 
@@ -344,12 +356,36 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             + C * n * (n + 1) // 2 + learned + learned_p
 
     def bic(self, X, y):
-        """Bayesian information criterion (lower is better)."""
+        """Bayesian information criterion (lower is better).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``n_state_`` columns) and scheduling parameters.
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            Velocities.
+
+        Returns
+        -------
+        float
+        """
         ll = self.score_samples(X, y)
         return -2 * ll.sum() + self._n_parameters() * np.log(len(ll))
 
     def aic(self, X, y):
-        """Akaike information criterion (lower is better)."""
+        """Akaike information criterion (lower is better).
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+            States (first ``n_state_`` columns) and scheduling parameters.
+        y : array-like of shape (n_samples, n_state) or (n_samples,)
+            Velocities.
+
+        Returns
+        -------
+        float
+        """
         return -2 * self.score_samples(X, y).sum() + 2 * self._n_parameters()
 
     def __sklearn_tags__(self):
