@@ -24,6 +24,7 @@ __all__ = [
     "drop_stationary", "keep_state_on_failure",
 ]
 
+
 class InconsistentVersionWarning(UserWarning):
     """An estimator pickled by another version of lpv-estimators was loaded."""
 
@@ -32,8 +33,6 @@ def _package_version():
     from . import __version__
 
     return __version__
-
-
 
 
 @contextmanager

@@ -30,6 +30,7 @@ __all__ = [
 # pure M-step / E-step helpers (standardized units)
 # ----------------------------------------------------------------------------
 
+
 def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
                               max_iter=100):
     """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
@@ -135,7 +136,6 @@ def hmm_e_step(log_b, state, term_means, term_precisions, log_start, starts, top
 def log_start(startprob):
     with np.errstate(divide="ignore"):
         return np.log(startprob)
-
 
 
 def floor_probabilities(p, floor=1e-10):

@@ -291,10 +291,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             y_1d, X.shape[1], time_scale=scaler.time_scale,
             noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,
         )
-        return self._certify_and_publish(policy, X.shape[1],
-                             lower_bound=lower_bound - scaler.log_jacobian(n_state),
-                             n_iter=best.n_iter, converged=best.converged,
-                             solver_info=best.diagnostics.as_dict())
+        return self._certify_and_publish(
+            policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
+            n_iter=best.n_iter, converged=best.converged,
+            solver_info=best.diagnostics.as_dict())
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components

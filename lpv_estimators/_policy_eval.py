@@ -235,8 +235,8 @@ def _spd(value, shape, field):
     M = _float_array(value, shape, field)
     stack = M.reshape((-1,) + M.shape[-2:])
     T = np.swapaxes(stack, -1, -2)
-    asymmetric = np.max(np.abs(stack - T), axis=(1, 2)) > _SYM_TOL * np.max(np.abs(stack),
-                                                                             axis=(1, 2))
+    scale = np.max(np.abs(stack), axis=(1, 2))
+    asymmetric = np.max(np.abs(stack - T), axis=(1, 2)) > _SYM_TOL * scale
     sym = 0.5 * (stack + T)
     definite = np.linalg.eigvalsh(sym)[:, 0] > 0
     if definite.all():                          # and a Cholesky factor: what is evaluated
@@ -528,7 +528,6 @@ def check_policy(policy, *, certificate=True):
         for block in blocks:
             _check_certificate(block, n, eps)
     return out
-
 
 
 def _log_gaussians(a, means, covariances):

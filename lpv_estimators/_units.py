@@ -79,4 +79,3 @@ class Standardizer:
             inverse_covariances=p.inverse_covariances / self.scale ** 2,
             lyapunov_matrix=p.lyapunov_matrix,
         )
-

@@ -778,4 +778,3 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     _label_axes(ax)
     return Bunch(ax=ax, lines=lines, starts=starts, corrections=corrections,
                  attractors=attractors, demonstrations=demos)
-

@@ -74,4 +74,3 @@ def test_export_policy_keeps_its_files(tmp_path):
     for path in map(Path, named):
         assert path.is_absolute() and path.parent == (tmp_path / "policies").resolve()
         assert path.stat().st_size > 1000
-

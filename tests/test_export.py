@@ -18,7 +18,6 @@ from lpv_estimators.export import (
 )
 
 
-
 def assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, atol):
     """The numpy-only controller, stepped by hand, reproduces ``simulate``."""
     for k, x in enumerate(x0):
@@ -33,6 +32,7 @@ def assert_controller_replays(controller, x0, dt, push, traj, subtasks, correcte
         np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=atol)
         np.testing.assert_array_equal(subs, subtasks[k, :-1])
         np.testing.assert_array_equal(corr, corrected[k])
+
 
 @pytest.fixture(scope="module")
 def lasa():
