@@ -3,7 +3,6 @@
 import ast
 import json
 import re
-import time
 import warnings
 from pathlib import Path
 
@@ -890,7 +889,7 @@ def test_rejects_json_constants_and_repeated_keys(small, tmp_path):
         load_json(path)
 
 
-def test_oversize_file_is_rejected_unread(small, tmp_path):
+def test_oversize_file_is_rejected_unread(small, tmp_path, monkeypatch):
     path = save_json(small["lpv"], tmp_path / "policy.json")
     size = path.stat().st_size
     assert load_json(path, max_bytes=size, as_dict=True) == small["lpv"]
@@ -903,10 +902,15 @@ def test_oversize_file_is_rejected_unread(small, tmp_path):
     big = tmp_path / "big.json"
     with big.open("wb") as f:
         f.truncate(MAX_BYTES + 1)
-    start = time.perf_counter()
+    from lpv_estimators import export
+
+    def no_parsing(*args, **kwargs):
+        raise AssertionError("an oversize file must be rejected before it is parsed")
+
+    monkeypatch.setattr(export.json, "loads", no_parsing)
+    monkeypatch.setattr(export.json, "load", no_parsing)
     with pytest.raises(ValueError, match="max_bytes"):
         load_json(big)
-    assert time.perf_counter() - start < 0.1
 
 
 def test_many_matrices_fail_fast(small, tmp_path):
@@ -915,7 +919,8 @@ def test_many_matrices_fail_fast(small, tmp_path):
     minus_identity = [[-1.0, 0.0], [0.0, -1.0]]
     d = _copy(small, "lpv")
     d["policy"]["A"] = [minus_identity] * K           # cheap: one list, K references
-    start = time.perf_counter()
+    # (how fast this fails is measured in the benchmarks, not asserted here: the
+    # size limits below fire before any nested list is converted to an array)
     _rejected(d, re.escape("policy['A']"), "shape")
     # every array with K components: the size limit fires before any conversion
     for key, value in d["policy"].items():
@@ -923,7 +928,6 @@ def test_many_matrices_fail_fast(small, tmp_path):
             d["policy"][key] = [value[0]] * K
     d["policy"]["weights"] = [1.0 / K] * K
     _rejected(d, re.escape("policy['weights']"), f"{K} components", str(MAX_COMPONENTS))
-    assert time.perf_counter() - start < 0.5
     # the same through a file of about 5 MB (built as text, without json.dumps of K items)
     e = _copy(small, "lpv")
     e["policy"]["A"] = "@A@"
@@ -932,10 +936,8 @@ def test_many_matrices_fail_fast(small, tmp_path):
     path = tmp_path / "many.json"
     path.write_text(text)
     assert path.stat().st_size > 5_000_000
-    start = time.perf_counter()
     with pytest.raises(ValueError, match=re.escape("policy['A']")):
         load_json(path)
-    assert time.perf_counter() - start < 1.0
 
 
 def test_sizes_are_limited_before_conversion(small):
