@@ -62,7 +62,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from lasa_benchmark import _demos, arrival_ratios, rollouts  # noqa: E402
+from lasa_rollouts import arrival_ratios, demo_arrays, rollouts  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
@@ -90,7 +90,7 @@ def fit_and_measure(lasa, lyapunov, *, n_components=N_COMPONENTS, seed=SEED):
         t0 = time.perf_counter()
         model.fit(lasa.data, lasa.target)
         fit_s = time.perf_counter() - t0
-    demos = _demos(lasa, range(7))
+    demos = demo_arrays(lasa, range(7))
     paths = rollouts(model, demos)
     dtws = [dtw_distance(x, p) if np.all(np.isfinite(p)) else np.inf
             for (x, _, _), p in zip(demos, paths)]
@@ -184,7 +184,7 @@ def _draw(ax, lasa, model, row, paths):
     ax.set_aspect("equal", adjustable="box")
     ax.tick_params(labelsize=6, pad=1)
     ax.set_title(f"{lasa.name}, {row['lyapunov']}\nDTW {row['dtw']:.0f} mm, "
-                 f"arrival {row['arrival_ratio']:.2f}", fontsize=8, pad=3)
+                 f"arrival ratio {row['arrival_ratio']:.2f}", fontsize=8, pad=3)
 
 
 def figure(results, path):
@@ -279,7 +279,7 @@ examples:
 """
 
 
-def parse_args(argv):
+def build_parser():
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -298,7 +298,11 @@ def parse_args(argv):
                         help="random_state of both fits (default: %d)" % SEED)
     parser.add_argument("--no-figure", action="store_true",
                         help="skip lyapunov_shapes.png")
-    return parser.parse_args(argv)
+    return parser
+
+
+def parse_args(argv):
+    return build_parser().parse_args(argv)
 
 
 def main(argv=None):

@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from lpv_estimators import SEDSRegressor
+from lpv_estimators import SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import load_lasa
 
 
@@ -30,14 +30,23 @@ def time_seds_fit(X, y, n_components=7, repeats=5, **params):
     return statistics.median(times)
 
 
-def main(argv=None):
+def build_parser():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="Angle")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--n-components", type=int, default=7)
-    parser.add_argument("--objective", default="likelihood", choices=["likelihood", "mse"])
-    parser.add_argument("--optimizer", default="slsqp", choices=["slsqp", "trust-constr"])
-    args = parser.parse_args(argv)
+    parser.add_argument("--shape", default="Angle",
+                        help="LASA shape of the workload (default: Angle)")
+    parser.add_argument("--repeats", type=int, default=5, metavar="N",
+                        help="fits per timing; the median is reported (default: 5)")
+    parser.add_argument("--n-components", type=int, default=7, metavar="C",
+                        help="number of components C (default: 7)")
+    parser.add_argument("--objective", default="likelihood", choices=["likelihood", "mse"],
+                        help="SEDSRegressor(objective=...) (default: likelihood)")
+    parser.add_argument("--optimizer", default="slsqp", choices=["slsqp", "trust-constr"],
+                        help="SEDSRegressor(optimizer=...) (default: slsqp)")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
 
     lasa = load_lasa(args.shape, subsample=2)
     X, y = lasa.data, lasa.target
@@ -45,19 +54,17 @@ def main(argv=None):
     common = dict(objective=args.objective, optimizer=args.optimizer, random_state=0)
     print(f"workload: LASA {args.shape}, {len(X)} samples, C={C}, "
           f"objective={args.objective}, optimizer={args.optimizer}")
+    seds_median = {}
     for label, attractor in [("unknown", None), ("known", lasa.attractor)]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             model = SEDSRegressor(C, attractor=attractor, **common).fit(X, y)  # warm-up
-        median = time_seds_fit(X, y, C, args.repeats, attractor=attractor, **common)
+        median = seds_median[label] = time_seds_fit(X, y, C, args.repeats, attractor=attractor,
+                                                    **common)
         err = np.linalg.norm(model.attractor_ - lasa.attractor)
         print(f"SEDS attractor {label}: fit median {median:.3f} s over {args.repeats} runs; "
               f"{model.n_iter_} iterations, converged={model.converged_}, "
               f"attractor error {err:.2f} mm, max repair {model.max_repair_:.1e}")
-    try:
-        from lpv_estimators import StableLPVRegressor
-    except ImportError:
-        return
     for label, attractor in [("unknown", None), ("known", lasa.attractor)]:
         def fit_lpv():
             return StableLPVRegressor(C, attractor=attractor, random_state=0).fit(X, y)
@@ -68,7 +75,9 @@ def main(argv=None):
             t0 = time.perf_counter()
             fit_lpv()
             times.append(time.perf_counter() - t0)
-        print(f"LPV-EM attractor {label}: fit median {statistics.median(times):.3f} s")
+        lpv = statistics.median(times)
+        print(f"LPV-EM attractor {label}: fit median {lpv:.3f} s over {args.repeats} runs; "
+              f"{seds_median[label] / lpv:.1f}x faster than SEDS")
 
 
 if __name__ == "__main__":

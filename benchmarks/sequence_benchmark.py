@@ -1,15 +1,15 @@
-"""HMM-LPV on chained LASA task sequences: fit time, Viterbi label accuracy,
-attractor error and rollout success (paper section 3).
+"""HMM-LPV on chained LASA task sequences: fit time, subtask accuracy, attractors, rollouts.
 
-    python benchmarks/sequence_benchmark.py            # quick (3 sequences)
-    python benchmarks/sequence_benchmark.py --full     # more sequences, seeds
+The paper's section 3: LASA shapes chained into task sequences with known
+subtask labels and attractors (``make_lasa_sequence``), left-to-right or
+periodic, 7 demonstrations, fitted by ``HMMLPVSequencer`` with one subtask per
+shape. Each sequence is fitted with both Lyapunov forms of the subtasks
+(``lyapunov="identity"``, the paper, and ``"learned"``) unless ``--lyapunov``
+picks one.
+
+    python benchmarks/sequence_benchmark.py            # quick (3 sequences), ~1 min
+    python benchmarks/sequence_benchmark.py --full     # 7 sequences x 3 seeds
     python benchmarks/sequence_benchmark.py --lyapunov learned   # one form only
-
-Each sequence is fitted with both Lyapunov forms of the subtasks
-(``lyapunov="identity"``, the paper, and ``"learned"``) unless
-``--lyapunov`` picks one.
-
-Target: a 4-subtask, 7-demonstration sequence fits in <= 10 s.
 """
 
 import argparse
@@ -64,22 +64,57 @@ def _rollout_success(model, seq, perturb):
     return float(ok.mean()), float(corr.mean())
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true")
-    parser.add_argument("--n-init-periodic", type=int, default=3,
-                        help="restarts for periodic tasks (their initialization is fragile)")
-    parser.add_argument("--subsample", type=int, default=10)
-    parser.add_argument("--n-components", type=int, default=5)
+LEGEND = """\
+columns:
+  shapes        the LASA shapes chained into the sequence, in subtask order 1..S
+  topology      ltr: left-to-right (ends at the last attractor); per: periodic
+  lyapunov      the subtasks' Lyapunov form: identity (A + A^T >= eps I) or learned P
+  seed          random_state of the sequence and of the estimator
+  N             training samples
+  fit (s)       wall time of fit
+  iter          Baum-Welch iterations
+  label acc.    share of samples whose Viterbi subtask (predict_subtasks) is the true
+                one (periodic: best cyclic relabelling)
+  attr. err     distance of the learned attractors from the true ones, median and (max)
+                over the subtasks (mm)
+  arrive        share of the rollouts from the demo starts (Euler, dt 0.01 s) that succeed:
+                left-to-right: in the last subtask within 0.5 mm of its attractor after
+                30 s; periodic: at least 2 full cycles in order within 50 s
+  arrive kicked the same with a random kick (normal, 5 mm per coordinate) every
+                second for the first 25 s (left-to-right rollouts then run 60 s)
+  stab. input   share of the unkicked rollouts' steps on which the stabilizing input
+                (eq. 19) was active"""
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], epilog=LEGEND,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--full", action="store_true",
+                        help="7 sequences (4 more than quick) and seeds 0, 1, 2")
+    parser.add_argument("--n-init-periodic", type=int, default=3, metavar="N",
+                        help="restarts (n_init) for periodic tasks, whose initialization is "
+                             "fragile (default: 3; left-to-right: 1)")
+    parser.add_argument("--subsample", type=int, default=10,
+                        help="keep every k-th sample of each demonstration (default: 10)")
+    parser.add_argument("--n-components", type=int, default=5, metavar="C",
+                        help="components per subtask (default: 5)")
     parser.add_argument("--lyapunov", choices=["identity", "learned", "both"], default="both",
                         help="Lyapunov form of the subtasks (default: both, side by side)")
-    args = parser.parse_args()
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
     forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
     warnings.simplefilter("ignore")
     cases = FULL if args.full else QUICK
     seeds = [0, 1, 2] if args.full else [0]
-    print(f"{'shapes':<40} {'top':<4} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit s':>6} {'iter':>4} "
-          f"{'acc':>6} {'att err mm (max)':>16} {'roll':>5} {'roll+p':>6} {'corr':>5}")
+    print(LEGEND)
+    print()
+    print(f"{'shapes':<40} {'topology':<8} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit (s)':>7} "
+          f"{'iter':>4} {'label acc.':>10} {'attr. err (mm)':>15} {'arrive':>6} "
+          f"{'arrive kicked':>13} {'stab. input':>11}")
     for shapes, periodic in cases:
         for seed, form in [(seed, form) for seed in seeds for form in forms]:
             seq = make_lasa_sequence(shapes, periodic=periodic, subsample=args.subsample,
@@ -100,10 +135,10 @@ def main():
                            range(len(shapes))), key=lambda e: e.max())
             roll, corr = _rollout_success(model, seq, False)
             roll_p, _ = _rollout_success(model, seq, True)
-            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<4} {form:<8} {seed:>4} "
-                  f"{len(seq.data):>5} {fit_time:>6.2f} {model.n_iter_:>4} {acc:>6.3f} "
-                  f"{np.median(err):>7.1f} ({err.max():>5.1f}) {roll:>5.2f} {roll_p:>6.2f} "
-                  f"{corr:>5.2f}", flush=True)
+            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<8} {form:<8} "
+                  f"{seed:>4} {len(seq.data):>5} {fit_time:>7.2f} {model.n_iter_:>4} "
+                  f"{acc:>10.3f} {np.median(err):>7.1f} ({err.max():>5.1f}) {roll:>6.2f} "
+                  f"{roll_p:>13.2f} {corr:>11.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
-"""Fit / predict speed of StableLPVRegressor on the standard LASA workload.
+"""Fit and predict speed of StableLPVRegressor (LPV-EM), next to SEDS on the same data.
 
 Workload: one LASA shape, every 2nd sample (3,500 samples), C=7, attractor
-unknown. Reports the median of repeated runs, and SEDS's on the same data in
-the same run with the ratio SEDS / LPV-EM (attractor unknown: SEDS objective
-"likelihood"; attractor known: SEDS objective "mse", as in the paper).
+unknown and known. Reports the median of repeated runs, and SEDS's on the same
+data in the same run: how many times faster LPV-EM fits (attractor unknown:
+SEDS objective "likelihood"; attractor known: SEDS objective "mse", as in the
+paper).
 
     python benchmarks/speed.py [--shape Angle] [--repeats 7] [--seds-repeats 3]
     python benchmarks/speed.py --scaling-samples      # fit time vs 1k-100k samples
@@ -19,9 +20,6 @@ size is the same learning problem at a different sample count. The scaling
 exponent is the least-squares slope of log(fit time) against log(size);
 LPV-EM's and SEDS's numbers of EM / optimizer iterations depend on the data,
 so the per-iteration time is reported too.
-
-Targets (from the estimator issues): LPV-EM median fit <= 0.25 s on the
-standard workload, and >= 20x faster than SEDS.
 """
 
 import argparse
@@ -42,8 +40,6 @@ from lpv_estimators.datasets import load_lasa
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from seds_speed import time_seds_fit  # noqa: E402
 
-LPV_TARGET_S = 0.25
-RATIO_TARGET = 20.0
 SAMPLE_SIZES = [1000, 3000, 10000, 30000, 100000]
 COMPONENTS = [1, 2, 3, 5, 7, 10, 15, 20, 25]
 
@@ -123,23 +119,41 @@ def run_scaling(label, sizes, make_lpv, make_seds, data_for, repeats, seds_max):
     return rows, e_lpv, e_seds
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="Angle")
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--n-components", type=int, default=7)
-    parser.add_argument("--seds-repeats", type=int, default=3)
-    parser.add_argument("--no-seds", action="store_true", help="skip SEDS")
+def build_parser():
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="The module docstring describes the workload and the scaling runs.")
+    parser.add_argument("--shape", default="Angle",
+                        help="LASA shape of the workload (default: Angle)")
+    parser.add_argument("--repeats", type=int, default=7, metavar="N",
+                        help="LPV-EM fits (and predict calls) per timing; the median is "
+                             "reported (default: 7)")
+    parser.add_argument("--n-components", type=int, default=7, metavar="C",
+                        help="number of components C (default: 7)")
+    parser.add_argument("--seds-repeats", type=int, default=3, metavar="N",
+                        help="SEDS fits per timing (default: 3)")
+    parser.add_argument("--no-seds", action="store_true",
+                        help="skip SEDS (then no comparison is printed)")
     parser.add_argument("--scaling-samples", action="store_true",
-                        help=f"fit time vs number of samples {SAMPLE_SIZES}")
+                        help=f"also: fit time vs number of samples {SAMPLE_SIZES}")
     parser.add_argument("--scaling-components", action="store_true",
-                        help=f"fit time vs C {COMPONENTS}")
-    parser.add_argument("--sizes", nargs="+", type=int, default=SAMPLE_SIZES)
-    parser.add_argument("--components", nargs="+", type=int, default=COMPONENTS)
-    parser.add_argument("--scaling-repeats", type=int, default=3)
-    parser.add_argument("--seds-max-samples", type=int, default=100000)
-    parser.add_argument("--seds-max-components", type=int, default=25)
-    args = parser.parse_args(argv)
+                        help=f"also: fit time vs C {COMPONENTS}")
+    parser.add_argument("--sizes", nargs="+", type=int, default=SAMPLE_SIZES, metavar="N",
+                        help="sample counts of --scaling-samples (default: %(default)s)")
+    parser.add_argument("--components", nargs="+", type=int, default=COMPONENTS, metavar="C",
+                        help="C values of --scaling-components (default: %(default)s)")
+    parser.add_argument("--scaling-repeats", type=int, default=3, metavar="N",
+                        help="fits per point of the scaling runs (1 once a fit takes "
+                             "> 10 s; default: 3)")
+    parser.add_argument("--seds-max-samples", type=int, default=100000, metavar="N",
+                        help="largest sample count at which SEDS is timed (default: 100000)")
+    parser.add_argument("--seds-max-components", type=int, default=25, metavar="C",
+                        help="largest C at which SEDS is timed (default: 25)")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
     if "OMP_NUM_THREADS" not in os.environ:
         print("note: OMP_NUM_THREADS is not set; BLAS threads may add noise")
 
@@ -157,8 +171,10 @@ def main(argv=None):
     state = X[10].copy()
     n_calls = 20000
     fast = min(timeit.repeat(lambda: model.velocity_at(state), number=n_calls, repeat=5))
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
-    print(f"workload: LASA {args.shape}, {len(X)} samples, C={args.n_components}, attractor unknown")
+    print(f"machine: {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}")
+    print(f"workload: LASA {args.shape}, {len(X)} samples, C={args.n_components}, "
+          "attractor unknown")
     print(f"fit: median {fit_median:.3f} s over {args.repeats} runs "
           f"(min {min(fit_times):.3f}, max {max(fit_times):.3f}); "
           f"{model.n_iter_} EM iterations, converged={model.converged_}")
@@ -167,13 +183,13 @@ def main(argv=None):
     print(f"single-state fast path (velocity_at): {fast / n_calls * 1e6:.2f} us per call")
     print(f"attractor error: {np.linalg.norm(model.attractor_ - lasa.attractor):.3f} mm; "
           f"stability margin {model.stability_margin_:.3g}")
-    print(f"target LPV-EM median fit <= {LPV_TARGET_S} s: "
-          f"{'met' if fit_median <= LPV_TARGET_S else 'NOT met'} ({fit_median:.3f} s)")
 
     C = args.n_components
     if not args.no_seds:
-        known_lpv = lambda: StableLPVRegressor(  # noqa: E731
-            n_components=C, attractor=lasa.attractor, random_state=0).fit(X, y)
+        def known_lpv():
+            return StableLPVRegressor(n_components=C, attractor=lasa.attractor,
+                                      random_state=0).fit(X, y)
+
         known_lpv()
         known_median, _ = median_time(known_lpv, args.repeats)
         print(f"LPV-EM attractor known: fit median {known_median:.3f} s over {args.repeats} runs")
@@ -185,11 +201,9 @@ def main(argv=None):
                 warnings.simplefilter("ignore")
                 seds = SEDSRegressor(C, **params).fit(X, y)  # warm-up
             seds_t = time_seds_fit(X, y, C, args.seds_repeats, **params)
-            ratio = seds_t / lpv_t
             print(f"SEDS attractor {label} (objective={objective}): fit median {seds_t:.3f} s "
-                  f"over {args.seds_repeats} runs, {seds.n_iter_} iterations; "
-                  f"SEDS/LPV-EM = {ratio:.1f}x (target >= {RATIO_TARGET:g}x: "
-                  f"{'met' if ratio >= RATIO_TARGET else 'NOT met'})")
+                  f"over {args.seds_repeats} runs, {seds.n_iter_} iterations; LPV-EM "
+                  f"({lpv_t:.3f} s) fits {seds_t / lpv_t:.1f}x faster")
 
     lasa_full = load_lasa(args.shape, subsample=1)
     if args.scaling_samples:

@@ -1,4 +1,5 @@
-"""The LASA benchmark in its smallest mode: one shape, one C, both protocols, every condition."""
+"""The benchmarks in their smallest modes: LASA (one shape, one C, both protocols, every
+condition), its cache, the Lyapunov shapes, and every script's --help."""
 
 import csv
 import importlib.util
@@ -62,14 +63,50 @@ def test_lasa_benchmark_smallest_mode(tmp_path, capsys):
     assert "supported" in summary
     assert "LPV-EM-P-unknown" in summary and "arrival ratio" in summary
     assert "Learned vs identity" in summary
+    assert "## Columns of lasa_results.csv" in summary and "| task_time |" in summary
     for name in ("fig1_lasa_vs_C.png", "fig2_streamlines.png"):
         assert (tmp_path / name).stat().st_size > 10_000
-    # Resume: every fit is cached, nothing is re-run.
-    capsys.readouterr()
+    out = capsys.readouterr().out
+    for name in ("lasa_results.csv", "summary.md", "fig1_lasa_vs_C.png", "fig2_streamlines.png"):
+        assert f"  {tmp_path.resolve() / name}\n" in out  # full paths
+    assert "0 of 14 fits reused" in out
+    # Resume: every fit is cached under this code's key, nothing is re-run.
     bench.main(argv + ["--no-figures"])
     out = capsys.readouterr().out
-    assert "14 of 14 fits loaded from the cache" in out
+    assert f"(code key {bench.lasa_cache.code_key()}): 14 of 14 fits reused" in out
     assert "running" not in out
+
+
+def test_no_cache_runs_and_leaves_the_cache_alone(tmp_path, capsys):
+    bench = load_benchmark()
+    rows = bench.main(["--shapes", "Angle", "--c-values", "2", "--protocols", "split",
+                       "--conditions", "LPV-EM-known", "--mse-unknown-c", "--no-figures",
+                       "--no-cache", "--n-jobs", "1", "--out", str(tmp_path)])
+    assert [r["condition"] for r in rows] == ["LPV-EM-known"]
+    assert "--no-cache: all 1 fits run" in capsys.readouterr().out
+    assert not (tmp_path / "cache").exists()
+
+
+def test_cache_key_follows_the_code(tmp_path):
+    bench = load_benchmark()
+    cache = bench.lasa_cache
+    import lpv_estimators
+
+    key = cache.code_key()
+    assert key.startswith(lpv_estimators.__version__ + "-")
+    task = dict(shape="Angle", condition="LPV-EM-known", C=2, protocol="split", subsample=2,
+                seed=0)
+    cache.store(task, {"velocity_error": 1.5}, tmp_path, key)
+    assert cache.load(task, tmp_path, key) == ({"velocity_error": 1.5}, "reused")
+    assert cache.load(task, tmp_path, "0.0.1-000000000000") == (None, "stale")
+    assert cache.load(dict(task, C=3), tmp_path, key) == (None, "missing")
+    # the package hash covers every source file, by path and content
+    (tmp_path / "pkg" / "sub").mkdir(parents=True)
+    (tmp_path / "pkg" / "a.py").write_text("x = 1\n")
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 2\n")
+    before = cache.hash_sources(tmp_path / "pkg")
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 3\n")
+    assert cache.hash_sources(tmp_path / "pkg") != before
 
 
 def test_far_starts_are_150_mm_from_the_box():
@@ -100,3 +137,25 @@ def test_lyapunov_shapes_one_shape(tmp_path, capsys):
         assert f"wrote {tmp_path / name}" in out
         assert (tmp_path / name).stat().st_size > 100
     assert "median (1 shapes)" in (tmp_path / "lyapunov_shapes.md").read_text()
+
+
+SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "sequence_benchmark.py",
+           "speed.py", "seds_speed.py"]
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_help_is_complete(script):
+    spec = importlib.util.spec_from_file_location(script[:-3], BENCH.parent / script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    parser = module.build_parser()
+    # the description is the docstring's first line, a whole sentence
+    assert parser.description == module.__doc__.splitlines()[0]
+    assert parser.description.endswith("."), parser.description
+    for action in parser._actions:
+        assert action.help and action.help.strip(), (script, action.option_strings)
+    assert "NOT met" not in parser.format_help() and "target" not in parser.format_help()
+    if script != "lasa_benchmark.py":
+        assert "main job" not in parser.description
+    else:
+        assert parser.description.startswith("The main job")
