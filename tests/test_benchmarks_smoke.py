@@ -140,7 +140,7 @@ def test_lyapunov_shapes_one_shape(tmp_path, capsys):
 
 
 SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "sequence_benchmark.py",
-           "speed.py", "seds_speed.py"]
+           "speed.py", "seds_speed.py", "sweep_projection.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
