@@ -1,46 +1,67 @@
-"""HMM-LPV on chained LASA task sequences: fit time, subtask accuracy, attractors, rollouts.
+"""HMM-LPV on chained LASA task sequences: segmentation, attractors, rollouts, a plain HMM.
 
-The paper's section 3: LASA shapes chained into task sequences with known
+The paper's section 3: real LASA shapes chained into task sequences with known
 subtask labels and attractors (``make_lasa_sequence``), left-to-right or
 periodic, 7 demonstrations, fitted by ``HMMLPVSequencer`` with one subtask per
-shape. Each sequence is fitted with both Lyapunov forms of the subtasks
-(``lyapunov="identity"``, the paper, and ``"learned"``) unless ``--lyapunov``
-picks one.
+shape and otherwise default parameters. Each sequence is fitted with both
+Lyapunov forms of the subtasks (``lyapunov="identity"``, the paper, and
+``"learned"``) unless ``--lyapunov`` picks one, and segmented by the baseline
+users would reach for: hmmlearn's ``GaussianHMM`` on ``[x, x_dot]`` with the
+same number of states and the topology's transition mask (needs the ``bench``
+extra; skipped without hmmlearn).
 
-    python benchmarks/sequence_benchmark.py            # quick (3 sequences), ~1 min
-    python benchmarks/sequence_benchmark.py --full     # 7 sequences x 3 seeds
-    python benchmarks/sequence_benchmark.py --lyapunov learned   # one form only
+    python benchmarks/sequence_benchmark.py            # quick: 2 sequences, ~1 min
+    python benchmarks/sequence_benchmark.py --full     # 10 sequences x 5 seeds, ~15 min
+    python benchmarks/sequence_benchmark.py --full --csv seq.csv --figure rollouts.png
 """
 
 import argparse
+import csv
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from lpv_estimators import HMMLPVSequencer
 from lpv_estimators.datasets import make_lasa_sequence
+from lpv_estimators.metrics import dtw_distance
 
-QUICK = [
-    (["Line", "Worm", "GShape"], False),
-    (["Worm", "GShape", "Line", "DoubleBendedLine"], False),
-    (["GShape", "Line", "Sine"], True),
+try:
+    from sequence_baselines import fit_gaussian_hmm
+except ImportError:  # hmmlearn missing, or run from another directory
+    try:
+        from benchmarks.sequence_baselines import fit_gaussian_hmm
+    except ImportError:
+        fit_gaussian_hmm = None
+
+LEFT_TO_RIGHT = [
+    ["Line", "Worm", "GShape"],
+    ["Worm", "GShape", "Line", "DoubleBendedLine"],
+    ["Angle", "CShape", "Sshape"],
+    ["BendedLine", "Sine", "heee", "Leaf_2"],
+    ["Line", "LShape", "Spoon", "JShape_2"],
 ]
-FULL = QUICK + [
-    (["Angle", "CShape", "Sshape"], False),
-    (["BendedLine", "Sine", "heee", "Leaf_2"], False),
-    (["Line", "LShape", "Spoon", "JShape_2"], False),
-    (["Worm", "Line", "DoubleBendedLine"], True),
+PERIODIC = [
+    ["GShape", "Line", "Sine"],
+    ["Worm", "Line", "DoubleBendedLine"],
+    ["Angle", "CShape", "Sshape"],
+    ["Line", "LShape", "Spoon", "JShape_2"],
+    ["Sine", "Worm", "Line", "CShape"],
 ]
+QUICK = [(["Line", "Worm", "GShape"], False), (["Worm", "Line", "DoubleBendedLine"], True)]
+FULL = [(s, False) for s in LEFT_TO_RIGHT] + [(s, True) for s in PERIODIC]
 
 
-def _accuracy(labels, truth, periodic, S):
+def best_relabelling(labels, truth, periodic, S):
+    """Shift ``k`` of the subtask indices that matches the truth best (0 for left-to-right)."""
     if not periodic:
-        return float(np.mean(labels == truth))
-    return max(float(np.mean((labels + k) % S == truth)) for k in range(S))
+        return 0
+    return max(range(S), key=lambda k: np.mean((labels + k) % S == truth))
 
 
-def _rollout_success(model, seq, perturb):
+def rollout_success(model, seq, perturb):
+    """Share of rollouts from the demo starts that complete the task (see LEGEND)."""
     ids = seq.sequence_ids
     x0 = seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
     S = model.n_subtasks
@@ -64,26 +85,184 @@ def _rollout_success(model, seq, perturb):
     return float(ok.mean()), float(corr.mean())
 
 
+def _runs(labels):
+    """(label, start, stop) of each run of equal consecutive labels."""
+    edges = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1], True])
+    return [(int(labels[a]), a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _trim(traj, sub, model, n_visits):
+    """The rollout up to the end of its ``n_visits``-th subtask visit.
+
+    The last visit ends where the rollout first comes within 0.5 mm of that
+    subtask's attractor (a left-to-right rollout then stays there).
+    """
+    runs = _runs(sub)[:n_visits]
+    s, a, b = runs[-1]
+    near = np.flatnonzero(np.linalg.norm(traj[a:b] - model.attractors_[s], axis=1) < 0.5)
+    stop = a + near[0] + 1 if len(near) else b
+    return traj[:stop], sub[:stop], runs[:-1] + [(s, a, stop)]
+
+
+def rollout_fidelity(model, seq, shift):
+    """DTW of rollouts from the demo starts against the demos, whole and per subtask.
+
+    Each demonstration is replayed from its first state at its median sample
+    spacing for up to 3 times its duration, up to the end of as many subtask
+    visits as the demonstration makes (see :func:`_trim`). ``whole``: DTW /
+    (n + m) of the two paths (mm). ``per_subtask[s]``: the same between the
+    k-th visit of subtask ``s`` in the demo (true labels) and in the rollout
+    (its current subtask, relabelled by ``shift``), averaged over the visits;
+    a visit the rollout does not make is left out (``missed`` counts them).
+    """
+    S = model.n_subtasks
+    whole, per = [], [[] for _ in range(S)]
+    missed = 0
+    for d in np.unique(seq.sequence_ids):
+        rows = np.flatnonzero(seq.sequence_ids == d)
+        demo, truth = seq.data[rows], seq.subtasks[rows]
+        steps = np.diff(seq.time[rows])
+        dt = float(np.median(steps[steps > 0]))
+        traj, sub, _ = model.simulate(demo[:1], dt=dt, n_steps=3 * (len(rows) - 1))
+        demo_runs = _runs(truth)
+        traj, sub, roll_runs = _trim(traj[0], (sub[0] + shift) % S, model, len(demo_runs))
+        whole.append(dtw_distance(demo, traj, normalize=True))
+        done = {}
+        for s, a, b in demo_runs:
+            visit = done.get(s, 0)
+            done[s] = visit + 1
+            matches = [(x, y) for t, x, y in roll_runs if t == s]
+            if visit >= len(matches):
+                missed += 1
+                continue
+            x, y = matches[visit]
+            per[s].append(dtw_distance(demo[a:b], traj[x:y], normalize=True))
+    per_subtask = np.array([np.mean(p) if p else np.nan for p in per])
+    return float(np.mean(whole)), per_subtask, missed
+
+
 LEGEND = """\
 columns:
   shapes        the LASA shapes chained into the sequence, in subtask order 1..S
-  topology      ltr: left-to-right (ends at the last attractor); per: periodic
+  topology      ltr: left-to-right (ends at the last attractor); per: periodic (2 cycles)
   lyapunov      the subtasks' Lyapunov form: identity (A + A^T >= eps I) or learned P
-  seed          random_state of the sequence and of the estimator
+  seed          random_state of the sequence (which LASA demo goes where) and of the fit
   N             training samples
-  fit (s)       wall time of fit
-  iter          Baum-Welch iterations
-  label acc.    share of samples whose Viterbi subtask (predict_subtasks) is the true
-                one (periodic: best cyclic relabelling)
-  attr. err     distance of the learned attractors from the true ones, median and (max)
-                over the subtasks (mm)
+  fit (s)       wall time of HMMLPVSequencer.fit with defaults (n_init=1)
+  label acc.    share of samples whose Viterbi subtask (predict_subtasks) is the true one
+                (periodic: best cyclic relabelling)
+  attr. err     distance of the learned attractors from the true ones (mm): median (max)
   arrive        share of the rollouts from the demo starts (Euler, dt 0.01 s) that succeed:
                 left-to-right: in the last subtask within 0.5 mm of its attractor after
                 30 s; periodic: at least 2 full cycles in order within 50 s
-  arrive kicked the same with a random kick (normal, 5 mm per coordinate) every
-                second for the first 25 s (left-to-right rollouts then run 60 s)
-  stab. input   share of the unkicked rollouts' steps on which the stabilizing input
-                (eq. 19) was active"""
+  kicked        the same with a random kick (normal, 5 mm per coordinate) every second for
+                the first 25 s (left-to-right rollouts then run 60 s)
+  stab.         share of the unkicked rollouts' steps with the stabilizing input (eq. 19)
+  DTW (mm)      rollout from each demo start (its sample spacing, up to 3 demo durations,
+                cut when it has made the demo's subtask visits) against the demo: DTW /
+                (n + m), mean over demos; worst s.: the same between the subtask's
+                visits in demo and rollout, worst subtask
+  HMM acc.      label accuracy of hmmlearn's GaussianHMM on [x, x_dot] (full covariances,
+                the topology's transition mask, best of 5 restarts); HMM fit (s) its time"""
+
+COLUMNS = ["shapes", "topology", "lyapunov", "seed", "N", "fit_s", "n_iter", "label_acc",
+           "attractor_err_median_mm", "attractor_err_max_mm", "arrive", "arrive_kicked",
+           "stab_input", "dtw_mm", "dtw_worst_subtask_mm", "dtw_per_subtask_mm",
+           "visits_missed", "hmm_label_acc", "hmm_fit_s"]
+
+
+def run_case(shapes, periodic, seed, form, subsample, baseline):
+    seq = make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
+                             random_state=seed)
+    S = len(shapes)
+    topology = "periodic" if periodic else "left-to-right"
+    model = HMMLPVSequencer(n_subtasks=S, topology=topology, lyapunov=form,
+                            random_state=seed)
+    t0 = time.perf_counter()
+    model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    fit_time = time.perf_counter() - t0
+    labels = model.predict_subtasks(seq.data, seq.sequence_ids)
+    shift = best_relabelling(labels, seq.subtasks, periodic, S)
+    acc = float(np.mean((labels + shift) % S == seq.subtasks))
+    err = np.linalg.norm(np.roll(model.attractors_, shift, axis=0) - seq.attractors, axis=1)
+    arrive, stab = rollout_success(model, seq, False)
+    kicked, _ = rollout_success(model, seq, True)
+    dtw, per, missed = rollout_fidelity(model, seq, shift)
+    row = dict(shapes="-".join(shapes), topology="per" if periodic else "ltr", lyapunov=form,
+               seed=seed, N=len(seq.data), fit_s=fit_time, n_iter=model.n_iter_,
+               label_acc=acc, attractor_err_median_mm=float(np.median(err)),
+               attractor_err_max_mm=float(err.max()), arrive=arrive, arrive_kicked=kicked,
+               stab_input=stab, dtw_mm=dtw, dtw_worst_subtask_mm=float(np.nanmax(per)),
+               dtw_per_subtask_mm=" ".join(f"{p:.2f}" for p in per), visits_missed=missed,
+               hmm_label_acc=np.nan, hmm_fit_s=np.nan)
+    if baseline is not None:
+        row["hmm_label_acc"], row["hmm_fit_s"] = baseline
+    return row, model, seq
+
+
+def baseline_for(shapes, periodic, seed, subsample):
+    if fit_gaussian_hmm is None:
+        return None
+    seq = make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
+                             random_state=seed)
+    S = len(shapes)
+    labels, fit_time, _ = fit_gaussian_hmm(
+        seq.data, seq.target, seq.sequence_ids, S,
+        "periodic" if periodic else "left-to-right", random_state=seed)
+    shift = best_relabelling(labels, seq.subtasks, periodic, S)
+    return float(np.mean((labels + shift) % S == seq.subtasks)), fit_time
+
+
+def print_row(r):
+    print(f"{r['shapes']:<36} {r['topology']:<4} {r['lyapunov']:<8} {r['seed']:>4} "
+          f"{r['N']:>5} {r['fit_s']:>7.2f} {r['label_acc']:>10.3f} "
+          f"{r['attractor_err_median_mm']:>6.1f} ({r['attractor_err_max_mm']:>5.1f}) "
+          f"{r['arrive']:>6.2f} {r['arrive_kicked']:>6.2f} {r['stab_input']:>5.2f} "
+          f"{r['dtw_mm']:>8.2f} {r['dtw_worst_subtask_mm']:>8.2f} "
+          f"{r['hmm_label_acc']:>8.3f} {r['hmm_fit_s']:>8.2f}", flush=True)
+
+
+def print_summary(rows):
+    print("\nsummary per sequence (over seeds): fits with label acc. >= 0.95 and every "
+          "attractor within 2 mm; medians")
+    print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'ok':>6} {'label acc.':>10} "
+          f"{'max err':>7} {'DTW':>6} {'HMM acc.':>8} {'fit (s)':>7} {'HMM fit':>7}")
+    keys = sorted({(r["shapes"], r["topology"], r["lyapunov"]) for r in rows},
+                  key=lambda k: (k[1], [r["shapes"] for r in rows].index(k[0]), k[2]))
+    for key in keys:
+        sel = [r for r in rows if (r["shapes"], r["topology"], r["lyapunov"]) == key]
+        ok = sum(r["label_acc"] >= 0.95 and r["attractor_err_max_mm"] <= 2.0 for r in sel)
+
+        def med(name, rows=sel):
+            return float(np.median([r[name] for r in rows]))
+        print(f"{key[0]:<36} {key[1]:<4} {key[2]:<8} {ok:>3}/{len(sel):<2} "
+              f"{med('label_acc'):>10.3f} {med('attractor_err_max_mm'):>7.1f} "
+              f"{med('dtw_mm'):>6.2f} {med('hmm_label_acc'):>8.3f} {med('fit_s'):>7.2f} "
+              f"{med('hmm_fit_s'):>7.2f}")
+
+
+def plot_figure(path, fitted):
+    """Rollouts from the demo starts over the demos, one panel per (sequence, form)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lpv_estimators.plotting import plot_rollouts
+    fig, axes = plt.subplots(1, len(fitted), figsize=(5.2 * len(fitted), 5.2),
+                             squeeze=False)
+    for ax, (title, model, seq) in zip(axes[0], fitted):
+        ids = seq.sequence_ids
+        x0 = seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
+        n_steps = int(np.max(np.bincount(ids))) * 6  # 3 demo durations at dt 0.01 s
+        traj, sub, corr = model.simulate(x0, dt=0.01, n_steps=n_steps)
+        plot_rollouts(traj, sub, model=model, corrected=corr, ax=ax, linewidth=1.5,
+                      X=seq.data, sequence_ids=ids)
+        ax.set_title(title, fontsize=11)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"figure saved: {Path(path).resolve()}")
 
 
 def build_parser():
@@ -91,16 +270,20 @@ def build_parser():
         description=__doc__.splitlines()[0], epilog=LEGEND,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--full", action="store_true",
-                        help="7 sequences (4 more than quick) and seeds 0, 1, 2")
-    parser.add_argument("--n-init-periodic", type=int, default=3, metavar="N",
-                        help="restarts (n_init) for periodic tasks, whose initialization is "
-                             "fragile (default: 3; left-to-right: 1)")
+                        help="10 sequences (5 left-to-right, 5 periodic) x seeds 0-4")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                        help="seeds to run (default: 0 quick, 0-4 full)")
     parser.add_argument("--subsample", type=int, default=10,
                         help="keep every k-th sample of each demonstration (default: 10)")
-    parser.add_argument("--n-components", type=int, default=5, metavar="C",
-                        help="components per subtask (default: 5)")
     parser.add_argument("--lyapunov", choices=["identity", "learned", "both"], default="both",
                         help="Lyapunov form of the subtasks (default: both, side by side)")
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="skip hmmlearn's GaussianHMM")
+    parser.add_argument("--csv", type=Path, default=None, metavar="PATH",
+                        help="write every row to this CSV file")
+    parser.add_argument("--figure", type=Path, default=None, metavar="PATH",
+                        help="save a figure of the rollouts of the first left-to-right and "
+                             "the first periodic sequence (seed 0, both forms)")
     return parser
 
 
@@ -109,36 +292,36 @@ def main(argv=None):
     forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
     warnings.simplefilter("ignore")
     cases = FULL if args.full else QUICK
-    seeds = [0, 1, 2] if args.full else [0]
+    seeds = args.seeds if args.seeds is not None else ([0, 1, 2, 3, 4] if args.full else [0])
+    if fit_gaussian_hmm is None and not args.no_baseline:
+        print("hmmlearn is not installed (pip install '.[bench]'): no GaussianHMM baseline")
     print(LEGEND)
     print()
-    print(f"{'shapes':<40} {'topology':<8} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit (s)':>7} "
-          f"{'iter':>4} {'label acc.':>10} {'attr. err (mm)':>15} {'arrive':>6} "
-          f"{'arrive kicked':>13} {'stab. input':>11}")
+    print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit (s)':>7} "
+          f"{'label acc.':>10} {'attr. err (mm)':>14} {'arrive':>6} {'kicked':>6} "
+          f"{'stab.':>5} {'DTW (mm)':>8} {'worst s.':>8} {'HMM acc.':>8} {'HMM fit':>8}")
+    rows, fitted = [], []
     for shapes, periodic in cases:
-        for seed, form in [(seed, form) for seed in seeds for form in forms]:
-            seq = make_lasa_sequence(shapes, periodic=periodic, subsample=args.subsample,
-                                     random_state=seed)
-            model = HMMLPVSequencer(
-                n_subtasks=len(shapes), n_components=args.n_components,
-                topology="periodic" if periodic else "left-to-right", lyapunov=form,
-                n_init=args.n_init_periodic if periodic else 1, random_state=seed)
-            t0 = time.perf_counter()
-            model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
-            fit_time = time.perf_counter() - t0
-            labels = model.predict_subtasks(seq.data, seq.sequence_ids)
-            acc = _accuracy(labels, seq.subtasks, periodic, len(shapes))
-            err = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
-            if periodic:  # compare up to the best cyclic relabelling
-                err = min((np.linalg.norm(np.roll(model.attractors_, k, axis=0)
-                                          - seq.attractors, axis=1) for k in
-                           range(len(shapes))), key=lambda e: e.max())
-            roll, corr = _rollout_success(model, seq, False)
-            roll_p, _ = _rollout_success(model, seq, True)
-            print(f"{','.join(shapes):<40} {'per' if periodic else 'ltr':<8} {form:<8} "
-                  f"{seed:>4} {len(seq.data):>5} {fit_time:>7.2f} {model.n_iter_:>4} "
-                  f"{acc:>10.3f} {np.median(err):>7.1f} ({err.max():>5.1f}) {roll:>6.2f} "
-                  f"{roll_p:>13.2f} {corr:>11.2f}", flush=True)
+        for seed in seeds:
+            baseline = None if args.no_baseline else baseline_for(
+                shapes, periodic, seed, args.subsample)
+            for form in forms:
+                row, model, seq = run_case(shapes, periodic, seed, form, args.subsample,
+                                           baseline)
+                rows.append(row)
+                print_row(row)
+                if seed == seeds[0] and (shapes, periodic) in (cases[0], QUICK[1]):
+                    fitted.append((f"{row['shapes']} ({row['topology']}), {form}: "
+                                   f"DTW {row['dtw_mm']:.1f} mm", model, seq))
+    print_summary(rows)
+    if args.csv is not None:
+        with open(args.csv, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        print(f"rows written: {args.csv.resolve()}")
+    if args.figure is not None and fitted:
+        plot_figure(args.figure, fitted)
 
 
 if __name__ == "__main__":

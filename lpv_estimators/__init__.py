@@ -9,6 +9,10 @@ from ._hmm import HMMLPVSequencer
 from ._lpv import StableLPVRegressor
 from ._seds import SEDSRegressor
 from ._stable_qp import QPSolverError
+from ._stops import estimate_n_subtasks
 
-__all__ = ["HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor"]
+__all__ = [
+    "HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor",
+    "estimate_n_subtasks",
+]
 __version__ = "0.2.0"

@@ -19,6 +19,7 @@ from ._gaussian import logsumexp_rows
 from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
 from ._stable_qp import SolverDiagnostics
+from ._stops import find_stops
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
@@ -146,25 +147,14 @@ def floor_probabilities(p, floor=1e-10):
 def speed_labels(speed, starts, S, topology, rng, run, depth=0.1):
     """Initial labels from the stops of each sequence (its deepest speed minima).
 
-    Goal-directed subtasks come to (near) rest at their attractors. Cut
-    candidates are the samples slower than ``depth`` times the sequence's
-    median speed, taken deepest first and at least ``T / (8 S)`` samples
-    apart (and from the ends), which keeps one cut per stop: a stop is often
-    a single sample at rest between a slow approach and a finite-difference
-    spike, so the raw speed is used (a moving average blurs it away).
+    Goal-directed subtasks come to (near) rest at their attractors; the
+    cuts are :func:`~._stops.find_stops` at least ``T / (8 S)`` samples apart.
     """
     labels = np.empty(len(speed), dtype=int)
     for lo, hi in zip(starts[:-1], starts[1:]):
         T = hi - lo
-        v = speed[lo:hi]
         gap = max(2, T // (8 * S))
-        threshold = depth * np.median(v)
-        cuts = []
-        for c in np.argsort(v, kind="stable"):  # deepest first, keep separated ones
-            if v[c] >= threshold:
-                break
-            if gap <= c <= T - gap and all(abs(c - k) >= gap for k in cuts):
-                cuts.append(int(c))
+        cuts = find_stops(speed[lo:hi], gap, depth)
         if topology == "left-to-right":
             cuts = sorted(cuts[:S - 1])
             if len(cuts) < S - 1:
@@ -213,6 +203,9 @@ def order_clusters(raw, starts, S, topology):
 # ----------------------------------------------------------------------------
 
 _MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
+# initial termination covariance (and centre of its prior) as a fraction of the
+# standard deviation of the subtask's initial samples (the paper: 1.0)
+TERMINATION_FRACTION = 0.1
 
 
 @dataclass
@@ -275,7 +268,10 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng):
                        first=True)
         params.append(p)
         cuts.append(ck)
-        cov = np.atleast_2d(np.cov(state[idx].T)) + 1e-6 * np.eye(state.shape[1])
+        # the termination starts (and its prior is centred) on a small region
+        # around the attractor: a subtask ends when its motion arrives there
+        cov = TERMINATION_FRACTION ** 2 * np.atleast_2d(np.cov(state[idx].T)) \
+            + 1e-6 * np.eye(state.shape[1])
         prior_cov.append(cov)
         term_prec.append(np.linalg.inv(cov))
     counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
@@ -297,6 +293,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
     params, cuts, term_prec, prior_cov, startprob = _initial_model(
         alpha, state, velocity, starts, labels, config, rng)
     S, N = config.n_subtasks, alpha.shape[0]
+    end_weights = None
 
     def e_step():
         log_b, comp_resp = emission_logs(alpha, state, velocity, params)
@@ -305,9 +302,23 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
                                            log_start(startprob), starts, config.topology)
         return float(ll.sum() / N), (gamma, stay, move, comp_resp)
 
+    def end_penalty(s):
+        # eq. 21 couples the attractor to the termination mean: the end
+        # events' term sum_i w_end_i (xi_i - xi*)^T P_b (xi_i - xi*)
+        if config.topology == "left-to-right" and s == S - 1:
+            return None
+        w = end_weights[:, s]
+        total = w.sum()
+        if total <= _MIN_WEIGHT:
+            return None
+        H = 2.0 * total * term_prec[s]
+        return H, -H @ (w @ state / total)
+
     def m_step_all(statistics):
         nonlocal startprob
+        nonlocal end_weights
         gamma, stay, move, comp_resp = statistics
+        end_weights = move
         startprob = floor_probabilities(gamma[starts[:-1]].mean(axis=0))
         for s in range(S):
             rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
@@ -315,7 +326,8 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
                 continue
             resp = gamma[rows, s, None] * comp_resp[s][rows]
             params[s], cuts[s] = m_step(alpha[rows], state[rows], velocity[rows], resp,
-                                        params[s], config.emission, cuts[s])
+                                        params[s], config.emission, cuts[s],
+                                        attractor_penalty=end_penalty(s))
         for s in range(S):
             if config.topology == "left-to-right" and s == S - 1:
                 continue  # the last subtask never ends

@@ -119,14 +119,15 @@ def e_step(alpha, state, velocity, params):
 
 
 def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
-                   constraint=None, diagnostics=None):
+                   constraint=None, diagnostics=None, attractor_penalty=None):
     """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
 
     ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
     ``B_c + B_c^T >= eps_inv I``, the paper).
 
-    Minimizes ``sum_c sum_i r_ic e^T W_c e`` with ``e = xi_i - xi* + B_c xi_dot_i``
-    jointly over ``xi*`` and ``B_c = A_c^{-1}``.
+    Minimizes ``sum_c sum_i r_ic e^T W_c e / 2`` with ``e = xi_i - xi* + B_c xi_dot_i``
+    jointly over ``xi*`` and ``B_c = A_c^{-1}``. ``attractor_penalty``, a pair
+    ``(H, g)``, adds ``xi*^T H xi* / 2 + g^T xi*`` (the HMM's termination term).
 
     Returns
     -------
@@ -151,6 +152,9 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
         P[sl, sl] = np.kron(W, svv[c])
         q[:n] -= W @ sx[c]
         q[sl] = (W @ sxv[c]).ravel()
+    if attractor_penalty is not None:
+        P[:n, :n] += attractor_penalty[0]
+        q[:n] += attractor_penalty[1]
     blocks = [(n + c * n * n, n) for c in range(n_comp)]
     res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
                            constraint=constraint)
@@ -326,8 +330,12 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
     return scale
 
 
-def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
+def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
+           attractor_penalty=None):
     """One full M-step; returns new parameters and the updated cuts.
+
+    ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
+    attractor step (see :func:`m_step_inverse`).
 
     Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
     current attractor); the attractor with the inverse dynamics under that
@@ -368,6 +376,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False):
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
             cuts.get("inverse"), constraint=constraint, diagnostics=diagnostics,
+            attractor_penalty=attractor_penalty,
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))

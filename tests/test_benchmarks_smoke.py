@@ -139,8 +139,8 @@ def test_lyapunov_shapes_one_shape(tmp_path, capsys):
     assert "median (1 shapes)" in (tmp_path / "lyapunov_shapes.md").read_text()
 
 
-SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "sequence_benchmark.py",
-           "speed.py", "seds_speed.py", "sweep_projection.py"]
+SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "select_subtasks.py",
+           "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

@@ -18,17 +18,21 @@ from lpv_estimators.export import (
 
 
 def assert_controller_replays(controller, x0, dt, push, traj, subtasks, corrected, atol):
-    """The numpy-only controller, stepped by hand, reproduces ``simulate``."""
+    """The numpy-only controller, stepped by hand, reproduces ``simulate``.
+
+    Each step starts from ``simulate``'s state (the filter weights are the
+    controller's own): near a hand-over the filter makes the closed loop
+    locally expanding, so a free-running replay would amplify round-off.
+    """
     for k, x in enumerate(x0):
         assert controller.reset(x) == subtasks[k, 0]
-        path, subs, corr = [x], [], []
+        steps, subs, corr = [], [], []
         for step in range(push.shape[1]):
+            x = traj[k, step]
             subs.append(controller.subtask)
-            x = x + dt * controller.velocity(x, dt)
+            steps.append(x + dt * controller.velocity(x, dt) + push[k, step])
             corr.append(controller.corrected)
-            x = x + push[k, step]
-            path.append(x)
-        np.testing.assert_allclose(np.array(path), traj[k], rtol=0, atol=atol)
+        np.testing.assert_allclose(np.array(steps), traj[k, 1:], rtol=0, atol=atol)
         np.testing.assert_array_equal(subs, subtasks[k, :-1])
         np.testing.assert_array_equal(corr, corrected[k])
 

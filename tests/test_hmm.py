@@ -29,9 +29,7 @@ def fitted(request):
     seq = make_lasa_sequence(shapes, periodic=periodic, subsample=10, random_state=0)
     model = HMMLPVSequencer(
         n_subtasks=len(shapes), n_components=5,
-        topology="periodic" if periodic else "left-to-right",
-        # periodic initialization (cuts at speed minima) is fragile: restarts
-        n_init=3 if periodic else 1, random_state=0,
+        topology="periodic" if periodic else "left-to-right", random_state=0,
     ).fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
     return model, seq
 
