@@ -20,6 +20,8 @@ When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
 """
 
+import contextlib
+import io
 import warnings
 from dataclasses import dataclass, field
 
@@ -154,6 +156,16 @@ def _solver_settings(solver, attempt):
     return {}
 
 
+def _silenced():
+    """Capture what a backend prints on ``sys.stdout`` during a solve.
+
+    osqp 1.x prints "Polishing not needed - no active set detected at optimal
+    point" (through Python's ``sys.stdout``) whatever its ``verbose`` setting,
+    in the middle of the user's output.
+    """
+    return contextlib.redirect_stdout(io.StringIO())
+
+
 def _solve_qp(P, q, G, h, solver, initvals):
     """One QP solve with retries and fallbacks; never returns ``None``."""
     candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
@@ -163,7 +175,8 @@ def _solve_qp(P, q, G, h, solver, initvals):
     for name in candidates:
         for attempt in range(2 if name == "osqp" else 1):
             try:
-                with warnings.catch_warnings():
+                quiet = _silenced() if name == "osqp" else contextlib.nullcontext()
+                with warnings.catch_warnings(), quiet:
                     # a failed status is handled here (retry, fall back, raise)
                     warnings.filterwarnings("ignore", module="qpsolvers")
                     solution = qpsolvers.solve_problem(
