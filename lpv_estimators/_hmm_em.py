@@ -154,7 +154,8 @@ def speed_labels(speed, starts, S, topology, rng, run, depth=0.1):
     for lo, hi in zip(starts[:-1], starts[1:]):
         T = hi - lo
         gap = max(2, T // (8 * S))
-        cuts = find_stops(speed[lo:hi], gap, depth)
+        # the sample at rest ends the subtask that arrives there
+        cuts = [c + 1 for c in find_stops(speed[lo:hi], gap, depth)]
         if topology == "left-to-right":
             cuts = sorted(cuts[:S - 1])
             if len(cuts) < S - 1:
@@ -205,7 +206,7 @@ def order_clusters(raw, starts, S, topology):
 _MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
 # initial termination covariance (and centre of its prior) as a fraction of the
 # standard deviation of the subtask's initial samples (the paper: 1.0)
-TERMINATION_FRACTION = 0.1
+TERMINATION_FRACTION = 0.05
 
 
 @dataclass
