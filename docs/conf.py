@@ -38,9 +38,13 @@ if isinstance(getattr(_autosummary, "WELL_KNOWN_ABBREVIATIONS", None), tuple):
 mathjax_path = "mathjax/tex-chtml.js"
 
 html_theme = "alabaster"
+html_show_copyright = False  # no copyright holder to name: the footer showed an empty "©."
 html_static_path = ["_static"]
 html_css_files = ["lpv.css"]
-html_theme_options = {"page_width": "1100px", "sidebar_width": "230px"}
+# page_width is only alabaster's narrow-screen breakpoint here: _static/lpv.css
+# sizes the page to the window (up to 1400 px), so that at 1280 px the text
+# column is about 1000 px wide.
+html_theme_options = {"page_width": "1100px", "sidebar_width": "210px"}
 
 
 # A fitted attribute's name written bare in a docstring, e.g. "ndarray of
@@ -77,6 +81,22 @@ def _escape_trailing_underscores(app, what, name, obj, options, lines):
             literal_indent = indent
 
 
+def _link_figures_to_full_size(app, doctree):
+    """Make every image a link to its full-size file.
+
+    The figures are multi-panel plots scaled down to the text column; their
+    labels are only comfortable to read at full size. Sphinx links an image to
+    its file when the image has a width (``html_scaled_image_link``), so give
+    every image without a size the width the stylesheet gives it anyway.
+    """
+    from docutils import nodes
+
+    for node in doctree.findall(nodes.image):
+        if not any(key in node for key in ("width", "height", "scale")):
+            node["width"] = "100%"
+
+
 def setup(app):
+    app.connect("doctree-read", _link_figures_to_full_size)
     # after numpydoc (priority 500), on the reStructuredText it produced
     app.connect("autodoc-process-docstring", _escape_trailing_underscores, priority=600)
