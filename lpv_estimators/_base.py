@@ -185,8 +185,8 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
         Returns
         -------
-        ndarray of shape (n_samples, n_state_), or (n_samples,) if fitted
-        on a 1-D ``y``.
+        velocities : ndarray of shape (n_samples, n_state_) or (n_samples,)
+            Expected velocities; 1-D when the model was fitted on a 1-D ``y``.
         """
         state, alpha = self._state_alpha(X)
         v = self.policy_.velocity(state, alpha)

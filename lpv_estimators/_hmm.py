@@ -58,9 +58,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     variable; the M-step updates the initial probabilities in closed form,
     each subtask's emission by one LPV-EM M-step (Gaussians of alpha,
     inverse-dynamics attractor QP, forward ``A`` QP with the stability LMI,
-    noise; :func:`lpv_estimators._lpv_em.m_step`) with responsibilities
-    ``gamma_s(i) r_{c|s}(i)``, and each termination covariance by
-    :func:`fit_termination_precision`.
+    noise) with responsibilities ``gamma_s(i) r_{c|s}(i)``, and each
+    termination covariance by maximizing its Bernoulli log-likelihood
+    (below).
 
     Deviations from the paper (section 3.4):
 
@@ -383,8 +383,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
         Returns
         -------
-        ndarray of shape (n_samples, n_state_), or (n_samples,) if fitted on
-        a 1-D ``y``.
+        velocities : ndarray of shape (n_samples, n_state_) or (n_samples,)
+            Forward-filtered expected velocities; 1-D when the model was
+            fitted on a 1-D ``y``.
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
         log_b = self._log_emissions(state, alpha, None)
@@ -522,9 +523,12 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         Parameters
         ----------
         x0 : array-like of shape (n_state_,) or (n_starts, n_state_)
+            Start states; each rollout starts in the subtask that best explains
+            its start (initial probabilities and state densities).
         dt : float
             Euler step, > 0 (the control period).
         n_steps : int
+            Number of steps; the rollouts last ``n_steps * dt``.
         perturbation : None, callable or array-like, default=None
             Displacement added to the state after each step: a callable
             ``(step, states) -> (n_starts, n_state_)``, or an array of shape
@@ -533,9 +537,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             The stabilizing input is active when ``l^T xi_dot <= 0`` (the
             paper's trigger, ``l = xi*_curr - xi``) or when the motion has
             stalled, ``||xi_dot|| < min_rate ||l||``. None means
-            ``STALL_RATE * eps_corr``; 0 is the paper's trigger alone, which
-            can stall at an equilibrium of the mixed dynamics of two
-            subtasks (see :mod:`lpv_estimators._sequence_rollout`).
+            ``0.1 * eps_corr``; 0 is the paper's trigger alone, which can
+            stall at an equilibrium of the mixed dynamics of two subtasks
+            (see the user guide, "The stabilizing input").
         switch_tol : float, default=1e-3
             The next subtask takes over when its filter weight is
             ``>= 1 - switch_tol`` (``= 1`` in eq. 17).
@@ -543,8 +547,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         Returns
         -------
         trajectory : ndarray of shape (n_starts, n_steps + 1, n_state_)
-            A ``dt`` above :meth:`max_stable_step` warns; a rollout that
-            diverges to non-finite states raises ``ValueError``.
+            The states, ``trajectory[:, 0]`` the starts. (A ``dt`` above
+            :meth:`max_stable_step` warns; a rollout that diverges to
+            non-finite states raises ``ValueError``.)
         subtasks : ndarray of shape (n_starts, n_steps + 1) of int
             Current subtask ``s_curr`` at each state.
         corrected : ndarray of shape (n_starts, n_steps) of bool

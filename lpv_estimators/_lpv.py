@@ -56,7 +56,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         guide); the inverse-dynamics and forward steps are then solved under
         ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``.
         Rollouts follow curved demonstrations (measured on LASA: median DTW
-        891 vs 2809 mm over the 26 shapes). ``"identity"``: ``P = I``, the
+        878 vs 2809 mm over the 26 shapes). ``"identity"``: ``P = I``, the
         paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
         then shrinks monotonically along every trajectory, so rollouts cut
         inside curved shapes.

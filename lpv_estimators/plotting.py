@@ -4,7 +4,8 @@ Every function draws on an existing :class:`~matplotlib.axes.Axes` when
 ``ax`` is given (or creates a figure when ``ax=None``) and returns a
 :class:`~sklearn.utils.Bunch` of the matplotlib objects it made, so they can
 be restyled or tested. matplotlib is imported only when a function is
-called; install it with ``pip install 'lpv-estimators[plot]'``.
+called; install it with the ``plot`` extra (``pip install '.[plot]'`` from the
+repository) or ``pip install matplotlib``.
 
 The field plots (:func:`plot_streamlines`, :func:`plot_activations`,
 :func:`plot_subtasks`) need a quasi-LPV model (``alpha = xi``, the case that
@@ -40,7 +41,7 @@ __all__ = [
 
 _MISSING = (
     "lpv_estimators.plotting needs matplotlib, which is not installed; install the "
-    "'plot' extra: pip install 'lpv-estimators[plot]'"
+    "'plot' extra (pip install '.[plot]' from the repository) or pip install matplotlib"
 )
 
 

@@ -3,7 +3,6 @@
 import ast
 import json
 import re
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -265,9 +264,7 @@ def test_sequencer_with_external_scheduling_round_trip():
     seq = make_lasa_sequence(["Angle", "CShape"], subsample=25, random_state=0)
     X = np.hstack([seq.data, seq.time[:, None]])        # time as a scheduling parameter
     model = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=10, random_state=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit(X, seq.target, sequence_ids=seq.sequence_ids)
+    model.fit(X, seq.target, sequence_ids=seq.sequence_ids)  # converges (6 iterations)
     d = _json_round_trip(to_dict(model))
     assert d["scheduling"] == "extra_columns"
     copy = from_dict(d)
@@ -505,19 +502,17 @@ def small():
     """Exported dictionaries of three quick fits (the valid baselines of the tests below)."""
     lasa = load_lasa("Angle", subsample=20)
     seq = make_lasa_sequence(["Angle", "CShape"], subsample=25, random_state=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        models = {
-            "lpv": StableLPVRegressor(n_components=2, max_iter=20, random_state=0)
-            .fit(lasa.data, lasa.target),
-            "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity",
-                                               max_iter=20, random_state=0)
-            .fit(lasa.data, lasa.target),
-            "seds": SEDSRegressor(n_components=2, max_iter=50, random_state=0)
-            .fit(lasa.data, lasa.target),
-            "hmm": HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=10, random_state=0)
-            .fit(seq.data, seq.target, sequence_ids=seq.sequence_ids),
-        }
+    models = {  # every fit converges (16, 14, 53 and 15 iterations)
+        "lpv": StableLPVRegressor(n_components=2, max_iter=20, random_state=0)
+        .fit(lasa.data, lasa.target),
+        "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity",
+                                           max_iter=20, random_state=0)
+        .fit(lasa.data, lasa.target),
+        "seds": SEDSRegressor(n_components=2, max_iter=200, random_state=0)
+        .fit(lasa.data, lasa.target),
+        "hmm": HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=50, random_state=0)
+        .fit(seq.data, seq.target, sequence_ids=seq.sequence_ids),
+    }
     dicts = {name: _json_round_trip(to_dict(m)) for name, m in models.items()}
     for d in dicts.values():        # the baselines are valid: each test breaks one thing
         from_dict(_json_round_trip(d))

@@ -1,12 +1,10 @@
 """Tests of HMMLPVSequencer (paper section 3) on chained LASA sequences."""
 
 import pickle
-import warnings
 
 import numpy as np
 import pytest
 import sklearn
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import FunctionTransformer
@@ -137,7 +135,7 @@ def small():
 
 def test_bad_input(small):
     X, y, ids = small.data, small.target, small.sequence_ids
-    est = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=3)
+    est = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=20)  # converges in 8
     with pytest.raises(ValueError, match="sequence_ids"):
         est.fit(X, y, sequence_ids=ids[:-1])
     mixed = ids.copy()
@@ -191,7 +189,7 @@ def routing():
 
 def test_grid_search_with_group_kfold(small, routing):
     X, y, ids = small.data, small.target, small.sequence_ids
-    est = HMMLPVSequencer(max_iter=10, random_state=0)
+    est = HMMLPVSequencer(max_iter=100, random_state=0)  # every fold converges (<= 53)
     est.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")
     grid = GridSearchCV(est, {"n_subtasks": [1, 2], "n_components": [2, 3]},
                         cv=GroupKFold(n_splits=3))
@@ -202,7 +200,7 @@ def test_grid_search_with_group_kfold(small, routing):
 
 def test_grid_search_through_pipeline(small, routing):
     X, y, ids = small.data, small.target, small.sequence_ids
-    est = HMMLPVSequencer(max_iter=10, random_state=0)
+    est = HMMLPVSequencer(max_iter=100, random_state=0)  # every fold converges (<= 53)
     est.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")
     pipe = make_pipeline(FunctionTransformer(), est)
     grid = GridSearchCV(pipe, {"hmmlpvsequencer__n_subtasks": [1, 2]},
@@ -252,9 +250,7 @@ def test_periodic_chain_segments_with_defaults():
     seq = make_lasa_sequence(["GShape", "Line", "Sine"], periodic=True, subsample=10,
                              random_state=0)
     model = HMMLPVSequencer(n_subtasks=3, topology="periodic", random_state=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)  # converges (16 iterations)
     labels = model.predict_subtasks(seq.data, seq.sequence_ids)
     acc = max(np.mean((labels + k) % 3 == seq.subtasks) for k in range(3))
     assert acc > 0.95  # measured 0.976 (0.84 before the stop-based initialization)

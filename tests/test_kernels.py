@@ -5,6 +5,7 @@ import itertools
 import numpy as np
 import pytest
 import qpsolvers
+import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from lpv_estimators import _hmm_passes as passes
@@ -94,7 +95,9 @@ def _dense_cut_reference(H, q, starts, eps, constraint, n=2):
         G[:, start:start + n * n] = -constraint.cut_rows(U)
         rows.append(G)
     G = np.vstack(rows)
-    return qpsolvers.solve_qp(H, q, G, np.full(len(G), -eps), solver="clarabel")
+    # clarabel takes CSC matrices (dense ones are converted with a SparseConversionWarning)
+    return qpsolvers.solve_qp(sp.csc_matrix(H), q, sp.csc_matrix(G), np.full(len(G), -eps),
+                              solver="clarabel")
 
 
 def _spiral_data(rng, n_samples=300):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import qpsolvers
 import scipy.linalg
+import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
@@ -129,7 +130,9 @@ def test_qp_helper_in_p_form_matches_dense_reference():
         G[:, start:start + 4] = -con.cut_rows(U)
         rows.append(G)
     G = np.vstack(rows)
-    ref = qpsolvers.solve_qp(H, q, G, np.full(len(G), -0.5), solver="clarabel")
+    # clarabel takes CSC matrices (dense ones are converted with a SparseConversionWarning)
+    ref = qpsolvers.solve_qp(sp.csc_matrix(H), q, sp.csc_matrix(G), np.full(len(G), -0.5),
+                             solver="clarabel")
     obj = lambda x: 0.5 * x @ H @ x + q @ x  # noqa: E731
     assert obj(res.x) == pytest.approx(obj(ref), rel=1e-3, abs=1e-6)
 

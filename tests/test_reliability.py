@@ -225,10 +225,8 @@ def test_velocity_at_checks_the_model_and_converts_input(fitted, angle):
 
 
 def test_nan_perturbation_is_named(angle):
-    model = HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0, max_iter=3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0)
+    model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)  # converges in 13
     push = np.zeros((5, 2))
     push[2] = np.nan
     with pytest.raises(ValueError, match="NaN"):

@@ -81,4 +81,8 @@ def test_sklearn_compatible(estimator, check):
     with warnings.catch_warnings():
         # the checks' random data are not stable dynamics: short, unconverged fits
         warnings.simplefilter("ignore", ConvergenceWarning)
+        # their integer targets (y in {0, 1, 2}, rounded X) have zero rows, dropped as
+        # pauses with a warning (tested in test_reliability.py)
+        warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
+                                category=UserWarning)
         check(estimator)

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import qpsolvers
+import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -45,7 +46,9 @@ def test_matches_interior_point_reference():
             g[start:start + 4] = -2 * np.outer(v, v).ravel()
             rows.append(g)
     G = np.array(rows)
-    ref = qpsolvers.solve_qp(P, q, G, np.full(len(G), -0.5), solver="clarabel")
+    # clarabel takes CSC matrices (dense ones are converted with a SparseConversionWarning)
+    ref = qpsolvers.solve_qp(sp.csc_matrix(P), q, sp.csc_matrix(G), np.full(len(G), -0.5),
+                             solver="clarabel")
     obj = lambda x: 0.5 * x @ P @ x + q @ x  # noqa: E731
     assert obj(res.x) == pytest.approx(obj(ref), rel=1e-3, abs=1e-6)
     np.testing.assert_allclose(res.x, ref, atol=5e-2 * np.abs(ref).max())
