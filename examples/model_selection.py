@@ -8,7 +8,11 @@ groups), so a model is never tested on a trajectory it was trained on.
 2. ``HMMLPVSequencer``: its ``fit`` and ``score`` need the sequence ids of the
    samples of each fold; scikit-learn's metadata routing hands the ``groups``
    to both (``set_fit_request`` / ``set_score_request``), also through a
-   ``Pipeline``. The score is the mean per-sample log-likelihood.
+   ``Pipeline``. The score is the mean per-sample log-likelihood. It rises
+   with the number of subtasks on trajectories (more states in sequence fit
+   a path better), so it picks too many; ``estimate_n_subtasks`` counts the
+   places where the demonstrations stop, which is S for goal-directed
+   subtasks.
 
 To run a large search on a cluster, wrap ``search.fit`` in
 ``joblib.parallel_config(backend="dask")`` with a ``dask.distributed.Client``
@@ -25,7 +29,7 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import FunctionTransformer
 
-from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
+from lpv_estimators import HMMLPVSequencer, StableLPVRegressor, estimate_n_subtasks
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 
 
@@ -49,9 +53,9 @@ def select_components(shape):
 def select_subtasks(shapes):
     seq = make_lasa_sequence(shapes, subsample=25, random_state=0)
     X, y, ids = seq.data, seq.target, seq.sequence_ids
-    grid = {"n_subtasks": [1, 2, 3]}
+    grid = {"n_subtasks": [1, 2, 3, 4]}
     with sklearn.config_context(enable_metadata_routing=True):
-        est = HMMLPVSequencer(n_components=3, random_state=0)
+        est = HMMLPVSequencer(n_components=3, max_iter=200, random_state=0)
         est.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")
         search = GridSearchCV(est, grid, cv=GroupKFold(n_splits=3))
         search.fit(X, y, groups=ids)
@@ -66,6 +70,10 @@ def select_subtasks(shapes):
                             search.cv_results_["mean_test_score"]):
         print(f"  S={params['n_subtasks']}: {mean:.3f}")
     print(f"  best: {search.best_params_}; through a Pipeline: {piped.best_params_}")
+    bic = {S: HMMLPVSequencer(n_subtasks=S, n_components=3, max_iter=200, random_state=0)
+           .fit(X, y, sequence_ids=ids).bic(X, y, sequence_ids=ids) for S in grid["n_subtasks"]}
+    print(f"  lowest BIC: S={min(bic, key=bic.get)}; "
+          f"stops counted by estimate_n_subtasks: S={estimate_n_subtasks(X, y, ids)}")
     return search, piped
 
 
