@@ -98,6 +98,22 @@ def show_or_save(figures, output):
         print(f"figure saved: {path.resolve()}")
 
 
+# Font sizes (pt) of the figure: the documentation shows it about 990 px wide, at
+# 0.9 of its saved size (10 in at 110 dpi), where these stay readable.
+FONTS = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11,
+         "xtick.labelsize": 10, "ytick.labelsize": 10, "legend.fontsize": 10}
+
+
+def enlarge_small_text(fig, size=10):
+    """Raise every text of ``fig`` smaller than ``size`` pt to ``size`` (the plotting
+    functions draw legends and slice labels at 8 pt)."""
+    from matplotlib.text import Text
+
+    for text in fig.findobj(Text):
+        if text.get_fontsize() < size:
+            text.set_fontsize(size)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-components", type=int, default=4)
@@ -147,16 +163,28 @@ def main(argv=None):
           f"the demonstrations' starts (they last 2.5 s), after "
           f"{max(arrival[-2:]):.1f} s from 2 points 0.6-0.8 m away")
 
-    fig = plt.figure(figsize=(16, 5.4), layout="constrained")
-    ax3d = fig.add_subplot(1, 3, 1, projection="3d")
-    plot_rollouts(paths[:, :1000], model=model, X=X, sequence_ids=ids, ax=ax3d)
-    ax3d.set_title("demonstrations (grey) and 10 s rollouts (green)", fontsize=10)
-    for col, dims in ((2, (0, 1)), (3, (0, 2))):
-        ax = fig.add_subplot(1, 3, col)
-        plot_streamlines(model, X, sequence_ids=ids, dims=dims, ax=ax, n_grid=60)
-        ax.set_title(rf"field on the $\xi_{dims[0] + 1}$-$\xi_{dims[1] + 1}$ plane "
-                     "through the attractor", fontsize=10)
-    show_or_save({"own_demonstrations_3d.png": fig}, args.output)
+    with plt.rc_context(FONTS):
+        fig = plt.figure(figsize=(10, 4.0), layout="constrained")
+        grid = fig.add_gridspec(1, 3, width_ratios=(1.3, 1, 1))   # 3-D axes need more room
+        ax3d = fig.add_subplot(grid[0], projection="3d")
+        plot_rollouts(paths[:, :1000], model=model, X=X, sequence_ids=ids, ax=ax3d)
+        ax3d.set_title("demonstrations (grey)\nand 10 s rollouts (green)")
+        ax3d.set_xlabel(r"$\xi_1$ (m)")
+        ax3d.set_ylabel(r"$\xi_2$ (m)")
+        ax3d.set_zlabel(r"$\xi_3$ (m)")
+        ax3d.tick_params(labelsize=FONTS["xtick.labelsize"])
+        ax3d.locator_params(nbins=3)
+        ax3d.set_box_aspect((1, 1, 1), zoom=0.85)   # room for the axis labels in the panel
+        for col, dims in ((2, (0, 1)), (3, (0, 2))):
+            ax = fig.add_subplot(grid[col - 1])
+            out = plot_streamlines(model, X, sequence_ids=ids, dims=dims, ax=ax, n_grid=60)
+            ax.set_title(rf"field on the $\xi_{dims[0] + 1}$-$\xi_{dims[1] + 1}$ plane"
+                         "\nthrough the attractor")
+            ax.set_xlabel(rf"$\xi_{dims[0] + 1}$ (m)")
+            ax.set_ylabel(rf"$\xi_{dims[1] + 1}$ (m)")
+            out.slice_label.set_text(out.slice_label.get_text() + " m")
+        enlarge_small_text(fig)
+        show_or_save({"own_demonstrations_3d.png": fig}, args.output)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,22 @@ def show_or_save(figures, output):
         print(f"figure saved: {path.resolve()}")
 
 
+# Font sizes (pt) of the figure: the documentation shows it about 990 px wide, at
+# 0.9 of its saved size (10 in at 110 dpi), where these stay readable.
+FONTS = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11,
+         "xtick.labelsize": 10, "ytick.labelsize": 10, "legend.fontsize": 10}
+
+
+def enlarge_small_text(fig, size=10):
+    """Raise every text of ``fig`` smaller than ``size`` pt to ``size`` (the plotting
+    functions draw legends and component numbers at 8 pt)."""
+    from matplotlib.text import Text
+
+    for text in fig.findobj(Text):
+        if text.get_fontsize() < size:
+            text.set_fontsize(size)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", default="CShape", help="LASA shape name")
@@ -75,15 +91,20 @@ def main(argv=None):
     miss = np.linalg.norm(paths[:, -1] - model.attractor_, axis=1).max()
     print(f"rollouts: every one ends within {miss:.3f} mm of the attractor")
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
-    plot_streamlines(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[0])
-    axes[0].set_title(f"{args.shape}: streamlines and demonstrations")
-    plot_activations(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[1])
-    axes[1].set_title("activation regions of the components")
-    plot_rollouts(paths, model=model, X=lasa.data, sequence_ids=lasa.sequence_ids,
-                  ax=axes[2])
-    axes[2].set_title("rollouts (from the starts and from far away)")
-    show_or_save({f"lasa_{args.shape}.png": fig}, args.output)
+    with plt.rc_context(FONTS):
+        fig, axes = plt.subplots(1, 3, figsize=(10, 4.0), layout="constrained")
+        plot_streamlines(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[0])
+        axes[0].set_title(f"{args.shape}:\nstreamlines and demonstrations")
+        plot_activations(model, lasa.data, sequence_ids=lasa.sequence_ids, ax=axes[1])
+        axes[1].set_title(f"activation regions of\ncomponents 1-{model.n_components}")
+        plot_rollouts(paths, model=model, X=lasa.data, sequence_ids=lasa.sequence_ids,
+                      ax=axes[2])
+        axes[2].set_title("rollouts from the starts\nand from far away")
+        for ax in axes:
+            ax.set_xlabel(r"$\xi_1$ (mm)")
+            ax.set_ylabel(r"$\xi_2$ (mm)")
+        enlarge_small_text(fig)
+        show_or_save({f"lasa_{args.shape}.png": fig}, args.output)
 
 
 if __name__ == "__main__":

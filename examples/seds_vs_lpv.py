@@ -45,6 +45,22 @@ def show_or_save(figures, output):
         print(f"figure saved: {path.resolve()}")
 
 
+# Font sizes (pt) of the figure: the documentation shows it about 990 px wide, at
+# about its saved size (9 in at 110 dpi), where these stay readable.
+FONTS = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11,
+         "xtick.labelsize": 10, "ytick.labelsize": 10, "legend.fontsize": 10}
+
+
+def enlarge_small_text(fig, size=10):
+    """Raise every text of ``fig`` smaller than ``size`` pt to ``size`` (the plotting
+    functions draw legends and slice labels at 7-8 pt)."""
+    from matplotlib.text import Text
+
+    for text in fig.findobj(Text):
+        if text.get_fontsize() < size:
+            text.set_fontsize(size)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", default="Angle")
@@ -66,19 +82,24 @@ def main(argv=None):
         "LPV-EM, known attractor": StableLPVRegressor(C, attractor=goal, random_state=0),
         "LPV-EM, attractor learned": StableLPVRegressor(C, random_state=0),
     }
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.8), layout="constrained")
     print(f"{args.shape}, {C} components, {len(X)} samples")
     print(f"{'model':28s} {'attractor error':>16s} {'velocity error':>15s} {'fit':>7s}")
-    for ax, (name, model) in zip(axes, models.items()):
-        t0 = time.perf_counter()
-        model.fit(X, y)
-        seconds = time.perf_counter() - t0
-        att_err = np.linalg.norm(model.attractor_ - goal)
-        vel_err = np.linalg.norm(model.predict(X) - y, axis=1).mean()
-        print(f"{name:28s} {att_err:13.2f} mm {vel_err:10.2f} mm/s {seconds:6.2f}s")
-        plot_streamlines(model, X, sequence_ids=lasa.sequence_ids, ax=ax)
-        ax.set_title(f"{name}\nattractor error {att_err:.1f} mm", fontsize=10)
-    show_or_save({f"seds_vs_lpv_{args.shape}.png": fig}, args.output)
+    with plt.rc_context(FONTS):
+        # two panels per row: SEDS above, LPV-EM below; known attractor on the left
+        fig, axes = plt.subplots(2, 2, figsize=(9, 8.6), layout="constrained")
+        for ax, (name, model) in zip(axes.flat, models.items()):
+            t0 = time.perf_counter()
+            model.fit(X, y)
+            seconds = time.perf_counter() - t0
+            att_err = np.linalg.norm(model.attractor_ - goal)
+            vel_err = np.linalg.norm(model.predict(X) - y, axis=1).mean()
+            print(f"{name:28s} {att_err:13.2f} mm {vel_err:10.2f} mm/s {seconds:6.2f}s")
+            plot_streamlines(model, X, sequence_ids=lasa.sequence_ids, ax=ax)
+            ax.set_title(f"{name}\nattractor error {att_err:.1f} mm")
+            ax.set_xlabel(r"$\xi_1$ (mm)")
+            ax.set_ylabel(r"$\xi_2$ (mm)")
+        enlarge_small_text(fig)
+        show_or_save({f"seds_vs_lpv_{args.shape}.png": fig}, args.output)
 
 
 if __name__ == "__main__":

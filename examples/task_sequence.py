@@ -47,6 +47,28 @@ def show_or_save(figures, output):
         print(f"figure saved: {path.resolve()}")
 
 
+# Font sizes (pt) of the figures: the documentation shows them about 990 px wide, at
+# 0.9 of their saved size (10 in at 110 dpi), where these stay readable.
+FONTS = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11,
+         "xtick.labelsize": 10, "ytick.labelsize": 10, "legend.fontsize": 10}
+
+
+def enlarge_small_text(fig, size=10):
+    """Raise every text of ``fig`` smaller than ``size`` pt to ``size`` (the plotting
+    functions draw legends and contour labels at 7-8 pt)."""
+    from matplotlib.text import Text
+
+    for text in fig.findobj(Text):
+        if text.get_fontsize() < size:
+            text.set_fontsize(size)
+
+
+def label_in_mm(axes):
+    for ax in axes:
+        ax.set_xlabel(r"$\xi_1$ (mm)")
+        ax.set_ylabel(r"$\xi_2$ (mm)")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shapes", nargs="+", default=["Angle", "CShape", "Sshape"])
@@ -97,16 +119,38 @@ def main(argv=None):
               np.round(closest.max(axis=0), 1))
         results[name] = (traj, subtasks, corrected)
 
-    sub = plot_subtasks(model, X, sequence_ids=ids)
-    sub.axes[0].figure.suptitle(r"learned subtasks: dynamics, termination "
-                                r"$P(b=1 \mid s, \xi)$, Viterbi segmentation")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), layout="constrained")
-    for ax, (name, (traj, subtasks, corrected)) in zip(axes, results.items()):
-        plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
-                      sequence_ids=ids, ax=ax)
-        ax.set_title(f"rollouts, {name}", fontsize=10)
-    show_or_save({"task_sequence_subtasks.png": sub.axes[0].figure,
-                  "task_sequence_rollouts.png": fig}, args.output)
+    with plt.rc_context(FONTS):
+        ncols = min(S, 3)                # at most 3 panels a row (more shapes: more rows)
+        nrows = -(-S // ncols)
+        sub_fig, grid = plt.subplots(nrows, ncols, figsize=(10, 4.0 * nrows),
+                                     squeeze=False, layout="constrained")
+        sub_axes = grid.ravel()[:S]
+        for ax in grid.ravel()[S:]:
+            ax.remove()
+        plot_subtasks(model, X, sequence_ids=ids, ax=sub_axes)
+        sub_fig.suptitle(r"learned subtasks: dynamics, termination "
+                         r"$P(b=1 \mid s, \xi)$, Viterbi segmentation")
+        for ax in sub_axes:
+            ax.title.set_fontsize(FONTS["axes.titlesize"])   # "subtask 1" .. "subtask S"
+        label_in_mm(sub_axes)
+        enlarge_small_text(sub_fig)
+
+        fig, axes = plt.subplots(1, len(results), figsize=(10, 4.3), layout="constrained")
+        legend = {}                      # one legend under the panels: label -> handle
+        for ax, (name, (traj, subtasks, corrected)) in zip(axes, results.items()):
+            out = plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
+                                sequence_ids=ids, ax=ax)
+            ax.set_title(f"rollouts:\n{name}")
+            own = out.ax.get_legend()
+            for handle, text in zip(own.legend_handles, own.get_texts()):
+                legend.setdefault(text.get_text(), handle)
+            own.remove()
+        label_in_mm(axes)
+        fig.legend(legend.values(), legend.keys(), loc="outside lower center",
+                   ncols=len(legend))
+        enlarge_small_text(fig)
+        show_or_save({"task_sequence_subtasks.png": sub_fig,
+                      "task_sequence_rollouts.png": fig}, args.output)
 
 
 if __name__ == "__main__":
