@@ -248,18 +248,25 @@ def plot_figure(path, fitted):
     import matplotlib.pyplot as plt
 
     from lpv_estimators.plotting import plot_rollouts
-    fig, axes = plt.subplots(1, len(fitted), figsize=(5.2 * len(fitted), 5.2),
-                             squeeze=False)
-    for ax, (title, model, seq) in zip(axes[0], fitted):
+    ncols = 2
+    nrows = -(-len(fitted) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(10, 4.8 * nrows), squeeze=False)
+    for ax in axes.flat[len(fitted):]:
+        ax.set_visible(False)
+    for ax, (title, model, seq) in zip(axes.flat, fitted):
         ids = seq.sequence_ids
         x0 = seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
         n_steps = int(np.max(np.bincount(ids))) * 6  # 3 demo durations at dt 0.01 s
         traj, sub, corr = model.simulate(x0, dt=0.01, n_steps=n_steps)
         plot_rollouts(traj, sub, model=model, corrected=corr, ax=ax, linewidth=1.5,
                       X=seq.data, sequence_ids=ids)
+        if ax.get_legend() is not None:  # keep plot_rollouts' legend (subtasks 1..S), larger
+            for text in ax.get_legend().get_texts():
+                text.set_fontsize(9)
         ax.set_title(title, fontsize=11)
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
+        ax.set_xlabel("x (mm)", fontsize=11)
+        ax.set_ylabel("y (mm)", fontsize=11)
+        ax.tick_params(labelsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     print(f"figure saved: {Path(path).resolve()}")
@@ -311,7 +318,7 @@ def main(argv=None):
                 rows.append(row)
                 print_row(row)
                 if seed == seeds[0] and (shapes, periodic) in (cases[0], QUICK[1]):
-                    fitted.append((f"{row['shapes']} ({row['topology']}), {form}: "
+                    fitted.append((f"{row['shapes']} ({row['topology']})\n{form}: "
                                    f"DTW {row['dtw_mm']:.1f} mm", model, seq))
     print_summary(rows)
     if args.csv is not None:
