@@ -456,19 +456,15 @@ def test_readable_versions(learned_p_model):
             from_dict({**d, "schema_version": version})
 
 
-def _learned_sequencer_or_skip():
-    if "lyapunov" not in HMMLPVSequencer().get_params():
-        pytest.skip("HMMLPVSequencer has no 'lyapunov' hyperparameter yet")
+def _learned_sequencer():
     seq = make_lasa_sequence(["Angle", "CShape"], subsample=20, random_state=0)
     model = HMMLPVSequencer(n_subtasks=2, n_components=3, lyapunov="learned", random_state=0)
     model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
-    if not hasattr(model, "lyapunov_matrices_"):
-        pytest.skip("HMMLPVSequencer does not expose lyapunov_matrices_ yet")
     return model, seq
 
 
 def test_sequence_controller_with_learned_lyapunov():
-    model, seq = _learned_sequencer_or_skip()
+    model, seq = _learned_sequencer()
     P = model.lyapunov_matrices_
     assert P.shape == (2, 2, 2)
     assert not np.allclose(P, np.eye(2))
