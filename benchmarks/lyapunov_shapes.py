@@ -73,7 +73,7 @@ FORMS = ["identity", "learned"]
 N_COMPONENTS = 7
 SUBSAMPLE = 2
 SEED = 0
-COLUMNS_PER_FIGURE_ROW = 8
+COLUMNS_PER_FIGURE_ROW = 4
 LEVEL_FRACTIONS = (0.25, 0.5, 1.0)  # of the farthest demo start's sqrt(V)
 
 CSV_FIELDS = ["shape", "lyapunov", "fit_s", "velocity_rmse", "dtw", "attractor_error",
@@ -182,9 +182,9 @@ def _draw(ax, lasa, model, row, paths):
     ax.set_xlim(gx[0], gx[-1])
     ax.set_ylim(gy[0], gy[-1])
     ax.set_aspect("equal", adjustable="box")
-    ax.tick_params(labelsize=6, pad=1)
+    ax.tick_params(labelsize=9, pad=1)
     ax.set_title(f"{lasa.name}, {row['lyapunov']}\nDTW {row['dtw']:.0f} mm, "
-                 f"arrival ratio {row['arrival_ratio']:.2f}", fontsize=8, pad=3)
+                 f"arrival {row['arrival_ratio']:.2f}", fontsize=10, pad=3)
 
 
 def figure(results, path):
@@ -199,7 +199,7 @@ def figure(results, path):
     nblocks = -(-n // ncols)
     # A constrained layout keeps titles, labels and the legend clear of each other.
     fig, axes = plt.subplots(2 * nblocks, ncols, squeeze=False, layout="constrained",
-                             figsize=(2.4 * ncols + 0.3, 2.45 * 2 * nblocks + 0.6))
+                             figsize=(2.5 * ncols + 0.4, 2.75 * 2 * nblocks + 1.0))
     for j in range(nblocks * ncols):
         b, c = divmod(j, ncols)
         for f, form in enumerate(FORMS):
@@ -210,9 +210,9 @@ def figure(results, path):
             lasa, fits = results[j]
             _draw(ax, lasa, *fits[form])
             if c == 0:
-                ax.set_ylabel(f"{form}\ny (mm)", fontsize=8)
+                ax.set_ylabel(f"{form}\ny (mm)", fontsize=10)
             if f == 1:
-                ax.set_xlabel("x (mm)", fontsize=7, labelpad=1)
+                ax.set_xlabel("x (mm)", fontsize=10, labelpad=1)
     handles = [Line2D([], [], color="k", lw=1.0, label="demonstrations"),
                Line2D([], [], color="tab:red", lw=1.0, label="rollouts from the demo starts"),
                Line2D([], [], color="0.72", lw=1.0, label="streamlines"),
@@ -220,10 +220,10 @@ def figure(results, path):
                       label="level sets of V = (x-x*)ᵀP(x-x*) (learned)"),
                Line2D([], [], marker="*", color="magenta", mec="k", ls="", ms=10,
                       label="learned attractor x*")]
-    fig.suptitle(f"LPV-EM, C={results[0][1]['identity'][0].n_components}, attractor unknown: "
-                 "upper row identity (A+Aᵀ ≥ εI), lower row learned (AᵀP+PA ≥ εP)",
-                 fontsize=10)
-    fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8,
+    fig.suptitle(f"LPV-EM, C={results[0][1]['identity'][0].n_components}, attractor unknown; "
+                 "in each pair of rows:\nidentity (A+Aᵀ ≥ εI) above, learned (AᵀP+PA ≥ εP) "
+                 "below", fontsize=11)
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=10,
                frameon=False)
     _save_png(fig, path, dpi=110)
     plt.close(fig)
