@@ -50,7 +50,7 @@ def figure1(rows, path):
     plt = _pyplot()
     p1 = [r for r in rows if r["protocol"] == "all7" and not r.get("error")]
     cs = sorted({int(r["C"]) for r in p1})
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), layout="constrained")
+    fig, axes = plt.subplots(1, 3, figsize=(11, 4.4), layout="constrained")
     panels = [("velocity_error", "velocity error (mm/s)", MAIN_CONDITIONS, False),
               ("fit_time", "training time (s)", MAIN_CONDITIONS, True),
               ("attractor_error", "attractor error (mm), attractor unknown",
@@ -76,11 +76,12 @@ def figure1(rows, path):
         ax.grid(alpha=0.3)
     order = [c for c in MAIN_CONDITIONS if c in handles]
     fig.legend([handles[c] for c in order], order, loc="outside lower center",
-               ncol=len(order), fontsize=9, frameon=False)
+               ncol=min(len(order), 4), fontsize=9, frameon=False)
     n_shapes = len({r["shape"] for r in p1})
     fig.suptitle(f"LASA, {n_shapes} shape{'s' if n_shapes != 1 else ''}, all 7 demos "
-                 "(protocol all7): median (line) and interquartile range (band) over shapes")
-    fig.savefig(path, dpi=120)
+                 "(protocol all7):\nmedian (line) and interquartile range (band) over shapes",
+                 fontsize=11)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
