@@ -26,6 +26,7 @@ at ``max_iter``) are printed by the worker that ran it.
 """
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -91,6 +92,28 @@ def same_scores(a, b):
         a["cross_validate"]["test_score"], b["cross_validate"]["test_score"], rtol=1e-9, atol=0)
 
 
+def _ignore_joblib_dask_cleanup_race():
+    """Drop one harmless message of joblib's dask backend for the rest of the run.
+
+    When the backend shuts down it forgets the arrays it sent to the workers;
+    a weak-reference callback of joblib then fails with a ``KeyError`` when
+    such an array is freed later, and Python prints "Exception ignored in
+    ... on_destroy ... KeyError" on stderr (a race in joblib, seen about
+    once in three runs on a busy machine). Every other unraisable exception
+    is reported as usual.
+    """
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        where = getattr(unraisable.object, "__qualname__", "")
+        module = getattr(unraisable.object, "__module__", "") or ""
+        if not (unraisable.exc_type is KeyError and where.endswith("on_destroy")
+                and module.startswith("joblib")):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -118,6 +141,7 @@ def main(argv=None):
             print(f"dask cluster {client.scheduler.address}: {len(client.nthreads())} workers, "
                   f"{n} threads")
             t0 = time.perf_counter()
+            _ignore_joblib_dask_cleanup_race()
             with joblib.parallel_config(backend="dask"):
                 on_dask = run_all()
             print(f"on dask: {time.perf_counter() - t0:.1f} s")

@@ -240,7 +240,7 @@ def test_rejects_unsupported_models():
 
 def test_clear_error_without_matplotlib(monkeypatch, lpv):
     monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
-    with pytest.raises(ImportError, match=r"lpv-estimators\[plot\]"):
+    with pytest.raises(ImportError, match=r"pip install '\.\[plot\]'"):
         plot_streamlines(lpv)
 
 
