@@ -67,8 +67,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     - The paper solves the joint maximization of the termination and
       emission parameters with FMINSDP. Here the M-step is split: emissions
       first (the convex LPV-EM M-step, whose attractor also fixes
-      ``mu_b,s``), then the termination covariance given that mean. The
-      constraint ``P(b=1 | s, xi*_s) = 1`` is imposed exactly by setting
+      ``mu_b,s``; its attractor step includes the termination's term of the
+      end events, ``sum_i w_end_i (xi_i - xi*)^T Sigma_b^{-1} (xi_i - xi*)``,
+      which keeps it a QP), then the termination covariance given that mean.
+      The constraint ``P(b=1 | s, xi*_s) = 1`` is imposed exactly by setting
       ``mu_b,s = xi*_s``, which makes the termination problem concave in the
       precision (solved by BFGS over a log-Cholesky factor, with a weak
       Wishart-type prior of weight ``termination_prior`` centred on the
@@ -85,10 +87,12 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
       demonstrations (on chained LASA data it mixes subtasks that share a
       region, and periodic fits from it often fail).
       Within each initial subtask, k-means with ``n_components`` clusters
-      gives the responsibilities of the first LPV-EM M-step; the initial
-      termination covariance is the covariance of the subtask's states, as
-      in the paper. Restarts (``n_init``) jitter the split points / reseed
-      k-means.
+      gives the responsibilities of the first LPV-EM M-step. The initial
+      termination covariance is ``0.05**2`` times the covariance of the
+      subtask's states (the paper: the covariance itself, which let periodic
+      fits hand over up to ~20 mm before a stop and settle there; see the
+      user guide's task-sequence page). Restarts (``n_init``) jitter the
+      split points / reseed k-means.
     - In a left-to-right model the last subtask has no successor: it never
       terminates, and its termination parameters are kept at their initial
       values (they are unused).
