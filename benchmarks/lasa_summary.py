@@ -13,6 +13,10 @@ from lasa_stats import (
 from lasa_tasks import COLUMNS, CONDITIONS, FIELDS
 
 
+def _fits(n):
+    return f"{n} fit" if n == 1 else f"{n} fits"
+
+
 def write_csv(rows, path):
     """One line per fit, sorted by protocol, shape, condition and C; columns ``FIELDS``."""
     order = {c: i for i, c in enumerate(CONDITIONS)}
@@ -156,7 +160,7 @@ def write_summary(rows, path, *, command, args, wall_time, machine, executor="",
         by_cond.setdefault(r["condition"], []).append(r)
     for c, rs in by_cond.items():
         worst = max(rs, key=lambda r: r["final_distance_max"])
-        out.append(f"- {c}: {len(rs)} fits; worst {worst['shape']} C={worst['C']} "
+        out.append(f"- {c}: {_fits(len(rs))}; worst {worst['shape']} C={worst['C']} "
                    f"{worst['protocol']}, {worst['final_distance_max']:.3g} mm")
     not_far = [r for r in rows if not r.get("error")
                and not truthy(r.get("far_starts_converged"))]
@@ -169,7 +173,7 @@ def write_summary(rows, path, *, command, args, wall_time, machine, executor="",
         by_cond.setdefault(r["condition"], []).append(r)
     for c, rs in by_cond.items():
         worst = max(rs, key=lambda r: float(r["far_final_distance_max"]))
-        out.append(f"- {c}: {len(rs)} fits; worst {worst['shape']} C={worst['C']} "
+        out.append(f"- {c}: {_fits(len(rs))}; worst {worst['shape']} C={worst['C']} "
                    f"{worst['protocol']}, {float(worst['far_final_distance_max']):.3g} mm")
     out += ["", "## Columns of lasa_results.csv", "",
             "| column | meaning (unit) |", "|---|---|"]

@@ -10,7 +10,7 @@ demonstrations, true S from 2 to 5), the number of subtasks picked by
 - ``estimate_n_subtasks``: the distinct places where the demonstrations stop.
 
     python benchmarks/select_subtasks.py           # 5 sequences, seed 0, ~10 min
-    python benchmarks/select_subtasks.py --quick   # 2 sequences, S in 1..4, ~2 min
+    python benchmarks/select_subtasks.py --quick   # 2 sequences, S in 1..4, ~20 s
 """
 
 import argparse
@@ -50,18 +50,21 @@ def select(shapes, periodic, grid, n_splits, seed, subsample):
     topology = "periodic" if periodic else "left-to-right"
     grid = [S for S in grid if S >= 2] if periodic else grid
     t0 = time.perf_counter()
-    with sklearn.config_context(enable_metadata_routing=True):
+    with warnings.catch_warnings(record=True) as caught, \
+            sklearn.config_context(enable_metadata_routing=True):
+        warnings.simplefilter("always")
         est = HMMLPVSequencer(topology=topology, random_state=seed)
         est.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")
         search = GridSearchCV(est, {"n_subtasks": grid}, cv=GroupKFold(n_splits=n_splits))
         search.fit(X, y, groups=ids)
-    elapsed = time.perf_counter() - t0
-    bic = {S: HMMLPVSequencer(n_subtasks=S, topology=topology, random_state=seed)
-           .fit(X, y, sequence_ids=ids).bic(X, y, sequence_ids=ids) for S in grid}
+        elapsed = time.perf_counter() - t0
+        bic = {S: HMMLPVSequencer(n_subtasks=S, topology=topology, random_state=seed)
+               .fit(X, y, sequence_ids=ids).bic(X, y, sequence_ids=ids) for S in grid}
     return dict(shapes="-".join(shapes), topology="per" if periodic else "ltr",
                 true=len(shapes), cv=search.best_params_["n_subtasks"],
-                scores=search.cv_results_["mean_test_score"], bic=min(bic, key=bic.get),
-                stops=estimate_n_subtasks(X, y, ids), time=elapsed)
+                grid=grid, scores=search.cv_results_["mean_test_score"],
+                bic=min(bic, key=bic.get), stops=estimate_n_subtasks(X, y, ids), time=elapsed,
+                n_warnings=len(caught))
 
 
 def build_parser():
@@ -79,7 +82,6 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    warnings.simplefilter("ignore")
     sequences = SEQUENCES[:2] if args.quick else SEQUENCES
     grid = [1, 2, 3, 4] if args.quick else [1, 2, 3, 4, 5, 6]
     n_splits = 3 if args.quick else 7
@@ -88,15 +90,19 @@ def main(argv=None):
     print(f"{'shapes':<34} {'top':<4} {'true':>4} {'CV':>3} {'BIC':>3} {'stops':>5} "
           f"{'time (s)':>8}  held-out log-likelihood by S")
     hits = {"CV": 0, "BIC": 0, "stops": 0}
+    n_warnings = 0
     for shapes, periodic in sequences:
         r = select(shapes, periodic, grid, n_splits, args.seed, args.subsample)
+        n_warnings += r["n_warnings"]
         for key, name in (("cv", "CV"), ("bic", "BIC"), ("stops", "stops")):
             hits[name] += r[key] == r["true"]
-        scores = " ".join(f"{s:.2f}" for s in np.asarray(r["scores"]))
+        scores = " ".join(f"S={S}: {s:.2f}" for S, s in zip(r["grid"], np.asarray(r["scores"])))
         print(f"{r['shapes']:<34} {r['topology']:<4} {r['true']:>4} {r['cv']:>3} "
               f"{r['bic']:>3} {r['stops']:>5} {r['time']:>8.0f}  {scores}", flush=True)
     recovered = ", ".join(f"{k} {v}/{len(sequences)}" for k, v in hits.items())
     print(f"\ntrue S recovered: {recovered}")
+    print(f"warnings during the fits: {n_warnings} (ConvergenceWarning: a fold's or a BIC "
+          "fit's Baum-Welch stopped at max_iter; the scores are those of its last iteration)")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ users would reach for: hmmlearn's ``GaussianHMM`` on ``[x, x_dot]`` with the
 same number of states and the topology's transition mask (needs the ``bench``
 extra; skipped without hmmlearn).
 
-    python benchmarks/sequence_benchmark.py            # quick: 2 sequences, ~1 min
+    python benchmarks/sequence_benchmark.py            # quick: 2 sequences, ~30 s
     python benchmarks/sequence_benchmark.py --full     # 10 sequences x 5 seeds, ~15 min
     python benchmarks/sequence_benchmark.py --full --csv seq.csv --figure rollouts.png
 """
@@ -144,7 +144,8 @@ def rollout_fidelity(model, seq, shift):
 LEGEND = """\
 columns:
   shapes        the LASA shapes chained into the sequence, in subtask order 1..S
-  topology      ltr: left-to-right (ends at the last attractor); per: periodic (2 cycles)
+  top           topology: ltr left-to-right (ends at the last attractor); per periodic
+                (2 cycles)
   lyapunov      the subtasks' Lyapunov form: identity (A + A^T >= eps I) or learned P
   seed          random_state of the sequence (which LASA demo goes where) and of the fit
   N             training samples
@@ -163,15 +164,28 @@ columns:
                 (n + m), mean over demos; worst s.: the same between the subtask's
                 visits in demo and rollout, worst subtask
   HMM acc.      label accuracy of hmmlearn's GaussianHMM on [x, x_dot] (full covariances,
-                the topology's transition mask, best of 5 restarts); HMM fit (s) its time"""
+                the topology's transition mask, best of 5 restarts); HMM fit (s) its time
+  warn.         warnings raised by the fit and rollouts (e.g. ConvergenceWarning)
+summary table (per sequence and form, over the seeds):
+  ok            fits with label acc. >= 0.95 and every attractor within 2 mm
+  max err (mm)  median over seeds of the worst attractor error; the other columns are
+                medians of the columns above"""
 
 COLUMNS = ["shapes", "topology", "lyapunov", "seed", "N", "fit_s", "n_iter", "label_acc",
            "attractor_err_median_mm", "attractor_err_max_mm", "arrive", "arrive_kicked",
            "stab_input", "dtw_mm", "dtw_worst_subtask_mm", "dtw_per_subtask_mm",
-           "visits_missed", "hmm_label_acc", "hmm_fit_s"]
+           "visits_missed", "hmm_label_acc", "hmm_fit_s", "n_warnings"]
 
 
 def run_case(shapes, periodic, seed, form, subsample, baseline):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        row, model, seq = _run_case(shapes, periodic, seed, form, subsample, baseline)
+    row["n_warnings"] = len(caught)
+    return row, model, seq
+
+
+def _run_case(shapes, periodic, seed, form, subsample, baseline):
     seq = make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
                              random_state=seed)
     S = len(shapes)
@@ -219,14 +233,15 @@ def print_row(r):
           f"{r['attractor_err_median_mm']:>6.1f} ({r['attractor_err_max_mm']:>5.1f}) "
           f"{r['arrive']:>6.2f} {r['arrive_kicked']:>6.2f} {r['stab_input']:>5.2f} "
           f"{r['dtw_mm']:>8.2f} {r['dtw_worst_subtask_mm']:>8.2f} "
-          f"{r['hmm_label_acc']:>8.3f} {r['hmm_fit_s']:>8.2f}", flush=True)
+          f"{r['hmm_label_acc']:>8.3f} {r['hmm_fit_s']:>11.2f} {r['n_warnings']:>5}", flush=True)
 
 
 def print_summary(rows):
     print("\nsummary per sequence (over seeds): fits with label acc. >= 0.95 and every "
           "attractor within 2 mm; medians")
     print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'ok':>6} {'label acc.':>10} "
-          f"{'max err':>7} {'DTW':>6} {'HMM acc.':>8} {'fit (s)':>7} {'HMM fit':>7}")
+          f"{'max err (mm)':>12} {'DTW (mm)':>8} {'HMM acc.':>8} {'fit (s)':>7} "
+          f"{'HMM fit (s)':>11}")
     keys = sorted({(r["shapes"], r["topology"], r["lyapunov"]) for r in rows},
                   key=lambda k: (k[1], [r["shapes"] for r in rows].index(k[0]), k[2]))
     for key in keys:
@@ -236,9 +251,9 @@ def print_summary(rows):
         def med(name, rows=sel):
             return float(np.median([r[name] for r in rows]))
         print(f"{key[0]:<36} {key[1]:<4} {key[2]:<8} {ok:>3}/{len(sel):<2} "
-              f"{med('label_acc'):>10.3f} {med('attractor_err_max_mm'):>7.1f} "
-              f"{med('dtw_mm'):>6.2f} {med('hmm_label_acc'):>8.3f} {med('fit_s'):>7.2f} "
-              f"{med('hmm_fit_s'):>7.2f}")
+              f"{med('label_acc'):>10.3f} {med('attractor_err_max_mm'):>12.1f} "
+              f"{med('dtw_mm'):>8.2f} {med('hmm_label_acc'):>8.3f} {med('fit_s'):>7.2f} "
+              f"{med('hmm_fit_s'):>11.2f}")
 
 
 def plot_figure(path, fitted):
@@ -297,16 +312,18 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
-    warnings.simplefilter("ignore")
     cases = FULL if args.full else QUICK
     seeds = args.seeds if args.seeds is not None else ([0, 1, 2, 3, 4] if args.full else [0])
     if fit_gaussian_hmm is None and not args.no_baseline:
         print("hmmlearn is not installed (pip install '.[bench]'): no GaussianHMM baseline")
     print(LEGEND)
     print()
+    mode = "full" if args.full else "quick (--full: 10 sequences x seeds 0-4)"
+    print(f"{mode} mode: {len(cases)} sequences x seeds {seeds}; forms {forms}")
     print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit (s)':>7} "
           f"{'label acc.':>10} {'attr. err (mm)':>14} {'arrive':>6} {'kicked':>6} "
-          f"{'stab.':>5} {'DTW (mm)':>8} {'worst s.':>8} {'HMM acc.':>8} {'HMM fit':>8}")
+          f"{'stab.':>5} {'DTW (mm)':>8} {'worst s.':>8} {'HMM acc.':>8} {'HMM fit (s)':>11} "
+          f"{'warn.':>5}")
     rows, fitted = [], []
     for shapes, periodic in cases:
         for seed in seeds:
@@ -321,6 +338,9 @@ def main(argv=None):
                     fitted.append((f"{row['shapes']} ({row['topology']})\n{form}: "
                                    f"DTW {row['dtw_mm']:.1f} mm", model, seq))
     print_summary(rows)
+    n_warned = sum(r["n_warnings"] > 0 for r in rows)
+    print(f"\nwarnings: {sum(r['n_warnings'] for r in rows)} from {n_warned} of {len(rows)} rows "
+          "(column warn.; the CSV's n_warnings)")
     if args.csv is not None:
         with open(args.csv, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)

@@ -67,7 +67,8 @@ def run_all():
         t0 = time.perf_counter()
         search.fit(X, y, groups=groups)
         results[name] = search
-        print(f"  {name}: best {search.best_params_}, mean held-out score by C "
+        score = "log-likelihood per sample" if "HMM" in name else "R^2"
+        print(f"  {name}: best {search.best_params_}, mean held-out {score} by C "
               + ", ".join(f"{p['n_components']}: {s:.3f}" for p, s in
                           zip(search.cv_results_["params"],
                               search.cv_results_["mean_test_score"]))
@@ -124,8 +125,12 @@ def main(argv=None):
     parser.add_argument("--output", type=Path, default=None,
                         help="accepted for symmetry with the other examples (no figure)")
     args = parser.parse_args(argv)
-    import dask
-    from distributed import Client, LocalCluster
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise SystemExit("This example needs dask.distributed: pip install '.[distributed]' "
+                         "(from the repository).") from None
 
     sklearn.set_config(enable_metadata_routing=True)
     cluster = None

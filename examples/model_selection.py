@@ -69,7 +69,8 @@ def select_subtasks(shapes):
     for params, mean in zip(search.cv_results_["params"],
                             search.cv_results_["mean_test_score"]):
         print(f"  S={params['n_subtasks']}: {mean:.3f}")
-    print(f"  best: {search.best_params_}; through a Pipeline: {piped.best_params_}")
+    print(f"  best: {search.best_params_}; the same search through a Pipeline over S in [2, 3]: "
+          f"{piped.best_params_}")
     bic = {S: HMMLPVSequencer(n_subtasks=S, n_components=3, max_iter=200, random_state=0)
            .fit(X, y, sequence_ids=ids).bic(X, y, sequence_ids=ids) for S in grid["n_subtasks"]}
     print(f"  lowest BIC: S={min(bic, key=bic.get)}; "
@@ -79,7 +80,8 @@ def select_subtasks(shapes):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="Angle")
+    parser.add_argument("--shape", default="Angle",
+                        help="LASA shape for the choice of n_components (default: Angle)")
     parser.add_argument("--output", type=Path, default=None,
                         help="accepted for symmetry with the other examples (no figure)")
     args = parser.parse_args(argv)

@@ -116,7 +116,8 @@ def enlarge_small_text(fig, size=10):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n-components", type=int, default=4)
+    parser.add_argument("--n-components", type=int, default=4,
+                        help="number of local linear systems C (default: 4)")
     parser.add_argument("--output", type=Path, default=None,
                         help="save the figure in this directory instead of showing it")
     args = parser.parse_args(argv)

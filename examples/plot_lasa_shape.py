@@ -64,8 +64,10 @@ def enlarge_small_text(fig, size=10):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="CShape", help="LASA shape name")
-    parser.add_argument("--n-components", type=int, default=7)
+    parser.add_argument("--shape", default="CShape",
+                        help="LASA shape name (default: CShape)")
+    parser.add_argument("--n-components", type=int, default=7,
+                        help="number of local linear systems C (default: 7)")
     parser.add_argument("--output", type=Path, default=None,
                         help="save the figure in this directory instead of showing it")
     args = parser.parse_args(argv)

@@ -63,8 +63,9 @@ def enlarge_small_text(fig, size=10):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="Angle")
-    parser.add_argument("--n-components", type=int, default=4)
+    parser.add_argument("--shape", default="Angle", help="LASA shape name (default: Angle)")
+    parser.add_argument("--n-components", type=int, default=4,
+                        help="number of components C of both models (default: 4)")
     parser.add_argument("--output", type=Path, default=None,
                         help="save the figure in this directory instead of showing it")
     args = parser.parse_args(argv)

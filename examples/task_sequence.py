@@ -71,7 +71,9 @@ def label_in_mm(axes):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shapes", nargs="+", default=["Angle", "CShape", "Sshape"])
+    parser.add_argument("--shapes", nargs="+", default=["Angle", "CShape", "Sshape"],
+                        help="LASA shapes chained into the task, one subtask each "
+                             "(default: Angle CShape Sshape)")
     parser.add_argument("--output", type=Path, default=None,
                         help="save the figures in this directory instead of showing them")
     args = parser.parse_args(argv)
@@ -128,8 +130,8 @@ def main(argv=None):
         for ax in grid.ravel()[S:]:
             ax.remove()
         plot_subtasks(model, X, sequence_ids=ids, ax=sub_axes)
-        sub_fig.suptitle(r"learned subtasks: dynamics, termination "
-                         r"$P(b=1 \mid s, \xi)$, Viterbi segmentation")
+        sub_fig.suptitle(r"learned subtasks: dynamics (streamlines), Viterbi segmentation "
+                         r"(black); termination $P(b=1 \mid s, \xi)$ about 1 mm around $\star$")
         for ax in sub_axes:
             ax.title.set_fontsize(FONTS["axes.titlesize"])   # "subtask 1" .. "subtask S"
         label_in_mm(sub_axes)
