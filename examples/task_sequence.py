@@ -130,8 +130,9 @@ def main(argv=None):
         for ax in grid.ravel()[S:]:
             ax.remove()
         plot_subtasks(model, X, sequence_ids=ids, ax=sub_axes)
-        sub_fig.suptitle(r"learned subtasks: dynamics (streamlines), Viterbi segmentation "
-                         r"(black); termination $P(b=1 \mid s, \xi)$ about 1 mm around $\star$")
+        sub_fig.suptitle("learned subtasks: dynamics (streamlines), Viterbi segmentation (black)\n"
+                         r"termination $P(b=1 \mid s, \xi)$: about 1 mm around the attractor "
+                         r"($\star$)")
         for ax in sub_axes:
             ax.title.set_fontsize(FONTS["axes.titlesize"])   # "subtask 1" .. "subtask S"
         label_in_mm(sub_axes)
