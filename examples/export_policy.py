@@ -39,8 +39,8 @@ def export_single(out):
     for _ in range(1000):
         x = x + dt * policy_velocity(d, x)
     reference = model.simulate(lasa.data[0], dt=dt, n_steps=1000)[0, -1]
-    print(f"  numpy-only loop after 10 s: {np.round(x, 4)} (simulate: "
-          f"{np.round(reference, 4)}; attractor {np.round(model.attractor_, 4)})")
+    print(f"  numpy-only loop after 10 s: {np.round(x, 4)} mm (simulate: "
+          f"{np.round(reference, 4)} mm; attractor {np.round(model.attractor_, 4)} mm)")
 
 
 def export_sequence(out):
@@ -70,7 +70,7 @@ def export_sequence(out):
     gap = np.abs(np.array(path_xy) - traj[0]).max()
     print(f"  numpy-only controller vs simulate: max difference {gap:.1e} mm, same "
           f"subtasks: {np.array_equal(subtasks, sim_subtasks[0, :-1])}, ends in subtask "
-          f"{controller.subtask + 1} of {model.n_subtasks} at {np.round(x, 3)}")
+          f"{controller.subtask + 1} of {model.n_subtasks} at {np.round(x, 3)} mm")
 
 
 def main(argv=None):
