@@ -151,8 +151,10 @@ def main(argv=None):
     fit_error = 1000 * np.linalg.norm(model.predict(X) - y_true, axis=1).mean()
     print(f"learned goal {np.round(model.attractor_, 4)} m, {goal_error:.1f} mm from the "
           f"true one; {model.n_iter_} EM iterations, converged={model.converged_}")
+    speed = 1000 * np.median(np.linalg.norm(y_true, axis=1))
     print(f"velocity error of the model against the true velocities: {fit_error:.1f} mm/s "
-          f"(R^2 {model.score(X, y_true):.3f}); certified margin "
+          f"at a median speed of {speed:.0f} mm/s (R^2 {model.score(X, y_true):.3f}); "
+          f"certified margin "
           f"{model.stability_margin_:.3f} >= eps = {model.eps}")
 
     starts = X[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
