@@ -29,9 +29,11 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from ._lmi_barrier import barrier_stable_lsq
 from ._lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
 __all__ = [
+    "BlockWarmStart",
     "QPSolverError",
     "SolverDiagnostics",
     "StableLSQResult",
@@ -63,6 +65,8 @@ _resolve_osqp_algebra_once()
 
 
 _MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
+_WARM_TOL = 1e-4  # relative violation at which the warm cuts' QP answer is kept
+_MAX_POLISH_ROUNDS = 3  # QP solves after the barrier point (its cuts are nearly exact)
 
 
 class QPSolverError(RuntimeError):
@@ -77,8 +81,8 @@ class StableLSQResult:
     ----------
     x : ndarray of shape (n_variables,)
         Minimizer; every constrained block satisfies its LMI exactly.
-    cuts : list of list of ndarray
-        Cut directions per block, reusable as a warm start.
+    cuts : list of BlockWarmStart
+        Per block: the active cut directions, reusable as a warm start.
     n_solves : int
         Number of QP solves (0 when the unconstrained optimum was feasible).
     solver : str or None
@@ -94,6 +98,16 @@ class StableLSQResult:
     max_repair: float = 0.0
     n_fallbacks: int = 0  # solves answered by another backend than the requested one
     by_solver: dict = field(default_factory=dict)  # backend -> number of solves
+    n_newton: int = 0  # Newton steps of the barrier method (0: not needed)
+    barrier_chosen: bool = False  # the barrier point beat the QP's (repaired) answer
+    n_failed: int = 0  # QP solves that refined a certified answer and failed (ignored)
+
+
+@dataclass
+class BlockWarmStart:
+    """Per-block warm start of :func:`solve_stable_lsq`."""
+
+    directions: list  # unit whitened cut directions that were active
 
 
 @dataclass
@@ -106,10 +120,16 @@ class SolverDiagnostics:
     n_fallbacks: int = 0
     max_repair: float = 0.0
     solvers_used: dict = field(default_factory=dict)
+    n_newton: int = 0  # Newton steps of the barrier method
+    n_barrier_chosen: int = 0  # problems answered by the barrier point
+    n_failed: int = 0  # polishing QP solves that failed (the barrier point answered)
 
     def add(self, result):
         """Account for one :class:`StableLSQResult`."""
         self.n_calls += 1
+        self.n_newton += result.n_newton
+        self.n_barrier_chosen += int(result.barrier_chosen)
+        self.n_failed += result.n_failed
         self.n_solves += result.n_solves
         self.n_fallbacks += result.n_fallbacks
         self.max_repair = max(self.max_repair, result.max_repair)
@@ -119,6 +139,9 @@ class SolverDiagnostics:
     def merge(self, other):
         """Accumulate another fit stage's diagnostics (e.g. an HMM subtask's)."""
         self.n_calls += other.n_calls
+        self.n_newton += other.n_newton
+        self.n_barrier_chosen += other.n_barrier_chosen
+        self.n_failed += other.n_failed
         self.n_solves += other.n_solves
         self.n_fallbacks += other.n_fallbacks
         self.max_repair = max(self.max_repair, other.max_repair)
@@ -129,7 +152,8 @@ class SolverDiagnostics:
     def as_dict(self):
         return dict(solver=self.requested, n_calls=self.n_calls, n_solves=self.n_solves,
                     n_fallbacks=self.n_fallbacks, solvers_used=dict(self.solvers_used),
-                    max_repair=float(self.max_repair))
+                    max_repair=float(self.max_repair), n_newton=self.n_newton,
+                    n_barrier_chosen=self.n_barrier_chosen, n_failed=self.n_failed)
 
 
 def check_solver(solver):
@@ -166,21 +190,27 @@ def _silenced():
     return contextlib.redirect_stdout(io.StringIO())
 
 
-def _solve_qp(P, q, G, h, solver, initvals):
-    """One QP solve with retries and fallbacks; never returns ``None``."""
+def _solve_qp(P, q, G, h, solver, strict=True):
+    """One QP solve with retries and fallbacks; never returns ``None``.
+
+    ``strict=False`` (the QP only refines an answer the caller already has):
+    one attempt of ``solver``, ``(None, None)`` when it fails.
+    """
     candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
+    if not strict:
+        candidates = [solver]
     P = P if sp.issparse(P) else sp.csc_matrix(P)
     problem = qpsolvers.Problem(P, q, sp.csc_matrix(G), h)
     failures = []
     for name in candidates:
-        for attempt in range(2 if name == "osqp" else 1):
+        for attempt in range(2 if name == "osqp" and strict else 1):
             try:
                 quiet = _silenced() if name == "osqp" else contextlib.nullcontext()
                 with warnings.catch_warnings(), quiet:
                     # a failed status is handled here (retry, fall back, raise)
                     warnings.filterwarnings("ignore", module="qpsolvers")
                     solution = qpsolvers.solve_problem(
-                        problem, solver=name, initvals=initvals,
+                        problem, solver=name,
                         **_solver_settings(name, attempt),
                     )
             except Exception as exc:  # solver-specific errors
@@ -190,6 +220,8 @@ def _solve_qp(P, q, G, h, solver, initvals):
             if getattr(solution, "found", False) and x is not None and np.all(np.isfinite(x)):
                 return x, name
             failures.append(f"{name}: no solution (attempt {attempt + 1})")
+    if not strict:
+        return None, None
     raise QPSolverError(
         "No QP solver returned a solution for the stability-constrained "
         "least-squares problem: " + "; ".join(failures)
@@ -213,6 +245,17 @@ def solve_stable_lsq(
 ):
     """Minimize ``0.5 z^T P z + q^T z`` subject to block Lyapunov LMIs.
 
+    Three stages. (1) The unconstrained minimizer is returned as it is when
+    every block already satisfies its LMI. (2) Otherwise a log-barrier Newton
+    method started from the exact projection onto the LMI set
+    (:func:`~lpv_estimators._lmi_barrier.barrier_stable_lsq`) gives a strictly
+    feasible near-optimum and the directions where the LMI is active. (3)
+    The QP solver then solves the problem cut along those directions; any
+    direction still violated beyond ``tol`` is cut and the QP solved again.
+    The QP's answer, after the exact eigenvalue repair, is returned unless
+    the (repaired) barrier point has a lower objective: the result is always
+    certified and never worse than the feasible barrier point.
+
     Parameters
     ----------
     P : ndarray of shape (n_variables, n_variables)
@@ -227,8 +270,9 @@ def solve_stable_lsq(
         Margin of the LMI, > 0.
     solver : str, default="osqp"
         qpsolvers backend; the other installed backends are fallbacks.
-    cuts : list of list of ndarray, optional
-        Whitened cut directions per block from an earlier call (warm start).
+    cuts : list of BlockWarmStart (or of lists of ndarray), optional
+        Per block, the warm start from an earlier call (its ``cuts``): cut
+        directions.
     tol : float
         Relative feasibility tolerance of the cutting-plane loop; any remaining
         violation is removed by the exact eigenvalue repair.
@@ -259,69 +303,151 @@ def solve_stable_lsq(
         raise ValueError(f"All constrained blocks must have one size, got {sorted(sizes)}.")
     constraint = constraint if constraint is not None else LyapunovConstraint(
         sizes.pop() if sizes else 1)
+    n = constraint.n
     starts = [start for start, _ in blocks]
-    cuts = [list(c) for c in cuts] if cuts is not None else [[] for _ in blocks]
-    if len(cuts) != len(blocks):
-        cuts = [[] for _ in blocks]
-    # Whiten: with P = L L^T and y = L^T z the solver sees an identity
+    warm = [_as_block_warm_start(c) for c in cuts] if cuts is not None else []
+    if len(warm) != len(blocks):
+        warm = [BlockWarmStart([]) for _ in blocks]
+    cuts = [list(w.directions) for w in warm]
+    # Whiten: with P = L L^T and y = L^T z the QP solver sees an identity
     # Hessian, which first-order solvers such as OSQP converge on quickly.
     scale = max(np.abs(P).max(), 1e-300)
     ridge = 1e-10 * max(np.trace(P) / (scale * n_var), 1e-3)
-    L = np.linalg.cholesky(P / scale + ridge * np.eye(n_var))
+    H = P / scale + ridge * np.eye(n_var)
+    L = np.linalg.cholesky(H)
     L_inv = np.linalg.inv(L)  # tiny and dense: matmuls beat triangular solves
     q_white = L_inv @ (q / scale)
     x = -L_inv.T @ q_white
-    n_solves, used, by_solver = 0, None, {}
-    G_white = h = None
-    for _ in range(max_rounds + 1):
-        new_cut = False
-        if starts:
-            w_all, V_all = _block_eigh(x, starts, constraint)
-        else:
-            w_all = V_all = []
+    if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
+        return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
+    qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
+    if any(cuts):
+        # the previous call's active cuts: in EM the active set changes little
+        x_warm = qp.solve(cuts, strict=False)
+        if x_warm is not None and not _violations(x_warm, starts, constraint, eps, _WARM_TOL):
+            x_qp, repair = _certified(x_warm, starts, constraint, eps)
+            return qp.result(x_qp, qp.active_cuts(cuts, x_warm), repair)
+    point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x)
+    for k, directions in enumerate(point.directions):
+        for v in directions:
+            _add_cut(cuts[k], v)
+    if not any(cuts):  # no active direction found: cut where x violates most
+        w_all, V_all = _block_eigh(x, starts, constraint)
         for k, (w, V) in enumerate(zip(w_all, V_all)):
-            if w[0] < eps - tol * max(eps, np.abs(w).max()):
-                old = np.array(cuts[k]) if cuts[k] else np.zeros((0, len(w)))
-                for v in _cut_fan(V, first=n_solves == 0):
-                    # A direction already cut is violated only by solver accuracy.
-                    if not np.any(np.abs(old @ v) >= 1.0 - 1e-10):
-                        cuts[k].append(v)
-                        new_cut = True
-        if not new_cut or n_solves >= max_rounds:
+            if w[0] < eps:
+                cuts[k].extend(_cut_fan(V, first=True))
+    # The QP cut along the barrier's active directions polishes its point. A
+    # converged barrier point is an answer already, so a failing QP solve is
+    # then no error; otherwise the QP is the answer: retries, fallbacks, rounds.
+    x_best, rounds = None, (_MAX_POLISH_ROUNDS if point.converged else max_rounds)
+    for _ in range(max(1, min(max_rounds, rounds))):
+        x_qp = qp.solve(cuts, strict=not point.converged)
+        if x_qp is None:
             break
-        G, h = _cut_rows(cuts, starts, constraint, n_var, eps)
-        G_white = G @ L_inv.T
+        x_best = x_qp
+        new_cut = False
+        for k, v in _violations(x_qp, starts, constraint, eps, tol):
+            new_cut |= _add_cut(cuts[k], v)
+        if not new_cut:
+            break
+    x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
+    if x_best is None:
+        return qp.result(x_barrier, _active_directions(point), repair_barrier,
+                         point, barrier_chosen=True)
+    x_qp, repair_qp = _certified(x_best, starts, constraint, eps)
+
+    def objective(z):
+        return 0.5 * z @ P @ z + q @ z
+
+    if objective(x_barrier) < objective(x_qp):
+        return qp.result(x_barrier, qp.active_cuts(cuts, x_best), repair_barrier, point,
+                         barrier_chosen=True)
+    return qp.result(x_qp, qp.active_cuts(cuts, x_best), repair_qp, point)
+
+
+def _active_directions(point):
+    return [list(d)[-_MAX_WARM_CUTS:] for d in point.directions]
+
+
+class _CutQP:
+    """The least squares cut along given directions, whitened for the QP solver."""
+
+    def __init__(self, L, L_inv, q_white, starts, constraint, n_var, eps, solver):
+        self.L, self.L_inv, self.q_white = L, L_inv, q_white
+        self.starts, self.constraint, self.n_var, self.eps = starts, constraint, n_var, eps
+        self.solver, self.used = solver, None
+        self.by_solver, self.n_failed = {}, 0  # successful solves per backend; failed ones
+
+    def _rows(self, cuts):
+        G, h = _cut_rows(cuts, self.starts, self.constraint, self.n_var, self.eps)
+        G_white = G @ self.L_inv.T
         norms = np.linalg.norm(G_white, axis=1)
-        G_white, h = G_white / norms[:, None], h / norms
-        y, used = _solve_qp(sp.identity(n_var, format="csc"), q_white, G_white, h,
-                            solver, None)
-        by_solver[used] = by_solver.get(used, 0) + 1
-        x = L_inv.T @ y
-        n_solves += 1
-    if G_white is not None:
-        # Keep only the (nearly) active cuts as the warm start of the next call.
-        active = G_white @ (L.T @ x) - h > -1e-6
+        return G_white / norms[:, None], h / norms
+
+    def solve(self, cuts, strict=True):
+        """Minimizer of the QP with every cut of ``cuts``; None if a non-strict solve fails."""
+        G_white, h = self._rows(cuts)
+        y, self.used = _solve_qp(sp.identity(self.n_var, format="csc"), self.q_white,
+                                 G_white, h, self.solver, strict=strict)
+        if y is None:
+            self.n_failed += 1
+            return None
+        self.by_solver[self.used] = self.by_solver.get(self.used, 0) + 1
+        return self.L_inv.T @ y
+
+    def result(self, x, cuts, repair, point=None, barrier_chosen=False):
+        """The :class:`StableLSQResult` of ``x`` with this QP's solver accounting."""
+        return StableLSQResult(
+            x, [BlockWarmStart(c) for c in cuts], sum(self.by_solver.values()), self.used,
+            repair, n_fallbacks=sum(c for k, c in self.by_solver.items() if k != self.solver),
+            by_solver=dict(self.by_solver), n_newton=0 if point is None else point.n_newton,
+            barrier_chosen=barrier_chosen, n_failed=self.n_failed)
+
+    def active_cuts(self, cuts, x):
+        """Per block, the cuts (nearly) active at ``x``, newest last, at most a few."""
+        G_white, h = self._rows(cuts)
+        active = G_white @ (self.L.T @ x) - h > -1e-6
         flat = [(k, v) for k, block_cuts in enumerate(cuts) for v in block_cuts]
-        cuts = [[] for _ in blocks]
+        kept = [[] for _ in cuts]
         for (k, v), keep in zip(flat, active):
             if keep:
-                cuts[k].append(v)
+                kept[k].append(v)
         # near-parallel active cuts make the QP degenerate: keep the newest few
-        cuts = [block_cuts[-_MAX_WARM_CUTS:] for block_cuts in cuts]
-    max_repair = 0.0
-    x = x.copy()
+        return [block_cuts[-_MAX_WARM_CUTS:] for block_cuts in kept]
+
+
+def _violations(x, starts, constraint, eps, tol):
+    """``(block, most violated whitened direction)`` where the LMI fails beyond ``tol``."""
+    w_all, V_all = _block_eigh(x, starts, constraint)
+    return [(k, V[:, 0]) for k, (w, V) in enumerate(zip(w_all, V_all))
+            if w[0] < eps - tol * max(eps, np.abs(w).max())]
+
+
+def _as_block_warm_start(item):
+    return item if isinstance(item, BlockWarmStart) else BlockWarmStart(list(item))
+
+
+def _add_cut(block_cuts, v):
+    """Append the unit direction ``v`` unless it (or ``-v``) is already cut."""
+    if block_cuts and np.any(np.abs(np.asarray(block_cuts) @ v) >= 1.0 - 1e-10):
+        return False  # a direction already cut is violated only by solver accuracy
+    block_cuts.append(v)
+    return True
+
+
+def _certified(x, starts, constraint, eps):
+    """``x`` with every block repaired to margin ``>= eps``; the largest shift."""
+    x = np.array(x, dtype=float)
     n = constraint.n
-    if starts:
-        w_all, _ = _block_eigh(x, starts, constraint)
-        for start, w in zip(starts, w_all):
-            if w[0] >= eps:
-                continue  # certified as it is
-            M, shift = constraint.repair(_block(x, start, n), eps)
-            x[start:start + n * n] = M.ravel()
-            max_repair = max(max_repair, shift)
-    return StableLSQResult(x, cuts, n_solves, used, max_repair,
-                           n_fallbacks=sum(c for k, c in by_solver.items() if k != solver),
-                           by_solver=by_solver)
+    max_repair = 0.0
+    w_all, _ = _block_eigh(x, starts, constraint)
+    for start, w in zip(starts, w_all):
+        if w[0] >= eps:
+            continue  # certified as it is
+        M, shift = constraint.repair(_block(x, start, n), eps)
+        x[start:start + n * n] = M.ravel()
+        max_repair = max(max_repair, shift)
+    return x, max_repair
 
 
 def _cut_fan(V, first):

@@ -11,7 +11,7 @@ def test_osqp_prints_nothing(capfd):
     constraint is active, whatever its verbose setting."""
     print("before")
     x, used = _solve_qp(sp.identity(2, format="csc"), np.array([1.0, 1.0]),
-                        np.array([[1.0, 0.0]]), np.array([10.0]), "osqp", None)
+                        np.array([[1.0, 0.0]]), np.array([10.0]), "osqp")
     print("after")
     out, err = capfd.readouterr()
     assert used == "osqp"

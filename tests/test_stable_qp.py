@@ -78,7 +78,39 @@ def test_repair_keeps_antisymmetric_part():
     np.testing.assert_allclose(R - R.T, M - M.T)
 
 
-def test_solver_failure_falls_back(monkeypatch):
+@pytest.fixture
+def unconverged_barrier(monkeypatch):
+    """The barrier method stops short of its gap: the QP then answers, strictly."""
+    real = _stable_qp.barrier_stable_lsq
+
+    def short(*args, **kwargs):
+        point = real(*args, **kwargs)
+        point.converged = False
+        return point
+
+    monkeypatch.setattr(_stable_qp, "barrier_stable_lsq", short)
+
+
+def test_failing_polish_keeps_the_barrier_point(monkeypatch):
+    calls = []
+
+    def failing(problem, solver, **kwargs):
+        calls.append(solver)
+        return qpsolvers.Solution(problem)  # found is None: a failure
+
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing)
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    assert calls == ["osqp"]  # one attempt: the converged barrier point is an answer
+    assert res.barrier_chosen and res.n_failed == 1 and res.n_solves == 0
+    assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
+    # and it is the constrained optimum: the same as with a working QP solver
+    monkeypatch.undo()
+    np.testing.assert_allclose(
+        res.x, solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1).x, atol=1e-5)
+
+
+def test_solver_failure_falls_back(monkeypatch, unconverged_barrier):
     real = qpsolvers.solve_problem
     calls = []
 
@@ -96,7 +128,7 @@ def test_solver_failure_falls_back(monkeypatch):
     assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
 
 
-def test_all_solvers_failing_raises(monkeypatch):
+def test_all_solvers_failing_raises(monkeypatch, unconverged_barrier):
     monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem",
                         lambda problem, solver, **kw: qpsolvers.Solution(problem))
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
@@ -112,7 +144,7 @@ def test_check_solver():
         check_solver(None)
 
 
-def test_backend_returning_none_falls_back(monkeypatch):
+def test_backend_returning_none_falls_back(monkeypatch, unconverged_barrier):
     real = qpsolvers.solve_problem
 
     def none_for_osqp(problem, solver, **kwargs):
@@ -125,7 +157,7 @@ def test_backend_returning_none_falls_back(monkeypatch):
     assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
 
 
-def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys):
+def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys, unconverged_barrier):
     from lpv_estimators import StableLPVRegressor
     from lpv_estimators.datasets import load_lasa
 

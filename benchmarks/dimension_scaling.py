@@ -1,0 +1,253 @@
+"""Fit time, EM iterations, solver work and accuracy of StableLPVRegressor against the state dimension.
+
+Two globally stable nonlinear systems, 7 demonstrations from random starts at
+distance 100, Euler steps of 0.01 s (``make_system``):
+
+* ``skew``: ``x_dot = -(1.5 I + 0.8 tanh(x_0 / 50) S) x`` with ``S`` a random
+  skew matrix (certified by ``P = I``);
+* ``quadratic``: ``x_dot = -P^{-1} (Q + tanh(x_0 / 50) S) x`` with ``P`` of
+  condition number 10 and ``Q`` symmetric positive definite: ``V = x^T P x``
+  certifies it, while ``A(x) + A(x)^T`` is indefinite, so only a learned
+  ``P`` can fit it.
+
+For every dimension and both Lyapunov forms the script fits
+``StableLPVRegressor(n_components=7)`` (attractor unknown, ``sequence_ids``
+given, defaults otherwise) ``--repeats`` times and reports the median fit
+time, EM iterations, QP solves, Newton steps of the barrier method, R^2 on
+the demonstrations and whether every component is certified. With cvxpy
+installed (``pip install cvxpy``), the forward M-step of the fitted model is
+also solved as a semidefinite program by cvxpy (Clarabel) in the same run:
+the ratio of the two solve times is the side-by-side reference.
+
+    python benchmarks/dimension_scaling.py                  # quick: n in 2, 3, 5, 7
+    python benchmarks/dimension_scaling.py --full           # n in 2-7, 10; N in 1e3-1e5
+    python benchmarks/dimension_scaling.py --out docs/results/dimension_scaling
+
+The quick run takes about two minutes on 2 cores.
+"""
+
+import argparse
+import csv
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from lpv_estimators import StableLPVRegressor
+from lpv_estimators._lpv_em import m_step_forward
+from lpv_estimators._lyapunov import LyapunovConstraint
+from lpv_estimators._units import Standardizer
+
+QUICK_DIMS = [2, 3, 5, 7]
+FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]
+FULL_SIZES = [1000, 10000, 100000]
+SYSTEMS = ("skew", "quadratic")
+
+
+def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale=100.0):
+    """Demonstrations of a stable nonlinear system in ``n`` dimensions.
+
+    Returns ``X`` (positions), ``y`` (velocities) and ``sequence_ids``.
+    """
+    rng = np.random.default_rng(seed)
+    G = rng.standard_normal((n, n))
+    S = G - G.T
+    S *= 3.0 / max(np.abs(np.linalg.eigvals(S)).max(), 1e-12) if n > 1 else 0.0
+    if kind == "skew":
+        base, P_inv = 1.5 * np.eye(n), np.eye(n)
+    else:
+        U = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        P = U @ np.diag(np.geomspace(1.0, 10.0, n)) @ U.T
+        base, P_inv = 1.5 * np.eye(n), np.linalg.inv(P)
+    X, Y = [], []
+    for _ in range(n_demos):
+        x = rng.standard_normal(n)
+        x *= scale / np.linalg.norm(x)
+        for _ in range(n_samples):
+            v = -P_inv @ (base + 0.8 * np.tanh(x[0] / 50.0) * S) @ x
+            X.append(x.copy())
+            Y.append(v)
+            x = x + dt * v
+    ids = np.repeat(np.arange(n_demos), n_samples)
+    return np.array(X), np.array(Y), ids
+
+
+def resample(X, y, ids, n_total, seed=0):
+    """``n_total`` samples: every k-th row, or rows tiled with 1e-3 jitter."""
+    if n_total <= len(X):
+        keep = np.round(np.linspace(0, len(X) - 1, n_total)).astype(int)
+        return X[keep], y[keep], ids[keep]
+    reps = int(np.ceil(n_total / len(X)))
+    rng = np.random.default_rng(seed)
+    Xt = np.tile(X, (reps, 1))[:n_total]
+    Xt = Xt + 1e-3 * rng.standard_normal(Xt.shape)
+    order = np.argsort(np.tile(ids, reps)[:n_total], kind="stable")
+    return Xt[order], np.tile(y, (reps, 1))[:n_total][order], np.tile(ids, reps)[:n_total][order]
+
+
+def fit_once(X, y, ids, lyapunov):
+    model = StableLPVRegressor(n_components=7, lyapunov=lyapunov, random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # counted below: converged_
+        t0 = time.perf_counter()
+        model.fit(X, y, sequence_ids=ids)
+        elapsed = time.perf_counter() - t0
+    return model, elapsed
+
+
+def certified(model):
+    """Every component's margin re-checked by an exact eigenvalue computation."""
+    c = LyapunovConstraint(model.lyapunov_matrix_)
+    return bool(np.all(c.margin(model.A_) >= model.stability_margin_ * (1 - 1e-12)))
+
+
+def forward_reference(model, X, y, repeats=3):
+    """The forward M-step at the fitted model, ours vs cvxpy's SDP of the same problem.
+
+    Responsibilities are the model's activations, the data standardized as
+    the estimator does, the Lyapunov matrix the fitted one, the noise
+    precision the identity, and ``eps`` raised to twice the fitted margin so
+    that the LMI is active. Returns ``(ours s, cvxpy s, relative objective
+    gap ours - cvxpy)`` or None without cvxpy.
+    """
+    try:
+        import cvxpy as cp
+    except ImportError:
+        return None
+    scaler = Standardizer(X, y, X, True)
+    state, velocity, _ = scaler.transform(X, y, X)
+    resp = model.predict_proba(X)
+    n, n_comp = state.shape[1], resp.shape[1]
+    constraint = LyapunovConstraint(model.lyapunov_matrix_)
+    attractor = (model.attractor_ - scaler.offset) / scaler.scale
+    eps = 2.0 * model.stability_margin_ * scaler.time_scale
+    noise_prec = np.broadcast_to(np.eye(n), (n_comp, n, n))
+    ours = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        A, _ = m_step_forward(state, velocity, resp, attractor, noise_prec, eps, "osqp",
+                              constraint=constraint)
+        ours.append(time.perf_counter() - t0)
+    d = state - attractor
+    R = np.linalg.cholesky(constraint.matrix).T  # P = R^T R
+    R_inv = np.linalg.inv(R)
+    t0 = time.perf_counter()
+    total = 0.0
+    for c in range(n_comp):
+        Ac = cp.Variable((n, n))
+        r = np.sqrt(resp[:, c])[:, None]
+        N = R @ Ac @ R_inv
+        problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(r * velocity + (r * d) @ Ac.T)),
+                             [0.5 * (N + N.T) >> (eps / 2) * np.eye(n)])
+        problem.solve(solver="CLARABEL")
+        total += problem.value
+    theirs = time.perf_counter() - t0
+    mine = sum(0.5 * np.sum(resp[:, c, None] * (velocity + d @ A[c].T) ** 2)
+               for c in range(n_comp))
+    return statistics.median(ours), theirs, (mine - total) / max(abs(total), 1e-300)
+
+
+def run(dims, sizes, systems, forms, repeats, reference):
+    rows = []
+    for kind in systems:
+        for n in dims:
+            X0, y0, ids0 = make_system(n, kind)
+            for n_total in sizes:
+                X, y, ids = resample(X0, y0, ids0, n_total) if n_total else (X0, y0, ids0)
+                for lyapunov in forms:
+                    times, model = [], None
+                    for _ in range(repeats):
+                        model, elapsed = fit_once(X, y, ids, lyapunov)
+                        times.append(elapsed)
+                    info = model.solver_info_
+                    row = dict(
+                        system=kind, n_state=n, n_samples=len(X), lyapunov=lyapunov,
+                        fit_s=statistics.median(times), em_iter=model.n_iter_,
+                        converged=model.converged_, qp_solves=info["n_solves"],
+                        newton_steps=info["n_newton"], problems=info["n_calls"],
+                        max_repair=info["max_repair"], r2=model.score(X, y),
+                        certified=certified(model))
+                    if reference and n_total in (0, 3500):
+                        ref = forward_reference(model, X, y)
+                        if ref is not None:
+                            row.update(mstep_ours_s=ref[0], mstep_cvxpy_s=ref[1],
+                                       mstep_rel_objective_gap=ref[2])
+                    rows.append(row)
+                    print(_format(row), flush=True)
+    return rows
+
+
+def _format(row):
+    text = (f"{row['system']:9s} n={row['n_state']:2d} N={row['n_samples']:6d} "
+            f"{row['lyapunov']:8s} fit {row['fit_s']:7.2f} s  EM it {row['em_iter']:3d} "
+            f"QP {row['qp_solves']:4d}  Newton {row['newton_steps']:5d}  "
+            f"R2 {row['r2']:.3f}  certified {row['certified']}")
+    if "mstep_cvxpy_s" in row:
+        text += (f"  | forward M-step ours {1e3 * row['mstep_ours_s']:.1f} ms, cvxpy SDP "
+                 f"{1e3 * row['mstep_cvxpy_s']:.0f} ms "
+                 f"({row['mstep_cvxpy_s'] / row['mstep_ours_s']:.0f}x), objective "
+                 f"gap {row['mstep_rel_objective_gap']:+.1e}")
+    return text
+
+
+def save(rows, out):
+    out.mkdir(parents=True, exist_ok=True)
+    keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k)
+                  if k in rows[0] else 99)
+    with open(out / "dimension_scaling.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for kind, ax in zip(SYSTEMS, axes):
+        for lyapunov, marker in (("learned", "o"), ("identity", "s")):
+            sel = [r for r in rows if r["system"] == kind and r["lyapunov"] == lyapunov
+                   and r["n_samples"] == 3500]
+            if sel:
+                ax.plot([r["n_state"] for r in sel], [r["fit_s"] for r in sel], marker=marker,
+                        label=f'lyapunov="{lyapunov}"')
+        ax.set_yscale("log")
+        ax.set_xlabel("state dimension n")
+        ax.set_ylabel("fit time (s, median)")
+        ax.set_title(f"{kind} system, 3,500 samples, C = 7")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.savefig(out / "dimension_scaling.png", dpi=120)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--full", action="store_true",
+                        help="dimensions 2-7 and 10, and N in 1e3, 1e4, 1e5 at n = 2 and 7")
+    parser.add_argument("--dims", type=int, nargs="+", help="state dimensions to run")
+    parser.add_argument("--repeats", type=int, default=3, help="fits per cell (median)")
+    parser.add_argument("--systems", nargs="+", choices=SYSTEMS, default=list(SYSTEMS),
+                        help="which test systems")
+    parser.add_argument("--no-reference", action="store_true",
+                        help="skip the cvxpy SDP of the forward M-step")
+    parser.add_argument("--out", type=Path, help="folder for the CSV and the figure")
+    args = parser.parse_args(argv)
+    dims = args.dims or (FULL_DIMS if args.full else QUICK_DIMS)
+    print("StableLPVRegressor(n_components=7), attractor unknown; median of "
+          f"{args.repeats} fits per row")
+    rows = run(dims, [3500], args.systems, ("learned", "identity"), args.repeats,
+               not args.no_reference)
+    if args.full:
+        print("\nsample scaling (skew system)")
+        rows += run([2, 7], FULL_SIZES, ["skew"], ("learned",), max(1, args.repeats // 2),
+                    False)
+    if args.out:
+        save(rows, args.out)
+        print(f"\nwrote {args.out / 'dimension_scaling.csv'}")
+
+
+if __name__ == "__main__":
+    main()
