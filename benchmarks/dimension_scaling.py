@@ -98,9 +98,14 @@ def fit_once(X, y, ids, lyapunov):
 
 
 def certified(model):
-    """Every component's margin re-checked by an exact eigenvalue computation."""
+    """Every component's margin re-checked by an exact eigenvalue computation.
+
+    ``eps`` is dimensionless: in the data's time unit the margin is
+    ``eps / time_scale_``.
+    """
     c = LyapunovConstraint(model.lyapunov_matrix_)
-    return bool(np.all(c.margin(model.A_) >= model.stability_margin_ * (1 - 1e-12)))
+    margins = c.margin(model.A_ * model.time_scale_)
+    return bool(np.all(margins >= model.eps) and model.stability_margin_ >= model.eps)
 
 
 def forward_reference(model, X, y, repeats=3):

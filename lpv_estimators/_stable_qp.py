@@ -65,7 +65,9 @@ _resolve_osqp_algebra_once()
 
 
 _MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
-_WARM_TOL = 1e-4  # relative violation at which the warm cuts' QP answer is kept
+_MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
+_CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
+_WARM_TOL = 1e-4  # from 4-D: relative violation at which the warm cuts' answer is kept
 _MAX_POLISH_ROUNDS = 3  # QP solves after the barrier point (its cuts are nearly exact)
 
 
@@ -321,12 +323,29 @@ def solve_stable_lsq(
     if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
     qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
-    if any(cuts):
-        # the previous call's active cuts: in EM the active set changes little
-        x_warm = qp.solve(cuts, strict=False)
-        if x_warm is not None and not _violations(x_warm, starts, constraint, eps, _WARM_TOL):
-            x_qp, repair = _certified(x_warm, starts, constraint, eps)
-            return qp.result(x_qp, qp.active_cuts(cuts, x_warm), repair)
+    # Cutting planes first. Up to 3-D (measured: a median of one QP round per
+    # problem) the previous call's active cuts and, at the unconstrained point,
+    # the most violated direction of every block with its fan of tilts, for a
+    # few rounds at the loop's tolerance; from 4-D on (16 rounds and more) only
+    # the previous call's cuts, kept if the answer is nearly feasible.
+    cut_first = n <= _CUT_FIRST_MAX_DIM
+    if cut_first:
+        for k, v in _violations(x, starts, constraint, eps, 0.0):
+            for u in _cut_fan(_block_eigh(x, [starts[k]], constraint)[1][0], first=True):
+                _add_cut(cuts[k], u)
+    n_rounds = _MAX_CUT_ROUNDS if cut_first else int(any(cuts))
+    for _ in range(min(max_rounds, n_rounds)):
+        x_cut = qp.solve(cuts, strict=False)
+        if x_cut is None:
+            break
+        violated = _violations(x_cut, starts, constraint, eps, tol if cut_first else _WARM_TOL)
+        if not violated:
+            x_qp, repair = _certified(x_cut, starts, constraint, eps)
+            return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
+        if not cut_first:
+            break
+        for k, v in violated:
+            _add_cut(cuts[k], v)
     point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x)
     for k, directions in enumerate(point.directions):
         for v in directions:
