@@ -176,3 +176,68 @@ def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys, unconverged_b
     assert info["n_fallbacks"] == info["n_solves"] > 0
     assert "answered by a fallback backend" in capsys.readouterr().out
     assert model.stability_margin_ >= model.eps
+
+
+def _sdp_reference(H, q, starts, n, eps, P_lyap):
+    """The same problem as an SDP, solved by cvxpy with Clarabel (interior point)."""
+    cp = pytest.importorskip("cvxpy")
+    z = cp.Variable(len(q))
+    R = np.linalg.cholesky(P_lyap).T
+    R_inv = np.linalg.inv(R)
+    cons = []
+    for s in starts:
+        N = R @ cp.reshape(z[s:s + n * n], (n, n), order="C") @ R_inv
+        cons.append(0.5 * (N + N.T) >> (eps / 2) * np.eye(n))
+    L = np.linalg.cholesky(H)
+    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(L.T @ z) + q @ z), cons)
+    problem.solve(solver="CLARABEL")
+    return problem.value
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6, 8, 10])
+@pytest.mark.parametrize("lyapunov", ["identity", "learned"])
+def test_matches_sdp_reference_in_any_dimension(n, lyapunov):
+    """Same optimum as an interior-point SDP solver, feasible and certified, 2-10 D,
+    with a badly conditioned Hessian (nearly one-dimensional local data)."""
+    from lpv_estimators._lyapunov import LyapunovConstraint
+    rng = np.random.default_rng(n)
+    n_blocks = 2
+    size = n_blocks * n * n
+    F = rng.standard_normal((size, size)) * np.geomspace(1.0, 1e-4, size)
+    H = F @ F.T + 1e-8 * np.eye(size)
+    target = rng.standard_normal(size) * 3
+    q = -H @ target
+    U = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    P_lyap = np.eye(n) if lyapunov == "identity" else U @ np.diag(np.geomspace(1, 5, n)) @ U.T
+    constraint = LyapunovConstraint(n) if lyapunov == "identity" else LyapunovConstraint(P_lyap)
+    starts = [k * n * n for k in range(n_blocks)]
+    res = solve_stable_lsq(H, q, [(s, n) for s in starts], eps=0.3, constraint=constraint)
+    for s in starts:
+        assert constraint.margin(res.x[s:s + n * n].reshape(n, n)) >= 0.3
+    ours = 0.5 * res.x @ H @ res.x + q @ res.x
+    free = -0.5 * q @ np.linalg.solve(H, q)
+    ref = _sdp_reference(H, q, starts, n, 0.3, P_lyap)
+    # ours is certified feasible, so it can only be below the reference by the
+    # reference's own accuracy (Clarabel: ~1e-8 of |objective|); above it by at most
+    # 1e-4 of what the constraint costs (ref - free)
+    slack = 1e-7 * abs(ref)
+    assert ours - ref <= 1e-4 * (ref - free) + slack
+    assert ours - ref >= -slack
+
+
+def test_tiny_degenerate_fit_does_bounded_solver_work():
+    """11 samples, a 5-D state and 5 scheduling columns (scikit-learn's multi-output
+    check): every constrained problem ends in a few QP solves and without large repairs."""
+    import warnings
+    from lpv_estimators import StableLPVRegressor
+
+    rng = np.random.RandomState(0)
+    X, y = rng.rand(11, 10), rng.rand(11, 5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = StableLPVRegressor(lyapunov="identity").fit(X, y)
+    info = model.solver_info_
+    assert info["n_solves"] <= 8 * info["n_calls"]  # the cutting-plane loop allowed 50
+    assert info["n_newton"] <= 150 * info["n_calls"]
+    assert info["max_repair"] <= 1e-3
+    assert model.stability_margin_ >= model.eps
