@@ -4,29 +4,31 @@
 ``f(z) = 0.5 z^T H z + q^T z`` subject to ``M_k^T P + P M_k >= eps P`` on
 square blocks ``M_k`` of ``z``. With ``P = R^T R`` and ``N_k = R M_k R^{-1}``
 the constraint is ``S_k(z) = (N_k + N_k^T) / 2 - eps / 2 I >= 0``, affine in
-``z``. This module follows the central path of the log-barrier problem
-
-    minimize  t f(z) - sum_k log det S_k(z),      t -> infinity,
-
-by damped Newton steps (Boyd & Vandenberghe, *Convex Optimization*, 11.3):
-affine invariant, so the result does not depend on how badly the data
-condition ``H`` (local demonstrations are nearly one-dimensional: condition
-numbers of 1e8-1e10 are common, where first-order methods need thousands of
-iterations). It starts from the closed-form projection of the unconstrained
-minimizer onto the LMI set (:func:`project_onto_lmi`, pushed slightly
-inside) and stops when the duality gap ``K n / t`` is below a relative
-tolerance. Two things come out (:class:`BarrierPoint`):
+``z``: a semidefinite least squares. This module solves it by a primal-dual
+interior-point method -- Newton steps on the central path of the barrier
+problem ``t f(z) - sum_k log det S_k(z)`` taken jointly in ``z`` and the
+dual matrices ``Z_k`` (the HKM direction with Mehrotra's predictor-corrector;
+Todd, Toh & Tutuncu 1998, Vandenberghe & Boyd 1996). Newton's method is
+affine invariant, so the number of steps does not depend on how badly the
+data condition ``H`` (local demonstrations are nearly one-dimensional:
+condition numbers of 1e8-1e10 are common, where first-order methods need
+thousands of iterations): 12-20 steps per M-step in 2-7 D. It starts from
+the closed-form projection of the unconstrained minimizer onto the LMI set
+(:func:`project_onto_lmi`, pushed slightly inside) and stops when the
+duality gap ``sum_k <S_k, Z_k>`` is below a tolerance relative to what the
+constraints cost. Two things come out (:class:`BarrierPoint`):
 
 * a point that satisfies every LMI strictly, within the gap of the optimum:
-  a certified answer whatever the QP solver does;
+  a certified answer without the QP solver;
 * the *active directions*: eigenvectors of ``S_k`` whose eigenvalue has
-  fallen to the barrier scale. The multiplier of a block is
-  ``S_k^{-1} / t``, a sum of the outer products of these vectors, so the QP
-  cut along them has the LMI problem's optimum as its own (same KKT
-  conditions), and the QP solver's cutting-plane loop needs about one round.
+  fallen to the gap's scale. The multiplier ``Z_k`` is a sum of their outer
+  products, so the QP cut along them has the LMI problem's optimum as its own
+  (same KKT conditions): the warm start of the next cutting-plane loop.
 
-Independent blocks (a block-diagonal ``H`` and no free variables: the
-forward and Lyapunov M-steps) are solved as a batch of small problems.
+Each Newton system is solved by its structure: independent blocks (the
+forward and Lyapunov M-steps) as a batch of small problems; blocks coupled
+only through free variables (the attractor of the inverse M-step) by
+eliminating the blocks first.
 """
 
 from dataclasses import dataclass
@@ -35,10 +37,15 @@ import numpy as np
 
 __all__ = ["BarrierPoint", "barrier_stable_lsq", "project_onto_lmi"]
 
-_BACKTRACK = 0.5
-_ARMIJO = 0.25
-_CENTRED = 1e-2  # half the squared Newton decrement at which a point counts as centred
+_STEP = 0.98  # fraction of the step to the boundary of the cones
 _T0_FACTOR = 100.0  # the start is far from the central path's start: begin further along
+# The gap is measured against what the constraints cost, f(z) - f_free, but
+# never against less than this fraction of |f_free|: with Hessians of
+# condition 1e10 a constraint can cost 1e-12 of the objective, a gap no
+# double-precision Newton step resolves (measured in 7-D: 36 of 40 forward
+# M-steps ran out of Newton steps at t ~ 1e21; with the floor all converge).
+_GAP_FLOOR = 1e-4
+_DUAL_TOL = 1e-9  # dual residual |H z + q - F^T Z| relative to 1 + |q| + |H z| + |F^T Z|
 
 
 @dataclass
@@ -52,7 +59,7 @@ class BarrierPoint:
     directions : list of ndarray of shape (n_active, n)
         Unit whitened directions per block where the LMI is active.
     n_newton : int
-        Newton steps taken (the largest over independent blocks).
+        Newton steps taken (the largest over independent problems).
     converged : bool
     """
 
@@ -97,62 +104,107 @@ def _whitening_matrices(constraint):
     return sym @ np.kron(R, R_inv.T), (R, R_inv)
 
 
-class _Batch:
-    """``G`` problems of the same shape: Hessians ``(G, m, m)``, blocks at ``starts``."""
+class _Problem:
+    """``G`` problems of one shape: ``K`` blocks at ``starts``, the other variables free.
 
-    def __init__(self, H, q, starts, n, eps, constraint):
-        self.H, self.q, self.n, self.eps = H, q, n, eps
+    ``H`` has shape (G, m, m). ``coupled``: ``H`` couples blocks with each
+    other, not only through the free variables (then the Newton systems are
+    solved densely).
+    """
+
+    def __init__(self, H, q, starts, n, eps, constraint, coupled=False):
+        self.H, self.q, self.n, self.eps, self.coupled = H, q, n, eps, coupled
         self.idx = (np.asarray(starts)[:, None] + np.arange(n * n))  # (K, n^2)
+        self.free = np.setdiff1d(np.arange(q.shape[1]), self.idx.ravel())
         self.F, self.whiten = _whitening_matrices(constraint)
         self.shift = 0.5 * eps * np.eye(n)
+        rows = self.idx[:, :, None]
+        self.H_blocks = H[:, rows, self.idx[:, None, :]]  # (G, K, n^2, n^2)
+        self.H_cross = H[:, rows, self.free]  # (G, K, n^2, f)
+        self.H_free = H[:, self.free[:, None], self.free]  # (G, f, f)
 
-    def slack(self, z):
-        """``S_k(z)``, shape (G, K, n, n)."""
+    def linear(self, z):
+        """The linear part of the slacks, ``sym(R M_k R^{-1})``, shape (G, K, n, n)."""
         M = z[:, self.idx].reshape(z.shape[0], -1, self.n, self.n)
         if self.whiten is not None:
             R, R_inv = self.whiten
             M = R @ M @ R_inv
-        return 0.5 * (M + np.swapaxes(M, -1, -2)) - self.shift
+        return _sym(M)
+
+    def slack(self, z):
+        """``S_k(z)``, shape (G, K, n, n)."""
+        return self.linear(z) - self.shift
 
     def objective(self, z):
         Hz = (self.H @ z[..., None])[..., 0]
         return np.sum(z * (0.5 * Hz + self.q), axis=1)
 
-    def log_barrier(self, z):
-        """``-sum_k log det S_k`` per problem (inf where infeasible)."""
-        w = np.linalg.eigvalsh(self.slack(z))  # (G, K, n)
-        feasible = np.all(w > 0, axis=(1, 2))
-        logdet = np.sum(np.log(np.where(w > 0, w, 1.0)), axis=(1, 2))
-        return np.where(feasible, -logdet, np.inf)
+    def adjoint(self, Y):
+        """``sum_k E_k^T F^T vec(Y_k)`` for symmetric ``Y`` of shape (G, K, n, n)."""
+        G, K = Y.shape[:2]
+        out = np.zeros(self.q.shape)
+        out[:, self.idx] = Y.reshape(G, K, -1) @ self.F
+        return out
 
-    def newton_step(self, z, t):
-        """Newton direction and decrement of ``t f - sum log det S``."""
-        G, m = z.shape
-        S_inv = np.linalg.inv(self.slack(z))  # (G, K, n, n), symmetric
-        K = S_inv.shape[1]
-        nn = self.n * self.n
-        grad = t[:, None] * ((self.H @ z[..., None])[..., 0] + self.q)
-        hess = t[:, None, None] * self.H
-        vec_inv = S_inv.reshape(G, K, nn)
-        grad_b = -vec_inv @ self.F  # (G, K, n^2): -F^T vec(S^{-1})
-        kron = (S_inv[..., :, None, :, None] * S_inv[..., None, :, None, :]).reshape(G, K, nn, nn)
-        hess_b = self.F.T @ kron @ self.F
-        if K == 1 and m == nn:  # one block that is the whole problem
-            grad += grad_b[:, 0]
-            hess = hess + hess_b[:, 0]
-        else:
-            hess = hess.copy()
-            for k in range(K):
-                cols = self.idx[k]
-                grad[:, cols] += grad_b[:, k]
-                hess[:, cols[:, None], cols[None, :]] += hess_b[:, k]
-        step = -np.linalg.solve(hess, grad[..., None])[..., 0]
-        return step, -np.sum(grad * step, axis=1)
+    def newton_solver(self, S_inv, Z):
+        """``r -> M^{-1} r`` for ``M = H + sum_k E_k^T F^T W_k F E_k``, ``W_k X = sym(S_k^{-1} X Z_k)``.
+
+        The blocks are eliminated first (they are coupled only through the
+        free variables), then the small system of the free variables.
+        """
+        G, K, n = S_inv.shape[:3]
+        nn = n * n
+        a = S_inv[..., :, None, :, None] * Z[..., None, :, None, :]
+        kron = (0.5 * (a + np.swapaxes(np.swapaxes(a, 2, 3), 4, 5))).reshape(G, K, nn, nn)
+        barrier = self.F.T @ kron @ self.F  # (G, K, n^2, n^2)
+        # LU solves, not inverses: the systems reach condition numbers of 1e12
+        # (11 samples for 180 unknowns), where an explicit inverse loses the
+        # accuracy the dual residual needs
+        if self.coupled:
+            M = self.H.copy()
+            for k, cols in enumerate(self.idx):
+                M[:, cols[:, None], cols[None, :]] += barrier[:, k]
+            return lambda r: np.linalg.solve(M, r[..., None])[..., 0]
+        blocks = self.H_blocks + barrier
+        if not len(self.free):
+            def solve(r):
+                out = np.empty_like(r)
+                out[:, self.idx] = np.linalg.solve(blocks, r[:, self.idx, None])[..., 0]
+                return out
+            return solve
+        X = np.linalg.solve(blocks, self.H_cross)  # (G, K, n^2, f)
+        cross_t = np.swapaxes(self.H_cross, -1, -2)
+        reduced = self.H_free - np.sum(cross_t @ X, axis=1)
+
+        def solve(r):
+            y = np.linalg.solve(blocks, r[:, self.idx, None])[..., 0]  # (G, K, n^2)
+            r_free = r[:, self.free] - np.sum((cross_t @ y[..., None])[..., 0], axis=1)
+            d_free = np.linalg.solve(reduced, r_free[..., None])[..., 0]
+            out = np.empty_like(r)
+            out[:, self.free] = d_free
+            out[:, self.idx] = y - (X @ d_free[:, None, :, None])[..., 0]
+            return out
+        return solve
+
+
+def _sym(X):
+    return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+
+def _max_step(X, dX):
+    """Largest ``a`` with ``X + a dX >= 0`` (inf if every ``a`` is), per problem.
+
+    ``X`` and ``dX`` have shape (G, K, n, n); the minimum over the K blocks.
+    """
+    w, V = np.linalg.eigh(X)
+    root = V * (1.0 / np.sqrt(np.maximum(w, 1e-300)))[..., None, :]  # X^{-1/2} V
+    low = np.linalg.eigvalsh(np.swapaxes(root, -1, -2) @ dX @ root)[..., 0].min(axis=1)
+    return np.where(low < 0, -1.0 / np.minimum(low, -1e-300), np.inf)
 
 
 def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
-                       max_newton=400, growth=30.0):
-    """Log-barrier path following for ``min f`` under the block LMIs of ``constraint``.
+                       max_newton=100):
+    """Primal-dual interior-point method for ``min f`` under the block LMIs of ``constraint``.
 
     Parameters
     ----------
@@ -172,11 +224,10 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         inside, is the starting point.
     gap_tol : float
         Duality gap, relative to what the constraints cost (``f`` minus its
-        unconstrained minimum), at which the path ends.
+        unconstrained minimum), at which the method stops.
     max_newton : int
-        Budget of Newton steps.
-    growth : float
-        Factor by which ``t`` grows between centring steps.
+        Budget of Newton steps (each one factorization and two solves: the
+        predictor and the corrector).
 
     Returns
     -------
@@ -185,10 +236,11 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     n_var, size = len(q), n * n
     starts = list(starts)
     idx = (np.asarray(starts)[:, None] + np.arange(size)).ravel()
-    off_blocks = H.copy()
-    for start in starts:
-        off_blocks[start:start + size, start:start + size] = 0.0
-    independent = len(idx) == n_var and not np.any(off_blocks)
+    between = H[np.ix_(idx, idx)].copy()
+    for k in range(len(starts)):
+        between[k * size:(k + 1) * size, k * size:(k + 1) * size] = 0.0
+    coupled = bool(np.any(between))
+    independent = len(idx) == n_var and not coupled
     if independent:  # a batch of one-block problems
         H_b = np.stack([H[s:s + size, s:s + size] for s in starts])
         q_b = np.stack([q[s:s + size] for s in starts])
@@ -196,30 +248,65 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         local = [0]
     else:
         H_b, q_b, z, local = H[None], q[None], np.array(x0, dtype=float)[None], starts
-    batch = _Batch(H_b, q_b, local, n, eps, constraint)
-    f_free = batch.objective(z)  # at the unconstrained minimizer: a lower bound
-    z = _feasible_start(z, batch, constraint)
-    barrier_dim = len(local) * n
-    # the start's suboptimality bounds the first gap: t0 = K n / (f(z0) - f_free)
+    problem = _Problem(H_b, q_b, local, n, eps, constraint, coupled)
+    f_free = problem.objective(z)  # at the unconstrained minimizer: a lower bound
+    z = _feasible_start(z, problem, constraint)
+    cone_order = len(local) * n
     f_scale = np.maximum(1.0, np.abs(f_free))
-    t = _T0_FACTOR * barrier_dim / np.maximum(batch.objective(z) - f_free, 1e-12 * f_scale)
+    q_scale = 1.0 + np.linalg.norm(q_b, axis=1)
+    S = problem.slack(z)
+    # the dual start on the central path of a gap well inside the start's
+    # suboptimality, which bounds the true gap
+    mu0 = np.maximum(problem.objective(z) - f_free, 1e-12 * f_scale) / (_T0_FACTOR * cone_order)
+    Z = mu0[:, None, None, None] * np.linalg.inv(S)
     finished = np.zeros(len(z), dtype=bool)
     n_newton = 0
     while n_newton < max_newton:
-        step, decrement = batch.newton_step(z, t)
-        centred = decrement / 2 <= _CENTRED
-        # the gap measured against what the constraints cost: f(z) - f_free
-        excess = np.maximum(batch.objective(z) - f_free, 1e-12 * f_scale)
-        finished |= centred & (barrier_dim / t <= gap_tol * excess)
-        t = np.where(centred & ~finished, t * growth, t)
+        Hz, dual_force = (problem.H @ z[..., None])[..., 0], problem.adjoint(Z)
+        residual = Hz + problem.q - dual_force
+        gap = np.einsum("gkij,gkji->g", S, Z)
+        # the gap is measured against what the constraints cost, f(z) - f_free
+        # (floored: see _GAP_FLOOR); the dual residual against the problem's scale
+        excess = np.maximum(problem.objective(z) - f_free, _GAP_FLOOR * f_scale)
+        scale = q_scale + np.linalg.norm(Hz, axis=1) + np.linalg.norm(dual_force, axis=1)
+        dual_ok = np.linalg.norm(residual, axis=1) <= _DUAL_TOL * scale
+        finished |= (gap <= gap_tol * excess) & dual_ok
         if np.all(finished):
             break
-        moving = ~centred & ~finished
-        if np.any(moving):
-            z = _line_search(batch, z, step, decrement, t, ~moving)
-            n_newton += 1
+        try:
+            S_inv = np.linalg.inv(S)
+            solve = problem.newton_solver(S_inv, Z)
+        except np.linalg.LinAlgError:  # rounding reached the cones' boundary
+            break
+
+        def direction(target, second_order):
+            # HKM: dZ = target S^-1 - Z - S^-1 (dS Z + second_order), symmetrized
+            Y = target[:, None, None, None] * S_inv - Z
+            if second_order is not None:
+                Y = Y - _sym(S_inv @ second_order)
+            dz = solve(problem.adjoint(Y) - residual)
+            dS = problem.linear(dz)
+            return dz, dS, Y - _sym(S_inv @ dS @ Z)
+
+        # Mehrotra: the affine-scaling step predicts how far the gap can fall
+        # and sets the centring; the corrector adds the second-order term
+        dz, dS, dZ = direction(np.zeros(len(z)), None)
+        a = np.minimum(1.0, np.minimum(_max_step(S, dS), _max_step(Z, dZ)))[:, None, None, None]
+        mu = gap / cone_order
+        mu_aff = np.einsum("gkij,gkji->g", S + a * dS, Z + a * dZ) / cone_order
+        sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
+        # never aim below a tenth of the gap asked for: once it is reached the
+        # steps only remove the dual residual, and the Newton systems stay
+        # well conditioned (aiming lower, rounding makes the residual grow)
+        target = np.maximum(sigma * mu, 0.1 * gap_tol * excess / cone_order)
+        dz, dS, dZ = direction(target, dS @ dZ)
+        a = np.minimum(1.0, _STEP * np.minimum(_max_step(S, dS), _max_step(Z, dZ)))
+        a = np.where(finished, 0.0, a)
+        z = z + a[:, None] * dz
+        Z = _sym(Z + a[:, None, None, None] * dZ)
+        S = problem.slack(z)
+        n_newton += 1
     converged = bool(np.all(finished))
-    S = batch.slack(z)
     w, V = np.linalg.eigh(S)  # (G, K, n) ascending
     directions = []
     for g in range(len(z)):
@@ -236,32 +323,14 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     return BarrierPoint(x, directions, n_newton, converged)
 
 
-def _feasible_start(z, batch, constraint):
+def _feasible_start(z, problem, constraint):
     """The projection of ``z``'s blocks onto the LMI set with margin ``2 eps``."""
     z = z.copy()
-    n = batch.n
-    for k in range(batch.idx.shape[0]):
-        cols = batch.idx[k]
+    n = problem.n
+    for k in range(problem.idx.shape[0]):
+        cols = problem.idx[k]
         M = z[:, cols].reshape(-1, n, n)
         N = constraint.whiten(M)
-        N = project_onto_lmi(N, 2.0 * batch.eps + 1e-12)
+        N = project_onto_lmi(N, 2.0 * problem.eps + 1e-12)
         z[:, cols] = constraint.unwhiten(N).reshape(-1, n * n)
     return z
-
-
-def _line_search(batch, z, step, decrement, t, done):
-    """Backtracking on ``t f - sum log det S`` per problem, staying strictly feasible."""
-    tt = t.reshape(-1)
-    value = tt * batch.objective(z) + batch.log_barrier(z)
-    alpha = np.where(done, 0.0, 1.0)
-    for _ in range(60):
-        trial = z + alpha[:, None] * step
-        new = tt * batch.objective(trial) + batch.log_barrier(trial)
-        ok = np.isfinite(new) & (new <= value - _ARMIJO * alpha * decrement + 1e-12 * np.abs(value))
-        ok |= alpha == 0.0
-        if np.all(ok):
-            break
-        alpha = np.where(ok, alpha, alpha * _BACKTRACK)
-    else:
-        alpha = np.where(ok, alpha, 0.0)
-    return z + alpha[:, None] * step

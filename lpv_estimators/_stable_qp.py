@@ -67,8 +67,6 @@ _resolve_osqp_algebra_once()
 _MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
 _MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
 _CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
-_WARM_TOL = 1e-4  # from 4-D: relative violation at which the warm cuts' answer is kept
-_MAX_POLISH_ROUNDS = 3  # QP solves after the barrier point (its cuts are nearly exact)
 
 
 class QPSolverError(RuntimeError):
@@ -323,30 +321,38 @@ def solve_stable_lsq(
     if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
     qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
-    # Cutting planes first. Up to 3-D (measured: a median of one QP round per
-    # problem) the previous call's active cuts and, at the unconstrained point,
-    # the most violated direction of every block with its fan of tilts, for a
-    # few rounds at the loop's tolerance; from 4-D on (16 rounds and more) only
-    # the previous call's cuts, kept if the answer is nearly feasible.
-    cut_first = n <= _CUT_FIRST_MAX_DIM
-    if cut_first:
+    # Cutting planes first, up to 3-D (measured: a median of one QP round per
+    # problem): the previous call's active cuts and, at the unconstrained
+    # point, the most violated direction of every block with its fan of
+    # tilts, for a few rounds at the loop's tolerance. From 4-D on the loop
+    # needs 16 rounds and more, and the previous call's cuts alone were kept
+    # in 1 of 38 forward M-steps of a 7-D fit: the interior-point method runs
+    # at once.
+    if n <= _CUT_FIRST_MAX_DIM:
         for k, v in _violations(x, starts, constraint, eps, 0.0):
             for u in _cut_fan(_block_eigh(x, [starts[k]], constraint)[1][0], first=True):
                 _add_cut(cuts[k], u)
-    n_rounds = _MAX_CUT_ROUNDS if cut_first else int(any(cuts))
-    for _ in range(min(max_rounds, n_rounds)):
-        x_cut = qp.solve(cuts, strict=False)
-        if x_cut is None:
-            break
-        violated = _violations(x_cut, starts, constraint, eps, tol if cut_first else _WARM_TOL)
-        if not violated:
-            x_qp, repair = _certified(x_cut, starts, constraint, eps)
-            return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
-        if not cut_first:
-            break
-        for k, v in violated:
-            _add_cut(cuts[k], v)
+        for _ in range(min(max_rounds, _MAX_CUT_ROUNDS)):
+            x_cut = qp.solve(cuts, strict=False)
+            if x_cut is None:
+                break
+            violated = _violations(x_cut, starts, constraint, eps, tol)
+            if not violated:
+                x_qp, repair = _certified(x_cut, starts, constraint, eps)
+                return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
+            for k, v in violated:
+                _add_cut(cuts[k], v)
     point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x)
+    x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
+    if point.converged:
+        # within the duality gap of the optimum and strictly feasible: a QP
+        # cut along its active directions could only gain the gap (measured
+        # in 7-D: the QP's repaired answer never beat it, at 3-4 solves of
+        # 10-25 ms per problem)
+        return qp.result(x_barrier, _active_directions(point), repair_barrier, point,
+                         barrier_chosen=True)
+    # The interior-point method stopped short: the QP cut along its active
+    # directions is the answer, with retries, fallbacks and rounds.
     for k, directions in enumerate(point.directions):
         for v in directions:
             _add_cut(cuts[k], v)
@@ -355,24 +361,15 @@ def solve_stable_lsq(
         for k, (w, V) in enumerate(zip(w_all, V_all)):
             if w[0] < eps:
                 cuts[k].extend(_cut_fan(V, first=True))
-    # The QP cut along the barrier's active directions polishes its point. A
-    # converged barrier point is an answer already, so a failing QP solve is
-    # then no error; otherwise the QP is the answer: retries, fallbacks, rounds.
-    x_best, rounds = None, (_MAX_POLISH_ROUNDS if point.converged else max_rounds)
-    for _ in range(max(1, min(max_rounds, rounds))):
-        x_qp = qp.solve(cuts, strict=not point.converged)
-        if x_qp is None:
-            break
+    x_best = None
+    for _ in range(max(1, max_rounds)):
+        x_qp = qp.solve(cuts, strict=True)
         x_best = x_qp
         new_cut = False
         for k, v in _violations(x_qp, starts, constraint, eps, tol):
             new_cut |= _add_cut(cuts[k], v)
         if not new_cut:
             break
-    x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
-    if x_best is None:
-        return qp.result(x_barrier, _active_directions(point), repair_barrier,
-                         point, barrier_chosen=True)
     x_qp, repair_qp = _certified(x_best, starts, constraint, eps)
 
     def objective(z):

@@ -91,7 +91,7 @@ def unconverged_barrier(monkeypatch):
     monkeypatch.setattr(_stable_qp, "barrier_stable_lsq", short)
 
 
-def test_failing_polish_keeps_the_barrier_point(monkeypatch):
+def test_failing_cut_qp_leaves_the_answer_to_the_interior_point(monkeypatch):
     calls = []
 
     def failing(problem, solver, **kwargs):
@@ -101,10 +101,10 @@ def test_failing_polish_keeps_the_barrier_point(monkeypatch):
     monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing)
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
-    # one attempt per QP (a cutting-plane round, the polish), no retries or fallbacks:
-    # the converged barrier point is an answer
-    assert calls == ["osqp", "osqp"]
-    assert res.barrier_chosen and res.n_failed == 2 and res.n_solves == 0
+    # one attempt at the cutting-plane QP (no retries, no fallbacks): the
+    # converged interior point is the answer, without a polishing QP
+    assert calls == ["osqp"]
+    assert res.barrier_chosen and res.n_failed == 1 and res.n_solves == 0
     assert symmetric_margin(res.x.reshape(2, 2)) >= 0.1
     # and it is the constrained optimum: the same as with a working QP solver
     monkeypatch.undo()
