@@ -22,6 +22,8 @@ the ratio of the two solve times is the side-by-side reference.
     python benchmarks/dimension_scaling.py                  # quick: n in 2, 3, 5, 7
     python benchmarks/dimension_scaling.py --full           # n in 2-7, 10; N in 1e3-1e5
     python benchmarks/dimension_scaling.py --out docs/results/dimension_scaling
+    python benchmarks/dimension_scaling.py --skip-dimensions --sizes 100000 1000000 \
+        --scaling-dims 7                                     # 1e5 vs 1e6 samples in 7-D
 
 The quick run takes about two minutes on 2 cores.
 """
@@ -233,6 +235,13 @@ def main(argv=None):
     parser.add_argument("--full", action="store_true",
                         help="dimensions 2-7 and 10, and N in 1e3, 1e4, 1e5 at n = 2 and 7")
     parser.add_argument("--dims", type=int, nargs="+", help="state dimensions to run")
+    parser.add_argument("--sizes", type=int, nargs="+", metavar="N",
+                        help="sample scaling at these N (skew system, learned P; with --full: "
+                             "1e3, 1e4, 1e5)")
+    parser.add_argument("--scaling-dims", type=int, nargs="+", default=[2, 7],
+                        help="state dimensions of the sample scaling (default 2 and 7)")
+    parser.add_argument("--skip-dimensions", action="store_true",
+                        help="only the sample scaling")
     parser.add_argument("--repeats", type=int, default=3, help="fits per cell (median)")
     parser.add_argument("--systems", nargs="+", choices=SYSTEMS, default=list(SYSTEMS),
                         help="which test systems")
@@ -243,12 +252,14 @@ def main(argv=None):
     dims = args.dims or (FULL_DIMS if args.full else QUICK_DIMS)
     print("StableLPVRegressor(n_components=7), attractor unknown; median of "
           f"{args.repeats} fits per row")
-    rows = run(dims, [3500], args.systems, ("learned", "identity"), args.repeats,
-               not args.no_reference)
-    if args.full:
+    rows = [] if args.skip_dimensions else run(
+        dims, [3500], args.systems, ("learned", "identity"), args.repeats,
+        not args.no_reference)
+    sizes = args.sizes or (FULL_SIZES if args.full else None)
+    if sizes:
         print("\nsample scaling (skew system)")
-        rows += run([2, 7], FULL_SIZES, ["skew"], ("learned",), max(1, args.repeats // 2),
-                    False)
+        rows += run(args.scaling_dims, sizes, ["skew"], ("learned",),
+                    max(1, args.repeats // 2), False)
     if args.out:
         save(rows, args.out)
         print(f"\nwrote {args.out / 'dimension_scaling.csv'}")

@@ -203,7 +203,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
+                    margin=0.02, max_rounds=200, tol=1e-3, floor=1e-3, diagnostics=None,
                     max_samples=20000):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
@@ -227,7 +227,10 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     and ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
     helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
-    antisymmetric part the ridge sets to zero.
+    antisymmetric part the ridge sets to zero. The rounds stop when one
+    improves the objective by less than ``tol`` relative (1e-3: on the 26 LASA
+    shapes the DTW median is 880 mm against 878 with 1e-4, and the fit median
+    0.24 s against 0.31 s, the P-step's rounds being most of it).
 
     Returns
     -------

@@ -47,7 +47,7 @@ def test_model_does_not_depend_on_units(angle, estimator, length, time):
     other = sklearn.clone(estimator).fit(X, y)
     np.testing.assert_allclose(other.attractor_, length * base.attractor_,
                                atol=1e-9 * length * np.abs(angle.data).max())
-    # the barrier M-step fixes A and P to its duality gap (1e-7 of what the LMI costs):
+    # the interior-point M-step fixes A and P to its duality gap (1e-7 of what the LMI costs):
     # along directions the data barely determine, that is 1e-5 of an entry
     np.testing.assert_allclose(other.A_, base.A_ / time, rtol=1e-4,
                                atol=1e-9 * np.abs(base.A_).max() / time)

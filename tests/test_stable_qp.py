@@ -225,6 +225,54 @@ def test_matches_sdp_reference_in_any_dimension(n, lyapunov):
     assert ours - ref >= -slack
 
 
+@pytest.mark.parametrize("n", [4, 6])
+def test_blocks_coupled_through_free_variables_match_sdp_reference(n):
+    """The inverse M-step's structure -- free variables (the attractor) first, then
+    blocks coupled with them but not with each other -- solved by eliminating the
+    blocks: the same optimum as the SDP, and as the dense Newton solve."""
+    from lpv_estimators import _lmi_barrier
+    from lpv_estimators._lyapunov import LyapunovConstraint
+    rng = np.random.default_rng(10 + n)
+    n_blocks, size = 3, n * n
+    n_var = n + n_blocks * size
+    H = np.zeros((n_var, n_var))
+    for k in range(n_blocks):
+        rows = np.r_[0:n, n + k * size:n + (k + 1) * size]
+        F = rng.standard_normal((len(rows), len(rows))) * np.geomspace(1.0, 1e-3, len(rows))
+        H[np.ix_(rows, rows)] += F @ F.T
+    H += 1e-8 * np.eye(n_var)
+    q = -H @ (3 * rng.standard_normal(n_var))
+    starts = [n + k * size for k in range(n_blocks)]
+    res = solve_stable_lsq(H, q, [(s, n) for s in starts], eps=0.3)
+    for s in starts:
+        assert symmetric_margin(res.x[s:s + size].reshape(n, n)) >= 0.3
+    assert res.n_solves == 0 and res.barrier_chosen  # from 4-D the interior point answers
+    ours = 0.5 * res.x @ H @ res.x + q @ res.x
+    free = -0.5 * q @ np.linalg.solve(H, q)
+    ref = _sdp_reference(H, q, starts, n, 0.3, np.eye(n))
+    slack = 1e-7 * abs(ref)
+    assert ours - ref <= 1e-4 * (ref - free) + slack
+    assert ours - ref >= -slack
+    # eliminating the blocks gives the dense Newton solve's answer
+    scale = np.abs(H).max()
+    x0 = np.linalg.solve(H, -q)
+    args = (H / scale, q / scale, starts, n, 0.3, LyapunovConstraint(n))
+    eliminated = _lmi_barrier.barrier_stable_lsq(*args, x0=x0)
+    dense_problem = _lmi_barrier._Problem
+
+    class Dense(dense_problem):
+        def __init__(self, *a, **k):
+            super().__init__(*a[:6], coupled=True)
+
+    _lmi_barrier._Problem = Dense
+    try:
+        dense = _lmi_barrier.barrier_stable_lsq(*args, x0=x0)
+    finally:
+        _lmi_barrier._Problem = dense_problem
+    assert eliminated.converged and dense.converged
+    np.testing.assert_allclose(eliminated.x, dense.x, rtol=1e-5, atol=1e-6 * np.abs(dense.x).max())
+
+
 def test_tiny_degenerate_fit_does_bounded_solver_work():
     """11 samples, a 5-D state and 5 scheduling columns (scikit-learn's multi-output
     check): every constrained problem ends in a few QP solves and without large repairs."""
@@ -238,6 +286,6 @@ def test_tiny_degenerate_fit_does_bounded_solver_work():
         model = StableLPVRegressor(lyapunov="identity").fit(X, y)
     info = model.solver_info_
     assert info["n_solves"] <= 8 * info["n_calls"]  # the cutting-plane loop allowed 50
-    assert info["n_newton"] <= 150 * info["n_calls"]
+    assert info["n_newton"] <= 60 * info["n_calls"]  # the log-barrier path took up to 150
     assert info["max_repair"] <= 1e-3
     assert model.stability_margin_ >= model.eps
