@@ -84,6 +84,23 @@ def drop_stationary(X, Y, sequence_ids, min_samples):
     return X[moving], Y[moving], ids
 
 
+def warn_if_underdetermined(n_samples, n_components, n_state):
+    """Warn when the velocities cannot determine the components' dynamics.
+
+    ``n_samples`` velocities give ``n_samples * n_state`` equations for the
+    ``n_components * n_state**2`` entries of the matrices ``A_c``: with fewer,
+    the fit is the certified regularized solution of an underdetermined
+    problem, not a model the data support.
+    """
+    n_equations, n_parameters = n_samples * n_state, n_components * n_state ** 2
+    if n_equations < n_parameters:
+        warnings.warn(
+            f"{n_samples} samples of a {n_state}-D state give {n_equations} velocity "
+            f"equations for the {n_parameters} entries of {n_components} dynamics "
+            f"matrices: the data cannot determine the model. Use fewer components "
+            "(n_components) or more demonstrations.", UserWarning)
+
+
 class FittedPolicyMixin:
     """Publishing a fitted policy: ``policy_`` and its arrays as ``*_`` attributes."""
 

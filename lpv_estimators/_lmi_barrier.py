@@ -202,6 +202,37 @@ def _max_step(X, dX):
     return np.where(low < 0, -1.0 / np.minimum(low, -1e-300), np.inf)
 
 
+def _mehrotra_step(problem, S, Z, residual, mu, floor):
+    """Mehrotra's predictor-corrector step in the HKM direction: ``(dz, dZ, step length)``.
+
+    The affine-scaling step (centring 0) predicts how far the gap can fall
+    and sets the centring ``sigma = (mu_aff / mu)^3``; the corrector adds the
+    second-order term. The centring target never falls below ``floor``: once
+    the gap asked for is reached, the steps only remove the dual residual and
+    the Newton systems stay well conditioned (aiming lower, rounding makes the
+    residual grow).
+    """
+    S_inv = np.linalg.inv(S)
+    solve = problem.newton_solver(S_inv, Z)
+
+    def direction(target, second_order):
+        # dZ = target S^-1 - Z - S^-1 (dS Z + second_order), symmetrized
+        Y = target[:, None, None, None] * S_inv - Z
+        if second_order is not None:
+            Y = Y - _sym(S_inv @ second_order)
+        dz = solve(problem.adjoint(Y) - residual)
+        dS = problem.linear(dz)
+        return dz, dS, Y - _sym(S_inv @ dS @ Z)
+
+    dz, dS, dZ = direction(np.zeros(len(mu)), None)
+    a = np.minimum(1.0, np.minimum(_max_step(S, dS), _max_step(Z, dZ)))[:, None, None, None]
+    mu_aff = np.einsum("gkij,gkji->g", S + a * dS, Z + a * dZ) / (S.shape[1] * S.shape[2])
+    sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
+    dz, dS, dZ = direction(np.maximum(sigma * mu, floor), dS @ dZ)
+    a = np.minimum(1.0, _STEP * np.minimum(_max_step(S, dS), _max_step(Z, dZ)))
+    return dz, dZ, a
+
+
 def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
                        max_newton=100):
     """Primal-dual interior-point method for ``min f`` under the block LMIs of ``constraint``.
@@ -273,34 +304,13 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         finished |= (gap <= gap_tol * excess) & dual_ok
         if np.all(finished):
             break
+        floor = 0.1 * gap_tol * excess / cone_order
         try:
-            S_inv = np.linalg.inv(S)
-            solve = problem.newton_solver(S_inv, Z)
+            dz, dZ, a = _mehrotra_step(problem, S, Z, residual, gap / cone_order, floor)
         except np.linalg.LinAlgError:  # rounding reached the cones' boundary
             break
-
-        def direction(target, second_order):
-            # HKM: dZ = target S^-1 - Z - S^-1 (dS Z + second_order), symmetrized
-            Y = target[:, None, None, None] * S_inv - Z
-            if second_order is not None:
-                Y = Y - _sym(S_inv @ second_order)
-            dz = solve(problem.adjoint(Y) - residual)
-            dS = problem.linear(dz)
-            return dz, dS, Y - _sym(S_inv @ dS @ Z)
-
-        # Mehrotra: the affine-scaling step predicts how far the gap can fall
-        # and sets the centring; the corrector adds the second-order term
-        dz, dS, dZ = direction(np.zeros(len(z)), None)
-        a = np.minimum(1.0, np.minimum(_max_step(S, dS), _max_step(Z, dZ)))[:, None, None, None]
-        mu = gap / cone_order
-        mu_aff = np.einsum("gkij,gkji->g", S + a * dS, Z + a * dZ) / cone_order
-        sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
-        # never aim below a tenth of the gap asked for: once it is reached the
-        # steps only remove the dual residual, and the Newton systems stay
-        # well conditioned (aiming lower, rounding makes the residual grow)
-        target = np.maximum(sigma * mu, 0.1 * gap_tol * excess / cone_order)
-        dz, dS, dZ = direction(target, dS @ dZ)
-        a = np.minimum(1.0, _STEP * np.minimum(_max_step(S, dS), _max_step(Z, dZ)))
+        if not (np.all(np.isfinite(dz)) and np.all(np.isfinite(dZ))):
+            break
         a = np.where(finished, 0.0, a)
         z = z + a[:, None] * dz
         Z = _sym(Z + a[:, None, None, None] * dZ)

@@ -13,7 +13,9 @@ from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
+from ._base import (
+    MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, warn_if_underdetermined,
+)
 from ._em import best_of_restarts
 from ._lpv_em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
@@ -251,6 +253,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                 f"n_samples={X.shape[0]} should be >= n_components={self.n_components}."
             )
         n_state = Y.shape[1]
+        warn_if_underdetermined(X.shape[0], self.n_components, n_state)
         state, alpha = split_state_alpha(X, n_state, self.scheduling)
         quasi = alpha is state
         scaler = Standardizer(state, Y, alpha, quasi)

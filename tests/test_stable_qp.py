@@ -289,3 +289,21 @@ def test_tiny_degenerate_fit_does_bounded_solver_work():
     assert info["n_newton"] <= 60 * info["n_calls"]  # the log-barrier path took up to 150
     assert info["max_repair"] <= 1e-3
     assert model.stability_margin_ >= model.eps
+
+
+def test_underdetermined_data_warns_and_supported_data_does_not():
+    """Fewer velocity equations than dynamics entries: a warning, and still a
+    certified fit; a well-sampled system: no such warning."""
+    import warnings
+    from lpv_estimators import StableLPVRegressor
+
+    rng = np.random.RandomState(0)
+    X, y = rng.rand(11, 10), rng.rand(11, 5)
+    with pytest.warns(UserWarning, match="cannot determine the model"):
+        model = StableLPVRegressor(n_components=3, max_iter=5).fit(X, y)
+    assert model.stability_margin_ >= model.eps
+    t = np.linspace(0, 3, 200)[:, None]
+    X = np.hstack([np.exp(-t) * 2.0, np.exp(-2 * t) * -1.0])
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*cannot determine the model")
+        StableLPVRegressor(n_components=3, max_iter=5).fit(X, -X * [1.0, 2.0])
