@@ -27,6 +27,10 @@ ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likeli
 ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "identity")
 STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
+# up to this state dimension, per-sample products are summed column by column
+# (beats GEMM on narrow arrays); above it, batched matrix products (7-D,
+# 1e5 samples: residuals and covariances 0.5 s -> 0.05 s per EM iteration)
+_NARROW = 3
 
 
 @dataclass
@@ -89,6 +93,8 @@ def _moments(resp, U, Y):
 def dynamics_residuals(state, velocity, attractor, A):
     """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
     d = state - attractor
+    if d.shape[1] > _NARROW:
+        return velocity[None] + d[None] @ np.swapaxes(A, 1, 2)
     out = velocity[None] + d[None, :, 0, None] * A[:, None, :, 0]
     for k in range(1, d.shape[1]):
         out += d[None, :, k, None] * A[:, None, :, k]
@@ -203,7 +209,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=200, tol=1e-3, floor=1e-3, diagnostics=None,
+                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
                     max_samples=20000):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
@@ -228,9 +234,9 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
     helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
     antisymmetric part the ridge sets to zero. The rounds stop when one
-    improves the objective by less than ``tol`` relative (1e-3: on the 26 LASA
-    shapes the DTW median is 880 mm against 878 with 1e-4, and the fit median
-    0.24 s against 0.31 s, the P-step's rounds being most of it).
+    improves the objective by less than ``tol`` relative. (1e-3 would make
+    the LASA fits 20% faster, median DTW 880 mm against 878, but it stops
+    2% above the optimum: the rounds converge sublinearly.)
 
     Returns
     -------
@@ -308,8 +314,13 @@ def residual_covariances(residuals, resp, reg_covar, normalizer=None):
     """
     nk = (resp.sum(axis=0) if normalizer is None else normalizer) + 10 * np.finfo(float).eps
     n = residuals.shape[2]
-    cov = np.empty((residuals.shape[0], n, n))
     weights_t = resp.T / nk[:, None]
+    if n > _NARROW:
+        cov = np.swapaxes(weights_t[:, :, None] * residuals, 1, 2) @ residuals
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        cov[:, np.arange(n), np.arange(n)] += reg_covar
+        return cov
+    cov = np.empty((residuals.shape[0], n, n))
     for j in range(n):
         for k in range(j + 1):
             cov[:, j, k] = cov[:, k, j] = np.sum(
