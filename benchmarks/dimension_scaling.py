@@ -24,6 +24,7 @@ the ratio of the two solve times is the side-by-side reference.
     python benchmarks/dimension_scaling.py --out docs/results/dimension_scaling
     python benchmarks/dimension_scaling.py --skip-dimensions --sizes 100000 1000000 \
         --scaling-dims 7                                     # 1e5 vs 1e6 samples in 7-D
+    python benchmarks/dimension_scaling.py --skip-dimensions --degenerate   # tiny data
 
 The quick run takes about two minutes on 2 cores.
 """
@@ -186,6 +187,35 @@ def run(dims, sizes, systems, forms, repeats, reference):
     return rows
 
 
+def run_degenerate(dims, forms):
+    """Tiny and degenerate data: 40 samples, the same repeated 10x, 5 noise scheduling columns."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for n in dims:
+        X, y, ids = make_system(n, n_demos=2, n_samples=20)
+        X_big, y_big, ids_big = make_system(n, n_samples=100)
+        cases = {
+            "40 samples": (X, y, ids),
+            "40 samples x 10 copies": (np.repeat(X, 10, axis=0), np.repeat(y, 10, axis=0),
+                                       np.repeat(ids, 10)),
+            "700 samples + 5 noise columns": (
+                np.hstack([X_big, rng.standard_normal((len(X_big), 5))]), y_big, ids_big),
+        }
+        for case, (Xc, yc, idc) in cases.items():
+            for lyapunov in forms:
+                model, elapsed = fit_once(Xc, yc, idc, lyapunov)
+                rows.append(dict(system=f"degenerate: {case}", n_state=n, n_samples=len(Xc),
+                                 lyapunov=lyapunov, fit_s=elapsed, em_iter=model.n_iter_,
+                                 converged=model.converged_,
+                                 qp_solves=model.solver_info_["n_solves"],
+                                 newton_steps=model.solver_info_["n_newton"],
+                                 problems=model.solver_info_["n_calls"],
+                                 max_repair=model.solver_info_["max_repair"],
+                                 r2=model.score(Xc, yc), certified=certified(model)))
+                print(_format(rows[-1]), flush=True)
+    return rows
+
+
 def _format(row):
     text = (f"{row['system']:9s} n={row['n_state']:2d} N={row['n_samples']:6d} "
             f"{row['lyapunov']:8s} fit {row['fit_s']:7.2f} s  EM it {row['em_iter']:3d} "
@@ -242,6 +272,9 @@ def main(argv=None):
                         help="state dimensions of the sample scaling (default 2 and 7)")
     parser.add_argument("--skip-dimensions", action="store_true",
                         help="only the sample scaling")
+    parser.add_argument("--degenerate", action="store_true",
+                        help="also tiny and degenerate data (3, 5, 7-D): 40 samples, repeated "
+                             "rows, noise scheduling columns")
     parser.add_argument("--repeats", type=int, default=3, help="fits per cell (median)")
     parser.add_argument("--systems", nargs="+", choices=SYSTEMS, default=list(SYSTEMS),
                         help="which test systems")
@@ -260,6 +293,9 @@ def main(argv=None):
         print("\nsample scaling (skew system)")
         rows += run(args.scaling_dims, sizes, ["skew"], ("learned",),
                     max(1, args.repeats // 2), False)
+    if args.degenerate:
+        print("\ntiny and degenerate data (C = 7, one fit each)")
+        rows += run_degenerate([3, 5, 7], ("learned", "identity"))
     if args.out:
         save(rows, args.out)
         print(f"\nwrote {args.out / 'dimension_scaling.csv'}")
