@@ -19,12 +19,12 @@ from ._gaussian import logsumexp_rows
 from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
 from ._stable_qp import SolverDiagnostics
-from ._stops import find_stops
+from ._handovers import handover_cuts
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
     "floor_probabilities", "hmm_e_step", "initial_labels", "log_start", "order_clusters",
-    "speed_labels",
+    "handover_labels",
 ]
 
 # ----------------------------------------------------------------------------
@@ -144,31 +144,38 @@ def floor_probabilities(p, floor=1e-10):
     return p / p.sum()
 
 
-def speed_labels(speed, starts, S, topology, rng, run, depth=0.1):
-    """Initial labels from the stops of each sequence (its deepest speed minima).
+def handover_labels(state, velocity, starts, S, topology, rng, run):
+    """Initial labels from the hand-overs (:func:`~._handovers.handover_cuts`).
 
-    Goal-directed subtasks come to (near) rest at their attractors; the
-    cuts are :func:`~._stops.find_stops` at least ``T / (8 S)`` samples apart.
+    Each demonstration is cut where it leaves a hand-over place, and each
+    piece is labelled by where it goes: the place it ends at (its
+    subtask's attractor), or for the last piece the last subtask
+    (left-to-right) or the place nearest to its end (periodic). Labelling by
+    destination keeps a missed or extra slow point local to one piece. The
+    places are then numbered in the order the demonstrations visit them.
+    Restarts (``run > 0``) jitter the cuts. Without enough shared slow
+    places, equal-length parts.
     """
-    labels = np.empty(len(speed), dtype=int)
-    for lo, hi in zip(starts[:-1], starts[1:]):
+    places, cuts = handover_cuts(state, velocity, starts, S, topology)
+    if not places:
+        return _equal_parts(starts, S, None)
+    centres = np.array([p.centre for p in places])
+    raw = np.empty(len(state), dtype=int)
+    for (lo, hi), demo_cuts in zip(zip(starts[:-1], starts[1:]), cuts):
         T = hi - lo
-        gap = max(2, T // (8 * S))
-        # the sample at rest ends the subtask that arrives there
-        cuts = [c + 1 for c in find_stops(speed[lo:hi], gap, depth)]
-        if topology == "left-to-right":
-            cuts = sorted(cuts[:S - 1])
-            if len(cuts) < S - 1:
-                cuts = list(np.round(np.arange(1, S) / S * T).astype(int))
-        else:
-            cuts = sorted(cuts)
-        if run > 0 and cuts:  # restarts: jitter the cut points
-            cuts = sorted(int(np.clip(c + rng.randint(-gap // 2, gap // 2 + 1), 1, T - 1))
-                          for c in cuts)
-        bounds = np.concatenate([[0], cuts, [T]]).astype(int)
-        seg = np.repeat(np.arange(len(bounds) - 1), np.diff(bounds))
-        labels[lo:hi] = seg % S if topology == "periodic" else np.minimum(seg, S - 1)
-    return labels
+        jitter = max(1, T // (16 * S))
+        bounds, dest = [lo], []
+        for c, k in demo_cuts:
+            if run > 0:
+                c = int(np.clip(c + rng.randint(-jitter, jitter + 1), lo + 1, hi - 1))
+            if c > bounds[-1]:
+                bounds.append(c)
+                dest.append(k)
+        last = np.argmin(np.sum((centres - state[hi - 1]) ** 2, axis=1))
+        dest.append(len(places) if topology == "left-to-right" else last)
+        bounds.append(hi)
+        raw[lo:hi] = np.repeat(dest, np.diff(bounds))
+    return order_clusters(raw, starts, S, topology)
 
 
 def order_clusters(raw, starts, S, topology):
@@ -224,24 +231,29 @@ class BaumWelchSettings:
     verbose: int = 0
 
 
-def initial_labels(alpha, speed, starts, config, rng, run):
-    """Initial subtask of every sample: equal parts, speed minima or ordered k-means.
+def _equal_parts(starts, S, rng):
+    """Each demonstration in ``S`` equal-length parts (random lengths with an ``rng``)."""
+    labels = np.empty(starts[-1], dtype=int)
+    for lo, hi in zip(starts[:-1], starts[1:]):
+        T = hi - lo
+        cuts = np.arange(1, S) / S
+        if rng is not None:
+            cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
+        bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
+        labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
+    return labels
+
+
+def initial_labels(alpha, state, velocity, starts, config, rng, run):
+    """Initial subtask of every sample: equal parts, hand-overs or ordered k-means.
 
     Restarts (``run > 0``) jitter the split points / reseed k-means.
     """
     S, topology = config.n_subtasks, config.topology
     if config.init_params == "speed":
-        return speed_labels(speed, starts, S, topology, rng, run)
+        return handover_labels(state, velocity, starts, S, topology, rng, run)
     if config.init_params == "uniform":
-        labels = np.empty(alpha.shape[0], dtype=int)
-        for lo, hi in zip(starts[:-1], starts[1:]):
-            T = hi - lo
-            cuts = np.arange(1, S) / S
-            if run > 0:
-                cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
-            bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
-            labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
-        return labels
+        return _equal_parts(starts, S, rng if run > 0 else None)
     return order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology)
 
 
@@ -289,8 +301,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
         ``params`` is a dict with the subtasks' ``LPVParams``, the termination
         precisions and the initial probabilities.
     """
-    speed = np.linalg.norm(velocity, axis=1)
-    labels = initial_labels(alpha, speed, starts, config, rng, run)
+    labels = initial_labels(alpha, state, velocity, starts, config, rng, run)
     params, cuts, term_prec, prior_cov, startprob = _initial_model(
         alpha, state, velocity, starts, labels, config, rng)
     S, N = config.n_subtasks, alpha.shape[0]

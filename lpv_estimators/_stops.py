@@ -11,29 +11,10 @@ import numpy as np
 import scipy.cluster.hierarchy
 from sklearn.utils.validation import check_array
 
+from ._handovers import find_stops
 from ._validation import check_sequence_ids
 
 __all__ = ["estimate_n_subtasks", "find_stops"]
-
-
-def find_stops(speed, gap, depth=0.1):
-    """Indices of the stops of one demonstration, deepest first.
-
-    Cut candidates are the samples slower than ``depth`` times the median
-    speed, taken deepest first and at least ``gap`` samples apart (and from
-    both ends), which keeps one index per stop: a stop is often a single
-    sample at rest between a slow approach and a finite-difference spike, so
-    the raw speed is used (a moving average blurs it away).
-    """
-    T = len(speed)
-    threshold = depth * np.median(speed)
-    stops = []
-    for c in np.argsort(speed, kind="stable"):
-        if speed[c] >= threshold:
-            break
-        if gap <= c <= T - gap and all(abs(c - k) >= gap for k in stops):
-            stops.append(int(c))
-    return stops
 
 
 def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, radius=0.1):
