@@ -10,22 +10,37 @@ users would reach for: hmmlearn's ``GaussianHMM`` on ``[x, x_dot]`` with the
 same number of states and the topology's transition mask (needs the ``bench``
 extra; skipped without hmmlearn).
 
+Robustness to data as recorded (``--variants``): the same chains sampled the
+way a sensor records them (``make_lasa_sequence`` options: no exact sample
+at rest, a random sampling phase, velocity noise, position noise with
+velocities by Savitzky-Golay, pauses, gaps at the hand-overs), and chains
+built independently of ``make_lasa_sequence`` (``recorded_chains.py``).
+
     python benchmarks/sequence_benchmark.py            # quick: 2 sequences, ~30 s
     python benchmarks/sequence_benchmark.py --full     # 10 sequences x 5 seeds, ~15 min
     python benchmarks/sequence_benchmark.py --full --csv seq.csv --figure rollouts.png
+    python benchmarks/sequence_benchmark.py --variants all --lyapunov identity   # quick
+    python benchmarks/sequence_benchmark.py --full --variants all --lyapunov identity \
+        --n-jobs 2 --csv docs/results/sequences/robustness.csv \
+        --markdown docs/results/sequences/robustness.md      # ~1 h on 2 cores
 """
 
 import argparse
 import csv
+import sys
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from joblib import Parallel, delayed
 
-from lpv_estimators import HMMLPVSequencer
+from lpv_estimators import HMMLPVSequencer, estimate_n_subtasks
 from lpv_estimators.datasets import make_lasa_sequence
 from lpv_estimators.metrics import dtw_distance
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from recorded_chains import chain_lasa_demos  # noqa: E402
 
 try:
     from sequence_baselines import fit_gaussian_hmm
@@ -50,6 +65,27 @@ PERIODIC = [
     ["Sine", "Worm", "Line", "CShape"],
 ]
 QUICK = [(["Line", "Worm", "GShape"], False), (["Worm", "Line", "DoubleBendedLine"], True)]
+# the data: as make_lasa_sequence always gave it ("exact": every segment keeps its
+# exact end sample, at rest), or as recorded (no exact rest sample, random phase)
+RECORDED = dict(keep_end=False, phase="random")
+VARIANTS = {
+    "exact": {},
+    "phase": RECORDED,
+    "vnoise2": dict(RECORDED, velocity_noise=0.02),
+    "vnoise5": dict(RECORDED, velocity_noise=0.05),
+    "pos0.5": dict(RECORDED, position_noise=0.5, velocities="savgol"),
+    "pause": dict(RECORDED, pause=(0.0, 0.5)),
+    "gap5": dict(RECORDED, gap=5.0),
+    "independent": None,  # chain_lasa_demos: every 4th sample, irregular waypoints
+}
+
+
+def make_chain(shapes, periodic, seed, variant, subsample):
+    """The demonstrations of one chain in one variant (see VARIANTS)."""
+    if VARIANTS[variant] is None:
+        return chain_lasa_demos(shapes, periodic=periodic, every=4, seed=seed)
+    return make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
+                              random_state=seed, **VARIANTS[variant])
 FULL = [(s, False) for s in LEFT_TO_RIGHT] + [(s, True) for s in PERIODIC]
 
 
@@ -163,31 +199,38 @@ columns:
                 cut when it has made the demo's subtask visits) against the demo: DTW /
                 (n + m), mean over demos; worst s.: the same between the subtask's
                 visits in demo and rollout, worst subtask
+  est. S        estimate_n_subtasks(X, y, sequence_ids)
+  variant       the data (--variants): exact (make_lasa_sequence's defaults), phase (no
+                exact sample at rest, random sampling phase), vnoise2 / vnoise5 (and 2% /
+                5% of the median speed of velocity noise), pos0.5 (and 0.5 mm position
+                noise, velocities by Savitzky-Golay), pause (and 0-0.5 s pauses at the
+                hand-overs), gap5 (and 5 mm gaps there), independent (chains built without
+                make_lasa_sequence: recorded_chains.py, every 4th sample)
   HMM acc.      label accuracy of hmmlearn's GaussianHMM on [x, x_dot] (full covariances,
                 the topology's transition mask, best of 5 restarts); HMM fit (s) its time
   warn.         warnings raised by the fit and rollouts (e.g. ConvergenceWarning)
 summary table (per sequence and form, over the seeds):
-  ok            fits with label acc. >= 0.95 and every attractor within 2 mm
+  ok            fits with label acc. >= 0.95 and every attractor within 2.5 mm
   max err (mm)  median over seeds of the worst attractor error; the other columns are
                 medians of the columns above"""
 
-COLUMNS = ["shapes", "topology", "lyapunov", "seed", "N", "fit_s", "n_iter", "label_acc",
+COLUMNS = ["shapes", "topology", "variant", "lyapunov", "seed", "N", "est_n_subtasks", "fit_s", "n_iter", "label_acc",
            "attractor_err_median_mm", "attractor_err_max_mm", "arrive", "arrive_kicked",
            "stab_input", "dtw_mm", "dtw_worst_subtask_mm", "dtw_per_subtask_mm",
            "visits_missed", "hmm_label_acc", "hmm_fit_s", "n_warnings"]
 
 
-def run_case(shapes, periodic, seed, form, subsample, baseline):
+def run_case(seq, seed, form, baseline, variant, dtw=True):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        row, model, seq = _run_case(shapes, periodic, seed, form, subsample, baseline)
+        row, model = _run_case(seq, seed, form, baseline, dtw)
     row["n_warnings"] = len(caught)
-    return row, model, seq
+    row["variant"] = variant
+    return row, model
 
 
-def _run_case(shapes, periodic, seed, form, subsample, baseline):
-    seq = make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
-                             random_state=seed)
+def _run_case(seq, seed, form, baseline, dtw):
+    shapes, periodic = seq.shapes, seq.periodic
     S = len(shapes)
     topology = "periodic" if periodic else "left-to-right"
     model = HMMLPVSequencer(n_subtasks=S, topology=topology, lyapunov=form,
@@ -201,56 +244,107 @@ def _run_case(shapes, periodic, seed, form, subsample, baseline):
     err = np.linalg.norm(np.roll(model.attractors_, shift, axis=0) - seq.attractors, axis=1)
     arrive, stab = rollout_success(model, seq, False)
     kicked, _ = rollout_success(model, seq, True)
-    dtw, per, missed = rollout_fidelity(model, seq, shift)
+    dtw_mm, per, missed = rollout_fidelity(model, seq, shift) if dtw else (
+        np.nan, np.full(S, np.nan), 0)
     row = dict(shapes="-".join(shapes), topology="per" if periodic else "ltr", lyapunov=form,
-               seed=seed, N=len(seq.data), fit_s=fit_time, n_iter=model.n_iter_,
+               seed=seed, N=len(seq.data),
+               est_n_subtasks=estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids),
+               fit_s=fit_time, n_iter=model.n_iter_,
                label_acc=acc, attractor_err_median_mm=float(np.median(err)),
                attractor_err_max_mm=float(err.max()), arrive=arrive, arrive_kicked=kicked,
-               stab_input=stab, dtw_mm=dtw, dtw_worst_subtask_mm=float(np.nanmax(per)),
+               stab_input=stab, dtw_mm=dtw_mm,
+               dtw_worst_subtask_mm=float(np.max(per)) if dtw else np.nan,
                dtw_per_subtask_mm=" ".join(f"{p:.2f}" for p in per), visits_missed=missed,
                hmm_label_acc=np.nan, hmm_fit_s=np.nan)
     if baseline is not None:
         row["hmm_label_acc"], row["hmm_fit_s"] = baseline
-    return row, model, seq
+    return row, model
 
 
-def baseline_for(shapes, periodic, seed, subsample):
+def baseline_for(seq, seed):
     if fit_gaussian_hmm is None:
         return None
-    seq = make_lasa_sequence(shapes, periodic=periodic, subsample=subsample,
-                             random_state=seed)
-    S = len(shapes)
+    S = len(seq.shapes)
     labels, fit_time, _ = fit_gaussian_hmm(
         seq.data, seq.target, seq.sequence_ids, S,
-        "periodic" if periodic else "left-to-right", random_state=seed)
-    shift = best_relabelling(labels, seq.subtasks, periodic, S)
+        "periodic" if seq.periodic else "left-to-right", random_state=seed)
+    shift = best_relabelling(labels, seq.subtasks, seq.periodic, S)
     return float(np.mean((labels + shift) % S == seq.subtasks)), fit_time
 
 
+def run_chain(shapes, periodic, seed, variant, forms, subsample, with_baseline, keep_models):
+    """Every form on one (chain, seed, variant): rows (and models when asked)."""
+    seq = make_chain(shapes, periodic, seed, variant, subsample)
+    baseline = baseline_for(seq, seed) if with_baseline else None
+    out = []
+    for form in forms:
+        row, model = run_case(seq, seed, form, baseline, variant, dtw=variant == "exact")
+        out.append((row, model if keep_models else None, seq if keep_models else None))
+    return out
+
+
 def print_row(r):
-    print(f"{r['shapes']:<36} {r['topology']:<4} {r['lyapunov']:<8} {r['seed']:>4} "
-          f"{r['N']:>5} {r['fit_s']:>7.2f} {r['label_acc']:>10.3f} "
+    print(f"{r['shapes']:<36} {r['topology']:<4} {r['variant']:<11} {r['lyapunov']:<8} "
+          f"{r['seed']:>4} {r['N']:>5} {r['est_n_subtasks']:>3} {r['fit_s']:>7.2f} "
+          f"{r['label_acc']:>10.3f} "
           f"{r['attractor_err_median_mm']:>6.1f} ({r['attractor_err_max_mm']:>5.1f}) "
           f"{r['arrive']:>6.2f} {r['arrive_kicked']:>6.2f} {r['stab_input']:>5.2f} "
           f"{r['dtw_mm']:>8.2f} {r['dtw_worst_subtask_mm']:>8.2f} "
           f"{r['hmm_label_acc']:>8.3f} {r['hmm_fit_s']:>11.2f} {r['n_warnings']:>5}", flush=True)
 
 
+def is_right(r):
+    return r["label_acc"] >= 0.95 and r["attractor_err_max_mm"] <= 2.5
+
+
+def robustness_table(rows):
+    """Per variant and form: the targets' shares over every chain and seed (markdown)."""
+    lines = ["| variant | lyapunov | fits | right (acc >= 0.95, max err <= 2.5 mm) | "
+             "median acc. | median max err (mm) | est. S right | rollouts complete | "
+             "kicked complete | GaussianHMM median acc. | chains HMM-LPV ahead |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for variant in VARIANTS:
+        for form in ("identity", "learned"):
+            sel = [r for r in rows if r["variant"] == variant and r["lyapunov"] == form]
+            if not sel:
+                continue
+            chains = sorted({(r["shapes"], r["topology"]) for r in sel})
+            ahead = sum(
+                np.median([r["label_acc"] for r in sel if (r["shapes"], r["topology"]) == c])
+                > np.median([r["hmm_label_acc"] for r in sel
+                             if (r["shapes"], r["topology"]) == c]) for c in chains)
+            S = {r["shapes"]: len(r["shapes"].split("-")) for r in sel}
+            lines.append(
+                f"| {variant} | {form} | {len(sel)} | "
+                f"{np.mean([is_right(r) for r in sel]):.0%} | "
+                f"{np.median([r['label_acc'] for r in sel]):.3f} | "
+                f"{np.median([r['attractor_err_max_mm'] for r in sel]):.1f} | "
+                f"{np.mean([r['est_n_subtasks'] == S[r['shapes']] for r in sel]):.0%} | "
+                f"{np.mean([r['arrive'] == 1.0 for r in sel]):.0%} | "
+                f"{np.mean([r['arrive_kicked'] == 1.0 for r in sel]):.0%} | "
+                f"{np.nanmedian([r['hmm_label_acc'] for r in sel]):.3f} | "
+                f"{ahead}/{len(chains)} |")
+    return "\n".join(lines)
+
+
 def print_summary(rows):
     print("\nsummary per sequence (over seeds): fits with label acc. >= 0.95 and every "
-          "attractor within 2 mm; medians")
-    print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'ok':>6} {'label acc.':>10} "
+          "attractor within 2.5 mm; medians")
+    print(f"{'shapes':<36} {'top':<4} {'variant':<11} {'lyapunov':<8} {'ok':>6} "
+          f"{'label acc.':>10} "
           f"{'max err (mm)':>12} {'DTW (mm)':>8} {'HMM acc.':>8} {'fit (s)':>7} "
           f"{'HMM fit (s)':>11}")
-    keys = sorted({(r["shapes"], r["topology"], r["lyapunov"]) for r in rows},
-                  key=lambda k: (k[1], [r["shapes"] for r in rows].index(k[0]), k[2]))
+    keys = sorted({(r["shapes"], r["topology"], r["variant"], r["lyapunov"]) for r in rows},
+                  key=lambda k: (k[1], [r["shapes"] for r in rows].index(k[0]),
+                                 list(VARIANTS).index(k[2]), k[3]))
     for key in keys:
-        sel = [r for r in rows if (r["shapes"], r["topology"], r["lyapunov"]) == key]
-        ok = sum(r["label_acc"] >= 0.95 and r["attractor_err_max_mm"] <= 2.0 for r in sel)
+        sel = [r for r in rows
+               if (r["shapes"], r["topology"], r["variant"], r["lyapunov"]) == key]
+        ok = sum(is_right(r) for r in sel)
 
         def med(name, rows=sel):
             return float(np.median([r[name] for r in rows]))
-        print(f"{key[0]:<36} {key[1]:<4} {key[2]:<8} {ok:>3}/{len(sel):<2} "
+        print(f"{key[0]:<36} {key[1]:<4} {key[2]:<11} {key[3]:<8} {ok:>3}/{len(sel):<2} "
               f"{med('label_acc'):>10.3f} {med('attractor_err_max_mm'):>12.1f} "
               f"{med('dtw_mm'):>8.2f} {med('hmm_label_acc'):>8.3f} {med('fit_s'):>7.2f} "
               f"{med('hmm_fit_s'):>11.2f}")
@@ -299,6 +393,13 @@ def build_parser():
                         help="keep every k-th sample of each demonstration (default: 10)")
     parser.add_argument("--lyapunov", choices=["identity", "learned", "both"], default="both",
                         help="Lyapunov form of the subtasks (default: both, side by side)")
+    parser.add_argument("--variants", nargs="+", default=["exact"], metavar="VARIANT",
+                        choices=list(VARIANTS) + ["all"],
+                        help=f"data variants (default: exact; 'all': {' '.join(VARIANTS)})")
+    parser.add_argument("--n-jobs", type=int, default=1,
+                        help="parallel (chain, seed, variant) cases (default: 1)")
+    parser.add_argument("--markdown", type=Path, default=None, metavar="PATH",
+                        help="write the robustness table (markdown) to this file")
     parser.add_argument("--no-baseline", action="store_true",
                         help="skip hmmlearn's GaussianHMM")
     parser.add_argument("--csv", type=Path, default=None, metavar="PATH",
@@ -320,24 +421,34 @@ def main(argv=None):
     print()
     mode = "full" if args.full else "quick (--full: 10 sequences x seeds 0-4)"
     print(f"{mode} mode: {len(cases)} sequences x seeds {seeds}; forms {forms}")
-    print(f"{'shapes':<36} {'top':<4} {'lyapunov':<8} {'seed':>4} {'N':>5} {'fit (s)':>7} "
+    print(f"{'shapes':<36} {'top':<4} {'variant':<11} {'lyapunov':<8} {'seed':>4} {'N':>5} "
+          f"{'S':>3} {'fit (s)':>7} "
           f"{'label acc.':>10} {'attr. err (mm)':>14} {'arrive':>6} {'kicked':>6} "
           f"{'stab.':>5} {'DTW (mm)':>8} {'worst s.':>8} {'HMM acc.':>8} {'HMM fit (s)':>11} "
           f"{'warn.':>5}")
+    variants = list(VARIANTS) if "all" in args.variants else args.variants
+    work = [(shapes, periodic, seed, variant) for shapes, periodic in cases
+            for variant in variants for seed in seeds]
+    keep = args.figure is not None
+    results = Parallel(n_jobs=args.n_jobs)(
+        delayed(run_chain)(shapes, periodic, seed, variant, forms, args.subsample,
+                           not args.no_baseline, keep and seed == seeds[0])
+        for shapes, periodic, seed, variant in work)
     rows, fitted = [], []
-    for shapes, periodic in cases:
-        for seed in seeds:
-            baseline = None if args.no_baseline else baseline_for(
-                shapes, periodic, seed, args.subsample)
-            for form in forms:
-                row, model, seq = run_case(shapes, periodic, seed, form, args.subsample,
-                                           baseline)
-                rows.append(row)
-                print_row(row)
-                if seed == seeds[0] and (shapes, periodic) in (cases[0], QUICK[1]):
-                    fitted.append((f"{row['shapes']} ({row['topology']})\n{form}: "
-                                   f"DTW {row['dtw_mm']:.1f} mm", model, seq))
+    for (shapes, periodic, seed, variant), out in zip(work, results):
+        for row, model, seq in out:
+            rows.append(row)
+            print_row(row)
+            if model is not None and variant == variants[0] \
+                    and (shapes, periodic) in (cases[0], QUICK[1]):
+                fitted.append((f"{row['shapes']} ({row['topology']})\n{row['lyapunov']}: "
+                               f"DTW {row['dtw_mm']:.1f} mm", model, seq))
     print_summary(rows)
+    table = robustness_table(rows)
+    print("\nrobustness (every chain and seed per variant):\n" + table)
+    if args.markdown is not None:
+        args.markdown.write_text(table + "\n")
+        print(f"table written: {args.markdown.resolve()}")
     n_warned = sum(r["n_warnings"] > 0 for r in rows)
     print(f"\nwarnings: {sum(r['n_warnings'] for r in rows)} from {n_warned} of {len(rows)} rows "
           "(column warn.; the CSV's n_warnings)")

@@ -97,9 +97,12 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
     state, velocity : ndarrays of shape (n_samples, n_state)
     starts : ndarray of int
         First sample of every demonstration, then ``n_samples``.
-    n_subtasks : int
-        Expected subtasks (sets the smoothing width and the minimum distance
-        between two slow points of a demonstration); a rough value is enough.
+    n_subtasks : float
+        Expected subtask visits per demonstration over the number of cycles
+        (sets the smoothing width, ``SMOOTHING / n_subtasks`` of a
+        demonstration, and the minimum distance between two slow points of a
+        demonstration, ``MIN_SEPARATION / n_subtasks``); a rough value is
+        enough.
     depth : float
         Slow points are below ``depth`` times their demonstration's median
         (smoothed) speed.
@@ -126,7 +129,7 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
         groups = np.ones(1, dtype=int)
     else:
         spread = np.sqrt(np.mean(np.var(state, axis=0))) or 1.0
-        tree = scipy.cluster.hierarchy.linkage(state[index] / spread, method="single")
+        tree = scipy.cluster.hierarchy.linkage(state[index] / spread, method="average")
         groups = scipy.cluster.hierarchy.fcluster(tree, radius, criterion="distance")
     n_demos = len(starts) - 1
     places = []
@@ -142,7 +145,9 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
 
     The hand-overs are the ``n_subtasks`` (periodic) or ``n_subtasks - 1``
     (left-to-right) slowest places that at least half of the demonstrations
-    share. A slow region ends a subtask: the cut follows the slowest point
+    share, the demonstrations' last samples pooled in at speed 0 (a periodic
+    demonstration ends at an attractor; a left-to-right one at the last
+    attractor, which is then no hand-over). A slow region ends a subtask: the cut follows the slowest point
     of each region over the rest of it (samples slower than a quarter of
     the way from that point's speed to the median speed, e.g. a pause).
 
@@ -156,12 +161,16 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
         in time order.
     """
     n_needed = n_subtasks if topology == "periodic" else n_subtasks - 1
-    shared = sorted((p for p in find_places(state, velocity, starts, n_subtasks)
-                     if p.support >= 0.5), key=lambda p: p.depth)
+    ends = starts[1:] - 1
+    places = find_places(state, velocity, starts, n_subtasks,
+                         extra=[(i, d) for d, i in enumerate(ends)])
+    shared = sorted((p for p in places if p.support >= 0.5), key=lambda p: p.depth)
+    if topology == "left-to-right":  # where the demonstrations end is no hand-over
+        shared = [p for p in shared if np.isin(p.samples, ends).sum() < 0.5 * len(ends)]
     chosen = shared[:n_needed] if len(shared) >= n_needed else []
     cuts = [[] for _ in range(len(starts) - 1)]
     for k, place in enumerate(chosen):
-        for i in place.samples:
+        for i in place.samples[~np.isin(place.samples, ends)]:
             d = int(np.searchsorted(starts, i, side="right") - 1)
             cuts[d].append((_end_of_slow_region(velocity, starts, d, i, n_subtasks), k))
     return chosen, [sorted(c) for c in cuts]

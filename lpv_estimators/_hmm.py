@@ -295,7 +295,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         )
         init = self.init_params
         if init == "auto":
-            init = "uniform" if self.topology == "left-to-right" else "speed"
+            init = "speed"
         config = BaumWelchSettings(
             n_subtasks=S, n_components=C, topology=self.topology, init_params=init,
             emission=settings, termination_prior=self.termination_prior,

@@ -1,31 +1,39 @@
-"""Where demonstrations come to rest: stops, and the number of subtasks they imply.
+"""The number of subtasks the demonstrations' shared slow places imply.
 
-A goal-directed subtask ends at rest at its attractor, so the places where
-the demonstrations stop are the subtasks' attractors. The likelihood cannot
+A goal-directed subtask slows down as it arrives at its attractor, so the
+places where the demonstrations slow down are the subtasks' attractors
+(:mod:`._handovers`). The likelihood cannot
 count them: on trajectories it keeps rising with the number of subtasks (more
 states in sequence describe a path better, even with the total number of
 components fixed; see the user guide's "Choosing the number of subtasks").
 """
 
 import numpy as np
-import scipy.cluster.hierarchy
 from sklearn.utils.validation import check_array
 
-from ._handovers import find_stops
+from ._handovers import CANDIDATE_DEPTH, MIN_SEPARATION, find_places
 from ._validation import check_sequence_ids
 
-__all__ = ["estimate_n_subtasks", "find_stops"]
+__all__ = ["estimate_n_subtasks"]
+
+COUNT_DEPTH = 0.45  # a place counts where the demonstrations slow below this
 
 
-def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, radius=0.1):
-    """Number of subtasks: the distinct places where the demonstrations stop.
+def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0.03,
+                        radius=0.25):
+    """Number of subtasks: the distinct places where the demonstrations slow down.
 
-    Each demonstration's stops (:func:`find_stops`, at least ``min_gap`` of
-    its length apart) and its last sample are pooled; stops closer than
-    ``radius`` times the RMS spread of the positions are one place (single
-    linkage), and the places where at least half of the demonstrations stop
-    are counted. Left-to-right and periodic tasks alike: a periodic
-    demonstration visits each attractor once per cycle.
+    The slow regions of each demonstration (minima of the speed of its
+    smoothed velocity, see :mod:`lpv_estimators._handovers`, at least
+    ``min_gap`` of its length apart) and its last sample are pooled; slow
+    points closer than ``radius`` times the RMS spread of the positions are
+    one place (average linkage), and the places where at least half of the
+    demonstrations slow down below ``depth`` times their median speed
+    (median over the demonstrations) are counted. Left-to-right and periodic
+    tasks alike: a periodic demonstration visits each attractor once per
+    cycle. No sample needs to be at rest: recorded data (sampled at any
+    phase, noisy or differentiated velocities, pauses of any length, small
+    gaps between the segments) work as well.
 
     Parameters
     ----------
@@ -35,14 +43,16 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, rad
         Velocities.
     sequence_ids : array-like of shape (n_samples,), default=None
         Demonstration of each sample (contiguous, in time order); None: one.
-    depth : float, default=0.1
-        A stop is slower than ``depth`` times the demonstration's median speed.
-    min_gap : float, default=0.02
-        Minimum distance between two stops of one demonstration, as a
-        fraction of its number of samples.
-    radius : float, default=0.1
-        Stops closer than ``radius`` times the RMS spread of the positions
-        are the same place.
+    depth : float, default=0.45
+        A place counts where the demonstrations are slower than ``depth``
+        times their median speed (the smoothed speed).
+    min_gap : float, default=0.03
+        Minimum distance between two slow points of one demonstration, as a
+        fraction of its number of samples (the velocity is smoothed over
+        half of that).
+    radius : float, default=0.25
+        Slow points closer than ``radius`` times the RMS spread of the
+        positions are the same place.
 
     Returns
     -------
@@ -56,6 +66,11 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, rad
     ...                          random_state=0)
     >>> estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids)
     3
+    >>> rec = make_lasa_sequence(["Angle", "CShape", "Sshape"], periodic=True,
+    ...                          keep_end=False, phase="random", velocity_noise=0.05,
+    ...                          random_state=0)
+    >>> estimate_n_subtasks(rec.data, rec.target, rec.sequence_ids)
+    3
     """
     X = check_array(X, dtype=np.float64)
     Y = check_array(y, dtype=np.float64, ensure_2d=False)
@@ -68,19 +83,7 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, rad
             raise ValueError(f"{name} must be a positive number, got {value!r}.")
     _, starts = check_sequence_ids(sequence_ids, X.shape[0])
     state = X[:, :Y.shape[1]]
-    speed = np.linalg.norm(Y, axis=1)
-    places, owner = [], []
-    for d, (lo, hi) in enumerate(zip(starts[:-1], starts[1:])):
-        gap = max(2, int(min_gap * (hi - lo)))
-        for k in find_stops(speed[lo:hi], gap, depth) + [hi - lo - 1]:
-            places.append(state[lo + k])
-            owner.append(d)
-    places, owner = np.array(places), np.array(owner)
-    if len(places) == 1:
-        return 1
-    spread = np.sqrt(np.mean(np.var(state, axis=0))) or 1.0
-    tree = scipy.cluster.hierarchy.linkage(places / spread, method="single")
-    groups = scipy.cluster.hierarchy.fcluster(tree, radius, criterion="distance")
-    n_demos = len(starts) - 1
-    counts = [len(set(owner[groups == g])) for g in np.unique(groups)]
-    return max(1, sum(c >= 0.5 * n_demos for c in counts))
+    ends = [(i, d) for d, i in enumerate(starts[1:] - 1)]
+    places = find_places(state, Y, starts, MIN_SEPARATION / min_gap,
+                         depth=max(depth, CANDIDATE_DEPTH), radius=radius, extra=ends)
+    return max(1, sum(p.support >= 0.5 and p.depth < depth for p in places))
