@@ -430,12 +430,12 @@ def main(argv=None):
     work = [(shapes, periodic, seed, variant) for shapes, periodic in cases
             for variant in variants for seed in seeds]
     keep = args.figure is not None
-    results = Parallel(n_jobs=args.n_jobs)(
+    results = Parallel(n_jobs=args.n_jobs, return_as="generator")(
         delayed(run_chain)(shapes, periodic, seed, variant, forms, args.subsample,
                            not args.no_baseline, keep and seed == seeds[0])
         for shapes, periodic, seed, variant in work)
     rows, fitted = [], []
-    for (shapes, periodic, seed, variant), out in zip(work, results):
+    for (shapes, periodic, seed, variant), out in zip(work, results):  # in order, as done
         for row, model, seq in out:
             rows.append(row)
             print_row(row)

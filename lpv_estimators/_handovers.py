@@ -20,7 +20,8 @@ import numpy as np
 import scipy.cluster.hierarchy
 from scipy.ndimage import uniform_filter1d
 
-__all__ = ["Place", "find_places", "find_stops", "handover_cuts", "smoothed_speed"]
+__all__ = ["Place", "find_places", "find_stops", "handover_cuts", "meeting_point",
+           "place_visits", "smoothed_speed", "visit_window"]
 
 SMOOTHING = 1 / 16  # moving-average width, as a fraction of a subtask's samples
 MIN_SEPARATION = 1 / 8  # two slow points of a demo, as a fraction of a subtask
@@ -67,29 +68,33 @@ class Place:
     ``support``: fraction of the demonstrations slowing down there;
     ``depth``: median speed at those points over each demonstration's median
     speed; ``centre``: median position; ``samples``: indices (into the
-    data) of every slow point there.
+    data) of every slow point there, ``slowness`` their speeds over their
+    demonstration's median speed.
     """
 
     support: float
     depth: float
     centre: np.ndarray
     samples: np.ndarray
+    slowness: np.ndarray
 
 
-def _slow_points(state, velocity, starts, n_subtasks, depth):
+def _slow_points(state, velocity, starts, n_subtasks, depth, raw):
     """Slow points of every demonstration: (sample index, demo, depth)."""
     points = []
     for d, (lo, hi) in enumerate(zip(starts[:-1], starts[1:])):
         T = hi - lo
         speed = smoothed_speed(velocity[lo:hi], SMOOTHING * T / n_subtasks)
         median = np.median(speed) or 1.0
+        if raw:  # stops a single sample long too
+            speed = np.minimum(speed, np.linalg.norm(velocity[lo:hi], axis=1))
         gap = max(2, int(MIN_SEPARATION * T / n_subtasks))
         points += [(lo + c, d, speed[c] / median) for c in find_stops(speed, gap, depth)]
     return points
 
 
 def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, radius=0.25,
-                extra=()):
+                extra=(), raw=False):
     """Places where the demonstrations slow down, slowest first.
 
     Parameters
@@ -112,13 +117,17 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
     extra : sequence of (index, demo)
         More points pooled with the slow points at depth 0 (e.g. the
         demonstrations' last samples).
+    raw : bool
+        Also take the raw speed's minima (a stop one sample long, between a
+        slow approach and a finite-difference spike, which the smoothing
+        averages away).
 
     Returns
     -------
     list of Place
         Sorted by decreasing support, then increasing depth.
     """
-    points = _slow_points(state, velocity, starts, n_subtasks, depth)
+    points = _slow_points(state, velocity, starts, n_subtasks, depth, raw)
     points += [(i, d, 0.0) for i, d in extra]
     if not points:
         return []
@@ -129,14 +138,16 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
         groups = np.ones(1, dtype=int)
     else:
         spread = np.sqrt(np.mean(np.var(state, axis=0))) or 1.0
-        tree = scipy.cluster.hierarchy.linkage(state[index] / spread, method="average")
+        tree = scipy.cluster.hierarchy.linkage(state[index] / spread, method="single")
         groups = scipy.cluster.hierarchy.fcluster(tree, radius, criterion="distance")
     n_demos = len(starts) - 1
     places = []
     for g in np.unique(groups):
         member = groups == g
+        order = np.argsort(index[member])
         places.append(Place(len(set(owner[member])) / n_demos, float(np.median(slowness[member])),
-                            np.median(state[index[member]], axis=0), np.sort(index[member])))
+                            np.median(state[index[member]], axis=0), index[member][order],
+                            slowness[member][order]))
     return sorted(places, key=lambda p: (-p.support, p.depth))
 
 
@@ -147,9 +158,11 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
     (left-to-right) slowest places that at least half of the demonstrations
     share, the demonstrations' last samples pooled in at speed 0 (a periodic
     demonstration ends at an attractor; a left-to-right one at the last
-    attractor, which is then no hand-over). A slow region ends a subtask: the cut follows the slowest point
-    of each region over the rest of it (samples slower than a quarter of
-    the way from that point's speed to the median speed, e.g. a pause).
+    attractor, which is then no hand-over, nor is the rest where
+    left-to-right demonstrations start). Each visit of a place is cut
+    once, after its sample nearest to the place's meeting point (see
+    :func:`meeting_point`), within ``MIN_SEPARATION`` of a subtask of its
+    slowest point.
 
     Returns
     -------
@@ -157,32 +170,86 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
         The hand-over places, slowest first, or ``[]`` when fewer are found
         than needed.
     cuts : list of list of (int, int)
-        Per demonstration, ``(first sample of the next piece, place index)``
-        in time order.
+        Per demonstration in time order: the first sample of the next piece
+        and the place's index.
     """
     n_needed = n_subtasks if topology == "periodic" else n_subtasks - 1
     ends = starts[1:] - 1
     places = find_places(state, velocity, starts, n_subtasks,
                          extra=[(i, d) for d, i in enumerate(ends)])
     shared = sorted((p for p in places if p.support >= 0.5), key=lambda p: p.depth)
-    if topology == "left-to-right":  # where the demonstrations end is no hand-over
-        shared = [p for p in shared if np.isin(p.samples, ends).sum() < 0.5 * len(ends)]
+    if topology == "left-to-right":  # where the demonstrations start or end is no hand-over
+        shared = [p for p in shared if np.isin(p.samples, ends).sum() < 0.5 * len(ends)
+                  and _n_starting(p, starts, n_subtasks) < 0.5 * len(ends)]
     chosen = shared[:n_needed] if len(shared) >= n_needed else []
     cuts = [[] for _ in range(len(starts) - 1)]
     for k, place in enumerate(chosen):
-        for i in place.samples[~np.isin(place.samples, ends)]:
-            d = int(np.searchsorted(starts, i, side="right") - 1)
-            cuts[d].append((_end_of_slow_region(velocity, starts, d, i, n_subtasks), k))
+        visits = place_visits(place, starts, ends)
+        windows = [visit_window(starts, d, i, n_subtasks) for d, i in visits]
+        centre, _ = meeting_point(state, np.linalg.norm(velocity, axis=1), windows)
+        for d, (a, b) in zip((d for d, _ in visits), windows):
+            nearest = a + int(np.argmin(np.linalg.norm(state[a:b] - centre, axis=1)))
+            cuts[d].append((nearest + 1, k))
     return chosen, [sorted(c) for c in cuts]
 
 
-def _end_of_slow_region(velocity, starts, d, i, n_subtasks):
+def _n_starting(place, starts, n_subtasks):
+    """Demonstrations with a slow point of ``place`` in their first window, at rest
+    before they first move fast (``visit_window``'s reach from their first sample)."""
+    demo = np.searchsorted(starts, place.samples, side="right") - 1
+    reach = MIN_SEPARATION * np.diff(starts)[demo] / n_subtasks
+    return len(set(demo[place.samples - starts[demo] <= 2 * reach]))
+
+
+def place_visits(place, starts, ends):
+    """(demo, slowest point) of every visit of a place: consecutive slow points of a
+    demonstration there are one visit (the place's points, demonstration ends left out)."""
+    demo = np.searchsorted(starts, place.samples, side="right") - 1
+    out = []
+    for d in np.unique(demo):
+        rows = np.flatnonzero((demo == d) & ~np.isin(place.samples, ends))
+        # slow points of one visit are closer than a visit of another place would allow;
+        # the places are visited in turn, so two visits of one place are far apart
+        if len(rows) == 0:
+            continue
+        idx = place.samples[rows]
+        breaks = np.flatnonzero(np.diff(idx) > (starts[d + 1] - starts[d]) // 8) + 1
+        for group in np.split(np.arange(len(rows)), breaks):
+            best = rows[group][np.argmin(place.slowness[rows[group]])]
+            out.append((int(d), int(place.samples[best])))
+    return out
+
+
+def visit_window(starts, d, i, n_subtasks):
+    """Samples ``[first, stop)`` of demonstration ``d`` within ``MIN_SEPARATION`` of a
+    subtask (``1 / n_subtasks`` of the demonstration) of its slow point ``i``."""
     lo, hi = starts[d], starts[d + 1]
-    T = hi - lo
-    speed = smoothed_speed(velocity[lo:hi], SMOOTHING * T / n_subtasks)
-    level = speed[i - lo] + 0.25 * (np.median(speed) - speed[i - lo])
-    j = i - lo
-    limit = min(T - 1, j + int(T / n_subtasks / 2))
-    while j < limit and speed[j + 1] < level:
-        j += 1
-    return lo + j + 1
+    reach = max(2, int(MIN_SEPARATION * (hi - lo) / n_subtasks))
+    return max(lo, i - reach), min(hi, i + reach + 1)
+
+
+def meeting_point(state, speed, windows):
+    """The sample (of any window) that most visits pass closest to, and how close.
+
+    A subtask ends exactly at its attractor, so every demonstration passes
+    through it; the slow points only surround it (the smoothed speed is
+    lowest where a slow arrival or departure is, which can be either side).
+    The point minimizes the 75th percentile, over the visits, of the
+    distance from it to the visit's nearest sample (returned with it);
+    ties (demonstrations that coincide) go to the slowest sample.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n_state)
+    speed : ndarray of shape (n_samples,)
+    windows : list of (int, int)
+        Sample ranges ``[first, stop)``, one per visit.
+    """
+    rows = np.concatenate([np.arange(a, b) for a, b in windows])
+    dist = np.column_stack([
+        np.min(np.linalg.norm(state[rows, None] - state[None, a:b], axis=2), axis=1)
+        for a, b in windows])
+    cost = np.percentile(dist, 75, axis=1)
+    tied = np.flatnonzero(cost <= cost.min() + 1e-9 * (1.0 + cost.min()))
+    best = rows[tied[np.argmin(speed[rows[tied]])]]
+    return state[best], float(cost.min())

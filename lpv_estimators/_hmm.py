@@ -76,16 +76,25 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
       Wishart-type prior of weight ``termination_prior`` centred on the
       initial covariance so it stays bounded). This is a generalized EM
       step (each block increases its own term), not the joint optimum.
-    - Initialization: ``init_params="uniform"`` (default for left-to-right)
-      splits each demonstration into ``n_subtasks`` equal-length parts (a
-      time-aware alternative to the paper's k-means that respects the
-      left-to-right order); ``"speed"`` (default for periodic) cuts each
-      demonstration at its deep speed minima (goal-directed subtasks slow
-      down at their attractors) and labels the pieces cyclically (periodic)
-      or keeps the ``n_subtasks - 1`` deepest (left-to-right); ``"kmeans"``
-      is the paper's k-means on alpha, its clusters ordered along the
-      demonstrations (on chained LASA data it mixes subtasks that share a
-      region, and periodic fits from it often fail).
+    - Initialization: ``init_params="speed"`` (the default, ``"auto"``, for
+      both topologies) cuts each demonstration at its hand-overs
+      (:mod:`._handovers`): the *slow regions* (minima of the speed of the
+      smoothed velocity) at places that at least half of the demonstrations
+      share, the ``n_subtasks`` (periodic) or ``n_subtasks - 1``
+      (left-to-right) slowest of them; each visit is cut after its sample
+      nearest to where the demonstrations meet, and each piece is labelled by
+      the place it goes to. No sample needs to be at rest (recorded data:
+      any sampling phase, noisy or differentiated velocities, pauses of any
+      length, gaps of a few mm between segments). The first M-steps leave
+      out the slow regions around the cuts and include the termination's
+      end-event term of the pieces' ends (as the Baum-Welch M-step does).
+      Without enough shared slow places it falls back to equal parts.
+      ``"uniform"`` splits each demonstration into ``n_subtasks``
+      equal-length parts (the left-to-right default before; a time-aware
+      alternative to the paper's k-means that respects the order);
+      ``"kmeans"`` is the paper's k-means on alpha, its clusters ordered
+      along the demonstrations (on chained LASA data it mixes subtasks that
+      share a region, and periodic fits from it often fail).
       Within each initial subtask, k-means with ``n_components`` clusters
       gives the responsibilities of the first LPV-EM M-step. The initial
       termination covariance is ``0.05**2`` times the covariance of the
@@ -151,6 +160,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     n_init : int, default=1
         Restarts; the best log-likelihood is kept.
     init_params : {"auto", "uniform", "speed", "kmeans"}, default="auto"
+        ``"auto"`` is ``"speed"`` (the hand-overs) for both topologies.
     solver : str, default="osqp"
         qpsolvers backend of the constrained M-steps.
     random_state : int, RandomState instance or None, default=None

@@ -7,6 +7,7 @@ M-step, the initial segmentations, and one Baum-Welch run
 """
 
 from dataclasses import dataclass
+from typing import NamedTuple, Optional
 
 import numpy as np
 import scipy.optimize
@@ -23,8 +24,8 @@ from ._handovers import handover_cuts
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
-    "floor_probabilities", "hmm_e_step", "initial_labels", "log_start", "order_clusters",
-    "handover_labels",
+    "Segmentation", "floor_probabilities", "handover_labels", "hmm_e_step", "initial_labels",
+    "log_start", "order_clusters", "piece_ends",
 ]
 
 # ----------------------------------------------------------------------------
@@ -144,6 +145,13 @@ def floor_probabilities(p, floor=1e-10):
     return p / p.sum()
 
 
+class Segmentation(NamedTuple):
+    """An initial segmentation: the labels, and where subtasks are known to end."""
+
+    labels: np.ndarray
+    ends: Optional[np.ndarray] = None
+
+
 def handover_labels(state, velocity, starts, S, topology, rng, run):
     """Initial labels from the hand-overs (:func:`~._handovers.handover_cuts`).
 
@@ -155,10 +163,16 @@ def handover_labels(state, velocity, starts, S, topology, rng, run):
     places are then numbered in the order the demonstrations visit them.
     Restarts (``run > 0``) jitter the cuts. Without enough shared slow
     places, equal-length parts.
+
+    Returns
+    -------
+    Segmentation
+        ``ends`` marks the pieces' last samples, where their subtasks end
+        (None for the equal-parts fallback).
     """
     places, cuts = handover_cuts(state, velocity, starts, S, topology)
     if not places:
-        return _equal_parts(starts, S, None)
+        return Segmentation(_equal_parts(starts, S, None))
     centres = np.array([p.centre for p in places])
     raw = np.empty(len(state), dtype=int)
     for (lo, hi), demo_cuts in zip(zip(starts[:-1], starts[1:]), cuts):
@@ -175,7 +189,8 @@ def handover_labels(state, velocity, starts, S, topology, rng, run):
         dest.append(len(places) if topology == "left-to-right" else last)
         bounds.append(hi)
         raw[lo:hi] = np.repeat(dest, np.diff(bounds))
-    return order_clusters(raw, starts, S, topology)
+    labels = order_clusters(raw, starts, S, topology)
+    return Segmentation(labels, piece_ends(labels, starts))
 
 
 def order_clusters(raw, starts, S, topology):
@@ -248,13 +263,17 @@ def initial_labels(alpha, state, velocity, starts, config, rng, run):
     """Initial subtask of every sample: equal parts, hand-overs or ordered k-means.
 
     Restarts (``run > 0``) jitter the split points / reseed k-means.
+
+    Returns
+    -------
+    Segmentation
     """
     S, topology = config.n_subtasks, config.topology
     if config.init_params == "speed":
         return handover_labels(state, velocity, starts, S, topology, rng, run)
     if config.init_params == "uniform":
-        return _equal_parts(starts, S, rng if run > 0 else None)
-    return order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology)
+        return Segmentation(_equal_parts(starts, S, rng if run > 0 else None))
+    return Segmentation(order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology))
 
 
 def _kmeans_labels(X, k, rng):
@@ -263,8 +282,23 @@ def _kmeans_labels(X, k, rng):
         return km.fit(X).labels_
 
 
-def _initial_model(alpha, state, velocity, starts, labels, config, rng):
-    """Per-subtask first M-steps from the labels; termination from their spread."""
+def piece_ends(labels, starts):
+    """Last sample of every run of equal labels in every sequence."""
+    last = np.r_[labels[1:] != labels[:-1], True]
+    last[starts[1:-1] - 1] = True
+    return last
+
+
+def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=None):
+    """Per-subtask first M-steps from the labels; termination from their spread.
+
+    With ``ends`` (samples where a subtask is known to end: a hand-over
+    initialization), the first attractor step includes the termination's
+    end-event term as Baum-Welch's M-step does (:func:`fit_baum_welch`),
+    each end an event of weight 1 under the initial termination precision
+    (also for the last subtask of a left-to-right model, whose pieces end
+    where the demonstrations do, at its attractor).
+    """
     S, C = config.n_subtasks, config.n_components
     N = alpha.shape[0]
     params, cuts, term_prec, prior_cov = [], [], [], []
@@ -273,20 +307,25 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng):
         if len(idx) < max(C, 2):
             centre = state[idx].mean(axis=0) if len(idx) else state[rng.randint(N)]
             idx = np.argsort(np.sum((state - centre) ** 2, axis=1))[:max(C, 2, N // S)]
-        comp = _kmeans_labels(alpha[idx], C, rng)
-        resp = np.zeros((len(idx), C))
-        resp[np.arange(len(idx)), comp] = 1.0
-        p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
-        p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
-                       first=True)
-        params.append(p)
-        cuts.append(ck)
         # the termination starts (and its prior is centred) on a small region
         # around the attractor: a subtask ends when its motion arrives there
         cov = TERMINATION_FRACTION ** 2 * np.atleast_2d(np.cov(state[idx].T)) \
             + 1e-6 * np.eye(state.shape[1])
         prior_cov.append(cov)
         term_prec.append(np.linalg.inv(cov))
+        comp = _kmeans_labels(alpha[idx], C, rng)
+        resp = np.zeros((len(idx), C))
+        resp[np.arange(len(idx)), comp] = 1.0
+        p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
+        penalty = None
+        if ends is not None and np.any(ends & (labels == s)):
+            at_end = state[ends & (labels == s)]
+            H = 2.0 * len(at_end) * term_prec[s]
+            penalty = (H, -H @ at_end.mean(axis=0))
+        p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
+                       first=True, attractor_penalty=penalty)
+        params.append(p)
+        cuts.append(ck)
     counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
     startprob = floor_probabilities(counts / counts.sum())
     return params, cuts, np.array(term_prec), prior_cov, startprob
@@ -301,9 +340,9 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
         ``params`` is a dict with the subtasks' ``LPVParams``, the termination
         precisions and the initial probabilities.
     """
-    labels = initial_labels(alpha, state, velocity, starts, config, rng, run)
+    init = initial_labels(alpha, state, velocity, starts, config, rng, run)
     params, cuts, term_prec, prior_cov, startprob = _initial_model(
-        alpha, state, velocity, starts, labels, config, rng)
+        alpha, state, velocity, starts, init.labels, config, rng, init.ends)
     S, N = config.n_subtasks, alpha.shape[0]
     end_weights = None
 

@@ -146,7 +146,10 @@ class _Batch:
                 cols = self.idx[k]
                 grad[:, cols] += grad_b[:, k]
                 hess[:, cols[:, None], cols[None, :]] += hess_b[:, k]
-        step = -np.linalg.solve(hess, grad[..., None])[..., 0]
+        try:
+            step = -np.linalg.solve(hess, grad[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a numerically singular Hessian (e.g. samples at rest)
+            step = -(np.linalg.pinv(hess, hermitian=True) @ grad[..., None])[..., 0]
         return step, -np.sum(grad * step, axis=1)
 
 

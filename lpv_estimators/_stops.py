@@ -11,29 +11,48 @@ components fixed; see the user guide's "Choosing the number of subtasks").
 import numpy as np
 from sklearn.utils.validation import check_array
 
-from ._handovers import CANDIDATE_DEPTH, MIN_SEPARATION, find_places
+from ._handovers import MIN_SEPARATION, find_places, meeting_point, place_visits, visit_window
 from ._validation import check_sequence_ids
 
 __all__ = ["estimate_n_subtasks"]
 
-COUNT_DEPTH = 0.45  # a place counts where the demonstrations slow below this
+COUNT_DEPTH = 0.85  # a place counts below this score: depth + MISS_WEIGHT * miss / spread
+MISS_WEIGHT = 40.0  # how much the demonstrations' miss of a common point counts
+MERGE = 0.1  # meeting points closer than this (times the spread) are one attractor
+STOP_DEPTH = 0.1  # a stop: this slow (a place visited once counts only then)
+REST_GAP, REST_RADIUS = 0.02, 0.2  # stops apart, and one place, as before recorded data
 
 
 def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0.03,
-                        radius=0.25):
-    """Number of subtasks: the distinct places where the demonstrations slow down.
+                        radius=0.15):
+    """Number of subtasks: the distinct places where the demonstrations stop or meet.
 
-    The slow regions of each demonstration (minima of the speed of its
-    smoothed velocity, see :mod:`lpv_estimators._handovers`, at least
-    ``min_gap`` of its length apart) and its last sample are pooled; slow
-    points closer than ``radius`` times the RMS spread of the positions are
-    one place (average linkage), and the places where at least half of the
-    demonstrations slow down below ``depth`` times their median speed
-    (median over the demonstrations) are counted. Left-to-right and periodic
-    tasks alike: a periodic demonstration visits each attractor once per
-    cycle. No sample needs to be at rest: recorded data (sampled at any
-    phase, noisy or differentiated velocities, pauses of any length, small
-    gaps between the segments) work as well.
+    A goal-directed subtask ends at its attractor, where every
+    demonstration arrives. Two rules, the first that applies:
+
+    1. *Stops.* The places where at least half of the demonstrations are
+       slower than ``STOP_DEPTH`` (0.1) times their median speed (raw or
+       smoothed speed, so one sample at rest counts), pooled with each
+       demonstration's last sample (single linkage within ``REST_RADIUS``
+       times the RMS spread of the positions), when there are at least two.
+    2. *Meeting points.* Otherwise (demonstrations that only slow down a
+       little between subtasks): the places where at least half of them
+       slow down (minima of the speed of the smoothed velocity, see
+       :mod:`lpv_estimators._handovers`, at least ``min_gap`` of a
+       demonstration apart, within ``radius`` times the spread), scored by
+       their depth (median speed there over the median speed) plus
+       ``MISS_WEIGHT`` times how far the demonstrations pass from one common
+       point (the 75th percentile over the visits, over the spread); the
+       places scoring below ``depth`` count, those meeting at one point
+       (within ``MERGE`` times the spread, e.g. split by a gap) once.
+
+    Left-to-right and periodic tasks alike: a periodic demonstration visits
+    each attractor once per cycle. No sample needs to be exactly at rest.
+    Measured (``docs/results/sequences``): right on every chain and seed
+    tried with a sample at rest, sampling phase, 2% velocity noise, pauses
+    and chains built another way; less often with 0.5 mm position noise and
+    Savitzky-Golay velocities, where neither a stop nor a tight meeting
+    point is left.
 
     Parameters
     ----------
@@ -43,16 +62,15 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
         Velocities.
     sequence_ids : array-like of shape (n_samples,), default=None
         Demonstration of each sample (contiguous, in time order); None: one.
-    depth : float, default=0.45
-        A place counts where the demonstrations are slower than ``depth``
-        times their median speed (the smoothed speed).
+    depth : float, default=0.85
+        Score below which a slow place counts (rule 2).
     min_gap : float, default=0.03
         Minimum distance between two slow points of one demonstration, as a
         fraction of its number of samples (the velocity is smoothed over
-        half of that).
-    radius : float, default=0.25
+        half of that; rule 2).
+    radius : float, default=0.15
         Slow points closer than ``radius`` times the RMS spread of the
-        positions are the same place.
+        positions are the same place (rule 2).
 
     Returns
     -------
@@ -83,7 +101,34 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
             raise ValueError(f"{name} must be a positive number, got {value!r}.")
     _, starts = check_sequence_ids(sequence_ids, X.shape[0])
     state = X[:, :Y.shape[1]]
-    ends = [(i, d) for d, i in enumerate(starts[1:] - 1)]
-    places = find_places(state, Y, starts, MIN_SEPARATION / min_gap,
-                         depth=max(depth, CANDIDATE_DEPTH), radius=radius, extra=ends)
-    return max(1, sum(p.support >= 0.5 and p.depth < depth for p in places))
+    ends = starts[1:] - 1
+    extra = [(i, d) for d, i in enumerate(ends)]
+    # demonstrations that rest between subtasks: the places where they rest
+    rests = find_places(state, Y, starts, MIN_SEPARATION / REST_GAP, depth=STOP_DEPTH,
+                        radius=REST_RADIUS, extra=extra, raw=True)
+    n_rests = sum(p.support >= 0.5 for p in rests)
+    if n_rests > 1:
+        return n_rests
+    # otherwise the slow places the demonstrations meet at
+    n_visits = MIN_SEPARATION / min_gap
+    spread = np.sqrt(np.mean(np.var(state, axis=0))) or 1.0
+    speed = np.linalg.norm(Y, axis=1)
+    points = []
+    for place in find_places(state, Y, starts, n_visits, radius=radius, raw=True,
+                             extra=extra):
+        if place.support < 0.5:
+            continue
+        windows = [visit_window(starts, d, i, n_visits)
+                   for d, i in place_visits(place, starts, ends)]
+        windows += [(i, i + 1) for i in place.samples if i in ends]
+        point, miss = meeting_point(state, speed, windows)
+        if len(windows) < 2:  # one visit: no meeting to measure, only a stop counts
+            miss = np.inf if place.slowness.min() >= STOP_DEPTH else 0.0
+        if place.depth + MISS_WEIGHT * miss / spread < depth:
+            points.append(point)
+    # places whose meeting points coincide are one attractor (e.g. split by a gap)
+    distinct = []
+    for point in points:
+        if all(np.linalg.norm(point - q) >= MERGE * spread for q in distinct):
+            distinct.append(point)
+    return max(1, len(distinct))

@@ -229,21 +229,33 @@ def test_termination_m_step_is_robust(case):
     assert np.linalg.eigvalsh(P).min() > 0
 
 
-def test_speed_initialization_finds_single_sample_stops():
+def test_handover_initialization_finds_single_sample_stops():
     """A stop between a slow approach and a finite-difference spike is one sample at
-    rest; the periodic initialization must cut there (a moving average missed it)."""
-    from lpv_estimators._hmm_em import speed_labels
+    rest; the hand-over initialization must cut there, on every demonstration."""
+    from lpv_estimators._hmm_em import handover_labels
 
     T, S = 600, 3
     rng = np.random.default_rng(0)
-    speed = 1.0 + 0.1 * rng.random(T)
+    corners = np.array([[0.0, 0.0], [60.0, 0.0], [30.0, 50.0]])
     truth = np.repeat(np.arange(6) % S, 100)
-    for c in range(100, T, 100):
-        speed[c - 4:c] = [0.7, 0.5, 0.3, 0.3]  # slow approach
-        speed[c] = 0.0                           # at rest
-        speed[c + 1] = 1.4                       # finite-difference spike
-    labels = speed_labels(speed, np.array([0, T]), S, "periodic", np.random.RandomState(0), 0)
-    assert np.mean(labels == truth) > 0.99
+    states, velocities = [], []
+    for _ in range(3):  # three demonstrations through the same corners
+        speed = 1.0 + 0.1 * rng.random(T)
+        for c in range(100, T, 100):
+            speed[c - 4:c] = [0.7, 0.5, 0.3, 0.3]  # slow approach
+            speed[c - 1] = 0.0                       # at rest, the last sample of a subtask
+            speed[c] = 1.4                           # finite-difference spike
+        start, goal = corners[(truth - 1) % S], corners[truth]
+        direction = (goal - start) / np.linalg.norm(goal - start, axis=1)[:, None]
+        v = speed[:, None] * direction
+        step = np.r_[0, np.arange(1, T) % 100] / 99.0
+        states.append(start + step[:, None] * (goal - start))
+        velocities.append(v)
+    starts = np.array([0, T, 2 * T, 3 * T])
+    labels = handover_labels(np.vstack(states), np.vstack(velocities), starts, S,
+                             "periodic", np.random.RandomState(0), 0).labels
+    k = max(range(S), key=lambda k: np.mean((labels + k) % S == np.tile(truth, 3)))
+    assert np.mean((labels + k) % S == np.tile(truth, 3)) > 0.97
 
 
 def test_periodic_chain_segments_with_defaults():
