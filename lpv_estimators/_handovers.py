@@ -11,7 +11,10 @@ noise averages out, rests and sharp turns of direction both lower it), and a
 place counts only where at least half of the demonstrations slow down
 there (single linkage of their slowest points, within ``radius`` times the
 RMS spread of the positions: wide enough for gaps of a few mm between a
-segment's end and the next one's start).
+segment's end and the next one's start). Where exactly a visit hands over
+is the place's *meeting point*, the sample that most visits pass closest
+to: a subtask ends at its attractor, where every demonstration arrives,
+while the slowest points only surround it.
 """
 
 from dataclasses import dataclass
@@ -188,7 +191,10 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
         windows = [visit_window(starts, d, i, n_subtasks) for d, i in visits]
         centre, _ = meeting_point(state, np.linalg.norm(velocity, axis=1), windows)
         for d, (a, b) in zip((d for d, _ in visits), windows):
-            nearest = a + int(np.argmin(np.linalg.norm(state[a:b] - centre, axis=1)))
+            # the last of equally near samples: a pause at the attractor ends the
+            # subtask that arrived there
+            dist = np.linalg.norm(state[a:b] - centre, axis=1)
+            nearest = a + int(np.flatnonzero(dist <= dist.min() * (1 + 1e-9) + 1e-12)[-1])
             cuts[d].append((nearest + 1, k))
     return chosen, [sorted(c) for c in cuts]
 
@@ -208,10 +214,10 @@ def place_visits(place, starts, ends):
     out = []
     for d in np.unique(demo):
         rows = np.flatnonzero((demo == d) & ~np.isin(place.samples, ends))
-        # slow points of one visit are closer than a visit of another place would allow;
-        # the places are visited in turn, so two visits of one place are far apart
         if len(rows) == 0:
             continue
+        # two visits of one place are at least a subtask apart (the others in between);
+        # slow points of one visit lie within an eighth of the demonstration
         idx = place.samples[rows]
         breaks = np.flatnonzero(np.diff(idx) > (starts[d + 1] - starts[d]) // 8) + 1
         for group in np.split(np.arange(len(rows)), breaks):
