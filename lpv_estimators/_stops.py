@@ -48,11 +48,12 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
 
     Left-to-right and periodic tasks alike: a periodic demonstration visits
     each attractor once per cycle. No sample needs to be exactly at rest.
-    Measured (``docs/results/sequences``): right on every chain and seed
-    tried with a sample at rest, sampling phase, 2% velocity noise, pauses
-    and chains built another way; less often with 0.5 mm position noise and
-    Savitzky-Golay velocities, where neither a stop nor a tight meeting
-    point is left.
+    Measured (``docs/results/sequences/robustness.csv``, ten chains x five
+    seeds): right on every fit with a sample at rest, with pauses and on
+    chains built another way, on 90-96% with a random sampling phase,
+    velocity noise or 5 mm gaps, on 48% with 0.5 mm position noise and
+    Savitzky-Golay velocities (neither a stop nor a tight meeting point is
+    left there).
 
     Parameters
     ----------
