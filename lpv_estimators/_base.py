@@ -12,12 +12,13 @@ import warnings
 from contextlib import contextmanager
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ._lpv_em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import check_step, integrate, max_stable_step, raise_if_diverged
-from ._validation import check_states
+from ._threads import sklearn_lock
+from ._validation import check_features, check_states
 
 __all__ = [
     "FittedPolicyMixin", "InconsistentVersionWarning", "MixtureDynamicsMixin",
@@ -172,8 +173,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
     def _state_alpha(self, X):
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
-        return self.policy_.split(X)
+        return self.policy_.split(check_features(self, X))
 
     def predict(self, X):
         """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).
@@ -209,7 +209,9 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         """
         from sklearn.metrics import r2_score
 
-        return r2_score(y, self.predict(X), sample_weight=sample_weight)
+        y_pred = self.predict(X)
+        with sklearn_lock():
+            return r2_score(y, y_pred, sample_weight=sample_weight)
 
     def predict_proba(self, X):
         """Activations ``h_c(alpha)`` of the components (paper eq. 6).

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from joblib import effective_n_jobs
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils.parallel import Parallel
+from sklearn.utils.parallel import Parallel, delayed
 
 __all__ = ["EMResult", "best_of_restarts", "em_loop"]
 
@@ -66,12 +67,18 @@ def em_loop(e_step, m_step, max_iter, tol, verbose=0):
     return e_step()[0], n_iter, False
 
 
-def best_of_restarts(runs, *, name, n_jobs=None, verbose=0):
-    """The run with the best lower bound among ``runs`` (``joblib.delayed`` calls).
+def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
+    """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
 
-    Ties go to the first run. Each run returns an :class:`EMResult`.
+    Ties go to the first run. Each run returns an :class:`EMResult`. With one
+    job the runs are called in this thread, in order: scikit-learn's
+    ``Parallel`` would swap the process-wide warnings filters around each
+    (see :func:`~lpv_estimators._threads.sklearn_lock`).
     """
-    results = Parallel(n_jobs=n_jobs)(runs)
+    if effective_n_jobs(n_jobs) == 1:
+        results = [run(*args) for args in restarts]
+    else:
+        results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)
     best = results[int(np.argmax([r.lower_bound for r in results]))]
     if not best.converged:
         warnings.warn(

@@ -13,8 +13,7 @@ from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.parallel import delayed
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from . import _hmm_passes as passes
 from ._base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
@@ -28,7 +27,7 @@ from ._policy import MixturePolicy, SequencePolicy
 from ._sequence_rollout import simulate_sequence
 from ._stable_qp import check_solver
 from ._units import Standardizer
-from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
+from ._validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
     split_state_alpha
 
 __all__ = ["HMMLPVSequencer"]
@@ -304,8 +303,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         rng = check_random_state(self.random_state)
         # sequential: the restarts share one random generator, in order
         best = best_of_restarts(
-            (delayed(fit_baum_welch)(a, z, u, starts, config, rng, run)
-             for run in range(self.n_init)),
+            fit_baum_welch, [(a, z, u, starts, config, rng, run) for run in range(self.n_init)],
             name="Baum-Welch", verbose=self.verbose,
         )
         return self._store(best, scaler, n_state, y_1d, quasi, X.shape[1])
@@ -344,7 +342,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _check_X(self, X, sequence_ids):
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        X = check_features(self, X)
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         state, alpha = self.policy_.split(X)
         return state, alpha, starts

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
 from ._em import EMResult, em_loop
@@ -20,6 +19,7 @@ from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
 from ._stable_qp import SolverDiagnostics
 from ._stops import find_stops
+from ._threads import one_thread, sklearn_lock
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
@@ -247,7 +247,7 @@ def initial_labels(alpha, speed, starts, config, rng, run):
 
 def _kmeans_labels(X, k, rng):
     km = KMeans(k, n_init=1, random_state=rng.randint(2**31 - 1))
-    with threadpool_limits(1):  # tiny problem: threads only add overhead
+    with one_thread(), sklearn_lock():  # tiny problem: threads only add overhead
         return km.fit(X).labels_
 
 

@@ -9,9 +9,7 @@ from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.cluster import KMeans
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.parallel import delayed
 from sklearn.utils.validation import check_is_fitted
-from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
 from ._em import best_of_restarts
@@ -20,6 +18,7 @@ from ._lpv_em import (
     log_joint,
 )
 from ._stable_qp import check_solver
+from ._threads import one_thread, sklearn_lock
 from ._units import Standardizer
 from ._validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
@@ -279,8 +278,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         else:
             inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
         best = best_of_restarts(
-            (delayed(fit_lpv_em)(a, z, u, resp, settings, self.max_iter, self.tol)
-             for resp in inits),
+            fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
             name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose,
         )
         params, lower_bound = best.params, best.lower_bound
@@ -300,7 +298,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         n, C = alpha.shape[0], self.n_components
         if self.init_params == "kmeans":
             kmeans = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1))
-            with threadpool_limits(1):  # tiny problem: threads only add overhead
+            with one_thread(), sklearn_lock():  # tiny problem: threads only add overhead
                 labels = kmeans.fit(alpha).labels_
             resp = np.zeros((n, C))
             resp[np.arange(n), labels] = 1.0

@@ -22,6 +22,7 @@ from ._gaussian import (
 )
 from ._lyapunov import LyapunovConstraint
 from ._stable_qp import SolverDiagnostics, solve_stable_lsq
+from ._threads import sklearn_lock
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
@@ -434,7 +435,8 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
         candidates = np.union1d(by_speed[:half], spread)
     if ends is not None:
         candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
-    _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
+    with sklearn_lock():
+        _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
     towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
     dist = np.linalg.norm(towards, axis=2)
     v = velocity[idx]

@@ -9,13 +9,13 @@ from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from sklearn.utils._param_validation import Interval, StrOptions
-from threadpoolctl import threadpool_limits
 
 from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
 from ._seds_opt import (
     OBJECTIVES, SEDSSpec, constraint_violation, feasible_params, stability_constraints,
     stability_constraints_values, unpack,
 )
+from ._threads import one_thread, sklearn_lock
 from ._units import Standardizer
 from ._validation import check_attractor, check_dynamics_data, check_sequence_ids
 
@@ -25,6 +25,24 @@ OPTIMIZERS = ("slsqp", "trust-constr")
 # Largest eigenvalue violation (dimensionless) still repaired rather than
 # rejected: beyond it the repaired model would not be the optimizer's.
 _MAX_VIOLATION = 0.1
+_GMM_MAX_ITER = 1000  # EM iterations of the initial joint GMM
+
+
+class _QuietBFGS(BFGS):
+    """scipy's BFGS, skipping an exactly zero gradient change without a warning.
+
+    While no stability constraint is active their multipliers are zero, so
+    the gradient of the constraints' Lagrangian term does not change between
+    iterates; scipy then skips the update too, after a ``UserWarning``
+    ("delta_grad == 0.0"). The result is the same; only the warning (which
+    could only be hidden by changing the process-wide warnings filters) is
+    gone.
+    """
+
+    def update(self, delta_x, delta_grad):
+        if np.all(delta_grad == 0.0):
+            return
+        super().update(delta_x, delta_grad)
 
 
 class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -219,7 +237,7 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         theta0 = self._initial_point(Z, U, spec, start)
         fun = OBJECTIVES[self.objective]
         f0 = fun(theta0, Z, U, spec)[0]
-        with threadpool_limits(1):  # tiny dense algebra: threads only add overhead
+        with one_thread():  # tiny dense algebra: threads only add overhead
             theta, n_iter, converged, message = self._optimize(fun, theta0, Z, U, spec)
         f = _safe_value(fun, theta, Z, U, spec)
         violation = constraint_violation(theta, spec) if np.isfinite(f) else np.inf
@@ -255,14 +273,16 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
     def _initial_point(self, Z, U, spec, start=None):
         """EM on the joint data, velocity means tied, then made feasible."""
+        # max_iter: EM converges within 100 iterations on 727 of 728 LASA fits
+        # measured (26 shapes, C up to 25), all within 1000; the estimator's own
+        # warnings say how the fit went, so GaussianMixture's would be noise
+        # (and filtering it would change the process-wide warnings filters)
         gmm = GaussianMixture(
             self.n_components, covariance_type="full", reg_covar=spec.reg_covar,
-            random_state=self.random_state, max_iter=100,
+            random_state=self.random_state, max_iter=_GMM_MAX_ITER,
         )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            with threadpool_limits(1):
-                gmm.fit(np.hstack([Z, U]))
+        with one_thread(), sklearn_lock():
+            gmm.fit(np.hstack([Z, U]))
         d = spec.n_state
         if spec.fixed_attractor is not None:
             attractor = spec.fixed_attractor
@@ -291,14 +311,12 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             return res.x, res.nit, bool(res.success), res.message
         cons = NonlinearConstraint(
             lambda t: stability_constraints_values(t, spec), 0.0, np.inf,
-            jac=lambda t: stability_constraints(t, spec)[1], hess=BFGS(),
+            jac=lambda t: stability_constraints(t, spec)[1], hess=_QuietBFGS(),
         )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "delta_grad == 0.0"
-            res = minimize(objective, theta0, jac=True, hess=BFGS(), method="trust-constr",
-                           constraints=[cons],
-                           options={"maxiter": self.max_iter, "gtol": self.tol,
-                                    "xtol": self.tol, "verbose": 0})
+        res = minimize(objective, theta0, jac=True, hess=_QuietBFGS(), method="trust-constr",
+                       constraints=[cons],
+                       options={"maxiter": self.max_iter, "gtol": self.tol,
+                                "xtol": self.tol, "verbose": 0})
         return res.x, res.nit, res.status in (1, 2), res.message
 
     def _policy(self, p, scaler, y_1d):

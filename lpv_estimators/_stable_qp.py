@@ -20,9 +20,6 @@ When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
 """
 
-import contextlib
-import io
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -171,9 +168,19 @@ def check_solver(solver):
 
 
 def _solver_settings(solver, attempt):
+    """Backend settings of one attempt: quiet, and no status error raised.
+
+    OSQP's first attempt may take up to 40000 iterations (measured on the 26
+    LASA shapes, both Lyapunov forms, and 4-D and 5-D fits: 9 of 5880 solves
+    needed more than 4000, none more than 40000). A solve that returns
+    without success makes qpsolvers warn ("OSQP exited with status ...");
+    the caller handles it (retry, fallback, or a certified answer it already
+    has), and the warning is not filtered: filtering would change the
+    process-wide warnings filters, which is not safe in threads.
+    """
     if solver == "osqp":
         base = dict(
-            eps_abs=1e-7, eps_rel=1e-7, max_iter=4000, polishing=True,
+            eps_abs=1e-7, eps_rel=1e-7, max_iter=40000, polishing=True,
             raise_error=False, verbose=False,
         )
         if attempt > 0:
@@ -182,45 +189,52 @@ def _solver_settings(solver, attempt):
     return {}
 
 
-def _silenced():
-    """Capture what a backend prints on ``sys.stdout`` during a solve.
+def _with_active_row(P, q, G, h):
+    """The QP with one more variable ``t``: ``0.5 t^2 - t`` subject to ``t <= 0``.
 
-    osqp 1.x prints "Polishing not needed - no active set detected at optimal
-    point" (through Python's ``sys.stdout``) whatever its ``verbose`` setting,
-    in the middle of the user's output.
+    The added constraint is active at every optimum (``t = 0``, multiplier
+    1) and leaves the other variables' solution unchanged. osqp 1.x prints
+    "Polishing not needed - no active set detected at optimal point" on
+    ``sys.stdout`` whatever its ``verbose`` setting when no constraint is
+    active (osqp/osqp issue 785); with this row one always is, so nothing is
+    printed and, when no cut is active, polishing solves the unconstrained
+    problem exactly. Silencing the message at its source keeps ``sys.stdout``
+    untouched, which redirecting it would not (a process-wide change that
+    breaks concurrent fits in threads).
     """
-    return contextlib.redirect_stdout(io.StringIO())
+    one = sp.identity(1, format="csc")
+    return (sp.block_diag([P, one], format="csc"), np.append(q, -1.0),
+            sp.block_diag([sp.csc_matrix(G), one], format="csc"), np.append(h, 0.0))
 
 
 def _solve_qp(P, q, G, h, solver, strict=True):
     """One QP solve with retries and fallbacks; never returns ``None``.
 
     ``strict=False`` (the QP only refines an answer the caller already has):
-    one attempt of ``solver``, ``(None, None)`` when it fails.
+    one attempt of ``solver``, ``(None, None)`` when it fails. Nothing here
+    changes process-wide state (``sys.stdout``, the warnings filters), so
+    concurrent solves in threads are safe.
     """
     candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
     if not strict:
         candidates = [solver]
     P = P if sp.issparse(P) else sp.csc_matrix(P)
-    problem = qpsolvers.Problem(P, q, sp.csc_matrix(G), h)
+    n_var = q.shape[0]
     failures = []
     for name in candidates:
+        # a failed status is handled here (retry, fall back, raise)
+        problem = qpsolvers.Problem(*(_with_active_row(P, q, G, h) if name == "osqp"
+                                      else (P, q, sp.csc_matrix(G), h)))
         for attempt in range(2 if name == "osqp" and strict else 1):
             try:
-                quiet = _silenced() if name == "osqp" else contextlib.nullcontext()
-                with warnings.catch_warnings(), quiet:
-                    # a failed status is handled here (retry, fall back, raise)
-                    warnings.filterwarnings("ignore", module="qpsolvers")
-                    solution = qpsolvers.solve_problem(
-                        problem, solver=name,
-                        **_solver_settings(name, attempt),
-                    )
+                solution = qpsolvers.solve_problem(
+                    problem, solver=name, **_solver_settings(name, attempt))
             except Exception as exc:  # solver-specific errors
                 failures.append(f"{name}: {exc}")
                 continue
             x = getattr(solution, "x", None)  # a backend may return no solution object
             if getattr(solution, "found", False) and x is not None and np.all(np.isfinite(x)):
-                return x, name
+                return x[:n_var], name
             failures.append(f"{name}: no solution (attempt {attempt + 1})")
     if not strict:
         return None, None

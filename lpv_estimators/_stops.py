@@ -11,6 +11,7 @@ import numpy as np
 import scipy.cluster.hierarchy
 from sklearn.utils.validation import check_array
 
+from ._threads import sklearn_lock
 from ._validation import check_sequence_ids
 
 __all__ = ["estimate_n_subtasks", "find_stops"]
@@ -76,8 +77,9 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=0.1, min_gap=0.02, rad
     >>> estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids)
     3
     """
-    X = check_array(X, dtype=np.float64)
-    Y = check_array(y, dtype=np.float64, ensure_2d=False)
+    with sklearn_lock():
+        X = check_array(X, dtype=np.float64)
+        Y = check_array(y, dtype=np.float64, ensure_2d=False)
     Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
     if Y.ndim != 2 or Y.shape[0] != X.shape[0] or Y.shape[1] > X.shape[1]:
         raise ValueError(f"y must have shape (n_samples={X.shape[0]}, n_state <= "

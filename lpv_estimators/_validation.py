@@ -4,9 +4,12 @@
 import numpy as np
 from sklearn.utils.validation import check_array, validate_data
 
+from ._threads import sklearn_lock
+
 __all__ = [
     "check_attractor",
     "check_dynamics_data",
+    "check_features",
     "check_sequence_ids",
     "check_states",
     "split_state_alpha",
@@ -19,10 +22,11 @@ def check_dynamics_data(estimator, X, y, *, min_samples=1):
     Returns ``X`` (2-D float), ``Y`` (2-D float) and whether ``y`` was 1-D.
     The first ``Y.shape[1]`` columns of ``X`` are the state.
     """
-    X, y = validate_data(
-        estimator, X, y, multi_output=True, y_numeric=True, dtype=np.float64,
-        ensure_min_samples=max(min_samples, 1),
-    )
+    with sklearn_lock():
+        X, y = validate_data(
+            estimator, X, y, multi_output=True, y_numeric=True, dtype=np.float64,
+            ensure_min_samples=max(min_samples, 1),
+        )
     y = np.asarray(y, dtype=np.float64)
     y_1d = y.ndim == 1
     Y = y.reshape(-1, 1) if y_1d else y
@@ -34,6 +38,12 @@ def check_dynamics_data(estimator, X, y, *, min_samples=1):
             "y.shape[1] columns of X must be the state whose velocity y is."
         )
     return X, Y, y_1d
+
+
+def check_features(estimator, X):
+    """Validate the feature rows ``X`` of a fitted estimator (2-D float64)."""
+    with sklearn_lock():
+        return validate_data(estimator, X, reset=False, dtype=np.float64)
 
 
 def split_state_alpha(X, n_state, scheduling):
@@ -77,7 +87,8 @@ def check_attractor(attractor, n_state):
 
 def check_states(x0, n_state):
     """Validate simulation start states: returns a 2-D array (n_starts, n)."""
-    x0 = check_array(np.atleast_2d(np.asarray(x0, dtype=np.float64)), input_name="x0")
+    with sklearn_lock():
+        x0 = check_array(np.atleast_2d(np.asarray(x0, dtype=np.float64)), input_name="x0")
     if x0.shape[1] != n_state:
         raise ValueError(f"x0 must have {n_state} columns (the state), got {x0.shape[1]}.")
     return x0

@@ -1,0 +1,54 @@
+"""Code that changes process-wide state runs one thread at a time.
+
+Fits, predictions and rollouts of separate estimators may run concurrently in
+threads (a robot application, a GUI, joblib's threading backend). Two kinds
+of calls change state that every thread of the process shares, and two such
+calls interleaved in threads can leave it changed or give one of them the
+other's setting:
+
+* the number of BLAS threads (OpenBLAS keeps one process-wide count; see
+  :func:`one_thread`);
+* the warnings filters: scikit-learn's input validation (``check_array``,
+  ``validate_data``), its metrics and its parallel helpers
+  (``sklearn.utils.parallel``, used inside ``KMeans``, ``GaussianMixture``
+  and ``NearestNeighbors``) swap ``warnings.filters`` through
+  ``warnings.catch_warnings``, which is not thread-safe before Python 3.14
+  (measured: concurrent fits left a filter added or rebuilt).
+
+Both take one lock. The blocks are short (validation, the k-means and GMM
+initializations, SEDS's optimizer); the package's own work (EM, QP solves,
+predictions, rollouts) changes nothing process-wide and runs concurrently.
+"""
+
+import threading
+from contextlib import contextmanager
+
+from threadpoolctl import threadpool_limits
+
+__all__ = ["one_thread", "sklearn_lock"]
+
+_lock = threading.RLock()
+
+
+@contextmanager
+def sklearn_lock():
+    """Run the block (a call into scikit-learn) while no other thread of the package
+    runs one, or a :func:`one_thread` block."""
+    with _lock:
+        yield
+
+
+@contextmanager
+def one_thread():
+    """Run the block with one BLAS and one OpenMP thread, one such block at a time.
+
+    Small dense problems (k-means on a few thousand points, SEDS's
+    optimizer) run faster without thread start-up (measured on 2 cores: SEDS
+    fits up to 6x, LPV-EM fits 1.6x). OpenBLAS's thread count is
+    process-wide and threadpoolctl lets only one thread at a time set it,
+    so concurrent blocks take turns: each runs with exactly one BLAS
+    thread, which keeps its result bit-identical to a serial run, and the
+    count is restored when it ends.
+    """
+    with _lock, threadpool_limits(limits=1):
+        yield

@@ -1,0 +1,74 @@
+"""Fits, predictions and rollouts in 8 threads at once, on separate estimators.
+
+Each job is run once serially, then all of them concurrently in a pool of 8
+threads: every result must be bit-identical to the serial one, nothing may be
+printed, and the process-wide state a user relies on (``sys.stdout``,
+``sys.stderr``, the warnings filters, the BLAS and OpenMP thread counts) must
+be what it was.
+"""
+
+import sys
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from threadpoolctl import threadpool_info
+
+from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
+from lpv_estimators.datasets import load_lasa, make_lasa_sequence
+
+N_THREADS = 8
+SHAPES = ["Angle", "CShape", "GShape", "JShape", "Sshape", "Trapezoid", "WShape", "Worm"]
+
+
+def _mixture_job(make):
+    def job(k):
+        lasa = load_lasa(SHAPES[k], subsample=20)
+        model = make(k).fit(lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+        starts = lasa.data[[0, -1]]
+        return (model.attractor_, model.A_, model.predict(lasa.data),
+                model.simulate(starts, dt=0.05, n_steps=50),
+                model.simulate(starts, dt=0.05, n_steps=20, method="rk4"))
+    return job
+
+
+def _sequencer_job(k):
+    seq = make_lasa_sequence(["Angle", "CShape"], subsample=40, random_state=k)
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=8,
+                            lyapunov=("identity", "learned")[k % 2], random_state=k)
+    model.fit(seq.data, seq.target, sequence_ids=seq.sequence_ids)
+    return (model.attractors_, model.A_, model.predict(seq.data, seq.sequence_ids),
+            *model.simulate(seq.data[[0, -1]], dt=0.05, n_steps=50))
+
+
+JOBS = {
+    "StableLPVRegressor": _mixture_job(lambda k: StableLPVRegressor(
+        n_components=3, lyapunov=("learned", "identity")[k % 2], random_state=k)),
+    "SEDSRegressor": _mixture_job(lambda k: SEDSRegressor(
+        n_components=2, max_iter=30, random_state=k)),
+    "HMMLPVSequencer": _sequencer_job,
+}
+
+
+def _thread_counts():
+    return sorted((i["internal_api"], i["prefix"], i["num_threads"]) for i in threadpool_info())
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")  # short fits
+@pytest.mark.parametrize("name", sorted(JOBS))
+def test_concurrent_jobs_equal_serial_and_leave_the_process_alone(name, capfd):
+    job = JOBS[name]
+    serial = [job(k) for k in range(N_THREADS)]
+    stdout, stderr = sys.stdout, sys.stderr
+    filters, counts = list(warnings.filters), _thread_counts()
+    capfd.readouterr()
+    with ThreadPoolExecutor(max_workers=N_THREADS) as pool:
+        concurrent = list(pool.map(job, range(N_THREADS)))
+    assert sys.stdout is stdout and sys.stderr is stderr
+    assert warnings.filters == filters
+    assert _thread_counts() == counts
+    assert capfd.readouterr() == ("", "")  # no backend wrote to the terminal
+    for k, (a, b) in enumerate(zip(serial, concurrent)):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y, err_msg=f"job {k}")
