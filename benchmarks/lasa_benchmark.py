@@ -195,8 +195,9 @@ running on a dask cluster (pip install '.[distributed]'):
   dask scheduler                                  # on one machine: tcp://HOST:8786
   dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1   # on each worker machine
   python benchmarks/lasa_benchmark.py --full --dask-scheduler tcp://HOST:8786
-  (workers need lpv_estimators installed, the same code as here; this folder's
-  modules are uploaded to them; the cache stays on this machine)
+  (the scheduler and the workers need lpv_estimators installed, the same code as
+  here; this folder's task modules are uploaded to them; the cache stays on this
+  machine)
 
 examples:
   python benchmarks/lasa_benchmark.py                    # quick: 104 fits, ~2 min on 2 cores

@@ -17,6 +17,7 @@ process imports (a cluster worker with another installation) is refused rather
 than cached.
 """
 
+import os
 import time
 import uuid
 from pathlib import Path
@@ -27,7 +28,7 @@ import lasa_cache
 from lasa_stats import fmt_time
 from lasa_tasks import execute, expected_cost
 
-# The modules a dask worker imports to run execute(), in dependency order.
+# The modules a dask scheduler and worker import to run execute(), in dependency order.
 WORKER_MODULES = ("lasa_cache.py", "lasa_rollouts.py", "lasa_tasks.py")
 # dask configuration of the LocalCluster's workers. dask's nanny sets MALLOC_TRIM_THRESHOLD_
 # (65536) in every worker's environment; that made the same fits 30-45% slower than in a loky
@@ -74,8 +75,9 @@ class Executor:
     scheduler : str or None
         None: local joblib processes; ``"local"``: a LocalCluster on the loopback
         interface with ``n_jobs`` single-threaded worker processes; otherwise
-        the address of a running dask scheduler, whose workers need
-        ``lpv_estimators`` installed (this folder's modules are uploaded).
+        the address of a running dask scheduler; it and its workers need
+        ``lpv_estimators`` installed (this folder's task modules are uploaded
+        to both: the scheduler unpickles the tasks too).
     n_jobs : int
         Local worker processes (-1: one per core); ignored for an address.
     """
@@ -102,23 +104,36 @@ class Executor:
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout="30s")
-                trim = self.client.run(_malloc_trim_threshold)
+            self._upload_worker_modules()
+            if self.cluster is None:
+                # os.getenv is pickled by reference (a function of this module would
+                # need it on the workers: only WORKER_MODULES are uploaded)
+                trim = self.client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_")
                 if any(v is not None for v in trim.values()):
                     self.log("note: the dask workers run with MALLOC_TRIM_THRESHOLD_ set (dask's "
                              "default), which made these fits ~30% slower on the machine "
                              "measured; see docs/model_selection.rst to start workers without")
-            from distributed.diagnostics.plugin import UploadFile
-
-            here = Path(__file__).resolve().parent
-            for name in WORKER_MODULES:  # the workers import them to run execute()
-                # A fixed plugin name: a later run replaces the upload instead of adding one
-                # (Client.upload_file would register a new plugin per call).
-                self.client.register_plugin(UploadFile(str(here / name)),
-                                            name=f"lpv-estimators-benchmark-{name}")
         except BaseException:
             self.__exit__(None, None, None)
             raise
         return self
+
+    def _upload_worker_modules(self):
+        """Upload the modules a task needs to the scheduler and the workers, before any task.
+
+        The scheduler unpickles the tasks (execute() of lasa_tasks) too, so it
+        needs them as much as the workers do; the worker plugin also reaches
+        workers that join later. Fixed plugin names: a later run replaces the
+        upload instead of adding one (Client.upload_file would register new
+        plugins per call).
+        """
+        from distributed.diagnostics.plugin import SchedulerUploadFile, UploadFile
+
+        here = Path(__file__).resolve().parent
+        for name in WORKER_MODULES:
+            for plugin in (SchedulerUploadFile, UploadFile):
+                self.client.register_plugin(plugin(str(here / name)),
+                                            name=f"lpv-estimators-benchmark-{name}")
 
     def __exit__(self, *exc):
         if self.client is not None:
@@ -163,12 +178,6 @@ class Executor:
                 future.release()
         finally:  # an interrupt or an error: nothing keeps running for nobody
             self.client.cancel([f for f in futures if not f.done()])
-
-
-def _malloc_trim_threshold():
-    import os
-
-    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
 
 
 def _from_this_folder(module, name):

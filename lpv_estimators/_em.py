@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from joblib import effective_n_jobs
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
@@ -70,12 +69,17 @@ def em_loop(e_step, m_step, max_iter, tol, verbose=0):
 def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
     """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
 
-    Ties go to the first run. Each run returns an :class:`EMResult`. With one
-    job the runs are called in this thread, in order: scikit-learn's
-    ``Parallel`` would swap the process-wide warnings filters around each
-    (see :func:`~lpv_estimators._threads.sklearn_lock`).
+    Ties go to the first run. Each run returns an :class:`EMResult`. With
+    ``n_jobs`` None or 1, or a single run, the runs are called in this
+    thread, in order, whatever joblib backend is active: inside a search that
+    joblib already runs in parallel (on dask, say) the restarts would
+    otherwise become nested tasks (measured: a search on a separately started
+    dask cluster then deadlocked, every worker waiting for its nested tasks),
+    and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
+    around each task (see :mod:`~lpv_estimators._threads`).
     """
-    if effective_n_jobs(n_jobs) == 1:
+    restarts = list(restarts)
+    if n_jobs in (None, 1) or len(restarts) < 2:
         results = [run(*args) for args in restarts]
     else:
         results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)

@@ -111,7 +111,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Start from the previous fit's responsibilities (``n_init`` ignored).
     verbose : int, default=0
     n_jobs : int or None, default=None
-        Parallel restarts through joblib.
+        Restarts (``n_init > 1``) in parallel through joblib; None or 1 runs
+        them one after the other in the calling thread, also inside a search
+        that joblib parallelizes (unlike scikit-learn's convention, None
+        ignores the active joblib backend, which keeps the parallelism at one
+        level: a search's fits on dask workers do not submit nested tasks).
 
     Attributes
     ----------

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
+from joblib import parallel_config
 from sklearn.neighbors import NearestNeighbors
 
 from ._em import EMResult, em_loop
@@ -435,7 +436,9 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
         candidates = np.union1d(by_speed[:half], spread)
     if ends is not None:
         candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
-    with sklearn_lock():
+    # the queries in this thread: inside a search that joblib parallelizes (on dask,
+    # say) kneighbors would submit them as nested tasks, while holding the lock
+    with sklearn_lock(), parallel_config(backend="sequential"):
         _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
     towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
     dist = np.linalg.norm(towards, axis=2)
