@@ -230,12 +230,13 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         return np.exp(self.policy_.log_activations(alpha))
 
     def velocity_at(self, state):
-        """Velocity at one state without input validation (control loops).
+        """Velocity at one state, with only the checks a control loop can afford.
 
         Parameters
         ----------
-        state : ndarray of shape (n_state_,)
-            A float64 state; only valid for quasi-LPV models (alpha = state).
+        state : array-like of shape (n_state_,)
+            One state; only valid for quasi-LPV models (alpha = state). Use
+            :meth:`predict` for many states.
 
         Returns
         -------
@@ -243,15 +244,25 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
         Raises
         ------
+        NotFittedError
+            Before ``fit``.
         ValueError
             For a model with external scheduling parameters (its velocity
-            depends on more than the state).
+            depends on more than the state), a ``state`` of another shape, or
+            one with NaN or infinity.
         """
+        check_is_fitted(self)
         policy = self.policy_
         if not policy.is_quasi_lpv:
             raise ValueError("velocity_at needs a quasi-LPV model (alpha = state); use "
                              "predict for a model with scheduling parameters.")
-        return policy.velocity_at(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
+        if state.shape != (policy.n_state,):
+            raise ValueError(f"velocity_at takes one state of shape ({policy.n_state},), got "
+                             f"an array of shape {state.shape}; use predict for many states.")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("state contains NaN or infinity.")
+        return policy.velocity_at(state)
 
     def _check_quasi_lpv(self):
         check_is_fitted(self)
@@ -281,7 +292,10 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         -----
         A ``dt`` above the largest stable step of the integrator for the
         local systems (:meth:`max_stable_step`) gives a warning, and a rollout
-        that diverges to non-finite states raises ``ValueError``. The cost is
+        that then diverges (non-finite states, or states 1000 times farther
+        from the attractor than the starts) raises ``ValueError``, for Euler
+        and RK4 alike; so does a rollout too large to allocate (stating its
+        size). The cost is
         linear in ``n_steps * n_starts`` (measured: about 25 us per Euler step
         for one start at C=7 in 2-D, so ``n_steps=10**7`` takes some four
         minutes; many starts share one step's work).
@@ -297,7 +311,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
         with np.errstate(all="ignore"):  # a divergence raises below
             paths = integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
-        return raise_if_diverged(paths, dt, dt_max)
+        return raise_if_diverged(paths, dt, dt_max, self.attractor_[None])
 
     def max_stable_step(self, method="euler"):
         """The ``dt`` above which ``simulate``'s integrator is unstable.

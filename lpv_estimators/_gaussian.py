@@ -72,10 +72,12 @@ def row_sq_norms(Y, axis):
 
 
 def logsumexp_rows(a):
-    """``log(sum(exp(a), axis=1))``, stable for rows with -inf entries."""
+    """``log(sum(exp(a), axis=1))``, stable for rows with -inf entries (-inf for a row
+    of them: a density that underflows everywhere, far from every component)."""
     top = a.max(axis=1)
     top = np.where(np.isfinite(top), top, 0.0)
-    return np.log(np.exp(a - top[:, None]).sum(axis=1)) + top
+    with np.errstate(divide="ignore"):
+        return np.log(np.exp(a - top[:, None]).sum(axis=1)) + top
 
 
 def small_matmul(X, M):

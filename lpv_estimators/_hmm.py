@@ -358,7 +358,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
-            return self.policy_.log_alpha_densities(alpha)
+            log_b = self.policy_.log_alpha_densities(alpha)
+            # a state no subtask explains (every density underflows, far from the data)
+            # tells the filter nothing: it keeps its weights, as SequenceController does
+            return np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
         return emission_logs(alpha, state, Y, self._params())[0]
 
     def _padded_model(self, state, log_b, starts):
@@ -584,7 +587,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 switch_tol=switch_tol, perturbation=perturbation,
                 lyapunov_matrices=policy.lyapunov_matrices,
             )
-        raise_if_diverged(out[0], dt, dt_max)
+        raise_if_diverged(out[0], dt, dt_max, policy.attractors)
         return out
 
     def max_stable_step(self):

@@ -55,8 +55,10 @@ def log_termination(state, means, precisions):
     log_end, log_stay : ndarrays of shape (n_samples, S)
     """
     diff = state[:, None, :] - means[None]
-    q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
-    q = np.maximum(q, 1e-300)
+    with np.errstate(over="ignore", invalid="ignore"):
+        q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
+    # NaN: inf - inf of overflowed terms far away, where the quadratic form is huge
+    q = np.maximum(np.where(np.isnan(q), np.inf, q), 1e-300)
     return -q, np.log(-np.expm1(-q))
 
 
@@ -76,6 +78,23 @@ def transition_matrix(n_subtasks, topology):
     rows = np.arange(n_subtasks)
     T[rows, np.where(nxt >= 0, nxt, rows)] = 1.0
     return T
+
+
+def _mixed(h, local):
+    """``sum_c h_ic local_ic`` for every row ``i``: the weighted local velocities.
+
+    A component without weight adds nothing, also where its local velocity
+    overflowed (``0 * inf`` would be NaN): far from every component only the
+    nearest one has weight, and the velocity is its local system's.
+    """
+    with np.errstate(invalid="ignore"):
+        out = np.einsum("ic,icj->ij", h, local)
+    bad = ~np.all(np.isfinite(out), axis=1)
+    if np.any(bad):
+        weighted = np.where(h[bad, :, None] > 0, local[bad], 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out[bad] = np.einsum("ic,icj->ij", h[bad], weighted)
+    return out
 
 
 class MixturePolicy:
@@ -220,15 +239,21 @@ class MixturePolicy:
     def velocity(self, state, alpha, chunk=4096):
         """Eq. 6 at every row, evaluated in cache-sized chunks."""
         out = np.empty_like(state, dtype=float)
-        C, n = self.A.shape[:2]
-        stacked = self.A.reshape(C * n, n).T
         for start in range(0, state.shape[0], chunk):
             rows = slice(start, start + chunk)
-            h = self.activations(alpha[rows])
-            # local[i, c] = A_c (x_i - x*) from one product with the stacked A_c
-            local = small_matmul(state[rows] - self.attractor, stacked)
-            out[rows] = -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n))
+            out[rows] = -_mixed(self.activations(alpha[rows]), self._local(state[rows]))
         return out
+
+    def _local(self, state):
+        """``A_c (x_i - x*)`` for every row and component, shape (n_samples, C, n).
+
+        One product with the stacked ``A_c``; far from the attractor (``|x|``
+        near the largest float) an entry may overflow, see :func:`_mixed`.
+        """
+        C, n = self.A.shape[:2]
+        with np.errstate(over="ignore", invalid="ignore"):
+            local = small_matmul(state - self.attractor, self.A.reshape(C * n, n).T)
+        return local.reshape(-1, C, n)
 
     def evaluate(self, state, alpha):
         """Eq. 6 and ``log P(alpha)`` in one pass (the sequence generator's need)."""
@@ -238,9 +263,7 @@ class MixturePolicy:
         if np.any(far):
             log_p[far] = self._nearest_component_logs(alpha[far])
         h = np.exp(log_p - np.where(far, 0.0, log_density)[:, None])
-        C, n = self.A.shape[:2]
-        local = small_matmul(state - self.attractor, self.A.reshape(C * n, n).T)
-        return -np.einsum("ic,icj->ij", h, local.reshape(-1, C, n)), log_density
+        return -_mixed(h, self._local(state)), log_density
 
     def velocity_at(self, state):
         """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
@@ -250,7 +273,10 @@ class MixturePolicy:
         if not np.isfinite(top):  # far from every component: see log_weighted_densities
             return self.velocity(state[None], state[None])[0]
         h = np.exp(log_p - top)
-        return -(h @ (self.A @ (state - self.attractor))) / h.sum()
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = -(h @ (self.A @ (state - self.attractor))) / h.sum()
+        # non-finite: an unweighted component's local velocity overflowed (see _mixed)
+        return v if np.all(np.isfinite(v)) else self.velocity(state[None], state[None])[0]
 
     def fitted_arrays(self):
         """The estimator's ``*_`` attributes (names without the underscore)."""

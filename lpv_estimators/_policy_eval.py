@@ -530,39 +530,78 @@ def check_policy(policy, *, certificate=True):
     return out
 
 
-def _log_gaussians(a, means, covariances):
-    """``log N(a | mu_c, Sigma_c)`` for every component, shape (C,)."""
-    m = means.shape[1]
-    out = np.empty(means.shape[0])
+def _mahalanobis(a, means, covariances, scale=1.0):
+    """``|(a_i - mu_c) / scale|^2`` in the metric ``Sigma_c^{-1}``, shape (N, C)."""
+    out = np.empty((a.shape[0], means.shape[0]))
     for c in range(means.shape[0]):
         L = np.linalg.cholesky(covariances[c])        # Sigma_c = L L^T
-        z = np.linalg.solve(L, a - means[c])         # (L^{-1} (a - mu_c))
-        log_det = 2.0 * np.sum(np.log(np.diag(L)))
-        out[c] = -0.5 * (m * math.log(2.0 * math.pi) + log_det + z @ z)
+        z = np.linalg.solve(L, ((a - means[c]) / scale).T)  # L^{-1} (a_i - mu_c), by column
+        out[:, c] = np.sum(z * z, axis=0)
     return out
 
 
-def _log_sum_exp(v):
-    top = np.max(v)
-    if not np.isfinite(top):
-        return top
-    return top + math.log(np.sum(np.exp(v - top)))
+def _log_gaussians(a, means, covariances):
+    """``log N(a_i | mu_c, Sigma_c)`` for every row and component, shape (N, C).
+
+    Beyond ``|a| ~ 1e154`` the squared distance overflows and the log-density
+    is ``-inf``.
+    """
+    m = means.shape[1]
+    log_det = np.array([2.0 * np.sum(np.log(np.diag(np.linalg.cholesky(S))))
+                        for S in covariances])
+    with np.errstate(over="ignore"):
+        return -0.5 * (m * math.log(2.0 * math.pi) + log_det
+                       + _mahalanobis(a, means, covariances))
+
+
+def _nearest_components(a, means, covariances):
+    """The component nearest to each row in its own metric, ``Sigma_c^{-1}``, shape (N,).
+
+    The activations' limit far from every component, where every density
+    underflows: all the weight goes to the component with the smallest
+    Mahalanobis distance. The differences are divided by their largest
+    entry first, so that their squares stay finite.
+    """
+    diff = np.abs(a[:, None, :] - means[None])
+    scale = np.max(diff.reshape(a.shape[0], -1), axis=1)[:, None]
+    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    return np.argmin(_mahalanobis(a, means, covariances, scale), axis=1)
+
+
+def _activations(a, weights, means, covariances):
+    """``h_c(a_i)`` (N, C) and ``log P(a_i)`` (N,) of a mixture.
+
+    Where every density underflows (``|a| ~ 1e154`` and beyond) ``h`` is 1
+    at the nearest component (:func:`_nearest_components`) and 0 elsewhere,
+    the limit of the activations; ``log P = -inf`` there.
+    """
+    log_p = np.log(weights) + _log_gaussians(a, means, covariances)
+    top = np.max(log_p, axis=1)
+    far = ~np.isfinite(top)
+    h = np.exp(log_p - np.where(far, 0.0, top)[:, None])
+    h_sum = np.sum(h, axis=1)
+    log_density = np.where(far, -np.inf, top + np.log(np.where(far, 1.0, h_sum)))
+    h = h / np.where(far, 1.0, h_sum)[:, None]
+    if np.any(far):
+        h[far] = 0.0
+        h[far, _nearest_components(a[far], means, covariances)] = 1.0
+    return h, log_density
 
 
 def scheduling_vector(policy, features):
-    """The scheduling vector ``alpha`` of one feature row (schema field ``"scheduling"``).
+    """The scheduling vector ``alpha`` of a feature row (schema field ``"scheduling"``).
 
     ``"state"``: ``alpha = x`` (quasi-LPV); ``"extra_columns"``: the
     columns after the ``n_state`` state columns; ``"all_columns"``: the whole
-    row.
+    row. ``features`` is one row (n_features,) or one per row (N, n_features).
     """
     features = np.asarray(features, dtype=float)
     n = policy["n_state"]
     mode = policy["scheduling"]
     if mode == "state":
-        return features[:n]
+        return features[..., :n]
     if mode == "extra_columns":
-        return features[n:]
+        return features[..., n:]
     if mode == "all_columns":
         return features
     raise ValueError(f"Unknown scheduling mode {mode!r}.")
@@ -590,12 +629,18 @@ def lyapunov_matrix(block, n):
 
 
 def _mixture_velocity_and_log_density(block, x, alpha):
+    """Eq. 6 and ``log P(alpha)`` at one state (n,) or at every row of (N, n)."""
     attractor, A, weights, means, covariances = _mixture(block)
-    log_p = np.log(weights) + _log_gaussians(alpha, means, covariances)
-    log_density = _log_sum_exp(log_p)                 # log P(alpha)
-    h = np.exp(log_p - np.max(log_p))
-    h = h / np.sum(h)                                 # activations h_c(alpha)
-    velocity = -np.einsum("c,cij,j->i", h, A, x - attractor)
+    states, alphas = np.atleast_2d(x), np.atleast_2d(alpha)
+    h, log_density = _activations(alphas, weights, means, covariances)
+    with np.errstate(over="ignore", invalid="ignore"):
+        local = np.einsum("cij,nj->nci", A, states - attractor)    # A_c (x - x*)
+    # a component without weight adds nothing, also where its A_c (x - x*) overflowed
+    local = np.where(h[:, :, None] > 0, local, 0.0)
+    with np.errstate(over="ignore"):
+        velocity = -np.einsum("nc,nci->ni", h, local)
+    if np.ndim(x) == 1:
+        return velocity[0], float(log_density[0])
     return velocity, log_density
 
 
@@ -607,13 +652,22 @@ def mixture_velocity(block, x, alpha=None):
     block : dict
         A mixture block: ``policy["policy"]`` of a mixture policy, or one
         entry of ``policy["policy"]["subtasks"]`` of a sequence policy.
-    x : array-like of shape (n_state,)
-    alpha : array-like of shape (n_alpha,) or None
+    x : array-like of shape (n_state,) or (n_points, n_state)
+        One state, or one state per row.
+    alpha : array-like of shape (n_alpha,) or (n_points, n_alpha), or None
         None means ``alpha = x`` (quasi-LPV).
 
     Returns
     -------
-    ndarray of shape (n_state,)
+    ndarray of shape (n_state,) or (n_points, n_state)
+
+    Notes
+    -----
+    Far from every component (``|alpha|`` from about 1e154, where the squared
+    Mahalanobis distances overflow) the activations are their limit: 1 at the
+    component nearest in its own metric, 0 elsewhere; a component without
+    weight contributes nothing. ``predict`` of the estimators does the same,
+    so the two agree everywhere.
     """
     x = np.asarray(x, dtype=float)
     alpha = x if alpha is None else np.asarray(alpha, dtype=float)
@@ -742,7 +796,9 @@ class SequenceController:
 
     def _log_termination(self, s, x):
         d = x - self.term_means[s]
-        q = max(float(d @ self.term_precisions[s] @ d), 1e-300)
+        with np.errstate(over="ignore", invalid="ignore"):
+            q = float(d @ self.term_precisions[s] @ d)
+        q = math.inf if math.isnan(q) else max(q, 1e-300)  # NaN: overflow far away
         return -q, math.log(-math.expm1(-q))          # log P(b=1), log P(b=0)
 
     def _subtask(self, s, x):

@@ -4,10 +4,13 @@ import warnings
 
 import numpy as np
 
-__all__ = ["check_step", "integrate", "max_stable_step"]
+__all__ = ["check_step", "empty_rollout", "integrate", "max_stable_step", "raise_if_diverged"]
 
 # |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 holds on the negative real axis up to 2.785
 _RK4_REAL_LIMIT = 2.785
+# With dt above the stable step, a rollout that gets this many times farther from the
+# attractors than its start (or they are from each other) has diverged
+_GROWTH = 1e3
 
 
 def max_stable_step(A, method="euler"):
@@ -37,13 +40,38 @@ def check_step(dt, dt_max, method):
             "would oscillate or diverge. Use a smaller dt.", UserWarning, stacklevel=3)
 
 
-def raise_if_diverged(trajectory, dt, dt_max):
-    """A rollout that left the floating-point range is an error, not a result."""
-    if not np.all(np.isfinite(trajectory)):
+def raise_if_diverged(trajectory, dt, dt_max, attractors):
+    """A rollout that diverged is an error, not a result.
+
+    Diverged: it left the floating-point range, or, with ``dt`` above the
+    stable step, some state got ``_GROWTH`` times farther from the
+    attractors (rows of ``attractors``) than the starts and the attractors
+    are from their centre. The same test for every integrator, so Euler and
+    RK4 fail alike however many steps the rollout has.
+    """
+    diverged = not np.all(np.isfinite(trajectory))
+    if not diverged and dt > dt_max:
+        center = np.mean(attractors, axis=0)
+        reach = max(np.abs(trajectory[:, 0] - center).max(), np.abs(attractors - center).max())
+        diverged = np.abs(trajectory - center).max() > _GROWTH * reach
+    if diverged:
         raise ValueError(
-            f"The rollout diverged (non-finite states) with dt={dt:g}; the stable "
-            f"step for this model's fastest local system is about {dt_max:.4g}.")
+            f"The rollout diverged (non-finite states, or {_GROWTH:g} times farther from the "
+            f"attractor than it started) with dt={dt:g}; the stable step for this model's "
+            f"fastest local system is about {dt_max:.4g}.")
     return trajectory
+
+
+def empty_rollout(shape, dtype=float):
+    """``np.empty(shape)``, or a ``ValueError`` that states the size if it cannot be allocated."""
+    try:
+        return np.empty(shape, dtype=dtype)
+    except MemoryError:
+        size = float(np.prod(shape, dtype=float)) * np.dtype(dtype).itemsize
+        raise ValueError(
+            f"The rollout needs an array of shape {tuple(shape)} ({size / 2**30:.3g} GiB), "
+            "more than can be allocated; use fewer steps or starts (or roll out in pieces)."
+        ) from None
 
 
 def integrate(velocity, x0, *, dt, n_steps, method="euler"):
@@ -65,7 +93,7 @@ def integrate(velocity, x0, *, dt, n_steps, method="euler"):
     -------
     ndarray of shape (n_starts, n_steps + 1, n)
     """
-    out = np.empty((x0.shape[0], n_steps + 1, x0.shape[1]))
+    out = empty_rollout((x0.shape[0], n_steps + 1, x0.shape[1]))
     x = out[:, 0] = x0
     for k in range(n_steps):
         if not np.all(np.isfinite(x)):

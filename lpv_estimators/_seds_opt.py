@@ -145,7 +145,8 @@ def negative_log_likelihood(theta, Z, U, spec):
     N = W.shape[0]
     means = p.joint_means
     prec_chol = cholesky_precisions(p.Sigma)
-    log_p = log_gaussian(W, means, prec_chol) + np.log(p.weights)
+    with np.errstate(divide="ignore"):  # a weight the optimizer drove to 0: log 0 = -inf
+        log_p = log_gaussian(W, means, prec_chol) + np.log(p.weights)
     lse, gamma = _normalize_rows(log_p)
     value = -lse.mean()
     Nk = gamma.sum(axis=0)
@@ -171,7 +172,8 @@ def gmr_velocity(Z, p):
     """GMR velocity ``sum_k h_k(z) A_k (z - xi*)`` and the pieces the gradient needs."""
     d = Z.shape[1]
     prec_chol = cholesky_precisions(p.Sigma[:, :d, :d])
-    log_h = log_gaussian(Z, p.mu, prec_chol) + np.log(p.weights)
+    with np.errstate(divide="ignore"):  # a weight driven to 0: log 0 = -inf
+        log_h = log_gaussian(Z, p.mu, prec_chol) + np.log(p.weights)
     h = _normalize_rows(log_h)[1]
     F = np.einsum("ij,kaj->ika", Z - p.attractor, p.A)  # (N, C, d)
     return np.einsum("ik,ika->ia", h, F), h, F, prec_chol

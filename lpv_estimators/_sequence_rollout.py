@@ -43,6 +43,7 @@ periodic model cycles through its subtasks.
 import numpy as np
 
 from ._policy import successors
+from ._rollout import empty_rollout
 
 __all__ = ["simulate_sequence"]
 
@@ -112,9 +113,10 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     if lyapunov_matrices is None:
         lyapunov_matrices = np.broadcast_to(np.eye(n), (S, n, n))
     perturb = _as_perturbation(perturbation, m, n_steps, n)
-    traj = np.empty((m, n_steps + 1, n))
-    subtasks = np.empty((m, n_steps + 1), dtype=int)
-    corrected = np.zeros((m, n_steps), dtype=bool)
+    traj = empty_rollout((m, n_steps + 1, n))
+    subtasks = empty_rollout((m, n_steps + 1), dtype=int)
+    corrected = empty_rollout((m, n_steps), dtype=bool)
+    corrected[:] = False
     rows = np.arange(m)
     x = traj[:, 0] = x0
     curr = np.asarray(first, dtype=int).copy()

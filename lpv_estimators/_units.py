@@ -19,13 +19,22 @@ class Standardizer:
     their meaning), one per column for external scheduling parameters."""
 
     def __init__(self, state, velocity, alpha, quasi):
-        self.offset = state.mean(axis=0)
-        self.scale = float(np.sqrt(state.var(axis=0).mean()))
-        self.vscale = float(np.sqrt(np.mean(velocity ** 2)))
-        if not (np.isfinite(self.scale) and self.scale > 0):
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.offset = state.mean(axis=0)
+            self.scale = float(np.sqrt(state.var(axis=0).mean()))
+            self.vscale = float(np.sqrt(np.mean(velocity ** 2)))
+            a_std = None if quasi else alpha.std(axis=0)
+        for name, spread, data in (("X", self.scale, state), ("y", self.vscale, velocity),
+                                   ("X", 0.0 if quasi else a_std.max(), alpha)):
+            if not np.isfinite(spread):  # finite data whose squares overflow
+                raise ValueError(
+                    f"{name} has values too large to standardize (|value| up to "
+                    f"{np.abs(data).max():.3g}: their squares overflow float64); change the "
+                    "unit of the data (the fitted model does not depend on it).")
+        if not (self.scale > 0):
             raise ValueError("The states do not vary: every sample is at one point, so "
                              "there is no motion to learn.")
-        if not (np.isfinite(self.vscale) and self.vscale > 0):
+        if not (self.vscale > 0):
             raise ValueError("Every velocity in y is zero: there is no motion to learn.")
         self.quasi = quasi
         if quasi:
@@ -33,7 +42,7 @@ class Standardizer:
         else:
             self.a_offset = alpha.mean(axis=0)
             # a constant scheduling column is harmless: it is only centred
-            self.a_scale = np.array([s if s > 0 else 1.0 for s in alpha.std(axis=0)])
+            self.a_scale = np.array([s if s > 0 else 1.0 for s in a_std])
 
     def transform(self, state, velocity, alpha):
         z = (state - self.offset) / self.scale

@@ -714,8 +714,4 @@ def policy_velocity(d, X):
                          f"n_features_in = {p} features, got X of shape {X.shape}.")
     if not np.all(np.isfinite(X)):
         raise ValueError("X contains NaN or infinity.")
-    rows = np.atleast_2d(X)
-    block = checked["blocks"][0]
-    out = np.array([mixture_velocity(block, r[:n], scheduling_vector(d, r))
-                    for r in rows]).reshape(len(rows), n)
-    return out[0] if X.ndim == 1 else out
+    return mixture_velocity(checked["blocks"][0], X[..., :n], scheduling_vector(d, X))

@@ -256,3 +256,77 @@ def test_simulate_without_step_names_the_estimator(fitted):
         fitted.simulate([0.0, 0.0], n_steps=3)
     with pytest.raises(TypeError, match="'n_steps'"):
         fitted.simulate([0.0, 0.0], dt=0.1)
+
+
+# ---------------------------------------------------------------- edges (issue 21)
+
+def _sequencer(angle):
+    return HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0).fit(
+        angle.data, angle.target, sequence_ids=angle.sequence_ids)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: StableLPVRegressor(n_components=2, random_state=0),
+    lambda: SEDSRegressor(n_components=2, max_iter=20, random_state=0),
+    lambda: HMMLPVSequencer(n_subtasks=2, n_components=2, random_state=0),
+])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_input_is_named_before_anything_else(angle, make, bad):
+    # y mostly at rest: a check of the motion must not speak before the NaN check
+    y = np.zeros_like(angle.target)
+    y[:3] = 1.0
+    X = angle.data.copy()
+    X[5, 0] = bad
+    with pytest.raises(ValueError, match="NaN|infinity"):
+        make().fit(X, y)
+    y[7, 1] = bad
+    with pytest.raises(ValueError, match="NaN|infinity"):
+        make().fit(angle.data, y)
+    model = make().fit(angle.data, angle.target)
+    for method in ("predict", "predict_proba"):
+        with pytest.raises(ValueError, match="NaN|infinity"):
+            getattr(model, method)(X)
+    with pytest.raises(ValueError, match="NaN|infinity"):
+        model.simulate(X[5], dt=0.01, n_steps=2)
+
+
+def test_data_too_large_to_standardize_is_named(angle):
+    X = angle.data.copy()
+    X[0, 0] = 1e300
+    with pytest.raises(ValueError, match="too large to standardize"):
+        StableLPVRegressor(n_components=2).fit(X, angle.target)
+
+
+@pytest.mark.parametrize("estimator", [StableLPVRegressor(n_components=2), SEDSRegressor()])
+def test_velocity_at_edges(angle, estimator):
+    with pytest.raises(NotFittedError):
+        estimator.velocity_at(angle.data[0])
+    model = sklearn.clone(estimator).set_params(random_state=0).fit(angle.data, angle.target)
+    for state in (angle.data[:3], angle.data[0, :1], [[1.0, 2.0]]):
+        with pytest.raises(ValueError, match="one state of shape \\(2,\\)"):
+            model.velocity_at(state)
+    with pytest.raises(ValueError, match="NaN"):
+        model.velocity_at([np.nan, 0.0])
+
+
+def test_rollouts_too_large_to_allocate_state_their_size(fitted, angle):
+    for model in (fitted, _sequencer(angle)):
+        with pytest.raises(ValueError, match=r"1000000000001.*GiB"):
+            model.simulate(angle.data[0], dt=0.01, n_steps=10**12)
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_too_large_step_raises_alike_for_every_integrator(fitted, angle, method):
+    # 20 steps: the states grow enormous but stay finite; both integrators raise
+    with pytest.warns(UserWarning, match="stable step"), \
+            pytest.raises(ValueError, match="diverged.*stable step"):
+        fitted.simulate(angle.data[:2], dt=10.0, n_steps=20, method=method)
+
+
+def test_far_states_have_finite_sequencer_predictions(angle):
+    model = _sequencer(angle)
+    X = np.vstack([angle.data[:5], [[1e154, 1e154], [1e300, -1e300]]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.all(np.isfinite(model.predict(X)))
+        np.testing.assert_allclose(model.predict_proba(X).sum(axis=1), 1.0)
