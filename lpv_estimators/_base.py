@@ -251,8 +251,9 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
             depends on more than the state), a ``state`` of another shape, or
             one with NaN or infinity.
         """
-        check_is_fitted(self)
-        policy = self.policy_
+        policy = getattr(self, "policy_", None)
+        if policy is None:
+            check_is_fitted(self)  # raises NotFittedError (kept off the fast path)
         if not policy.is_quasi_lpv:
             raise ValueError("velocity_at needs a quasi-LPV model (alpha = state); use "
                              "predict for a model with scheduling parameters.")
@@ -260,7 +261,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         if state.shape != (policy.n_state,):
             raise ValueError(f"velocity_at takes one state of shape ({policy.n_state},), got "
                              f"an array of shape {state.shape}; use predict for many states.")
-        if not np.all(np.isfinite(state)):
+        if not np.isfinite(state).all():
             raise ValueError("state contains NaN or infinity.")
         return policy.velocity_at(state)
 

@@ -273,10 +273,10 @@ class MixturePolicy:
         if not np.isfinite(top):  # far from every component: see log_weighted_densities
             return self.velocity(state[None], state[None])[0]
         h = np.exp(log_p - top)
-        with np.errstate(over="ignore", invalid="ignore"):
-            v = -(h @ (self.A @ (state - self.attractor))) / h.sum()
-        # non-finite: an unweighted component's local velocity overflowed (see _mixed)
-        return v if np.all(np.isfinite(v)) else self.velocity(state[None], state[None])[0]
+        v = -(h @ (self.A @ (state - self.attractor))) / h.sum()
+        # not finite: an unweighted component's local velocity overflowed (see _mixed),
+        # which only states near the largest float can do; velocity handles them
+        return v if np.isfinite(v.sum()) else self.velocity(state[None], state[None])[0]
 
     def fitted_arrays(self):
         """The estimator's ``*_`` attributes (names without the underscore)."""
