@@ -12,12 +12,13 @@ import warnings
 from contextlib import contextmanager
 
 import numpy as np
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from ._lpv_em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from ._policy import MixturePolicy, scheduling_mode
 from ._rollout import check_step, integrate, max_stable_step, raise_if_diverged
-from ._validation import check_states
+from ._threads import sklearn_lock
+from ._validation import check_features, check_states
 
 __all__ = [
     "FittedPolicyMixin", "InconsistentVersionWarning", "MixtureDynamicsMixin",
@@ -189,8 +190,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
     def _state_alpha(self, X):
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
-        return self.policy_.split(X)
+        return self.policy_.split(check_features(self, X))
 
     def predict(self, X):
         """Expected velocity ``sum_c h_c(alpha) (-A_c (xi - xi*))`` (eq. 6).
@@ -226,7 +226,9 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         """
         from sklearn.metrics import r2_score
 
-        return r2_score(y, self.predict(X), sample_weight=sample_weight)
+        y_pred = self.predict(X)
+        with sklearn_lock():
+            return r2_score(y, y_pred, sample_weight=sample_weight)
 
     def predict_proba(self, X):
         """Activations ``h_c(alpha)`` of the components (paper eq. 6).
@@ -245,12 +247,13 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         return np.exp(self.policy_.log_activations(alpha))
 
     def velocity_at(self, state):
-        """Velocity at one state without input validation (control loops).
+        """Velocity at one state, with only the checks a control loop can afford.
 
         Parameters
         ----------
-        state : ndarray of shape (n_state_,)
-            A float64 state; only valid for quasi-LPV models (alpha = state).
+        state : array-like of shape (n_state_,)
+            One state; only valid for quasi-LPV models (alpha = state). Use
+            :meth:`predict` for many states.
 
         Returns
         -------
@@ -258,15 +261,26 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
         Raises
         ------
+        NotFittedError
+            Before ``fit``.
         ValueError
             For a model with external scheduling parameters (its velocity
-            depends on more than the state).
+            depends on more than the state), a ``state`` of another shape, or
+            one with NaN or infinity.
         """
-        policy = self.policy_
+        policy = getattr(self, "policy_", None)
+        if policy is None:
+            check_is_fitted(self)  # raises NotFittedError (kept off the fast path)
         if not policy.is_quasi_lpv:
             raise ValueError("velocity_at needs a quasi-LPV model (alpha = state); use "
                              "predict for a model with scheduling parameters.")
-        return policy.velocity_at(np.asarray(state, dtype=float))
+        state = np.asarray(state, dtype=float)
+        if state.shape != (policy.n_state,):
+            raise ValueError(f"velocity_at takes one state of shape ({policy.n_state},), got "
+                             f"an array of shape {state.shape}; use predict for many states.")
+        if not np.isfinite(state).all():
+            raise ValueError("state contains NaN or infinity.")
+        return policy.velocity_at(state)
 
     def _check_quasi_lpv(self):
         check_is_fitted(self)
@@ -296,7 +310,10 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         -----
         A ``dt`` above the largest stable step of the integrator for the
         local systems (:meth:`max_stable_step`) gives a warning, and a rollout
-        that diverges to non-finite states raises ``ValueError``. The cost is
+        that then diverges (non-finite states, or states 1000 times farther
+        from the attractor than the starts) raises ``ValueError``, for Euler
+        and RK4 alike; so does a rollout too large to allocate (stating its
+        size). The cost is
         linear in ``n_steps * n_starts`` (measured: about 25 us per Euler step
         for one start at C=7 in 2-D, so ``n_steps=10**7`` takes some four
         minutes; many starts share one step's work).
@@ -312,7 +329,7 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
 
         with np.errstate(all="ignore"):  # a divergence raises below
             paths = integrate(velocity, x0, dt=dt, n_steps=n_steps, method=method)
-        return raise_if_diverged(paths, dt, dt_max)
+        return raise_if_diverged(paths, dt, dt_max, self.attractor_[None])
 
     def max_stable_step(self, method="euler"):
         """The ``dt`` above which ``simulate``'s integrator is unstable.

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils.parallel import Parallel
+from sklearn.utils.parallel import Parallel, delayed
 
 __all__ = ["EMResult", "best_of_restarts", "em_loop"]
 
@@ -66,12 +66,23 @@ def em_loop(e_step, m_step, max_iter, tol, verbose=0):
     return e_step()[0], n_iter, False
 
 
-def best_of_restarts(runs, *, name, n_jobs=None, verbose=0):
-    """The run with the best lower bound among ``runs`` (``joblib.delayed`` calls).
+def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
+    """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
 
-    Ties go to the first run. Each run returns an :class:`EMResult`.
+    Ties go to the first run. Each run returns an :class:`EMResult`. With
+    ``n_jobs`` None or 1, or a single run, the runs are called in this
+    thread, in order, whatever joblib backend is active: inside a search that
+    joblib already runs in parallel (on dask, say) the restarts would
+    otherwise become nested tasks (measured: a search on a separately started
+    dask cluster then deadlocked, every worker waiting for its nested tasks),
+    and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
+    around each task (see :mod:`~lpv_estimators._threads`).
     """
-    results = Parallel(n_jobs=n_jobs)(runs)
+    restarts = list(restarts)
+    if n_jobs in (None, 1) or len(restarts) < 2:
+        results = [run(*args) for args in restarts]
+    else:
+        results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)
     best = results[int(np.argmax([r.lower_bound for r in results]))]
     if not best.converged:
         warnings.warn(

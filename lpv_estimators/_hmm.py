@@ -13,8 +13,7 @@ from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.parallel import delayed
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted
 
 from . import _hmm_passes as passes
 from ._base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
@@ -28,7 +27,7 @@ from ._policy import MixturePolicy, SequencePolicy
 from ._sequence_rollout import simulate_sequence
 from ._stable_qp import check_solver
 from ._units import Standardizer
-from ._validation import check_dynamics_data, check_sequence_ids, check_states, \
+from ._validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
     split_state_alpha
 
 __all__ = ["HMMLPVSequencer"]
@@ -314,8 +313,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         rng = check_random_state(self.random_state)
         # sequential: the restarts share one random generator, in order
         best = best_of_restarts(
-            (delayed(fit_baum_welch)(a, z, u, starts, config, rng, run)
-             for run in range(self.n_init)),
+            fit_baum_welch, [(a, z, u, starts, config, rng, run) for run in range(self.n_init)],
             name="Baum-Welch", verbose=self.verbose,
         )
         return self._store(best, scaler, n_state, y_1d, quasi, X.shape[1])
@@ -354,7 +352,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _check_X(self, X, sequence_ids):
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=np.float64)
+        X = check_features(self, X)
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         state, alpha = self.policy_.split(X)
         return state, alpha, starts
@@ -370,7 +368,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
-            return self.policy_.log_alpha_densities(alpha)
+            log_b = self.policy_.log_alpha_densities(alpha)
+            # a state no subtask explains (every density underflows, far from the data)
+            # tells the filter nothing: it keeps its weights, as SequenceController does
+            return np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
         return emission_logs(alpha, state, Y, self._params())[0]
 
     def _padded_model(self, state, log_b, starts):
@@ -596,7 +597,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 switch_tol=switch_tol, perturbation=perturbation,
                 lyapunov_matrices=policy.lyapunov_matrices,
             )
-        raise_if_diverged(out[0], dt, dt_max)
+        raise_if_diverged(out[0], dt, dt_max, policy.attractors)
         return out
 
     def max_stable_step(self):

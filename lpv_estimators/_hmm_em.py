@@ -12,7 +12,6 @@ from typing import NamedTuple, Optional
 import numpy as np
 import scipy.optimize
 from sklearn.cluster import KMeans
-from threadpoolctl import threadpool_limits
 
 from . import _hmm_passes as passes
 from ._em import EMResult, em_loop
@@ -21,6 +20,7 @@ from ._lpv_em import EMSettings, initial_params, log_joint, m_step
 from ._policy import log_termination
 from ._stable_qp import SolverDiagnostics
 from ._handovers import handover_cuts
+from ._threads import one_thread, sklearn_lock
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
@@ -278,7 +278,7 @@ def initial_labels(alpha, state, velocity, starts, config, rng, run):
 
 def _kmeans_labels(X, k, rng):
     km = KMeans(k, n_init=1, random_state=rng.randint(2**31 - 1))
-    with threadpool_limits(1):  # tiny problem: threads only add overhead
+    with one_thread(), sklearn_lock():  # tiny problem: threads only add overhead
         return km.fit(X).labels_
 
 
