@@ -16,6 +16,12 @@ is feasible within a tolerance; a final exact eigenvalue certificate then
 repairs any residual violation (the constraint object's repair), so the
 returned blocks satisfy the constraint exactly.
 
+That loop serves small blocks (up to 3-D, about one QP per M-step). From
+4-D on it needs tens of rounds on the badly conditioned Hessians of local
+demonstrations, and the LMI problem is solved directly by the primal-dual
+interior-point method of :mod:`~lpv_estimators._lmi_barrier` (numpy only);
+the QP solver then answers only if that method stops short.
+
 When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
 """
@@ -259,16 +265,18 @@ def solve_stable_lsq(
 ):
     """Minimize ``0.5 z^T P z + q^T z`` subject to block Lyapunov LMIs.
 
-    Three stages. (1) The unconstrained minimizer is returned as it is when
-    every block already satisfies its LMI. (2) Otherwise a log-barrier Newton
-    method started from the exact projection onto the LMI set
-    (:func:`~lpv_estimators._lmi_barrier.barrier_stable_lsq`) gives a strictly
-    feasible near-optimum and the directions where the LMI is active. (3)
-    The QP solver then solves the problem cut along those directions; any
-    direction still violated beyond ``tol`` is cut and the QP solved again.
-    The QP's answer, after the exact eigenvalue repair, is returned unless
-    the (repaired) barrier point has a lower objective: the result is always
-    certified and never worse than the feasible barrier point.
+    Stages. (1) The unconstrained minimizer is returned as it is when every
+    block already satisfies its LMI. (2) Up to 3-D, a few rounds of cutting
+    planes: the QP solver solves the problem cut along the previous call's
+    active directions and the most violated eigenvectors, adding a cut per
+    still-violated block each round. (3) Otherwise a primal-dual
+    interior-point method started from the exact projection onto the LMI set
+    (:func:`~lpv_estimators._lmi_barrier.barrier_stable_lsq`); its point,
+    strictly feasible and within the duality gap of the optimum, is the
+    answer. (4) If it stops short of its tolerances, the QP cut along its
+    active directions answers (retries, fallbacks, rounds), unless the
+    interior point has the lower objective. Every answer passes the exact
+    eigenvalue certificate.
 
     Parameters
     ----------
