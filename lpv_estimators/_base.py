@@ -138,6 +138,13 @@ class FittedPolicyMixin:
                 f"(dimensionless margin {margin:.6g} < eps={self.eps}); nothing is "
                 "repaired."
             )
+        warp_slack = policy.warp_slack() if hasattr(policy, "warp") else None
+        if warp_slack is not None and not warp_slack > 0:
+            raise ValueError(
+                f"A warp step violates its invertibility bound rho |v| < exp(1/2) / sqrt(2) "
+                f"(smallest slack {warp_slack:.6g}); nothing is repaired.")
+        if warp_slack is not None:
+            fit_info = {**fit_info, "warp_slack": warp_slack}
         for name, value in {**fit_info, **policy.fitted_arrays()}.items():
             setattr(self, name + "_", value)
         self.policy_ = policy
@@ -176,8 +183,15 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
     """Prediction, activations, rollouts and a fast path for control loops."""
 
     def _certify_and_publish(self, policy, n_features_in, **fit_info):
-        """Repair rounding of the certificate in data units, then publish."""
-        policy.A, _ = policy.constraint.certify(policy.A, self.eps / policy.time_scale)
+        """Repair rounding of the certificate in data units, then publish.
+
+        The margin is certified with a cushion of 1e-12 (relative) in data
+        units, so that multiplied back by ``time_scale`` it stays ``>= eps``
+        (without it a margin repaired to exactly ``eps / time_scale`` could
+        round to just below ``eps`` and the fit would be refused).
+        """
+        policy.A, _ = policy.constraint.certify(policy.A,
+                                                self.eps * (1 + 1e-12) / policy.time_scale)
         return self._publish(policy, n_features_in, **fit_info)
 
     def _new_policy(self, params, y_1d, n_features, time_scale, **optional):

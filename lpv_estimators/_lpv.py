@@ -17,16 +17,21 @@ from ._base import (
 from ._em import best_of_restarts
 from ._lpv_em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
-    log_joint,
+    initial_attractor, log_joint,
 )
 from ._stable_qp import check_solver
 from ._threads import one_thread, sklearn_lock
 from ._units import Standardizer
+from ._warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
+from ._warped_policy import WarpedPolicy
 from ._validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
 
 __all__ = ["StableLPVRegressor"]
+
+#: warp steps of ``warp="auto"``
+AUTO_WARP_STEPS = 150
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -94,6 +99,24 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Initial attractor. ``"mean"``: the mean state (the paper).
         ``"sink"``: the sample where the demonstrations end, i.e. whose
         neighbours' velocities point at it best (speed-weighted mean cosine).
+    warp : None, "auto" or int, default=None
+        A learned diffeomorphism ``z = Phi(x)`` around the LPV system, for
+        demonstrations that move away from their goal on the way (loops),
+        which no quadratic ``V`` in ``x`` can follow. ``Phi`` is a
+        composition of locally weighted translations, each kept inside its
+        invertibility bound; the LPV system is fitted on
+        ``(Phi(x), J_Phi(x) x_dot)`` and the policy is
+        ``x_dot = J_Phi(x)^{-1} f(Phi(x))``, certified by
+        ``V(x) = (Phi(x) - z*)^T P (Phi(x) - z*)`` (see the user guide).
+        ``Phi`` moves every demonstrated sample along its ray from the
+        initial attractor to the smallest distance profile that approaches
+        the goal all the way (nothing moves where a demonstration already
+        approaches), fitted greedily, one step at a time. None: no warp
+        (``Phi`` the identity: today's model). ``"auto"``: at most
+        ``AUTO_WARP_STEPS = 150`` steps; an int: at most that many steps
+        (0 is the identity warp). Requires the demonstrations' order:
+        pass ``sequence_ids`` (without them a new demonstration is assumed
+        wherever consecutive samples jump by more than 20 median steps).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
@@ -130,6 +153,16 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     lyapunov_matrix_ : ndarray of shape (n_state, n_state)
         ``P`` of the certificate, symmetric with ``lambda_min(P) >= 1`` (the
         identity for ``lyapunov="identity"``).
+    warp_ : TranslationWarp
+        Only with ``warp`` set: ``Phi`` in data units. ``A_``, ``means_``,
+        ``covariances_`` and ``lyapunov_matrix_`` are then the latent
+        system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
+    latent_attractor_ : ndarray of shape (n_state,)
+        Only with ``warp`` set: ``z* = Phi(attractor_)``.
+    warp_slack_ : float
+        Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
+        (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
+        invertible); 1.0 for a warp without steps.
     stability_margin_ : float
         ``time_scale_`` times ``min_c`` of the smallest generalized eigenvalue
         of ``(A_c^T P + P A_c, P)`` (``lambda_min(A_c + A_c^T)`` for the
@@ -172,6 +205,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         "eps_inv": [Interval(Real, 0, None, closed="neither")],
         "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
         "attractor_init": [StrOptions(set(ATTRACTOR_INITS))],
+        "warp": [None, StrOptions({"auto"}), Interval(Integral, 0, None, closed="left")],
         "reg_covar": [Interval(Real, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
@@ -188,7 +222,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def __init__(self, n_components=7, *, attractor=None, lyapunov="learned", eps=0.05,
                  eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
-                 reg_covar=1e-6, max_iter=100,
+                 warp=None, reg_covar=1e-6, max_iter=100,
                  tol=1e-3, n_init=1, init_params="kmeans", solver="osqp",
                  scheduling="auto", random_state=None, warm_start=False, verbose=0,
                  n_jobs=None):
@@ -199,6 +233,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         self.eps_inv = eps_inv
         self.attractor_estimator = attractor_estimator
         self.attractor_init = attractor_init
+        self.warp = warp
         self.reg_covar = reg_covar
         self.max_iter = max_iter
         self.tol = tol
@@ -271,6 +306,14 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             attractor_init=self.attractor_init, lyapunov=self.lyapunov,
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
+        warp = None
+        if self.warp is not None:
+            warp = self._fit_warp(z, u, sequence_ids, settings)
+            z, u = warp.push_forward(z, u)
+            a = z if quasi else a
+            if fixed is not None:
+                fixed = warp.transform(fixed[None])[0]
+                settings.fixed_attractor = fixed
         warm = self.warm_start and previous is not None
         if warm and (previous.n_components != self.n_components
                      or previous.n_state != n_state
@@ -281,7 +324,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             warm = False
         rng = check_random_state(self.random_state)
         if warm:
-            inits = [self._warm_responsibilities(state, Y, alpha)]
+            inits = [self._warm_responsibilities(a, z, u, previous, scaler)]
         else:
             inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
         best = best_of_restarts(
@@ -296,6 +339,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             y_1d, X.shape[1], time_scale=scaler.time_scale,
             noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,
         )
+        if warp is not None:
+            policy = WarpedPolicy(policy, warp.in_units(scaler.offset, scaler.scale))
         return self._certify_and_publish(
             policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
@@ -314,15 +359,22 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             resp /= resp.sum(axis=1, keepdims=True)
         return resp
 
-    def _warm_responsibilities(self, state, velocity, alpha):
-        log_p = log_joint(alpha, state, velocity, self._params())
+    def _fit_warp(self, state, velocity, sequence_ids, settings):
+        """``Phi`` (dimensionless units) towards the initial attractor's monotone targets."""
+        goal = initial_attractor(state, velocity, settings)
+        targets = monotone_targets(state, sequence_bounds(sequence_ids, state), goal)
+        n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
+        return fit_translation_warp(state, targets, n_steps)
+
+    def _warm_responsibilities(self, alpha, state, velocity, previous, scaler):
+        """Responsibilities of the previous model's (latent) system, dimensionless data."""
+        latent = getattr(previous, "latent", previous)
+        params = scaler.from_data_units(_lpv_params(latent))
+        log_p = log_joint(alpha, state, velocity, params)
         return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
 
     def _params(self):
-        p = self.policy_
-        return LPVParams(p.weights, p.means, p.covariances, p.attractor, p.A,
-                         p.optional["noise_covariances"], p.optional["inverse_covariances"],
-                         p.lyapunov_matrix)
+        return _lpv_params(getattr(self.policy_, "latent", self.policy_))
 
     def _dynamics_data(self, X, y):
         check_is_fitted(self)
@@ -350,15 +402,24 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ndarray of shape (n_samples,)
         """
         state, alpha, Y = self._dynamics_data(X, y)
-        return logsumexp(log_joint(alpha, state, Y, self._params()), axis=1)
+        policy = self.policy_
+        if not hasattr(policy, "warp"):
+            return logsumexp(log_joint(alpha, state, Y, self._params()), axis=1)
+        # densities of (alpha, x_dot) from those of the latent (alpha, J x_dot)
+        z, u = policy.push_forward(state, Y)
+        log_det = policy.log_abs_det_jacobian(state)
+        latent = logsumexp(log_joint(policy.latent_alpha(alpha), z, u, self._params()), axis=1)
+        return latent + log_det * (2 if policy.is_quasi_lpv else 1)
 
     def _n_parameters(self):
         C, n = self.A_.shape[:2]
         m = self.means_.shape[1]
         learned = 0 if self.attractor is not None else n
         learned_p = n * (n + 1) // 2 - 1 if self.lyapunov == "learned" else 0
+        warp = getattr(self.policy_, "warp", None)
+        warp_steps = 0 if warp is None else warp.n_steps * (2 * n + 1)
         return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
-            + C * n * (n + 1) // 2 + learned + learned_p
+            + C * n * (n + 1) // 2 + learned + learned_p + warp_steps
 
     def bic(self, X, y):
         """Bayesian information criterion (lower is better).
@@ -401,3 +462,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # represented; generic regression targets score poorly by design.
         tags.regressor_tags.poor_score = True
         return tags
+
+
+def _lpv_params(policy):
+    """The :class:`LPVParams` of a (latent) mixture policy, in data units."""
+    return LPVParams(policy.weights, policy.means, policy.covariances, policy.attractor,
+                     policy.A, policy.optional["noise_covariances"],
+                     policy.optional["inverse_covariances"], policy.lyapunov_matrix)

@@ -278,6 +278,11 @@ class MixturePolicy:
         # which only states near the largest float can do; velocity handles them
         return v if np.isfinite(v.sum()) else self.velocity(state[None], state[None])[0]
 
+    def lyapunov_value(self, state):
+        """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""
+        d = state - self.attractor
+        return np.einsum("ij,jk,ik->i", d, self.lyapunov_matrix, d)
+
     def fitted_arrays(self):
         """The estimator's ``*_`` attributes (names without the underscore)."""
         return dict(attractor=self.attractor, A=self.A, weights=self.weights,

@@ -1,7 +1,8 @@
 """Reference evaluator of an exported policy: numpy only, no scikit-learn.
 
 This file is the executable definition of the policy schema written by
-:func:`lpv_estimators.export.to_dict` (``schema_version`` 2; it also runs
+:func:`lpv_estimators.export.to_dict` (``schema_version`` 3, whose
+``StableLPVRegressor`` block may carry a ``"warp"``; it also runs version-2 and
 version-1 policies, whose blocks have no ``lyapunov_matrix``: ``P = I``). It imports
 nothing but numpy and the standard library, so it can be copied next to a
 controller, and it is short enough to be read as the specification of a
@@ -37,14 +38,20 @@ import math
 
 import numpy as np
 
+try:  # inside the package; a controller copies _warp.py next to this file
+    from ._warp import STEP_BOUND, TranslationWarp
+except ImportError:  # pragma: no cover - the copied, stand-alone evaluator
+    from _warp import STEP_BOUND, TranslationWarp
+
 __all__ = [
     "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE", "MAX_SUBTASKS",
+    "MAX_WARP_STEPS",
     "SequenceController", "check_policy", "lyapunov_matrix", "mixture_velocity",
     "scheduling_vector",
 ]
 
 _SCHEMA = "lpv-estimators/policy"
-_READABLE_VERSIONS = (1, 2)
+_READABLE_VERSIONS = (1, 2, 3)
 _ESTIMATORS = ("StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer")
 _SCHEDULING = {"StableLPVRegressor": ("state", "extra_columns", "all_columns"),
                "SEDSRegressor": ("state",),
@@ -62,6 +69,8 @@ MAX_FEATURES = MAX_STATE + MAX_ALPHA
 MAX_COMPONENTS = 1000
 #: Largest number of subtasks ``S`` of a sequence policy.
 MAX_SUBTASKS = 100
+#: Largest number of steps of a warp (schema version 3).
+MAX_WARP_STEPS = 10_000
 #: Largest number of floats in all the arrays of a policy together, computed
 #: from ``n``, ``m``, ``C`` and ``S`` before any array is converted.
 MAX_NUMBERS = 4_000_000
@@ -288,7 +297,48 @@ def _block_arrays(estimator, version):
     # "time_scale": the unit of time in which eps is dimensionless (default 1);
     # a version-1 block may carry the (then validated) "lyapunov_matrix"
     optional = ["time_scale"] + (["lyapunov_matrix"] if version == 1 else [])
+    if version >= 3 and estimator == "StableLPVRegressor":
+        optional.append("warp")  # x_dot = J_Phi(x)^{-1} f(Phi(x)), f this block
     return required, optional
+
+
+_WARP_KEYS = ["centers", "widths", "displacements"]
+
+
+def _warp_steps(block, where):
+    """The number of steps of a block's warp (0 without), checked before any conversion."""
+    if "warp" not in block:
+        return 0
+    field = _name(where, "warp")
+    _check_keys(block["warp"], field, _WARP_KEYS)
+    return _length(block["warp"]["widths"], _name(field, "widths"), 0, MAX_WARP_STEPS,
+                   "warp steps")
+
+
+def _check_warp(warp, where, n, K):
+    """Convert and check a warp block: shapes, finite, ``rho_j > 0``."""
+    field = _name(where, "warp")
+    if K == 0:
+        for key in _WARP_KEYS:
+            if warp[key] != []:
+                raise ValueError(f"{_name(field, key)} must be an empty list (no steps).")
+        return TranslationWarp.identity(n)
+    widths = _float_array(warp["widths"], (K,), _name(field, "widths"))
+    if np.any(widths <= 0):
+        raise ValueError(f"{_name(field, 'widths')} must be positive.")
+    return TranslationWarp(_float_array(warp["centers"], (K, n), _name(field, "centers")),
+                           widths, _float_array(warp["displacements"], (K, n),
+                                                _name(field, "displacements")))
+
+
+def check_warp_certificate(warp, where):
+    """Every step ``rho_j |v_j| < exp(1/2) / sqrt(2)`` (strictly): ``Phi`` is invertible."""
+    slack = warp.slack()
+    if slack.size and not slack.min() > 0:
+        j = int(np.argmin(slack))
+        raise ValueError(
+            f"{_name(where, 'warp')} step {j} violates its invertibility bound: rho |v| = "
+            f"{(1 - slack[j]) * STEP_BOUND:.6g} >= exp(1/2) / sqrt(2) = {STEP_BOUND:.6g}.")
 
 
 def _block_numbers(estimator, C, n, m):
@@ -326,6 +376,8 @@ def _check_block(block, where, estimator, n, m, C):
     out["time_scale"] = (_real(block["time_scale"], _name(where, "time_scale"), low=0.0,
                                closed=False)
                          if "time_scale" in block else 1.0)
+    if "warp" in block:
+        out["warp"] = _check_warp(block["warp"], where, n, _warp_steps(block, where))
     return out
 
 
@@ -341,6 +393,8 @@ def _check_certificate(block, n, eps):
                 else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
         raise ValueError(f"{where}['A'] violates the stability certificate {form}: margin "
                          f"{margin:.6g} < eps = {eps:.6g}.")
+    if "warp" in block:
+        check_warp_certificate(block["warp"], where)
     return margin
 
 
@@ -357,7 +411,7 @@ def check_policy(policy, *, certificate=True):
     Checks, in this order, raising ``ValueError`` naming the field at the
     first violation (nothing is repaired or renormalised):
 
-    * the top level: ``schema``, a readable ``schema_version`` (1 or 2), a
+    * the top level: ``schema``, a readable ``schema_version`` (1, 2 or 3), a
       known ``estimator``; every required key present and no unknown key
       (``feature_names_in`` is the one optional key, ``simulation`` is
       required for a sequence and rejected otherwise);
@@ -381,7 +435,9 @@ def check_policy(policy, *, certificate=True):
       covariances (also noise, inverse, joint and termination covariances)
       and ``lyapunov_matrix`` symmetric (``1e-9`` relative) and positive
       definite (``lyapunov_matrix`` with condition number at most ``1e12``);
-      ``time_scale`` (optional, default 1) positive;
+      ``time_scale`` (optional, default 1) positive; a ``warp`` (version 3,
+      ``StableLPVRegressor`` only): ``centers`` (K, n), ``widths`` (K,)
+      positive, ``displacements`` (K, n), ``K <= MAX_WARP_STEPS``;
     * a sequence: ``topology``, ``transmat`` equal to the topology's,
       ``termination_means`` equal to the subtask attractors (eq. 21, to
       ``1e-9`` relative); ``simulation``: ``eps_corr > 0``,
@@ -389,7 +445,8 @@ def check_policy(policy, *, certificate=True):
     * with ``certificate=True``, every block's
       ``A_c^T P + P A_c >= (eps / time_scale) P`` (``P = I`` for a version-1
       block), to a relative rounding tolerance of ``1e-9``, and a margin
-      above rounding (``1e-12`` of the largest eigenvalue).
+      above rounding (``1e-12`` of the largest eigenvalue); with a warp, every
+      step's ``rho_j |v_j| < exp(1/2) / sqrt(2)`` (strictly).
 
     Parameters
     ----------
@@ -482,7 +539,7 @@ def check_policy(policy, *, certificate=True):
         C = _length(block["weights"], _name(where, "weights"), 1, MAX_COMPONENTS,
                     "components")
         sizes.append(C)
-        count += _block_numbers(estimator, C, n, m)
+        count += _block_numbers(estimator, C, n, m) + _warp_steps(block, where) * (2 * n + 1)
     if sequence:
         count += S * (n + n * n + 1 + S)
     if count > MAX_NUMBERS:
@@ -655,7 +712,8 @@ def mixture_velocity(block, x, alpha=None):
     x : array-like of shape (n_state,) or (n_points, n_state)
         One state, or one state per row.
     alpha : array-like of shape (n_alpha,) or (n_points, n_alpha), or None
-        None means ``alpha = x`` (quasi-LPV).
+        None means ``alpha = x`` (quasi-LPV; with a warp, ``alpha = Phi(x)``,
+        so pass None, not ``x``, for a quasi-LPV warped block).
 
     Returns
     -------
@@ -670,8 +728,26 @@ def mixture_velocity(block, x, alpha=None):
     so the two agree everywhere.
     """
     x = np.asarray(x, dtype=float)
+    if "warp" in block:
+        return _warped_velocity(block, x, alpha)
     alpha = x if alpha is None else np.asarray(alpha, dtype=float)
     return _mixture_velocity_and_log_density(block, x, alpha)[0]
+
+
+def _warped_velocity(block, x, alpha):
+    """``J_Phi(x)^{-1} f(Phi(x))`` of a block with a warp (schema version 3)."""
+    warp = block["warp"]
+    if not isinstance(warp, TranslationWarp):
+        warp = TranslationWarp(warp["centers"], np.reshape(warp["widths"], -1),
+                               warp["displacements"])
+    states = np.atleast_2d(x)
+    alphas = None if alpha is None else np.atleast_2d(np.asarray(alpha, dtype=float))
+
+    def latent(z):
+        return _mixture_velocity_and_log_density(block, z, z if alphas is None else alphas)[0]
+
+    velocity = warp.pull_back(states, latent)[1]
+    return velocity[0] if np.ndim(x) == 1 else velocity
 
 
 class SequenceController:

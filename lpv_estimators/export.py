@@ -12,11 +12,11 @@ and :class:`SequenceController` evaluate an exported dictionary with numpy
 only (the reference implementation of the schema, in
 ``lpv_estimators/_policy_eval.py``).
 
-Schema, version 2 (all arrays are nested lists of floats, data units)::
+Schema, version 3 (all arrays are nested lists of floats, data units)::
 
     {
       "schema": "lpv-estimators/policy",
-      "schema_version": 2,
+      "schema_version": 3,
       "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer",
       "package_version": "0.1.0",
       "n_state": n,                # state dimension (first n columns of X)
@@ -45,6 +45,11 @@ Schema, version 2 (all arrays are nested lists of floats, data units)::
       "noise_covariances": (C, n, n)        Sigma_c,xi_dot (likelihood only)
       "inverse_covariances": (C, n, n)      StableLPVRegressor / subtasks only
       "joint_means": (C, 2n), "joint_covariances": (C, 2n, 2n)   SEDSRegressor only
+      "warp": {...}                StableLPVRegressor with warp set only (version 3):
+                                   the block is then the latent system f in
+                                   z = Phi(x) (attractor z*, means of the latent
+                                   alpha) and the policy is
+                                   x_dot = J_Phi(x)^{-1} f(Phi(x)), below
 
     sequence block (HMM-LPV, S subtasks):
       "topology": "left-to-right" | "periodic"
@@ -62,6 +67,11 @@ Schema, version 2 (all arrays are nested lists of floats, data units)::
                   with the current subtask's P)
       "switch_tol": the next subtask takes over at filter weight >= 1 - switch_tol
 
+    warp (Phi = psi_K o ... o psi_1, psi_j(y) = y + exp(-rho_j^2 |y - c_j|^2) v_j):
+      "centers": (K, n)            c_j
+      "widths": (K,)               rho_j > 0, with rho_j |v_j| < exp(1/2) / sqrt(2)
+      "displacements": (K, n)      v_j
+
 The velocity of a mixture block at a state ``x`` with scheduling vector
 ``alpha`` is ``-sum_c h_c(alpha) A_c (x - x*)``, ``h_c(alpha) = pi_c
 N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``; ``P`` does
@@ -69,6 +79,10 @@ not enter it. ``P`` enters the certificate (checked again on load: a policy
 whose ``A`` violate ``A_c^T P + P A_c >= (eps / time_scale) P``, with ``eps``
 the hyperparameter, is rejected, never repaired) and the stabilizing input of
 a sequence policy (eq. 19, see :class:`SequenceController`).
+
+Changes from version 2: a ``StableLPVRegressor`` block may carry a
+``"warp"`` (see above) and the hyperparameters include ``warp``; a version-2
+file is read with ``warp=None``, its meaning.
 
 Changes from version 1: every mixture block (a single policy and each
 subtask of a sequence) has ``"lyapunov_matrix"``, and the constraint on
@@ -151,9 +165,10 @@ from ._lyapunov import LyapunovConstraint
 from ._policy import MixturePolicy, SequencePolicy, scheduling_mode
 from ._policy_eval import (
     _EQ_TOL, _ROUNDING, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE,
-    MAX_SUBTASKS, SequenceController, _float_array, check_policy, mixture_velocity,
-    scheduling_vector, whitened_margins,
+    MAX_SUBTASKS, SequenceController, _float_array, check_policy, check_warp_certificate,
+    mixture_velocity, scheduling_vector, whitened_margins,
 )
+from ._warped_policy import WarpedPolicy
 
 __all__ = [
     "MAX_ALPHA",
@@ -175,9 +190,10 @@ __all__ = [
 ]
 
 SCHEMA = "lpv-estimators/policy"
-SCHEMA_VERSION = 2
-#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I).
-READABLE_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I;
+#: versions 1-2: no ``warp``).
+READABLE_VERSIONS = (1, 2, 3)
 #: Default ``max_bytes`` of :func:`load_json`: larger files are rejected unread.
 MAX_BYTES = 64 * 2**20
 
@@ -325,6 +341,8 @@ def _checked_hyperparameters(raw, cls, version):
     params = dict(raw)
     if version == 1 and "lyapunov" in names and "lyapunov" not in params:
         params["lyapunov"] = "identity"
+    if version < 3 and "warp" in names and "warp" not in params:
+        params["warp"] = None  # predates the warp
     constraints = cls._parameter_constraints
     for key in names:
         field = f"hyperparameters[{key!r}]"
@@ -394,9 +412,15 @@ def _check_consistency(cls, params, checked):
                 f"scheduling {mode!r} does not match hyperparameters['scheduling'] = "
                 f"{params['scheduling']!r} with n_features_in = {p}, n_state = {n} "
                 f"(expected {expected!r}).")
+    warped = "warp" in checked["blocks"][0]
+    if name == "StableLPVRegressor" and warped != (params.get("warp") is not None):
+        raise ValueError("policy['warp'] must be present exactly when hyperparameters['warp'] "
+                         f"is set (it is {params.get('warp')!r}).")
     if params.get("attractor") is not None:
         fixed = _fixed_attractor(params["attractor"], n)
         attractor = checked["blocks"][0]["attractor"]
+        if warped:  # the block holds z* = Phi(x*)
+            fixed = checked["blocks"][0]["warp"].transform(fixed[None])[0]
         if not np.all(np.abs(attractor - fixed) <= _EQ_TOL * np.maximum(1.0, np.abs(fixed))):
             raise ValueError("policy['attractor'] must equal the fixed "
                              f"hyperparameters['attractor'] (to {_EQ_TOL:g} relative).")
@@ -438,6 +462,8 @@ def _validated(d):
     # verified before anything is built (no repair on load)
     for block in checked["blocks"]:
         _checked_margin(block, checked["n_state"], eps, checked["version"])
+        if "warp" in block:
+            check_warp_certificate(block["warp"], block["where"])
     _check_consistency(cls, params, checked)
     return cls, params, checked
 
@@ -517,8 +543,8 @@ def from_dict(d):
                  startprob=seq["startprob"]),
             scheduling=scheduling, output_1d=output_1d)
     else:
-        policy = MixturePolicy.from_dict(blocks[0], scheduling=scheduling,
-                                         output_1d=output_1d)
+        kind = WarpedPolicy if "warp" in blocks[0] else MixturePolicy
+        policy = kind.from_dict(blocks[0], scheduling=scheduling, output_1d=output_1d)
         if cls.__name__ == "SEDSRegressor":
             fit_info.update(max_repair=float(info["max_repair"]),
                             objective_value=float(info["objective_value"]))
@@ -714,4 +740,5 @@ def policy_velocity(d, X):
                          f"n_features_in = {p} features, got X of shape {X.shape}.")
     if not np.all(np.isfinite(X)):
         raise ValueError("X contains NaN or infinity.")
-    return mixture_velocity(checked["blocks"][0], X[..., :n], scheduling_vector(d, X))
+    alpha = None if checked["scheduling"] == "state" else scheduling_vector(d, X)
+    return mixture_velocity(checked["blocks"][0], X[..., :n], alpha)

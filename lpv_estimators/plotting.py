@@ -34,6 +34,7 @@ from ._policy import SequencePolicy
 __all__ = [
     "plot_activations",
     "plot_demonstrations",
+    "plot_lyapunov",
     "plot_rollouts",
     "plot_streamlines",
     "plot_subtasks",
@@ -492,10 +493,11 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     regions = ax.contourf(xx, yy, label, levels=np.arange(C + 1) - 0.5, colors=colors,
                           alpha=alpha)
     d = list(plane.dims)
-    means2 = block.means[:, d]
+    means_x, covariances_x = _components_in_state(block)
+    means2 = means_x[:, d]
     ellipses = []
     for c in range(C):
-        e = _ellipse(means2[c], block.covariances[c][np.ix_(d, d)], n_std, colors[c])
+        e = _ellipse(means2[c], covariances_x[c][np.ix_(d, d)], n_std, colors[c])
         ax.add_patch(e)
         ellipses.append(e)
     means = ax.scatter(means2[:, 0], means2[:, 1], c=colors, s=30, edgecolors="k",
@@ -510,6 +512,82 @@ def plot_activations(model, X=None, *, sequence_ids=None, subtask=None, ax=None,
     return Bunch(ax=ax, regions=regions, ellipses=ellipses, means=means, attractor=att,
                  demonstrations=demos, colors=colors, extent=extent, dims=plane.dims,
                  through=plane.through, slice_label=text)
+
+
+def _components_in_state(block):
+    """Means and covariances of the components in state coordinates.
+
+    For a warped policy the mixture lives in ``z = Phi(x)``: its means are
+    mapped back by ``Phi^{-1}`` and its covariances by the inverse Jacobian
+    there (to first order, ``J^{-1} Sigma J^{-T}``).
+    """
+    warp = getattr(block, "warp", None)
+    if warp is None:
+        return block.means, block.covariances
+    means = warp.inverse(block.means)
+    _, J = warp.transform_jacobian(means)
+    J_inv = np.linalg.inv(J)
+    return means, J_inv @ block.covariances @ np.swapaxes(J_inv, 1, 2)
+
+
+def plot_lyapunov(model, X=None, *, sequence_ids=None, subtask=None, ax=None, extent=None,
+                  n_grid=100, levels=6, cmap="Blues_r", dims=(0, 1), through=None):
+    """Level sets of the certificate ``V`` of a fitted model, in state coordinates.
+
+    ``V(x) = (x - x*)^T P (x - x*)``, or ``(Phi(x) - z*)^T P (Phi(x) - z*)``
+    for a model with a warp: every trajectory crosses every level set
+    inwards. Levels are spaced evenly in ``sqrt(V)`` up to the largest
+    ``sqrt(V)`` of ``X`` (of the plotted region without ``X``). For a state
+    of more dimensions, the slice through the attractor described in
+    :func:`plot_streamlines`.
+
+    Parameters
+    ----------
+    model : StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
+        A fitted quasi-LPV model (``subtask`` selects an HMMLPVSequencer's).
+    X, sequence_ids, subtask, ax, extent, n_grid, dims, through
+        As in :func:`plot_streamlines`.
+    levels : int, default=6
+        Number of level sets.
+    cmap : str, default="Blues_r"
+
+    Returns
+    -------
+    Bunch
+        ``ax``, ``contours`` (:class:`~matplotlib.contour.QuadContourSet`),
+        ``levels`` (the values of ``V``), ``demonstrations``, ``attractor``,
+        ``extent``, ``dims``, ``through``, ``slice_label``.
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> from lpv_estimators import StableLPVRegressor
+    >>> from lpv_estimators.datasets import load_lasa
+    >>> from lpv_estimators.plotting import plot_lyapunov
+    >>> lasa = load_lasa("Leaf_1", subsample=10)
+    >>> model = StableLPVRegressor(n_components=4, warp=20, random_state=0)
+    >>> model = model.fit(lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+    >>> out = plot_lyapunov(model, lasa.data, sequence_ids=lasa.sequence_ids, levels=4)
+    >>> len(out.levels)
+    4
+    """
+    block = _check_model(model, subtask)
+    plane = _plane(block, dims, through)
+    ax = _axes(ax)
+    extent = _extent(model, X, extent, plane)
+    _, _, xx, yy, uv = _grid(extent, int(n_grid))
+    V = block.lyapunov_value(plane.lift(uv)).reshape(xx.shape)
+    top = np.sqrt(V.max() if X is None else block.lyapunov_value(
+        np.asarray(X, dtype=float)[:, :block.n_state]).max())
+    values = (top * np.arange(1, int(levels) + 1) / int(levels)) ** 2
+    contours = ax.contour(xx, yy, V, levels=values, cmap=cmap, linewidths=0.9)
+    demos = [] if X is None else _draw_lines(ax, plane.project(X), sequence_ids, alpha=0.6)
+    att = _draw_attractor(ax, plane.project(block.attractor))
+    text = _finish(ax, extent, plane)
+    return Bunch(ax=ax, contours=contours, levels=values, demonstrations=demos,
+                 attractor=att, extent=extent, dims=plane.dims, through=plane.through,
+                 slice_label=text)
 
 
 def _termination_probability(model, s, points):

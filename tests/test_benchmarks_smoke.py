@@ -139,8 +139,25 @@ def test_lyapunov_shapes_one_shape(tmp_path, capsys):
     assert "median (1 shapes)" in (tmp_path / "lyapunov_shapes.md").read_text()
 
 
+def test_warp_shapes_one_shape(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("warp_shapes", BENCH.parent / "warp_shapes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rows = module.main(["--shapes", "Leaf_1", "--out", str(tmp_path)])
+    assert [r["warp"] for r in rows] == ["none", "auto"]
+    plain, warped = rows
+    assert plain["certified"] and warped["certified"] and warped["warp_slack"] > 0
+    assert warped["warp_steps"] > 0 and plain["warp_steps"] == 0
+    assert warped["dtw"] < plain["dtw"]  # Leaf_1 loops away from its goal
+    assert warped["far_converged"]
+    text = (tmp_path / "warp_shapes.md").read_text()
+    assert "median (1)" in text and "velocity_at median" in text
+    assert (tmp_path / "warp_shapes.png").stat().st_size > 100
+
+
 SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "select_subtasks.py",
-           "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py"]
+           "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
+           "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

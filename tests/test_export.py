@@ -75,7 +75,7 @@ def _starts(seq):
 def test_mixture_round_trip_is_exact(mixture_models, lasa, name):
     model = mixture_models[name]
     d = _json_round_trip(to_dict(model))
-    assert d["schema_version"] == SCHEMA_VERSION == 2
+    assert d["schema_version"] == SCHEMA_VERSION == 3
     np.testing.assert_array_equal(d["policy"]["lyapunov_matrix"], model.lyapunov_matrix_)
     assert d["estimator"] == type(model).__name__
     assert d["scheduling"] == "state"
@@ -246,18 +246,42 @@ def test_rejects_bad_input(mixture_models, sequencer):
         SequenceController(to_dict(sequencer[0])).velocity(np.zeros(2), 0.01)
 
 
-def test_evaluator_imports_only_numpy():
-    """The reference evaluator must stay portable: numpy and the standard library."""
-    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / "_policy_eval.py"
+@pytest.mark.parametrize("name", ["_policy_eval", "_warp"])
+def test_evaluator_imports_only_numpy(name):
+    """The reference evaluator must stay portable: numpy, the standard library and
+    its one companion file ``_warp.py`` (copied next to it), nothing else."""
+    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / f"{name}.py"
     tree = ast.parse(source.read_text())
     modules = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             modules.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0, "no relative imports"
+            assert node.level == 0 or node.module == "_warp", "no other relative imports"
             modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math"}
+    assert modules <= {"numpy", "math", "_warp"}
+
+
+def test_copied_evaluator_runs_alone(tmp_path, lasa):
+    """``_policy_eval.py`` and ``_warp.py`` copied into a folder run without the package."""
+    import shutil
+    import subprocess
+    import sys
+
+    package = Path(__file__).resolve().parents[1] / "lpv_estimators"
+    for name in ("_policy_eval.py", "_warp.py"):
+        shutil.copy(package / name, tmp_path / name)
+    model = StableLPVRegressor(n_components=2, warp=5, random_state=0).fit(
+        lasa.data, lasa.target)
+    (tmp_path / "policy.json").write_text(json.dumps(to_dict(model)))
+    code = ("import json, sys; import _policy_eval as e; "
+            "d = json.load(open('policy.json')); e.check_policy(d); "
+            "print(repr(e.mixture_velocity(d['policy'], [1.0, 2.0]).tolist())); "
+            "print('sklearn' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, check=True).stdout.split("\n")
+    assert np.allclose(eval(out[0]), model.predict(np.array([[1.0, 2.0]]))[0], rtol=1e-12)
+    assert out[1] == "False"
 
 
 def test_sequencer_with_external_scheduling_round_trip():
@@ -322,7 +346,7 @@ def test_learned_lyapunov_round_trip_is_exact(learned_p_model, cshape):
     # the A's are certified only in the P form: dropping P would break them
     assert _identity_margin(model.A_) < model.eps
     d = _json_round_trip(to_dict(model))
-    assert d["schema_version"] == 2
+    assert d["schema_version"] == 3
     np.testing.assert_array_equal(d["policy"]["lyapunov_matrix"], P)
     copy = from_dict(d)
     np.testing.assert_array_equal(copy.lyapunov_matrix_, P)
@@ -451,7 +475,7 @@ def test_rejects_bad_subtask_lyapunov_matrix(sequencer):
 
 def test_readable_versions(learned_p_model):
     d = to_dict(learned_p_model)
-    for version in (0, 3, None, "2", True):
+    for version in (0, 4, None, "2", True):
         with pytest.raises(ValueError, match="schema_version"):
             from_dict({**d, "schema_version": version})
 

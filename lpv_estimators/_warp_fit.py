@@ -1,0 +1,161 @@
+"""Fitting the warp: demonstrations that approach the goal, for one quadratic V.
+
+One quadratic Lyapunov function ``|z - z*|^2`` decreases along a path only
+where the path approaches ``z*``. A demonstration that loops away from its
+goal cannot be followed by such a system. The warp moves every sample
+*radially* (along the ray from the goal through it) to the distance it
+must have for the path to approach the goal all the way,
+
+    r~_i = max(r_i, r~_{i+1} + slope * |x_{i+1} - x_i|),   r~_last = r_last,
+
+the smallest non-increasing profile above the demonstration's own distance
+``r_i = |x_i - x*|`` that still falls by ``slope`` per unit of path length:
+where a demonstration already approaches, nothing moves. The warp is then
+fitted greedily to these targets (:func:`fit_translation_warp`), one bump per
+step, each step the best one found and kept inside its invertibility bound.
+
+All in the estimators' dimensionless units (one scale for the state), so the
+result does not depend on the data's units.
+"""
+
+import numpy as np
+
+from ._warp import STEP_BOUND, TranslationWarp
+
+__all__ = ["fit_translation_warp", "monotone_targets", "sequence_bounds"]
+
+#: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
+STEP_FRACTION = 0.9
+#: inverse widths tried for every step (dimensionless units: the state's RMS spread is 1)
+WIDTHS = np.geomspace(0.3, 4.0, 16)
+#: the largest errors whose samples are tried as the next step's centre
+N_CANDIDATES = 10
+#: the least distance between two candidate centres of one step (dimensionless)
+SEPARATION = 0.15
+#: samples the warp is fitted on (an even stride through the data above it)
+MAX_FIT_SAMPLES = 1000
+#: decrease of the target distance to the goal per unit path length
+SLOPE = 0.05
+#: a step that removes less than this fraction of the initial squared error ends the fit
+GAIN_TOL = 1e-5
+
+
+def sequence_bounds(sequence_ids, state):
+    """``(start, stop)`` of every demonstration, in sample order.
+
+    With ``sequence_ids`` the contiguous runs of equal ids. Without, a new
+    demonstration starts wherever consecutive samples are more than 20
+    times the median step apart (concatenated demonstrations jump from one
+    goal to the next start).
+    """
+    n = state.shape[0]
+    if sequence_ids is not None:
+        ids = np.asarray(sequence_ids)
+        cuts = np.flatnonzero(ids[1:] != ids[:-1]) + 1
+    else:
+        step = np.linalg.norm(np.diff(state, axis=0), axis=1)
+        typical = np.median(step) if step.size else 0.0
+        cuts = np.flatnonzero(step > 20.0 * typical) + 1 if typical > 0 else np.array([], int)
+    edges = np.concatenate([[0], cuts, [n]]).astype(int)
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def monotone_targets(state, bounds, goal, slope=SLOPE):
+    """Every sample moved along its ray from ``goal`` to the approaching distance.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n)
+    bounds : list of (start, stop)
+        The demonstrations (:func:`sequence_bounds`).
+    goal : ndarray of shape (n,)
+    slope : float
+        Decrease of the target distance per unit path length.
+
+    Returns
+    -------
+    ndarray of shape (n_samples, n)
+    """
+    targets = state.copy()
+    for start, stop in bounds:
+        x = state[start:stop]
+        r = np.linalg.norm(x - goal, axis=1)
+        fall = slope * np.linalg.norm(np.diff(x, axis=0), axis=1)
+        # r~_i = max_{k >= i} (r_k + slope * path length from i to k): a reversed running max
+        ahead = np.concatenate([np.cumsum(fall[::-1])[::-1], [0.0]])  # path from i to the end
+        profile = np.maximum.accumulate((r - ahead)[::-1])[::-1] + ahead
+        scale = np.divide(profile, r, out=np.ones_like(r), where=r > 0)
+        targets[start:stop] = goal + (x - goal) * scale[:, None]
+    return targets
+
+
+def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
+                         n_candidates=N_CANDIDATES, separation=SEPARATION,
+                         max_samples=MAX_FIT_SAMPLES, gain_tol=GAIN_TOL):
+    """Greedy fit of ``Phi`` with ``Phi(state) ~ targets``, at most ``n_steps`` steps.
+
+    Each step tries as its centre the ``n_candidates`` samples of largest
+    error that are at least ``separation`` apart (so one region whose
+    targets cannot all be met does not take every candidate), with every
+    inverse width in ``widths``; for each pair the
+    displacement is the least-squares one, shortened to ``STEP_FRACTION``
+    of the step bound; the pair that lowers the squared error most is kept.
+    The fit ends after ``n_steps`` steps or when a step removes less than
+    ``gain_tol`` of the initial squared error.
+
+    Parameters
+    ----------
+    state, targets : ndarrays of shape (n_samples, n)
+    n_steps : int
+
+    Returns
+    -------
+    TranslationWarp
+    """
+    stride = max(1, -(-state.shape[0] // max_samples))
+    y = np.array(state[::stride], dtype=float)
+    goal = np.asarray(targets[::stride], dtype=float)
+    widths = np.asarray(widths, dtype=float)
+    longest = STEP_FRACTION * STEP_BOUND / widths
+    first = None
+    centers, chosen_widths, displacements = [], [], []
+    for _ in range(n_steps):
+        error = goal - y
+        squared = np.einsum("ij,ij->i", error, error)
+        first = squared.sum() if first is None else first
+        candidates = y[_spread_worst(y, squared, n_candidates, separation)]
+        d2 = np.sum((y[None] - candidates[:, None]) ** 2, axis=2)  # (K, N)
+        bumps = np.exp(-(widths ** 2)[None, :, None] * d2[:, None])  # (K, W, N)
+        pull = np.einsum("kwn,nj->kwj", bumps, error)
+        mass = np.einsum("kwn,kwn->kw", bumps, bumps)
+        v = pull / mass[..., None]
+        length = np.linalg.norm(v, axis=2)
+        v *= np.minimum(1.0, longest[None] / np.maximum(length, 1e-300))[..., None]
+        gain = 2 * np.einsum("kwj,kwj->kw", v, pull) - np.einsum("kwj,kwj->kw", v, v) * mass
+        k, w = np.unravel_index(np.argmax(gain), gain.shape)
+        if not gain[k, w] > gain_tol * first:
+            break
+        centers.append(candidates[k].copy())
+        chosen_widths.append(widths[w])
+        displacements.append(v[k, w].copy())
+        y += bumps[k, w][:, None] * v[k, w]
+    n = state.shape[1]
+    return TranslationWarp(np.reshape(centers, (-1, n)), np.asarray(chosen_widths),
+                           np.reshape(displacements, (-1, n)))
+
+
+def _spread_worst(y, squared, n_candidates, separation):
+    """Indices of the largest errors, greedily, each ``separation`` from those before."""
+    order = np.argsort(squared)[::-1]
+    order = order[squared[order] > 0]
+    chosen = []
+    free = np.ones(order.size, dtype=bool)
+    points = y[order]
+    for _ in range(n_candidates):
+        left = np.flatnonzero(free)
+        if left.size == 0:
+            break
+        first = left[0]
+        chosen.append(order[first])
+        free &= np.sum((points - points[first]) ** 2, axis=1) >= separation ** 2
+    return np.asarray(chosen, dtype=int)

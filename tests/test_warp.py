@@ -1,0 +1,264 @@
+"""The learned warp: a diffeomorphism, an exact certificate, export, units, sklearn."""
+
+import json
+import pickle
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sklearn.model_selection import GridSearchCV, GroupKFold
+
+from lpv_estimators import StableLPVRegressor
+from lpv_estimators._warp import STEP_BOUND, TranslationWarp
+from lpv_estimators._warp_fit import monotone_targets, sequence_bounds
+from lpv_estimators.datasets import load_lasa
+from lpv_estimators.export import from_dict, policy_velocity, to_dict
+
+
+def random_warp(rng, n, n_steps, fraction=0.9):
+    """Steps at random, each using ``fraction`` of its invertibility bound."""
+    centers = rng.normal(size=(n_steps, n))
+    widths = rng.uniform(0.3, 4.0, n_steps)
+    directions = rng.normal(size=(n_steps, n))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return TranslationWarp(centers, widths, directions * (fraction * STEP_BOUND / widths)[:, None])
+
+
+def fit_quiet(model, X, y, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return model.fit(X, y, **kw)
+
+
+@pytest.fixture(scope="module")
+def leaf():
+    return load_lasa("Leaf_1", subsample=4)
+
+
+@pytest.fixture(scope="module")
+def warped(leaf):
+    model = StableLPVRegressor(n_components=5, warp=40, random_state=0)
+    return fit_quiet(model, leaf.data, leaf.target, sequence_ids=leaf.sequence_ids)
+
+
+# ------------------------------------------------------------------ the diffeomorphism
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 5), n_steps=st.integers(1, 30),
+       fraction=st.floats(0.05, 0.999))
+def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
+    rng = np.random.default_rng(seed)
+    warp = random_warp(rng, n, n_steps, fraction)
+    assert warp.slack().min() > 0
+    x = np.vstack([rng.normal(size=(40, n)) * 2, rng.normal(size=(5, n)) * 1e3])
+    z = warp.transform(x)
+    assert np.allclose(warp.inverse(z), x, rtol=0, atol=1e-10 * max(1, np.abs(x).max()))
+    assert np.all(np.linalg.norm(z - x, axis=1) <= warp.max_displacement() + 1e-12)
+    # the Jacobian against central differences, and never singular
+    _, J = warp.transform_jacobian(x[:10])
+    h = 1e-6
+    for k in range(n):
+        e = np.zeros(n)
+        e[k] = h
+        fd = (warp.transform(x[:10] + e) - warp.transform(x[:10] - e)) / (2 * h)
+        assert np.allclose(J[:, :, k], fd, atol=1e-6)
+    assert np.all(np.abs(np.linalg.det(J)) > 0)
+
+
+def test_passes_agree_with_the_jacobian():
+    rng = np.random.default_rng(1)
+    warp = random_warp(rng, 3, 20)
+    x, u = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    z, J = warp.transform_jacobian(x)
+    z2, Ju = warp.push_forward(x, u)
+    assert np.allclose(z2, z) and np.allclose(Ju, np.einsum("ijk,ik->ij", J, u))
+    w = rng.normal(size=(50, 3))
+    z3, v = warp.pull_back(x, lambda zz: w)
+    assert np.allclose(z3, z) and np.allclose(np.einsum("ijk,ik->ij", J, v), w)
+    for i in range(5):
+        z1, v1 = warp.pull_back_one(x[i], lambda zz: w[i])
+        assert np.allclose(z1, z[i], atol=1e-14) and np.allclose(v1, v[i], atol=1e-13)
+
+
+def test_units_change_keeps_the_warp():
+    rng = np.random.default_rng(2)
+    warp = random_warp(rng, 2, 10)
+    offset, scale = np.array([3.0, -1.0]), 250.0
+    moved = warp.in_units(offset, scale)
+    x = rng.normal(size=(20, 2))
+    assert np.allclose(moved.transform(offset + scale * x), offset + scale * warp.transform(x))
+    assert np.allclose(moved.slack(), warp.slack())
+
+
+def test_monotone_targets_approach_the_goal():
+    t = np.linspace(0, 2 * np.pi, 200)
+    loop = np.column_stack([np.cos(t) * (1 + t), np.sin(t) * (1 + t)])[::-1]  # spirals in
+    out = np.vstack([loop[:50][::-1] * 0.5, loop])  # first moves away, then in
+    goal = out[-1]
+    targets = monotone_targets(out, [(0, len(out))], goal)
+    r = np.linalg.norm(targets - goal, axis=1)
+    assert np.all(np.diff(r) < 0)  # strictly decreasing towards the goal
+    approaching = np.linalg.norm(out - goal, axis=1)
+    assert np.all(r >= approaching - 1e-12)  # only moved outwards
+    # rays kept: the direction from the goal does not change
+    cos = np.sum((targets - goal) * (out - goal), axis=1)
+    assert np.all(cos[:-1] > 0)
+
+
+def test_sequence_bounds_without_ids_split_at_jumps():
+    a = np.column_stack([np.linspace(0, 1, 50), np.zeros(50)])
+    b = a + [10.0, 5.0]
+    assert sequence_bounds(None, np.vstack([a, b])) == [(0, 50), (50, 100)]
+    assert sequence_bounds(np.r_[np.zeros(50), np.ones(50)], np.vstack([a, b])) == [
+        (0, 50), (50, 100)]
+
+
+# ------------------------------------------------------------------ the fitted model
+
+def test_fitted_warp_is_certified(warped):
+    assert warped.stability_margin_ >= warped.eps
+    assert 0 < warped.warp_slack_ <= 1
+    assert np.all(warped.warp_.slack() > 0)
+    assert 0 < warped.warp_.n_steps <= 40
+    assert np.allclose(warped.warp_.transform(warped.attractor_[None])[0],
+                       warped.latent_attractor_, atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([1.0, 10.0, 1e3, 1e6]))
+def test_lyapunov_function_decreases_everywhere(warped, seed, scale):
+    """``V_dot = 2 (Phi(x) - z*)^T P J_Phi(x) x_dot < 0`` at random states, also far ones."""
+    rng = np.random.default_rng(seed)
+    x = warped.attractor_ + scale * rng.normal(size=(200, 2))
+    z, u = warped.policy_.push_forward(x, warped.predict(x))
+    d = z - warped.latent_attractor_
+    v_dot = 2 * np.einsum("ij,jk,ik->i", d, warped.lyapunov_matrix_, u)
+    V = np.einsum("ij,jk,ik->i", d, warped.lyapunov_matrix_, d)
+    # the certified decay: V_dot <= -(eps / time_scale) V, to rounding
+    bound = -(warped.eps / warped.time_scale_) * V
+    assert np.all(v_dot <= bound + 1e-9 * np.abs(bound) + 1e-300)
+
+
+def test_rollouts_follow_a_looping_shape(leaf, warped):
+    """Leaf_1 moves away from its goal: the warp follows it, no warp cannot."""
+    plain = fit_quiet(StableLPVRegressor(n_components=5, random_state=0), leaf.data,
+                      leaf.target, sequence_ids=leaf.sequence_ids)
+    first = leaf.data[leaf.sequence_ids == 0]
+    dt = float(np.median(np.diff(leaf.time[leaf.sequence_ids == 0])))
+    errors = []
+    for model in (plain, warped):
+        path = model.simulate(first[0], dt=dt, n_steps=len(first) - 1, method="rk4")[0]
+        errors.append(np.mean(np.linalg.norm(path - first, axis=1)))
+    assert errors[1] < 0.5 * errors[0]
+    assert np.linalg.norm(warped.attractor_ - leaf.attractor) < 2.0  # mm
+    far = warped.simulate(warped.attractor_ + [300.0, -300.0], dt=0.05, n_steps=4000)
+    assert np.linalg.norm(far[0, -1] - warped.attractor_) < 1.0
+
+
+def test_zero_steps_is_the_unwarped_model(leaf):
+    kw = dict(n_components=3, random_state=0)
+    plain = fit_quiet(StableLPVRegressor(**kw), leaf.data, leaf.target)
+    zero = fit_quiet(StableLPVRegressor(warp=0, **kw), leaf.data, leaf.target)
+    assert zero.warp_.n_steps == 0
+    assert np.array_equal(zero.predict(leaf.data), plain.predict(leaf.data))
+    assert np.allclose(zero.score_samples(leaf.data, leaf.target),
+                       plain.score_samples(leaf.data, leaf.target))
+
+
+def test_velocity_at_and_predict_agree(leaf, warped):
+    X = np.vstack([leaf.data[::7], warped.attractor_ + 1e4])
+    at = np.array([warped.velocity_at(x) for x in X])
+    assert np.allclose(at, warped.predict(X), rtol=1e-12, atol=1e-12)
+
+
+def test_units_do_not_change_the_fit(leaf):
+    kw = dict(n_components=3, warp=15, random_state=0)
+    mm = fit_quiet(StableLPVRegressor(**kw), leaf.data, leaf.target,
+                   sequence_ids=leaf.sequence_ids)
+    metres = fit_quiet(StableLPVRegressor(**kw), leaf.data / 1000, leaf.target / 1000,
+                       sequence_ids=leaf.sequence_ids)
+    assert np.allclose(metres.predict(leaf.data / 1000) * 1000, mm.predict(leaf.data),
+                       rtol=1e-6, atol=1e-6 * np.abs(leaf.target).max())
+
+
+def test_determinism_and_pickle(leaf, warped):
+    again = fit_quiet(StableLPVRegressor(n_components=5, warp=40, random_state=0),
+                      leaf.data, leaf.target, sequence_ids=leaf.sequence_ids)
+    assert np.array_equal(again.predict(leaf.data), warped.predict(leaf.data))
+    copy = pickle.loads(pickle.dumps(warped))
+    assert np.array_equal(copy.predict(leaf.data), warped.predict(leaf.data))
+
+
+# ------------------------------------------------------------------ export (schema v3)
+
+def test_export_round_trip(leaf, warped):
+    d = json.loads(json.dumps(to_dict(warped)))
+    assert d["schema_version"] == 3 and "warp" in d["policy"]
+    copy = from_dict(d)
+    assert np.array_equal(copy.predict(leaf.data), warped.predict(leaf.data))
+    assert np.allclose(policy_velocity(d, leaf.data), warped.predict(leaf.data),
+                       rtol=1e-10, atol=1e-10)
+
+
+def test_export_rejects_a_broken_warp(warped):
+    d = to_dict(warped)
+    d["policy"]["warp"]["widths"][0] *= 1e3
+    with pytest.raises(ValueError, match="invertibility bound"):
+        from_dict(d)
+    d = to_dict(warped)
+    del d["policy"]["warp"]
+    with pytest.raises(ValueError, match="warp"):
+        from_dict(d)
+    d = to_dict(warped)
+    d["policy"]["warp"]["centers"] = d["policy"]["warp"]["centers"][:-1]
+    with pytest.raises(ValueError, match="centers"):
+        from_dict(d)
+
+
+def test_version_2_files_read_without_warp(leaf):
+    model = fit_quiet(StableLPVRegressor(n_components=2, random_state=0), leaf.data,
+                      leaf.target)
+    d = to_dict(model)
+    d["schema_version"] = 2
+    del d["hyperparameters"]["warp"]
+    assert from_dict(d).warp is None
+
+
+# ------------------------------------------------------------------ parameters, search
+
+@pytest.mark.parametrize("bad", ["automatic", -1, 1.5])
+def test_bad_warp_parameter(leaf, bad):
+    with pytest.raises(ValueError, match="warp"):
+        StableLPVRegressor(warp=bad).fit(leaf.data, leaf.target)
+
+
+def test_grid_search_over_the_warp_size(leaf):
+    search = GridSearchCV(StableLPVRegressor(n_components=3, random_state=0),
+                          {"warp": [None, 10]}, cv=GroupKFold(n_splits=2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        search.fit(leaf.data[::2], leaf.target[::2], groups=leaf.sequence_ids[::2])
+    assert search.best_params_["warp"] in (None, 10)
+    assert np.all(np.isfinite(search.cv_results_["mean_test_score"]))
+
+
+def test_plots_of_a_warped_model(leaf, warped):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lpv_estimators.plotting import plot_activations, plot_lyapunov, plot_streamlines
+
+    fig, axes = plt.subplots(1, 3)
+    out = plot_lyapunov(warped, leaf.data, sequence_ids=leaf.sequence_ids, ax=axes[0])
+    assert len(out.levels) == 6 and np.all(np.diff(out.levels) > 0)
+    plot_streamlines(warped, leaf.data, sequence_ids=leaf.sequence_ids, ax=axes[1])
+    act = plot_activations(warped, leaf.data, ax=axes[2])
+    # the component means are drawn in x: near the demonstrations, not in z
+    centres = act.means.get_offsets()
+    nearest = np.min(np.linalg.norm(centres[:, None] - leaf.data[None], axis=2), axis=1)
+    assert np.all(nearest < 0.1 * np.ptp(leaf.data, axis=0).max())
+    plt.close(fig)
