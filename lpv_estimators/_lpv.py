@@ -1,6 +1,7 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
 import warnings
+from dataclasses import replace
 from numbers import Integral, Real
 
 import numpy as np
@@ -22,11 +23,12 @@ from ._lpv_em import (
 from ._stable_qp import check_solver
 from ._threads import one_thread, sklearn_lock
 from ._units import Standardizer
-from ._warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
-from ._warped_policy import WarpedPolicy
 from ._validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
+from ._warp import TranslationWarp
+from ._warp_fit import fit_translation_warp, monotone_targets, rollout_error, sequence_bounds
+from ._warped_policy import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
 
@@ -306,14 +308,6 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             attractor_init=self.attractor_init, lyapunov=self.lyapunov,
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
-        warp = None
-        if self.warp is not None:
-            warp = self._fit_warp(z, u, sequence_ids, settings)
-            z, u = warp.push_forward(z, u)
-            a = z if quasi else a
-            if fixed is not None:
-                fixed = warp.transform(fixed[None])[0]
-                settings.fixed_attractor = fixed
         warm = self.warm_start and previous is not None
         if warm and (previous.n_components != self.n_components
                      or previous.n_state != n_state
@@ -322,15 +316,29 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                 "warm_start=True but n_components or the data's dimensions changed since "
                 "the last fit: fitting from a new initialization.", UserWarning)
             warm = False
-        rng = check_random_state(self.random_state)
-        if warm:
-            inits = [self._warm_responsibilities(a, z, u, previous, scaler)]
-        else:
-            inits = [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
-        best = best_of_restarts(
-            fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
-            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose,
-        )
+
+        def initial(a, z, u):
+            # per candidate (the same seeds for an int random_state): each warp's EM
+            # is the plain EM on its latent data
+            if warm:
+                return [self._warm_responsibilities(a, z, u, previous, scaler)]
+            rng = check_random_state(self.random_state)
+            return [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
+
+        bounds = sequence_bounds(sequence_ids, z)
+        candidates, info = [None], {}
+        if self.warp is not None:
+            warp = self._fit_warp(z, u, bounds, settings)
+            candidates = ([TranslationWarp.identity(n_state), warp]
+                          if self.warp == "auto" and quasi else [warp])
+        fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
+        choice = 0
+        if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
+            errors = [rollout_error(best.params, warp, z, u, bounds)
+                      for (best, _), warp in zip(fits, candidates)]
+            choice = int(np.argmin(errors))
+            info["warp_rollout_errors"] = np.array(errors)
+        best, warp = fits[choice][0], candidates[choice]
         params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
         policy = self._new_policy(
@@ -344,7 +352,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         return self._certify_and_publish(
             policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
-            solver_info=best.diagnostics.as_dict())
+            solver_info=best.diagnostics.as_dict(), **info)
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
@@ -359,12 +367,31 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             resp /= resp.sum(axis=1, keepdims=True)
         return resp
 
-    def _fit_warp(self, state, velocity, sequence_ids, settings):
+    def _fit_warp(self, state, velocity, bounds, settings):
         """``Phi`` (dimensionless units) towards the initial attractor's monotone targets."""
         goal = initial_attractor(state, velocity, settings)
-        targets = monotone_targets(state, sequence_bounds(sequence_ids, state), goal)
+        targets = monotone_targets(state, bounds, goal)
         n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
         return fit_translation_warp(state, targets, n_steps)
+
+    def _run_em(self, z, u, a, warp, settings, initial):
+        """LPV-EM on the data, warped by ``warp`` (None: as they are); ``(best, warp)``.
+
+        ``initial(a, z, u)`` gives the restarts' initial responsibilities.
+        """
+        if warp is not None:
+            quasi = a is z
+            z, u = warp.push_forward(z, u)
+            a = z if quasi else a
+            if settings.fixed_attractor is not None:
+                settings = replace(settings, fixed_attractor=warp.transform(
+                    settings.fixed_attractor[None])[0])
+        inits = initial(a, z, u)
+        best = best_of_restarts(
+            fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
+            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose,
+        )
+        return best, warp
 
     def _warm_responsibilities(self, alpha, state, velocity, previous, scaler):
         """Responsibilities of the previous model's (latent) system, dimensionless data."""

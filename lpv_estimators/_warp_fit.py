@@ -20,9 +20,11 @@ result does not depend on the data's units.
 
 import numpy as np
 
+from ._policy import MixturePolicy
 from ._warp import STEP_BOUND, TranslationWarp
+from .metrics import dtw_distance
 
-__all__ = ["fit_translation_warp", "monotone_targets", "sequence_bounds"]
+__all__ = ["fit_translation_warp", "monotone_targets", "rollout_error", "sequence_bounds"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -38,6 +40,8 @@ MAX_FIT_SAMPLES = 1000
 SLOPE = 0.05
 #: a step that removes less than this fraction of the initial squared error ends the fit
 GAIN_TOL = 1e-5
+#: rollout_error compares at most this many points of every demonstration
+ROLLOUT_POINTS = 100
 
 
 def sequence_bounds(sequence_ids, state):
@@ -159,3 +163,45 @@ def _spread_worst(y, squared, n_candidates, separation):
         chosen.append(order[first])
         free &= np.sum((points - points[first]) ** 2, axis=1) >= separation ** 2
     return np.asarray(chosen, dtype=int)
+
+
+def rollout_error(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS):
+    """Mean DTW between every demonstration and the model's rollout from its start.
+
+    The rollout integrates the latent system ``z_dot = f(z)`` (RK4) from
+    ``Phi(x_0)`` over the demonstration's duration and maps it back by
+    ``Phi^{-1}`` (the warped policy's trajectory exactly, since ``Phi``
+    conjugates the two systems; ``warp=None``: the identity). The time step
+    of a demonstration is estimated from its samples
+    (``median |x_{i+1} - x_i| / |x_dot_i|``) and taken ``len / n_points``
+    samples at a time; the DTW compares the rollout with every so-many-th
+    sample. Quasi-LPV models, dimensionless units.
+    """
+    latent = MixturePolicy(params.attractor, params.A, params.weights, params.means,
+                           params.covariances, lyapunov_matrix=params.lyapunov_matrix)
+    errors = []
+    for start, stop in bounds:
+        x, v = state[start:stop], velocity[start:stop]
+        if stop - start < 2:
+            continue
+        step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        speed = np.linalg.norm(v[:-1], axis=1)
+        dt = float(np.median(step[speed > 0] / speed[speed > 0])) if np.any(speed > 0) else 0.0
+        stride = max(1, -(-(stop - start) // n_points))
+        target = x[::stride]
+        z = x[:1] if warp is None else warp.transform(x[:1])
+        path = [z[0]]
+        h = dt * stride
+        with np.errstate(all="ignore"):
+            for _ in range(len(target) - 1):
+                k1 = latent.velocity(z, z)
+                k2 = latent.velocity(z + 0.5 * h * k1, z + 0.5 * h * k1)
+                k3 = latent.velocity(z + 0.5 * h * k2, z + 0.5 * h * k2)
+                k4 = latent.velocity(z + h * k3, z + h * k3)
+                z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+                path.append(z[0])
+        path = np.array(path)
+        if warp is not None:
+            path = warp.inverse(path)
+        errors.append(dtw_distance(target, path) if np.all(np.isfinite(path)) else np.inf)
+    return float(np.mean(errors)) if errors else 0.0
