@@ -72,6 +72,7 @@ def _expected_failed_checks(estimator):
 @parametrize_with_checks(
     [
         StableLPVRegressor(n_components=2, max_iter=20, random_state=0),
+        StableLPVRegressor(n_components=2, max_iter=20, warp="auto", random_state=0),
         SEDSRegressor(n_components=2, max_iter=20, random_state=0),
         HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=5, random_state=0),
     ],
