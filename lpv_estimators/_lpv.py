@@ -34,6 +34,9 @@ __all__ = ["StableLPVRegressor"]
 
 #: warp steps of ``warp="auto"``
 AUTO_WARP_STEPS = 150
+#: decrease of the warp's target distance to the goal per unit path length; "auto" tries
+#: each (and no warp), an int the first
+AUTO_WARP_SLOPES = (0.05, 0.2)
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -114,9 +117,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         initial attractor to the smallest distance profile that approaches
         the goal all the way (nothing moves where a demonstration already
         approaches), fitted greedily, one step at a time. None: no warp
-        (``Phi`` the identity: today's model). ``"auto"``: at most
-        ``AUTO_WARP_STEPS = 150`` steps; an int: at most that many steps
-        (0 is the identity warp). Requires the demonstrations' order:
+        (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
+        at most ``AUTO_WARP_STEPS = 150`` steps for two target slopes are
+        fitted, and the model whose rollouts from the demonstrations' starts
+        follow them best is kept (``warp_rollout_errors_``); an int: a warp of
+        at most that many steps, always kept (0 is the identity warp). Requires the demonstrations' order:
         pass ``sequence_ids`` (without them a new demonstration is assumed
         wherever consecutive samples jump by more than 20 median steps).
     reg_covar : float, default=1e-6
@@ -161,6 +166,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
     latent_attractor_ : ndarray of shape (n_state,)
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
+    warp_rollout_errors_ : ndarray of shape (3,)
+        Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
+        of the training rollouts without a warp and with the two warps; the
+        smallest was kept.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -327,10 +336,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
         bounds = sequence_bounds(sequence_ids, z)
         candidates, info = [None], {}
-        if self.warp is not None:
-            warp = self._fit_warp(z, u, bounds, settings)
-            candidates = ([TranslationWarp.identity(n_state), warp]
-                          if self.warp == "auto" and quasi else [warp])
+        if self.warp == "auto" and quasi:
+            candidates = [TranslationWarp.identity(n_state)] + [
+                self._fit_warp(z, u, bounds, settings, slope) for slope in AUTO_WARP_SLOPES]
+        elif self.warp is not None:
+            candidates = [self._fit_warp(z, u, bounds, settings, AUTO_WARP_SLOPES[0])]
         fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
         if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
@@ -367,10 +377,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             resp /= resp.sum(axis=1, keepdims=True)
         return resp
 
-    def _fit_warp(self, state, velocity, bounds, settings):
+    def _fit_warp(self, state, velocity, bounds, settings, slope):
         """``Phi`` (dimensionless units) towards the initial attractor's monotone targets."""
         goal = initial_attractor(state, velocity, settings)
-        targets = monotone_targets(state, bounds, goal)
+        targets = monotone_targets(state, bounds, goal, slope)
         n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
         return fit_translation_warp(state, targets, n_steps)
 
