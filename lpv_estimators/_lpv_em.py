@@ -21,6 +21,7 @@ from ._gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
     weighted_gaussians,
 )
+from ._hinge_barrier import hinge_lmi
 from ._lyapunov import LyapunovConstraint
 from ._stable_qp import SolverDiagnostics, solve_stable_lsq
 from ._threads import sklearn_lock
@@ -210,6 +211,37 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     return A, cuts
 
 
+def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000):
+    """Rows ``vec(S_i)`` of the Lyapunov step's hinge terms ``s_i(P) = <S_i, P>``.
+
+    ``S_i = w_i (sym(d_i v_i^T) / (|d_i| |v_i|) + delta d_i d_i^T / |d_i|^2)``
+    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i``, ``w_i = |v_i| / mean |v|``
+    and ``delta = margin``; samples at the attractor or at rest are left out.
+    Above ``max_samples`` samples, a subset of that many: ``P`` has
+    ``n (n + 1) / 2`` entries, which such a spread pins down; the subset is
+    taken in position order, so it does not depend on the order of the rows.
+
+    Returns
+    -------
+    ndarray of shape (n_kept, n * n)
+    """
+    n = state.shape[1]
+    if state.shape[0] > max_samples:
+        keep = np.lexsort(state.T[::-1])[
+            np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
+        state, velocity = state[keep], velocity[keep]
+    d = state - attractor
+    d_norm = np.linalg.norm(d, axis=1)
+    norm = d_norm * np.linalg.norm(velocity, axis=1)
+    keep = norm > 1e-12 * max(norm.max(), 1e-300)
+    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    dn = d[keep] / d_norm[keep, None]
+    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
+    speed = np.linalg.norm(velocity[keep], axis=1)
+    return S * (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
+
+
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
                     margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
                     max_samples=20000):
@@ -223,52 +255,52 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
 
     with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i`` and ``w_i = |v_i| /
     mean |v|``, subject to ``P >= I`` (the normalisation
-    ``lambda_min(P) >= 1``). Each ``s_i`` is linear in ``P`` and invariant to
-    the scale of ``d_i`` and ``v_i``; the weights turn the sum over samples
-    into one over arc length, so the objective measures how much of the
-    demonstrated paths climbs ``V``. The hinge (not its square) lets the
-    stretches no quadratic ``V`` can explain stay violated rather than pull
-    ``P`` back towards ``I`` (measured on LASA: median DTW 1013 vs 1568 mm
-    with the squared hinge on the 8 shapes of the user guide).
+    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows`. Each ``s_i`` is
+    linear in ``P`` and invariant to the scale of ``d_i`` and ``v_i``; the
+    weights turn the sum over samples into one over arc length, so the
+    objective measures how much of the demonstrated paths climbs ``V``. The
+    hinge (not its square) lets the stretches no quadratic ``V`` can explain
+    stay violated rather than pull ``P`` back towards ``I`` (measured on
+    LASA: median DTW 1013 vs 1568 mm with the squared hinge on the 8 shapes
+    of the user guide).
 
-    Convex in ``P``. Solved by majorize-minimize: ``max(0, s) = (s + |s|)/2``
-    and ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
+    Convex in ``P``, and solved exactly by the interior-point method of
+    :func:`~lpv_estimators._hinge_barrier.hinge_lmi`, warm-started at the
+    previous ``P``. Should it stop short of its tolerances, majorize-minimize
+    rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
+    ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
     helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
-    antisymmetric part the ridge sets to zero. The rounds stop when one
-    improves the objective by less than ``tol`` relative. (1e-3 would make
-    the LASA fits 20% faster, median DTW 880 mm against 878, but it stops
-    2% above the optimum: the rounds converge sublinearly.)
+    antisymmetric part the ridge sets to zero -- until one improves the
+    objective by less than ``tol`` relative.
 
     Returns
     -------
     P : ndarray of shape (n, n)
         Symmetric, ``lambda_min(P) >= 1``.
     cuts : list
-        Cutting planes, to warm-start the next call.
+        Cutting planes of the fallback rounds, to warm-start the next call.
     """
     n = state.shape[1]
-    if state.shape[0] > max_samples:
-        # P has n (n + 1) / 2 entries: a spread of max_samples samples pins it
-        # down; the subset is taken in position order, so it does not depend
-        # on the order of the rows
-        keep = np.lexsort(state.T[::-1])[
-            np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
-        state, velocity = state[keep], velocity[keep]
-    d = state - attractor
-    d_norm = np.linalg.norm(d, axis=1)
-    norm = d_norm * np.linalg.norm(velocity, axis=1)
-    keep = norm > 1e-12 * max(norm.max(), 1e-300)
-    # s_i(P) = <P, S_i> for symmetric P
-    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
-    S = 0.5 * (S + np.swapaxes(S, 1, 2))
-    dn = d[keep] / d_norm[keep, None]
-    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
-    speed = np.linalg.norm(velocity[keep], axis=1)
-    S *= (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
-    eye = np.eye(n).ravel()
+    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples)
     lam = ridge * max(len(S), 1)
-    P = np.eye(n) if P is None else P
+    point = hinge_lmi(S, lam, P)
+    if diagnostics is not None:
+        diagnostics.add_newton(point.n_newton)
+    best = point.P
+    if not point.converged:
+        best, cuts = _lyapunov_mm(S, lam, point.P, solver, cuts, max_rounds, tol, floor,
+                                  diagnostics)
+    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
+    w, V = np.linalg.eigh(0.5 * (best + best.T))
+    P = (V * np.maximum(w, 1.0)) @ V.T
+    return 0.5 * (P + P.T), cuts
+
+
+def _lyapunov_mm(S, lam, P, solver, cuts, max_rounds, tol, floor, diagnostics):
+    """Majorize-minimize rounds on the Lyapunov step's objective from ``P``."""
+    n = P.shape[0]
+    eye = np.eye(n).ravel()
     linear = 0.5 * S.sum(axis=0) - 2.0 * lam * eye
     best_value, best = np.inf, P
     for _ in range(max_rounds):
@@ -288,10 +320,7 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
         cuts = res.cuts
         P = res.x.reshape(n, n)
         P = 0.5 * (P + P.T)
-    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
-    w, V = np.linalg.eigh(best)
-    P = (V * np.maximum(w, 1.0)) @ V.T
-    return 0.5 * (P + P.T), cuts
+    return best, cuts
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):

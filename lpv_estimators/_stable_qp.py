@@ -32,6 +32,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from ._lmi_2x2 import solve_2x2_blocks
 from ._lmi_barrier import barrier_stable_lsq
 from ._lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
@@ -138,6 +139,11 @@ class SolverDiagnostics:
         self.max_repair = max(self.max_repair, result.max_repair)
         for name, count in result.by_solver.items():
             self.solvers_used[name] = self.solvers_used.get(name, 0) + count
+
+    def add_newton(self, n_newton):
+        """Account for one problem solved by an interior-point method alone."""
+        self.n_calls += 1
+        self.n_newton += n_newton
 
     def merge(self, other):
         """Accumulate another fit stage's diagnostics (e.g. an HMM subtask's)."""
@@ -343,6 +349,11 @@ def solve_stable_lsq(
     if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
     qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
+    if n == 2 and _independent_blocks(H, starts, n):
+        x_exact = solve_2x2_blocks(H, q / scale, starts, eps, constraint)
+        if x_exact is not None:
+            x_exact, repair = _certified(x_exact, starts, constraint, eps)
+            return qp.result(x_exact, cuts, repair)
     # Cutting planes first, up to 3-D (measured: a median of one QP round per
     # problem): the previous call's active cuts and, at the unconstrained
     # point, the most violated direction of every block with its fan of
@@ -401,6 +412,17 @@ def solve_stable_lsq(
         return qp.result(x_barrier, qp.active_cuts(cuts, x_best), repair_barrier, point,
                          barrier_chosen=True)
     return qp.result(x_qp, qp.active_cuts(cuts, x_best), repair_qp, point)
+
+
+def _independent_blocks(H, starts, n):
+    """True when the blocks cover every variable and ``H`` couples none of them."""
+    size = n * n
+    if len(starts) * size != H.shape[0]:
+        return False
+    mask = np.ones(H.shape, dtype=bool)
+    for start in starts:
+        mask[start:start + size, start:start + size] = False
+    return not np.any(H[mask])
 
 
 def _active_directions(point):

@@ -79,7 +79,13 @@ def test_repair_keeps_antisymmetric_part():
 
 
 @pytest.fixture
-def unconverged_barrier(monkeypatch):
+def no_closed_form(monkeypatch):
+    """The closed form of 2 x 2 blocks declines: the cutting planes and the barrier answer."""
+    monkeypatch.setattr(_stable_qp, "solve_2x2_blocks", lambda *args: None)
+
+
+@pytest.fixture
+def unconverged_barrier(monkeypatch, no_closed_form):
     """The barrier method stops short of its gap: the QP then answers, strictly."""
     real = _stable_qp.barrier_stable_lsq
 
@@ -91,7 +97,7 @@ def unconverged_barrier(monkeypatch):
     monkeypatch.setattr(_stable_qp, "barrier_stable_lsq", short)
 
 
-def test_failing_cut_qp_leaves_the_answer_to_the_interior_point(monkeypatch):
+def test_failing_cut_qp_leaves_the_answer_to_the_interior_point(monkeypatch, no_closed_form):
     calls = []
 
     def failing(problem, solver, **kwargs):
@@ -307,3 +313,41 @@ def test_underdetermined_data_warns_and_supported_data_does_not():
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message=".*cannot determine the model")
         StableLPVRegressor(n_components=3, max_iter=5).fit(X, -X * [1.0, 2.0])
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
+    """The 2 x 2 closed form against the interior point, over every kind of optimum:
+    a rank-one boundary, the apex ``sym(N) = eps / 2 I`` (negative definite targets),
+    identity and non-identity Lyapunov matrices, badly conditioned Hessians."""
+    from lpv_estimators._lmi_2x2 import solve_2x2_blocks
+    from lpv_estimators._lmi_barrier import barrier_stable_lsq
+    from lpv_estimators._lyapunov import LyapunovConstraint
+
+    rng = np.random.default_rng(seed)
+    n_blocks = 1 + seed % 3
+    F = rng.standard_normal((12, 4)) * np.exp(rng.uniform(-3, 3, 4))
+    H = np.kron(np.eye(n_blocks), F.T @ F)
+    H /= np.abs(H).max()
+    target = rng.standard_normal((n_blocks, 2, 2)) * 2
+    if seed % 4 == 1:  # negative definite symmetric part, no skew part
+        target = -np.abs(target) - np.swapaxes(np.abs(target), 1, 2) - 3 * np.eye(2)
+    q = -H @ target.ravel()
+    P_lyap = np.eye(2) if seed % 2 else (lambda G: G @ G.T + 0.5 * np.eye(2))(
+        rng.standard_normal((2, 2)))
+    constraint = LyapunovConstraint(P_lyap)
+    starts, eps = [4 * k for k in range(n_blocks)], 0.1 + seed % 5
+
+    z = solve_2x2_blocks(H, q, starts, eps, constraint)
+    x_free = np.linalg.solve(H, -q)
+    ref = barrier_stable_lsq(H, q, starts, 2, eps, constraint, x0=x_free, gap_tol=1e-10).x
+
+    def f(x):
+        return 0.5 * x @ H @ x + q @ x
+
+    assert z is not None
+    margins = constraint.margin(z.reshape(-1, 2, 2))
+    assert np.all(margins >= eps * (1 - 1e-6))
+    # the same optimum: equal objectives, relative to what the constraint costs
+    assert f(z) - f(x_free) == pytest.approx(f(ref) - f(x_free), rel=1e-6, abs=1e-12)
+    np.testing.assert_allclose(z, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))
