@@ -187,3 +187,46 @@ def test_lyapunov_step_beats_a_grid_over_p():
             best = min(best, objective(R @ np.diag([1.0, k]) @ R.T))
     assert np.linalg.eigvalsh(P)[0] >= 1 - 1e-9
     assert objective(P) <= best * (1 + 1e-3) + 1e-9
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+@pytest.mark.parametrize("seed", range(3))
+def test_hinge_interior_point_matches_an_sdp_solver(n, seed):
+    """The Lyapunov step's exact solver against cvxpy (Clarabel) on random problems."""
+    cp = pytest.importorskip("cvxpy")
+    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+
+    rng = np.random.default_rng(seed)
+    G = rng.standard_normal((300, n, n)) + 0.3 * np.eye(n)  # mostly climbing V = |x|^2
+    S = (0.5 * (G + np.swapaxes(G, 1, 2))).reshape(300, n * n)
+    lam = 10.0 ** rng.uniform(-3, 0)
+    point = hinge_lmi(S, lam, rng.standard_normal((n, n)))
+    P = cp.Variable((n, n), symmetric=True)
+    problem = cp.Problem(cp.Minimize(cp.sum(cp.pos(S @ cp.vec(P, order="C")))
+                                     + lam * cp.sum_squares(P - np.eye(n))),
+                         [P - np.eye(n) >> 0])
+    problem.solve(solver="CLARABEL")
+    assert point.converged
+    assert np.linalg.eigvalsh(point.P)[0] > 1.0
+    assert point.value == pytest.approx(hinge_objective(S, lam, point.P))
+    assert point.value <= problem.value * (1 + 1e-6) + 1e-9
+
+
+def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
+    """An interior point that stops short hands its point to the majorize-minimize rounds."""
+    from lpv_estimators import _lpv_em
+    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+
+    rng = np.random.default_rng(4)
+    A = np.array([[1.0, -4.0], [0.0, 1.0]])
+    X = rng.uniform(-1, 1, (200, 2))
+    V = -X @ A.T + 0.5 * rng.standard_normal((200, 2))
+    exact, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp")
+    monkeypatch.setattr(_lpv_em, "hinge_lmi",
+                        lambda S, lam, P0: hinge_lmi(S, lam, P0, max_newton=3))
+    diagnostics = _lpv_em.SolverDiagnostics("osqp")
+    P, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp", diagnostics=diagnostics)
+    S = _lpv_em.lyapunov_hinge_rows(X, V, np.zeros(2), 0.02)
+    lam = 1e-4 * len(S)
+    assert diagnostics.n_calls > 1 and np.linalg.eigvalsh(P)[0] >= 1 - 1e-9  # MM rounds ran
+    assert hinge_objective(S, lam, P) <= hinge_objective(S, lam, exact) * 1.01
