@@ -4,7 +4,7 @@ import numpy as np
 
 __all__ = [
     "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
-    "row_sq_norms", "small_matmul",
+    "row_chunks", "row_sq_norms", "small_matmul",
     "weighted_gaussians",
 ]
 
@@ -102,9 +102,22 @@ def weighted_gaussians(alpha, resp, reg_covar):
     nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
     means = resp.T @ alpha / nk[:, None]
     n = alpha.shape[1]
-    covariances = np.empty((len(nk), n, n))
-    for k in range(len(nk)):
-        diff = alpha - means[k]
-        covariances[k] = (resp[:, k] * diff.T) @ diff / nk[k]
-        covariances[k].flat[:: n + 1] += reg_covar
+    covariances = np.zeros((len(nk), n, n))
+    for rows in row_chunks(len(alpha), n):
+        for k in range(len(nk)):
+            diff = alpha[rows] - means[k]
+            covariances[k] += (resp[rows, k] * diff.T) @ diff
+    covariances /= nk[:, None, None]
+    covariances[:, np.arange(n), np.arange(n)] += reg_covar
     return nk / nk.sum(), means, covariances
+
+
+def row_chunks(n_rows, width, size=2 ** 17):
+    """Slices of consecutive rows, about ``size / width`` rows each (at least 256).
+
+    Per-sample temporaries of ``width`` columns then stay about 1 MB however
+    many samples there are (measured in 7-D: arrays of 56 MB and more per
+    step made 1e6 samples cost 14x the time of 1e5).
+    """
+    step = max(256, size // max(int(width), 1))
+    return [slice(start, min(start + step, n_rows)) for start in range(0, n_rows, step)]

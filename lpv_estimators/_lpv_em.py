@@ -18,8 +18,8 @@ from sklearn.neighbors import NearestNeighbors
 
 from ._em import EMResult, em_loop
 from ._gaussian import (
-    cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
-    weighted_gaussians,
+    cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
+    small_matmul, weighted_gaussians,
 )
 from ._hinge_barrier import hinge_lmi
 from ._lyapunov import LyapunovConstraint
@@ -80,51 +80,92 @@ class EMSettings:
 
 
 def _moments(resp, U, Y):
-    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``."""
+    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``.
+
+    The outer products are summed a block of rows at a time, so no
+    (n_samples, n^2) array is formed.
+    """
     nk = resp.sum(axis=0)
     su = resp.T @ U
     sy = resp.T @ Y
     n_samples, n = U.shape
     n_comp = resp.shape[1]
-    suu = (resp.T @ (U[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
-    syu = (resp.T @ (Y[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
-    suu = suu.reshape(n_comp, n, n)
-    syu = syu.reshape(n_comp, n, n)
-    return nk, su, sy, suu, syu
+    suu = np.zeros((n_comp, n * n))
+    syu = np.zeros((n_comp, n * n))
+    for rows in row_chunks(n_samples, n * n):
+        u, r_t = U[rows], resp[rows].T
+        suu += r_t @ (u[:, :, None] * u[:, None, :]).reshape(-1, n * n)
+        syu += r_t @ (Y[rows, :, None] * u[:, None, :]).reshape(-1, n * n)
+    return nk, su, sy, suu.reshape(n_comp, n, n), syu.reshape(n_comp, n, n)
 
 
-def dynamics_residuals(state, velocity, attractor, A):
-    """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
-    d = state - attractor
+def affine_residuals(U, W, M, u0=0.0, w0=0.0):
+    """Residuals ``(u_i - u0) + M_c (w_i - w0)`` of every component, shape (C, n_rows, n).
+
+    Forward dynamics: ``U = xi_dot``, ``W = xi``, ``w0 = xi*``, ``M = A``;
+    inverse dynamics: ``U = xi``, ``u0 = xi*``, ``W = xi_dot``, ``M = B``.
+    """
+    d = W - w0
+    base = U - u0
     if d.shape[1] > _NARROW:
-        return velocity[None] + d[None] @ np.swapaxes(A, 1, 2)
-    out = velocity[None] + d[None, :, 0, None] * A[:, None, :, 0]
+        return base[None] + d[None] @ np.swapaxes(M, 1, 2)
+    out = base[None] + d[None, :, 0, None] * M[:, None, :, 0]
     for k in range(1, d.shape[1]):
-        out += d[None, :, k, None] * A[:, None, :, k]
+        out += d[None, :, k, None] * M[:, None, :, k]
     return out
 
 
-def log_joint(alpha, state, velocity, params):
-    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+def _joint_factors(params):
+    """What :func:`log_joint` evaluates at every sample: precisions, stacked factors, constants."""
     n_comp, n = params.A.shape[:2]
-    log_alpha = log_gaussian(alpha, params.means, cholesky_precisions(params.covariances))
+    U = cholesky_precisions(params.noise_covariances)
     # whitened residuals (xi_dot + A_c d) U_c = [xi_dot, d] @ [U_c; A_c^T U_c] for all
     # components in one narrow product, without forming the residuals
-    U = cholesky_precisions(params.noise_covariances)
     factors = np.concatenate([U, np.swapaxes(params.A, 1, 2) @ U], axis=1)  # (C, 2n, n)
     stacked = np.swapaxes(factors, 0, 1).reshape(2 * n, n_comp * n)
+    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+    return cholesky_precisions(params.covariances), stacked, log_det
+
+
+def _log_joint_rows(alpha, state, velocity, params, factors):
+    n_comp, n = params.A.shape[:2]
+    alpha_prec, stacked, log_det = factors
+    log_alpha = log_gaussian(alpha, params.means, alpha_prec)
     white = small_matmul(np.hstack([velocity, state - params.attractor]), stacked)
     maha = row_sq_norms(white.reshape(-1, n_comp, n), axis=2)
-    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
     log_dyn = log_det - 0.5 * (n * np.log(2 * np.pi) + maha)
     return np.log(params.weights) + log_alpha + log_dyn
 
 
+def _joint_chunks(alpha, state, params):
+    """Row blocks of the E-step: its per-sample temporaries stay cache-sized."""
+    n_comp, n = params.A.shape[:2]
+    return row_chunks(len(state), n_comp * (n + alpha.shape[1]))
+
+
+def log_joint(alpha, state, velocity, params):
+    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+    factors = _joint_factors(params)
+    out = np.empty((len(state), params.A.shape[0]))
+    for rows in _joint_chunks(alpha, state, params):
+        out[rows] = _log_joint_rows(alpha[rows], state[rows], velocity[rows], params, factors)
+    return out
+
+
 def e_step(alpha, state, velocity, params):
-    """Responsibilities (eq. 9) and the mean per-sample log-likelihood."""
-    log_p = log_joint(alpha, state, velocity, params)
-    log_norm = logsumexp_rows(log_p)
-    return np.exp(log_p - log_norm[:, None]), float(log_norm.mean())
+    """Responsibilities (eq. 9) and the mean per-sample log-likelihood.
+
+    Computed a block of rows at a time (the blocks' log-likelihoods summed).
+    """
+    factors = _joint_factors(params)
+    resp = np.empty((len(state), params.A.shape[0]))
+    total = 0.0
+    for rows in _joint_chunks(alpha, state, params):
+        log_p = _log_joint_rows(alpha[rows], state[rows], velocity[rows], params, factors)
+        log_norm = logsumexp_rows(log_p)
+        resp[rows] = np.exp(log_p - log_norm[:, None])
+        total += log_norm.sum()
+    return resp, float(total / len(state))
 
 
 def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
@@ -338,25 +379,34 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
     return np.linalg.solve(H, g)
 
 
-def residual_covariances(residuals, resp, reg_covar, normalizer=None):
-    """Responsibility-weighted covariances of per-component residuals.
+def residual_covariances(U, W, M, resp, reg_covar, *, u0=0.0, w0=0.0, normalizer=None):
+    """Responsibility-weighted covariances of the residuals of :func:`affine_residuals`.
 
     ``normalizer`` (default: the column sums of ``resp``) divides the sums.
+    The residuals are formed a block of rows at a time, so no
+    (C, n_samples, n) array is.
     """
     nk = (resp.sum(axis=0) if normalizer is None else normalizer) + 10 * np.finfo(float).eps
+    n_comp, n = M.shape[:2]
+    cov = np.zeros((n_comp, n, n))
+    for rows in row_chunks(len(U), n_comp * n):
+        residuals = affine_residuals(U[rows], W[rows], M, u0, w0)
+        cov += _weighted_scatter(residuals, resp[rows].T / nk[:, None])
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    cov[:, np.arange(n), np.arange(n)] += reg_covar
+    return cov
+
+
+def _weighted_scatter(residuals, weights_t):
+    """``sum_i w_ci e_ci e_ci^T`` per component for residuals of shape (C, n_rows, n)."""
     n = residuals.shape[2]
-    weights_t = resp.T / nk[:, None]
     if n > _NARROW:
-        cov = np.swapaxes(weights_t[:, :, None] * residuals, 1, 2) @ residuals
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        cov[:, np.arange(n), np.arange(n)] += reg_covar
-        return cov
+        return np.swapaxes(weights_t[:, :, None] * residuals, 1, 2) @ residuals
     cov = np.empty((residuals.shape[0], n, n))
     for j in range(n):
         for k in range(j + 1):
             cov[:, j, k] = cov[:, k, j] = np.sum(
                 weights_t * residuals[:, :, j] * residuals[:, :, k], axis=1)
-    cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
 
 
@@ -425,10 +475,9 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
-        inv_res = state[None] - attractor + velocity @ np.swapaxes(B, 1, 2)
         # maximum-likelihood Sigma_c under the (scaled) residual model
-        inverse_cov = residual_covariances(inv_res, resp_inv, settings.reg_covar,
-                                           normalizer=resp.sum(axis=0))
+        inverse_cov = residual_covariances(state, velocity, B, resp_inv, settings.reg_covar,
+                                           u0=attractor, normalizer=resp.sum(axis=0))
     noise_prec = np.linalg.inv(params.noise_covariances)
     if settings.fixed_attractor is None and mode == "likelihood" and not first:
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
@@ -436,9 +485,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
         cuts.get("forward"), constraint=constraint, diagnostics=diagnostics,
     )
-    noise = residual_covariances(
-        dynamics_residuals(state, velocity, attractor, A), resp, settings.reg_covar
-    )
+    noise = residual_covariances(velocity, state, A, resp, settings.reg_covar, w0=attractor)
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,
                   inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)

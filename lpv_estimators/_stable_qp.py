@@ -350,7 +350,9 @@ def solve_stable_lsq(
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
     qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
     if n == 2 and _independent_blocks(H, starts, n):
-        x_exact = solve_2x2_blocks(H, q / scale, starts, eps, constraint)
+        # on the boundary the optimum's margin is eps up to rounding: aim a relative
+        # 1e-9 inside (the repair's cushion), so the margin survives a change of units
+        x_exact = solve_2x2_blocks(H, q / scale, starts, eps * (1 + 1e-9) + 1e-15, constraint)
         if x_exact is not None:
             x_exact, repair = _certified(x_exact, starts, constraint, eps)
             return qp.result(x_exact, cuts, repair)

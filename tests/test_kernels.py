@@ -230,3 +230,37 @@ def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
     lam = 1e-4 * len(S)
     assert diagnostics.n_calls > 1 and np.linalg.eigvalsh(P)[0] >= 1 - 1e-9  # MM rounds ran
     assert hinge_objective(S, lam, P) <= hinge_objective(S, lam, exact) * 1.01
+
+
+def test_chunked_statistics_equal_one_block(monkeypatch):
+    """E-step, moments and covariances summed over blocks of rows equal one pass to 1e-12."""
+    from lpv_estimators import _gaussian, _lpv_em
+    from lpv_estimators._lpv_em import LPVParams, e_step, residual_covariances
+
+    rng = np.random.default_rng(5)
+    n, C, N = 3, 4, 1000
+    X, V = rng.standard_normal((N, n)), rng.standard_normal((N, n))
+    resp = rng.dirichlet(np.ones(C), size=N)
+    A = rng.standard_normal((C, n, n))
+    params = LPVParams(
+        weights=resp.mean(axis=0), means=rng.standard_normal((C, n)),
+        covariances=np.stack([np.eye(n) * (1 + c) for c in range(C)]),
+        attractor=rng.standard_normal(n), A=A,
+        noise_covariances=np.stack([np.eye(n) * (2 + c) for c in range(C)]),
+        inverse_covariances=np.stack([np.eye(n)] * C))
+
+    def statistics():
+        return (*e_step(X, X, V, params), *_moments(resp, X, V),
+                residual_covariances(V, X, A, resp, 1e-6, w0=params.attractor),
+                *weighted_gaussians(X, resp, 1e-6))
+
+    whole = statistics()
+    blocks = lambda n_rows, width: [slice(i, min(i + 37, n_rows)) for i in range(0, n_rows, 37)]  # noqa: E731
+    monkeypatch.setattr(_lpv_em, "row_chunks", blocks)
+    monkeypatch.setattr(_gaussian, "row_chunks", blocks)
+    for a, b in zip(whole, statistics(), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    # and the residual covariances are those of the residuals formed at once
+    res = V[None] + (X - params.attractor) @ np.swapaxes(A, 1, 2)
+    direct = np.einsum("ic,cij,cik->cjk", resp / resp.sum(axis=0), res, res)
+    np.testing.assert_allclose(whole[7] - 1e-6 * np.eye(n), direct, rtol=1e-12, atol=1e-12)
