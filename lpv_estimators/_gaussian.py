@@ -5,7 +5,6 @@ import numpy as np
 __all__ = [
     "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
     "row_chunks", "row_sq_norms", "small_matmul",
-    "weighted_gaussians",
 ]
 
 
@@ -95,21 +94,6 @@ def log_activations(alpha, weights, means, precisions_chol):
     """Normalized log mixing coefficients ``log h_c(alpha)`` (paper eq. 6)."""
     log_p = log_gaussian(alpha, means, precisions_chol) + np.log(weights)
     return log_p - logsumexp_rows(log_p)[:, None]
-
-
-def weighted_gaussians(alpha, resp, reg_covar):
-    """Closed-form M-step for the weights, means and covariances of ``alpha``."""
-    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-    means = resp.T @ alpha / nk[:, None]
-    n = alpha.shape[1]
-    covariances = np.zeros((len(nk), n, n))
-    for rows in row_chunks(len(alpha), n):
-        for k in range(len(nk)):
-            diff = alpha[rows] - means[k]
-            covariances[k] += (resp[rows, k] * diff.T) @ diff
-    covariances /= nk[:, None, None]
-    covariances[:, np.arange(n), np.arange(n)] += reg_covar
-    return nk / nk.sum(), means, covariances
 
 
 def row_chunks(n_rows, width, size=2 ** 17):

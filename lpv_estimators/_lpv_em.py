@@ -17,9 +17,10 @@ from joblib import parallel_config
 from sklearn.neighbors import NearestNeighbors
 
 from ._em import EMResult, em_loop
+from ._features import QuadraticFeatures
 from ._gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
-    small_matmul, weighted_gaussians,
+    small_matmul,
 )
 from ._hinge_barrier import hinge_lmi
 from ._lyapunov import LyapunovConstraint
@@ -99,22 +100,6 @@ def _moments(resp, U, Y):
     return nk, su, sy, suu.reshape(n_comp, n, n), syu.reshape(n_comp, n, n)
 
 
-def affine_residuals(U, W, M, u0=0.0, w0=0.0):
-    """Residuals ``(u_i - u0) + M_c (w_i - w0)`` of every component, shape (C, n_rows, n).
-
-    Forward dynamics: ``U = xi_dot``, ``W = xi``, ``w0 = xi*``, ``M = A``;
-    inverse dynamics: ``U = xi``, ``u0 = xi*``, ``W = xi_dot``, ``M = B``.
-    """
-    d = W - w0
-    base = U - u0
-    if d.shape[1] > _NARROW:
-        return base[None] + d[None] @ np.swapaxes(M, 1, 2)
-    out = base[None] + d[None, :, 0, None] * M[:, None, :, 0]
-    for k in range(1, d.shape[1]):
-        out += d[None, :, k, None] * M[:, None, :, k]
-    return out
-
-
 def _joint_factors(params):
     """What :func:`log_joint` evaluates at every sample: precisions, stacked factors, constants."""
     n_comp, n = params.A.shape[:2]
@@ -152,24 +137,55 @@ def log_joint(alpha, state, velocity, params):
     return out
 
 
-def e_step(alpha, state, velocity, params):
+def _joint_quadratic_forms(params, features):
+    """``Q_c`` and ``const_c`` with ``log pi_c N(alpha) N(xi_dot | xi) = const_c - z^T Q_c z / 2``.
+
+    The whitened residuals are ``G z`` with ``G = [-mu_c, I]`` on the columns
+    ``(1, alpha)`` for the Gaussian of ``alpha`` and ``G = [-A_c xi*, A_c, I]``
+    on ``(1, xi, xi_dot)`` for the dynamics.
+    """
+    n_comp, n = params.A.shape[:2]
+    m = params.means.shape[1]
+    U_alpha = cholesky_precisions(params.covariances)
+    U_noise = cholesky_precisions(params.noise_covariances)
+    G_alpha = np.zeros((n_comp, m, features.size))
+    G_alpha[:, :, 0] = -params.means
+    G_alpha[:, :, features.alpha] = np.eye(m)
+    G_dyn = np.zeros((n_comp, n, features.size))
+    G_dyn[:, :, 0] = -params.A @ params.attractor
+    G_dyn[:, :, features.state] = params.A
+    G_dyn[:, :, features.velocity] = np.eye(n)
+    Q = np.zeros((n_comp, features.size, features.size))
+    for U, G in ((U_alpha, G_alpha), (U_noise, G_dyn)):
+        white = np.swapaxes(U, 1, 2) @ G  # U^T G: |U^T G z|^2 is the Mahalanobis distance
+        Q += np.swapaxes(white, 1, 2) @ white
+    log_det = sum(np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+                  for U in (U_alpha, U_noise))
+    return Q, np.log(params.weights) + log_det - 0.5 * (m + n) * np.log(2 * np.pi)
+
+
+def e_step(alpha, state, velocity, params, features=None):
     """Responsibilities (eq. 9) and the mean per-sample log-likelihood.
 
-    Computed a block of rows at a time (the blocks' log-likelihoods summed).
+    ``features`` (:class:`~lpv_estimators._features.QuadraticFeatures` of the
+    samples, built when not given) turn the log-densities into one matrix
+    product; large data are taken a block of rows at a time.
     """
-    factors = _joint_factors(params)
-    resp = np.empty((len(state), params.A.shape[0]))
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    Q, const = _joint_quadratic_forms(params, features)
+    coef = features.coefficients(Q)
+    resp = np.empty((len(features), len(const)))
     total = 0.0
-    for rows in _joint_chunks(alpha, state, params):
-        log_p = _log_joint_rows(alpha[rows], state[rows], velocity[rows], params, factors)
+    for rows in features.chunks(len(const)):
+        log_p = const - 0.5 * (features.block(rows) @ coef)
         log_norm = logsumexp_rows(log_p)
         resp[rows] = np.exp(log_p - log_norm[:, None])
         total += log_norm.sum()
-    return resp, float(total / len(state))
+    return resp, float(total / len(features))
 
 
 def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
-                   constraint=None, diagnostics=None, attractor_penalty=None):
+                   constraint=None, diagnostics=None, attractor_penalty=None, moments=None):
     """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
 
     ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
@@ -178,6 +194,8 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     Minimizes ``sum_c sum_i r_ic e^T W_c e / 2`` with ``e = xi_i - xi* + B_c xi_dot_i``
     jointly over ``xi*`` and ``B_c = A_c^{-1}``. ``attractor_penalty``, a pair
     ``(H, g)``, adds ``xi*^T H xi* / 2 + g^T xi*`` (the HMM's termination term).
+    ``moments``, the weighted sums ``(N_c, sum r v, sum r x, sum r v v^T, sum r x
+    v^T)`` if already known, replace ``state``, ``velocity`` and ``resp``.
 
     Returns
     -------
@@ -186,9 +204,8 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     cuts : list
         Cutting planes, to warm-start the next call.
     """
-    n_comp = resp.shape[1]
-    n = state.shape[1]
-    nk, sv, sx, svv, sxv = _moments(resp, velocity, state)
+    nk, sv, sx, svv, sxv = moments if moments is not None else _moments(resp, velocity, state)
+    n_comp, n = sv.shape
     n_var = n + n_comp * n * n
     P = np.zeros((n_var, n_var))
     q = np.zeros(n_var)
@@ -214,33 +231,29 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
-                   cuts=None, constraint=None, diagnostics=None):
+                   cuts=None, constraint=None, diagnostics=None, moments=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
     The components decouple. A component whose unconstrained least-squares
     solution is already stable keeps it (it is the constrained optimum); the
     others are solved together as one block-diagonal QP, so each
-    cutting-plane round costs one solver call.
+    cutting-plane round costs one solver call. ``moments``, the weighted sums
+    ``(sum r d d^T, sum r v d^T)`` with ``d = xi - xi*`` if already known,
+    replace ``state``, ``velocity`` and ``resp``.
     """
-    n_comp = resp.shape[1]
-    n = state.shape[1]
+    if moments is None:
+        moments = _moments(resp, state - attractor, velocity)[3:]
+    sdd, svd = moments
+    n_comp, n = sdd.shape[:2]
     constraint = constraint if constraint is not None else LyapunovConstraint(n)
-    _, _, _, sdd, svd = _moments(resp, state - attractor, velocity)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
-    hessians, linears, A = [], [], np.empty((n_comp, n, n))
-    violated = []
-    for c in range(n_comp):
-        W = noise_precisions[c]
-        hessians.append(np.kron(W, sdd[c]))
-        linears.append((W @ svd[c]).ravel())
-        # unconstrained optimum: A_c = -S_vd S_dd^{-1} (independent of W)
-        A[c] = -np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
-        if constraint.margin(A[c]) < eps:
-            violated.append(c)
-    if violated:
+    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W)
+    A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T for c in range(n_comp)])
+    violated = np.flatnonzero(constraint.margin(A) < eps)
+    if len(violated):
         size = n * n
-        P = scipy.linalg.block_diag(*[hessians[c] for c in violated])
-        q = np.concatenate([linears[c] for c in violated])
+        P = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
+        q = np.concatenate([(noise_precisions[c] @ svd[c]).ravel() for c in violated])
         blocks = [(k * size, n) for k in range(len(violated))]
         res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
                                cuts=[cuts[c] for c in violated], constraint=constraint)
@@ -379,35 +392,39 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
     return np.linalg.solve(H, g)
 
 
-def residual_covariances(U, W, M, resp, reg_covar, *, u0=0.0, w0=0.0, normalizer=None):
-    """Responsibility-weighted covariances of the residuals of :func:`affine_residuals`.
+def _centred(M, cols_a, cols_b, shift_a, shift_b):
+    """``sum_i r_i (a_i - shift_a)(b_i - shift_b)^T`` from the moments ``M`` of ``z``, per component."""
+    S = M[:, cols_a, cols_b]
+    S = S - M[:, 0, cols_a][:, :, None] * shift_b[None, None, :]
+    S = S - shift_a[None, :, None] * M[:, 0, cols_b][:, None, :]
+    return S + M[:, 0, 0, None, None] * np.outer(shift_a, shift_b)
 
-    ``normalizer`` (default: the column sums of ``resp``) divides the sums.
-    The residuals are formed a block of rows at a time, so no
-    (C, n_samples, n) array is.
-    """
-    nk = (resp.sum(axis=0) if normalizer is None else normalizer) + 10 * np.finfo(float).eps
-    n_comp, n = M.shape[:2]
-    cov = np.zeros((n_comp, n, n))
-    for rows in row_chunks(len(U), n_comp * n):
-        residuals = affine_residuals(U[rows], W[rows], M, u0, w0)
-        cov += _weighted_scatter(residuals, resp[rows].T / nk[:, None])
+
+def gaussians_from_moments(M, cols, reg_covar):
+    """Weights, means and covariances of the columns ``cols`` of ``z`` (closed-form M-step)."""
+    nk = M[:, 0, 0] + 10 * np.finfo(float).eps
+    means = M[:, 0, cols] / nk[:, None]
+    cov = M[:, cols, cols] / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+    return nk / nk.sum(), means, _regularized(cov, reg_covar)
+
+
+def _regularized(cov, reg_covar):
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    n = cov.shape[1]
     cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
 
 
-def _weighted_scatter(residuals, weights_t):
-    """``sum_i w_ci e_ci e_ci^T`` per component for residuals of shape (C, n_rows, n)."""
-    n = residuals.shape[2]
-    if n > _NARROW:
-        return np.swapaxes(weights_t[:, :, None] * residuals, 1, 2) @ residuals
-    cov = np.empty((residuals.shape[0], n, n))
-    for j in range(n):
-        for k in range(j + 1):
-            cov[:, j, k] = cov[:, k, j] = np.sum(
-                weights_t * residuals[:, :, j] * residuals[:, :, k], axis=1)
-    return cov
+def residual_covariances(S_uu, S_uw, S_ww, M, normalizer, reg_covar):
+    """Covariances of the residuals ``e_c = u + M_c w`` from their moments.
+
+    ``sum_i r_i e e^T = S_uu + S_uw M^T + M S_uw^T + M S_ww M^T``, divided by
+    ``normalizer`` (per component).
+    """
+    MT = np.swapaxes(M, 1, 2)
+    cross = S_uw @ MT
+    cov = S_uu + cross + np.swapaxes(cross, 1, 2) + M @ S_ww @ MT
+    return _regularized(cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None], reg_covar)
 
 
 def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
@@ -426,17 +443,22 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
 
 
 def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
-           attractor_penalty=None):
+           attractor_penalty=None, features=None):
     """One full M-step; returns new parameters and the updated cuts.
 
     ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
-    attractor step (see :func:`m_step_inverse`).
+    attractor step (see :func:`m_step_inverse`). ``features``: the samples'
+    :class:`~lpv_estimators._features.QuadraticFeatures` (built when not
+    given), from which every sum over samples is one matrix product.
 
     Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
     current attractor); the attractor with the inverse dynamics under that
     ``P``; the forward dynamics under that ``P``; the noise covariances.
     """
-    weights, means, covariances = weighted_gaussians(alpha, resp, settings.reg_covar)
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    x, v = features.state, features.velocity
+    M = features.moments(resp)
+    weights, means, covariances = gaussians_from_moments(M, features.alpha, settings.reg_covar)
     attractor = params.attractor
     inverse_cov = params.inverse_covariances
     mode = settings.attractor_estimator
@@ -468,24 +490,32 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         if np.any(resting):
             resp_inv = np.where(resting[:, None], 0.0, resp_inv)
         previous = attractor
+        M_inv = features.moments(resp_inv)
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
             cuts.get("inverse"), constraint=constraint, diagnostics=diagnostics,
             attractor_penalty=attractor_penalty,
+            moments=(M_inv[:, 0, 0], M_inv[:, 0, v], M_inv[:, 0, x], M_inv[:, v, v],
+                     M_inv[:, x, v]),
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
         # maximum-likelihood Sigma_c under the (scaled) residual model
-        inverse_cov = residual_covariances(state, velocity, B, resp_inv, settings.reg_covar,
-                                           u0=attractor, normalizer=resp.sum(axis=0))
+        zero = np.zeros_like(attractor)
+        inverse_cov = residual_covariances(
+            _centred(M_inv, x, x, attractor, attractor), _centred(M_inv, x, v, attractor, zero),
+            M_inv[:, v, v], B, M[:, 0, 0], settings.reg_covar)
     noise_prec = np.linalg.inv(params.noise_covariances)
     if settings.fixed_attractor is None and mode == "likelihood" and not first:
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
+    sdd = _centred(M, x, x, attractor, attractor)
+    svd = _centred(M, v, x, np.zeros_like(attractor), attractor)
     A, cuts["forward"] = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
         cuts.get("forward"), constraint=constraint, diagnostics=diagnostics,
+        moments=(sdd, svd),
     )
-    noise = residual_covariances(velocity, state, A, resp, settings.reg_covar, w0=attractor)
+    noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,
                   inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)
@@ -577,15 +607,18 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     """
     params = initial_params(state, resp, settings, velocity=velocity)
     cuts = {}
-    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True)
+    features = QuadraticFeatures(alpha, state, velocity)
+    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True,
+                          features=features)
 
     def e_step_at_params():
-        resp, lower_bound = e_step(alpha, state, velocity, params)
+        resp, lower_bound = e_step(alpha, state, velocity, params, features)
         return lower_bound, resp
 
     def m_step_at_resp(resp):
         nonlocal params, cuts
-        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts)
+        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts,
+                              features=features)
 
     lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
     return EMResult(params, lower_bound, n_iter, converged, cuts["diagnostics"])

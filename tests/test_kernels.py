@@ -9,8 +9,10 @@ import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from lpv_estimators import _hmm_passes as passes
-from lpv_estimators._gaussian import weighted_gaussians
-from lpv_estimators._lpv_em import _moments, m_step_forward, m_step_inverse, m_step_lyapunov
+from lpv_estimators._features import QuadraticFeatures
+from lpv_estimators._lpv_em import (
+    _moments, gaussians_from_moments, m_step_forward, m_step_inverse, m_step_lyapunov,
+)
 from lpv_estimators._lyapunov import LyapunovConstraint, symmetric_margin
 from lpv_estimators._policy import successors
 
@@ -157,7 +159,8 @@ def test_gaussians_are_the_weighted_moments():
     rng = np.random.default_rng(3)
     X = rng.normal(size=(50, 2))
     resp = rng.dirichlet(np.ones(3), size=50)
-    weights, means, covs = weighted_gaussians(X, resp, reg_covar=0.0)
+    features = QuadraticFeatures(X, X, np.zeros_like(X))
+    weights, means, covs = gaussians_from_moments(features.moments(resp), features.alpha, 0.0)
     np.testing.assert_allclose(weights, resp.mean(axis=0))
     for c in range(3):
         np.testing.assert_allclose(means[c], np.average(X, axis=0, weights=resp[:, c]))
@@ -233,34 +236,37 @@ def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
 
 
 def test_chunked_statistics_equal_one_block(monkeypatch):
-    """E-step, moments and covariances summed over blocks of rows equal one pass to 1e-12."""
-    from lpv_estimators import _gaussian, _lpv_em
-    from lpv_estimators._lpv_em import LPVParams, e_step, residual_covariances
+    """E-step and moments summed over blocks of rows equal one pass to 1e-12, and the
+    moments are the sums they stand for."""
+    from lpv_estimators import _features, _lpv_em
+    from lpv_estimators._lpv_em import LPVParams, e_step, log_joint
 
     rng = np.random.default_rng(5)
     n, C, N = 3, 4, 1000
     X, V = rng.standard_normal((N, n)), rng.standard_normal((N, n))
     resp = rng.dirichlet(np.ones(C), size=N)
-    A = rng.standard_normal((C, n, n))
     params = LPVParams(
         weights=resp.mean(axis=0), means=rng.standard_normal((C, n)),
         covariances=np.stack([np.eye(n) * (1 + c) for c in range(C)]),
-        attractor=rng.standard_normal(n), A=A,
+        attractor=rng.standard_normal(n), A=rng.standard_normal((C, n, n)),
         noise_covariances=np.stack([np.eye(n) * (2 + c) for c in range(C)]),
         inverse_covariances=np.stack([np.eye(n)] * C))
 
     def statistics():
-        return (*e_step(X, X, V, params), *_moments(resp, X, V),
-                residual_covariances(V, X, A, resp, 1e-6, w0=params.attractor),
-                *weighted_gaussians(X, resp, 1e-6))
+        features = QuadraticFeatures(X, X, V)
+        return (*e_step(X, X, V, params, features), features.moments(resp),
+                *_moments(resp, X, V), log_joint(X, X, V, params))
 
     whole = statistics()
     blocks = lambda n_rows, width: [slice(i, min(i + 37, n_rows)) for i in range(0, n_rows, 37)]  # noqa: E731
+    monkeypatch.setattr(_features, "_MAX_STORED", 0)
+    monkeypatch.setattr(_features, "row_chunks", blocks)
     monkeypatch.setattr(_lpv_em, "row_chunks", blocks)
-    monkeypatch.setattr(_gaussian, "row_chunks", blocks)
     for a, b in zip(whole, statistics(), strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
-    # and the residual covariances are those of the residuals formed at once
-    res = V[None] + (X - params.attractor) @ np.swapaxes(A, 1, 2)
-    direct = np.einsum("ic,cij,cik->cjk", resp / resp.sum(axis=0), res, res)
-    np.testing.assert_allclose(whole[7] - 1e-6 * np.eye(n), direct, rtol=1e-12, atol=1e-12)
+    # the E-step's quadratic forms are the log-densities, the moments the weighted sums
+    log_p = whole[-1]
+    np.testing.assert_allclose(whole[0], np.exp(log_p - logsumexp(log_p, axis=1)[:, None]),
+                               atol=1e-12)
+    z = np.hstack([np.ones((N, 1)), X, V])
+    np.testing.assert_allclose(whole[2], np.einsum("ic,ij,ik->cjk", resp, z, z), rtol=1e-12)
