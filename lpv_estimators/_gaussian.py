@@ -16,16 +16,13 @@ def cholesky_precisions(covariances):
     """
     covariances = np.asarray(covariances, dtype=float)
     n = covariances.shape[-1]
-    out = np.empty_like(covariances)
-    for k, cov in enumerate(covariances):
-        try:
-            chol = np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise ValueError(
-                "A covariance matrix is not positive definite; increase reg_covar."
-            ) from None
-        out[k] = np.linalg.solve(chol, np.eye(n)).T
-    return out
+    try:  # the whole stack at once (the same LAPACK calls per matrix)
+        chol = np.linalg.cholesky(covariances)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "A covariance matrix is not positive definite; increase reg_covar."
+        ) from None
+    return np.swapaxes(np.linalg.solve(chol, np.broadcast_to(np.eye(n), chol.shape)), -1, -2)
 
 
 def log_gaussian(X, means, precisions_chol):

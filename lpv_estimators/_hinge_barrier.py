@@ -178,7 +178,7 @@ def _newton_step(A, E, H, X, Z, x, w, r_p, r_t, mu):
         return dp, dx, dw, dX, dZ
 
     def length(dx, dw, dX, dZ):
-        return min(_ratio(np.concatenate([x, w]), np.concatenate([dx, dw])),
+        return min(_ratio(x, dx), _ratio(w, dw),
                    _matrix_ratio(np.stack([X, Z]), np.stack([dX, dZ])))
 
     dp, dx, dw, dX, dZ = solve(0.0, 0.0, np.zeros((n, n)))
@@ -199,6 +199,6 @@ def _matrix_ratio(X, dX):
 
 
 def _ratio(x, dx):
-    """Largest ``a`` with ``x + a dx >= 0`` elementwise (inf if every ``a`` is)."""
-    neg = dx < 0
-    return float(np.min(-x[neg] / dx[neg])) if np.any(neg) else np.inf
+    """Largest ``a`` with ``x + a dx >= 0`` elementwise for ``x > 0`` (inf if every ``a`` is)."""
+    low = float(np.min(dx / x))
+    return -1.0 / low if low < 0 else np.inf

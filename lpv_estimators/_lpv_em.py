@@ -247,8 +247,13 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     n_comp, n = sdd.shape[:2]
     constraint = constraint if constraint is not None else LyapunovConstraint(n)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
-    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W)
-    A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T for c in range(n_comp)])
+    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W); least squares
+    # (the minimum-norm solution) where S_dd is singular
+    try:
+        A = -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
+    except np.linalg.LinAlgError:
+        A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+                      for c in range(n_comp)])
     violated = np.flatnonzero(constraint.margin(A) < eps)
     if len(violated):
         size = n * n

@@ -16,11 +16,15 @@ is feasible within a tolerance; a final exact eigenvalue certificate then
 repairs any residual violation (the constraint object's repair), so the
 returned blocks satisfy the constraint exactly.
 
-That loop serves small blocks (up to 3-D, about one QP per M-step). From
-4-D on it needs tens of rounds on the badly conditioned Hessians of local
-demonstrations, and the LMI problem is solved directly by the primal-dual
-interior-point method of :mod:`~lpv_estimators._lmi_barrier` (numpy only);
-the QP solver then answers only if that method stops short.
+That loop serves small blocks (3-D, and 2-D blocks coupled through other
+variables such as the attractor of the inverse M-step: about one QP per
+M-step). Independent 2 x 2 blocks (the 2-D forward and Lyapunov M-steps)
+have their exact optimum in closed form (:mod:`~lpv_estimators._lmi_2x2`),
+which needs no solver at all. From 4-D on the loop needs tens of rounds on
+the badly conditioned Hessians of local demonstrations, and the LMI problem
+is solved directly by the primal-dual interior-point method of
+:mod:`~lpv_estimators._lmi_barrier` (numpy only); the QP solver then answers
+only if that method stops short.
 
 When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
@@ -212,9 +216,15 @@ def _with_active_row(P, q, G, h):
     untouched, which redirecting it would not (a process-wide change that
     breaks concurrent fits in threads).
     """
-    one = sp.identity(1, format="csc")
-    return (sp.block_diag([P, one], format="csc"), np.append(q, -1.0),
-            sp.block_diag([sp.csc_matrix(G), one], format="csc"), np.append(h, 0.0))
+    # built from the CSC arrays and a dense G: scipy.sparse.block_diag took
+    # 0.7 ms per solve here, more than OSQP's set-up and solve together
+    P, n = sp.csc_matrix(P), len(q)
+    P_aug = sp.csc_matrix((np.append(P.data, 1.0), np.append(P.indices, n),
+                           np.append(P.indptr, P.indptr[-1] + 1)), shape=(n + 1, n + 1))
+    G_aug = np.zeros((G.shape[0] + 1, n + 1))
+    G_aug[:-1, :-1] = G.toarray() if sp.issparse(G) else G
+    G_aug[-1, -1] = 1.0
+    return P_aug, np.append(q, -1.0), sp.csc_matrix(G_aug), np.append(h, 0.0)
 
 
 def _solve_qp(P, q, G, h, solver, strict=True):
@@ -271,7 +281,11 @@ def solve_stable_lsq(
 ):
     """Minimize ``0.5 z^T P z + q^T z`` subject to block Lyapunov LMIs.
 
-    Stages. (1) The unconstrained minimizer is returned as it is when every
+    Stages. (0) Independent 2 x 2 blocks (the 2-D forward and Lyapunov
+    M-steps): the exact optimum in closed form
+    (:func:`~lpv_estimators._lmi_2x2.solve_2x2_blocks`), no solver; should a
+    block's candidate fail its check, the stages below answer.
+    (1) The unconstrained minimizer is returned as it is when every
     block already satisfies its LMI. (2) Up to 3-D, a few rounds of cutting
     planes: the QP solver solves the problem cut along the previous call's
     active directions and the most violated eigenvectors, adding a cut per
@@ -342,6 +356,14 @@ def solve_stable_lsq(
     scale = max(np.abs(P).max(), 1e-300)
     ridge = 1e-10 * max(np.trace(P) / (scale * n_var), 1e-3)
     H = P / scale + ridge * np.eye(n_var)
+    if n == 2 and starts and _independent_blocks(H, starts, n):
+        # on the boundary the optimum's margin is eps up to rounding: aim a relative
+        # 1e-9 inside (the repair's cushion), so the margin survives a change of units
+        x_exact = solve_2x2_blocks(H, q / scale, starts, eps * (1 + 1e-9) + 1e-15, constraint)
+        if x_exact is not None:
+            x_exact, repair = _certified(x_exact, starts, constraint, eps)
+            return StableLSQResult(x_exact, [BlockWarmStart(c) for c in cuts],
+                                   max_repair=repair)
     L = np.linalg.cholesky(H)
     L_inv = np.linalg.inv(L)  # tiny and dense: matmuls beat triangular solves
     q_white = L_inv @ (q / scale)
@@ -349,13 +371,6 @@ def solve_stable_lsq(
     if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
     qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
-    if n == 2 and _independent_blocks(H, starts, n):
-        # on the boundary the optimum's margin is eps up to rounding: aim a relative
-        # 1e-9 inside (the repair's cushion), so the margin survives a change of units
-        x_exact = solve_2x2_blocks(H, q / scale, starts, eps * (1 + 1e-9) + 1e-15, constraint)
-        if x_exact is not None:
-            x_exact, repair = _certified(x_exact, starts, constraint, eps)
-            return qp.result(x_exact, cuts, repair)
     # Cutting planes first, up to 3-D (measured: a median of one QP round per
     # problem): the previous call's active cuts and, at the unconstrained
     # point, the most violated direction of every block with its fan of
