@@ -270,25 +270,39 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     return A, cuts
 
 
-def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000):
+def lyapunov_subset(state, max_samples=20000):
+    """The samples of the Lyapunov step: all, or ``max_samples`` spread in position order.
+
+    ``P`` has ``n (n + 1) / 2`` entries, which such a spread pins down; taken in
+    position order, the subset does not depend on the order of the rows.
+
+    Returns
+    -------
+    ndarray of int or None
+        Row indices; None for all rows.
+    """
+    if state.shape[0] <= max_samples:
+        return None
+    return np.lexsort(state.T[::-1])[np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
+
+
+def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000, subset=None):
     """Rows ``vec(S_i)`` of the Lyapunov step's hinge terms ``s_i(P) = <S_i, P>``.
 
     ``S_i = w_i (sym(d_i v_i^T) / (|d_i| |v_i|) + delta d_i d_i^T / |d_i|^2)``
     with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i``, ``w_i = |v_i| / mean |v|``
     and ``delta = margin``; samples at the attractor or at rest are left out.
-    Above ``max_samples`` samples, a subset of that many: ``P`` has
-    ``n (n + 1) / 2`` entries, which such a spread pins down; the subset is
-    taken in position order, so it does not depend on the order of the rows.
+    Above ``max_samples`` samples, the :func:`lyapunov_subset` (``subset``, if
+    already known: it depends on the states only).
 
     Returns
     -------
     ndarray of shape (n_kept, n * n)
     """
     n = state.shape[1]
-    if state.shape[0] > max_samples:
-        keep = np.lexsort(state.T[::-1])[
-            np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
-        state, velocity = state[keep], velocity[keep]
+    subset = subset if subset is not None else lyapunov_subset(state, max_samples)
+    if subset is not None:
+        state, velocity = state[subset], velocity[subset]
     d = state - attractor
     d_norm = np.linalg.norm(d, axis=1)
     norm = d_norm * np.linalg.norm(velocity, axis=1)
@@ -303,7 +317,7 @@ def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000):
 
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
                     margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
-                    max_samples=20000):
+                    max_samples=20000, subset=None):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
     Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
@@ -314,7 +328,8 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
 
     with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i`` and ``w_i = |v_i| /
     mean |v|``, subject to ``P >= I`` (the normalisation
-    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows`. Each ``s_i`` is
+    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows` (``max_samples``,
+    ``subset``: the samples it takes). Each ``s_i`` is
     linear in ``P`` and invariant to the scale of ``d_i`` and ``v_i``; the
     weights turn the sum over samples into one over arc length, so the
     objective measures how much of the demonstrated paths climbs ``V``. The
@@ -341,7 +356,7 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
         Cutting planes of the fallback rounds, to warm-start the next call.
     """
     n = state.shape[1]
-    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples)
+    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
     lam = ridge * max(len(S), 1)
     point = hinge_lmi(S, lam, P)
     if diagnostics is not None:
@@ -448,13 +463,15 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
 
 
 def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
-           attractor_penalty=None, features=None):
+           attractor_penalty=None, features=None, lyapunov_rows=None):
     """One full M-step; returns new parameters and the updated cuts.
 
     ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
     attractor step (see :func:`m_step_inverse`). ``features``: the samples'
     :class:`~lpv_estimators._features.QuadraticFeatures` (built when not
-    given), from which every sum over samples is one matrix product.
+    given), from which every sum over samples is one matrix product;
+    ``lyapunov_rows``: their :func:`lyapunov_subset` (found when not given).
+    Both depend on the samples only, so a fit passes them to every M-step.
 
     Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
     current attractor); the attractor with the inverse dynamics under that
@@ -475,7 +492,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         lyapunov_matrix, cuts["lyapunov"] = m_step_lyapunov(
             state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
             lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin,
-            diagnostics=diagnostics)
+            diagnostics=diagnostics, subset=lyapunov_rows)
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
@@ -612,18 +629,18 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     """
     params = initial_params(state, resp, settings, velocity=velocity)
     cuts = {}
-    features = QuadraticFeatures(alpha, state, velocity)
+    fixed = dict(features=QuadraticFeatures(alpha, state, velocity),
+                 lyapunov_rows=lyapunov_subset(state))
     params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True,
-                          features=features)
+                          **fixed)
 
     def e_step_at_params():
-        resp, lower_bound = e_step(alpha, state, velocity, params, features)
+        resp, lower_bound = e_step(alpha, state, velocity, params, fixed["features"])
         return lower_bound, resp
 
     def m_step_at_resp(resp):
         nonlocal params, cuts
-        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts,
-                              features=features)
+        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, **fixed)
 
     lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
     return EMResult(params, lower_bound, n_iter, converged, cuts["diagnostics"])
