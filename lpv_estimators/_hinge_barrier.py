@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HingePoint", "hinge_lmi"]
+__all__ = ["HingePoint", "hinge_lmi", "hinge_objective", "screened_hinge_lmi"]
 
 _STEP = 0.98  # fraction of the step to the boundary of the cones
 _DUAL_TOL = 1e-9  # dual residual relative to 1 + |the gradient's parts|
@@ -58,10 +58,39 @@ def _symmetric_basis(n):
     return E
 
 
-def hinge_objective(S, lam, P):
+def hinge_objective(S, lam, P, linear=None):
     """``f(P)`` for rows ``S`` of shape (N, n^2) (row-major ``vec(S_i)``)."""
     n = P.shape[0]
-    return float(np.maximum(S @ P.ravel(), 0.0).sum() + lam * np.sum((P - np.eye(n)) ** 2))
+    value = np.maximum(S @ P.ravel(), 0.0).sum() + lam * np.sum((P - np.eye(n)) ** 2)
+    return float(value + (0.0 if linear is None else linear @ P.ravel()))
+
+
+def screened_hinge_lmi(S, lam, P0, band=0.05, min_rows=16):
+    """:func:`hinge_lmi` with the hinges far from their kink at ``P0`` held fixed.
+
+    A hinge with ``|<S_i, P0>| > band |S_i| |P0|`` is taken as linear
+    (``<S_i, P>`` where positive, 0 where negative), and the interior point
+    runs on the others only (3-35% of the LASA samples once EM has moved
+    ``P`` near its optimum). The answer is then checked: if every fixed hinge
+    kept its sign at the new ``P``, the KKT conditions of the full problem
+    hold (a fixed hinge's subgradient is 1 or 0), so it is the full problem's
+    optimum; otherwise the full problem is solved from it.
+
+    Returns
+    -------
+    HingePoint
+        Of the full problem.
+    """
+    s = S @ P0.ravel()
+    width = band * np.linalg.norm(S, axis=1) * np.linalg.norm(P0)
+    near, above = np.abs(s) <= width, s > width
+    if near.sum() >= min_rows:
+        point = hinge_lmi(S[near], lam, P0, linear=S[above].sum(axis=0))
+        s = S @ point.P.ravel()
+        if point.converged and np.all(s[above] >= 0) and np.all(s[~(near | above)] <= 0):
+            return HingePoint(point.P, hinge_objective(S, lam, point.P), point.n_newton, True)
+        P0 = point.P if point.converged else P0
+    return hinge_lmi(S, lam, P0)
 
 
 def _start(P0, n):
@@ -70,17 +99,19 @@ def _start(P0, n):
     return (V * np.maximum(w, 1.0) + 0.1 * V) @ V.T
 
 
-def hinge_lmi(S, lam, P0=None, *, gap_tol=1e-8, max_newton=80):
-    """Minimize ``sum_i max(0, <S_i, P>) + lam |P - I|_F^2`` over ``P >= I``.
+def hinge_lmi(S, lam, P0=None, *, linear=None, gap_tol=1e-8, max_newton=80):
+    """Minimize ``sum_i max(0, <S_i, P>) + <C, P> + lam |P - I|_F^2`` over ``P >= I``.
 
     Parameters
     ----------
     S : ndarray of shape (N, n^2)
-        Row-major ``vec(S_i)`` of symmetric matrices ``S_i``.
+        Row-major ``vec(S_i)`` of symmetric matrices ``S_i``; ``N >= 1``.
     lam : float
         Ridge weight, > 0.
     P0 : ndarray of shape (n, n), optional
         Warm start (any symmetric matrix; raised inside the feasible set).
+    linear : ndarray of shape (n^2,), optional
+        Row-major ``vec(C)`` of a symmetric ``C`` (default 0).
     gap_tol : float
         Duality gap relative to ``max(1, f)`` at which the method stops.
     max_newton : int
@@ -104,7 +135,7 @@ def hinge_lmi(S, lam, P0=None, *, gap_tol=1e-8, max_newton=80):
     A = S @ E  # (N, m): <S_i, P> = A_i . p
     eye = np.eye(n).ravel()
     H = 2.0 * lam * (E.T @ E)  # the ridge's Hessian in p; its gradient H p - g
-    g = 2.0 * lam * (E.T @ eye)
+    g = 2.0 * lam * (E.T @ eye) - (0.0 if linear is None else E.T @ linear)
     p = E.T @ _start(np.eye(n) if P0 is None else P0, n).ravel() / np.diag(E.T @ E)
     X = (E @ p).reshape(n, n) - np.eye(n)
     s = A @ p
@@ -116,7 +147,8 @@ def hinge_lmi(S, lam, P0=None, *, gap_tol=1e-8, max_newton=80):
     order = x.size + n
     converged, n_newton = False, 0
     while n_newton < max_newton:
-        value = x[0].sum() + lam * np.sum((E @ p - eye) ** 2)
+        value = x[0].sum() + lam * np.sum((E @ p - eye) ** 2) + (
+            0.0 if linear is None else linear @ (E @ p))
         gap = np.sum(x * w) + np.sum(X * Z)
         ridge_grad, hinge_grad, lmi_grad = H @ p - g, A.T @ w[1], E.T @ Z.ravel()
         r_p = ridge_grad + hinge_grad - lmi_grad
@@ -138,7 +170,7 @@ def hinge_lmi(S, lam, P0=None, *, gap_tol=1e-8, max_newton=80):
         X = (E @ p).reshape(n, n) - np.eye(n)
         n_newton += 1
     P = (E @ p).reshape(n, n)
-    return HingePoint(P, hinge_objective(S, lam, P), n_newton, converged)
+    return HingePoint(P, hinge_objective(S, lam, P, linear), n_newton, converged)
 
 
 def _newton_step(A, E, H, X, Z, x, w, r_p, r_t, mu):

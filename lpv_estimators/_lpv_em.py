@@ -22,7 +22,7 @@ from ._gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
     small_matmul,
 )
-from ._hinge_barrier import hinge_lmi
+from ._hinge_barrier import hinge_lmi, screened_hinge_lmi
 from ._lyapunov import LyapunovConstraint
 from ._stable_qp import SolverDiagnostics, solve_stable_lsq
 from ._threads import sklearn_lock
@@ -340,7 +340,9 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
 
     Convex in ``P``, and solved exactly by the interior-point method of
     :func:`~lpv_estimators._hinge_barrier.hinge_lmi`, warm-started at the
-    previous ``P``. Should it stop short of its tolerances, majorize-minimize
+    previous ``P`` on the hinges near their kink there
+    (:func:`~lpv_estimators._hinge_barrier.screened_hinge_lmi`, which checks
+    that the others kept their sign). Should it stop short of its tolerances, majorize-minimize
     rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
     ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
@@ -358,7 +360,7 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     n = state.shape[1]
     S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
     lam = ridge * max(len(S), 1)
-    point = hinge_lmi(S, lam, P)
+    point = hinge_lmi(S, lam) if P is None else screened_hinge_lmi(S, lam, P)
     if diagnostics is not None:
         diagnostics.add_newton(point.n_newton)
     best = point.P

@@ -226,7 +226,7 @@ def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
     V = -X @ A.T + 0.5 * rng.standard_normal((200, 2))
     exact, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp")
     monkeypatch.setattr(_lpv_em, "hinge_lmi",
-                        lambda S, lam, P0: hinge_lmi(S, lam, P0, max_newton=3))
+                        lambda S, lam, P0=None: hinge_lmi(S, lam, P0, max_newton=3))
     diagnostics = _lpv_em.SolverDiagnostics("osqp")
     P, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp", diagnostics=diagnostics)
     S = _lpv_em.lyapunov_hinge_rows(X, V, np.zeros(2), 0.02)
@@ -270,3 +270,20 @@ def test_chunked_statistics_equal_one_block(monkeypatch):
                                atol=1e-12)
     z = np.hstack([np.ones((N, 1)), X, V])
     np.testing.assert_allclose(whole[2], np.einsum("ic,ij,ik->cjk", resp, z, z), rtol=1e-12)
+
+
+@pytest.mark.parametrize("shift", [0.01, 0.3, 3.0])
+def test_screened_hinge_step_is_the_full_optimum(shift):
+    """Hinges held fixed far from their kink give the full problem's optimum, whether the
+    warm start is close (the screened problem answers) or far (the full one does)."""
+    from lpv_estimators._hinge_barrier import hinge_lmi, screened_hinge_lmi
+
+    rng = np.random.default_rng(6)
+    G = rng.standard_normal((2000, 3, 3)) + 0.3 * np.eye(3)
+    S = (0.5 * (G + np.swapaxes(G, 1, 2))).reshape(2000, 9)
+    full = hinge_lmi(S, 0.05)
+    D = rng.standard_normal((3, 3))
+    screened = screened_hinge_lmi(S, 0.05, full.P + shift * (D + D.T) / 4)
+    assert screened.converged
+    assert screened.value == pytest.approx(full.value, rel=1e-7)
+    np.testing.assert_allclose(screened.P, full.P, atol=1e-4)
