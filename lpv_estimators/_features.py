@@ -71,7 +71,7 @@ class QuadraticFeatures:
         return out.T
 
     def chunks(self, width):
-        """Row blocks for per-sample work of ``width`` columns (one when the features are stored)."""
+        """Row blocks for per-sample work of ``width`` columns (one if the features are stored)."""
         if self._stored is not None:
             return [slice(0, len(self))]
         return row_chunks(len(self), max(width, len(self._i)))

@@ -6,7 +6,10 @@ responsibilities ``P(C_i = c)`` of eq. 9. Every matrix problem is the
 weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
 ``vec(M)`` (row-major), with Hessian ``kron(W, S_uu)`` and linear term
 ``vec(W S_yu)``, solved under stability LMIs by
-:func:`~lpv_estimators._stable_qp.solve_stable_lsq`.
+:func:`~lpv_estimators._stable_qp.solve_stable_lsq`. In a fit, every sum over
+samples (the E-step's log-densities, the M-step's moments) is a matrix product
+with the samples' quadratic features
+(:class:`~lpv_estimators._features.QuadraticFeatures`).
 """
 
 from dataclasses import dataclass, replace
@@ -31,10 +34,6 @@ ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likeli
 ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "identity")
 STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
-# up to this state dimension, per-sample products are summed column by column
-# (beats GEMM on narrow arrays); above it, batched matrix products (7-D,
-# 1e5 samples: residuals and covariances 0.5 s -> 0.05 s per EM iteration)
-_NARROW = 3
 
 
 @dataclass
@@ -342,8 +341,8 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     :func:`~lpv_estimators._hinge_barrier.hinge_lmi`, warm-started at the
     previous ``P`` on the hinges near their kink there
     (:func:`~lpv_estimators._hinge_barrier.screened_hinge_lmi`, which checks
-    that the others kept their sign). Should it stop short of its tolerances, majorize-minimize
-    rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
+    that the others kept their sign). Should it stop short of its
+    tolerances, majorize-minimize rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
     ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
     helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
@@ -415,7 +414,7 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
 
 
 def _centred(M, cols_a, cols_b, shift_a, shift_b):
-    """``sum_i r_i (a_i - shift_a)(b_i - shift_b)^T`` from the moments ``M`` of ``z``, per component."""
+    """``sum_i r_i (a_i - shift_a)(b_i - shift_b)^T`` per component, from the moments of ``z``."""
     S = M[:, cols_a, cols_b]
     S = S - M[:, 0, cols_a][:, :, None] * shift_b[None, None, :]
     S = S - shift_a[None, :, None] * M[:, 0, cols_b][:, None, :]

@@ -258,7 +258,10 @@ def test_chunked_statistics_equal_one_block(monkeypatch):
                 *_moments(resp, X, V), log_joint(X, X, V, params))
 
     whole = statistics()
-    blocks = lambda n_rows, width: [slice(i, min(i + 37, n_rows)) for i in range(0, n_rows, 37)]  # noqa: E731
+
+    def blocks(n_rows, width):
+        return [slice(i, min(i + 37, n_rows)) for i in range(0, n_rows, 37)]
+
     monkeypatch.setattr(_features, "_MAX_STORED", 0)
     monkeypatch.setattr(_features, "row_chunks", blocks)
     monkeypatch.setattr(_lpv_em, "row_chunks", blocks)
