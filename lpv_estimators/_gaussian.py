@@ -4,8 +4,7 @@ import numpy as np
 
 __all__ = [
     "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
-    "row_sq_norms", "small_matmul",
-    "weighted_gaussians",
+    "row_chunks", "row_sq_norms", "small_matmul",
 ]
 
 
@@ -17,16 +16,13 @@ def cholesky_precisions(covariances):
     """
     covariances = np.asarray(covariances, dtype=float)
     n = covariances.shape[-1]
-    out = np.empty_like(covariances)
-    for k, cov in enumerate(covariances):
-        try:
-            chol = np.linalg.cholesky(cov)
-        except np.linalg.LinAlgError:
-            raise ValueError(
-                "A covariance matrix is not positive definite; increase reg_covar."
-            ) from None
-        out[k] = np.linalg.solve(chol, np.eye(n)).T
-    return out
+    try:  # the whole stack at once (the same LAPACK calls per matrix)
+        chol = np.linalg.cholesky(covariances)
+    except np.linalg.LinAlgError:
+        raise ValueError(
+            "A covariance matrix is not positive definite; increase reg_covar."
+        ) from None
+    return np.swapaxes(np.linalg.solve(chol, np.broadcast_to(np.eye(n), chol.shape)), -1, -2)
 
 
 def log_gaussian(X, means, precisions_chol):
@@ -97,14 +93,12 @@ def log_activations(alpha, weights, means, precisions_chol):
     return log_p - logsumexp_rows(log_p)[:, None]
 
 
-def weighted_gaussians(alpha, resp, reg_covar):
-    """Closed-form M-step for the weights, means and covariances of ``alpha``."""
-    nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
-    means = resp.T @ alpha / nk[:, None]
-    n = alpha.shape[1]
-    covariances = np.empty((len(nk), n, n))
-    for k in range(len(nk)):
-        diff = alpha - means[k]
-        covariances[k] = (resp[:, k] * diff.T) @ diff / nk[k]
-        covariances[k].flat[:: n + 1] += reg_covar
-    return nk / nk.sum(), means, covariances
+def row_chunks(n_rows, width, size=2 ** 17):
+    """Slices of consecutive rows, about ``size / width`` rows each (at least 256).
+
+    Per-sample temporaries of ``width`` columns then stay about 1 MB however
+    many samples there are (measured in 7-D: arrays of 56 MB and more per
+    step made 1e6 samples cost 14x the time of 1e5).
+    """
+    step = max(256, size // max(int(width), 1))
+    return [slice(start, min(start + step, n_rows)) for start in range(0, n_rows, step)]

@@ -6,7 +6,10 @@ responsibilities ``P(C_i = c)`` of eq. 9. Every matrix problem is the
 weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
 ``vec(M)`` (row-major), with Hessian ``kron(W, S_uu)`` and linear term
 ``vec(W S_yu)``, solved under stability LMIs by
-:func:`~lpv_estimators._stable_qp.solve_stable_lsq`.
+:func:`~lpv_estimators._stable_qp.solve_stable_lsq`. In a fit, every sum over
+samples (the E-step's log-densities, the M-step's moments) is a matrix product
+with the samples' quadratic features
+(:class:`~lpv_estimators._features.QuadraticFeatures`).
 """
 
 from dataclasses import dataclass, replace
@@ -17,10 +20,12 @@ from joblib import parallel_config
 from sklearn.neighbors import NearestNeighbors
 
 from ._em import EMResult, em_loop
+from ._features import QuadraticFeatures
 from ._gaussian import (
-    cholesky_precisions, log_gaussian, logsumexp_rows, row_sq_norms, small_matmul,
-    weighted_gaussians,
+    cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
+    small_matmul,
 )
+from ._hinge_barrier import hinge_lmi, screened_hinge_lmi
 from ._lyapunov import LyapunovConstraint
 from ._stable_qp import SolverDiagnostics, solve_stable_lsq
 from ._threads import sklearn_lock
@@ -29,10 +34,6 @@ ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likeli
 ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "identity")
 STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
-# up to this state dimension, per-sample products are summed column by column
-# (beats GEMM on narrow arrays); above it, batched matrix products (7-D,
-# 1e5 samples: residuals and covariances 0.5 s -> 0.05 s per EM iteration)
-_NARROW = 3
 
 
 @dataclass
@@ -79,55 +80,111 @@ class EMSettings:
 
 
 def _moments(resp, U, Y):
-    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``."""
+    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``.
+
+    The outer products are summed a block of rows at a time, so no
+    (n_samples, n^2) array is formed.
+    """
     nk = resp.sum(axis=0)
     su = resp.T @ U
     sy = resp.T @ Y
     n_samples, n = U.shape
     n_comp = resp.shape[1]
-    suu = (resp.T @ (U[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
-    syu = (resp.T @ (Y[:, :, None] * U[:, None, :]).reshape(n_samples, n * n))
-    suu = suu.reshape(n_comp, n, n)
-    syu = syu.reshape(n_comp, n, n)
-    return nk, su, sy, suu, syu
+    suu = np.zeros((n_comp, n * n))
+    syu = np.zeros((n_comp, n * n))
+    for rows in row_chunks(n_samples, n * n):
+        u, r_t = U[rows], resp[rows].T
+        suu += r_t @ (u[:, :, None] * u[:, None, :]).reshape(-1, n * n)
+        syu += r_t @ (Y[rows, :, None] * u[:, None, :]).reshape(-1, n * n)
+    return nk, su, sy, suu.reshape(n_comp, n, n), syu.reshape(n_comp, n, n)
 
 
-def dynamics_residuals(state, velocity, attractor, A):
-    """Forward residuals ``xi_dot + A_c (xi - xi*)``, shape (C, n_samples, n)."""
-    d = state - attractor
-    if d.shape[1] > _NARROW:
-        return velocity[None] + d[None] @ np.swapaxes(A, 1, 2)
-    out = velocity[None] + d[None, :, 0, None] * A[:, None, :, 0]
-    for k in range(1, d.shape[1]):
-        out += d[None, :, k, None] * A[:, None, :, k]
-    return out
-
-
-def log_joint(alpha, state, velocity, params):
-    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+def _joint_factors(params):
+    """What :func:`log_joint` evaluates at every sample: precisions, stacked factors, constants."""
     n_comp, n = params.A.shape[:2]
-    log_alpha = log_gaussian(alpha, params.means, cholesky_precisions(params.covariances))
+    U = cholesky_precisions(params.noise_covariances)
     # whitened residuals (xi_dot + A_c d) U_c = [xi_dot, d] @ [U_c; A_c^T U_c] for all
     # components in one narrow product, without forming the residuals
-    U = cholesky_precisions(params.noise_covariances)
     factors = np.concatenate([U, np.swapaxes(params.A, 1, 2) @ U], axis=1)  # (C, 2n, n)
     stacked = np.swapaxes(factors, 0, 1).reshape(2 * n, n_comp * n)
+    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+    return cholesky_precisions(params.covariances), stacked, log_det
+
+
+def _log_joint_rows(alpha, state, velocity, params, factors):
+    n_comp, n = params.A.shape[:2]
+    alpha_prec, stacked, log_det = factors
+    log_alpha = log_gaussian(alpha, params.means, alpha_prec)
     white = small_matmul(np.hstack([velocity, state - params.attractor]), stacked)
     maha = row_sq_norms(white.reshape(-1, n_comp, n), axis=2)
-    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
     log_dyn = log_det - 0.5 * (n * np.log(2 * np.pi) + maha)
     return np.log(params.weights) + log_alpha + log_dyn
 
 
-def e_step(alpha, state, velocity, params):
-    """Responsibilities (eq. 9) and the mean per-sample log-likelihood."""
-    log_p = log_joint(alpha, state, velocity, params)
-    log_norm = logsumexp_rows(log_p)
-    return np.exp(log_p - log_norm[:, None]), float(log_norm.mean())
+def _joint_chunks(alpha, state, params):
+    """Row blocks of the E-step: its per-sample temporaries stay cache-sized."""
+    n_comp, n = params.A.shape[:2]
+    return row_chunks(len(state), n_comp * (n + alpha.shape[1]))
+
+
+def log_joint(alpha, state, velocity, params):
+    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+    factors = _joint_factors(params)
+    out = np.empty((len(state), params.A.shape[0]))
+    for rows in _joint_chunks(alpha, state, params):
+        out[rows] = _log_joint_rows(alpha[rows], state[rows], velocity[rows], params, factors)
+    return out
+
+
+def _joint_quadratic_forms(params, features):
+    """``Q_c`` and ``const_c`` with ``log pi_c N(alpha) N(xi_dot | xi) = const_c - z^T Q_c z / 2``.
+
+    The whitened residuals are ``G z`` with ``G = [-mu_c, I]`` on the columns
+    ``(1, alpha)`` for the Gaussian of ``alpha`` and ``G = [-A_c xi*, A_c, I]``
+    on ``(1, xi, xi_dot)`` for the dynamics.
+    """
+    n_comp, n = params.A.shape[:2]
+    m = params.means.shape[1]
+    U_alpha = cholesky_precisions(params.covariances)
+    U_noise = cholesky_precisions(params.noise_covariances)
+    G_alpha = np.zeros((n_comp, m, features.size))
+    G_alpha[:, :, 0] = -params.means
+    G_alpha[:, :, features.alpha] = np.eye(m)
+    G_dyn = np.zeros((n_comp, n, features.size))
+    G_dyn[:, :, 0] = -params.A @ params.attractor
+    G_dyn[:, :, features.state] = params.A
+    G_dyn[:, :, features.velocity] = np.eye(n)
+    Q = np.zeros((n_comp, features.size, features.size))
+    for U, G in ((U_alpha, G_alpha), (U_noise, G_dyn)):
+        white = np.swapaxes(U, 1, 2) @ G  # U^T G: |U^T G z|^2 is the Mahalanobis distance
+        Q += np.swapaxes(white, 1, 2) @ white
+    log_det = sum(np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+                  for U in (U_alpha, U_noise))
+    return Q, np.log(params.weights) + log_det - 0.5 * (m + n) * np.log(2 * np.pi)
+
+
+def e_step(alpha, state, velocity, params, features=None):
+    """Responsibilities (eq. 9) and the mean per-sample log-likelihood.
+
+    ``features`` (:class:`~lpv_estimators._features.QuadraticFeatures` of the
+    samples, built when not given) turn the log-densities into one matrix
+    product; large data are taken a block of rows at a time.
+    """
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    Q, const = _joint_quadratic_forms(params, features)
+    coef = features.coefficients(Q)
+    resp = np.empty((len(features), len(const)))
+    total = 0.0
+    for rows in features.chunks(len(const)):
+        log_p = const - 0.5 * (features.block(rows) @ coef)
+        log_norm = logsumexp_rows(log_p)
+        resp[rows] = np.exp(log_p - log_norm[:, None])
+        total += log_norm.sum()
+    return resp, float(total / len(features))
 
 
 def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
-                   constraint=None, diagnostics=None, attractor_penalty=None):
+                   constraint=None, diagnostics=None, attractor_penalty=None, moments=None):
     """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
 
     ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
@@ -136,6 +193,8 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     Minimizes ``sum_c sum_i r_ic e^T W_c e / 2`` with ``e = xi_i - xi* + B_c xi_dot_i``
     jointly over ``xi*`` and ``B_c = A_c^{-1}``. ``attractor_penalty``, a pair
     ``(H, g)``, adds ``xi*^T H xi* / 2 + g^T xi*`` (the HMM's termination term).
+    ``moments``, the weighted sums ``(N_c, sum r v, sum r x, sum r v v^T, sum r x
+    v^T)`` if already known, replace ``state``, ``velocity`` and ``resp``.
 
     Returns
     -------
@@ -144,9 +203,8 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     cuts : list
         Cutting planes, to warm-start the next call.
     """
-    n_comp = resp.shape[1]
-    n = state.shape[1]
-    nk, sv, sx, svv, sxv = _moments(resp, velocity, state)
+    nk, sv, sx, svv, sxv = moments if moments is not None else _moments(resp, velocity, state)
+    n_comp, n = sv.shape
     n_var = n + n_comp * n * n
     P = np.zeros((n_var, n_var))
     q = np.zeros(n_var)
@@ -172,33 +230,34 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
-                   cuts=None, constraint=None, diagnostics=None):
+                   cuts=None, constraint=None, diagnostics=None, moments=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
     The components decouple. A component whose unconstrained least-squares
     solution is already stable keeps it (it is the constrained optimum); the
     others are solved together as one block-diagonal QP, so each
-    cutting-plane round costs one solver call.
+    cutting-plane round costs one solver call. ``moments``, the weighted sums
+    ``(sum r d d^T, sum r v d^T)`` with ``d = xi - xi*`` if already known,
+    replace ``state``, ``velocity`` and ``resp``.
     """
-    n_comp = resp.shape[1]
-    n = state.shape[1]
+    if moments is None:
+        moments = _moments(resp, state - attractor, velocity)[3:]
+    sdd, svd = moments
+    n_comp, n = sdd.shape[:2]
     constraint = constraint if constraint is not None else LyapunovConstraint(n)
-    _, _, _, sdd, svd = _moments(resp, state - attractor, velocity)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
-    hessians, linears, A = [], [], np.empty((n_comp, n, n))
-    violated = []
-    for c in range(n_comp):
-        W = noise_precisions[c]
-        hessians.append(np.kron(W, sdd[c]))
-        linears.append((W @ svd[c]).ravel())
-        # unconstrained optimum: A_c = -S_vd S_dd^{-1} (independent of W)
-        A[c] = -np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
-        if constraint.margin(A[c]) < eps:
-            violated.append(c)
-    if violated:
+    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W); least squares
+    # (the minimum-norm solution) where S_dd is singular
+    try:
+        A = -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
+    except np.linalg.LinAlgError:
+        A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+                      for c in range(n_comp)])
+    violated = np.flatnonzero(constraint.margin(A) < eps)
+    if len(violated):
         size = n * n
-        P = scipy.linalg.block_diag(*[hessians[c] for c in violated])
-        q = np.concatenate([linears[c] for c in violated])
+        P = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
+        q = np.concatenate([(noise_precisions[c] @ svd[c]).ravel() for c in violated])
         blocks = [(k * size, n) for k in range(len(violated))]
         res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
                                cuts=[cuts[c] for c in violated], constraint=constraint)
@@ -210,9 +269,54 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     return A, cuts
 
 
+def lyapunov_subset(state, max_samples=20000):
+    """The samples of the Lyapunov step: all, or ``max_samples`` spread in position order.
+
+    ``P`` has ``n (n + 1) / 2`` entries, which such a spread pins down; taken in
+    position order, the subset does not depend on the order of the rows.
+
+    Returns
+    -------
+    ndarray of int or None
+        Row indices; None for all rows.
+    """
+    if state.shape[0] <= max_samples:
+        return None
+    return np.lexsort(state.T[::-1])[np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
+
+
+def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000, subset=None):
+    """Rows ``vec(S_i)`` of the Lyapunov step's hinge terms ``s_i(P) = <S_i, P>``.
+
+    ``S_i = w_i (sym(d_i v_i^T) / (|d_i| |v_i|) + delta d_i d_i^T / |d_i|^2)``
+    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i``, ``w_i = |v_i| / mean |v|``
+    and ``delta = margin``; samples at the attractor or at rest are left out.
+    Above ``max_samples`` samples, the :func:`lyapunov_subset` (``subset``, if
+    already known: it depends on the states only).
+
+    Returns
+    -------
+    ndarray of shape (n_kept, n * n)
+    """
+    n = state.shape[1]
+    subset = subset if subset is not None else lyapunov_subset(state, max_samples)
+    if subset is not None:
+        state, velocity = state[subset], velocity[subset]
+    d = state - attractor
+    d_norm = np.linalg.norm(d, axis=1)
+    norm = d_norm * np.linalg.norm(velocity, axis=1)
+    keep = norm > 1e-12 * max(norm.max(), 1e-300)
+    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    dn = d[keep] / d_norm[keep, None]
+    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
+    speed = np.linalg.norm(velocity[keep], axis=1)
+    return S * (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
+
+
 def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
                     margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
-                    max_samples=20000):
+                    max_samples=20000, subset=None):
     """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
 
     Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
@@ -223,52 +327,55 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
 
     with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i`` and ``w_i = |v_i| /
     mean |v|``, subject to ``P >= I`` (the normalisation
-    ``lambda_min(P) >= 1``). Each ``s_i`` is linear in ``P`` and invariant to
-    the scale of ``d_i`` and ``v_i``; the weights turn the sum over samples
-    into one over arc length, so the objective measures how much of the
-    demonstrated paths climbs ``V``. The hinge (not its square) lets the
-    stretches no quadratic ``V`` can explain stay violated rather than pull
-    ``P`` back towards ``I`` (measured on LASA: median DTW 1013 vs 1568 mm
-    with the squared hinge on the 8 shapes of the user guide).
+    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows` (``max_samples``,
+    ``subset``: the samples it takes). Each ``s_i`` is
+    linear in ``P`` and invariant to the scale of ``d_i`` and ``v_i``; the
+    weights turn the sum over samples into one over arc length, so the
+    objective measures how much of the demonstrated paths climbs ``V``. The
+    hinge (not its square) lets the stretches no quadratic ``V`` can explain
+    stay violated rather than pull ``P`` back towards ``I`` (measured on
+    LASA: median DTW 1013 vs 1568 mm with the squared hinge on the 8 shapes
+    of the user guide).
 
-    Convex in ``P``. Solved by majorize-minimize: ``max(0, s) = (s + |s|)/2``
-    and ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
+    Convex in ``P``, and solved exactly by the interior-point method of
+    :func:`~lpv_estimators._hinge_barrier.hinge_lmi`, warm-started at the
+    previous ``P`` on the hinges near their kink there
+    (:func:`~lpv_estimators._hinge_barrier.screened_hinge_lmi`, which checks
+    that the others kept their sign). Should it stop short of its
+    tolerances, majorize-minimize rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
+    ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
     round is a least squares in ``P`` under ``P >= I`` -- the shared QP
     helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
-    antisymmetric part the ridge sets to zero. The rounds stop when one
-    improves the objective by less than ``tol`` relative. (1e-3 would make
-    the LASA fits 20% faster, median DTW 880 mm against 878, but it stops
-    2% above the optimum: the rounds converge sublinearly.)
+    antisymmetric part the ridge sets to zero -- until one improves the
+    objective by less than ``tol`` relative.
 
     Returns
     -------
     P : ndarray of shape (n, n)
         Symmetric, ``lambda_min(P) >= 1``.
     cuts : list
-        Cutting planes, to warm-start the next call.
+        Cutting planes of the fallback rounds, to warm-start the next call.
     """
     n = state.shape[1]
-    if state.shape[0] > max_samples:
-        # P has n (n + 1) / 2 entries: a spread of max_samples samples pins it
-        # down; the subset is taken in position order, so it does not depend
-        # on the order of the rows
-        keep = np.lexsort(state.T[::-1])[
-            np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
-        state, velocity = state[keep], velocity[keep]
-    d = state - attractor
-    d_norm = np.linalg.norm(d, axis=1)
-    norm = d_norm * np.linalg.norm(velocity, axis=1)
-    keep = norm > 1e-12 * max(norm.max(), 1e-300)
-    # s_i(P) = <P, S_i> for symmetric P
-    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
-    S = 0.5 * (S + np.swapaxes(S, 1, 2))
-    dn = d[keep] / d_norm[keep, None]
-    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
-    speed = np.linalg.norm(velocity[keep], axis=1)
-    S *= (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
-    eye = np.eye(n).ravel()
+    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
     lam = ridge * max(len(S), 1)
-    P = np.eye(n) if P is None else P
+    point = hinge_lmi(S, lam) if P is None else screened_hinge_lmi(S, lam, P)
+    if diagnostics is not None:
+        diagnostics.add_newton(point.n_newton)
+    best = point.P
+    if not point.converged:
+        best, cuts = _lyapunov_mm(S, lam, point.P, solver, cuts, max_rounds, tol, floor,
+                                  diagnostics)
+    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
+    w, V = np.linalg.eigh(0.5 * (best + best.T))
+    P = (V * np.maximum(w, 1.0)) @ V.T
+    return 0.5 * (P + P.T), cuts
+
+
+def _lyapunov_mm(S, lam, P, solver, cuts, max_rounds, tol, floor, diagnostics):
+    """Majorize-minimize rounds on the Lyapunov step's objective from ``P``."""
+    n = P.shape[0]
+    eye = np.eye(n).ravel()
     linear = 0.5 * S.sum(axis=0) - 2.0 * lam * eye
     best_value, best = np.inf, P
     for _ in range(max_rounds):
@@ -288,10 +395,7 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
         cuts = res.cuts
         P = res.x.reshape(n, n)
         P = 0.5 * (P + P.T)
-    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
-    w, V = np.linalg.eigh(best)
-    P = (V * np.maximum(w, 1.0)) @ V.T
-    return 0.5 * (P + P.T), cuts
+    return best, cuts
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):
@@ -309,26 +413,39 @@ def m_step_attractor(state, velocity, resp, A, noise_precisions):
     return np.linalg.solve(H, g)
 
 
-def residual_covariances(residuals, resp, reg_covar, normalizer=None):
-    """Responsibility-weighted covariances of per-component residuals.
+def _centred(M, cols_a, cols_b, shift_a, shift_b):
+    """``sum_i r_i (a_i - shift_a)(b_i - shift_b)^T`` per component, from the moments of ``z``."""
+    S = M[:, cols_a, cols_b]
+    S = S - M[:, 0, cols_a][:, :, None] * shift_b[None, None, :]
+    S = S - shift_a[None, :, None] * M[:, 0, cols_b][:, None, :]
+    return S + M[:, 0, 0, None, None] * np.outer(shift_a, shift_b)
 
-    ``normalizer`` (default: the column sums of ``resp``) divides the sums.
-    """
-    nk = (resp.sum(axis=0) if normalizer is None else normalizer) + 10 * np.finfo(float).eps
-    n = residuals.shape[2]
-    weights_t = resp.T / nk[:, None]
-    if n > _NARROW:
-        cov = np.swapaxes(weights_t[:, :, None] * residuals, 1, 2) @ residuals
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        cov[:, np.arange(n), np.arange(n)] += reg_covar
-        return cov
-    cov = np.empty((residuals.shape[0], n, n))
-    for j in range(n):
-        for k in range(j + 1):
-            cov[:, j, k] = cov[:, k, j] = np.sum(
-                weights_t * residuals[:, :, j] * residuals[:, :, k], axis=1)
+
+def gaussians_from_moments(M, cols, reg_covar):
+    """Weights, means and covariances of the columns ``cols`` of ``z`` (closed-form M-step)."""
+    nk = M[:, 0, 0] + 10 * np.finfo(float).eps
+    means = M[:, 0, cols] / nk[:, None]
+    cov = M[:, cols, cols] / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+    return nk / nk.sum(), means, _regularized(cov, reg_covar)
+
+
+def _regularized(cov, reg_covar):
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    n = cov.shape[1]
     cov[:, np.arange(n), np.arange(n)] += reg_covar
     return cov
+
+
+def residual_covariances(S_uu, S_uw, S_ww, M, normalizer, reg_covar):
+    """Covariances of the residuals ``e_c = u + M_c w`` from their moments.
+
+    ``sum_i r_i e e^T = S_uu + S_uw M^T + M S_uw^T + M S_ww M^T``, divided by
+    ``normalizer`` (per component).
+    """
+    MT = np.swapaxes(M, 1, 2)
+    cross = S_uw @ MT
+    cov = S_uu + cross + np.swapaxes(cross, 1, 2) + M @ S_ww @ MT
+    return _regularized(cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None], reg_covar)
 
 
 def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
@@ -347,17 +464,24 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
 
 
 def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
-           attractor_penalty=None):
+           attractor_penalty=None, features=None, lyapunov_rows=None):
     """One full M-step; returns new parameters and the updated cuts.
 
     ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
-    attractor step (see :func:`m_step_inverse`).
+    attractor step (see :func:`m_step_inverse`). ``features``: the samples'
+    :class:`~lpv_estimators._features.QuadraticFeatures` (built when not
+    given), from which every sum over samples is one matrix product;
+    ``lyapunov_rows``: their :func:`lyapunov_subset` (found when not given).
+    Both depend on the samples only, so a fit passes them to every M-step.
 
     Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
     current attractor); the attractor with the inverse dynamics under that
     ``P``; the forward dynamics under that ``P``; the noise covariances.
     """
-    weights, means, covariances = weighted_gaussians(alpha, resp, settings.reg_covar)
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    x, v = features.state, features.velocity
+    M = features.moments(resp)
+    weights, means, covariances = gaussians_from_moments(M, features.alpha, settings.reg_covar)
     attractor = params.attractor
     inverse_cov = params.inverse_covariances
     mode = settings.attractor_estimator
@@ -369,7 +493,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         lyapunov_matrix, cuts["lyapunov"] = m_step_lyapunov(
             state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
             lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin,
-            diagnostics=diagnostics)
+            diagnostics=diagnostics, subset=lyapunov_rows)
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
@@ -389,27 +513,32 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         if np.any(resting):
             resp_inv = np.where(resting[:, None], 0.0, resp_inv)
         previous = attractor
+        M_inv = features.moments(resp_inv)
         attractor, B, cuts["inverse"] = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
             cuts.get("inverse"), constraint=constraint, diagnostics=diagnostics,
             attractor_penalty=attractor_penalty,
+            moments=(M_inv[:, 0, 0], M_inv[:, 0, v], M_inv[:, 0, x], M_inv[:, v, v],
+                     M_inv[:, x, v]),
         )
         if not first:
             cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
-        inv_res = state[None] - attractor + velocity @ np.swapaxes(B, 1, 2)
         # maximum-likelihood Sigma_c under the (scaled) residual model
-        inverse_cov = residual_covariances(inv_res, resp_inv, settings.reg_covar,
-                                           normalizer=resp.sum(axis=0))
+        zero = np.zeros_like(attractor)
+        inverse_cov = residual_covariances(
+            _centred(M_inv, x, x, attractor, attractor), _centred(M_inv, x, v, attractor, zero),
+            M_inv[:, v, v], B, M[:, 0, 0], settings.reg_covar)
     noise_prec = np.linalg.inv(params.noise_covariances)
     if settings.fixed_attractor is None and mode == "likelihood" and not first:
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
+    sdd = _centred(M, x, x, attractor, attractor)
+    svd = _centred(M, v, x, np.zeros_like(attractor), attractor)
     A, cuts["forward"] = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
         cuts.get("forward"), constraint=constraint, diagnostics=diagnostics,
+        moments=(sdd, svd),
     )
-    noise = residual_covariances(
-        dynamics_residuals(state, velocity, attractor, A), resp, settings.reg_covar
-    )
+    noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,
                   inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)
@@ -501,15 +630,18 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     """
     params = initial_params(state, resp, settings, velocity=velocity)
     cuts = {}
-    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True)
+    fixed = dict(features=QuadraticFeatures(alpha, state, velocity),
+                 lyapunov_rows=lyapunov_subset(state))
+    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True,
+                          **fixed)
 
     def e_step_at_params():
-        resp, lower_bound = e_step(alpha, state, velocity, params)
+        resp, lower_bound = e_step(alpha, state, velocity, params, fixed["features"])
         return lower_bound, resp
 
     def m_step_at_resp(resp):
         nonlocal params, cuts
-        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts)
+        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, **fixed)
 
     lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
     return EMResult(params, lower_bound, n_iter, converged, cuts["diagnostics"])

@@ -9,8 +9,10 @@ import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from lpv_estimators import _hmm_passes as passes
-from lpv_estimators._gaussian import weighted_gaussians
-from lpv_estimators._lpv_em import _moments, m_step_forward, m_step_inverse, m_step_lyapunov
+from lpv_estimators._features import QuadraticFeatures
+from lpv_estimators._lpv_em import (
+    _moments, gaussians_from_moments, m_step_forward, m_step_inverse, m_step_lyapunov,
+)
 from lpv_estimators._lyapunov import LyapunovConstraint, symmetric_margin
 from lpv_estimators._policy import successors
 
@@ -157,7 +159,8 @@ def test_gaussians_are_the_weighted_moments():
     rng = np.random.default_rng(3)
     X = rng.normal(size=(50, 2))
     resp = rng.dirichlet(np.ones(3), size=50)
-    weights, means, covs = weighted_gaussians(X, resp, reg_covar=0.0)
+    features = QuadraticFeatures(X, X, np.zeros_like(X))
+    weights, means, covs = gaussians_from_moments(features.moments(resp), features.alpha, 0.0)
     np.testing.assert_allclose(weights, resp.mean(axis=0))
     for c in range(3):
         np.testing.assert_allclose(means[c], np.average(X, axis=0, weights=resp[:, c]))
@@ -187,3 +190,103 @@ def test_lyapunov_step_beats_a_grid_over_p():
             best = min(best, objective(R @ np.diag([1.0, k]) @ R.T))
     assert np.linalg.eigvalsh(P)[0] >= 1 - 1e-9
     assert objective(P) <= best * (1 + 1e-3) + 1e-9
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+@pytest.mark.parametrize("seed", range(3))
+def test_hinge_interior_point_matches_an_sdp_solver(n, seed):
+    """The Lyapunov step's exact solver against cvxpy (Clarabel) on random problems."""
+    cp = pytest.importorskip("cvxpy")
+    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+
+    rng = np.random.default_rng(seed)
+    G = rng.standard_normal((300, n, n)) + 0.3 * np.eye(n)  # mostly climbing V = |x|^2
+    S = (0.5 * (G + np.swapaxes(G, 1, 2))).reshape(300, n * n)
+    lam = 10.0 ** rng.uniform(-3, 0)
+    point = hinge_lmi(S, lam, rng.standard_normal((n, n)))
+    P = cp.Variable((n, n), symmetric=True)
+    problem = cp.Problem(cp.Minimize(cp.sum(cp.pos(S @ cp.vec(P, order="C")))
+                                     + lam * cp.sum_squares(P - np.eye(n))),
+                         [P - np.eye(n) >> 0])
+    problem.solve(solver="CLARABEL")
+    assert point.converged
+    assert np.linalg.eigvalsh(point.P)[0] > 1.0
+    assert point.value == pytest.approx(hinge_objective(S, lam, point.P))
+    assert point.value <= problem.value * (1 + 1e-6) + 1e-9
+
+
+def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
+    """An interior point that stops short hands its point to the majorize-minimize rounds."""
+    from lpv_estimators import _lpv_em
+    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+
+    rng = np.random.default_rng(4)
+    A = np.array([[1.0, -4.0], [0.0, 1.0]])
+    X = rng.uniform(-1, 1, (200, 2))
+    V = -X @ A.T + 0.5 * rng.standard_normal((200, 2))
+    exact, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp")
+    monkeypatch.setattr(_lpv_em, "hinge_lmi",
+                        lambda S, lam, P0=None: hinge_lmi(S, lam, P0, max_newton=3))
+    diagnostics = _lpv_em.SolverDiagnostics("osqp")
+    P, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp", diagnostics=diagnostics)
+    S = _lpv_em.lyapunov_hinge_rows(X, V, np.zeros(2), 0.02)
+    lam = 1e-4 * len(S)
+    assert diagnostics.n_calls > 1 and np.linalg.eigvalsh(P)[0] >= 1 - 1e-9  # MM rounds ran
+    assert hinge_objective(S, lam, P) <= hinge_objective(S, lam, exact) * 1.01
+
+
+def test_chunked_statistics_equal_one_block(monkeypatch):
+    """E-step and moments summed over blocks of rows equal one pass to 1e-12, and the
+    moments are the sums they stand for."""
+    from lpv_estimators import _features, _lpv_em
+    from lpv_estimators._lpv_em import LPVParams, e_step, log_joint
+
+    rng = np.random.default_rng(5)
+    n, C, N = 3, 4, 1000
+    X, V = rng.standard_normal((N, n)), rng.standard_normal((N, n))
+    resp = rng.dirichlet(np.ones(C), size=N)
+    params = LPVParams(
+        weights=resp.mean(axis=0), means=rng.standard_normal((C, n)),
+        covariances=np.stack([np.eye(n) * (1 + c) for c in range(C)]),
+        attractor=rng.standard_normal(n), A=rng.standard_normal((C, n, n)),
+        noise_covariances=np.stack([np.eye(n) * (2 + c) for c in range(C)]),
+        inverse_covariances=np.stack([np.eye(n)] * C))
+
+    def statistics():
+        features = QuadraticFeatures(X, X, V)
+        return (*e_step(X, X, V, params, features), features.moments(resp),
+                *_moments(resp, X, V), log_joint(X, X, V, params))
+
+    whole = statistics()
+
+    def blocks(n_rows, width):
+        return [slice(i, min(i + 37, n_rows)) for i in range(0, n_rows, 37)]
+
+    monkeypatch.setattr(_features, "_MAX_STORED", 0)
+    monkeypatch.setattr(_features, "row_chunks", blocks)
+    monkeypatch.setattr(_lpv_em, "row_chunks", blocks)
+    for a, b in zip(whole, statistics(), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
+    # the E-step's quadratic forms are the log-densities, the moments the weighted sums
+    log_p = whole[-1]
+    np.testing.assert_allclose(whole[0], np.exp(log_p - logsumexp(log_p, axis=1)[:, None]),
+                               atol=1e-12)
+    z = np.hstack([np.ones((N, 1)), X, V])
+    np.testing.assert_allclose(whole[2], np.einsum("ic,ij,ik->cjk", resp, z, z), rtol=1e-12)
+
+
+@pytest.mark.parametrize("shift", [0.01, 0.3, 3.0])
+def test_screened_hinge_step_is_the_full_optimum(shift):
+    """Hinges held fixed far from their kink give the full problem's optimum, whether the
+    warm start is close (the screened problem answers) or far (the full one does)."""
+    from lpv_estimators._hinge_barrier import hinge_lmi, screened_hinge_lmi
+
+    rng = np.random.default_rng(6)
+    G = rng.standard_normal((2000, 3, 3)) + 0.3 * np.eye(3)
+    S = (0.5 * (G + np.swapaxes(G, 1, 2))).reshape(2000, 9)
+    full = hinge_lmi(S, 0.05)
+    D = rng.standard_normal((3, 3))
+    screened = screened_hinge_lmi(S, 0.05, full.P + shift * (D + D.T) / 4)
+    assert screened.converged
+    assert screened.value == pytest.approx(full.value, rel=1e-7)
+    np.testing.assert_allclose(screened.P, full.P, atol=1e-4)
