@@ -82,8 +82,13 @@ class Place:
     slowness: np.ndarray
 
 
-def _slow_points(state, velocity, starts, n_subtasks, depth, raw):
-    """Slow points of every demonstration: (sample index, demo, depth)."""
+def _slow_points(state, velocity, starts, n_subtasks, depth, raw, skip_start):
+    """Slow points of every demonstration: (sample index, demo, depth).
+
+    ``skip_start``: leave out the slow points within two ``MIN_SEPARATION``
+    of a subtask of the demonstration's first sample (the rest before it first
+    moves, no hand-over).
+    """
     points = []
     for d, (lo, hi) in enumerate(zip(starts[:-1], starts[1:])):
         T = hi - lo
@@ -92,12 +97,14 @@ def _slow_points(state, velocity, starts, n_subtasks, depth, raw):
         if raw:  # stops a single sample long too
             speed = np.minimum(speed, np.linalg.norm(velocity[lo:hi], axis=1))
         gap = max(2, int(MIN_SEPARATION * T / n_subtasks))
-        points += [(lo + c, d, speed[c] / median) for c in find_stops(speed, gap, depth)]
+        first = 2 * gap if skip_start else 0
+        points += [(lo + c, d, speed[c] / median) for c in find_stops(speed, gap, depth)
+                   if c > first]
     return points
 
 
 def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, radius=0.25,
-                extra=(), raw=False):
+                extra=(), raw=False, skip_start=False):
     """Places where the demonstrations slow down, slowest first.
 
     Parameters
@@ -124,13 +131,17 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
         Also take the raw speed's minima (a stop one sample long, between a
         slow approach and a finite-difference spike, which the smoothing
         averages away).
+    skip_start : bool
+        Leave out the slow points near each demonstration's start (see
+        :func:`_slow_points`), so that a rest before a left-to-right
+        demonstration moves cannot join a hand-over place nearby.
 
     Returns
     -------
     list of Place
         Sorted by decreasing support, then increasing depth.
     """
-    points = _slow_points(state, velocity, starts, n_subtasks, depth, raw)
+    points = _slow_points(state, velocity, starts, n_subtasks, depth, raw, skip_start)
     points += [(i, d, 0.0) for i, d in extra]
     if not points:
         return []
@@ -179,11 +190,11 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
     n_needed = n_subtasks if topology == "periodic" else n_subtasks - 1
     ends = starts[1:] - 1
     places = find_places(state, velocity, starts, n_subtasks,
-                         extra=[(i, d) for d, i in enumerate(ends)])
+                         extra=[(i, d) for d, i in enumerate(ends)],
+                         skip_start=topology == "left-to-right")
     shared = sorted((p for p in places if p.support >= 0.5), key=lambda p: p.depth)
     if topology == "left-to-right":  # where the demonstrations start or end is no hand-over
-        shared = [p for p in shared if np.isin(p.samples, ends).sum() < 0.5 * len(ends)
-                  and _n_starting(p, starts, n_subtasks) < 0.5 * len(ends)]
+        shared = [p for p in shared if np.isin(p.samples, ends).sum() < 0.5 * len(ends)]
     chosen = shared[:n_needed] if len(shared) >= n_needed else []
     cuts = [[] for _ in range(len(starts) - 1)]
     for k, place in enumerate(chosen):
@@ -197,14 +208,6 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
             nearest = a + int(np.flatnonzero(dist <= dist.min() * (1 + 1e-9) + 1e-12)[-1])
             cuts[d].append((nearest + 1, k))
     return chosen, [sorted(c) for c in cuts]
-
-
-def _n_starting(place, starts, n_subtasks):
-    """Demonstrations with a slow point of ``place`` in their first window, at rest
-    before they first move fast (``visit_window``'s reach from their first sample)."""
-    demo = np.searchsorted(starts, place.samples, side="right") - 1
-    reach = MIN_SEPARATION * np.diff(starts)[demo] / n_subtasks
-    return len(set(demo[place.samples - starts[demo] <= 2 * reach]))
 
 
 def place_visits(place, starts, ends):

@@ -34,7 +34,7 @@ __all__ = [
 
 
 def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
-                              max_iter=100):
+                              max_iter=100, max_eig=np.inf):
     """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
 
     Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
@@ -50,7 +50,10 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
     ``P``); the Wishart-type prior keeps it strictly concave and bounded
     when the data alone would send ``P`` to 0 or infinity. It is solved by
     BFGS over a Cholesky factor with a log-diagonal (always positive
-    definite, no constraint).
+    definite, no constraint), then restricted to ``P <= max_eig I`` (its
+    eigenvalues clipped): a termination region no sharper than the data
+    resolve. The result is never worse than
+    ``P0`` (which must satisfy the bound): a generalized M-step.
 
     Returns
     -------
@@ -87,13 +90,21 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
         dL[diag, diag] *= L[diag, diag]
         return -value, -dL[tril]
 
-    L0 = np.linalg.cholesky(P0)
-    L0[diag, diag] = np.log(L0[diag, diag])
+    def pack(P):
+        L = np.linalg.cholesky(P)
+        L[diag, diag] = np.log(L[diag, diag])
+        return L[tril]
+
+    L0 = np.zeros((n, n))
+    L0[tril] = pack(P0)
     try:
         with np.errstate(all="ignore"):
             res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
                                           options={"maxiter": max_iter, "gtol": 1e-6})
         theta = res.x
+        if np.all(np.isfinite(theta)) and np.isfinite(max_eig):
+            L = unpack(theta)
+            theta = pack(clip_eigenvalues(L @ L.T, max_eig))
     except np.linalg.LinAlgError:
         theta = L0[tril]
     if not (np.all(np.isfinite(theta)) and np.isfinite(objective(theta)[0])
@@ -102,6 +113,23 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
     L = unpack(theta)
     P = L @ L.T
     return 0.5 * (P + P.T)
+
+
+def clip_eigenvalues(P, max_eig):
+    """``P`` with its eigenvalues clipped at ``max_eig`` (symmetric)."""
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    P = (V * np.minimum(w, max_eig)) @ V.T
+    return 0.5 * (P + P.T)
+
+
+def median_step(state, starts, member):
+    """Median distance between consecutive samples of a subtask (its samples
+    ``member``; steps of zero length, as in a pause, left out; inf if none)."""
+    step = np.zeros(len(state))
+    step[1:] = np.linalg.norm(np.diff(state, axis=0), axis=1)
+    step[starts[:-1]] = 0.0  # no step across demonstrations
+    moving = step[member & (step > 0)]
+    return float(np.median(moving)) if len(moving) else np.inf
 
 
 def emission_logs(alpha, state, velocity, params):
@@ -289,6 +317,50 @@ def piece_ends(labels, starts):
     return last
 
 
+def attractor_prior(state, at_end, resolution):
+    """Gaussian prior of a subtask's attractor where its initial pieces end.
+
+    A subtask ends at its attractor (eq. 18), so where the hand-over
+    segmentation's pieces of it end is direct evidence of where the
+    attractor is, up to how the ends scatter and to the sampling
+    resolution (the attractor lies within about a step of a piece's last
+    sample; a recording misses the instant of arrival)::
+
+        xi*  ~  N(m, (cov(ends) + r^2 / n_state I) / n),
+
+    ``m`` the mean of the ``n`` ends, ``r`` the subtask's median step
+    (:func:`median_step`). A fixed prior: Baum-Welch then maximizes the
+    posterior (MAP-EM), its M-steps as monotone as before.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n_state)
+    at_end : ndarray of bool, shape (n_samples,)
+        The last samples of the subtask's pieces.
+    resolution : float
+        ``r``.
+
+    Returns
+    -------
+    (H, g) : the penalty ``xi*^T H xi* / 2 + g^T xi*`` (minus the log prior,
+        up to a constant).
+    """
+    ends = state[at_end]
+    n, dim = ends.shape
+    spread = np.cov(ends.T, bias=True).reshape(dim, dim) if n > 1 else 0.0
+    cov = spread + (resolution ** 2 / dim + 1e-12) * np.eye(dim)
+    H = n * np.linalg.inv(cov)
+    return H, -H @ ends.mean(axis=0)
+
+
+def add_penalties(*penalties):
+    """Sum of attractor penalties ``(H, g)`` (None: no penalty)."""
+    given = [p for p in penalties if p is not None]
+    if not given:
+        return None
+    return sum(p[0] for p in given), sum(p[1] for p in given)
+
+
 def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=None):
     """Per-subtask first M-steps from the labels; termination from their spread.
 
@@ -301,7 +373,7 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
     """
     S, C = config.n_subtasks, config.n_components
     N = alpha.shape[0]
-    params, cuts, term_prec, prior_cov = [], [], [], []
+    params, cuts, term_prec, prior_cov, priors, caps, steps = [], [], [], [], [], [], []
     for s in range(S):
         idx = np.flatnonzero(labels == s)
         if len(idx) < max(C, 2):
@@ -312,23 +384,30 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
         cov = TERMINATION_FRACTION ** 2 * np.atleast_2d(np.cov(state[idx].T)) \
             + 1e-6 * np.eye(state.shape[1])
         prior_cov.append(cov)
-        term_prec.append(np.linalg.inv(cov))
+        steps.append(median_step(state, starts, labels == s))
+        # a termination region no sharper than a step: where within a step a
+        # subtask ends, the samples cannot tell (a sharper one only makes a
+        # rollout wait at the attractor for the filter weight of eq. 17)
+        caps.append(state.shape[1] / steps[s] ** 2)
+        term_prec.append(clip_eigenvalues(np.linalg.inv(cov), caps[s]))
         comp = _kmeans_labels(alpha[idx], C, rng)
         resp = np.zeros((len(idx), C))
         resp[np.arange(len(idx)), comp] = 1.0
         p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
-        penalty = None
+        penalty = prior = None
         if ends is not None and np.any(ends & (labels == s)):
             at_end = state[ends & (labels == s)]
             H = 2.0 * len(at_end) * term_prec[s]
             penalty = (H, -H @ at_end.mean(axis=0))
+            prior = attractor_prior(state, ends & (labels == s), steps[s])
         p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
-                       first=True, attractor_penalty=penalty)
+                       first=True, attractor_penalty=add_penalties(penalty, prior))
         params.append(p)
         cuts.append(ck)
+        priors.append(prior)
     counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
     startprob = floor_probabilities(counts / counts.sum())
-    return params, cuts, np.array(term_prec), prior_cov, startprob
+    return params, cuts, np.array(term_prec), prior_cov, startprob, priors, caps
 
 
 def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
@@ -341,7 +420,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
         precisions and the initial probabilities.
     """
     init = initial_labels(alpha, state, velocity, starts, config, rng, run)
-    params, cuts, term_prec, prior_cov, startprob = _initial_model(
+    params, cuts, term_prec, prior_cov, startprob, priors, caps = _initial_model(
         alpha, state, velocity, starts, init.labels, config, rng, init.ends)
     S, N = config.n_subtasks, alpha.shape[0]
     end_weights = None
@@ -378,7 +457,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
             resp = gamma[rows, s, None] * comp_resp[s][rows]
             params[s], cuts[s] = m_step(alpha[rows], state[rows], velocity[rows], resp,
                                         params[s], config.emission, cuts[s],
-                                        attractor_penalty=end_penalty(s))
+                                        attractor_penalty=add_penalties(end_penalty(s), priors[s]))
         for s in range(S):
             if config.topology == "left-to-right" and s == S - 1:
                 continue  # the last subtask never ends
@@ -387,7 +466,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
                 continue
             term_prec[s] = fit_termination_precision(
                 state[rows] - params[s].attractor, move[rows, s], stay[rows, s],
-                term_prec[s], prior_cov[s], config.termination_prior,
+                term_prec[s], prior_cov[s], config.termination_prior, max_eig=caps[s],
             )
 
     lower_bound, n_iter, converged = em_loop(e_step, m_step_all, config.max_iter,
