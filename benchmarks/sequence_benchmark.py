@@ -427,8 +427,9 @@ def main(argv=None):
           f"{'stab.':>5} {'DTW (mm)':>8} {'worst s.':>8} {'HMM acc.':>8} {'HMM fit (s)':>11} "
           f"{'warn.':>5}")
     variants = list(VARIANTS) if "all" in args.variants else args.variants
-    work = [(shapes, periodic, seed, variant) for shapes, periodic in cases
-            for variant in variants for seed in seeds]
+    # seed by seed: a run stopped early has whole seeds
+    work = [(shapes, periodic, seed, variant) for seed in seeds
+            for shapes, periodic in cases for variant in variants]
     keep = args.figure is not None
     results = Parallel(n_jobs=args.n_jobs, return_as="generator")(
         delayed(run_chain)(shapes, periodic, seed, variant, forms, args.subsample,

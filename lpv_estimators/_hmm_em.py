@@ -122,14 +122,32 @@ def clip_eigenvalues(P, max_eig):
     return 0.5 * (P + P.T)
 
 
-def median_step(state, starts, member):
-    """Median distance between consecutive samples of a subtask (its samples
-    ``member``; steps of zero length, as in a pause, left out; inf if none)."""
+def step_lengths(state, starts):
+    """Distance of every sample from the one before it (0 at a demonstration's start)."""
     step = np.zeros(len(state))
     step[1:] = np.linalg.norm(np.diff(state, axis=0), axis=1)
-    step[starts[:-1]] = 0.0  # no step across demonstrations
-    moving = step[member & (step > 0)]
-    return float(np.median(moving)) if len(moving) else np.inf
+    step[starts[:-1]] = 0.0
+    return step
+
+
+def arrival_step(step, at_end):
+    """RMS length of the pieces' last steps (into their end samples): how finely
+    the samples resolve where the motion arrives (0 where it rests there: a
+    sample at rest at the end of every piece pins the place)."""
+    return float(np.sqrt(np.mean(np.square(step[at_end]))))
+
+
+def moving_arrival_step(step, at_end, member):
+    """RMS length of the last *moving* step of each piece of a subtask before its
+    end (a pause at the end, steps of zero length, is stepped over): how finely
+    the samples resolve where the motion arrives (inf without one)."""
+    last = []
+    for i in np.flatnonzero(at_end):
+        while i > 0 and member[i] and step[i] < _STILL:
+            i -= 1
+        if member[i] and step[i] >= _STILL:
+            last.append(step[i])
+    return float(np.sqrt(np.mean(np.square(last)))) if last else np.inf
 
 
 def emission_logs(alpha, state, velocity, params):
@@ -253,7 +271,8 @@ def order_clusters(raw, starts, S, topology):
 # initial segmentations and the Baum-Welch run
 # ----------------------------------------------------------------------------
 
-_MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
+_MIN_WEIGHT = 1e-8
+_STILL = 1e-12  # a step shorter than this (standardized units) is no motion  # samples below this subtask weight are left out of its M-step
 # initial termination covariance (and centre of its prior) as a fraction of the
 # standard deviation of the subtask's initial samples (the paper: 1.0)
 TERMINATION_FRACTION = 0.05
@@ -328,8 +347,9 @@ def attractor_prior(state, at_end, resolution):
 
         xi*  ~  N(m, (cov(ends) + r^2 / n_state I) / n),
 
-    ``m`` the mean of the ``n`` ends, ``r`` the subtask's median step
-    (:func:`median_step`). A fixed prior: Baum-Welch then maximizes the
+    ``m`` the mean of the ``n`` ends, ``r`` the RMS step into them
+    (:func:`arrival_step`; 0 where the pieces end at rest, which then pins
+    the place). A fixed prior: Baum-Welch then maximizes the
     posterior (MAP-EM), its M-steps as monotone as before.
 
     Parameters
@@ -338,7 +358,7 @@ def attractor_prior(state, at_end, resolution):
     at_end : ndarray of bool, shape (n_samples,)
         The last samples of the subtask's pieces.
     resolution : float
-        ``r``.
+        ``r`` (standardized units).
 
     Returns
     -------
@@ -348,7 +368,7 @@ def attractor_prior(state, at_end, resolution):
     ends = state[at_end]
     n, dim = ends.shape
     spread = np.cov(ends.T, bias=True).reshape(dim, dim) if n > 1 else 0.0
-    cov = spread + (resolution ** 2 / dim + 1e-12) * np.eye(dim)
+    cov = spread + (resolution ** 2 / dim + 1e-6) * np.eye(dim)
     H = n * np.linalg.inv(cov)
     return H, -H @ ends.mean(axis=0)
 
@@ -373,7 +393,8 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
     """
     S, C = config.n_subtasks, config.n_components
     N = alpha.shape[0]
-    params, cuts, term_prec, prior_cov, priors, caps, steps = [], [], [], [], [], [], []
+    params, cuts, term_prec, prior_cov, priors, caps = [], [], [], [], [], []
+    step = step_lengths(state, starts)
     for s in range(S):
         idx = np.flatnonzero(labels == s)
         if len(idx) < max(C, 2):
@@ -384,22 +405,21 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
         cov = TERMINATION_FRACTION ** 2 * np.atleast_2d(np.cov(state[idx].T)) \
             + 1e-6 * np.eye(state.shape[1])
         prior_cov.append(cov)
-        steps.append(median_step(state, starts, labels == s))
-        # a termination region no sharper than a step: where within a step a
-        # subtask ends, the samples cannot tell (a sharper one only makes a
-        # rollout wait at the attractor for the filter weight of eq. 17)
-        caps.append(state.shape[1] / steps[s] ** 2)
+        # a termination region no sharper than the samples resolve where the
+        # motion arrives (a sharper one only makes a rollout wait at the
+        # attractor for the filter weight of eq. 17 to reach one)
+        at_end = labels == s if ends is None else ends & (labels == s)
+        caps.append(state.shape[1] / moving_arrival_step(step, at_end, labels == s) ** 2)
         term_prec.append(clip_eigenvalues(np.linalg.inv(cov), caps[s]))
         comp = _kmeans_labels(alpha[idx], C, rng)
         resp = np.zeros((len(idx), C))
         resp[np.arange(len(idx)), comp] = 1.0
         p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
         penalty = prior = None
-        if ends is not None and np.any(ends & (labels == s)):
-            at_end = state[ends & (labels == s)]
-            H = 2.0 * len(at_end) * term_prec[s]
-            penalty = (H, -H @ at_end.mean(axis=0))
-            prior = attractor_prior(state, ends & (labels == s), steps[s])
+        if ends is not None and np.any(at_end):
+            H = 2.0 * at_end.sum() * term_prec[s]
+            penalty = (H, -H @ state[at_end].mean(axis=0))
+            prior = attractor_prior(state, at_end, arrival_step(step, at_end))
         p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
                        first=True, attractor_penalty=add_penalties(penalty, prior))
         params.append(p)
