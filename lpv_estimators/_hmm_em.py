@@ -52,8 +52,8 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
     BFGS over a Cholesky factor with a log-diagonal (always positive
     definite, no constraint), then restricted to ``P <= max_eig I`` (its
     eigenvalues clipped): a termination region no sharper than the data
-    resolve. The result is never worse than
-    ``P0`` (which must satisfy the bound): a generalized M-step.
+    resolve. The result is never worse than ``P0`` (which must satisfy the
+    bound): a generalized M-step.
 
     Returns
     -------
@@ -271,8 +271,8 @@ def order_clusters(raw, starts, S, topology):
 # initial segmentations and the Baum-Welch run
 # ----------------------------------------------------------------------------
 
-_MIN_WEIGHT = 1e-8
-_STILL = 1e-12  # a step shorter than this (standardized units) is no motion  # samples below this subtask weight are left out of its M-step
+_MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
+_STILL = 1e-12  # a step shorter than this (standardized units) is no motion
 # initial termination covariance (and centre of its prior) as a fraction of the
 # standard deviation of the subtask's initial samples (the paper: 1.0)
 TERMINATION_FRACTION = 0.05
@@ -389,7 +389,21 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
     end-event term as Baum-Welch's M-step does (:func:`fit_baum_welch`),
     each end an event of weight 1 under the initial termination precision
     (also for the last subtask of a left-to-right model, whose pieces end
-    where the demonstrations do, at its attractor).
+    where the demonstrations do, at its attractor), and the attractor's
+    prior there (:func:`attractor_prior`, kept for every M-step).
+
+    Every subtask's termination precision is capped at ``n_state / r'^2``,
+    ``r'`` the RMS last moving step into its pieces' ends
+    (:func:`moving_arrival_step`; without ``ends``, over all its samples).
+
+    Returns
+    -------
+    params, cuts, term_prec, prior_cov, startprob
+        The first model.
+    priors : list of (H, g) or None
+        The attractor priors.
+    caps : list of float
+        The termination precision caps.
     """
     S, C = config.n_subtasks, config.n_components
     N = alpha.shape[0]
@@ -477,7 +491,8 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
             resp = gamma[rows, s, None] * comp_resp[s][rows]
             params[s], cuts[s] = m_step(alpha[rows], state[rows], velocity[rows], resp,
                                         params[s], config.emission, cuts[s],
-                                        attractor_penalty=add_penalties(end_penalty(s), priors[s]))
+                                        attractor_penalty=add_penalties(end_penalty(s),
+                                                                        priors[s]))
         for s in range(S):
             if config.topology == "left-to-right" and s == S - 1:
                 continue  # the last subtask never ends

@@ -266,3 +266,37 @@ def test_periodic_chain_segments_with_defaults():
     labels = model.predict_subtasks(seq.data, seq.sequence_ids)
     acc = max(np.mean((labels + k) % 3 == seq.subtasks) for k in range(3))
     assert acc > 0.95  # measured 0.976 (0.84 before the stop-based initialization)
+
+
+def test_attractor_prior_is_centred_on_the_ends():
+    from lpv_estimators._hmm_em import attractor_prior
+    rng = np.random.default_rng(0)
+    state = rng.normal(size=(40, 2))
+    at_end = np.zeros(40, dtype=bool)
+    at_end[[9, 19, 29, 39]] = True
+    H, g = attractor_prior(state, at_end, resolution=0.1)
+    # minimum of x^T H x / 2 + g^T x: the mean of the ends
+    np.testing.assert_allclose(np.linalg.solve(H, -g), state[at_end].mean(axis=0))
+    # finer resolution, more ends: a tighter prior
+    H_fine, _ = attractor_prior(state, at_end, resolution=0.01)
+    assert np.all(np.linalg.eigvalsh(H_fine - H) > 0)
+    at_end[[4, 14]] = True
+    H_more, _ = attractor_prior(state, at_end, resolution=0.1)
+    assert np.trace(H_more) > np.trace(H)
+
+
+def test_termination_precision_respects_the_resolution_cap():
+    from lpv_estimators._hmm_em import fit_termination_precision
+    rng = np.random.default_rng(1)
+    # ends exactly at the attractor, stays along an approach: the likelihood alone
+    # sharpens the termination along the approach without bound
+    approach = np.column_stack([np.linspace(0.01, 1.0, 50), np.zeros(50)])
+    diff = np.vstack([np.zeros((5, 2)), approach + rng.normal(scale=1e-3, size=(50, 2))])
+    w_end = np.r_[np.ones(5), np.zeros(50)]
+    prior = 0.01 * np.eye(2)
+    free = fit_termination_precision(diff, w_end, 1 - w_end, np.eye(2), prior, 1.0)
+    capped = fit_termination_precision(diff, w_end, 1 - w_end, np.eye(2), prior, 1.0,
+                                       max_eig=50.0)
+    assert np.linalg.eigvalsh(free).max() > 50.0
+    assert np.linalg.eigvalsh(capped).max() <= 50.0 * (1 + 1e-9)
+    assert np.linalg.eigvalsh(capped).max() > 1.0  # still moved from the start

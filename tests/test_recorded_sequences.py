@@ -29,7 +29,8 @@ def chain_lasa_demos(*args, **kwargs):
     return module.chain_lasa_demos(*args, **kwargs)
 
 
-def _fit(seq):
+def _fit(seq, judged=None):
+    """Label accuracy (on the samples ``judged``, default all) and attractor errors."""
     S = len(seq.shapes)
     model = HMMLPVSequencer(n_subtasks=S, random_state=0,
                             topology="periodic" if seq.periodic else "left-to-right")
@@ -40,7 +41,8 @@ def _fit(seq):
     shifts = range(S) if seq.periodic else [0]
     k = max(shifts, key=lambda k: np.mean((labels + k) % S == seq.subtasks))
     err = np.linalg.norm(np.roll(model.attractors_, k, axis=0) - seq.attractors, axis=1)
-    return np.mean((labels + k) % S == seq.subtasks), err
+    judged = np.ones(len(labels), dtype=bool) if judged is None else judged
+    return np.mean(((labels + k) % S == seq.subtasks)[judged]), err
 
 
 # ---------------------------------------------------------------- the generator
@@ -176,7 +178,42 @@ def test_independent_chain_of_the_issue_is_segmented():
 def test_recorded_variants_are_segmented(shapes, periodic, kwargs):
     seq = make_lasa_sequence(shapes, periodic=periodic, subsample=10, random_state=0,
                              **kwargs)
-    acc, err = _fit(seq)
+    # a pause rests exactly at the attractor, where the end is certain (eq. 18): the
+    # model hands over at its first sample, the ground truth gives it to the arriving
+    # subtask; the segmentation is judged where the demonstrations move
+    moving = np.r_[True, np.any(np.diff(seq.data, axis=0) != 0, axis=1)]
+    acc, err = _fit(seq, moving)
     assert acc >= 0.95
     assert err.max() <= 2.5
     assert estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids) == len(shapes)
+
+
+# ------------------------------------------ where a subtask's data ends
+
+def test_left_to_right_start_does_not_hide_a_handover():
+    """A rest where left-to-right demonstrations start can chain (single linkage)
+    into the first hand-over place nearby; only the start's slow points are left
+    out, not the place (before: no hand-over place found, equal-parts fallback)."""
+    seq = chain_lasa_demos(["Worm", "GShape", "Line", "DoubleBendedLine"], every=4, seed=0)
+    starts = np.r_[np.flatnonzero(np.r_[True, np.diff(seq.sequence_ids) != 0]), len(seq.data)]
+    places, cuts = handover_cuts(seq.data, seq.target, starts, 4, "left-to-right")
+    assert len(places) == 3
+    for d, demo_cuts in enumerate(cuts):
+        truth = seq.subtasks[starts[d]:starts[d + 1]]
+        true_cuts = starts[d] + 1 + np.flatnonzero(np.diff(truth))
+        np.testing.assert_allclose([c for c, _ in demo_cuts], true_cuts, atol=10)
+
+
+@pytest.mark.parametrize("make", [
+    # BendedLine arrives at ~10 mm/s and stops: a linear model near its end puts the
+    # attractor ahead (2.9 mm before the prior where the pieces end)
+    lambda: make_lasa_sequence(["BendedLine", "Sine", "heee", "Leaf_2"], keep_end=False,
+                               phase="random", rate=20.0, random_state=0),
+    # built another way: the Sine's attractor drifted 5.9 mm back along its approach
+    lambda: chain_lasa_demos(["Sine", "Worm", "Line", "CShape"], periodic=True, every=12,
+                             seed=1),
+])
+def test_attractors_stay_where_the_subtasks_end(make):
+    acc, err = _fit(make())
+    assert err.max() <= 2.5
+    assert acc >= 0.9
