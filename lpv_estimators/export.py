@@ -258,7 +258,7 @@ def to_dict(model):
     >>> model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
     >>> d = to_dict(model)
     >>> d["schema_version"], d["estimator"], np.shape(d["policy"]["A"])
-    (2, 'StableLPVRegressor', (2, 2, 2))
+    (3, 'StableLPVRegressor', (2, 2, 2))
     >>> bool(np.array_equal(from_dict(d).predict(X), model.predict(X)))
     True
     """
