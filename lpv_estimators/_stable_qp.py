@@ -74,6 +74,7 @@ _resolve_osqp_algebra_once()
 
 _MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
 _MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
+_STOPPED_SHORT_ROUNDS = 3  # QP rounds after an interior point that stopped short
 _CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
 
 
@@ -412,7 +413,10 @@ def solve_stable_lsq(
             if w[0] < eps:
                 cuts[k].extend(_cut_fan(V, first=True))
     x_best = None
-    for _ in range(max(1, max_rounds)):
+    # the interior point's answer is strictly feasible and certified: the QP may
+    # only improve on it, in a few rounds (measured: 50 rounds of failing solves
+    # and fallbacks took a minute per M-step on scikit-learn's 11-sample checks)
+    for _ in range(max(1, min(max_rounds, _STOPPED_SHORT_ROUNDS))):
         x_qp = qp.solve(cuts, strict=True)
         x_best = x_qp
         new_cut = False
