@@ -120,9 +120,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
         at most ``AUTO_WARP_STEPS = 150`` steps for two target slopes are
         fitted, and the model whose rollouts from the demonstrations' starts
-        follow them best is kept (``warp_rollout_errors_``); an int: a warp of
-        at most that many steps, always kept (0 is the identity warp). Requires the demonstrations' order:
-        pass ``sequence_ids`` (without them a new demonstration is assumed
+        follow them best is kept (``warp_rollout_errors_``; with external
+        scheduling parameters there are no rollouts and the slope-0.05 warp
+        is kept); an int: a warp of at most that many steps, always kept (0
+        is the identity warp). Requires the demonstrations' order: pass
+        ``sequence_ids`` (without them a new demonstration is assumed
         wherever consecutive samples jump by more than 20 median steps).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
