@@ -67,17 +67,19 @@ def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     assert np.all(np.abs(np.linalg.det(J)) > 0)
 
 
-def test_passes_agree_with_the_jacobian():
+@pytest.mark.parametrize("n", [2, 3])  # pull_back_one: the planar path and the general one
+def test_passes_agree_with_the_jacobian(n):
     rng = np.random.default_rng(1)
-    warp = random_warp(rng, 3, 20)
-    x, u = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    warp = random_warp(rng, n, 20)
+    x, u = rng.normal(size=(50, n)), rng.normal(size=(50, n))
+    x[-1] = 30.0  # far from every bump: pull_back_one skips all steps there
     z, J = warp.transform_jacobian(x)
     z2, Ju = warp.push_forward(x, u)
     assert np.allclose(z2, z) and np.allclose(Ju, np.einsum("ijk,ik->ij", J, u))
-    w = rng.normal(size=(50, 3))
+    w = rng.normal(size=(50, n))
     z3, v = warp.pull_back(x, lambda zz: w)
     assert np.allclose(z3, z) and np.allclose(np.einsum("ijk,ik->ij", J, v), w)
-    for i in range(5):
+    for i in [0, 1, 2, 3, 4, 49]:
         z1, v1 = warp.pull_back_one(x[i], lambda zz: w[i])
         assert np.allclose(z1, z[i], atol=1e-14) and np.allclose(v1, v[i], atol=1e-13)
 
