@@ -27,16 +27,22 @@ from ._validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
 from ._warp import TranslationWarp
-from ._warp_fit import fit_translation_warp, monotone_targets, rollout_error, sequence_bounds
+from ._warp_fit import (
+    fit_translation_warp, monotone_targets, refine_warp, rollout_errors, sequence_bounds,
+)
 from ._warped_policy import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
 
 #: warp steps of ``warp="auto"``
-AUTO_WARP_STEPS = 150
+AUTO_WARP_STEPS = 80
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
 AUTO_WARP_SLOPES = (0.05, 0.2)
+#: rounds of "auto"'s refinement (steps that bring the demonstrations onto the kept
+#: model's own rollouts) and the steps each may add
+AUTO_REFINE_ROUNDS = 3
+AUTO_REFINE_STEPS = 20
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -118,12 +124,17 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         the goal all the way (nothing moves where a demonstration already
         approaches), fitted greedily, one step at a time. None: no warp
         (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
-        at most ``AUTO_WARP_STEPS = 150`` steps for two target slopes are
+        at most ``AUTO_WARP_STEPS = 80`` steps for two target slopes are
         fitted, and the model whose rollouts from the demonstrations' starts
-        follow them best is kept (``warp_rollout_errors_``; with external
-        scheduling parameters there are no rollouts and the slope-0.05 warp
-        is kept); an int: a warp of at most that many steps, always kept (0
-        is the identity warp). Requires the demonstrations' order: pass
+        follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
+        rounds of at most ``AUTO_REFINE_STEPS = 20`` steps, the kept warp is
+        extended by steps that bring the demonstrations onto the kept
+        system's own flow, each round kept only if steps fitted to every
+        other demonstration lower the others' rollout error and the steps
+        fitted to all lower the mean (``warp_rollout_errors_``; no rounds with
+        a fixed attractor; with external scheduling parameters there are no
+        rollouts and the slope-0.05 warp is kept); an int: a warp of at most
+        that many steps, always kept (0 is the identity warp). Requires the demonstrations' order: pass
         ``sequence_ids`` (without them a new demonstration is assumed
         wherever consecutive samples jump by more than 20 median steps).
     reg_covar : float, default=1e-6
@@ -168,10 +179,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
     latent_attractor_ : ndarray of shape (n_state,)
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
-    warp_rollout_errors_ : ndarray of shape (3,)
+    warp_rollout_errors_ : ndarray of shape (3 + n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp and with the two warps; the
-        smallest was kept.
+        of the training rollouts without a warp, with the two warps, then
+        after every refinement round kept; the last of these is the model's.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -336,7 +347,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             rng = check_random_state(self.random_state)
             return [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
 
-        bounds = sequence_bounds(sequence_ids, z)
+        bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
         if self.warp == "auto" and quasi:
             candidates = [TranslationWarp.identity(n_state)] + [
@@ -346,11 +357,21 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
         if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
-            errors = [rollout_error(best.params, warp, z, u, bounds)
-                      for (best, _), warp in zip(fits, candidates)]
-            choice = int(np.argmin(errors))
-            info["warp_rollout_errors"] = np.array(errors)
-        best, warp = fits[choice][0], candidates[choice]
+            errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
+            choice = int(np.argmin([np.mean(e) for e in errors]))
+            # then steps that bring the demonstrations onto the kept system's flow
+            # (its attractor moves with the warp: not with a fixed attractor)
+            for _ in range(AUTO_REFINE_ROUNDS if fixed is None else 0):
+                best, warp = fits[choice]
+                refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
+                                      errors[choice])
+                if refined is None:
+                    break
+                fits.append((best, refined[0]))
+                errors.append(refined[1])
+                choice = len(fits) - 1
+            info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
+        best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
         policy = self._new_policy(

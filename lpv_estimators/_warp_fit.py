@@ -24,7 +24,8 @@ from ._policy import MixturePolicy
 from ._warp import STEP_BOUND, TranslationWarp
 from .metrics import dtw_distance
 
-__all__ = ["fit_translation_warp", "monotone_targets", "rollout_error", "sequence_bounds"]
+__all__ = ["fit_translation_warp", "latent_rollouts", "monotone_targets", "refine_warp",
+           "rollout_errors", "sequence_bounds"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -165,43 +166,138 @@ def _spread_worst(y, squared, n_candidates, separation):
     return np.asarray(chosen, dtype=int)
 
 
-def rollout_error(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS):
-    """Mean DTW between every demonstration and the model's rollout from its start.
+def rollout_errors(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS):
+    """DTW between every demonstration and the model's rollout from its start.
 
     The rollout integrates the latent system ``z_dot = f(z)`` (RK4) from
     ``Phi(x_0)`` over the demonstration's duration and maps it back by
     ``Phi^{-1}`` (the warped policy's trajectory exactly, since ``Phi``
-    conjugates the two systems; ``warp=None``: the identity). The time step
-    of a demonstration is estimated from its samples
+    conjugates the two systems; ``warp=None``: the identity), see
+    :func:`latent_rollouts`. Quasi-LPV models, dimensionless units.
+
+    Returns
+    -------
+    ndarray of shape (n_demonstrations,)
+        ``inf`` where a rollout diverged.
+    """
+    samples, paths = latent_rollouts(params, warp, state, velocity, bounds, n_points)
+    finite = np.array([np.all(np.isfinite(p)) for p in paths], dtype=bool)
+    if warp is not None and np.any(finite):
+        back = warp.inverse(np.concatenate([p for p, ok in zip(paths, finite) if ok]))
+        cuts = np.cumsum([len(p) for p, ok in zip(paths, finite) if ok])[:-1]
+        for i, p in zip(np.flatnonzero(finite), np.split(back, cuts)):
+            paths[i] = p
+    return np.array([dtw_distance(x, p) if ok else np.inf
+                     for x, p, ok in zip(samples, paths, finite)])
+
+
+def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS):
+    """Every demonstration's samples and the latent system's rollout at their times.
+
+    The time step of a demonstration is estimated from its samples
     (``median |x_{i+1} - x_i| / |x_dot_i|``) and taken ``len / n_points``
-    samples at a time; the DTW compares the rollout with every so-many-th
-    sample. Quasi-LPV models, dimensionless units.
+    samples at a time, from ``Phi(x_0)`` (RK4); all demonstrations are
+    integrated together, one row each, at their own time steps.
+
+    Parameters
+    ----------
+    bounds : list of (start, stop)
+        The demonstrations, each of 2 samples or more.
+
+    Returns
+    -------
+    samples : list of ndarrays of shape (m_k, n)
+        Every so-many-th sample of every demonstration.
+    paths : list of ndarrays of shape (m_k, n)
+        The latent rollouts ``z(t)`` at those samples' times (not finite
+        where a rollout diverged).
     """
     latent = MixturePolicy(params.attractor, params.A, params.weights, params.means,
                            params.covariances, lyapunov_matrix=params.lyapunov_matrix)
-    errors = []
+    samples, steps = [], []
     for start, stop in bounds:
         x, v = state[start:stop], velocity[start:stop]
-        if stop - start < 2:
-            continue
         step = np.linalg.norm(np.diff(x, axis=0), axis=1)
         speed = np.linalg.norm(v[:-1], axis=1)
-        dt = float(np.median(step[speed > 0] / speed[speed > 0])) if np.any(speed > 0) else 0.0
+        moving = speed > 0
+        dt = float(np.median(step[moving] / speed[moving])) if np.any(moving) else 0.0
         stride = max(1, -(-(stop - start) // n_points))
-        target = x[::stride]
-        z = x[:1] if warp is None else warp.transform(x[:1])
-        path = [z[0]]
-        h = dt * stride
-        with np.errstate(all="ignore"):
-            for _ in range(len(target) - 1):
-                k1 = latent.velocity(z, z)
-                k2 = latent.velocity(z + 0.5 * h * k1, z + 0.5 * h * k1)
-                k3 = latent.velocity(z + 0.5 * h * k2, z + 0.5 * h * k2)
-                k4 = latent.velocity(z + h * k3, z + h * k3)
-                z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-                path.append(z[0])
-        path = np.array(path)
-        if warp is not None:
-            path = warp.inverse(path)
-        errors.append(dtw_distance(target, path) if np.all(np.isfinite(path)) else np.inf)
-    return float(np.mean(errors)) if errors else 0.0
+        samples.append(x[::stride])
+        steps.append(dt * stride)
+    if not samples:
+        return [], []
+    h = np.array(steps)[:, None]
+    z = np.array([x[0] for x in samples])
+    if warp is not None:
+        z = warp.transform(z)
+    path = [z]
+    with np.errstate(all="ignore"):
+        for _ in range(max(len(x) for x in samples) - 1):
+            k1 = latent.velocity(z, z)
+            k2 = latent.velocity(z + 0.5 * h * k1, z + 0.5 * h * k1)
+            k3 = latent.velocity(z + 0.5 * h * k2, z + 0.5 * h * k2)
+            k4 = latent.velocity(z + h * k3, z + h * k3)
+            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            path.append(z)
+    path = np.stack(path, axis=1)  # (n_demos, n_points, n)
+    return samples, [path[i, :len(x)] for i, x in enumerate(samples)]
+
+
+def refine_warp(params, warp, state, velocity, bounds, n_steps, errors):
+    """``Phi`` followed by steps that move the demonstrations onto the model's own flow.
+
+    The latent model's rollout from a demonstration's start, ``z(s)``, is
+    parametrized by its fraction ``s`` of arc length; a warp ``Phi'`` with
+    ``Phi'(x_i) = z(s_i)``, ``s_i`` the fraction the demonstration has
+    covered at ``x_i`` (both measured in the current latent coordinates),
+    makes the same latent flow, mapped back by ``Phi'^{-1}``, pass through
+    the ``x_i``. The added steps are fitted greedily
+    (:func:`fit_translation_warp`) from ``Phi(x_i)`` to ``z(s_i)`` on every
+    so-many-th sample (:func:`latent_rollouts`), with ``z*`` held in place;
+    the latent system (and its certificate) is unchanged.
+
+    The refinement is kept only if it generalizes and gains: steps fitted
+    to every other demonstration must lower the rollout error of the others,
+    and the steps fitted to all must lower the mean error ``errors`` (of
+    ``warp``, per demonstration, :func:`rollout_errors`).
+
+    Returns
+    -------
+    (TranslationWarp, ndarray) or None
+        The refined warp and its errors per demonstration, or None.
+    """
+    if len(bounds) < 2:
+        return None
+    trial = _corrected(params, warp, state, velocity, bounds[0::2], n_steps)
+    if trial is None or not np.mean(rollout_errors(
+            params, trial, state, velocity, bounds[1::2])) < np.mean(errors[1::2]):
+        return None
+    refined = _corrected(params, warp, state, velocity, bounds, n_steps)
+    if refined is None:
+        return None
+    refined_errors = rollout_errors(params, refined, state, velocity, bounds)
+    return (refined, refined_errors) if np.mean(refined_errors) < np.mean(errors) else None
+
+
+def _corrected(params, warp, state, velocity, bounds, n_steps):
+    """``warp`` then the steps of :func:`refine_warp` fitted on ``bounds`` (None: no step)."""
+    samples, paths = latent_rollouts(params, warp, state, velocity, bounds)
+    current = [warp.transform(x) for x in samples]
+    pairs = [(y, _arc_matched(y, p)) for y, p in zip(current, paths) if np.all(np.isfinite(p))]
+    if not pairs:
+        return None
+    # z* stays where it is (weighed as one demonstration's samples)
+    pin = np.repeat(params.attractor[None], len(pairs[0][0]), axis=0)
+    more = fit_translation_warp(np.vstack([y for y, _ in pairs] + [pin]),
+                                np.vstack([t for _, t in pairs] + [pin]), n_steps)
+    return warp.then(more) if more.n_steps else None
+
+
+def _arc_matched(demo, path):
+    """The points of ``path`` at ``demo``'s fractions of its arc length (linear)."""
+    s_demo = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(demo, axis=0), axis=1))])
+    s_path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    if s_demo[-1] <= 0 or s_path[-1] <= 0:
+        return path
+    where = s_demo / s_demo[-1] * s_path[-1]
+    return np.column_stack([np.interp(where, s_path, path[:, j]) for j in range(path.shape[1])])

@@ -271,9 +271,12 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     lasa = load_lasa(shape, subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
-    errors = model.warp_rollout_errors_  # no warp, then one warp per target slope
-    assert errors.shape == (3,) and np.all(np.isfinite(errors))
-    assert (model.warp_.n_steps > 0) == bool(errors[1:].min() < errors[0])
+    # no warp, one warp per target slope, then the refinement rounds kept, each lower
+    errors = model.warp_rollout_errors_
+    assert errors.shape[0] >= 3 and np.all(np.isfinite(errors))
+    first = int(np.argmin(errors[:3]))
+    assert np.all(np.diff(errors[[first, *range(3, errors.shape[0])]]) < 0)
+    assert (model.warp_.n_steps > 0) == (first > 0 or errors.shape[0] > 3)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
     # either way the model is certified and exports with its warp (empty or not)
