@@ -102,6 +102,26 @@ def warn_if_underdetermined(n_samples, n_components, n_state):
             "(n_components) or more demonstrations.", UserWarning)
 
 
+def lyapunov_form_for(lyapunov, n_samples, n_state):
+    """The Lyapunov form a fit uses: ``"identity"`` where the samples cannot determine ``P``.
+
+    A learned ``P`` has ``n_state (n_state + 1) / 2`` entries; with fewer
+    samples than that the P-step's optimum is set by its ridge alone, and the
+    attractor and ``P`` refitted in turn never settle (measured on
+    scikit-learn's 11-sample 5-D check: 100 EM iterations and 2.5-9 s, against
+    4-16 iterations and 0.2-0.8 s with ``P = I``). Such fits keep ``P = I``,
+    with a warning.
+    """
+    n_entries = n_state * (n_state + 1) // 2
+    if lyapunov == "learned" and n_state > 1 and n_samples < n_entries:
+        warnings.warn(
+            f"{n_samples} samples cannot determine the {n_entries} entries of a learned "
+            f"{n_state}-D Lyapunov matrix: fitting with lyapunov_matrix_ = I (the "
+            "identity form).", UserWarning)
+        return "identity"
+    return lyapunov
+
+
 class FittedPolicyMixin:
     """Publishing a fitted policy: ``policy_`` and its arrays as ``*_`` attributes."""
 

@@ -46,6 +46,15 @@ _T0_FACTOR = 100.0  # the start is far from the central path's start: begin furt
 # M-steps ran out of Newton steps at t ~ 1e21; with the floor all converge).
 _GAP_FLOOR = 1e-4
 _DUAL_TOL = 1e-9  # dual residual |H z + q - F^T Z| relative to 1 + |q| + |H z| + |F^T Z|
+# On nearly singular Hessians (far fewer samples than unknowns: condition
+# numbers of 1e11) rounding stops the gap a little above gap_tol and the
+# iterates then wander for the rest of the budget (measured on scikit-learn's
+# 11-sample 5-D check: 15 of 202 problems ran all 100 Newton steps, ending no
+# better than after 15-20). A problem whose best point is within
+# _STALL_FACTOR of both tolerances and has not halved its distance to them for
+# _STALL_STEPS steps stops at that point, and counts as converged.
+_STALL_STEPS = 8
+_STALL_FACTOR = 100.0
 
 
 @dataclass
@@ -61,12 +70,17 @@ class BarrierPoint:
     n_newton : int
         Newton steps taken (the largest over independent problems).
     converged : bool
+        Every problem met the tolerances, or stalled within ``_STALL_FACTOR``
+        of them.
+    n_stalled : int
+        Problems that stopped on a stall (at their best point).
     """
 
     x: np.ndarray
     directions: list
     n_newton: int
     converged: bool
+    n_stalled: int = 0
 
 
 def project_onto_lmi(N, eps):
@@ -291,6 +305,7 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     mu0 = np.maximum(problem.objective(z) - f_free, 1e-12 * f_scale) / (_T0_FACTOR * cone_order)
     Z = mu0[:, None, None, None] * np.linalg.inv(S)
     finished = np.zeros(len(z), dtype=bool)
+    best = _BestPoint(z, Z, S)
     n_newton = 0
     while n_newton < max_newton:
         Hz, dual_force = (problem.H @ z[..., None])[..., 0], problem.adjoint(Z)
@@ -300,8 +315,14 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         # (floored: see _GAP_FLOOR); the dual residual against the problem's scale
         excess = np.maximum(problem.objective(z) - f_free, _GAP_FLOOR * f_scale)
         scale = q_scale + np.linalg.norm(Hz, axis=1) + np.linalg.norm(dual_force, axis=1)
-        dual_ok = np.linalg.norm(residual, axis=1) <= _DUAL_TOL * scale
-        finished |= (gap <= gap_tol * excess) & dual_ok
+        distance = np.maximum(gap / (gap_tol * excess),
+                              np.linalg.norm(residual, axis=1) / (_DUAL_TOL * scale))
+        finished |= distance <= 1.0
+        best.update(z, Z, S, distance, finished)
+        stalled = ~finished & best.stalled()
+        if np.any(stalled):
+            z, Z, S = best.restore(z, Z, S, stalled)
+            finished |= stalled
         if np.all(finished):
             break
         floor = 0.1 * gap_tol * excess / cone_order
@@ -316,7 +337,9 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         Z = _sym(Z + a[:, None, None, None] * dZ)
         S = problem.slack(z)
         n_newton += 1
-    converged = bool(np.all(finished))
+    if not np.all(finished):  # out of steps or stopped by rounding: the best point if near
+        z, Z, S = best.restore(z, Z, S, ~finished & best.near())
+    converged = bool(np.all(best.near()))
     w, V = np.linalg.eigh(S)  # (G, K, n) ascending
     directions = []
     for g in range(len(z)):
@@ -330,7 +353,38 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
             x[s:s + size] = z[k]
     else:
         x = z[0]
-    return BarrierPoint(x, directions, n_newton, converged)
+    return BarrierPoint(x, directions, n_newton, converged, best.n_stalled)
+
+
+class _BestPoint:
+    """Per problem, the iterate closest to the tolerances so far, and when it was found."""
+
+    def __init__(self, z, Z, S):
+        self.z, self.Z, self.S = z.copy(), Z.copy(), S.copy()
+        self.distance = np.full(len(z), np.inf)
+        self.age = np.zeros(len(z), dtype=int)  # Newton steps since it halved its distance
+        self.n_stalled = 0
+
+    def update(self, z, Z, S, distance, finished):
+        better = distance < self.distance
+        self.z[better], self.Z[better], self.S[better] = z[better], Z[better], S[better]
+        halved = distance <= 0.5 * self.distance
+        self.distance = np.minimum(self.distance, distance)
+        self.age = np.where(halved | finished, 0, self.age + 1)
+
+    def stalled(self):
+        """Near the tolerances and no longer approaching them (far away, Newton goes on)."""
+        return (self.age >= _STALL_STEPS) & self.near()
+
+    def near(self):
+        return self.distance <= _STALL_FACTOR
+
+    def restore(self, z, Z, S, which):
+        """``(z, Z, S)`` with the problems ``which`` set back to their best point."""
+        self.n_stalled += int(np.count_nonzero(which & self.stalled()))
+        z, Z, S = z.copy(), Z.copy(), S.copy()
+        z[which], Z[which], S[which] = self.z[which], self.Z[which], self.S[which]
+        return z, Z, S
 
 
 def _feasible_start(z, problem, constraint):

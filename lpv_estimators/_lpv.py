@@ -13,7 +13,8 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from ._base import (
-    MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, warn_if_underdetermined,
+    MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, lyapunov_form_for,
+    warn_if_underdetermined,
 )
 from ._em import best_of_restarts
 from ._lpv_em import (
@@ -70,7 +71,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         878 vs 2809 mm over the 26 shapes). ``"identity"``: ``P = I``, the
         paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
         then shrinks monotonically along every trajectory, so rollouts cut
-        inside curved shapes.
+        inside curved shapes. With fewer samples than ``P`` has entries
+        (``n_state (n_state + 1) / 2``) a learned ``P`` is not determined by
+        the data: such a fit keeps ``P = I`` and warns.
     eps : float, default=0.05
         Stability margin: the smallest eigenvalue of ``A_c^T P + P A_c``
         relative to ``P`` (of ``A_c + A_c^T`` for the identity form; the decay
@@ -305,6 +308,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             )
         n_state = Y.shape[1]
         warn_if_underdetermined(X.shape[0], self.n_components, n_state)
+        lyapunov = lyapunov_form_for(self.lyapunov, X.shape[0], n_state)
         state, alpha = split_state_alpha(X, n_state, self.scheduling)
         quasi = alpha is state
         scaler = Standardizer(state, Y, alpha, quasi)
@@ -316,7 +320,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             eps=self.eps, eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
-            attractor_init=self.attractor_init, lyapunov=self.lyapunov,
+            attractor_init=self.attractor_init, lyapunov=lyapunov,
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
         warm = self.warm_start and previous is not None
@@ -361,6 +365,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         )
         if warp is not None:
             policy = WarpedPolicy(policy, warp.in_units(scaler.offset, scaler.scale))
+        self._lyapunov_form = settings.lyapunov  # "identity" where P cannot be learned
         return self._certify_and_publish(
             policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
@@ -454,7 +459,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         C, n = self.A_.shape[:2]
         m = self.means_.shape[1]
         learned = 0 if self.attractor is not None else n
-        learned_p = n * (n + 1) // 2 - 1 if self.lyapunov == "learned" else 0
+        learned_p = n * (n + 1) // 2 - 1 if getattr(
+            self, "_lyapunov_form", self.lyapunov) == "learned" else 0
         warp = getattr(self.policy_, "warp", None)
         warp_steps = 0 if warp is None else warp.n_steps * (2 * n + 1)
         return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \

@@ -351,3 +351,93 @@ def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
     # the same optimum: equal objectives, relative to what the constraint costs
     assert f(z) - f(x_free) == pytest.approx(f(ref) - f(x_free), rel=1e-6, abs=1e-12)
     np.testing.assert_allclose(z, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))
+
+
+def _few_sample_inverse_problem(seed):
+    """The inverse M-step's LMI least squares on 11 samples of a 5-D state with 7
+    components under a non-identity ``P``: Hessians of condition ~1e11."""
+    from lpv_estimators import _lmi_barrier
+    from lpv_estimators._lpv_em import m_step_inverse
+    from lpv_estimators._lyapunov import LyapunovConstraint
+
+    rng = np.random.RandomState(seed)
+    n, n_comp, n_samples = 5, 7, 11
+    x, v = rng.randn(n_samples, n), rng.randn(n_samples, n)
+    resp = np.zeros((n_samples, n_comp))
+    resp[np.arange(n_samples), rng.randint(n_comp, size=n_samples)] = 1.0
+    P = rng.randn(n, n)
+    P = P @ P.T + np.eye(n)
+    captured = []
+    original = _lmi_barrier.barrier_stable_lsq
+
+    def capture(*args, **kwargs):
+        captured.append((args, kwargs))
+        return original(*args, **kwargs)
+
+    _stable_qp.barrier_stable_lsq = capture
+    try:
+        m_step_inverse(x, v, resp, np.stack([np.eye(n)] * n_comp), 0.5, "osqp",
+                       constraint=LyapunovConstraint(P / np.linalg.eigvalsh(P)[0]))
+    finally:
+        _stable_qp.barrier_stable_lsq = original
+    return captured[-1]
+
+
+@pytest.mark.parametrize("seed", range(2, 11))
+def test_interior_point_stops_at_its_best_point_when_rounding_stalls(seed, monkeypatch):
+    """On nearly singular Hessians rounding stops the duality gap just above its
+    tolerance; the method then stops at its best point, within 1e-6 (relative to
+    what the constraints cost) of where the whole Newton budget ends, strictly
+    feasible and certified."""
+    from lpv_estimators import _lmi_barrier
+
+    args, kwargs = _few_sample_inverse_problem(seed)
+    H, q, starts, n, eps, constraint = args
+    stalled = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
+    monkeypatch.setattr(_lmi_barrier, "_STALL_STEPS", 10 ** 6)
+    full = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
+
+    def objective(z):
+        return 0.5 * z @ H @ z + q @ z
+
+    cost = objective(full.x) - objective(np.linalg.solve(H, -q))
+    assert stalled.converged and stalled.n_newton < 40
+    assert abs(objective(stalled.x) - objective(full.x)) <= 1e-6 * cost
+    if stalled.n_stalled:
+        assert stalled.n_newton < full.n_newton
+    for start in starts:
+        M = stalled.x[start:start + n * n].reshape(n, n)
+        assert constraint.margin(M[None])[0] > eps
+
+
+def test_stalls_are_seen():
+    """The generator above does produce stalls (so the test above tests them)."""
+    from lpv_estimators import _lmi_barrier
+
+    n_stalled = sum(_lmi_barrier.barrier_stable_lsq(*args, **kwargs).n_stalled
+                    for args, kwargs in map(_few_sample_inverse_problem, range(2, 11)))
+    assert n_stalled >= 5
+
+
+def test_too_few_samples_for_a_learned_lyapunov_matrix_keep_the_identity():
+    """11 samples cannot determine the 15 entries of a 5-D ``P``: the learned form
+    warns and fits exactly the identity form, in a bounded number of problems."""
+    import warnings
+    from sklearn.datasets import make_regression
+    from lpv_estimators import StableLPVRegressor
+
+    X, y = make_regression(n_samples=11, n_features=10, n_targets=5, random_state=42)
+    with pytest.warns(UserWarning, match="15 entries of a learned 5-D Lyapunov"):
+        learned = StableLPVRegressor(random_state=0).fit(X, y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        identity = StableLPVRegressor(random_state=0, lyapunov="identity").fit(X, y)
+    np.testing.assert_array_equal(learned.lyapunov_matrix_, np.eye(5))
+    np.testing.assert_array_equal(learned.predict(X), identity.predict(X))
+    assert learned.bic(X, y) == identity.bic(X, y)
+    assert learned.solver_info_["n_calls"] <= 60  # was 303 (100 EM iterations)
+    with warnings.catch_warnings():  # enough samples: P is learned, no such warning
+        warnings.simplefilter("ignore")
+        warnings.filterwarnings("error", message=".*Lyapunov matrix: fitting")
+        StableLPVRegressor(n_components=2, max_iter=3, random_state=0).fit(
+            *make_regression(n_samples=40, n_features=5, n_targets=5, random_state=0))
