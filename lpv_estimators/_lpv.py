@@ -132,14 +132,15 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
         rounds of at most ``AUTO_REFINE_STEPS = 20`` steps, the kept warp is
         extended by steps that bring the demonstrations onto the kept
-        system's own flow, each round kept only if steps fitted to every
-        other demonstration lower the others' rollout error and the steps
-        fitted to all lower the mean (``warp_rollout_errors_``; no rounds with
-        a fixed attractor; with external scheduling parameters there are no
+        system's own flow; a round is kept when it lowers the rollout error,
+        with the kept system or with LPV-EM refitted under the extended warp,
+        whichever follows better (``warp_rollout_errors_``; no rounds with a
+        fixed attractor; with external scheduling parameters there are no
         rollouts and the slope-0.05 warp is kept); an int: a warp of at most
-        that many steps, always kept (0 is the identity warp). Requires the demonstrations' order: pass
-        ``sequence_ids`` (without them a new demonstration is assumed
-        wherever consecutive samples jump by more than 20 median steps).
+        that many steps, always kept (0 is the identity warp). Requires the
+        demonstrations' order: pass ``sequence_ids`` (without them a new
+        demonstration is assumed wherever consecutive samples jump by more
+        than 20 median steps).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
@@ -182,10 +183,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
     latent_attractor_ : ndarray of shape (n_state,)
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
-    warp_rollout_errors_ : ndarray of shape (3 + n_rounds,)
+    warp_rollout_errors_ : ndarray of shape (3 + 2 * n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp, with the two warps, then
-        after every refinement round kept; the last of these is the model's.
+        of the training rollouts without a warp, with the two warps, then of
+        every refinement round's two candidates (the kept system, LPV-EM
+        refitted); the smallest is the model's.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -364,16 +366,20 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
             choice = int(np.argmin([np.mean(e) for e in errors]))
             # then steps that bring the demonstrations onto the kept system's flow
-            # (its attractor moves with the warp: not with a fixed attractor)
+            # (its attractor moves with the warp: not with a fixed attractor); each
+            # round's fixed-system candidate is lower than the round's start
             for _ in range(AUTO_REFINE_ROUNDS if fixed is None else 0):
                 best, warp = fits[choice]
                 refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
                                       errors[choice])
                 if refined is None:
                     break
-                fits.append((best, refined[0]))
-                errors.append(refined[1])
-                choice = len(fits) - 1
+                # the kept system under the refined warp, and LPV-EM refitted under it
+                refit = self._run_em(z, u, a, refined[0], settings, initial)
+                fits += [(best, refined[0]), refit]
+                errors += [refined[1],
+                           rollout_errors(refit[0].params, refined[0], z, u, bounds)]
+                choice = int(np.argmin([np.mean(e) for e in errors]))
             info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound

@@ -254,24 +254,15 @@ def refine_warp(params, warp, state, velocity, bounds, n_steps, errors):
     the ``x_i``. The added steps are fitted greedily
     (:func:`fit_translation_warp`) from ``Phi(x_i)`` to ``z(s_i)`` on every
     so-many-th sample (:func:`latent_rollouts`), with ``z*`` held in place;
-    the latent system (and its certificate) is unchanged.
-
-    The refinement is kept only if it generalizes and gains: steps fitted
-    to every other demonstration must lower the rollout error of the others,
-    and the steps fitted to all must lower the mean error ``errors`` (of
-    ``warp``, per demonstration, :func:`rollout_errors`).
+    the latent system (and its certificate) is unchanged. Kept only if the
+    mean rollout error falls below that of ``warp`` (``errors``, per
+    demonstration, :func:`rollout_errors`).
 
     Returns
     -------
     (TranslationWarp, ndarray) or None
         The refined warp and its errors per demonstration, or None.
     """
-    if len(bounds) < 2:
-        return None
-    trial = _corrected(params, warp, state, velocity, bounds[0::2], n_steps)
-    if trial is None or not np.mean(rollout_errors(
-            params, trial, state, velocity, bounds[1::2])) < np.mean(errors[1::2]):
-        return None
     refined = _corrected(params, warp, state, velocity, bounds, n_steps)
     if refined is None:
         return None
@@ -301,3 +292,4 @@ def _arc_matched(demo, path):
         return path
     where = s_demo / s_demo[-1] * s_path[-1]
     return np.column_stack([np.interp(where, s_path, path[:, j]) for j in range(path.shape[1])])
+

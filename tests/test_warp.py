@@ -271,12 +271,14 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     lasa = load_lasa(shape, subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
-    # no warp, one warp per target slope, then the refinement rounds kept, each lower
+    # no warp, one warp per target slope, then two candidates per refinement round
     errors = model.warp_rollout_errors_
-    assert errors.shape[0] >= 3 and np.all(np.isfinite(errors))
-    first = int(np.argmin(errors[:3]))
-    assert np.all(np.diff(errors[[first, *range(3, errors.shape[0])]]) < 0)
-    assert (model.warp_.n_steps > 0) == (first > 0 or errors.shape[0] > 3)
+    assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
+    assert np.all(np.isfinite(errors))
+    assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
+    # every round kept lowered the error of the round before it
+    best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
+    assert np.all(np.diff(best_per_round) < 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
     # either way the model is certified and exports with its warp (empty or not)
