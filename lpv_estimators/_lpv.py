@@ -134,9 +134,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         extended by steps that bring the demonstrations onto the kept
         system's own flow; a round is kept when it lowers the rollout error,
         with the kept system or with LPV-EM refitted under the extended warp,
-        whichever follows better (``warp_rollout_errors_``; no rounds with a
-        fixed attractor; with external scheduling parameters there are no
-        rollouts and the slope-0.05 warp is kept); an int: a warp of at most
+        whichever follows better (``warp_rollout_errors_``; the latent
+        attractor moves with the added steps, so ``x*`` stays where it was;
+        with external scheduling parameters there are no rollouts and the
+        slope-0.05 warp is kept); an int: a warp of at most
         that many steps, always kept (0 is the identity warp). Requires the
         demonstrations' order: pass ``sequence_ids`` (without them a new
         demonstration is assumed wherever consecutive samples jump by more
@@ -366,19 +367,19 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
             choice = int(np.argmin([np.mean(e) for e in errors]))
             # then steps that bring the demonstrations onto the kept system's flow
-            # (its attractor moves with the warp: not with a fixed attractor); each
-            # round's fixed-system candidate is lower than the round's start
-            for _ in range(AUTO_REFINE_ROUNDS if fixed is None else 0):
+            # (z* moves with them, x* stays); each round's fixed-system candidate
+            # is lower than the round's start
+            for _ in range(AUTO_REFINE_ROUNDS):
                 best, warp = fits[choice]
                 refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
                                       errors[choice])
                 if refined is None:
                     break
                 # the kept system under the refined warp, and LPV-EM refitted under it
-                refit = self._run_em(z, u, a, refined[0], settings, initial)
-                fits += [(best, refined[0]), refit]
-                errors += [refined[1],
-                           rollout_errors(refit[0].params, refined[0], z, u, bounds)]
+                warp, params, kept_errors = refined
+                refit = self._run_em(z, u, a, warp, settings, initial)
+                fits += [(replace(best, params=params), warp), refit]
+                errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
                 choice = int(np.argmin([np.mean(e) for e in errors]))
             info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
         best, warp = fits[choice]

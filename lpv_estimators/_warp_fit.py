@@ -18,6 +18,8 @@ All in the estimators' dimensionless units (one scale for the state), so the
 result does not depend on the data's units.
 """
 
+from dataclasses import replace
+
 import numpy as np
 
 from ._policy import MixturePolicy
@@ -254,24 +256,31 @@ def refine_warp(params, warp, state, velocity, bounds, n_steps, errors):
     the ``x_i``. The added steps are fitted greedily
     (:func:`fit_translation_warp`) from ``Phi(x_i)`` to ``z(s_i)`` on every
     so-many-th sample (:func:`latent_rollouts`), with ``z*`` held in place;
-    the latent system (and its certificate) is unchanged. Kept only if the
-    mean rollout error falls below that of ``warp`` (``errors``, per
-    demonstration, :func:`rollout_errors`).
+    the latent system (and its certificate) is unchanged but for its
+    attractor, carried along by the new steps so that ``x* = Phi^{-1}(z*)``
+    stays where it was. Kept only if the mean rollout error falls below
+    that of ``warp`` (``errors``, per demonstration, :func:`rollout_errors`).
 
     Returns
     -------
-    (TranslationWarp, ndarray) or None
-        The refined warp and its errors per demonstration, or None.
+    (TranslationWarp, params, ndarray) or None
+        The refined warp, the latent parameters with their attractor moved
+        and the errors per demonstration, or None.
     """
-    refined = _corrected(params, warp, state, velocity, bounds, n_steps)
-    if refined is None:
+    more = _correction(params, warp, state, velocity, bounds, n_steps)
+    if more is None:
         return None
+    # the latent attractor moves with the new steps, so x* = Phi^{-1}(z*) stays
+    params = replace(params, attractor=more.transform(params.attractor[None])[0])
+    refined = warp.then(more)
     refined_errors = rollout_errors(params, refined, state, velocity, bounds)
-    return (refined, refined_errors) if np.mean(refined_errors) < np.mean(errors) else None
+    if not np.mean(refined_errors) < np.mean(errors):
+        return None
+    return refined, params, refined_errors
 
 
-def _corrected(params, warp, state, velocity, bounds, n_steps):
-    """``warp`` then the steps of :func:`refine_warp` fitted on ``bounds`` (None: no step)."""
+def _correction(params, warp, state, velocity, bounds, n_steps):
+    """The steps :func:`refine_warp` adds after ``warp`` (None: no step)."""
     samples, paths = latent_rollouts(params, warp, state, velocity, bounds)
     current = [warp.transform(x) for x in samples]
     pairs = [(y, _arc_matched(y, p)) for y, p in zip(current, paths) if np.all(np.isfinite(p))]
@@ -281,7 +290,7 @@ def _corrected(params, warp, state, velocity, bounds, n_steps):
     pin = np.repeat(params.attractor[None], len(pairs[0][0]), axis=0)
     more = fit_translation_warp(np.vstack([y for y, _ in pairs] + [pin]),
                                 np.vstack([t for _, t in pairs] + [pin]), n_steps)
-    return warp.then(more) if more.n_steps else None
+    return more if more.n_steps else None
 
 
 def _arc_matched(demo, path):

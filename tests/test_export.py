@@ -3,6 +3,7 @@
 import ast
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -259,7 +260,7 @@ def test_evaluator_imports_only_numpy(name):
         elif isinstance(node, ast.ImportFrom):
             assert node.level == 0 or node.module == "_warp", "no other relative imports"
             modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math", "_warp"}
+    assert modules - {"numpy", "_warp"} <= sys.stdlib_module_names
 
 
 def test_copied_evaluator_runs_alone(tmp_path, lasa):

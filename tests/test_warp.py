@@ -12,7 +12,11 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
 from lpv_estimators._warp import STEP_BOUND, TranslationWarp
-from lpv_estimators._warp_fit import monotone_targets, sequence_bounds
+from lpv_estimators._lpv_em import LPVParams
+from lpv_estimators._units import Standardizer
+from lpv_estimators._warp_fit import (
+    _arc_matched, monotone_targets, refine_warp, rollout_errors, sequence_bounds,
+)
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
 
@@ -107,6 +111,38 @@ def test_monotone_targets_approach_the_goal():
     # rays kept: the direction from the goal does not change
     cos = np.sum((targets - goal) * (out - goal), axis=1)
     assert np.all(cos[:-1] > 0)
+
+
+def test_arc_matching_pairs_equal_fractions_of_length():
+    # a demonstration with uneven steps along a line, a path twice as long, evenly sampled
+    demo = np.column_stack([[0.0, 0.1, 0.5, 1.0], np.zeros(4)])
+    path = np.column_stack([np.zeros(5), np.linspace(0.0, 2.0, 5)])
+    matched = _arc_matched(demo, path)
+    assert np.allclose(matched, np.column_stack([np.zeros(4), [0.0, 0.2, 1.0, 2.0]]))
+    # a path that never moves is returned as it is
+    assert np.array_equal(_arc_matched(demo, np.zeros((4, 2))), np.zeros((4, 2)))
+
+
+def test_refinement_keeps_the_attractor_in_place(leaf, warped):
+    # the fitted model in dimensionless units, as fit sees it
+    scaler = Standardizer(leaf.data, leaf.target, leaf.data, True)
+    x, v, _ = scaler.transform(leaf.data, leaf.target, leaf.data)
+    latent = warped.policy_.latent
+    unused = np.broadcast_to(np.eye(2), latent.A.shape)  # the rollouts do not need them
+    params = scaler.from_data_units(LPVParams(
+        weights=latent.weights, means=latent.means, covariances=latent.covariances,
+        attractor=latent.attractor, A=latent.A, noise_covariances=unused,
+        inverse_covariances=unused, lyapunov_matrix=latent.lyapunov_matrix))
+    warp = warped.warp_.in_units(-scaler.offset / scaler.scale, 1.0 / scaler.scale)
+    goal = warp.inverse(params.attractor[None])[0]
+    bounds = sequence_bounds(leaf.sequence_ids, x)
+    errors = rollout_errors(params, warp, x, v, bounds)
+    refined, moved, refined_errors = refine_warp(params, warp, x, v, bounds, 20, errors)
+    assert refined.n_steps > warp.n_steps and np.mean(refined_errors) < np.mean(errors)
+    # the latent attractor moves with the new steps, x* = Phi^{-1}(z*) does not
+    assert np.linalg.norm(moved.attractor - params.attractor) > 1e-4
+    assert np.allclose(refined.inverse(moved.attractor[None])[0], goal, atol=1e-10)
+    assert np.array_equal(moved.A, params.A)
 
 
 def test_sequence_bounds_without_ids_split_at_jumps():
@@ -285,3 +321,12 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
     d = json.loads(json.dumps(to_dict(model)))
     assert np.array_equal(from_dict(d).predict(lasa.data), model.predict(lasa.data))
+
+
+def test_auto_with_a_given_attractor_keeps_it(leaf):
+    model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0,
+                                         attractor=leaf.attractor),
+                      leaf.data, leaf.target, sequence_ids=leaf.sequence_ids)
+    assert model.warp_rollout_errors_.shape[0] > 3  # refinement rounds ran
+    assert np.allclose(model.attractor_, leaf.attractor, atol=1e-9)
+    assert model.stability_margin_ >= model.eps
