@@ -27,7 +27,7 @@ from ._warp import STEP_BOUND, TranslationWarp
 from .metrics import dtw_distance
 
 __all__ = ["fit_translation_warp", "latent_rollouts", "monotone_targets", "refine_warp",
-           "rollout_errors", "sequence_bounds"]
+           "rollout_errors", "rollout_velocity", "sequence_bounds"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -214,8 +214,7 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
         The latent rollouts ``z(t)`` at those samples' times (not finite
         where a rollout diverged).
     """
-    latent = MixturePolicy(params.attractor, params.A, params.weights, params.means,
-                           params.covariances, lyapunov_matrix=params.lyapunov_matrix)
+    velocity_of = rollout_velocity(params)
     samples, steps = [], []
     for start, stop in bounds:
         x, v = state[start:stop], velocity[start:stop]
@@ -235,14 +234,48 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
     path = [z]
     with np.errstate(all="ignore"):
         for _ in range(max(len(x) for x in samples) - 1):
-            k1 = latent.velocity(z, z)
-            k2 = latent.velocity(z + 0.5 * h * k1, z + 0.5 * h * k1)
-            k3 = latent.velocity(z + 0.5 * h * k2, z + 0.5 * h * k2)
-            k4 = latent.velocity(z + h * k3, z + h * k3)
+            k1 = velocity_of(z)
+            k2 = velocity_of(z + 0.5 * h * k1)
+            k3 = velocity_of(z + 0.5 * h * k2)
+            k4 = velocity_of(z + h * k3)
             z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             path.append(z)
     path = np.stack(path, axis=1)  # (n_demos, n_points, n)
     return samples, [path[i, :len(x)] for i, x in enumerate(samples)]
+
+
+def rollout_velocity(params):
+    """The quasi-LPV velocity ``f(z)`` (eq. 6) of ``params``, for a few rows at a time.
+
+    :meth:`MixturePolicy.velocity` with its per-call work done once: the
+    stacked Cholesky factors of the precisions, the log weights and
+    determinants, the stacked ``A_c``. No far-field fallback: a row far
+    enough for every density to underflow (``|z| ~ 1e154``) is not finite,
+    and its rollout is scored as diverged.
+
+    Returns
+    -------
+    callable
+        ``f(z)`` for rows ``z`` of shape (n_rows, n).
+    """
+    latent = MixturePolicy(params.attractor, params.A, params.weights, params.means,
+                           params.covariances, lyapunov_matrix=params.lyapunov_matrix)
+    factors = latent.precisions_chol  # (C, n, n)
+    C, n = params.A.shape[:2]
+    stacked = np.swapaxes(factors, 0, 1).reshape(n, C * n)
+    shift = np.einsum("cj,cjk->ck", params.means, factors)
+    log_const = np.log(params.weights) + np.log(
+        np.diagonal(factors, axis1=1, axis2=2)).sum(axis=1)
+    dynamics = params.A.reshape(C * n, n).T
+
+    def velocity(z):
+        white = (z @ stacked).reshape(-1, C, n) - shift
+        log_p = log_const - 0.5 * np.einsum("icj,icj->ic", white, white)
+        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+        local = ((z - params.attractor) @ dynamics).reshape(-1, C, n)
+        return -np.einsum("ic,icj->ij", h, local) / h.sum(axis=1, keepdims=True)
+
+    return velocity
 
 
 def refine_warp(params, warp, state, velocity, bounds, n_steps, errors):

@@ -11,11 +11,14 @@ from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
+from lpv_estimators._lpv import preferred_candidate
 from lpv_estimators._warp import STEP_BOUND, TranslationWarp
 from lpv_estimators._lpv_em import LPVParams
+from lpv_estimators._policy import MixturePolicy
 from lpv_estimators._units import Standardizer
 from lpv_estimators._warp_fit import (
-    _arc_matched, monotone_targets, refine_warp, rollout_errors, sequence_bounds,
+    _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
+    sequence_bounds,
 )
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
@@ -143,6 +146,21 @@ def test_refinement_keeps_the_attractor_in_place(leaf, warped):
     assert np.linalg.norm(moved.attractor - params.attractor) > 1e-4
     assert np.allclose(refined.inverse(moved.attractor[None])[0], goal, atol=1e-10)
     assert np.array_equal(moved.A, params.A)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e3])
+def test_rollout_velocity_is_the_policy_velocity(warped, scale):
+    latent = warped.policy_.latent
+    unused = np.broadcast_to(np.eye(2), latent.A.shape)
+    params = LPVParams(weights=latent.weights, means=latent.means,
+                       covariances=latent.covariances, attractor=latent.attractor,
+                       A=latent.A, noise_covariances=unused, inverse_covariances=unused)
+    z = latent.attractor + scale * np.random.default_rng(3).normal(size=(50, 2))
+    policy = MixturePolicy(latent.attractor, latent.A, latent.weights, latent.means,
+                           latent.covariances)
+    expected = policy.velocity(z, z)
+    assert np.allclose(rollout_velocity(params)(z), expected, rtol=1e-10,
+                       atol=1e-12 * np.abs(expected).max())
 
 
 def test_sequence_bounds_without_ids_split_at_jumps():
@@ -311,10 +329,14 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     errors = model.warp_rollout_errors_
     assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
-    assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
-    # every round kept lowered the error of the round before it
-    best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
-    assert np.all(np.diff(best_per_round) < 0)
+    # a candidate is kept only for a fall of AUTO_MIN_GAIN of the kept one's error;
+    # rounds go on while they are kept
+    kept = [preferred_candidate(errors[:3], 0, 1)]
+    for first in range(3, errors.shape[0], 2):
+        kept.append(preferred_candidate(errors[:first + 2], kept[-1], first))
+    assert all(a != b for a, b in zip(kept[:-2], kept[1:-1]))
+    assert np.all(errors[kept[1:]] <= errors[kept[:-1]])
+    assert (model.warp_.n_steps > 0) == (kept[-1] > 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
     # either way the model is certified and exports with its warp (empty or not)
