@@ -44,9 +44,6 @@ AUTO_WARP_SLOPES = (0.05, 0.2)
 #: model's own rollouts) and the steps each may add
 AUTO_REFINE_ROUNDS = 3
 AUTO_REFINE_STEPS = 20
-#: the least relative fall of the mean rollout error for which "auto" takes a candidate
-#: (a warp, a refinement round) over the one it has
-AUTO_MIN_GAIN = 0.02
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -131,16 +128,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         approaches), fitted greedily, one step at a time. None: no warp
         (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
         at most ``AUTO_WARP_STEPS = 80`` steps for two target slopes are
-        fitted, and the better warp is kept if its rollouts from the
-        demonstrations' starts follow them at least ``AUTO_MIN_GAIN = 2%``
-        better (mean DTW) than without a warp; then, in up to
-        ``AUTO_REFINE_ROUNDS = 3`` rounds of at most ``AUTO_REFINE_STEPS =
-        20`` steps, the kept warp is extended by steps that bring the
-        demonstrations onto the kept system's own flow; a round is kept when
-        it lowers the rollout error by 2% or more, with the kept system or
-        with LPV-EM refitted under the extended warp, whichever follows
-        better, and the rounds end at one not kept
-        (``warp_rollout_errors_``; the latent
+        fitted, and the model whose rollouts from the demonstrations' starts
+        follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
+        rounds of at most ``AUTO_REFINE_STEPS = 20`` steps, the kept warp is
+        extended by steps that bring the demonstrations onto the kept
+        system's own flow; a round is kept when it lowers the rollout error,
+        with the kept system or with LPV-EM refitted under the extended warp,
+        whichever follows better (``warp_rollout_errors_``; the latent
         attractor moves with the added steps, so ``x*`` stays where it was;
         with external scheduling parameters there are no rollouts and the
         slope-0.05 warp is kept); an int: a warp of at most
@@ -194,7 +188,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
         of the training rollouts without a warp, with the two warps, then of
         every refinement round's two candidates (the kept system, LPV-EM
-        refitted); the model's is the last one kept (see ``warp``).
+        refitted); the smallest is the model's.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -371,9 +365,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         choice = 0
         if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
             errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
-            choice = preferred_candidate([np.mean(e) for e in errors], 0, 1)
+            choice = int(np.argmin([np.mean(e) for e in errors]))
             # then steps that bring the demonstrations onto the kept system's flow
-            # (z* moves with them, x* stays), while a round gains enough
+            # (z* moves with them, x* stays); each round's fixed-system candidate
+            # is lower than the round's start
             for _ in range(AUTO_REFINE_ROUNDS):
                 best, warp = fits[choice]
                 refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
@@ -385,11 +380,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                 refit = self._run_em(z, u, a, warp, settings, initial)
                 fits += [(replace(best, params=params), warp), refit]
                 errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
-                previous = choice
-                choice = preferred_candidate([np.mean(e) for e in errors], choice,
-                                             len(errors) - 2)
-                if choice == previous:
-                    break
+                choice = int(np.argmin([np.mean(e) for e in errors]))
             info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
@@ -551,14 +542,3 @@ def _lpv_params(policy):
     return LPVParams(policy.weights, policy.means, policy.covariances, policy.attractor,
                      policy.A, policy.optional["noise_covariances"],
                      policy.optional["inverse_covariances"], policy.lyapunov_matrix)
-
-
-def preferred_candidate(mean_errors, current, first_new, min_gain=AUTO_MIN_GAIN):
-    """Index of the candidate ``warp="auto"`` keeps: ``current`` or a new one.
-
-    The best of the candidates from ``first_new`` on replaces ``current``
-    when its mean rollout error is lower by at least the fraction
-    ``min_gain`` (a more complex model must pay for itself).
-    """
-    best = first_new + int(np.argmin(mean_errors[first_new:]))
-    return best if mean_errors[best] < (1.0 - min_gain) * mean_errors[current] else current

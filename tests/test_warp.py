@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators._lpv import preferred_candidate
 from lpv_estimators._warp import STEP_BOUND, TranslationWarp
 from lpv_estimators._lpv_em import LPVParams
 from lpv_estimators._policy import MixturePolicy
@@ -329,14 +328,10 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     errors = model.warp_rollout_errors_
     assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
-    # a candidate is kept only for a fall of AUTO_MIN_GAIN of the kept one's error;
-    # rounds go on while they are kept
-    kept = [preferred_candidate(errors[:3], 0, 1)]
-    for first in range(3, errors.shape[0], 2):
-        kept.append(preferred_candidate(errors[:first + 2], kept[-1], first))
-    assert all(a != b for a, b in zip(kept[:-2], kept[1:-1]))
-    assert np.all(errors[kept[1:]] <= errors[kept[:-1]])
-    assert (model.warp_.n_steps > 0) == (kept[-1] > 0)
+    assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
+    # every round kept lowered the error of the round before it
+    best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
+    assert np.all(np.diff(best_per_round) < 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
     # either way the model is certified and exports with its warp (empty or not)
