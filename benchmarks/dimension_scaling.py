@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators._lpv_em import m_step_forward
-from lpv_estimators._lyapunov import LyapunovConstraint
-from lpv_estimators._units import Standardizer
+from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.policy.lyapunov import LyapunovConstraint
+from lpv_estimators._core.units import Standardizer
 
 QUICK_DIMS = [2, 3, 5, 7]
 FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]

@@ -5,11 +5,11 @@ Demonstration with Linear Parameter Varying Systems and Hidden Markov
 Models" (CoRL 2017) as scikit-learn estimators.
 """
 
-from ._hmm import HMMLPVSequencer
-from ._lpv import StableLPVRegressor
-from ._seds import SEDSRegressor
-from ._stable_qp import QPSolverError
-from ._stops import estimate_n_subtasks
+from .hmm.estimator import HMMLPVSequencer
+from .lpv.estimator import StableLPVRegressor
+from .seds.estimator import SEDSRegressor
+from ._core.stable_qp import QPSolverError
+from .hmm.stops import estimate_n_subtasks
 
 __all__ = [
     "HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor",

@@ -29,7 +29,7 @@ import numpy as np
 from sklearn.utils import Bunch
 from sklearn.utils.validation import check_is_fitted
 
-from ._policy import SequencePolicy
+from .policy.fitted import SequencePolicy
 
 __all__ = [
     "plot_activations",

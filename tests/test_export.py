@@ -246,35 +246,36 @@ def test_rejects_bad_input(mixture_models, sequencer):
         SequenceController(to_dict(sequencer[0])).velocity(np.zeros(2), 0.01)
 
 
-@pytest.mark.parametrize("name", ["_policy_eval", "_warp"])
+@pytest.mark.parametrize("name", ["evaluator", "warp"])
 def test_evaluator_imports_only_numpy(name):
     """The reference evaluator must stay portable: numpy, the standard library and
-    its one companion file ``_warp.py`` (copied next to it), nothing else."""
-    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / f"{name}.py"
+    its one companion file ``warp.py`` (copied next to it), nothing else."""
+    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy" / f"{name}.py"
     tree = ast.parse(source.read_text())
     modules = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             modules.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0 or node.module == "_warp", "no other relative imports"
+            assert node.level == 0 or node.module == "warp", "no other relative imports"
             modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math", "_warp"}
+    assert modules <= {"numpy", "math", "warp"}
 
 
 def test_copied_evaluator_runs_alone(tmp_path, lasa):
-    """``_policy_eval.py`` and ``_warp.py`` copied into a folder run without the package."""
+    """``policy/evaluator.py`` and ``policy/warp.py`` copied into a folder run without the
+    package."""
     import shutil
     import subprocess
     import sys
 
-    package = Path(__file__).resolve().parents[1] / "lpv_estimators"
-    for name in ("_policy_eval.py", "_warp.py"):
+    package = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy"
+    for name in ("evaluator.py", "warp.py"):
         shutil.copy(package / name, tmp_path / name)
     model = StableLPVRegressor(n_components=2, warp=5, random_state=0).fit(
         lasa.data, lasa.target)
     (tmp_path / "policy.json").write_text(json.dumps(to_dict(model)))
-    code = ("import json, sys; import _policy_eval as e; "
+    code = ("import json, sys; import evaluator as e; "
             "d = json.load(open('policy.json')); e.check_policy(d); "
             "print(repr(e.mixture_velocity(d['policy'], [1.0, 2.0]).tolist())); "
             "print('sklearn' in sys.modules)")
@@ -313,7 +314,7 @@ def test_feature_names_survive(lasa):
 
 
 def _identity_margin(A):
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     return float(LyapunovConstraint(np.shape(A)[-1]).margin(A).min())
 

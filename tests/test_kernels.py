@@ -8,13 +8,13 @@ import qpsolvers
 import scipy.sparse as sp
 from scipy.special import logsumexp
 
-from lpv_estimators import _hmm_passes as passes
-from lpv_estimators._features import QuadraticFeatures
-from lpv_estimators._lpv_em import (
+from lpv_estimators.hmm import passes
+from lpv_estimators.lpv.features import QuadraticFeatures
+from lpv_estimators.lpv.em import (
     _moments, gaussians_from_moments, m_step_forward, m_step_inverse, m_step_lyapunov,
 )
-from lpv_estimators._lyapunov import LyapunovConstraint, symmetric_margin
-from lpv_estimators._policy import successors
+from lpv_estimators.policy.lyapunov import LyapunovConstraint, symmetric_margin
+from lpv_estimators.policy.fitted import successors
 
 # ---------------------------------------------------------------- HMM passes
 
@@ -197,7 +197,7 @@ def test_lyapunov_step_beats_a_grid_over_p():
 def test_hinge_interior_point_matches_an_sdp_solver(n, seed):
     """The Lyapunov step's exact solver against cvxpy (Clarabel) on random problems."""
     cp = pytest.importorskip("cvxpy")
-    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+    from lpv_estimators.lpv.hinge_barrier import hinge_lmi, hinge_objective
 
     rng = np.random.default_rng(seed)
     G = rng.standard_normal((300, n, n)) + 0.3 * np.eye(n)  # mostly climbing V = |x|^2
@@ -217,8 +217,8 @@ def test_hinge_interior_point_matches_an_sdp_solver(n, seed):
 
 def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
     """An interior point that stops short hands its point to the majorize-minimize rounds."""
-    from lpv_estimators import _lpv_em
-    from lpv_estimators._hinge_barrier import hinge_lmi, hinge_objective
+    from lpv_estimators.lpv import em as _lpv_em
+    from lpv_estimators.lpv.hinge_barrier import hinge_lmi, hinge_objective
 
     rng = np.random.default_rng(4)
     A = np.array([[1.0, -4.0], [0.0, 1.0]])
@@ -238,8 +238,9 @@ def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
 def test_chunked_statistics_equal_one_block(monkeypatch):
     """E-step and moments summed over blocks of rows equal one pass to 1e-12, and the
     moments are the sums they stand for."""
-    from lpv_estimators import _features, _lpv_em
-    from lpv_estimators._lpv_em import LPVParams, e_step, log_joint
+    from lpv_estimators.lpv import features as _features
+    from lpv_estimators.lpv import em as _lpv_em
+    from lpv_estimators.lpv.em import LPVParams, e_step, log_joint
 
     rng = np.random.default_rng(5)
     n, C, N = 3, 4, 1000
@@ -279,7 +280,7 @@ def test_chunked_statistics_equal_one_block(monkeypatch):
 def test_screened_hinge_step_is_the_full_optimum(shift):
     """Hinges held fixed far from their kink give the full problem's optimum, whether the
     warm start is close (the screened problem answers) or far (the full one does)."""
-    from lpv_estimators._hinge_barrier import hinge_lmi, screened_hinge_lmi
+    from lpv_estimators.lpv.hinge_barrier import hinge_lmi, screened_hinge_lmi
 
     rng = np.random.default_rng(6)
     G = rng.standard_normal((2000, 3, 3)) + 0.3 * np.eye(3)

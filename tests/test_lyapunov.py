@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
-from lpv_estimators._lpv_em import m_step_lyapunov
-from lpv_estimators._lyapunov import LyapunovConstraint, symmetric_margin
-from lpv_estimators._stable_qp import solve_stable_lsq
+from lpv_estimators.lpv.em import m_step_lyapunov
+from lpv_estimators.policy.lyapunov import LyapunovConstraint, symmetric_margin
+from lpv_estimators._core.stable_qp import solve_stable_lsq
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 
 from .test_lpv import assert_certified, generalized_margins

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
-from lpv_estimators._policy_eval import _mixture_velocity_and_log_density
+from lpv_estimators.policy.evaluator import _mixture_velocity_and_log_density
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 from lpv_estimators.export import policy_velocity, to_dict
 

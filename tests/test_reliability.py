@@ -9,8 +9,8 @@ from sklearn.exceptions import NotFittedError
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import HMMLPVSequencer, QPSolverError, SEDSRegressor, StableLPVRegressor
-from lpv_estimators import _lpv_em
-from lpv_estimators._lpv_em import sink_point
+from lpv_estimators.lpv import em as _lpv_em
+from lpv_estimators.lpv.em import sink_point
 from lpv_estimators.datasets import load_lasa
 
 
@@ -156,7 +156,7 @@ def test_failed_refit_keeps_the_previous_model(angle, monkeypatch):
 
 
 def test_failed_sequencer_fit_leaves_it_unfitted(angle, monkeypatch):
-    from lpv_estimators import _hmm_em
+    from lpv_estimators.hmm import em as _hmm_em
 
     monkeypatch.setattr(_hmm_em, "m_step", _failing)
     model = HMMLPVSequencer(n_subtasks=2, n_components=2)
@@ -239,7 +239,7 @@ def test_pickles_carry_the_package_version(fitted):
     import pickle
 
     import lpv_estimators
-    from lpv_estimators._base import InconsistentVersionWarning
+    from lpv_estimators._core.base import InconsistentVersionWarning
 
     state = fitted.__getstate__()
     assert state["_lpv_estimators_version"] == lpv_estimators.__version__

@@ -9,7 +9,7 @@ from sklearn.base import clone
 from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import SEDSRegressor
-from lpv_estimators._seds_opt import (
+from lpv_estimators.seds.opt import (
     OBJECTIVES, SEDSSpec, feasible_params, stability_constraints, unpack,
 )
 from lpv_estimators.datasets import load_lasa

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lpv_estimators import QPSolverError
-from lpv_estimators import _stable_qp
-from lpv_estimators._stable_qp import (
+from lpv_estimators._core import stable_qp as _stable_qp
+from lpv_estimators._core.stable_qp import (
     check_solver, make_symmetric_part_definite, solve_stable_lsq, symmetric_margin,
 )
 
@@ -205,7 +205,7 @@ def _sdp_reference(H, q, starts, n, eps, P_lyap):
 def test_matches_sdp_reference_in_any_dimension(n, lyapunov):
     """Same optimum as an interior-point SDP solver, feasible and certified, 2-10 D,
     with a badly conditioned Hessian (nearly one-dimensional local data)."""
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
     rng = np.random.default_rng(n)
     n_blocks = 2
     size = n_blocks * n * n
@@ -236,8 +236,8 @@ def test_blocks_coupled_through_free_variables_match_sdp_reference(n):
     """The inverse M-step's structure -- free variables (the attractor) first, then
     blocks coupled with them but not with each other -- solved by eliminating the
     blocks: the same optimum as the SDP, and as the dense Newton solve."""
-    from lpv_estimators import _lmi_barrier
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators._core import lmi_barrier as _lmi_barrier
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
     rng = np.random.default_rng(10 + n)
     n_blocks, size = 3, n * n
     n_var = n + n_blocks * size
@@ -320,9 +320,9 @@ def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
     """The 2 x 2 closed form against the interior point, over every kind of optimum:
     a rank-one boundary, the apex ``sym(N) = eps / 2 I`` (negative definite targets),
     identity and non-identity Lyapunov matrices, badly conditioned Hessians."""
-    from lpv_estimators._lmi_2x2 import solve_2x2_blocks
-    from lpv_estimators._lmi_barrier import barrier_stable_lsq
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators._core.lmi_2x2 import solve_2x2_blocks
+    from lpv_estimators._core.lmi_barrier import barrier_stable_lsq
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     rng = np.random.default_rng(seed)
     n_blocks = 1 + seed % 3

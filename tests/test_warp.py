@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators._warp import STEP_BOUND, TranslationWarp
-from lpv_estimators._warp_fit import monotone_targets, sequence_bounds
+from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
+from lpv_estimators.lpv.warp_fit import monotone_targets, sequence_bounds
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
 

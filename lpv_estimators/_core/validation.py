@@ -4,7 +4,7 @@
 import numpy as np
 from sklearn.utils.validation import check_array, validate_data
 
-from ._threads import sklearn_lock
+from .threads import sklearn_lock
 
 __all__ = [
     "check_attractor",

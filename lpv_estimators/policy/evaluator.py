@@ -38,10 +38,10 @@ import math
 
 import numpy as np
 
-try:  # inside the package; a controller copies _warp.py next to this file
-    from ._warp import STEP_BOUND, TranslationWarp
+try:  # inside the package; a controller copies warp.py next to this file
+    from .warp import STEP_BOUND, TranslationWarp
 except ImportError:  # pragma: no cover - the copied, stand-alone evaluator
-    from _warp import STEP_BOUND, TranslationWarp
+    from warp import STEP_BOUND, TranslationWarp
 
 __all__ = [
     "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE", "MAX_SUBTASKS",

@@ -12,23 +12,23 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from ._base import (
+from .._core.base import (
     MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, warn_if_underdetermined,
 )
-from ._em import best_of_restarts
-from ._lpv_em import (
+from .._core.em import best_of_restarts
+from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
     initial_attractor, log_joint,
 )
-from ._stable_qp import check_solver
-from ._threads import one_thread, sklearn_lock
-from ._units import Standardizer
-from ._validation import (
+from .._core.stable_qp import check_solver
+from .._core.threads import one_thread, sklearn_lock
+from .._core.units import Standardizer
+from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
-from ._warp import TranslationWarp
-from ._warp_fit import fit_translation_warp, monotone_targets, rollout_error, sequence_bounds
-from ._warped_policy import WarpedPolicy
+from ..policy.warp import TranslationWarp
+from .warp_fit import fit_translation_warp, monotone_targets, rollout_error, sequence_bounds
+from ..policy.warped import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
 

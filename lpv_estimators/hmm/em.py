@@ -13,14 +13,14 @@ import numpy as np
 import scipy.optimize
 from sklearn.cluster import KMeans
 
-from . import _hmm_passes as passes
-from ._em import EMResult, em_loop
-from ._gaussian import logsumexp_rows
-from ._lpv_em import EMSettings, initial_params, log_joint, m_step
-from ._policy import log_termination
-from ._stable_qp import SolverDiagnostics
-from ._handovers import handover_cuts
-from ._threads import one_thread, sklearn_lock
+from . import passes
+from .._core.em import EMResult, em_loop
+from ..policy.gaussian import logsumexp_rows
+from ..lpv.em import EMSettings, initial_params, log_joint, m_step
+from ..policy.fitted import log_termination
+from .._core.stable_qp import SolverDiagnostics
+from .handovers import handover_cuts
+from .._core.threads import one_thread, sklearn_lock
 
 __all__ = [
     "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",

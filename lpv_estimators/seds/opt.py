@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import softmax
 
-from ._gaussian import cholesky_precisions, log_gaussian
-from ._lyapunov import LyapunovConstraint
+from ..policy.gaussian import cholesky_precisions, log_gaussian
+from ..policy.lyapunov import LyapunovConstraint
 
 __all__ = [
     "SEDSSpec", "SEDSParams", "feasible_params", "pack", "unpack", "negative_log_likelihood",

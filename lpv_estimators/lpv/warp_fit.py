@@ -20,9 +20,9 @@ result does not depend on the data's units.
 
 import numpy as np
 
-from ._policy import MixturePolicy
-from ._warp import STEP_BOUND, TranslationWarp
-from .metrics import dtw_distance
+from ..policy.fitted import MixturePolicy
+from ..policy.warp import STEP_BOUND, TranslationWarp
+from ..metrics import dtw_distance
 
 __all__ = ["fit_translation_warp", "monotone_targets", "rollout_error", "sequence_bounds"]
 

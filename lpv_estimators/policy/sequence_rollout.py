@@ -42,8 +42,8 @@ periodic model cycles through its subtasks.
 
 import numpy as np
 
-from ._policy import successors
-from ._rollout import empty_rollout
+from .fitted import successors
+from .rollout import empty_rollout
 
 __all__ = ["simulate_sequence"]
 

@@ -20,7 +20,7 @@ the samples instead of a dozen passes over ``(n_samples, C, n)`` arrays.
 
 import numpy as np
 
-from ._gaussian import row_chunks
+from ..policy.gaussian import row_chunks
 
 __all__ = ["QuadraticFeatures"]
 

@@ -13,8 +13,8 @@ moves no state by more than ``sum_j |v_j|``: every trajectory converges to
 
 import numpy as np
 
-from ._policy import MixturePolicy
-from ._warp import TranslationWarp
+from .fitted import MixturePolicy
+from .warp import TranslationWarp
 
 __all__ = ["WarpedPolicy"]
 

@@ -160,15 +160,15 @@ import numpy as np
 from sklearn.utils._param_validation import InvalidParameterError, validate_parameter_constraints
 from sklearn.utils.validation import check_is_fitted
 
-from ._hmm import DEFAULT_SWITCH_TOL, STALL_RATE
-from ._lyapunov import LyapunovConstraint
-from ._policy import MixturePolicy, SequencePolicy, scheduling_mode
-from ._policy_eval import (
+from ..hmm.estimator import DEFAULT_SWITCH_TOL, STALL_RATE
+from ..policy.lyapunov import LyapunovConstraint
+from ..policy.fitted import MixturePolicy, SequencePolicy, scheduling_mode
+from ..policy.evaluator import (
     _EQ_TOL, _ROUNDING, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE,
     MAX_SUBTASKS, SequenceController, _float_array, check_policy, check_warp_certificate,
     mixture_velocity, scheduling_vector, whitened_margins,
 )
-from ._warped_policy import WarpedPolicy
+from ..policy.warped import WarpedPolicy
 
 __all__ = [
     "MAX_ALPHA",
@@ -199,9 +199,9 @@ MAX_BYTES = 64 * 2**20
 
 
 def _estimator_classes():
-    from ._hmm import HMMLPVSequencer
-    from ._lpv import StableLPVRegressor
-    from ._seds import SEDSRegressor
+    from ..hmm.estimator import HMMLPVSequencer
+    from ..lpv.estimator import StableLPVRegressor
+    from ..seds.estimator import SEDSRegressor
 
     return {"StableLPVRegressor": StableLPVRegressor, "SEDSRegressor": SEDSRegressor,
             "HMMLPVSequencer": HMMLPVSequencer}
@@ -302,7 +302,7 @@ def to_dict(model):
 
 
 def _package_version():
-    from . import __version__
+    from .. import __version__
 
     return __version__
 

@@ -8,7 +8,7 @@ keep their meaning and a Lyapunov matrix ``P`` is unchanged.
 
 import numpy as np
 
-from ._lpv_em import LPVParams
+from ..lpv.em import LPVParams
 
 __all__ = ["Standardizer"]
 

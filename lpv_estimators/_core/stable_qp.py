@@ -36,9 +36,9 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ._lmi_2x2 import solve_2x2_blocks
-from ._lmi_barrier import barrier_stable_lsq
-from ._lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
+from .lmi_2x2 import solve_2x2_blocks
+from .lmi_barrier import barrier_stable_lsq
+from ..policy.lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
 __all__ = [
     "BlockWarmStart",

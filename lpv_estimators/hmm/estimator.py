@@ -15,19 +15,19 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from . import _hmm_passes as passes
-from ._base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
-from ._rollout import check_step, max_stable_step, raise_if_diverged
-from ._em import best_of_restarts
-from ._hmm_em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
-from ._lpv_em import (
+from . import passes
+from .._core.base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
+from ..policy.rollout import check_step, max_stable_step, raise_if_diverged
+from .._core.em import best_of_restarts
+from .em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
+from ..lpv.em import (
     ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
 )
-from ._policy import MixturePolicy, SequencePolicy
-from ._sequence_rollout import simulate_sequence
-from ._stable_qp import check_solver
-from ._units import Standardizer
-from ._validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
+from ..policy.fitted import MixturePolicy, SequencePolicy
+from ..policy.sequence_rollout import simulate_sequence
+from .._core.stable_qp import check_solver
+from .._core.units import Standardizer
+from .._core.validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
     split_state_alpha
 
 __all__ = ["HMMLPVSequencer"]

@@ -19,16 +19,16 @@ import scipy.linalg
 from joblib import parallel_config
 from sklearn.neighbors import NearestNeighbors
 
-from ._em import EMResult, em_loop
-from ._features import QuadraticFeatures
-from ._gaussian import (
+from .._core.em import EMResult, em_loop
+from .features import QuadraticFeatures
+from ..policy.gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
     small_matmul,
 )
-from ._hinge_barrier import hinge_lmi, screened_hinge_lmi
-from ._lyapunov import LyapunovConstraint
-from ._stable_qp import SolverDiagnostics, solve_stable_lsq
-from ._threads import sklearn_lock
+from .hinge_barrier import hinge_lmi, screened_hinge_lmi
+from ..policy.lyapunov import LyapunovConstraint
+from .._core.stable_qp import SolverDiagnostics, solve_stable_lsq
+from .._core.threads import sklearn_lock
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")

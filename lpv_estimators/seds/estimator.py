@@ -10,14 +10,14 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 from sklearn.utils._param_validation import Interval, StrOptions
 
-from ._base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
-from ._seds_opt import (
+from .._core.base import MixtureDynamicsMixin, drop_stationary, keep_state_on_failure
+from .opt import (
     OBJECTIVES, SEDSSpec, constraint_violation, feasible_params, stability_constraints,
     stability_constraints_values, unpack,
 )
-from ._threads import one_thread, sklearn_lock
-from ._units import Standardizer
-from ._validation import check_attractor, check_dynamics_data, check_sequence_ids
+from .._core.threads import one_thread, sklearn_lock
+from .._core.units import Standardizer
+from .._core.validation import check_attractor, check_dynamics_data, check_sequence_ids
 
 __all__ = ["SEDSRegressor"]
 

@@ -14,11 +14,11 @@ from contextlib import contextmanager
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from ._lpv_em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
-from ._policy import MixturePolicy, scheduling_mode
-from ._rollout import check_step, integrate, max_stable_step, raise_if_diverged
-from ._threads import sklearn_lock
-from ._validation import check_features, check_states
+from ..lpv.em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
+from ..policy.fitted import MixturePolicy, scheduling_mode
+from ..policy.rollout import check_step, integrate, max_stable_step, raise_if_diverged
+from .threads import sklearn_lock
+from .validation import check_features, check_states
 
 __all__ = [
     "FittedPolicyMixin", "InconsistentVersionWarning", "MixtureDynamicsMixin",
@@ -31,7 +31,7 @@ class InconsistentVersionWarning(UserWarning):
 
 
 def _package_version():
-    from . import __version__
+    from .. import __version__
 
     return __version__
 

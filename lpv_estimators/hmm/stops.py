@@ -11,9 +11,9 @@ components fixed; see the user guide's "Choosing the number of subtasks").
 import numpy as np
 from sklearn.utils.validation import check_array
 
-from ._handovers import MIN_SEPARATION, find_places, meeting_point, place_visits, visit_window
-from ._threads import sklearn_lock
-from ._validation import check_sequence_ids
+from .handovers import MIN_SEPARATION, find_places, meeting_point, place_visits, visit_window
+from .._core.threads import sklearn_lock
+from .._core.validation import check_sequence_ids
 
 __all__ = ["estimate_n_subtasks"]
 

@@ -17,8 +17,8 @@ tested against these objects.
 
 import numpy as np
 
-from ._gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
-from ._lyapunov import LyapunovConstraint
+from .gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
+from .lyapunov import LyapunovConstraint
 
 __all__ = [
     "SCHEDULING_MODES", "MixturePolicy", "SequencePolicy", "log_termination",
