@@ -3,7 +3,7 @@
 Fits a stable LPV system to a LASA shape and an HMM-LPV task sequence, writes
 both to JSON files (``lpv_estimators.export``), reads them back, and runs the
 exported policies with the numpy-only reference evaluator
-(``lpv_estimators/_policy_eval.py``, the executable definition of the schema a
+(``lpv_estimators/policy/evaluator.py``, the executable definition of the schema a
 C++ / ROS controller implements): a 100 Hz control loop that integrates the
 commanded velocity, next to the estimator's own ``simulate``.
 

@@ -1,7 +1,7 @@
 """What every mixture-of-stable-linear-systems model shares.
 
 ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` (paper eq. 6), evaluated by the
-fitted :class:`~lpv_estimators._policy.MixturePolicy` in ``policy_``. A
+fitted :class:`~lpv_estimators.policy.fitted.MixturePolicy` in ``policy_``. A
 subclass fits into local variables and ends with ``_certify_and_publish``,
 which certifies the policy and sets every fitted attribute at once (so a fit that
 fails half-way leaves the previous model, or an unfitted estimator, intact).
@@ -14,10 +14,10 @@ from contextlib import contextmanager
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from ..lpv.em import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from ..policy.fitted import MixturePolicy, scheduling_mode
 from ..policy.rollout import check_step, integrate, max_stable_step, raise_if_diverged
 from .threads import sklearn_lock
+from .units import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from .validation import check_features, check_states
 
 __all__ = [

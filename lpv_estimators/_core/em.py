@@ -76,7 +76,7 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
     otherwise become nested tasks (measured: a search on a separately started
     dask cluster then deadlocked, every worker waiting for its nested tasks),
     and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
-    around each task (see :mod:`~lpv_estimators._threads`).
+    around each task (see :mod:`~lpv_estimators._core.threads`).
     """
     restarts = list(restarts)
     if n_jobs in (None, 1) or len(restarts) < 2:

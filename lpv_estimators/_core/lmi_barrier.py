@@ -1,6 +1,6 @@
 """A strictly feasible near-optimum and the active directions of a block-LMI least squares.
 
-:func:`~lpv_estimators._stable_qp.solve_stable_lsq` minimizes
+:func:`~lpv_estimators._core.stable_qp.solve_stable_lsq` minimizes
 ``f(z) = 0.5 z^T H z + q^T z`` subject to ``M_k^T P + P M_k >= eps P`` on
 square blocks ``M_k`` of ``z``. With ``P = R^T R`` and ``N_k = R M_k R^{-1}``
 the constraint is ``S_k(z) = (N_k + N_k^T) / 2 - eps / 2 I >= 0``, affine in
@@ -78,7 +78,7 @@ def project_onto_lmi(N, eps):
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._lmi_barrier import project_onto_lmi
+    >>> from lpv_estimators._core.lmi_barrier import project_onto_lmi
     >>> N = np.array([[[-1.0, 2.0], [0.0, 1.0]]])
     >>> proj = project_onto_lmi(N, 0.2)
     >>> bool(np.linalg.eigvalsh(proj[0] + proj[0].T)[0] >= 0.2 - 1e-12)

@@ -7,7 +7,7 @@ linear matrix inequalities (LMIs) on square blocks of the decision vector::
     subject to  M_k(z)^T P + P M_k(z) >= eps P     for every block k,
 
 where ``M_k(z)`` is a row-major ``n x n`` slice of ``z`` and ``P`` the
-Lyapunov matrix of a :class:`~lpv_estimators._lyapunov.LyapunovConstraint`
+Lyapunov matrix of a :class:`~lpv_estimators.policy.lyapunov.LyapunovConstraint`
 (``P = I``: ``M + M^T >= eps I``, the paper's form). An LMI is not a QP
 constraint, so it is imposed through a cutting-plane loop: solve the QP, find
 the most violated (whitened) eigenvector of each block, add the linear cut the
@@ -19,11 +19,11 @@ returned blocks satisfy the constraint exactly.
 That loop serves small blocks (3-D, and 2-D blocks coupled through other
 variables such as the attractor of the inverse M-step: about one QP per
 M-step). Independent 2 x 2 blocks (the 2-D forward and Lyapunov M-steps)
-have their exact optimum in closed form (:mod:`~lpv_estimators._lmi_2x2`),
+have their exact optimum in closed form (:mod:`~lpv_estimators._core.lmi_2x2`),
 which needs no solver at all. From 4-D on the loop needs tens of rounds on
 the badly conditioned Hessians of local demonstrations, and the LMI problem
 is solved directly by the primal-dual interior-point method of
-:mod:`~lpv_estimators._lmi_barrier` (numpy only); the QP solver then answers
+:mod:`~lpv_estimators._core.lmi_barrier` (numpy only); the QP solver then answers
 only if that method stops short.
 
 When the unconstrained minimizer is already feasible it is the constrained
@@ -284,7 +284,7 @@ def solve_stable_lsq(
 
     Stages. (0) Independent 2 x 2 blocks (the 2-D forward and Lyapunov
     M-steps): the exact optimum in closed form
-    (:func:`~lpv_estimators._lmi_2x2.solve_2x2_blocks`), no solver; should a
+    (:func:`~lpv_estimators._core.lmi_2x2.solve_2x2_blocks`), no solver; should a
     block's candidate fail its check, the stages below answer.
     (1) The unconstrained minimizer is returned as it is when every
     block already satisfies its LMI. (2) Up to 3-D, a few rounds of cutting
@@ -292,7 +292,7 @@ def solve_stable_lsq(
     active directions and the most violated eigenvectors, adding a cut per
     still-violated block each round. (3) Otherwise a primal-dual
     interior-point method started from the exact projection onto the LMI set
-    (:func:`~lpv_estimators._lmi_barrier.barrier_stable_lsq`); its point,
+    (:func:`~lpv_estimators._core.lmi_barrier.barrier_stable_lsq`); its point,
     strictly feasible and within the duality gap of the optimum, is the
     answer. (4) If it stops short of its tolerances, the QP cut along its
     active directions answers (retries, fallbacks, rounds), unless the
@@ -332,7 +332,7 @@ def solve_stable_lsq(
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._stable_qp import solve_stable_lsq, symmetric_margin
+    >>> from lpv_estimators._core.stable_qp import solve_stable_lsq, symmetric_margin
     >>> target = np.array([[1.0, 3.0], [-1.0, -0.5]])  # unstable symmetric part
     >>> res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
     >>> bool(symmetric_margin(res.x.reshape(2, 2)) >= 0.1)

@@ -6,11 +6,13 @@ parameters), so ``A`` only changes by a scalar factor, the stability LMIs
 keep their meaning and a Lyapunov matrix ``P`` is unchanged.
 """
 
+from dataclasses import replace
+
 import numpy as np
 
-from ..lpv.em import LPVParams
+__all__ = ["STATIONARY_SPEED", "Standardizer"]
 
-__all__ = ["Standardizer"]
+STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
 
 
 class Standardizer:
@@ -64,8 +66,10 @@ class Standardizer:
         return np.log(self.a_scale).sum() + n_state * np.log(self.vscale)
 
     def to_data_units(self, p):
+        """Mixture parameters ``p`` (a dataclass such as ``LPVParams``) in data units."""
         a_outer = np.outer(self.a_scale, self.a_scale)
-        return LPVParams(
+        return replace(
+            p,
             weights=p.weights,
             means=self.a_offset + self.a_scale * p.means,
             covariances=p.covariances * a_outer,
@@ -77,8 +81,10 @@ class Standardizer:
         )
 
     def from_data_units(self, p):
+        """Mixture parameters ``p`` in data units, in these dimensionless units."""
         a_outer = np.outer(self.a_scale, self.a_scale)
-        return LPVParams(
+        return replace(
+            p,
             weights=p.weights,
             means=(p.means - self.a_offset) / self.a_scale,
             covariances=p.covariances / a_outer,

@@ -10,7 +10,7 @@ identical to the original's (floats survive JSON exactly); :func:`save_json`
 and :func:`load_json` do the same through a file. :func:`policy_velocity`
 and :class:`SequenceController` evaluate an exported dictionary with numpy
 only (the reference implementation of the schema, in
-``lpv_estimators/_policy_eval.py``).
+``lpv_estimators/policy/evaluator.py``).
 
 Schema, version 3 (all arrays are nested lists of floats, data units)::
 
@@ -147,7 +147,7 @@ violation. Nothing is repaired, renormalised or defaulted.
   the expected shape, never recursively.
 
 The structural part of these checks is numpy-only,
-``lpv_estimators._policy_eval.check_policy`` (re-exported here as
+``lpv_estimators.policy.evaluator.check_policy`` (re-exported here as
 :func:`check_policy`), so that the reference evaluator validates its input
 without the package; :func:`from_dict` adds the checks that need it.
 """
@@ -160,14 +160,15 @@ import numpy as np
 from sklearn.utils._param_validation import InvalidParameterError, validate_parameter_constraints
 from sklearn.utils.validation import check_is_fitted
 
-from ..hmm.estimator import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.lyapunov import LyapunovConstraint
 from ..policy.fitted import MixturePolicy, SequencePolicy, scheduling_mode
 from ..policy.evaluator import (
-    _EQ_TOL, _ROUNDING, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE,
-    MAX_SUBTASKS, SequenceController, _float_array, check_policy, check_warp_certificate,
-    mixture_velocity, scheduling_vector, whitened_margins,
+    EQ_TOL, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
+    READABLE_VERSIONS, ROUNDING, SCHEMA, SCHEMA_VERSION, SequenceController, check_policy,
+    check_schema, check_warp_certificate, float_array, mixture_velocity, scheduling_vector,
+    whitened_margins,
 )
+from ..policy.sequence_rollout import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.warped import WarpedPolicy
 
 __all__ = [
@@ -189,11 +190,6 @@ __all__ = [
     "to_dict",
 ]
 
-SCHEMA = "lpv-estimators/policy"
-SCHEMA_VERSION = 3
-#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I;
-#: versions 1-2: no ``warp``).
-READABLE_VERSIONS = (1, 2, 3)
 #: Default ``max_bytes`` of :func:`load_json`: larger files are rejected unread.
 MAX_BYTES = 64 * 2**20
 
@@ -307,20 +303,6 @@ def _package_version():
     return __version__
 
 
-def _check_schema(d):
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
-        raise ValueError(f"Not an exported policy: expected 'schema': {SCHEMA!r}.")
-    version = d.get("schema_version")
-    if isinstance(version, bool) or version not in READABLE_VERSIONS:
-        raise ValueError(
-            f"Unsupported schema_version {version!r}; this reader knows versions "
-            f"{', '.join(map(str, READABLE_VERSIONS))}."
-        )
-    estimator = d.get("estimator")
-    if not isinstance(estimator, str) or estimator not in _estimator_classes():
-        raise ValueError(f"Unknown estimator {estimator!r}.")
-
-
 def _checked_hyperparameters(raw, cls, version):
     """The stored hyperparameters, validated with the estimator's own constraints.
 
@@ -367,7 +349,7 @@ def _fixed_attractor(value, n):
     field = "hyperparameters['attractor']"
     for shape in ((n,), (1, n), (n, 1)):
         try:
-            return _float_array(value, shape, field).reshape(n)
+            return float_array(value, shape, field).reshape(n)
         except ValueError as e:
             if "finite" in str(e):
                 raise
@@ -388,7 +370,7 @@ def _checked_margin(block, n, eps, version):
     time_scale = block["time_scale"]
     margin = float(LyapunovConstraint(P).margin(block["A"]).min()) * time_scale
     scale = float(np.max(np.abs(whitened_margins(block["A"], P)))) * time_scale
-    if not (margin >= eps and margin > _ROUNDING * scale):
+    if not (margin >= eps and margin > ROUNDING * scale):
         form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
                 if version == 1 and "lyapunov_matrix" not in block
                 else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
@@ -421,9 +403,9 @@ def _check_consistency(cls, params, checked):
         attractor = checked["blocks"][0]["attractor"]
         if warped:  # the block holds z* = Phi(x*)
             fixed = checked["blocks"][0]["warp"].transform(fixed[None])[0]
-        if not np.all(np.abs(attractor - fixed) <= _EQ_TOL * np.maximum(1.0, np.abs(fixed))):
+        if not np.all(np.abs(attractor - fixed) <= EQ_TOL * np.maximum(1.0, np.abs(fixed))):
             raise ValueError("policy['attractor'] must equal the fixed "
-                             f"hyperparameters['attractor'] (to {_EQ_TOL:g} relative).")
+                             f"hyperparameters['attractor'] (to {EQ_TOL:g} relative).")
     for block in checked["blocks"]:
         C = block["weights"].shape[0]
         if C != params["n_components"]:
@@ -445,13 +427,13 @@ def _check_consistency(cls, params, checked):
 def _validated(d):
     """Validate an exported policy completely; returns ``(cls, params, checked)``.
 
-    ``checked`` is :func:`~lpv_estimators._policy_eval.check_policy`'s result
+    ``checked`` is :func:`~lpv_estimators.policy.evaluator.check_policy`'s result
     (every key, type, shape, sign and size, within the limits, before any
     conversion); on top of it: the hyperparameters against the estimator's
     ``_parameter_constraints``, the exact certificate of every block, and the
     consistency of the arrays with the hyperparameters.
     """
-    _check_schema(d)
+    check_schema(d)
     cls = _estimator_classes()[d["estimator"]]
     if "hyperparameters" not in d:
         raise ValueError("hyperparameters is missing (a required key).")
@@ -725,7 +707,7 @@ def policy_velocity(d, X):
     >>> bool(np.allclose(policy_velocity(d, X), model.predict(X), rtol=1e-10, atol=1e-12))
     True
     """
-    _check_schema(d)
+    check_schema(d)
     if d["estimator"] == "HMMLPVSequencer":
         raise ValueError("policy_velocity evaluates mixture policies; for an "
                          "HMMLPVSequencer use SequenceController.")

@@ -1,9 +1,9 @@
 """Baum-Welch for HMM-LPV as pure functions (standardized units).
 
 Emission log-likelihoods per subtask (reusing the LPV-EM E-step), the E-step
-with the termination variable over :mod:`._hmm_passes`, the termination
+with the termination variable over :mod:`lpv_estimators.hmm.passes`, the termination
 M-step, the initial segmentations, and one Baum-Welch run
-(:func:`fit_baum_welch`) on the shared convergence monitor of :mod:`._em`.
+(:func:`fit_baum_welch`) on the shared convergence monitor of :mod:`lpv_estimators._core.em`.
 """
 
 from dataclasses import dataclass

@@ -1,9 +1,9 @@
 """HMMLPVSequencer: task sequences of stable LPV subtasks (paper section 3).
 
-A thin estimator over :mod:`._hmm_passes` (forward / backward / Viterbi in
-log space with the termination variable), :mod:`._lpv_em` (the LPV-EM
+A thin estimator over :mod:`lpv_estimators.hmm.passes` (forward / backward / Viterbi in
+log space with the termination variable), :mod:`lpv_estimators.lpv.em` (the LPV-EM
 M-step, reused per subtask with the HMM's responsibilities) and
-:mod:`._sequence_rollout` (motion generation, eq. 15-19).
+:mod:`lpv_estimators.policy.sequence_rollout` (motion generation, eq. 15-19).
 """
 
 from numbers import Integral, Real
@@ -24,7 +24,7 @@ from ..lpv.em import (
     ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
 )
 from ..policy.fitted import MixturePolicy, SequencePolicy
-from ..policy.sequence_rollout import simulate_sequence
+from ..policy.sequence_rollout import DEFAULT_SWITCH_TOL, STALL_RATE, simulate_sequence
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
 from .._core.validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
@@ -32,8 +32,6 @@ from .._core.validation import check_dynamics_data, check_features, check_sequen
 
 __all__ = ["HMMLPVSequencer"]
 
-STALL_RATE = 0.1  # default min_rate of simulate, in units of eps_corr
-DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
 
 
 # ----------------------------------------------------------------------------
@@ -77,7 +75,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
       step (each block increases its own term), not the joint optimum.
     - Initialization: ``init_params="speed"`` (the default, ``"auto"``, for
       both topologies) cuts each demonstration at its hand-overs
-      (:mod:`._handovers`): the *slow regions* (minima of the speed of the
+      (:mod:`lpv_estimators.hmm.handovers`): the *slow regions* (minima of the speed of the
       smoothed velocity) at places that at least half of the demonstrations
       share, the ``n_subtasks`` (periodic) or ``n_subtasks - 1``
       (left-to-right) slowest of them; each visit is cut after its sample

@@ -47,7 +47,7 @@ def find_stops(speed, gap, depth=0.1):
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._handovers import find_stops
+    >>> from lpv_estimators.hmm.handovers import find_stops
     >>> speed = np.ones(100)
     >>> speed[[30, 31, 32, 70]] = [0.2, 0.05, 0.2, 0.0]
     >>> find_stops(speed, gap=10)

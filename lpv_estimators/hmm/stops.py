@@ -2,7 +2,7 @@
 
 A goal-directed subtask slows down as it arrives at its attractor, so the
 places where the demonstrations slow down are the subtasks' attractors
-(:mod:`._handovers`). The likelihood cannot
+(:mod:`lpv_estimators.hmm.handovers`). The likelihood cannot
 count them: on trajectories it keeps rising with the number of subtasks (more
 states in sequence describe a path better, even with the total number of
 components fixed; see the user guide's "Choosing the number of subtasks").
@@ -39,7 +39,7 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
     2. *Meeting points.* Otherwise (demonstrations that only slow down a
        little between subtasks): the places where at least half of them
        slow down (minima of the speed of the smoothed velocity, see
-       :mod:`lpv_estimators._handovers`, at least ``min_gap`` of a
+       :mod:`lpv_estimators.hmm.handovers`, at least ``min_gap`` of a
        demonstration apart, within ``radius`` times the spread), scored by
        their depth (median speed there over the median speed) plus
        ``MISS_WEIGHT`` times how far the demonstrations pass from one common

@@ -6,10 +6,10 @@ responsibilities ``P(C_i = c)`` of eq. 9. Every matrix problem is the
 weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
 ``vec(M)`` (row-major), with Hessian ``kron(W, S_uu)`` and linear term
 ``vec(W S_yu)``, solved under stability LMIs by
-:func:`~lpv_estimators._stable_qp.solve_stable_lsq`. In a fit, every sum over
+:func:`~lpv_estimators._core.stable_qp.solve_stable_lsq`. In a fit, every sum over
 samples (the E-step's log-densities, the M-step's moments) is a matrix product
 with the samples' quadratic features
-(:class:`~lpv_estimators._features.QuadraticFeatures`).
+(:class:`~lpv_estimators.lpv.features.QuadraticFeatures`).
 """
 
 from dataclasses import dataclass, replace
@@ -29,11 +29,11 @@ from .hinge_barrier import hinge_lmi, screened_hinge_lmi
 from ..policy.lyapunov import LyapunovConstraint
 from .._core.stable_qp import SolverDiagnostics, solve_stable_lsq
 from .._core.threads import sklearn_lock
+from .._core.units import STATIONARY_SPEED
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "identity")
-STATIONARY_SPEED = 1e-3  # |xi_dot| at rest, dimensionless (the RMS speed is 1)
 
 
 @dataclass
@@ -166,7 +166,7 @@ def _joint_quadratic_forms(params, features):
 def e_step(alpha, state, velocity, params, features=None):
     """Responsibilities (eq. 9) and the mean per-sample log-likelihood.
 
-    ``features`` (:class:`~lpv_estimators._features.QuadraticFeatures` of the
+    ``features`` (:class:`~lpv_estimators.lpv.features.QuadraticFeatures` of the
     samples, built when not given) turn the log-densities into one matrix
     product; large data are taken a block of rows at a time.
     """
@@ -338,9 +338,9 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     of the user guide).
 
     Convex in ``P``, and solved exactly by the interior-point method of
-    :func:`~lpv_estimators._hinge_barrier.hinge_lmi`, warm-started at the
+    :func:`~lpv_estimators.lpv.hinge_barrier.hinge_lmi`, warm-started at the
     previous ``P`` on the hinges near their kink there
-    (:func:`~lpv_estimators._hinge_barrier.screened_hinge_lmi`, which checks
+    (:func:`~lpv_estimators.lpv.hinge_barrier.screened_hinge_lmi`, which checks
     that the others kept their sign). Should it stop short of its
     tolerances, majorize-minimize rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
     ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
@@ -469,7 +469,7 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
 
     ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
     attractor step (see :func:`m_step_inverse`). ``features``: the samples'
-    :class:`~lpv_estimators._features.QuadraticFeatures` (built when not
+    :class:`~lpv_estimators.lpv.features.QuadraticFeatures` (built when not
     given), from which every sum over samples is one matrix product;
     ``lyapunov_rows``: their :func:`lyapunov_subset` (found when not given).
     Both depend on the samples only, so a fit passes them to every M-step.

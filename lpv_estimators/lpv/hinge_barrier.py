@@ -1,6 +1,6 @@
 """The exact minimizer of a hinge loss plus a ridge over ``P >= I``.
 
-The Lyapunov step of LPV-EM (:func:`~lpv_estimators._lpv_em.m_step_lyapunov`)
+The Lyapunov step of LPV-EM (:func:`~lpv_estimators.lpv.em.m_step_lyapunov`)
 minimizes, over symmetric ``P``,
 
     f(P) = sum_i max(0, <S_i, P>) + lam |P - I|_F^2    subject to  P >= I,
@@ -9,7 +9,7 @@ a quadratic program in ``(P, t)`` with one linear matrix inequality once
 each hinge gets its epigraph variable: ``min sum_i t_i + lam |P - I|^2``
 with ``t_i >= 0``, ``t_i >= <S_i, P>``. This module solves it by a
 primal-dual interior-point method (Mehrotra's predictor-corrector; the HKM
-direction on the LMI, as :mod:`~lpv_estimators._lmi_barrier`). The ``2 N``
+direction on the LMI, as :mod:`~lpv_estimators._core.lmi_barrier`). The ``2 N``
 scalar slacks are eliminated from every Newton system, which leaves a dense
 system in the ``n (n + 1) / 2`` entries of ``P``: each step costs
 ``O(N n^4)``, and 10-30 steps reach a duality gap of ``1e-9`` of the
@@ -124,7 +124,7 @@ def hinge_lmi(S, lam, P0=None, *, linear=None, gap_tol=1e-8, max_newton=80):
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._hinge_barrier import hinge_lmi
+    >>> from lpv_estimators.lpv.hinge_barrier import hinge_lmi
     >>> S = np.array([[1.0, 0.0, 0.0, -2.0]])  # <S, P> = P_00 - 2 P_11
     >>> point = hinge_lmi(S, 0.1)
     >>> bool(np.linalg.eigvalsh(point.P)[0] >= 1.0), point.converged

@@ -1,0 +1,24 @@
+"""What a fitted model evaluates, in numpy and the standard library only.
+
+The estimators' fitted ``policy_`` objects (``fitted``: eq. 6 and the
+termination of eq. 14; ``warped``: the warp around eq. 6), their rollouts
+(``rollout``; ``sequence_rollout``: eq. 15-19) and the Lyapunov constraint
+objects (``lyapunov``) live here, beside the reference evaluator of exported
+policies (``evaluator``, with ``warp``), whose public names this package
+re-exports. Nothing here imports scikit-learn or scipy: a controller copies
+``evaluator.py`` and ``warp.py`` (see the export guide).
+"""
+
+from .evaluator import (
+    MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
+    MAX_WARP_STEPS, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, SequenceController,
+    check_policy, check_schema, lyapunov_matrix, mixture_velocity, scheduling_vector,
+    transition_matrix, whitened_margins,
+)
+
+__all__ = [
+    "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE", "MAX_SUBTASKS",
+    "MAX_WARP_STEPS", "READABLE_VERSIONS", "SCHEMA", "SCHEMA_VERSION", "SequenceController",
+    "check_policy", "check_schema", "lyapunov_matrix", "mixture_velocity", "scheduling_vector",
+    "transition_matrix", "whitened_margins",
+]

@@ -45,13 +45,19 @@ except ImportError:  # pragma: no cover - the copied, stand-alone evaluator
 
 __all__ = [
     "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE", "MAX_SUBTASKS",
-    "MAX_WARP_STEPS",
-    "SequenceController", "check_policy", "lyapunov_matrix", "mixture_velocity",
-    "scheduling_vector",
+    "MAX_WARP_STEPS", "READABLE_VERSIONS", "SCHEMA", "SCHEMA_VERSION",
+    "SequenceController", "check_policy", "check_schema", "lyapunov_matrix", "mixture_velocity",
+    "log_termination", "lyapunov_whitening", "scheduling_vector", "successors",
+    "transition_matrix", "whitened_margins",
 ]
 
-_SCHEMA = "lpv-estimators/policy"
-_READABLE_VERSIONS = (1, 2, 3)
+#: The ``"schema"`` of every exported policy.
+SCHEMA = "lpv-estimators/policy"
+#: The version :func:`lpv_estimators.export.to_dict` writes.
+SCHEMA_VERSION = 3
+#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I;
+#: versions 1-2: no ``warp``).
+READABLE_VERSIONS = (1, 2, 3)
 _ESTIMATORS = ("StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer")
 _SCHEDULING = {"StableLPVRegressor": ("state", "extra_columns", "all_columns"),
                "SEDSRegressor": ("state",),
@@ -79,9 +85,9 @@ MAX_NUMBERS = 4_000_000
 # only absorb the rounding of a writer that recomputes a value)
 _SUM_TOL = 1e-9           # weights, startprob: |sum - 1| <= 1e-9
 _SYM_TOL = 1e-9           # |M - M^T| <= 1e-9 max |M|, per matrix
-_EQ_TOL = 1e-9            # termination means vs attractors
+EQ_TOL = 1e-9             # termination means vs attractors
 _MAX_CONDITION = 1e12     # lambda_max(P) / lambda_min(P): beyond it, no certificate
-_ROUNDING = 1e-12         # a margin below 1e-12 |N + N^T| is rounding, not a certificate
+ROUNDING = 1e-12          # a margin below 1e-12 |N + N^T| is rounding, not a certificate
 _CERT_TOL = 1e-9          # the evaluator's certificate check, relative (from_dict: exact)
 
 
@@ -177,7 +183,7 @@ def _number_type(t):
     return ok
 
 
-def _float_array(value, shape, field):
+def float_array(value, shape, field):
     """``value`` as a finite float64 array of exactly ``shape``, or a ValueError.
 
     The nesting is walked level by level against the expected shape (so the
@@ -219,7 +225,7 @@ def _float_array(value, shape, field):
 
 
 def _probabilities(value, shape, field, *, positive):
-    p = _float_array(value, shape, field)
+    p = float_array(value, shape, field)
     if positive and not np.all(p > 0):
         raise ValueError(f"{field} must be positive (every weight > 0).")
     if not np.all(p >= 0):
@@ -241,7 +247,7 @@ def _has_cholesky(S):
 
 def _spd(value, shape, field):
     """A stack (or one) of finite, symmetric, positive definite matrices."""
-    M = _float_array(value, shape, field)
+    M = float_array(value, shape, field)
     stack = M.reshape((-1,) + M.shape[-2:])
     T = np.swapaxes(stack, -1, -2)
     scale = np.max(np.abs(stack), axis=(1, 2))
@@ -262,27 +268,66 @@ def _spd(value, shape, field):
     return M
 
 
+def successors(n_subtasks, topology):
+    """The subtask that follows each subtask (-1: none, the end of a left-to-right task)."""
+    nxt = np.arange(1, n_subtasks + 1)
+    if topology == "periodic":
+        return nxt % n_subtasks
+    nxt[-1] = -1
+    return nxt
+
+
 def transition_matrix(n_subtasks, topology):
-    """``a_jk`` of the topology: 1 for the successor; the last left-to-right subtask stays."""
+    """``a_jk``: 1 for the successor; the last left-to-right subtask is absorbing."""
     T = np.zeros((n_subtasks, n_subtasks))
-    for s in range(n_subtasks):
-        if topology == "periodic":
-            T[s, (s + 1) % n_subtasks] = 1.0
-        else:
-            T[s, min(s + 1, n_subtasks - 1)] = 1.0
+    nxt = successors(n_subtasks, topology)
+    rows = np.arange(n_subtasks)
+    T[rows, np.where(nxt >= 0, nxt, rows)] = 1.0
     return T
 
 
+def log_termination(state, means, precisions):
+    """``log P(b=1 | s, xi)`` and ``log P(b=0 | s, xi)`` of eq. 14.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n)
+    means : ndarray of shape (S, n)
+        ``mu_b,s`` (the attractors, by eq. 18/21).
+    precisions : ndarray of shape (S, n, n)
+        ``Sigma_b,s^{-1}``.
+
+    Returns
+    -------
+    log_end, log_stay : ndarrays of shape (n_samples, S)
+    """
+    diff = state[:, None, :] - means[None]
+    with np.errstate(over="ignore", invalid="ignore"):
+        q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
+    # NaN: inf - inf of overflowed terms far away, where the quadratic form is huge
+    q = np.maximum(np.where(np.isnan(q), np.inf, q), 1e-300)
+    return -q, np.log(-np.expm1(-q))
+
+
+def lyapunov_whitening(P):
+    """``R`` with ``P = R^T R`` (upper triangular) and ``R^{-1}``, for a symmetric ``P``.
+
+    ``N = R M R^{-1}`` turns ``M^T P + P M >= e P`` into ``N + N^T >= e I``.
+    Raises ``numpy.linalg.LinAlgError`` if ``P`` is not positive definite.
+    """
+    R = np.linalg.cholesky(0.5 * (P + P.T)).T
+    return R, np.linalg.inv(R)
+
+
 def whitened_margins(A, P):
-    """Eigenvalues of ``N_c + N_c^T``, ``N_c = L^T A_c L^{-T}`` with ``P = L L^T``.
+    """Eigenvalues of ``N_c + N_c^T``, ``N_c = R A_c R^{-1}`` with ``P = R^T R``.
 
     Their minimum over ``c`` is the smallest generalized eigenvalue of
     ``(A_c^T P + P A_c, P)``: ``A_c^T P + P A_c >= e P`` iff every eigenvalue
     is ``>= e``. Shape (C, n), ascending per component.
     """
-    L = np.linalg.cholesky(P)
-    L_inv_T = np.linalg.inv(L).T
-    N = L.T @ A @ L_inv_T
+    R, R_inv = lyapunov_whitening(np.asarray(P, dtype=float))
+    N = R @ A @ R_inv
     return np.linalg.eigvalsh(N + np.swapaxes(N, -1, -2))
 
 
@@ -323,11 +368,11 @@ def _check_warp(warp, where, n, K):
             if warp[key] != []:
                 raise ValueError(f"{_name(field, key)} must be an empty list (no steps).")
         return TranslationWarp.identity(n)
-    widths = _float_array(warp["widths"], (K,), _name(field, "widths"))
+    widths = float_array(warp["widths"], (K,), _name(field, "widths"))
     if np.any(widths <= 0):
         raise ValueError(f"{_name(field, 'widths')} must be positive.")
-    return TranslationWarp(_float_array(warp["centers"], (K, n), _name(field, "centers")),
-                           widths, _float_array(warp["displacements"], (K, n),
+    return TranslationWarp(float_array(warp["centers"], (K, n), _name(field, "centers")),
+                           widths, float_array(warp["displacements"], (K, n),
                                                 _name(field, "displacements")))
 
 
@@ -351,8 +396,8 @@ def _block_numbers(estimator, C, n, m):
 def _check_block(block, where, estimator, n, m, C):
     """Convert and check the arrays of one mixture block (keys already checked)."""
     out = {"where": where}
-    out["attractor"] = _float_array(block["attractor"], (n,), _name(where, "attractor"))
-    out["A"] = _float_array(block["A"], (C, n, n), _name(where, "A"))
+    out["attractor"] = float_array(block["attractor"], (n,), _name(where, "attractor"))
+    out["A"] = float_array(block["A"], (C, n, n), _name(where, "A"))
     if "lyapunov_matrix" in block:
         P = _spd(block["lyapunov_matrix"], (n, n), _name(where, "lyapunov_matrix"))
         w = np.linalg.eigvalsh(0.5 * (P + P.T))
@@ -363,10 +408,10 @@ def _check_block(block, where, estimator, n, m, C):
         out["lyapunov_matrix"] = P
     out["weights"] = _probabilities(block["weights"], (C,), _name(where, "weights"),
                                     positive=True)
-    out["means"] = _float_array(block["means"], (C, m), _name(where, "means"))
+    out["means"] = float_array(block["means"], (C, m), _name(where, "means"))
     out["covariances"] = _spd(block["covariances"], (C, m, m), _name(where, "covariances"))
     if estimator == "SEDSRegressor":
-        out["joint_means"] = _float_array(block["joint_means"], (C, 2 * n),
+        out["joint_means"] = float_array(block["joint_means"], (C, 2 * n),
                                           _name(where, "joint_means"))
         out["joint_covariances"] = _spd(block["joint_covariances"], (C, 2 * n, 2 * n),
                                         _name(where, "joint_covariances"))
@@ -387,7 +432,7 @@ def _check_certificate(block, n, eps):
     P = block.get("lyapunov_matrix", np.eye(n))
     w = whitened_margins(block["A"], P) * block["time_scale"]
     margin, scale = float(w[:, 0].min()), float(np.max(np.abs(w)))
-    if not (margin >= eps - _CERT_TOL * max(eps, scale) and margin > _ROUNDING * scale):
+    if not (margin >= eps - _CERT_TOL * max(eps, scale) and margin > ROUNDING * scale):
         form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
                 if "lyapunov_matrix" not in block
                 else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
@@ -463,12 +508,37 @@ def check_policy(policy, *, certificate=True):
         arrays per mixture block, with its ``where`` and ``time_scale``),
         ``sequence`` (the sequence arrays, or None) and ``simulation`` (or None).
     """
-    if not isinstance(policy, dict) or policy.get("schema") != _SCHEMA:
-        raise ValueError(f"Not an exported policy: expected 'schema': {_SCHEMA!r}.")
+    estimator, version = check_schema(policy)
+    sequence = estimator == "HMMLPVSequencer"
+    n, p, mode, m = _check_dimensions(policy, estimator)
+    eps = _check_hyperparameters_and_fit_info(policy, estimator)
+    top = policy["policy"]
+    raw_blocks, sizes = _check_sizes(top, estimator, version, n, m)
+    blocks = [_check_block(block, where, estimator, n, m, C)
+              for (block, where), C in zip(raw_blocks, sizes)]
+    out = {"estimator": estimator, "version": version, "n_state": n, "n_features_in": p,
+           "n_alpha": m, "scheduling": mode, "eps": eps, "blocks": blocks,
+           "sequence": None, "simulation": None}
+    if sequence:
+        out["sequence"] = _check_sequence(top, blocks, n)
+        out["simulation"] = _check_simulation(policy["simulation"])
+    if certificate:
+        for block in blocks:
+            _check_certificate(block, n, eps)
+    return out
+
+
+def check_schema(policy):
+    """The schema, a readable version and a known estimator; returns ``(estimator, version)``.
+
+    Also every required top-level key present and no unknown one.
+    """
+    if not isinstance(policy, dict) or policy.get("schema") != SCHEMA:
+        raise ValueError(f"Not an exported policy: expected 'schema': {SCHEMA!r}.")
     version = policy.get("schema_version")
-    if isinstance(version, bool) or version not in _READABLE_VERSIONS:
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise ValueError(f"Unsupported schema_version {version!r}; this reader knows versions "
-                         f"{', '.join(map(str, _READABLE_VERSIONS))}.")
+                         f"{', '.join(map(str, READABLE_VERSIONS))}.")
     estimator = policy.get("estimator")
     if not isinstance(estimator, str) or estimator not in _ESTIMATORS:
         raise ValueError(f"Unknown estimator {estimator!r}.")
@@ -477,7 +547,11 @@ def check_policy(policy, *, certificate=True):
                 "n_features_in", "scheduling", "output_1d", "hyperparameters", "fit_info",
                 "policy"] + (["simulation"] if sequence else [])
     _check_keys(policy, "", required, optional=("feature_names_in",))
+    return estimator, version
 
+
+def _check_dimensions(policy, estimator):
+    """``n_state``, ``n_features_in``, ``scheduling`` and ``m``, and the fields tied to them."""
     n = _integer(policy["n_state"], "n_state", 1, MAX_STATE)
     p = _integer(policy["n_features_in"], "n_features_in", n, MAX_FEATURES)
     mode = _choice(policy["scheduling"], "scheduling", _SCHEDULING[estimator])
@@ -502,7 +576,11 @@ def check_policy(policy, *, certificate=True):
                 or not all(isinstance(f, str) for f in names):
             raise ValueError(f"feature_names_in must be a list of n_features_in = {p} "
                              "strings.")
+    return n, p, mode, m
 
+
+def _check_hyperparameters_and_fit_info(policy, estimator):
+    """``hyperparameters['eps']`` (returned) and ``fit_info``'s keys and types."""
     hyper = policy["hyperparameters"]
     if not isinstance(hyper, dict):
         raise ValueError("hyperparameters must be a JSON object (a dict).")
@@ -521,10 +599,15 @@ def check_policy(policy, *, certificate=True):
             _boolean(info[key], field)
         else:
             _real(info[key], field, low=0.0 if key == "max_repair" else None)
+    return eps
 
+
+def _check_sizes(top, estimator, version, n, m):
+    """The blocks' keys and sizes ``C`` (and ``S``), and the count of numbers they imply,
+    before any array is converted: returns ``[(block, where)]`` and the ``C`` of each."""
     # ---- sizes first: nothing is converted before the work is known to be bounded
     block_required, block_optional = _block_arrays(estimator, version)
-    top = policy["policy"]
+    sequence = estimator == "HMMLPVSequencer"
     if sequence:
         _check_keys(top, "policy", ["topology", "subtasks", "termination_means",
                                     "termination_covariances", "startprob", "transmat"])
@@ -545,46 +628,43 @@ def check_policy(policy, *, certificate=True):
     if count > MAX_NUMBERS:
         raise ValueError(f"The policy holds {count} numbers, more than the limit "
                          f"{MAX_NUMBERS}.")
+    return raw_blocks, sizes
 
-    # ---- the arrays
-    blocks = [_check_block(block, where, estimator, n, m, C)
-              for (block, where), C in zip(raw_blocks, sizes)]
-    out = {"estimator": estimator, "version": version, "n_state": n, "n_features_in": p,
-           "n_alpha": m, "scheduling": mode, "eps": eps, "blocks": blocks,
-           "sequence": None, "simulation": None}
-    if sequence:
-        attractors = np.array([b["attractor"] for b in blocks])
-        means = _float_array(top["termination_means"], (S, n),
-                             "policy['termination_means']")
-        scale = max(1.0, float(np.max(np.abs(attractors))))
-        if not np.max(np.abs(means - attractors)) <= _EQ_TOL * scale:
-            raise ValueError("policy['termination_means'] must equal the subtask attractors "
-                             f"(eq. 21; to {_EQ_TOL:g} relative).")
-        transmat = _float_array(top["transmat"], (S, S), "policy['transmat']")
-        if not np.array_equal(transmat, transition_matrix(S, topology)):
-            raise ValueError(f"policy['transmat'] does not match the {topology!r} topology.")
-        out["sequence"] = {
-            "topology": topology,
-            "termination_means": means,
-            "termination_covariances": _spd(top["termination_covariances"], (S, n, n),
-                                            "policy['termination_covariances']"),
-            "startprob": _probabilities(top["startprob"], (S,), "policy['startprob']",
-                                        positive=False),
-            "transmat": transmat,
-        }
-        sim = policy["simulation"]
-        _check_keys(sim, "simulation", ["eps_corr", "min_rate", "switch_tol"])
-        out["simulation"] = {
-            "eps_corr": _real(sim["eps_corr"], "simulation['eps_corr']", low=0.0,
-                              closed=False),
-            "min_rate": _real(sim["min_rate"], "simulation['min_rate']", low=0.0),
-            "switch_tol": _real(sim["switch_tol"], "simulation['switch_tol']", low=0.0,
-                                high=1.0, closed=False),
-        }
-    if certificate:
-        for block in blocks:
-            _check_certificate(block, n, eps)
-    return out
+
+def _check_sequence(top, blocks, n):
+    """The arrays of a sequence policy (keys and ``S`` already checked)."""
+    S = len(blocks)
+    topology = top["topology"]
+    attractors = np.array([b["attractor"] for b in blocks])
+    means = float_array(top["termination_means"], (S, n), "policy['termination_means']")
+    scale = max(1.0, float(np.max(np.abs(attractors))))
+    if not np.max(np.abs(means - attractors)) <= EQ_TOL * scale:
+        raise ValueError("policy['termination_means'] must equal the subtask attractors "
+                         f"(eq. 21; to {EQ_TOL:g} relative).")
+    transmat = float_array(top["transmat"], (S, S), "policy['transmat']")
+    if not np.array_equal(transmat, transition_matrix(S, topology)):
+        raise ValueError(f"policy['transmat'] does not match the {topology!r} topology.")
+    return {
+        "topology": topology,
+        "termination_means": means,
+        "termination_covariances": _spd(top["termination_covariances"], (S, n, n),
+                                        "policy['termination_covariances']"),
+        "startprob": _probabilities(top["startprob"], (S,), "policy['startprob']",
+                                    positive=False),
+        "transmat": transmat,
+    }
+
+
+def _check_simulation(sim):
+    """The ``simulation`` block of a sequence policy: ``eps_corr``, ``min_rate``, ``switch_tol``."""
+    _check_keys(sim, "simulation", ["eps_corr", "min_rate", "switch_tol"])
+    return {
+        "eps_corr": _real(sim["eps_corr"], "simulation['eps_corr']", low=0.0,
+                          closed=False),
+        "min_rate": _real(sim["min_rate"], "simulation['min_rate']", low=0.0),
+        "switch_tol": _real(sim["switch_tol"], "simulation['switch_tol']", low=0.0,
+                            high=1.0, closed=False),
+    }
 
 
 def _mahalanobis(a, means, covariances, scale=1.0):
@@ -833,9 +913,9 @@ class SequenceController:
         if not isinstance(policy, dict) or policy.get("estimator") != "HMMLPVSequencer":
             raise ValueError("SequenceController needs an exported HMMLPVSequencer.")
         version = policy.get("schema_version")
-        if isinstance(version, bool) or version not in _READABLE_VERSIONS:
+        if isinstance(version, bool) or version not in READABLE_VERSIONS:
             raise ValueError(f"Unsupported schema_version {version!r}; SequenceController "
-                             f"knows versions {_READABLE_VERSIONS}.")
+                             f"knows versions {READABLE_VERSIONS}.")
         checked = check_policy(policy)              # untrusted input: ValueError, no repair
         seq, sim = checked["sequence"], checked["simulation"]
         self.n_state = checked["n_state"]
@@ -865,17 +945,14 @@ class SequenceController:
         return x
 
     def _successor(self, s):
-        S = len(self.subtasks)
-        if self.topology == "periodic":
-            return (s + 1) % S
-        return s + 1 if s + 1 < S else None
+        nxt = int(successors(len(self.subtasks), self.topology)[s])
+        return None if nxt < 0 else nxt
 
     def _log_termination(self, s, x):
-        d = x - self.term_means[s]
-        with np.errstate(over="ignore", invalid="ignore"):
-            q = float(d @ self.term_precisions[s] @ d)
-        q = math.inf if math.isnan(q) else max(q, 1e-300)  # NaN: overflow far away
-        return -q, math.log(-math.expm1(-q))          # log P(b=1), log P(b=0)
+        """``log P(b=1 | s, x)``, ``log P(b=0 | s, x)`` (eq. 14)."""
+        log_end, log_stay = log_termination(x[None], self.term_means[s:s + 1],
+                                            self.term_precisions[s:s + 1])
+        return float(log_end[0, 0]), float(log_stay[0, 0])
 
     def _subtask(self, s, x):
         return _mixture_velocity_and_log_density(self.subtasks[s], x, x)

@@ -10,14 +10,18 @@
   topology rules (the successor of each subtask, the transition matrix).
 
 The estimators hold their policy as ``policy_`` and expose its arrays as their
-``*_`` attributes; export and plotting work from it. The numpy-only evaluator
-of exported files (``_policy_eval.py``) is a deliberately independent copy,
-tested against these objects.
+``*_`` attributes; export and plotting work from it. The topology rules and the
+termination of eq. 14 are the reference evaluator's (:mod:`.evaluator`, the
+numpy-only reader of exported files), called from here; eq. 6 itself is still
+evaluated twice, here (vectorized, precomputed Cholesky factors of the
+precisions) and in the evaluator (from the exported covariances), and the
+test suite holds the two to 1e-10 of the velocity.
 """
 
 import numpy as np
 
 from .gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
+from .evaluator import log_termination, successors, transition_matrix
 from .lyapunov import LyapunovConstraint
 
 __all__ = [
@@ -37,47 +41,6 @@ def scheduling_mode(scheduling, n_features, n_state):
     if scheduling == "auto" and n_features > n_state:
         return "extra_columns"
     return "state"
-
-
-def log_termination(state, means, precisions):
-    """``log P(b=1 | s, xi)`` and ``log P(b=0 | s, xi)`` of eq. 14.
-
-    Parameters
-    ----------
-    state : ndarray of shape (n_samples, n)
-    means : ndarray of shape (S, n)
-        ``mu_b,s`` (the attractors, by eq. 18/21).
-    precisions : ndarray of shape (S, n, n)
-        ``Sigma_b,s^{-1}``.
-
-    Returns
-    -------
-    log_end, log_stay : ndarrays of shape (n_samples, S)
-    """
-    diff = state[:, None, :] - means[None]
-    with np.errstate(over="ignore", invalid="ignore"):
-        q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
-    # NaN: inf - inf of overflowed terms far away, where the quadratic form is huge
-    q = np.maximum(np.where(np.isnan(q), np.inf, q), 1e-300)
-    return -q, np.log(-np.expm1(-q))
-
-
-def successors(n_subtasks, topology):
-    """The subtask that follows each subtask (-1: none, the end of a left-to-right task)."""
-    nxt = np.arange(1, n_subtasks + 1)
-    if topology == "periodic":
-        return nxt % n_subtasks
-    nxt[-1] = -1
-    return nxt
-
-
-def transition_matrix(n_subtasks, topology):
-    """``a_jk``: 1 for the successor; the last left-to-right subtask is absorbing."""
-    T = np.zeros((n_subtasks, n_subtasks))
-    nxt = successors(n_subtasks, topology)
-    rows = np.arange(n_subtasks)
-    T[rows, np.where(nxt >= 0, nxt, rows)] = 1.0
-    return T
 
 
 def _mixed(h, local):
@@ -125,7 +88,7 @@ class MixturePolicy:
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._policy import MixturePolicy
+    >>> from lpv_estimators.policy.fitted import MixturePolicy
     >>> policy = MixturePolicy(np.zeros(2), np.eye(2)[None], [1.0], np.zeros((1, 2)),
     ...                        np.eye(2)[None])
     >>> policy.velocity(np.array([[1.0, 2.0]]), np.array([[1.0, 2.0]]))

@@ -3,7 +3,7 @@
 import numpy as np
 
 __all__ = [
-    "cholesky_precisions", "log_activations", "log_gaussian", "logsumexp_rows",
+    "cholesky_precisions", "log_gaussian", "logsumexp_rows",
     "row_chunks", "row_sq_norms", "small_matmul",
 ]
 
@@ -85,12 +85,6 @@ def small_matmul(X, M):
     for k in range(1, X.shape[1]):
         out += X[:, k, None] * M[k]
     return out
-
-
-def log_activations(alpha, weights, means, precisions_chol):
-    """Normalized log mixing coefficients ``log h_c(alpha)`` (paper eq. 6)."""
-    log_p = log_gaussian(alpha, means, precisions_chol) + np.log(weights)
-    return log_p - logsumexp_rows(log_p)[:, None]
 
 
 def row_chunks(n_rows, width, size=2 ** 17):

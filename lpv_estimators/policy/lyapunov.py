@@ -24,6 +24,8 @@ asks the same object.
 
 import numpy as np
 
+from .evaluator import lyapunov_whitening
+
 __all__ = [
     "LyapunovConstraint", "StabilityRepairError", "make_symmetric_part_definite",
     "symmetric_margin",
@@ -79,7 +81,7 @@ class LyapunovConstraint:
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._lyapunov import LyapunovConstraint
+    >>> from lpv_estimators.policy.lyapunov import LyapunovConstraint
     >>> A = np.array([[1.0, -4.0], [0.0, 1.0]])   # A + A^T is indefinite
     >>> float(LyapunovConstraint(2).margin(A)) < 0
     True
@@ -99,12 +101,12 @@ class LyapunovConstraint:
             raise ValueError(f"P must be a finite square matrix, got shape {P.shape}.")
         P = 0.5 * (P + P.T)
         try:
-            R = np.linalg.cholesky(P).T  # P = R^T R
+            R, R_inv = lyapunov_whitening(P)  # P = R^T R
         except np.linalg.LinAlgError:
             raise ValueError("P must be symmetric positive definite.") from None
         self.n = P.shape[0]
         self.matrix = P
-        self._R, self._R_inv = R, np.linalg.inv(R)
+        self._R, self._R_inv = R, R_inv
 
     @property
     def is_identity(self):

@@ -45,7 +45,10 @@ import numpy as np
 from .fitted import successors
 from .rollout import empty_rollout
 
-__all__ = ["simulate_sequence"]
+__all__ = ["DEFAULT_SWITCH_TOL", "STALL_RATE", "simulate_sequence"]
+
+STALL_RATE = 0.1  # default min_rate of a rollout, in units of eps_corr
+DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
 
 
 def _as_perturbation(perturbation, n_starts, n_steps, n):

@@ -17,7 +17,7 @@ sum_j |v_j|``: ``Phi`` is radially unbounded, and a Lyapunov function
 ``V(Phi(x))`` that is radially unbounded in ``z = Phi(x)`` is so in ``x``.
 
 This module is numpy only (no scikit-learn): it is what a controller
-evaluates, next to :mod:`lpv_estimators._policy_eval`.
+evaluates, next to :mod:`lpv_estimators.policy.evaluator`.
 """
 
 import math
@@ -45,7 +45,7 @@ class TranslationWarp:
     Examples
     --------
     >>> import numpy as np
-    >>> from lpv_estimators._warp import TranslationWarp
+    >>> from lpv_estimators.policy.warp import TranslationWarp
     >>> warp = TranslationWarp([[0.0, 0.0]], [1.0], [[0.5, 0.0]])
     >>> bool(warp.slack().min() > 0)
     True
