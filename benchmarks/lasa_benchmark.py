@@ -218,7 +218,7 @@ def build_parser():
                            "condition" % (" ".join(QUICK_SHAPES), QUICK_C))
     mode.add_argument("--full", action="store_true",
                       help="all 26 single shapes, C in %s (split protocol: C=7)" % FULL_C)
-    parser.add_argument("--shapes", nargs="+", metavar="SHAPE",
+    parser.add_argument("--shapes", nargs="+", metavar="SHAPE", choices=lasa_shape_names("all"),
                         help="override the shapes (LASA names, e.g. Angle CShape)")
     parser.add_argument("--c-values", nargs="+", type=int, metavar="C",
                         help="override the C grid of the all7 protocol (quick: %s, full: %s)"

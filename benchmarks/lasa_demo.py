@@ -75,6 +75,7 @@ def build_parser():
         description=__doc__.splitlines()[0], epilog=LEGEND,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--shapes", nargs="*", default=None, metavar="SHAPE",
+                        choices=lasa_shape_names("all"),
                         help="LASA shapes to fit (default: %s)" % " ".join(QUICK_SHAPES))
     parser.add_argument("--all", action="store_true", help="all 26 single shapes")
     parser.add_argument("--subsample", type=int, default=2,

@@ -284,7 +284,7 @@ def build_parser():
         description=__doc__.splitlines()[0], epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     which = parser.add_mutually_exclusive_group()
-    which.add_argument("--shapes", nargs="+", metavar="SHAPE",
+    which.add_argument("--shapes", nargs="+", metavar="SHAPE", choices=lasa_shape_names("all"),
                        help="LASA shapes to run (default: %s)" % " ".join(DEFAULT_SHAPES))
     which.add_argument("--all", action="store_true",
                        help="all 26 single shapes (lasa_shape_names('single'))")

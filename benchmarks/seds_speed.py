@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 
 from lpv_estimators import SEDSRegressor, StableLPVRegressor
-from lpv_estimators.datasets import load_lasa
+from lpv_estimators.datasets import lasa_shape_names, load_lasa
 
 
 def time_seds_fit(X, y, n_components=7, repeats=5, **params):
@@ -32,7 +32,8 @@ def time_seds_fit(X, y, n_components=7, repeats=5, **params):
 
 def build_parser():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", default="Angle",
+    parser.add_argument("--shape", default="Angle", choices=lasa_shape_names("all"),
+                        metavar="SHAPE",
                         help="LASA shape of the workload (default: Angle)")
     parser.add_argument("--repeats", type=int, default=5, metavar="N",
                         help="fits per timing; the median is reported (default: 5)")

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from lpv_estimators import SEDSRegressor, StableLPVRegressor
-from lpv_estimators.datasets import load_lasa
+from lpv_estimators.datasets import lasa_shape_names, load_lasa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from seds_speed import time_seds_fit  # noqa: E402
@@ -123,7 +123,8 @@ def build_parser():
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         epilog="The module docstring describes the workload and the scaling runs.")
-    parser.add_argument("--shape", default="Angle",
+    parser.add_argument("--shape", default="Angle", choices=lasa_shape_names("all"),
+                        metavar="SHAPE",
                         help="LASA shape of the workload (default: Angle)")
     parser.add_argument("--repeats", type=int, default=7, metavar="N",
                         help="LPV-EM fits (and predict calls) per timing; the median is "

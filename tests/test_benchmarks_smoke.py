@@ -176,3 +176,20 @@ def test_every_help_is_complete(script):
         assert "main job" not in parser.description
     else:
         assert parser.description.startswith("The main job")
+
+
+@pytest.mark.parametrize("script, option", [
+    ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"), ("lyapunov_shapes", "--shapes"),
+    ("seds_speed", "--shape"), ("speed", "--shape"),
+])
+def test_an_unknown_shape_is_a_usage_error(script, option):
+    """``--shape Foo`` names the valid shapes and exits 2, without a traceback."""
+    import subprocess
+    import sys
+
+    path = BENCH.parent / f"{script}.py"
+    run = subprocess.run([sys.executable, str(path), option, "Foo"], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2
+    assert "invalid choice: 'Foo'" in run.stderr and "Angle" in run.stderr
+    assert "Traceback" not in run.stderr
