@@ -246,10 +246,11 @@ def test_rejects_bad_input(mixture_models, sequencer):
         SequenceController(to_dict(sequencer[0])).velocity(np.zeros(2), 0.01)
 
 
-@pytest.mark.parametrize("name", ["evaluator", "warp"])
+@pytest.mark.parametrize("name", sorted(
+    p.stem for p in (Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy").glob("*.py")))
 def test_evaluator_imports_only_numpy(name):
-    """The reference evaluator must stay portable: numpy, the standard library and
-    its one companion file ``warp.py`` (copied next to it), nothing else."""
+    """The reference evaluator must stay portable: its folder ``policy/`` imports numpy,
+    the standard library and its own modules (``from .x import``), nothing else."""
     source = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy" / f"{name}.py"
     tree = ast.parse(source.read_text())
     modules = set()
@@ -257,25 +258,25 @@ def test_evaluator_imports_only_numpy(name):
         if isinstance(node, ast.Import):
             modules.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0 or node.module == "warp", "no other relative imports"
-            modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math", "warp"}
+            assert node.level in (0, 1), "no import from outside the folder"
+            if node.level == 0:
+                modules.add(node.module.split(".")[0])
+    assert modules <= {"numpy", "math", "dataclasses", "warnings"}, modules
 
 
 def test_copied_evaluator_runs_alone(tmp_path, lasa):
-    """``policy/evaluator.py`` and ``policy/warp.py`` copied into a folder run without the
-    package."""
+    """The folder ``lpv_estimators/policy/`` copied under another name runs without the
+    package (and without scikit-learn)."""
     import shutil
     import subprocess
     import sys
 
     package = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy"
-    for name in ("evaluator.py", "warp.py"):
-        shutil.copy(package / name, tmp_path / name)
+    shutil.copytree(package, tmp_path / "lpv_policy", ignore=shutil.ignore_patterns("__pycache__"))
     model = StableLPVRegressor(n_components=2, warp=5, random_state=0).fit(
         lasa.data, lasa.target)
     (tmp_path / "policy.json").write_text(json.dumps(to_dict(model)))
-    code = ("import json, sys; import evaluator as e; "
+    code = ("import json, sys; import lpv_policy as e; "
             "d = json.load(open('policy.json')); e.check_policy(d); "
             "print(repr(e.mixture_velocity(d['policy'], [1.0, 2.0]).tolist())); "
             "print('sklearn' in sys.modules)")

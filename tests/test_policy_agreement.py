@@ -3,9 +3,11 @@
 On 10^5 states per fitted policy (every estimator, both Lyapunov forms): random
 ones around the data, far ones (up to |x| = 1e300, where every Gaussian density
 underflows and the activations are their limit), near and exactly at the
-attractor, at the component means and on the axes. ``predict`` (and the policy's
-``velocity_at`` and ``evaluate``) against :func:`mixture_velocity` /
-:func:`policy_velocity`, to 1e-10 of the velocity's largest entry.
+attractor, at the component means and on the axes. ``predict`` and the policy's
+``evaluate`` run the evaluator's own functions (``lpv_estimators.policy.mixture``),
+so they equal :func:`policy_velocity` / the evaluator's eq. 6 exactly; the
+single-state fast path ``velocity_at`` and the other normalization of the
+activations agree to 1e-10 of the velocity's largest entry.
 """
 
 import numpy as np
@@ -78,6 +80,7 @@ def test_predict_equals_the_numpy_evaluator(mixtures, name):
     X = _states(model.attractor_, model.means_, np.random.default_rng(0))
     expected = policy_velocity(to_dict(model), X)
     assert_same_velocity(model.predict(X), expected)
+    np.testing.assert_array_equal(model.predict(X), expected)   # one implementation
     rows = np.random.default_rng(1).choice(len(X), 300, replace=False)
     rows = np.concatenate([rows, np.arange(len(X) - 30, len(X))])  # the degenerate ones
     assert_same_velocity(np.array([model.velocity_at(x) for x in X[rows]]), expected[rows])
@@ -92,6 +95,8 @@ def test_sequencer_subtasks_equal_the_numpy_evaluator(sequencers, lyapunov):
         expected, log_density = _mixture_velocity_and_log_density(block, X, X)
         velocity, package_log_density = policy.evaluate(X, X)
         assert_same_velocity(velocity, expected)
+        np.testing.assert_array_equal(velocity, expected)         # one implementation
+        np.testing.assert_array_equal(package_log_density, log_density)
         assert_same_velocity(policy.velocity(X, X), expected)
         # log P(alpha), which the sequence filter weighs the subtasks with
         finite = np.isfinite(log_density)

@@ -168,7 +168,7 @@ from ..policy.evaluator import (
     check_schema, check_warp_certificate, float_array, mixture_velocity, scheduling_vector,
     whitened_margins,
 )
-from ..policy.sequence_rollout import DEFAULT_SWITCH_TOL, STALL_RATE
+from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.warped import WarpedPolicy
 
 __all__ = [

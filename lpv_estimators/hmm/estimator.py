@@ -24,7 +24,8 @@ from ..lpv.em import (
     ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
 )
 from ..policy.fitted import MixturePolicy, SequencePolicy
-from ..policy.sequence_rollout import DEFAULT_SWITCH_TOL, STALL_RATE, simulate_sequence
+from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
+from ..policy.sequence_rollout import simulate_sequence
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
 from .._core.validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \

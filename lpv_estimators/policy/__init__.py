@@ -5,8 +5,9 @@ termination of eq. 14; ``warped``: the warp around eq. 6), their rollouts
 (``rollout``; ``sequence_rollout``: eq. 15-19) and the Lyapunov constraint
 objects (``lyapunov``) live here, beside the reference evaluator of exported
 policies (``evaluator``, with ``warp``), whose public names this package
-re-exports. Nothing here imports scikit-learn or scipy: a controller copies
-``evaluator.py`` and ``warp.py`` (see the export guide).
+re-exports. Nothing here imports scikit-learn or scipy, nor the rest of the
+package: a controller copies this folder under a name of its own (see
+:doc:`/api`, "The numpy-only evaluator").
 """
 
 from .evaluator import (

@@ -3,9 +3,10 @@
 This file is the executable definition of the policy schema written by
 :func:`lpv_estimators.export.to_dict` (``schema_version`` 3, whose
 ``StableLPVRegressor`` block may carry a ``"warp"``; it also runs version-2 and
-version-1 policies, whose blocks have no ``lyapunov_matrix``: ``P = I``). It imports
-nothing but numpy and the standard library, so it can be copied next to a
-controller, and it is short enough to be read as the specification of a
+version-1 policies, whose blocks have no ``lyapunov_matrix``: ``P = I``). It and
+the modules it calls (this folder, ``lpv_estimators/policy/``) import nothing but
+numpy and the standard library, so the folder can be copied next to a
+controller; it is short enough to be read as the specification of a
 C++ / ROS port. Every quantity it uses comes from the exported dictionary;
 the test suite checks that it reproduces the estimators' ``predict`` and
 ``simulate`` to rounding error.
@@ -24,6 +25,11 @@ a termination policy ``P(b=1 | s, x) = exp(-(x - mu_b,s)^T Sigma_b,s^{-1}
 (x - mu_b,s))`` (eq. 14); :class:`SequenceController` runs it exactly as
 ``HMMLPVSequencer.simulate`` does (eq. 15-19).
 
+This module reads the schema and calls the equations where they live, the
+functions the estimators' policies call too: eq. 6 in ``mixture.py`` (with
+``gaussian.py``), eq. 14-19 step by step in ``sequence.py``, the certificate's
+whitened margins in ``lyapunov.py``, the warp in ``warp.py``.
+
 A policy file is untrusted input: :func:`check_policy` validates an exported
 dictionary before anything evaluates it (every key, type, shape, sign and
 size, the sizes against the limits ``MAX_*`` *before* any nested list
@@ -38,10 +44,14 @@ import math
 
 import numpy as np
 
-try:  # inside the package; a controller copies warp.py next to this file
-    from .warp import STEP_BOUND, TranslationWarp
-except ImportError:  # pragma: no cover - the copied, stand-alone evaluator
-    from warp import STEP_BOUND, TranslationWarp
+from .gaussian import cholesky_precisions
+from .lyapunov import lyapunov_whitening, whitened_margins
+from .mixture import velocity, velocity_and_log_density
+from .sequence import (
+    expected_dynamics, hands_over, log_termination, pair_filter, stabilizing_input, successors,
+    transition_matrix,
+)
+from .warp import STEP_BOUND, TranslationWarp
 
 __all__ = [
     "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE", "MAX_SUBTASKS",
@@ -266,69 +276,6 @@ def _spd(value, shape, field):
         if not definite[k]:
             raise ValueError(f"{item} must be positive definite.")
     return M
-
-
-def successors(n_subtasks, topology):
-    """The subtask that follows each subtask (-1: none, the end of a left-to-right task)."""
-    nxt = np.arange(1, n_subtasks + 1)
-    if topology == "periodic":
-        return nxt % n_subtasks
-    nxt[-1] = -1
-    return nxt
-
-
-def transition_matrix(n_subtasks, topology):
-    """``a_jk``: 1 for the successor; the last left-to-right subtask is absorbing."""
-    T = np.zeros((n_subtasks, n_subtasks))
-    nxt = successors(n_subtasks, topology)
-    rows = np.arange(n_subtasks)
-    T[rows, np.where(nxt >= 0, nxt, rows)] = 1.0
-    return T
-
-
-def log_termination(state, means, precisions):
-    """``log P(b=1 | s, xi)`` and ``log P(b=0 | s, xi)`` of eq. 14.
-
-    Parameters
-    ----------
-    state : ndarray of shape (n_samples, n)
-    means : ndarray of shape (S, n)
-        ``mu_b,s`` (the attractors, by eq. 18/21).
-    precisions : ndarray of shape (S, n, n)
-        ``Sigma_b,s^{-1}``.
-
-    Returns
-    -------
-    log_end, log_stay : ndarrays of shape (n_samples, S)
-    """
-    diff = state[:, None, :] - means[None]
-    with np.errstate(over="ignore", invalid="ignore"):
-        q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
-    # NaN: inf - inf of overflowed terms far away, where the quadratic form is huge
-    q = np.maximum(np.where(np.isnan(q), np.inf, q), 1e-300)
-    return -q, np.log(-np.expm1(-q))
-
-
-def lyapunov_whitening(P):
-    """``R`` with ``P = R^T R`` (upper triangular) and ``R^{-1}``, for a symmetric ``P``.
-
-    ``N = R M R^{-1}`` turns ``M^T P + P M >= e P`` into ``N + N^T >= e I``.
-    Raises ``numpy.linalg.LinAlgError`` if ``P`` is not positive definite.
-    """
-    R = np.linalg.cholesky(0.5 * (P + P.T)).T
-    return R, np.linalg.inv(R)
-
-
-def whitened_margins(A, P):
-    """Eigenvalues of ``N_c + N_c^T``, ``N_c = R A_c R^{-1}`` with ``P = R^T R``.
-
-    Their minimum over ``c`` is the smallest generalized eigenvalue of
-    ``(A_c^T P + P A_c, P)``: ``A_c^T P + P A_c >= e P`` iff every eigenvalue
-    is ``>= e``. Shape (C, n), ascending per component.
-    """
-    R, R_inv = lyapunov_whitening(np.asarray(P, dtype=float))
-    N = R @ A @ R_inv
-    return np.linalg.eigvalsh(N + np.swapaxes(N, -1, -2))
 
 
 def _block_arrays(estimator, version):
@@ -667,64 +614,6 @@ def _check_simulation(sim):
     }
 
 
-def _mahalanobis(a, means, covariances, scale=1.0):
-    """``|(a_i - mu_c) / scale|^2`` in the metric ``Sigma_c^{-1}``, shape (N, C)."""
-    out = np.empty((a.shape[0], means.shape[0]))
-    for c in range(means.shape[0]):
-        L = np.linalg.cholesky(covariances[c])        # Sigma_c = L L^T
-        z = np.linalg.solve(L, ((a - means[c]) / scale).T)  # L^{-1} (a_i - mu_c), by column
-        out[:, c] = np.sum(z * z, axis=0)
-    return out
-
-
-def _log_gaussians(a, means, covariances):
-    """``log N(a_i | mu_c, Sigma_c)`` for every row and component, shape (N, C).
-
-    Beyond ``|a| ~ 1e154`` the squared distance overflows and the log-density
-    is ``-inf``.
-    """
-    m = means.shape[1]
-    log_det = np.array([2.0 * np.sum(np.log(np.diag(np.linalg.cholesky(S))))
-                        for S in covariances])
-    with np.errstate(over="ignore"):
-        return -0.5 * (m * math.log(2.0 * math.pi) + log_det
-                       + _mahalanobis(a, means, covariances))
-
-
-def _nearest_components(a, means, covariances):
-    """The component nearest to each row in its own metric, ``Sigma_c^{-1}``, shape (N,).
-
-    The activations' limit far from every component, where every density
-    underflows: all the weight goes to the component with the smallest
-    Mahalanobis distance. The differences are divided by their largest
-    entry first, so that their squares stay finite.
-    """
-    diff = np.abs(a[:, None, :] - means[None])
-    scale = np.max(diff.reshape(a.shape[0], -1), axis=1)[:, None]
-    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-    return np.argmin(_mahalanobis(a, means, covariances, scale), axis=1)
-
-
-def _activations(a, weights, means, covariances):
-    """``h_c(a_i)`` (N, C) and ``log P(a_i)`` (N,) of a mixture.
-
-    Where every density underflows (``|a| ~ 1e154`` and beyond) ``h`` is 1
-    at the nearest component (:func:`_nearest_components`) and 0 elsewhere,
-    the limit of the activations; ``log P = -inf`` there.
-    """
-    log_p = np.log(weights) + _log_gaussians(a, means, covariances)
-    top = np.max(log_p, axis=1)
-    far = ~np.isfinite(top)
-    h = np.exp(log_p - np.where(far, 0.0, top)[:, None])
-    h_sum = np.sum(h, axis=1)
-    log_density = np.where(far, -np.inf, top + np.log(np.where(far, 1.0, h_sum)))
-    h = h / np.where(far, 1.0, h_sum)[:, None]
-    if np.any(far):
-        h[far] = 0.0
-        h[far, _nearest_components(a[far], means, covariances)] = 1.0
-    return h, log_density
-
-
 def scheduling_vector(policy, features):
     """The scheduling vector ``alpha`` of a feature row (schema field ``"scheduling"``).
 
@@ -765,17 +654,14 @@ def lyapunov_matrix(block, n):
     return np.asarray(block["lyapunov_matrix"], dtype=float)
 
 
-def _mixture_velocity_and_log_density(block, x, alpha):
+def _mixture_velocity_and_log_density(block, x, alpha, precisions_chol=None):
     """Eq. 6 and ``log P(alpha)`` at one state (n,) or at every row of (N, n)."""
     attractor, A, weights, means, covariances = _mixture(block)
+    if precisions_chol is None:
+        precisions_chol = cholesky_precisions(covariances)
     states, alphas = np.atleast_2d(x), np.atleast_2d(alpha)
-    h, log_density = _activations(alphas, weights, means, covariances)
-    with np.errstate(over="ignore", invalid="ignore"):
-        local = np.einsum("cij,nj->nci", A, states - attractor)    # A_c (x - x*)
-    # a component without weight adds nothing, also where its A_c (x - x*) overflowed
-    local = np.where(h[:, :, None] > 0, local, 0.0)
-    with np.errstate(over="ignore"):
-        velocity = -np.einsum("nc,nci->ni", h, local)
+    velocity, log_density = velocity_and_log_density(states, alphas, attractor, A, weights,
+                                                     means, precisions_chol)
     if np.ndim(x) == 1:
         return velocity[0], float(log_density[0])
     return velocity, log_density
@@ -811,7 +697,15 @@ def mixture_velocity(block, x, alpha=None):
     if "warp" in block:
         return _warped_velocity(block, x, alpha)
     alpha = x if alpha is None else np.asarray(alpha, dtype=float)
-    return _mixture_velocity_and_log_density(block, x, alpha)[0]
+    v = _block_velocity(block, np.atleast_2d(x), np.atleast_2d(alpha))
+    return v[0] if np.ndim(x) == 1 else v
+
+
+def _block_velocity(block, states, alphas):
+    """Eq. 6 at every row (as ``predict`` evaluates it)."""
+    attractor, A, weights, means, covariances = _mixture(block)
+    return velocity(states, alphas, attractor, A, weights, means,
+                    cholesky_precisions(covariances))
 
 
 def _warped_velocity(block, x, alpha):
@@ -824,10 +718,10 @@ def _warped_velocity(block, x, alpha):
     alphas = None if alpha is None else np.atleast_2d(np.asarray(alpha, dtype=float))
 
     def latent(z):
-        return _mixture_velocity_and_log_density(block, z, z if alphas is None else alphas)[0]
+        return _block_velocity(block, z, z if alphas is None else alphas)
 
-    velocity = warp.pull_back(states, latent)[1]
-    return velocity[0] if np.ndim(x) == 1 else velocity
+    v = warp.pull_back(states, latent)[1]
+    return v[0] if np.ndim(x) == 1 else v
 
 
 class SequenceController:
@@ -934,6 +828,7 @@ class SequenceController:
         self.switch_tol = (sim["switch_tol"] if switch_tol is None
                            else _real(switch_tol, "switch_tol", low=0.0, high=1.0,
                                       closed=False))
+        self.precisions_chol = [cholesky_precisions(s["covariances"]) for s in self.subtasks]
         self.subtask = None
 
     def _state(self, x, name):
@@ -948,14 +843,8 @@ class SequenceController:
         nxt = int(successors(len(self.subtasks), self.topology)[s])
         return None if nxt < 0 else nxt
 
-    def _log_termination(self, s, x):
-        """``log P(b=1 | s, x)``, ``log P(b=0 | s, x)`` (eq. 14)."""
-        log_end, log_stay = log_termination(x[None], self.term_means[s:s + 1],
-                                            self.term_precisions[s:s + 1])
-        return float(log_end[0, 0]), float(log_stay[0, 0])
-
     def _subtask(self, s, x):
-        return _mixture_velocity_and_log_density(self.subtasks[s], x, x)
+        return _mixture_velocity_and_log_density(self.subtasks[s], x, x, self.precisions_chol[s])
 
     def reset(self, x0):
         """Start a new motion at ``x0``.
@@ -1000,37 +889,25 @@ class SequenceController:
         if not (_is_real(dt) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive finite number, got {dt!r}.")
         curr, nxt = self.subtask, self.next
+        has_next = np.array([nxt is not None])
         f_c, e_c = self._subtask(curr, x)
-        if nxt is None:
-            self.log_h = [0.0, -math.inf]
-            v = f_c
-        else:
-            f_n, e_n = self._subtask(nxt, x)
-            log_end, log_stay = self._log_termination(curr, x)
-            w_curr = self.log_h[0] + e_c + log_stay
-            w_next = np.logaddexp(self.log_h[0] + e_c + log_end, self.log_h[1] + e_n)
-            norm = np.logaddexp(w_curr, w_next)
-            if np.isfinite(norm):                     # else: keep the weights
-                self.log_h = [w_curr - norm, w_next - norm]
-            v = math.exp(self.log_h[0]) * f_c + math.exp(self.log_h[1]) * f_n
+        f_n, e_n = (f_c, e_c) if nxt is None else self._subtask(nxt, x)
+        log_end, log_stay = log_termination(x[None], self.term_means[curr:curr + 1],
+                                            self.term_precisions[curr:curr + 1])
+        log_h = pair_filter(np.array([self.log_h]), e_c, e_n, log_end[:, 0], log_stay[:, 0],
+                            has_next)
+        v = expected_dynamics(log_h, f_c[None], f_n[None])
         # eq. 19: stabilizing input towards the current attractor, in the
         # metric of the current subtask's P (V_curr = l^T P l)
-        P = self.lyapunov_matrices[curr]
-        ell = self.attractors[curr] - x
-        Pl = P @ ell
-        proj, sq = float(Pl @ v), float(ell @ Pl)     # l^T P v, l^T P l
-        speed_sq = float(v @ (P @ v))                 # v^T P v
-        stalled = speed_sq < self.min_rate ** 2 * sq
-        self.corrected = (proj <= 0 or stalled) and sq > 0
-        if self.corrected:
-            v_perp = v - (proj / sq) * ell            # P-orthogonal to l
-            cap = math.sqrt(self.eps_corr * dt * sq) / dt
-            norm_perp = math.sqrt(max(float(v_perp @ (P @ v_perp)), 0.0))
-            shrink = cap / max(norm_perp, 1e-300) if norm_perp > cap else 1.0
-            v = shrink * v_perp + self.eps_corr * ell
+        v, corrected = stabilizing_input(
+            v, (self.attractors[curr] - x)[None], self.lyapunov_matrices[curr][None],
+            eps_corr=self.eps_corr, min_rate=self.min_rate, dt=dt)
+        self.corrected = bool(corrected[0])
+        self.log_h = [float(log_h[0, 0]), float(log_h[0, 1])]
         # eq. 17: hand over when the next subtask holds all the weight
-        if nxt is not None and self.log_h[1] >= math.log1p(-self.switch_tol):
+        if hands_over(log_h, has_next, self.switch_tol)[0]:
             self.subtask = nxt
             self.next = self._successor(nxt)
             self.log_h = [0.0, -math.inf]
+        v = v[0]
         return v

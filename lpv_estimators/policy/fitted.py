@@ -1,28 +1,27 @@
 """Fitted-policy objects: the one home of the equations a fitted model evaluates.
 
-* :class:`MixturePolicy` -- one stable Gaussian-mixture LPV system, eq. 6:
+* :class:`MixturePolicy` -- one stable Gaussian-mixture LPV system, eq. 6
+  (:mod:`.mixture`):
   ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with the activations
   ``h_c(alpha) = pi_c N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``,
   certified by ``A_c^T P + P A_c >= eps P``.
 * :class:`SequencePolicy` -- an HMM-LPV task sequence: its subtasks (each a
   :class:`MixturePolicy`), the termination of eq. 14
   ``P(b=1 | s, xi) = exp(-(xi - mu_b,s)^T Sigma_b,s^{-1} (xi - mu_b,s))`` and the
-  topology rules (the successor of each subtask, the transition matrix).
+  topology rules (the successor of each subtask, the transition matrix; :mod:`.sequence`).
 
 The estimators hold their policy as ``policy_`` and expose its arrays as their
-``*_`` attributes; export and plotting work from it. The topology rules and the
-termination of eq. 14 are the reference evaluator's (:mod:`.evaluator`, the
-numpy-only reader of exported files), called from here; eq. 6 itself is still
-evaluated twice, here (vectorized, precomputed Cholesky factors of the
-precisions) and in the evaluator (from the exported covariances), and the
-test suite holds the two to 1e-10 of the velocity.
+``*_`` attributes; export and plotting work from it. The equations themselves
+are pure functions in :mod:`.mixture` and :mod:`.sequence`, which the reference
+evaluator of exported files (:mod:`.evaluator`) calls too.
 """
 
 import numpy as np
 
-from .gaussian import cholesky_precisions, log_gaussian, logsumexp_rows, small_matmul
-from .evaluator import log_termination, successors, transition_matrix
+from . import mixture
+from .gaussian import cholesky_precisions, logsumexp_rows
 from .lyapunov import LyapunovConstraint
+from .sequence import log_termination, successors, transition_matrix
 
 __all__ = [
     "SCHEDULING_MODES", "MixturePolicy", "SequencePolicy", "log_termination",
@@ -41,23 +40,6 @@ def scheduling_mode(scheduling, n_features, n_state):
     if scheduling == "auto" and n_features > n_state:
         return "extra_columns"
     return "state"
-
-
-def _mixed(h, local):
-    """``sum_c h_ic local_ic`` for every row ``i``: the weighted local velocities.
-
-    A component without weight adds nothing, also where its local velocity
-    overflowed (``0 * inf`` would be NaN): far from every component only the
-    nearest one has weight, and the velocity is its local system's.
-    """
-    with np.errstate(invalid="ignore"):
-        out = np.einsum("ic,icj->ij", h, local)
-    bad = ~np.all(np.isfinite(out), axis=1)
-    if np.any(bad):
-        weighted = np.where(h[bad, :, None] > 0, local[bad], 0.0)
-        with np.errstate(over="ignore", invalid="ignore"):
-            out[bad] = np.einsum("ic,icj->ij", h[bad], weighted)
-    return out
 
 
 class MixturePolicy:
@@ -118,9 +100,7 @@ class MixturePolicy:
                          if v is not None}
         # derived caches of the activations
         self.precisions_chol = cholesky_precisions(self.covariances)
-        log_det = np.sum(np.log(np.diagonal(self.precisions_chol, axis1=1, axis2=2)), 1)
-        m = self.means.shape[1]
-        self.log_norm = np.log(self.weights) + log_det - 0.5 * m * np.log(2 * np.pi)
+        self.log_norm = mixture.log_normalizers(self.weights, self.precisions_chol)
 
     @property
     def n_state(self):
@@ -154,35 +134,12 @@ class MixturePolicy:
             return state, X[:, self.n_state:]
         return state, state
 
+    def _gaussians(self):
+        return self.weights, self.means, self.precisions_chol
+
     def log_weighted_densities(self, alpha):
         """``log pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples, C)."""
-        with np.errstate(over="ignore", invalid="ignore"):
-            return log_gaussian(alpha, self.means, self.precisions_chol) + np.log(self.weights)
-
-    def _activation_logs(self, alpha):
-        """Unnormalized log activations, finite in every row.
-
-        Far from every component (``|alpha| ~ 1e154``) the squared distances
-        overflow; there the nearest component (in its own metric) gets 0 and
-        the others ``-inf``, the limit of the activations, so predictions stay
-        finite.
-        """
-        log_p = self.log_weighted_densities(alpha)
-        far = ~np.isfinite(log_p.max(axis=1))
-        if np.any(far):
-            log_p[far] = self._nearest_component_logs(alpha[far])
-        return log_p
-
-    def _nearest_component_logs(self, alpha):
-        """0 at the component nearest in its own metric, ``-inf`` elsewhere."""
-        diff = alpha[:, None, :] - self.means[None]  # (N, C, m)
-        scale = np.abs(diff).max(axis=(1, 2), keepdims=True)
-        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
-        white = np.einsum("icj,cjk->ick", diff / scale, self.precisions_chol)
-        nearest = np.argmin(np.sum(white ** 2, axis=2), axis=1)
-        out = np.full((alpha.shape[0], self.n_components), -np.inf)
-        out[np.arange(alpha.shape[0]), nearest] = 0.0
-        return out
+        return mixture.log_weighted_densities(alpha, *self._gaussians())
 
     def log_density(self, alpha):
         """``log sum_c pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples,)."""
@@ -190,56 +147,27 @@ class MixturePolicy:
 
     def log_activations(self, alpha):
         """``log h_c(alpha)``, shape (n_samples, C)."""
-        log_p = self._activation_logs(alpha)
+        log_p = mixture.activation_logs(alpha, *self._gaussians())
         return log_p - logsumexp_rows(log_p)[:, None]
 
     def activations(self, alpha):
         """``h_c(alpha)``, shape (n_samples, C); rows sum to one."""
-        log_p = self._activation_logs(alpha)
-        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-        return h / h.sum(axis=1, keepdims=True)
+        return mixture.activations(alpha, *self._gaussians())
 
     def velocity(self, state, alpha, chunk=4096):
         """Eq. 6 at every row, evaluated in cache-sized chunks."""
-        out = np.empty_like(state, dtype=float)
-        for start in range(0, state.shape[0], chunk):
-            rows = slice(start, start + chunk)
-            out[rows] = -_mixed(self.activations(alpha[rows]), self._local(state[rows]))
-        return out
-
-    def _local(self, state):
-        """``A_c (x_i - x*)`` for every row and component, shape (n_samples, C, n).
-
-        One product with the stacked ``A_c``; far from the attractor (``|x|``
-        near the largest float) an entry may overflow, see :func:`_mixed`.
-        """
-        C, n = self.A.shape[:2]
-        with np.errstate(over="ignore", invalid="ignore"):
-            local = small_matmul(state - self.attractor, self.A.reshape(C * n, n).T)
-        return local.reshape(-1, C, n)
+        return mixture.velocity(state, alpha, self.attractor, self.A, *self._gaussians(),
+                                chunk=chunk)
 
     def evaluate(self, state, alpha):
         """Eq. 6 and ``log P(alpha)`` in one pass (the sequence generator's need)."""
-        log_p = self.log_weighted_densities(alpha)
-        log_density = logsumexp_rows(log_p)
-        far = ~np.isfinite(log_density)
-        if np.any(far):
-            log_p[far] = self._nearest_component_logs(alpha[far])
-        h = np.exp(log_p - np.where(far, 0.0, log_density)[:, None])
-        return -_mixed(h, self._local(state)), log_density
+        return mixture.velocity_and_log_density(state, alpha, self.attractor, self.A,
+                                                *self._gaussians())
 
     def velocity_at(self, state):
         """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
-        y = np.einsum("cj,cjk->ck", state - self.means, self.precisions_chol)
-        log_p = self.log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
-        top = log_p.max()
-        if not np.isfinite(top):  # far from every component: see log_weighted_densities
-            return self.velocity(state[None], state[None])[0]
-        h = np.exp(log_p - top)
-        v = -(h @ (self.A @ (state - self.attractor))) / h.sum()
-        # not finite: an unweighted component's local velocity overflowed (see _mixed),
-        # which only states near the largest float can do; velocity handles them
-        return v if np.isfinite(v.sum()) else self.velocity(state[None], state[None])[0]
+        return mixture.velocity_one(state, self.attractor, self.A, *self._gaussians(),
+                                    self.log_norm)
 
     def lyapunov_value(self, state):
         """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""

@@ -24,11 +24,9 @@ asks the same object.
 
 import numpy as np
 
-from .evaluator import lyapunov_whitening
-
 __all__ = [
-    "LyapunovConstraint", "StabilityRepairError", "make_symmetric_part_definite",
-    "symmetric_margin",
+    "LyapunovConstraint", "StabilityRepairError", "lyapunov_whitening",
+    "make_symmetric_part_definite", "symmetric_margin", "whitened_margins",
 ]
 
 
@@ -40,6 +38,28 @@ def symmetric_margin(M):
     """Smallest eigenvalue of ``M + M^T`` for each matrix in a stack."""
     M = np.asarray(M, dtype=float)
     return np.linalg.eigvalsh(M + np.swapaxes(M, -1, -2))[..., 0]
+
+
+def lyapunov_whitening(P):
+    """``R`` with ``P = R^T R`` (upper triangular) and ``R^{-1}``, for a symmetric ``P``.
+
+    ``N = R M R^{-1}`` turns ``M^T P + P M >= e P`` into ``N + N^T >= e I``.
+    Raises ``numpy.linalg.LinAlgError`` if ``P`` is not positive definite.
+    """
+    R = np.linalg.cholesky(0.5 * (P + P.T)).T
+    return R, np.linalg.inv(R)
+
+
+def whitened_margins(A, P):
+    """Eigenvalues of ``N_c + N_c^T``, ``N_c = R A_c R^{-1}`` with ``P = R^T R``.
+
+    Their minimum over ``c`` is the smallest generalized eigenvalue of
+    ``(A_c^T P + P A_c, P)``: ``A_c^T P + P A_c >= e P`` iff every eigenvalue
+    is ``>= e``. Shape (C, n), ascending per component.
+    """
+    R, R_inv = lyapunov_whitening(np.asarray(P, dtype=float))
+    N = R @ A @ R_inv
+    return np.linalg.eigvalsh(N + np.swapaxes(N, -1, -2))
 
 
 def make_symmetric_part_definite(M, eps):

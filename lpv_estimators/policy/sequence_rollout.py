@@ -42,13 +42,10 @@ periodic model cycles through its subtasks.
 
 import numpy as np
 
-from .fitted import successors
 from .rollout import empty_rollout
+from .sequence import expected_dynamics, hands_over, pair_filter, stabilizing_input, successors
 
-__all__ = ["DEFAULT_SWITCH_TOL", "STALL_RATE", "simulate_sequence"]
-
-STALL_RATE = 0.1  # default min_rate of a rollout, in units of eps_corr
-DEFAULT_SWITCH_TOL = 1e-3  # "h_next = 1" of eq. 17 as h_next >= 1 - switch_tol
+__all__ = ["simulate_sequence"]
 
 
 def _as_perturbation(perturbation, n_starts, n_steps, n):
@@ -132,50 +129,26 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     nxt = successor(curr)
     log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)
     log_h[:, 1] = -np.inf
-    log_threshold = np.log1p(-switch_tol)
     for k in range(n_steps):
         subtasks[:, k] = curr
         has_next = nxt >= 0
         nxt_i = np.where(has_next, nxt, curr)
         f, emis = evaluate(x)
         log_end, log_stay = log_termination(x)
-        e_c, e_n = emis[rows, curr], emis[rows, nxt_i]
-        with np.errstate(invalid="ignore"):
-            w_curr = log_h[:, 0] + e_c + log_stay[rows, curr]
-            w_next = np.logaddexp(log_h[:, 0] + e_c + log_end[rows, curr],
-                                  log_h[:, 1] + e_n)
-        w_curr = np.where(has_next, w_curr, 0.0)
-        w_next = np.where(has_next, w_next, -np.inf)
-        norm = np.logaddexp(w_curr, w_next)
-        ok = np.isfinite(norm)  # both emissions underflowed: keep the weights
-        log_h = np.where(ok[:, None], np.column_stack([w_curr, w_next]) - norm[:, None],
-                         log_h)
-        h = np.exp(log_h)
-        v = h[:, 0, None] * f[rows, curr] + h[:, 1, None] * f[rows, nxt_i]
+        log_h = pair_filter(log_h, emis[rows, curr], emis[rows, nxt_i], log_end[rows, curr],
+                            log_stay[rows, curr], has_next)
+        v = expected_dynamics(log_h, f[rows, curr], f[rows, nxt_i])
         # eq. 19: stabilizing input towards the current attractor, in the
         # metric of the current subtask's V = l^T P l
-        P = lyapunov_matrices[curr]
-        ell = attractors[curr] - x
-        P_ell = np.einsum("ijk,ik->ij", P, ell)
-        proj = np.einsum("ij,ij->i", P_ell, v)
-        sq = np.einsum("ij,ij->i", ell, P_ell)
-        speed_sq = np.einsum("ij,ijk,ik->i", v, P, v)
-        corr = ((proj <= 0) | (speed_sq < min_rate ** 2 * sq)) & (sq > 0)
-        safe = np.where(sq > 0, sq, 1.0)
-        v_perp = v - (proj / safe)[:, None] * ell
-        # discrete-time safeguard (Euler): cap the component P-orthogonal to l
-        # so that ||l||_P still shrinks by the factor sqrt(1 - dt e + (dt e)^2)
-        cap = np.sqrt(eps_corr * dt * sq) / dt
-        norm_perp = np.sqrt(np.einsum("ij,ijk,ik->i", v_perp, P, v_perp))
-        shrink = np.where(norm_perp > cap, cap / np.maximum(norm_perp, 1e-300), 1.0)
-        v = np.where(corr[:, None], shrink[:, None] * v_perp + eps_corr * ell, v)
+        v, corr = stabilizing_input(v, attractors[curr] - x, lyapunov_matrices[curr],
+                                    eps_corr=eps_corr, min_rate=min_rate, dt=dt)
         corrected[:, k] = corr
         x = x + dt * v
         if perturb is not None:
             x = x + np.asarray(perturb(k, x), dtype=float).reshape(m, n)
         traj[:, k + 1] = x
         # eq. 17: hand over when the next subtask has all the weight
-        switch = has_next & (log_h[:, 1] >= log_threshold)
+        switch = hands_over(log_h, has_next, switch_tol)
         if np.any(switch):
             curr = np.where(switch, nxt_i, curr)
             nxt = np.where(switch, successor(nxt_i), nxt)

@@ -1,0 +1,141 @@
+"""Eq. 6: the velocity of a stable Gaussian-mixture LPV system.
+
+``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with the activations
+``h_c(alpha) = pi_c N(alpha | mu_c, Sigma_c) / sum_j pi_j N(alpha | mu_j, Sigma_j)``,
+as pure functions of one mixture's arrays (``precisions_chol`` from
+:func:`~.gaussian.cholesky_precisions` of the covariances). The fitted
+:class:`~.fitted.MixturePolicy` and the reference evaluator of exported
+policies (:mod:`.evaluator`) both call them: there is one implementation.
+
+Far from every component (``|alpha|`` from about 1e154, where the squared
+Mahalanobis distances overflow) the activations are their limit: 1 at the
+component nearest in its own metric, 0 elsewhere; a component without weight
+contributes nothing, also where its local velocity overflowed.
+"""
+
+import numpy as np
+
+from .gaussian import log_gaussian, logsumexp_rows, small_matmul
+
+__all__ = [
+    "activation_logs", "activations", "local_velocities", "log_normalizers",
+    "log_weighted_densities", "mixed", "nearest_component_logs", "velocity",
+    "velocity_and_log_density", "velocity_one",
+]
+
+
+def log_weighted_densities(alpha, weights, means, precisions_chol):
+    """``log pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples, C)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return log_gaussian(alpha, means, precisions_chol) + np.log(weights)
+
+
+def nearest_component_logs(alpha, means, precisions_chol):
+    """0 at the component nearest in its own metric, ``-inf`` elsewhere.
+
+    The differences are divided by their largest entry first, so that their
+    squares stay finite.
+    """
+    diff = alpha[:, None, :] - means[None]  # (N, C, m)
+    scale = np.abs(diff).max(axis=(1, 2), keepdims=True)
+    scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+    white = np.einsum("icj,cjk->ick", diff / scale, precisions_chol)
+    nearest = np.argmin(np.sum(white ** 2, axis=2), axis=1)
+    out = np.full((alpha.shape[0], means.shape[0]), -np.inf)
+    out[np.arange(alpha.shape[0]), nearest] = 0.0
+    return out
+
+
+def activation_logs(alpha, weights, means, precisions_chol):
+    """Unnormalized log activations, finite in every row (the limit far away)."""
+    log_p = log_weighted_densities(alpha, weights, means, precisions_chol)
+    far = ~np.isfinite(log_p.max(axis=1))
+    if np.any(far):
+        log_p[far] = nearest_component_logs(alpha[far], means, precisions_chol)
+    return log_p
+
+
+def activations(alpha, weights, means, precisions_chol):
+    """``h_c(alpha)``, shape (n_samples, C); rows sum to one."""
+    log_p = activation_logs(alpha, weights, means, precisions_chol)
+    h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+    return h / h.sum(axis=1, keepdims=True)
+
+
+def local_velocities(state, attractor, A):
+    """``A_c (x_i - x*)`` for every row and component, shape (n_samples, C, n).
+
+    One product with the stacked ``A_c``; far from the attractor (``|x|``
+    near the largest float) an entry may overflow, see :func:`mixed`.
+    """
+    C, n = A.shape[:2]
+    with np.errstate(over="ignore", invalid="ignore"):
+        local = small_matmul(state - attractor, A.reshape(C * n, n).T)
+    return local.reshape(-1, C, n)
+
+
+def mixed(h, local):
+    """``sum_c h_ic local_ic`` for every row ``i``: the weighted local velocities.
+
+    A component without weight adds nothing, also where its local velocity
+    overflowed (``0 * inf`` would be NaN): far from every component only the
+    nearest one has weight, and the velocity is its local system's.
+    """
+    with np.errstate(invalid="ignore"):
+        out = np.einsum("ic,icj->ij", h, local)
+    bad = ~np.all(np.isfinite(out), axis=1)
+    if np.any(bad):
+        weighted = np.where(h[bad, :, None] > 0, local[bad], 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out[bad] = np.einsum("ic,icj->ij", h[bad], weighted)
+    return out
+
+
+def velocity(state, alpha, attractor, A, weights, means, precisions_chol, chunk=4096):
+    """Eq. 6 at every row of ``state`` (n_samples, n), evaluated in cache-sized chunks."""
+    out = np.empty_like(state, dtype=float)
+    for start in range(0, state.shape[0], chunk):
+        rows = slice(start, start + chunk)
+        out[rows] = -mixed(activations(alpha[rows], weights, means, precisions_chol),
+                           local_velocities(state[rows], attractor, A))
+    return out
+
+
+def velocity_and_log_density(state, alpha, attractor, A, weights, means, precisions_chol):
+    """Eq. 6 and ``log P(alpha)`` (``-inf`` where every density underflows) in one pass."""
+    log_p = log_weighted_densities(alpha, weights, means, precisions_chol)
+    log_density = logsumexp_rows(log_p)
+    far = ~np.isfinite(log_density)
+    if np.any(far):
+        log_p[far] = nearest_component_logs(alpha[far], means, precisions_chol)
+    h = np.exp(log_p - np.where(far, 0.0, log_density)[:, None])
+    return -mixed(h, local_velocities(state, attractor, A)), log_density
+
+
+def log_normalizers(weights, precisions_chol):
+    """``log pi_c - 0.5 m log(2 pi) + log det(precisions_chol_c)``, shape (C,)."""
+    log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), 1)
+    m = precisions_chol.shape[1]
+    return np.log(weights) + log_det - 0.5 * m * np.log(2 * np.pi)
+
+
+def velocity_one(state, attractor, A, weights, means, precisions_chol, log_norm):
+    """Eq. 6 at one quasi-LPV state (n,), the single-state fast path of a control loop.
+
+    ``log_norm`` is :func:`log_normalizers` of the mixture. Far from every
+    component, or where a local velocity overflowed, it falls back on
+    :func:`velocity`.
+    """
+    y = np.einsum("cj,cjk->ck", state - means, precisions_chol)
+    log_p = log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
+    top = log_p.max()
+    if not np.isfinite(top):  # far from every component: see activation_logs
+        return velocity(state[None], state[None], attractor, A, weights, means,
+                        precisions_chol)[0]
+    h = np.exp(log_p - top)
+    v = -(h @ (A @ (state - attractor))) / h.sum()
+    # not finite: an unweighted component's local velocity overflowed (see mixed),
+    # which only states near the largest float can do; velocity handles them
+    if np.isfinite(v.sum()):
+        return v
+    return velocity(state[None], state[None], attractor, A, weights, means, precisions_chol)[0]
