@@ -1,12 +1,14 @@
 """The EM driver shared by LPV-EM and HMM-LPV (Baum-Welch).
 
-* :func:`em_loop` -- the convergence monitor: alternate E- and M-steps until
-  the mean per-sample log-likelihood changes by less than ``tol`` (as
-  :class:`sklearn.mixture.GaussianMixture`), at most ``max_iter`` times.
+* :class:`ConvergenceMonitor` -- the history of the lower bound of one run,
+  its stopping rule (the mean per-sample log-likelihood changes by less than
+  ``tol``, as :class:`sklearn.mixture.GaussianMixture`) and the decreases it saw;
+* :func:`em_loop` -- alternate E- and M-steps under a monitor, at most
+  ``max_iter`` times;
 * :func:`best_of_restarts` -- run restarts (in parallel through joblib when
   ``n_jobs`` asks for it), keep the best lower bound, warn with a
   :class:`~sklearn.exceptions.ConvergenceWarning` when that run did not
-  converge, and report at ``verbose``.
+  converge or its bound decreased by more than ``tol``, and report at ``verbose``.
 """
 
 import warnings
@@ -17,7 +19,60 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
-__all__ = ["EMResult", "best_of_restarts", "em_loop"]
+__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop"]
+
+
+class ConvergenceMonitor:
+    """The lower bound of one EM run, E-step by E-step.
+
+    Parameters
+    ----------
+    tol : float
+        The run has converged when the bound changes by less than ``tol``; a
+        fall by more than ``tol`` is a decrease (EM should never decrease it).
+    verbose : int, default=0
+        ``> 1`` prints every bound reported.
+
+    Attributes
+    ----------
+    history : list of float
+        Every bound reported, in order (the last one at the final parameters).
+    n_iter : int
+        Iterations (E-steps followed by an M-step, or the converged one).
+    largest_decrease : float
+        The largest fall of the bound from one E-step to the next (0: none).
+    """
+
+    def __init__(self, tol, verbose=0):
+        self.tol = tol
+        self.verbose = verbose
+        self.history = []
+        self.n_iter = 0
+        self.largest_decrease = 0.0
+
+    def report(self, lower_bound, *, iteration=True):
+        """Record the bound of an E-step (``iteration=False``: the final one)."""
+        if iteration:
+            self.n_iter += 1
+            if self.verbose > 1:
+                print(f"  iteration {self.n_iter}: {lower_bound:.5f}")
+        if self.history:
+            self.largest_decrease = max(self.largest_decrease, self.history[-1] - lower_bound)
+        self.history.append(lower_bound)
+
+    @property
+    def converged(self):
+        """The last two bounds differ by less than ``tol``."""
+        return len(self.history) > 1 and abs(self.history[-1] - self.history[-2]) < self.tol
+
+    @property
+    def decreased(self):
+        """The bound fell by more than ``tol`` somewhere in the run."""
+        return self.largest_decrease > self.tol
+
+    @property
+    def lower_bound(self):
+        return self.history[-1] if self.history else -np.inf
 
 
 @dataclass
@@ -25,10 +80,21 @@ class EMResult:
     """One EM run: its parameters and how it ended."""
 
     params: Any
-    lower_bound: float  # mean per-sample log-likelihood at ``params``
-    n_iter: int
-    converged: bool
+    monitor: ConvergenceMonitor  # the run's lower bounds
     diagnostics: Any = None  # SolverDiagnostics of the run's constrained M-steps
+
+    @property
+    def lower_bound(self):
+        """Mean per-sample log-likelihood at ``params``."""
+        return self.monitor.lower_bound
+
+    @property
+    def n_iter(self):
+        return self.monitor.n_iter
+
+    @property
+    def converged(self):
+        return self.monitor.converged
 
 
 def em_loop(e_step, m_step, max_iter, tol, verbose=0):
@@ -48,22 +114,19 @@ def em_loop(e_step, m_step, max_iter, tol, verbose=0):
 
     Returns
     -------
-    lower_bound : float
-        At the final parameters.
-    n_iter : int
-    converged : bool
+    ConvergenceMonitor
+        Its last bound is at the final parameters (after ``max_iter``
+        iterations without convergence, one more E-step computes it).
     """
-    lower_bound = -np.inf
-    n_iter = 0
-    for n_iter in range(1, max_iter + 1):
-        new_bound, statistics = e_step()
-        if verbose > 1:
-            print(f"  iteration {n_iter}: {new_bound:.5f}")
-        if abs(new_bound - lower_bound) < tol:
-            return new_bound, n_iter, True
-        lower_bound = new_bound
+    monitor = ConvergenceMonitor(tol, verbose)
+    for _ in range(max_iter):
+        lower_bound, statistics = e_step()
+        monitor.report(lower_bound)
+        if monitor.converged:
+            return monitor
         m_step(statistics)
-    return e_step()[0], n_iter, False
+    monitor.report(e_step()[0], iteration=False)
+    return monitor
 
 
 def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
@@ -88,6 +151,13 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
         warnings.warn(
             f"Best {name} run did not converge; try a larger max_iter, a larger tol or "
             "other initializations.", ConvergenceWarning,
+        )
+    if best.monitor.decreased:
+        warnings.warn(
+            f"The lower bound of the best {name} run decreased by up to "
+            f"{best.monitor.largest_decrease:.3g} (> tol = {best.monitor.tol:g}) between "
+            "iterations: its constrained M-steps did not increase the likelihood there "
+            "(the run's bounds are in lower_bounds_).", ConvergenceWarning,
         )
     if verbose:
         print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "

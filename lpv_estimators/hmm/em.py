@@ -504,10 +504,9 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
                 term_prec[s], prior_cov[s], config.termination_prior, max_eig=caps[s],
             )
 
-    lower_bound, n_iter, converged = em_loop(e_step, m_step_all, config.max_iter,
-                                             config.tol, config.verbose)
+    monitor = em_loop(e_step, m_step_all, config.max_iter, config.tol, config.verbose)
     diagnostics = SolverDiagnostics(config.emission.solver)
     for ck in cuts:
         diagnostics.merge(ck["diagnostics"])
-    return EMResult(dict(params=params, term_prec=term_prec, startprob=startprob),
-                    lower_bound, n_iter, converged, diagnostics)
+    return EMResult(dict(params=params, term_prec=term_prec, startprob=startprob), monitor,
+                    diagnostics)

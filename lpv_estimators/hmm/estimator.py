@@ -198,6 +198,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     n_iter_ : int
     lower_bound_ : float
         Mean per-sample log-likelihood of the training data (data units).
+    lower_bounds_ : ndarray of shape (n_iter_,) or (n_iter_ + 1,)
+        The best run's lower bound after every E-step of Baum-Welch (data
+        units); the last entry is ``lower_bound_``. A fall by more than
+        ``tol`` warns.
     n_features_in_ : int
 
     Examples
@@ -338,6 +342,8 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             scheduling=scheduling, output_1d=y_1d)
         return self._publish(policy, n_features,
                              lower_bound=best.lower_bound - scaler.log_jacobian(n_state),
+                             lower_bounds=(np.array(best.monitor.history)
+                                           - scaler.log_jacobian(n_state)),
                              n_iter=best.n_iter, converged=best.converged,
                              solver_info=best.diagnostics.as_dict())
 

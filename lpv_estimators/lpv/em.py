@@ -643,5 +643,5 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
         nonlocal params, cuts
         params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, **fixed)
 
-    lower_bound, n_iter, converged = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
-    return EMResult(params, lower_bound, n_iter, converged, cuts["diagnostics"])
+    monitor = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
+    return EMResult(params, monitor, cuts["diagnostics"])

@@ -159,6 +159,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     means_ : ndarray of shape (C, n_alpha)
     covariances_ : ndarray of shape (C, n_alpha, n_alpha)
     noise_covariances_ : ndarray of shape (C, n_state, n_state)
+        ``Sigma_c`` of the velocity noise of each local system (eq. 3).
+    inverse_covariances_ : ndarray of shape (C, n_state, n_state)
+        Residual covariances of the inverse dynamics ``xi - xi* = A_c^{-1}
+        xi_dot`` (eq. 5), which the attractor's estimate weighs the components by.
     lyapunov_matrix_ : ndarray of shape (n_state, n_state)
         ``P`` of the certificate, symmetric with ``lambda_min(P) >= 1`` (the
         identity for ``lyapunov="identity"``).
@@ -191,10 +195,25 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         and ``max_repair`` (largest eigenvalue shift of the exact certificate,
         dimensionless).
     converged_ : bool
+        Whether the best run's lower bound changed by less than ``tol`` before
+        ``max_iter`` iterations.
     n_iter_ : int
+        EM iterations of the best run.
     lower_bound_ : float
         Mean per-sample log-likelihood of the best run (data units).
+    lower_bounds_ : ndarray of shape (n_iter_,) or (n_iter_ + 1,)
+        The best run's lower bound after every E-step (data units); the last
+        entry is ``lower_bound_`` (one more than ``n_iter_`` when the run
+        stopped at ``max_iter``). A fall by more than ``tol`` warns.
     n_features_in_ : int
+        Columns of ``X`` (state columns, then scheduling columns).
+    feature_names_in_ : ndarray of shape (n_features_in_,)
+        Only when ``X`` has string column names.
+    n_state_ : int
+        State dimension, ``y.shape[1]`` (the first ``n_state_`` columns of ``X``).
+    policy_ : MixturePolicy or WarpedPolicy
+        The fitted policy that ``predict`` and ``simulate`` evaluate (its
+        arrays are the attributes above; see :mod:`lpv_estimators.policy`).
 
     Examples
     --------
@@ -363,6 +382,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             policy = WarpedPolicy(policy, warp.in_units(scaler.offset, scaler.scale))
         return self._certify_and_publish(
             policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
+            lower_bounds=np.array(best.monitor.history) - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
 
