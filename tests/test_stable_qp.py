@@ -351,3 +351,45 @@ def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
     # the same optimum: equal objectives, relative to what the constraint costs
     assert f(z) - f(x_free) == pytest.approx(f(ref) - f(x_free), rel=1e-6, abs=1e-12)
     np.testing.assert_allclose(z, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))
+
+
+def test_fallbacks_follow_the_fixed_order_not_the_registry(monkeypatch, unconverged_barrier):
+    """After the requested backend fails, the installed backends are tried in
+    ``FALLBACK_ORDER``, whatever order qpsolvers lists them in."""
+    real = qpsolvers.solve_problem
+    tried = []
+
+    def failing_but_the_last(problem, solver, **kwargs):
+        tried.append(solver)
+        return real(problem, solver=solver, **kwargs) if solver == "scs" else None
+
+    installed = [s for s in _stable_qp.FALLBACK_ORDER if s in qpsolvers.available_solvers]
+    if "scs" not in installed or len(installed) < 3:
+        pytest.skip("needs scs and two other backends of FALLBACK_ORDER")
+    monkeypatch.setattr(_stable_qp.qpsolvers, "available_solvers",
+                        sorted(qpsolvers.available_solvers, reverse=True))  # another order
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing_but_the_last)
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    order = list(dict.fromkeys(tried))
+    assert order == installed[:installed.index("scs") + 1]
+    assert res.solver == "scs" and symmetric_margin(res.x.reshape(2, 2)) >= 0.1
+
+
+def test_a_solution_that_is_not_optimal_is_not_accepted(monkeypatch):
+    """``found`` and a finite ``x`` are not enough: ``Solution.is_optimal`` decides."""
+    real = qpsolvers.solve_problem
+
+    def off_optimum(problem, solver, **kwargs):
+        solution = real(problem, solver=solver, **kwargs)
+        if solver == "osqp":
+            solution.x = solution.x + 1e-2                 # found, finite, not optimal
+        return solution
+
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", off_optimum)
+    P, q = sp.identity(2, format="csc"), np.array([1.0, 1.0])
+    G, h = sp.csc_matrix(np.eye(2)), np.zeros(2)
+    x, used = _stable_qp._solve_qp(P, q, G, h, "osqp")
+    assert used != "osqp"
+    np.testing.assert_allclose(x, [-1.0, -1.0], atol=1e-5)
+    assert _stable_qp.OPTIMALITY_TOL == 1e-5

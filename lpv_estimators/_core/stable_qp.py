@@ -41,6 +41,8 @@ from .lmi_barrier import barrier_stable_lsq
 from ..policy.lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
 __all__ = [
+    "FALLBACK_ORDER",
+    "OPTIMALITY_TOL",
     "BlockWarmStart",
     "QPSolverError",
     "SolverDiagnostics",
@@ -50,6 +52,29 @@ __all__ = [
     "solve_stable_lsq",
     "symmetric_margin",
 ]
+
+
+#: The backends tried, in this order, after the requested one fails (those installed):
+#: OSQP (the solver of record), then interior-point methods (Clarabel, PIQP), an
+#: augmented Lagrangian (ProxQP), HiGHS, CVXOPT, and SCS (first order, least accurate)
+#: last. Fixed, so that a fit does not depend on what else happens to be installed;
+#: another backend is used only when asked for by name.
+FALLBACK_ORDER = ("osqp", "clarabel", "piqp", "proxqp", "highs", "cvxopt", "scs")
+#: A solution is accepted when its primal residual, dual residual and duality gap
+#: are all at most this (``qpsolvers.Solution.is_optimal``; the QPs are scaled to
+#: a unit Hessian, where OSQP's answers measured up to 3e-7).
+OPTIMALITY_TOL = 1e-5
+
+
+def _is_optimal(solution):
+    """A finite solution that ``Solution.is_optimal(OPTIMALITY_TOL)`` accepts."""
+    x = getattr(solution, "x", None)  # a backend may return no solution object
+    if not getattr(solution, "found", False) or x is None or not np.all(np.isfinite(x)):
+        return False
+    try:
+        return bool(solution.is_optimal(OPTIMALITY_TOL))
+    except Exception:  # a backend without dual multipliers: unverifiable
+        return False
 
 
 def _resolve_osqp_algebra_once():
@@ -236,7 +261,8 @@ def _solve_qp(P, q, G, h, solver, strict=True):
     changes process-wide state (``sys.stdout``, the warnings filters), so
     concurrent solves in threads are safe.
     """
-    candidates = [solver] + [s for s in qpsolvers.available_solvers if s != solver]
+    candidates = [solver] + [s for s in FALLBACK_ORDER
+                             if s != solver and s in qpsolvers.available_solvers]
     if not strict:
         candidates = [solver]
     P = P if sp.issparse(P) else sp.csc_matrix(P)
@@ -253,10 +279,9 @@ def _solve_qp(P, q, G, h, solver, strict=True):
             except Exception as exc:  # solver-specific errors
                 failures.append(f"{name}: {exc}")
                 continue
-            x = getattr(solution, "x", None)  # a backend may return no solution object
-            if getattr(solution, "found", False) and x is not None and np.all(np.isfinite(x)):
-                return x[:n_var], name
-            failures.append(f"{name}: no solution (attempt {attempt + 1})")
+            if _is_optimal(solution):
+                return solution.x[:n_var], name
+            failures.append(f"{name}: no optimal solution (attempt {attempt + 1})")
     if not strict:
         return None, None
     raise QPSolverError(
@@ -312,7 +337,8 @@ def solve_stable_lsq(
     eps : float
         Margin of the LMI, > 0.
     solver : str, default="osqp"
-        qpsolvers backend; the other installed backends are fallbacks.
+        qpsolvers backend; the installed backends of :data:`FALLBACK_ORDER` are
+        the fallbacks, in that order.
     cuts : list of BlockWarmStart (or of lists of ndarray), optional
         Per block, the warm start from an earlier call (its ``cuts``): cut
         directions.

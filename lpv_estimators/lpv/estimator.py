@@ -136,8 +136,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Number of restarts; the best log-likelihood is kept.
     init_params : {"kmeans", "random"}, default="kmeans"
     solver : str, default="osqp"
-        qpsolvers backend of the constrained M-steps; the other installed
-        backends are fallbacks when it fails.
+        qpsolvers backend of the constrained M-steps; when it fails, the
+        installed ones of ``osqp, clarabel, piqp, proxqp, highs, cvxopt, scs``
+        are tried in that order (a solution counts when its residuals and
+        duality gap are at most 1e-5).
     scheduling : {"auto", "state", "all"}, default="auto"
         Which columns of ``X`` are ``alpha`` (see the user guide).
     random_state : int, RandomState instance or None, default=None
