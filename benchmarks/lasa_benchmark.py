@@ -86,7 +86,7 @@ interrupted run, local or distributed, resumes where it stopped. A cached fit
 is reused only if it was computed by the same ``lpv_estimators`` version and
 code and the same benchmark code (``lasa_cache.code_key``); the run says how
 many fits it reused. ``--no-cache`` runs every fit and leaves the cache alone.
-The modules of this folder: ``lasa_tasks`` (conditions, estimators, the grid,
+Its helper modules, in ``benchmarks/common/``: ``lasa_tasks`` (conditions, estimators, the grid,
 one task), ``lasa_rollouts`` (rollout measures), ``lasa_cache``,
 ``lasa_runner`` (local or dask execution, progress), ``lasa_stats`` (paired
 tests, the paper's claims), ``lasa_summary`` (CSV, summary.md),
@@ -119,15 +119,15 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # this folder's modules
 
-import lasa_cache  # noqa: E402,F401  (the cache key: lasa_benchmark.lasa_cache.code_key())
-from lasa_figures import FIG2_C, FIG2_SHAPES, figure1, figure2, figure2_specs  # noqa: E402
-from lasa_rollouts import (  # noqa: E402,F401  (re-exported: the benchmark's public names)
+from common import lasa_cache  # noqa: E402,F401  (the cache key: lasa_benchmark.lasa_cache.code_key())
+from common.lasa_figures import FIG2_C, FIG2_SHAPES, figure1, figure2, figure2_specs  # noqa: E402
+from common.lasa_rollouts import (  # noqa: E402,F401  (re-exported: the benchmark's public names)
     ARRIVAL_HORIZON, CONVERGENCE_TOL, FAR_DISTANCE, ROLLOUT_HORIZON, arrival_ratios,
     demo_arrays, far_starts, rollouts,
 )
-from lasa_runner import Executor, run_tasks  # noqa: E402
-from lasa_summary import write_csv, write_summary  # noqa: E402
-from lasa_tasks import (  # noqa: E402,F401
+from common.lasa_runner import Executor, run_tasks  # noqa: E402
+from common.lasa_summary import write_csv, write_summary  # noqa: E402
+from common.lasa_tasks import (  # noqa: E402,F401
     CONDITIONS, FIELDS, FULL_C, MAIN_CONDITIONS, PAPER_CONDITIONS, PROTOCOLS, QUICK_C,
     QUICK_SHAPES, fit_model, make_estimator, make_tasks, run_task,
 )

@@ -62,7 +62,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from lasa_rollouts import arrival_ratios, demo_arrays, rollouts  # noqa: E402
+from common.lasa_rollouts import arrival_ratios, demo_arrays, rollouts  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402

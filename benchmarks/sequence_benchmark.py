@@ -40,13 +40,13 @@ from lpv_estimators.datasets import make_lasa_sequence
 from lpv_estimators.metrics import dtw_distance
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from recorded_chains import chain_lasa_demos  # noqa: E402
+from common.recorded_chains import chain_lasa_demos  # noqa: E402
 
 try:
-    from sequence_baselines import fit_gaussian_hmm
+    from common.sequence_baselines import fit_gaussian_hmm
 except ImportError:  # hmmlearn missing, or run from another directory
     try:
-        from benchmarks.sequence_baselines import fit_gaussian_hmm
+        from benchmarks.common.sequence_baselines import fit_gaussian_hmm
     except ImportError:
         fit_gaussian_hmm = None
 

@@ -46,7 +46,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from lasa_rollouts import (  # noqa: E402
+from common.lasa_rollouts import (  # noqa: E402
     arrival_ratios, demo_arrays, far_start_metrics, rollouts,
 )
 

@@ -46,8 +46,8 @@ from types import SimpleNamespace
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _protocol import PROTOCOLS, write_results  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: common
+from common.peer_protocol import PROTOCOLS, write_results  # noqa: E402
 
 
 K, SEED = 7, 0

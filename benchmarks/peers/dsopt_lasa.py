@@ -33,7 +33,7 @@ The 26 single-pattern shapes, ``load_lasa(name, subsample=2)``, x* = the true
 attractor. ``full``: fit on the 7 demos, evaluate on the 7; ``split``: fit on
 demos 0-3, evaluate on demos 4-6. Rollouts: RK4 from each evaluated demo's
 first sample at that demo's median time step for the demo's length
-(``benchmarks/lasa_rollouts.rollouts``); ``dtw`` is the mean over the
+(``benchmarks/common/lasa_rollouts.rollouts``); ``dtw`` is the mean over the
 evaluated demos of ``dtw_distance(demo, rollout)``. ``velocity_rmse`` is on
 the training data. ``fit_s`` is the wall clock of the mixture fit plus
 ``begin()``. ``max_lmi_eig`` = max over k of the largest eigenvalue of
@@ -57,8 +57,8 @@ from pathlib import Path
 import numpy as np
 from sklearn.mixture import GaussianMixture
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _protocol import PROTOCOLS, write_results  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: common
+from common.peer_protocol import PROTOCOLS, write_results  # noqa: E402
 
 
 K, SEED = 7, 0

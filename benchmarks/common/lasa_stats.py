@@ -12,7 +12,7 @@ import datetime
 
 import numpy as np
 
-from lasa_tasks import CONDITIONS, LEARNED_VS_IDENTITY, PAPER_CONDITIONS, PROTOCOLS
+from .lasa_tasks import CONDITIONS, LEARNED_VS_IDENTITY, PAPER_CONDITIONS, PROTOCOLS
 
 
 def truthy(v):

@@ -13,8 +13,8 @@ import warnings
 
 import numpy as np
 
-from lasa_cache import package_fingerprint
-from lasa_rollouts import (
+from .lasa_cache import package_fingerprint
+from .lasa_rollouts import (
     ARRIVAL_HORIZON, CONVERGENCE_TOL, FAR_DISTANCE, ROLLOUT_HORIZON, demo_arrays,
     far_start_metrics, rollout_metrics,
 )

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import joblib
 
-import lasa_cache
-from lasa_stats import fmt_time
-from lasa_tasks import execute, expected_cost
+from . import lasa_cache
+from .lasa_stats import fmt_time
+from .lasa_tasks import execute, expected_cost
 
 # The modules a dask scheduler and worker import to run execute(), in dependency order.
 WORKER_MODULES = ("lasa_cache.py", "lasa_rollouts.py", "lasa_tasks.py")

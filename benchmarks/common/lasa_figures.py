@@ -7,9 +7,9 @@ executor as the sweep (local processes or the dask cluster).
 
 import numpy as np
 
-from lasa_rollouts import demo_arrays, rollouts
-from lasa_stats import values_of
-from lasa_tasks import MAIN_CONDITIONS, load_shape
+from .lasa_rollouts import demo_arrays, rollouts
+from .lasa_stats import values_of
+from .lasa_tasks import MAIN_CONDITIONS, load_shape
 from lpv_estimators.metrics import attractor_error
 
 FIG2_SHAPES = ["Angle", "CShape", "GShape", "Sshape"]

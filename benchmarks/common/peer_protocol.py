@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
-from lasa_rollouts import demo_arrays, rollouts  # noqa: E402
+from .lasa_rollouts import demo_arrays, rollouts  # noqa: E402
 
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
 from lpv_estimators.metrics import dtw_distance, velocity_rmse  # noqa: E402

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from lasa_rollouts import ARRIVAL_HORIZON, CONVERGENCE_TOL, FAR_DISTANCE, ROLLOUT_HORIZON
-from lasa_stats import (
+from .lasa_rollouts import ARRIVAL_HORIZON, CONVERGENCE_TOL, FAR_DISTANCE, ROLLOUT_HORIZON
+from .lasa_stats import (
     evaluate_claims, fmt_p, fmt_time, learned_vs_identity, med_iqr, truthy, values_of,
 )
-from lasa_tasks import COLUMNS, CONDITIONS, FIELDS
+from .lasa_tasks import COLUMNS, CONDITIONS, FIELDS
 
 
 def _fits(n):
