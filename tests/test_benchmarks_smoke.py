@@ -193,3 +193,24 @@ def test_an_unknown_shape_is_a_usage_error(script, option):
     assert run.returncode == 2
     assert "invalid choice: 'Foo'" in run.stderr and "Angle" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+SCRIPTS = sorted([*BENCH.parent.glob("*.py"), *(BENCH.parent / "peers").glob("*.py")])
+
+
+def test_only_runnable_scripts_stand_at_the_top_level():
+    """Helpers live in ``benchmarks/common/``; every other file is a script."""
+    assert len(SCRIPTS) >= 10
+    for path in SCRIPTS:
+        assert 'if __name__ == "__main__":' in path.read_text(), path.name
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: p.name)
+def test_every_script_prints_its_help(path):
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, str(path), "--help"], capture_output=True, text=True,
+                         timeout=120, cwd=path.parent)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith(f"usage: {path.name}") and "Traceback" not in run.stderr

@@ -127,13 +127,22 @@ class Executor:
         upload instead of adding one (Client.upload_file would register new
         plugins per call).
         """
+        import tempfile
+        import zipfile
+
         from distributed.diagnostics.plugin import SchedulerUploadFile, UploadFile
 
+        # the modules are a package (common.lasa_tasks, ...): uploaded as one zip
+        # archive, which dask puts on sys.path (a plugin reads the file when made)
         here = Path(__file__).resolve().parent
-        for name in WORKER_MODULES:
+        with tempfile.TemporaryDirectory() as tmp:
+            archive = Path(tmp) / f"{here.name}.zip"
+            with zipfile.ZipFile(archive, "w") as z:
+                for name in ("__init__.py", *WORKER_MODULES):
+                    z.write(here / name, f"{here.name}/{name}")
             for plugin in (SchedulerUploadFile, UploadFile):
-                self.client.register_plugin(plugin(str(here / name)),
-                                            name=f"lpv-estimators-benchmark-{name}")
+                self.client.register_plugin(plugin(str(archive)),
+                                            name=f"lpv-estimators-benchmark-{here.name}")
 
     def __exit__(self, *exc):
         if self.client is not None:
@@ -188,7 +197,7 @@ def _from_this_folder(module, name):
     workers across ``joblib.Parallel`` calls) could not import it. The
     returned closure is pickled by value and puts the folder on the path first.
     """
-    folder = str(Path(__file__).resolve().parent)
+    folder = str(Path(__file__).resolve().parents[1])  # benchmarks/, above common/
 
     def call(item):
         import importlib

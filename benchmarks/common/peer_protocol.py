@@ -8,18 +8,15 @@ and ``P`` its Lyapunov matrix.
 """
 
 import csv
-import sys
 import traceback
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
-from .lasa_rollouts import demo_arrays, rollouts  # noqa: E402
+from lpv_estimators.datasets import lasa_shape_names, load_lasa
+from lpv_estimators.metrics import dtw_distance, velocity_rmse
 
-from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.metrics import dtw_distance, velocity_rmse  # noqa: E402
+from .lasa_rollouts import demo_arrays, rollouts
 
 PROTOCOLS = {"full": (range(7), range(7)), "split": (range(4), range(4, 7))}
 FIELDS = ["shape", "protocol", "fit_s", "dtw", "velocity_rmse", "max_lmi_eig", "certified", "K"]
