@@ -86,3 +86,31 @@ def test_pages_need_no_network(html):
     fonts = html / "_static" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2"
     assert len(list(fonts.glob("*.woff"))) >= 20
     assert (html / "_static" / "lpv.css").is_file()
+
+
+def _literal_block(page, first_line):
+    """The literal block of ``docs/<page>`` that starts at ``first_line``, dedented."""
+    text = (ROOT / "docs" / page).read_text(encoding="utf-8")
+    lines = []
+    for line in text[text.index(first_line):].splitlines():
+        if line and not line.startswith("    "):
+            break
+        lines.append(line[4:])
+    return "\n".join(lines)
+
+
+def test_the_sequence_snippet_states_todays_numbers():
+    """The numbers in the comments of the first snippet of ``sequences.rst`` are a run's."""
+    import numpy as np
+
+    code = _literal_block("sequences.rst", "    import numpy as np\n    from lpv_estimators import")
+    namespace = {}
+    exec(code, namespace)
+    seq, model, labels = namespace["seq"], namespace["model"], namespace["labels"]
+    n_demos, n_samples = re.search(r"# (\d+) demonstrations, (\d+) samples", code).groups()
+    assert (len(np.unique(seq.sequence_ids)), len(seq.data)) == (int(n_demos), int(n_samples))
+    accuracy = re.search(r"# ([0-9.]+) in this example", code).group(1)
+    assert f"{(labels == seq.subtasks).mean():.3f}" == accuracy
+    errors = re.search(r"# ([0-9.]+), ([0-9.]+) and ([0-9.]+) mm", code).groups()
+    distances = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
+    assert [f"{d:.2g}" for d in distances] == [f"{float(e):.2g}" for e in errors]
