@@ -33,6 +33,14 @@ from lpv_estimators import HMMLPVSequencer, StableLPVRegressor, estimate_n_subta
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 
 
+def at_grid_edge(search, name, values, advice):
+    """A note when cross-validation picked the largest value of the grid."""
+    best = search.best_params_[name]
+    if best == max(values):
+        print(f"  note: {name.split('__')[-1]}={best} is the largest value of the grid, "
+              f"so the grid does not show where the score peaks; {advice}")
+
+
 def select_components(shape):
     lasa = load_lasa(shape, subsample=10)
     grid = {"n_components": [3, 5, 7]}
@@ -47,6 +55,8 @@ def select_components(shape):
         print(f"  C={params['n_components']}: R^2 = {mean:.3f} +- {std:.3f}, "
               f"BIC = {model.bic(lasa.data, lasa.target):.0f}")
     print(f"  best: {search.best_params_}")
+    at_grid_edge(search, "n_components", grid["n_components"],
+                 "extend the grid upward before taking it.")
     return search
 
 
@@ -71,6 +81,10 @@ def select_subtasks(shapes):
         print(f"  S={params['n_subtasks']}: {mean:.3f}")
     print(f"  best: {search.best_params_}; the same search through a Pipeline over S in [2, 3]: "
           f"{piped.best_params_}")
+    at_grid_edge(search, "n_subtasks", grid["n_subtasks"],
+                 "the held-out likelihood rises with S on trajectories (more states in "
+                 "sequence fit a path better), so cross-validation cannot choose S: count "
+                 "the subtasks with estimate_n_subtasks instead (below).")
     bic = {S: HMMLPVSequencer(n_subtasks=S, n_components=3, max_iter=200, random_state=0)
            .fit(X, y, sequence_ids=ids).bic(X, y, sequence_ids=ids) for S in grid["n_subtasks"]}
     print(f"  lowest BIC: S={min(bic, key=bic.get)}; "
