@@ -114,3 +114,32 @@ def test_the_sequence_snippet_states_todays_numbers():
     errors = re.search(r"# ([0-9.]+), ([0-9.]+) and ([0-9.]+) mm", code).groups()
     distances = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
     assert [f"{d:.2g}" for d in distances] == [f"{float(e):.2g}" for e in errors]
+
+
+def _sci(x):
+    """``1e-09`` -> ``1e-9``, ``1e+12`` -> ``1e12``: how the pages write a tolerance."""
+    return f"{x:.0e}".replace("e-0", "e-").replace("e+", "e")
+
+
+def test_the_export_page_states_the_readers_limits_and_tolerances():
+    """The limits table and the tolerances of docs/export.rst are the reader's constants."""
+    from lpv_estimators import export, policy
+    from lpv_estimators.policy import evaluator
+
+    text = (ROOT / "docs" / "export.rst").read_text(encoding="utf-8")
+    for name in ("MAX_STATE", "MAX_ALPHA", "MAX_FEATURES", "MAX_COMPONENTS", "MAX_SUBTASKS",
+                 "MAX_NUMBERS", "MAX_WARP_STEPS"):
+        row = re.search(rf"^``{name}``\s+([0-9,]+)\s", text, flags=re.M)
+        assert row, f"{name} is not in the limits table"
+        assert int(row.group(1).replace(",", "")) == getattr(policy, name), name
+    assert re.search(r"^``max_bytes``\s+64 MiB\s", text, flags=re.M)
+    assert export.MAX_BYTES == 64 * 2**20
+    for phrase in (f"summing to 1 to ``{_sci(evaluator._SUM_TOL)}``",
+                   f"symmetric (to ``{_sci(evaluator._SYM_TOL)}`` relative)",
+                   f"condition number above ``{_sci(evaluator._MAX_CONDITION)}``",
+                   f"(eq. 21, to ``{_sci(evaluator.EQ_TOL)}`` relative)",
+                   f"(more than ``{_sci(evaluator.ROUNDING)}`` of the largest eigenvalue",
+                   f"tolerance of ``{_sci(evaluator._CERT_TOL)}``"):
+        assert phrase in " ".join(text.split()), phrase
+    assert f"``schema_version`` {evaluator.SCHEMA_VERSION}" in text or \
+        f"version {evaluator.SCHEMA_VERSION}" in text
