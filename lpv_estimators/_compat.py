@@ -37,10 +37,13 @@ class _Existing(importlib.abc.Loader):
         self.target = target
 
     def create_module(self, spec):
-        return importlib.import_module(self.target)
+        module = importlib.import_module(self.target)
+        self.spec = module.__spec__
+        return module
 
     def exec_module(self, module):
-        pass
+        # the import system has just set __spec__ to the old path's: the module keeps its own
+        module.__spec__ = self.spec
 
 
 class RenamedModules(importlib.abc.MetaPathFinder):

@@ -140,5 +140,7 @@ def test_renamed_modules_point_at_the_code():
     import importlib
 
     for old, new in RENAMED.items():
-        assert importlib.import_module(f"lpv_estimators.{old}") is \
-            importlib.import_module(f"lpv_estimators.{new}")
+        module = importlib.import_module(f"lpv_estimators.{old}")
+        assert module is importlib.import_module(f"lpv_estimators.{new}")
+        # the module keeps its own identity (a relative import in it would warn otherwise)
+        assert module.__spec__.name == module.__name__ == f"lpv_estimators.{new}"
