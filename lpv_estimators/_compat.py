@@ -61,6 +61,11 @@ class RenamedModules(importlib.abc.MetaPathFinder):
 
 
 def install(package):
-    """Register the finder once for ``package`` (the top-level package's name)."""
+    """Register the finder once for ``package`` (the top-level package's name).
+
+    It goes first on ``sys.meta_path``, so that a stale copy of an old module
+    left elsewhere on the path (an editable or an older install) cannot shadow
+    the code it was renamed to.
+    """
     if not any(isinstance(f, RenamedModules) for f in sys.meta_path):
-        sys.meta_path.append(RenamedModules(package))
+        sys.meta_path.insert(0, RenamedModules(package))

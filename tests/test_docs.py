@@ -124,7 +124,7 @@ def _sci(x):
 def test_the_export_page_states_the_readers_limits_and_tolerances():
     """The limits table and the tolerances of docs/export.rst are the reader's constants."""
     from lpv_estimators import export, policy
-    from lpv_estimators.policy import evaluator
+    from lpv_estimators.policy import schema
 
     text = (ROOT / "docs" / "export.rst").read_text(encoding="utf-8")
     for name in ("MAX_STATE", "MAX_ALPHA", "MAX_FEATURES", "MAX_COMPONENTS", "MAX_SUBTASKS",
@@ -134,12 +134,12 @@ def test_the_export_page_states_the_readers_limits_and_tolerances():
         assert int(row.group(1).replace(",", "")) == getattr(policy, name), name
     assert re.search(r"^``max_bytes``\s+64 MiB\s", text, flags=re.M)
     assert export.MAX_BYTES == 64 * 2**20
-    for phrase in (f"summing to 1 to ``{_sci(evaluator._SUM_TOL)}``",
-                   f"symmetric (to ``{_sci(evaluator._SYM_TOL)}`` relative)",
-                   f"condition number above ``{_sci(evaluator._MAX_CONDITION)}``",
-                   f"(eq. 21, to ``{_sci(evaluator.EQ_TOL)}`` relative)",
-                   f"(more than ``{_sci(evaluator.ROUNDING)}`` of the largest eigenvalue",
-                   f"tolerance of ``{_sci(evaluator._CERT_TOL)}``"):
+    for phrase in (f"summing to 1 to ``{_sci(schema._SUM_TOL)}``",
+                   f"symmetric (to ``{_sci(schema._SYM_TOL)}`` relative)",
+                   f"condition number above ``{_sci(schema._MAX_CONDITION)}``",
+                   f"(eq. 21, to ``{_sci(schema.EQ_TOL)}`` relative)",
+                   f"(more than ``{_sci(schema.ROUNDING)}`` of the largest eigenvalue",
+                   f"tolerance of ``{_sci(schema._CERT_TOL)}``"):
         assert phrase in " ".join(text.split()), phrase
-    assert f"``schema_version`` {evaluator.SCHEMA_VERSION}" in text or \
-        f"version {evaluator.SCHEMA_VERSION}" in text
+    assert f"``schema_version`` {schema.SCHEMA_VERSION}" in text or \
+        f"version {schema.SCHEMA_VERSION}" in text

@@ -147,7 +147,7 @@ violation. Nothing is repaired, renormalised or defaulted.
   the expected shape, never recursively.
 
 The structural part of these checks is numpy-only,
-``lpv_estimators.policy.evaluator.check_policy`` (re-exported here as
+``lpv_estimators.policy.schema.check_policy`` (re-exported here as
 :func:`check_policy`), so that the reference evaluator validates its input
 without the package; :func:`from_dict` adds the checks that need it.
 """
@@ -162,11 +162,12 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..policy.lyapunov import LyapunovConstraint
 from ..policy.fitted import MixturePolicy, SequencePolicy, scheduling_mode
-from ..policy.evaluator import (
+from ..policy.evaluator import SequenceController, mixture_velocity, scheduling_vector
+from ..policy.lyapunov import whitened_margins
+from ..policy.schema import (
     EQ_TOL, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
-    READABLE_VERSIONS, ROUNDING, SCHEMA, SCHEMA_VERSION, SequenceController, check_policy,
-    check_schema, check_warp_certificate, float_array, mixture_velocity, scheduling_vector,
-    whitened_margins,
+    READABLE_VERSIONS, ROUNDING, SCHEMA, SCHEMA_VERSION, check_policy, check_schema,
+    check_warp_certificate, float_array,
 )
 from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.warped import WarpedPolicy
@@ -427,7 +428,7 @@ def _check_consistency(cls, params, checked):
 def _validated(d):
     """Validate an exported policy completely; returns ``(cls, params, checked)``.
 
-    ``checked`` is :func:`~lpv_estimators.policy.evaluator.check_policy`'s result
+    ``checked`` is :func:`~lpv_estimators.policy.schema.check_policy`'s result
     (every key, type, shape, sign and size, within the limits, before any
     conversion); on top of it: the hyperparameters against the estimator's
     ``_parameter_constraints``, the exact certificate of every block, and the

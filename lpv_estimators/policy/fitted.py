@@ -1,4 +1,4 @@
-"""Fitted-policy objects: the one home of the equations a fitted model evaluates.
+"""Fitted-policy objects: the arrays of a fitted model and the equations it evaluates.
 
 * :class:`MixturePolicy` -- one stable Gaussian-mixture LPV system, eq. 6
   (:mod:`.mixture`):

@@ -1,0 +1,582 @@
+"""The policy schema: its constants, its size limits, and the validation of a policy.
+
+The schema is written by :func:`lpv_estimators.export.to_dict` (``schema_version``
+3, whose ``StableLPVRegressor`` block may carry a ``"warp"``; versions 2 and 1
+are read too, their blocks without ``warp``, version 1's without
+``lyapunov_matrix``: ``P = I``). A policy file is untrusted input:
+:func:`check_policy` validates an exported dictionary before anything evaluates
+it (every key, type, shape, sign and size, the sizes against the limits
+``MAX_*`` *before* any nested list becomes an array, and the stability
+certificate), raising ``ValueError`` that names the field; it never repairs
+anything. The reference evaluator (:mod:`.evaluator`) calls it;
+:func:`lpv_estimators.export.from_dict` calls it too and adds the checks that
+need the package (the estimator's own hyperparameter constraints, the exact
+certificate, consistency with the hyperparameters). ``docs/export.rst`` states
+these rules; ``tests/test_docs.py`` holds its numbers to the constants here.
+"""
+
+import math
+
+import numpy as np
+
+from .lyapunov import whitened_margins
+from .sequence import transition_matrix
+from .warp import STEP_BOUND, TranslationWarp
+
+__all__ = [
+    "EQ_TOL", "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE",
+    "MAX_SUBTASKS", "MAX_WARP_STEPS", "READABLE_VERSIONS", "ROUNDING", "SCHEMA",
+    "SCHEMA_VERSION", "check_policy", "check_schema", "check_warp_certificate", "float_array",
+]
+
+#: The ``"schema"`` of every exported policy.
+SCHEMA = "lpv-estimators/policy"
+#: The version :func:`lpv_estimators.export.to_dict` writes.
+SCHEMA_VERSION = 3
+#: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I;
+#: versions 1-2: no ``warp``).
+READABLE_VERSIONS = (1, 2, 3)
+_ESTIMATORS = ("StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer")
+_SCHEDULING = {"StableLPVRegressor": ("state", "extra_columns", "all_columns"),
+               "SEDSRegressor": ("state",),
+               "HMMLPVSequencer": ("state", "extra_columns")}
+_TOPOLOGIES = ("left-to-right", "periodic")
+
+# ------------------------------------------------------------------ size limits
+#: Largest state dimension ``n`` a policy may have.
+MAX_STATE = 100
+#: Largest scheduling dimension ``m`` (the dimension of ``alpha``).
+MAX_ALPHA = 100
+#: Largest ``n_features_in`` (state columns plus scheduling columns).
+MAX_FEATURES = MAX_STATE + MAX_ALPHA
+#: Largest number of components ``C`` of one mixture block.
+MAX_COMPONENTS = 1000
+#: Largest number of subtasks ``S`` of a sequence policy.
+MAX_SUBTASKS = 100
+#: Largest number of steps of a warp (schema version 3).
+MAX_WARP_STEPS = 10_000
+#: Largest number of floats in all the arrays of a policy together, computed
+#: from ``n``, ``m``, ``C`` and ``S`` before any array is converted.
+MAX_NUMBERS = 4_000_000
+
+# relative tolerances of the value checks (a file holds exact floats; these
+# only absorb the rounding of a writer that recomputes a value)
+_SUM_TOL = 1e-9           # weights, startprob: |sum - 1| <= 1e-9
+_SYM_TOL = 1e-9           # |M - M^T| <= 1e-9 max |M|, per matrix
+EQ_TOL = 1e-9             # termination means vs attractors
+_MAX_CONDITION = 1e12     # lambda_max(P) / lambda_min(P): beyond it, no certificate
+ROUNDING = 1e-12          # a margin below 1e-12 |N + N^T| is rounding, not a certificate
+_CERT_TOL = 1e-9          # the evaluator's certificate check, relative (from_dict: exact)
+
+
+def _name(where, key):
+    """The field name of ``key`` inside the container ``where`` (``""``: top level)."""
+    return f"{where}[{key!r}]" if where else key
+
+
+def _check_keys(obj, where, required, optional=()):
+    """``obj`` is a dict with every required key and no unknown key."""
+    if not isinstance(obj, dict):
+        raise ValueError(f"{where} must be a JSON object (a dict), got {type(obj).__name__}.")
+    for key in required:
+        if key not in obj:
+            raise ValueError(f"{_name(where, key)} is missing (a required key).")
+    unknown = [k for k in obj if k not in required and k not in optional]
+    if unknown:
+        shown = ", ".join(repr(k) for k in unknown[:5]) + (", ..." if len(unknown) > 5 else "")
+        raise ValueError(f"{where or 'The policy'} has unknown key(s) {shown}; unknown keys "
+                         "are rejected.")
+
+
+def _is_real(value):
+    return isinstance(value, (int, float, np.integer, np.floating)) \
+        and not isinstance(value, (bool, np.bool_))
+
+
+def _real(value, field, *, low=None, high=None, closed=True):
+    """A finite number (not a bool), optionally in ``[low, high]`` (or the open interval)."""
+    if not _is_real(value):
+        raise ValueError(f"{field} must be a number, got {type(value).__name__}.")
+    try:
+        value = float(value)
+    except OverflowError:
+        value = math.inf
+    if not math.isfinite(value):
+        raise ValueError(f"{field} must be finite, got {value!r}.")
+    below = low is not None and (value < low if closed else value <= low)
+    above = high is not None and (value > high if closed else value >= high)
+    if below or above:
+        if high is None:
+            bound = f"{'>=' if closed else '>'} {low:g}"
+        else:
+            lo, hi = ("[", "]") if closed else ("(", ")")
+            bound = f"in {lo}{low:g}, {high:g}{hi}"
+        raise ValueError(f"{field} must be {bound}, got {value!r}.")
+    return value
+
+
+def _integer(value, field, low, high):
+    if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{field} must be an integer, got {type(value).__name__}.")
+    if not low <= value <= high:
+        raise ValueError(f"{field} must be in [{low}, {high}], got {value!r}.")
+    return int(value)
+
+
+def _choice(value, field, options):
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{field} must be one of {', '.join(map(repr, options))}, got "
+                         f"{value!r}.")
+    return value
+
+
+def _boolean(value, field):
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{field} must be true or false, got {type(value).__name__}.")
+    return bool(value)
+
+
+def _length(value, field, low, high, what):
+    """The length of a list field, checked against ``[low, high]`` before conversion."""
+    if isinstance(value, np.ndarray) and value.ndim >= 1:
+        size = value.shape[0]
+    elif isinstance(value, (list, tuple)):
+        size = len(value)
+    else:
+        raise ValueError(f"{field} must be a list, got {type(value).__name__}.")
+    if not low <= size <= high:
+        raise ValueError(f"{field} has {size} {what}; the limit is [{low}, {high}].")
+    return size
+
+
+_NUMBER_TYPES = {}
+
+
+def _number_type(t):
+    ok = _NUMBER_TYPES.get(t)
+    if ok is None:
+        ok = issubclass(t, (int, float, np.integer, np.floating)) \
+            and not issubclass(t, (bool, np.bool_))
+        _NUMBER_TYPES[t] = ok
+    return ok
+
+
+def float_array(value, shape, field):
+    """``value`` as a finite float64 array of exactly ``shape``, or a ValueError.
+
+    The nesting is walked level by level against the expected shape (so the
+    work is bounded by ``shape``, a wrong depth is reported, and nothing
+    recurses); only numbers (not bools, strings or None) are accepted as
+    leaves. The conversion is ``np.array(..., dtype=float64)``: exact.
+    """
+    described = f"({', '.join(map(str, shape))}{',' if len(shape) == 1 else ''})"
+
+    def fail(found):
+        raise ValueError(f"{field} must be a nested list of numbers of shape {described}; "
+                         f"{found}.")
+
+    level = [value]
+    for depth, size in enumerate(shape):
+        below = []
+        for node in level:
+            if isinstance(node, np.ndarray):
+                if node.dtype.kind not in "iuf" or node.shape != tuple(shape[depth:]):
+                    fail(f"found an array of shape {node.shape} and dtype {node.dtype} "
+                         f"at depth {depth}")
+                node = node.tolist()
+            if not isinstance(node, (list, tuple)):
+                fail(f"found {type(node).__name__} where a list was expected (depth {depth})")
+            if len(node) != size:
+                fail(f"found a list of length {len(node)} at depth {depth}")
+            below.extend(node)
+        level = below
+    bad = [t for t in set(map(type, level)) if not _number_type(t)]
+    if bad:
+        fail(f"found {bad[0].__name__} where a number was expected (depth {len(shape)})")
+    try:
+        array = np.array(level, dtype=np.float64).reshape(shape)
+    except OverflowError:
+        raise ValueError(f"{field} must be finite (a number overflows float64).") from None
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{field} must be finite.")
+    return array
+
+
+def _probabilities(value, shape, field, *, positive):
+    p = float_array(value, shape, field)
+    if positive and not np.all(p > 0):
+        raise ValueError(f"{field} must be positive (every weight > 0).")
+    if not np.all(p >= 0):
+        raise ValueError(f"{field} must be non-negative.")
+    total = float(np.sum(p))
+    if not abs(total - 1.0) <= _SUM_TOL:
+        raise ValueError(f"{field} must sum to 1 (to {_SUM_TOL:g}), got {total!r}; it is "
+                         "rejected, not renormalised.")
+    return p
+
+
+def _has_cholesky(S):
+    try:
+        np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _spd(value, shape, field):
+    """A stack (or one) of finite, symmetric, positive definite matrices."""
+    M = float_array(value, shape, field)
+    stack = M.reshape((-1,) + M.shape[-2:])
+    T = np.swapaxes(stack, -1, -2)
+    scale = np.max(np.abs(stack), axis=(1, 2))
+    asymmetric = np.max(np.abs(stack - T), axis=(1, 2)) > _SYM_TOL * scale
+    sym = 0.5 * (stack + T)
+    definite = np.linalg.eigvalsh(sym)[:, 0] > 0
+    if definite.all():                          # and a Cholesky factor: what is evaluated
+        try:
+            np.linalg.cholesky(sym)
+        except np.linalg.LinAlgError:
+            definite = np.array([_has_cholesky(S) for S in sym])
+    for k in np.flatnonzero(asymmetric | ~definite)[:1]:
+        item = field if M.ndim == 2 else f"{field}[{k}]"
+        if asymmetric[k]:
+            raise ValueError(f"{item} must be symmetric (to {_SYM_TOL:g} relative).")
+        if not definite[k]:
+            raise ValueError(f"{item} must be positive definite.")
+    return M
+
+
+def _block_arrays(estimator, version):
+    required = ["attractor", "A", "weights", "means", "covariances"]
+    if version >= 2:
+        required.append("lyapunov_matrix")
+    if estimator == "SEDSRegressor":
+        required += ["joint_means", "joint_covariances"]
+    else:
+        required += ["noise_covariances", "inverse_covariances"]
+    # "time_scale": the unit of time in which eps is dimensionless (default 1);
+    # a version-1 block may carry the (then validated) "lyapunov_matrix"
+    optional = ["time_scale"] + (["lyapunov_matrix"] if version == 1 else [])
+    if version >= 3 and estimator == "StableLPVRegressor":
+        optional.append("warp")  # x_dot = J_Phi(x)^{-1} f(Phi(x)), f this block
+    return required, optional
+
+
+_WARP_KEYS = ["centers", "widths", "displacements"]
+
+
+def _warp_steps(block, where):
+    """The number of steps of a block's warp (0 without), checked before any conversion."""
+    if "warp" not in block:
+        return 0
+    field = _name(where, "warp")
+    _check_keys(block["warp"], field, _WARP_KEYS)
+    return _length(block["warp"]["widths"], _name(field, "widths"), 0, MAX_WARP_STEPS,
+                   "warp steps")
+
+
+def _check_warp(warp, where, n, K):
+    """Convert and check a warp block: shapes, finite, ``rho_j > 0``."""
+    field = _name(where, "warp")
+    if K == 0:
+        for key in _WARP_KEYS:
+            if warp[key] != []:
+                raise ValueError(f"{_name(field, key)} must be an empty list (no steps).")
+        return TranslationWarp.identity(n)
+    widths = float_array(warp["widths"], (K,), _name(field, "widths"))
+    if np.any(widths <= 0):
+        raise ValueError(f"{_name(field, 'widths')} must be positive.")
+    return TranslationWarp(float_array(warp["centers"], (K, n), _name(field, "centers")),
+                           widths, float_array(warp["displacements"], (K, n),
+                                                _name(field, "displacements")))
+
+
+def check_warp_certificate(warp, where):
+    """Every step ``rho_j |v_j| < exp(1/2) / sqrt(2)`` (strictly): ``Phi`` is invertible."""
+    slack = warp.slack()
+    if slack.size and not slack.min() > 0:
+        j = int(np.argmin(slack))
+        raise ValueError(
+            f"{_name(where, 'warp')} step {j} violates its invertibility bound: rho |v| = "
+            f"{(1 - slack[j]) * STEP_BOUND:.6g} >= exp(1/2) / sqrt(2) = {STEP_BOUND:.6g}.")
+
+
+def _block_numbers(estimator, C, n, m):
+    count = n + C * n * n + n * n + C + C * m + C * m * m
+    if estimator == "SEDSRegressor":
+        return count + C * 2 * n + C * 4 * n * n
+    return count + 2 * C * n * n
+
+
+def _check_block(block, where, estimator, n, m, C):
+    """Convert and check the arrays of one mixture block (keys already checked)."""
+    out = {"where": where}
+    out["attractor"] = float_array(block["attractor"], (n,), _name(where, "attractor"))
+    out["A"] = float_array(block["A"], (C, n, n), _name(where, "A"))
+    if "lyapunov_matrix" in block:
+        P = _spd(block["lyapunov_matrix"], (n, n), _name(where, "lyapunov_matrix"))
+        w = np.linalg.eigvalsh(0.5 * (P + P.T))
+        if w[-1] > _MAX_CONDITION * w[0]:
+            raise ValueError(f"{_name(where, 'lyapunov_matrix')} is too ill-conditioned "
+                             f"(condition number {w[-1] / w[0]:.3g} > {_MAX_CONDITION:g}) "
+                             "to certify anything.")
+        out["lyapunov_matrix"] = P
+    out["weights"] = _probabilities(block["weights"], (C,), _name(where, "weights"),
+                                    positive=True)
+    out["means"] = float_array(block["means"], (C, m), _name(where, "means"))
+    out["covariances"] = _spd(block["covariances"], (C, m, m), _name(where, "covariances"))
+    if estimator == "SEDSRegressor":
+        out["joint_means"] = float_array(block["joint_means"], (C, 2 * n),
+                                          _name(where, "joint_means"))
+        out["joint_covariances"] = _spd(block["joint_covariances"], (C, 2 * n, 2 * n),
+                                        _name(where, "joint_covariances"))
+    else:
+        for key in ("noise_covariances", "inverse_covariances"):
+            out[key] = _spd(block[key], (C, n, n), _name(where, key))
+    out["time_scale"] = (_real(block["time_scale"], _name(where, "time_scale"), low=0.0,
+                               closed=False)
+                         if "time_scale" in block else 1.0)
+    if "warp" in block:
+        out["warp"] = _check_warp(block["warp"], where, n, _warp_steps(block, where))
+    return out
+
+
+def _check_certificate(block, n, eps):
+    """``A_c^T P + P A_c >= (eps / time_scale) P`` for every ``c``, to rounding."""
+    where = block["where"]
+    P = block.get("lyapunov_matrix", np.eye(n))
+    w = whitened_margins(block["A"], P) * block["time_scale"]
+    margin, scale = float(w[:, 0].min()), float(np.max(np.abs(w)))
+    if not (margin >= eps - _CERT_TOL * max(eps, scale) and margin > ROUNDING * scale):
+        form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
+                if "lyapunov_matrix" not in block
+                else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
+        raise ValueError(f"{where}['A'] violates the stability certificate {form}: margin "
+                         f"{margin:.6g} < eps = {eps:.6g}.")
+    if "warp" in block:
+        check_warp_certificate(block["warp"], where)
+    return margin
+
+
+def _fit_info_keys(estimator):
+    keys = ["stability_margin", "lower_bound", "n_iter", "converged"]
+    if estimator == "SEDSRegressor":
+        keys += ["max_repair", "objective_value"]
+    return keys
+
+
+def check_policy(policy, *, certificate=True):
+    """Validate an exported policy, an untrusted input, and return its arrays.
+
+    Checks, in this order, raising ``ValueError`` naming the field at the
+    first violation (nothing is repaired or renormalised):
+
+    * the top level: ``schema``, a readable ``schema_version`` (1, 2 or 3), a
+      known ``estimator``; every required key present and no unknown key
+      (``feature_names_in`` is the one optional key, ``simulation`` is
+      required for a sequence and rejected otherwise);
+    * ``n_state`` an integer in ``[1, MAX_STATE]``, ``n_features_in`` in
+      ``[n_state, MAX_FEATURES]``, ``scheduling`` one of the estimator's modes
+      and consistent with them (``"state"``: ``n_features_in == n_state``;
+      ``"extra_columns"``: more columns than the state), the scheduling
+      dimension ``m`` at most ``MAX_ALPHA``, ``output_1d`` a bool (true only
+      for ``n_state == 1``), ``package_version`` a string,
+      ``feature_names_in`` a list of ``n_features_in`` strings;
+    * ``hyperparameters`` an object whose ``eps`` is a positive finite number
+      (the other hyperparameters are the estimator's business, checked by
+      :func:`lpv_estimators.export.from_dict`), ``fit_info`` exactly its
+      keys with the right types;
+    * the sizes ``C`` (``len(weights)`` of each block, at most
+      ``MAX_COMPONENTS``) and ``S`` (``len(subtasks)``, at most
+      ``MAX_SUBTASKS``) and the total count of numbers they imply (at most
+      ``MAX_NUMBERS``), *before* any array is converted;
+    * every array: shape, numbers only, finite; weights positive and
+      ``startprob`` non-negative, each summing to 1 (to ``1e-9``);
+      covariances (also noise, inverse, joint and termination covariances)
+      and ``lyapunov_matrix`` symmetric (``1e-9`` relative) and positive
+      definite (``lyapunov_matrix`` with condition number at most ``1e12``);
+      ``time_scale`` (optional, default 1) positive; a ``warp`` (version 3,
+      ``StableLPVRegressor`` only): ``centers`` (K, n), ``widths`` (K,)
+      positive, ``displacements`` (K, n), ``K <= MAX_WARP_STEPS``;
+    * a sequence: ``topology``, ``transmat`` equal to the topology's,
+      ``termination_means`` equal to the subtask attractors (eq. 21, to
+      ``1e-9`` relative); ``simulation``: ``eps_corr > 0``,
+      ``min_rate >= 0``, ``0 < switch_tol < 1``;
+    * with ``certificate=True``, every block's
+      ``A_c^T P + P A_c >= (eps / time_scale) P`` (``P = I`` for a version-1
+      block), to a relative rounding tolerance of ``1e-9``, and a margin
+      above rounding (``1e-12`` of the largest eigenvalue); with a warp, every
+      step's ``rho_j |v_j| < exp(1/2) / sqrt(2)`` (strictly).
+
+    Parameters
+    ----------
+    policy : dict
+        An exported policy (:func:`lpv_estimators.export.to_dict`).
+    certificate : bool, default=True
+        Check the stability certificates too.
+
+    Returns
+    -------
+    dict
+        ``estimator``, ``version``, ``n_state``, ``n_features_in``,
+        ``n_alpha``, ``scheduling``, ``eps``, ``blocks`` (one dict of float
+        arrays per mixture block, with its ``where`` and ``time_scale``),
+        ``sequence`` (the sequence arrays, or None) and ``simulation`` (or None).
+    """
+    estimator, version = check_schema(policy)
+    sequence = estimator == "HMMLPVSequencer"
+    n, p, mode, m = _check_dimensions(policy, estimator)
+    eps = _check_hyperparameters_and_fit_info(policy, estimator)
+    top = policy["policy"]
+    raw_blocks, sizes = _check_sizes(top, estimator, version, n, m)
+    blocks = [_check_block(block, where, estimator, n, m, C)
+              for (block, where), C in zip(raw_blocks, sizes)]
+    out = {"estimator": estimator, "version": version, "n_state": n, "n_features_in": p,
+           "n_alpha": m, "scheduling": mode, "eps": eps, "blocks": blocks,
+           "sequence": None, "simulation": None}
+    if sequence:
+        out["sequence"] = _check_sequence(top, blocks, n)
+        out["simulation"] = _check_simulation(policy["simulation"])
+    if certificate:
+        for block in blocks:
+            _check_certificate(block, n, eps)
+    return out
+
+
+def check_schema(policy):
+    """The schema, a readable version and a known estimator; returns ``(estimator, version)``.
+
+    Also every required top-level key present and no unknown one.
+    """
+    if not isinstance(policy, dict) or policy.get("schema") != SCHEMA:
+        raise ValueError(f"Not an exported policy: expected 'schema': {SCHEMA!r}.")
+    version = policy.get("schema_version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise ValueError(f"Unsupported schema_version {version!r}; this reader knows versions "
+                         f"{', '.join(map(str, READABLE_VERSIONS))}.")
+    estimator = policy.get("estimator")
+    if not isinstance(estimator, str) or estimator not in _ESTIMATORS:
+        raise ValueError(f"Unknown estimator {estimator!r}.")
+    sequence = estimator == "HMMLPVSequencer"
+    required = ["schema", "schema_version", "estimator", "package_version", "n_state",
+                "n_features_in", "scheduling", "output_1d", "hyperparameters", "fit_info",
+                "policy"] + (["simulation"] if sequence else [])
+    _check_keys(policy, "", required, optional=("feature_names_in",))
+    return estimator, version
+
+
+def _check_dimensions(policy, estimator):
+    """``n_state``, ``n_features_in``, ``scheduling`` and ``m``, and the fields tied to them."""
+    n = _integer(policy["n_state"], "n_state", 1, MAX_STATE)
+    p = _integer(policy["n_features_in"], "n_features_in", n, MAX_FEATURES)
+    mode = _choice(policy["scheduling"], "scheduling", _SCHEDULING[estimator])
+    if mode == "state" and p != n:
+        raise ValueError(f"scheduling 'state' (alpha = the state) needs n_features_in == "
+                         f"n_state, got {p} and {n}.")
+    if mode == "extra_columns" and p == n:
+        raise ValueError("scheduling 'extra_columns' needs n_features_in > n_state (there "
+                         "are no extra columns).")
+    m = {"state": n, "extra_columns": p - n, "all_columns": p}[mode]
+    if m > MAX_ALPHA:
+        raise ValueError(f"The scheduling dimension m = {m} exceeds the limit "
+                         f"{MAX_ALPHA}.")
+    if _boolean(policy["output_1d"], "output_1d") and n != 1:
+        raise ValueError(f"output_1d is true but n_state = {n} (a 1-D target has one "
+                         "state dimension).")
+    if not isinstance(policy["package_version"], str):
+        raise ValueError("package_version must be a string.")
+    if "feature_names_in" in policy:
+        names = policy["feature_names_in"]
+        if not isinstance(names, (list, tuple)) or len(names) != p \
+                or not all(isinstance(f, str) for f in names):
+            raise ValueError(f"feature_names_in must be a list of n_features_in = {p} "
+                             "strings.")
+    return n, p, mode, m
+
+
+def _check_hyperparameters_and_fit_info(policy, estimator):
+    """``hyperparameters['eps']`` (returned) and ``fit_info``'s keys and types."""
+    hyper = policy["hyperparameters"]
+    if not isinstance(hyper, dict):
+        raise ValueError("hyperparameters must be a JSON object (a dict).")
+    if "eps" not in hyper:
+        raise ValueError("hyperparameters['eps'] is missing (a required key).")
+    eps = _real(hyper["eps"], "hyperparameters['eps']", low=0.0, closed=False)
+
+    info = policy["fit_info"]
+    keys = _fit_info_keys(estimator)
+    _check_keys(info, "fit_info", keys)
+    for key in keys:
+        field = _name("fit_info", key)
+        if key == "n_iter":
+            _integer(info[key], field, 0, 2**63 - 1)
+        elif key == "converged":
+            _boolean(info[key], field)
+        else:
+            _real(info[key], field, low=0.0 if key == "max_repair" else None)
+    return eps
+
+
+def _check_sizes(top, estimator, version, n, m):
+    """The blocks' keys and sizes ``C`` (and ``S``), and the count of numbers they imply,
+    before any array is converted: returns ``[(block, where)]`` and the ``C`` of each."""
+    # ---- sizes first: nothing is converted before the work is known to be bounded
+    block_required, block_optional = _block_arrays(estimator, version)
+    sequence = estimator == "HMMLPVSequencer"
+    if sequence:
+        _check_keys(top, "policy", ["topology", "subtasks", "termination_means",
+                                    "termination_covariances", "startprob", "transmat"])
+        topology = _choice(top["topology"], "policy['topology']", _TOPOLOGIES)
+        S = _length(top["subtasks"], "policy['subtasks']", 1, MAX_SUBTASKS, "subtasks")
+        raw_blocks = [(b, f"policy['subtasks'][{s}]") for s, b in enumerate(top["subtasks"])]
+    else:
+        raw_blocks = [(top, "policy")]
+    sizes, count = [], 0
+    for block, where in raw_blocks:
+        _check_keys(block, where, block_required, block_optional)
+        C = _length(block["weights"], _name(where, "weights"), 1, MAX_COMPONENTS,
+                    "components")
+        sizes.append(C)
+        count += _block_numbers(estimator, C, n, m) + _warp_steps(block, where) * (2 * n + 1)
+    if sequence:
+        count += S * (n + n * n + 1 + S)
+    if count > MAX_NUMBERS:
+        raise ValueError(f"The policy holds {count} numbers, more than the limit "
+                         f"{MAX_NUMBERS}.")
+    return raw_blocks, sizes
+
+
+def _check_sequence(top, blocks, n):
+    """The arrays of a sequence policy (keys and ``S`` already checked)."""
+    S = len(blocks)
+    topology = top["topology"]
+    attractors = np.array([b["attractor"] for b in blocks])
+    means = float_array(top["termination_means"], (S, n), "policy['termination_means']")
+    scale = max(1.0, float(np.max(np.abs(attractors))))
+    if not np.max(np.abs(means - attractors)) <= EQ_TOL * scale:
+        raise ValueError("policy['termination_means'] must equal the subtask attractors "
+                         f"(eq. 21; to {EQ_TOL:g} relative).")
+    transmat = float_array(top["transmat"], (S, S), "policy['transmat']")
+    if not np.array_equal(transmat, transition_matrix(S, topology)):
+        raise ValueError(f"policy['transmat'] does not match the {topology!r} topology.")
+    return {
+        "topology": topology,
+        "termination_means": means,
+        "termination_covariances": _spd(top["termination_covariances"], (S, n, n),
+                                        "policy['termination_covariances']"),
+        "startprob": _probabilities(top["startprob"], (S,), "policy['startprob']",
+                                    positive=False),
+        "transmat": transmat,
+    }
+
+
+def _check_simulation(sim):
+    """The ``simulation`` block of a sequence policy: ``eps_corr``, ``min_rate``, ``switch_tol``."""
+    _check_keys(sim, "simulation", ["eps_corr", "min_rate", "switch_tol"])
+    return {
+        "eps_corr": _real(sim["eps_corr"], "simulation['eps_corr']", low=0.0,
+                          closed=False),
+        "min_rate": _real(sim["min_rate"], "simulation['min_rate']", low=0.0),
+        "switch_tol": _real(sim["switch_tol"], "simulation['switch_tol']", low=0.0,
+                            high=1.0, closed=False),
+    }
