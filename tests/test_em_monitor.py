@@ -73,3 +73,25 @@ def test_monitor_prints_at_verbose_2(capsys):
     monitor.report(-0.5)
     assert capsys.readouterr().out.split("\n")[:2] == ["  iteration 1: -1.00000",
                                                        "  iteration 2: -0.50000"]
+
+
+def test_an_lpv_run_carries_its_state_from_m_step_to_m_step():
+    """LPVRun: the first M-step at construction, then E/M steps on its own state;
+    the attractor's shift is recorded from the second inverse step on."""
+    from lpv_estimators.lpv.em import EMSettings, LPVRun
+
+    rng = np.random.default_rng(0)
+    state = rng.standard_normal((200, 2))
+    velocity = -state @ np.array([[1.0, 0.5], [-0.5, 1.0]]).T
+    resp = np.eye(2)[rng.integers(0, 2, 200)]
+    settings = EMSettings(eps=1e-3, eps_inv=1e-3, reg_covar=1e-6, solver="osqp",
+                          attractor_init="mean")
+    run = LPVRun(state, state, velocity, resp, settings)
+    assert run.memory.attractor_shift == np.inf          # the first step sets no shift
+    bound, resp = run.expectation()
+    assert np.isfinite(bound) and np.allclose(resp.sum(axis=1), 1.0)
+    before = run.params.attractor.copy()
+    run.maximization(resp)
+    assert run.memory.attractor_shift == pytest.approx(np.linalg.norm(run.params.attractor - before))
+    assert run.expectation()[0] >= bound - 1e-9          # EM on a linear system: no decrease
+

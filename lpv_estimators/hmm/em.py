@@ -23,9 +23,9 @@ from .handovers import handover_cuts
 from .._core.threads import one_thread, sklearn_lock
 
 __all__ = [
-    "BaumWelchSettings", "emission_logs", "fit_baum_welch", "fit_termination_precision",
-    "Segmentation", "floor_probabilities", "handover_labels", "hmm_e_step", "initial_labels",
-    "log_start", "order_clusters", "piece_ends",
+    "BaumWelchRun", "BaumWelchSettings", "Segmentation", "SequenceModel", "emission_logs",
+    "fit_baum_welch", "fit_termination_precision", "floor_probabilities", "handover_labels",
+    "hmm_e_step", "initial_labels", "log_start", "order_clusters", "piece_ends",
 ]
 
 # ----------------------------------------------------------------------------
@@ -398,8 +398,8 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
 
     Returns
     -------
-    params, cuts, term_prec, prior_cov, startprob
-        The first model.
+    params, memories, term_prec, prior_cov, startprob
+        The first model (``memories``: each subtask's :class:`~lpv_estimators.lpv.em.MStepMemory`).
     priors : list of (H, g) or None
         The attractor priors.
     caps : list of float
@@ -407,7 +407,7 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
     """
     S, C = config.n_subtasks, config.n_components
     N = alpha.shape[0]
-    params, cuts, term_prec, prior_cov, priors, caps = [], [], [], [], [], []
+    params, memories, term_prec, prior_cov, priors, caps = [], [], [], [], [], []
     step = step_lengths(state, starts)
     for s in range(S):
         idx = np.flatnonzero(labels == s)
@@ -434,14 +434,115 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
             H = 2.0 * at_end.sum() * term_prec[s]
             penalty = (H, -H @ state[at_end].mean(axis=0))
             prior = attractor_prior(state, at_end, arrival_step(step, at_end))
-        p, ck = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission, {},
-                       first=True, attractor_penalty=add_penalties(penalty, prior))
+        p, memory = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission,
+                           first=True, attractor_penalty=add_penalties(penalty, prior))
         params.append(p)
-        cuts.append(ck)
+        memories.append(memory)
         priors.append(prior)
     counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
     startprob = floor_probabilities(counts / counts.sum())
-    return params, cuts, np.array(term_prec), prior_cov, startprob, priors, caps
+    return params, memories, np.array(term_prec), prior_cov, startprob, priors, caps
+
+
+@dataclass
+class SequenceModel:
+    """An HMM-LPV model in standardized units: what one Baum-Welch run fits.
+
+    Attributes
+    ----------
+    subtasks : list of LPVParams
+        The subtasks' LPV systems.
+    termination_precisions : ndarray of shape (S, n, n)
+        ``Sigma_b,s^{-1}`` of each subtask's termination policy (eq. 14).
+    startprob : ndarray of shape (S,)
+        Initial subtask probabilities.
+    """
+
+    subtasks: list
+    termination_precisions: np.ndarray
+    startprob: np.ndarray
+
+
+class BaumWelchRun:
+    """The state of one Baum-Welch run between its E- and M-steps.
+
+    Built from the ``run``-th initial segmentation and the first model on it
+    (:func:`_initial_model`); then :meth:`expectation` and
+    :meth:`maximization` are :func:`em_loop`'s two steps. Besides the model
+    it holds what the M-steps reuse: each subtask's
+    :class:`~lpv_estimators.lpv.em.MStepMemory`, the termination priors and
+    caps, the attractor priors, and the last E-step's end events.
+    """
+
+    def __init__(self, alpha, state, velocity, starts, config, rng, run):
+        init = initial_labels(alpha, state, velocity, starts, config, rng, run)
+        (self.subtasks, self.memories, self.term_prec, self.prior_cov, self.startprob,
+         self.priors, self.caps) = _initial_model(alpha, state, velocity, starts, init.labels,
+                                                  config, rng, init.ends)
+        self.alpha, self.state, self.velocity = alpha, state, velocity
+        self.starts, self.config = starts, config
+        self.end_weights = None  # (N, S) end events of the last E-step
+
+    def _is_last_of_chain(self, s):
+        return self.config.topology == "left-to-right" and s == self.config.n_subtasks - 1
+
+    def expectation(self):
+        """``(mean log-likelihood, (gamma, stay, move, component responsibilities))``."""
+        log_b, comp_resp = emission_logs(self.alpha, self.state, self.velocity, self.subtasks)
+        means = np.array([p.attractor for p in self.subtasks])
+        ll, gamma, stay, move = hmm_e_step(log_b, self.state, means, self.term_prec,
+                                           log_start(self.startprob), self.starts,
+                                           self.config.topology)
+        return float(ll.sum() / self.alpha.shape[0]), (gamma, stay, move, comp_resp)
+
+    def _end_penalty(self, s):
+        # eq. 21 couples the attractor to the termination mean: the end
+        # events' term sum_i w_end_i (xi_i - xi*)^T P_b (xi_i - xi*)
+        if self._is_last_of_chain(s):
+            return None
+        w = self.end_weights[:, s]
+        total = w.sum()
+        if total <= _MIN_WEIGHT:
+            return None
+        H = 2.0 * total * self.term_prec[s]
+        return H, -H @ (w @ self.state / total)
+
+    def maximization(self, statistics):
+        """Update the model from an E-step's ``statistics``."""
+        gamma, stay, move, comp_resp = statistics
+        config = self.config
+        self.end_weights = move
+        self.startprob = floor_probabilities(gamma[self.starts[:-1]].mean(axis=0))
+        for s in range(config.n_subtasks):
+            rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
+            if len(rows) < 2:
+                continue
+            resp = gamma[rows, s, None] * comp_resp[s][rows]
+            self.subtasks[s], self.memories[s] = m_step(
+                self.alpha[rows], self.state[rows], self.velocity[rows], resp,
+                self.subtasks[s], config.emission, self.memories[s],
+                attractor_penalty=add_penalties(self._end_penalty(s), self.priors[s]))
+        for s in range(config.n_subtasks):
+            if self._is_last_of_chain(s):
+                continue  # the last subtask never ends
+            rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
+            if len(rows) == 0:
+                continue
+            self.term_prec[s] = fit_termination_precision(
+                self.state[rows] - self.subtasks[s].attractor, move[rows, s], stay[rows, s],
+                self.term_prec[s], self.prior_cov[s], config.termination_prior,
+                max_eig=self.caps[s],
+            )
+
+    def model(self):
+        return SequenceModel(self.subtasks, self.term_prec, self.startprob)
+
+    def diagnostics(self):
+        """The solver diagnostics of every subtask's M-steps, merged."""
+        merged = SolverDiagnostics(self.config.emission.solver)
+        for memory in self.memories:
+            merged.merge(memory.diagnostics)
+        return merged
 
 
 def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
@@ -450,63 +551,9 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
     Returns
     -------
     EMResult
-        ``params`` is a dict with the subtasks' ``LPVParams``, the termination
-        precisions and the initial probabilities.
+        ``params`` is the fitted :class:`SequenceModel`.
     """
-    init = initial_labels(alpha, state, velocity, starts, config, rng, run)
-    params, cuts, term_prec, prior_cov, startprob, priors, caps = _initial_model(
-        alpha, state, velocity, starts, init.labels, config, rng, init.ends)
-    S, N = config.n_subtasks, alpha.shape[0]
-    end_weights = None
-
-    def e_step():
-        log_b, comp_resp = emission_logs(alpha, state, velocity, params)
-        means = np.array([p.attractor for p in params])
-        ll, gamma, stay, move = hmm_e_step(log_b, state, means, term_prec,
-                                           log_start(startprob), starts, config.topology)
-        return float(ll.sum() / N), (gamma, stay, move, comp_resp)
-
-    def end_penalty(s):
-        # eq. 21 couples the attractor to the termination mean: the end
-        # events' term sum_i w_end_i (xi_i - xi*)^T P_b (xi_i - xi*)
-        if config.topology == "left-to-right" and s == S - 1:
-            return None
-        w = end_weights[:, s]
-        total = w.sum()
-        if total <= _MIN_WEIGHT:
-            return None
-        H = 2.0 * total * term_prec[s]
-        return H, -H @ (w @ state / total)
-
-    def m_step_all(statistics):
-        nonlocal startprob
-        nonlocal end_weights
-        gamma, stay, move, comp_resp = statistics
-        end_weights = move
-        startprob = floor_probabilities(gamma[starts[:-1]].mean(axis=0))
-        for s in range(S):
-            rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
-            if len(rows) < 2:
-                continue
-            resp = gamma[rows, s, None] * comp_resp[s][rows]
-            params[s], cuts[s] = m_step(alpha[rows], state[rows], velocity[rows], resp,
-                                        params[s], config.emission, cuts[s],
-                                        attractor_penalty=add_penalties(end_penalty(s),
-                                                                        priors[s]))
-        for s in range(S):
-            if config.topology == "left-to-right" and s == S - 1:
-                continue  # the last subtask never ends
-            rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
-            if len(rows) == 0:
-                continue
-            term_prec[s] = fit_termination_precision(
-                state[rows] - params[s].attractor, move[rows, s], stay[rows, s],
-                term_prec[s], prior_cov[s], config.termination_prior, max_eig=caps[s],
-            )
-
-    monitor = em_loop(e_step, m_step_all, config.max_iter, config.tol, config.verbose)
-    diagnostics = SolverDiagnostics(config.emission.solver)
-    for ck in cuts:
-        diagnostics.merge(ck["diagnostics"])
-    return EMResult(dict(params=params, term_prec=term_prec, startprob=startprob), monitor,
-                    diagnostics)
+    bw = BaumWelchRun(alpha, state, velocity, starts, config, rng, run)
+    monitor = em_loop(bw.expectation, bw.maximization, config.max_iter, config.tol,
+                      config.verbose)
+    return EMResult(bw.model(), monitor, bw.diagnostics())

@@ -326,7 +326,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         scheduling = "state" if quasi else "extra_columns"
         fitted = best.params
         subtasks = []
-        for params in fitted["params"]:
+        for params in fitted.subtasks:
             p = scaler.to_data_units(params)
             A, _ = p.constraint.certify(p.A, self.eps / scaler.time_scale)
             subtasks.append(MixturePolicy(
@@ -335,10 +335,10 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 time_scale=scaler.time_scale,
                 noise_covariances=p.noise_covariances,
                 inverse_covariances=p.inverse_covariances))
-        cov = np.linalg.inv(fitted["term_prec"]) * scaler.scale ** 2
+        cov = np.linalg.inv(fitted.termination_precisions) * scaler.scale ** 2
         policy = SequencePolicy(
             subtasks, np.array([p.attractor for p in subtasks]),  # eq. 21: mu_b,s = xi*_s
-            0.5 * (cov + np.swapaxes(cov, 1, 2)), fitted["startprob"], self.topology,
+            0.5 * (cov + np.swapaxes(cov, 1, 2)), fitted.startprob, self.topology,
             scheduling=scheduling, output_1d=y_1d)
         return self._publish(policy, n_features,
                              lower_bound=best.lower_bound - scaler.log_jacobian(n_state),

@@ -79,6 +79,24 @@ class EMSettings:
     lyapunov_margin: float = 0.02  # relative decay rate the P-step asks of V
 
 
+@dataclass
+class MStepMemory:
+    """What an M-step of one EM run hands to the next.
+
+    The cutting planes of each constrained least squares (per component,
+    their warm start: :func:`~lpv_estimators._core.stable_qp.solve_stable_lsq`),
+    how far the last inverse step moved the attractor (once below
+    ``EMSettings.attractor_tol`` the attractor and ``P`` are kept), and the
+    run's solver diagnostics.
+    """
+
+    diagnostics: SolverDiagnostics
+    forward_cuts: list | None = None
+    inverse_cuts: list | None = None
+    lyapunov_cuts: list | None = None
+    attractor_shift: float = np.inf
+
+
 def _moments(resp, U, Y):
     """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``.
 
@@ -463,10 +481,11 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
     return scale
 
 
-def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
+def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=False,
            attractor_penalty=None, features=None, lyapunov_rows=None):
-    """One full M-step; returns new parameters and the updated cuts.
+    """One full M-step; returns new parameters and the updated :class:`MStepMemory`.
 
+    ``memory``: the previous M-step's of the same run (None: a new one).
     ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
     attractor step (see :func:`m_step_inverse`). ``features``: the samples'
     :class:`~lpv_estimators.lpv.features.QuadraticFeatures` (built when not
@@ -485,14 +504,15 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
     attractor = params.attractor
     inverse_cov = params.inverse_covariances
     mode = settings.attractor_estimator
-    settled = cuts.get("attractor_shift", np.inf) < settings.attractor_tol
+    memory = memory if memory is not None else MStepMemory(SolverDiagnostics(settings.solver))
+    settled = memory.attractor_shift < settings.attractor_tol
     lyapunov_matrix = params.lyapunov_matrix
-    diagnostics = cuts.setdefault("diagnostics", SolverDiagnostics(settings.solver))
+    diagnostics = memory.diagnostics
     if settings.lyapunov == "learned" and (first or not settled):
         # P depends on the data and the attractor only: refreshed while it moves
-        lyapunov_matrix, cuts["lyapunov"] = m_step_lyapunov(
+        lyapunov_matrix, memory.lyapunov_cuts = m_step_lyapunov(
             state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
-            lyapunov_matrix, cuts.get("lyapunov"), margin=settings.lyapunov_margin,
+            lyapunov_matrix, memory.lyapunov_cuts, margin=settings.lyapunov_margin,
             diagnostics=diagnostics, subset=lyapunov_rows)
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
@@ -514,15 +534,15 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
             resp_inv = np.where(resting[:, None], 0.0, resp_inv)
         previous = attractor
         M_inv = features.moments(resp_inv)
-        attractor, B, cuts["inverse"] = m_step_inverse(
+        attractor, B, memory.inverse_cuts = m_step_inverse(
             state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
-            cuts.get("inverse"), constraint=constraint, diagnostics=diagnostics,
+            memory.inverse_cuts, constraint=constraint, diagnostics=diagnostics,
             attractor_penalty=attractor_penalty,
             moments=(M_inv[:, 0, 0], M_inv[:, 0, v], M_inv[:, 0, x], M_inv[:, v, v],
                      M_inv[:, x, v]),
         )
         if not first:
-            cuts["attractor_shift"] = float(np.linalg.norm(attractor - previous))
+            memory.attractor_shift = float(np.linalg.norm(attractor - previous))
         # maximum-likelihood Sigma_c under the (scaled) residual model
         zero = np.zeros_like(attractor)
         inverse_cov = residual_covariances(
@@ -533,16 +553,16 @@ def m_step(alpha, state, velocity, resp, params, settings, cuts, first=False,
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
     sdd = _centred(M, x, x, attractor, attractor)
     svd = _centred(M, v, x, np.zeros_like(attractor), attractor)
-    A, cuts["forward"] = m_step_forward(
+    A, memory.forward_cuts = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
-        cuts.get("forward"), constraint=constraint, diagnostics=diagnostics,
+        memory.forward_cuts, constraint=constraint, diagnostics=diagnostics,
         moments=(sdd, svd),
     )
     noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,
                   inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)
-    return new, cuts
+    return new, memory
 
 
 def sink_point(state, velocity, n_candidates=2000, ends=None):
@@ -620,6 +640,39 @@ def initial_params(state, resp, settings, velocity=None):
     )
 
 
+class LPVRun:
+    """The state of one LPV-EM run between its E- and M-steps.
+
+    Built with the first M-step (from initial responsibilities); then
+    :meth:`expectation` and :meth:`maximization` are :func:`em_loop`'s two
+    steps. ``params`` (:class:`LPVParams`) and ``memory``
+    (:class:`MStepMemory`) are the run's current parameters and what the
+    next M-step starts from; ``features`` and ``lyapunov_rows`` depend on the
+    samples only and serve every step.
+    """
+
+    def __init__(self, alpha, state, velocity, resp, settings):
+        self.samples = (alpha, state, velocity)
+        self.settings = settings
+        self.features = QuadraticFeatures(alpha, state, velocity)
+        self.lyapunov_rows = lyapunov_subset(state)
+        initial = initial_params(state, resp, settings, velocity=velocity)
+        self.params, self.memory = self._m_step(resp, initial, None, first=True)
+
+    def _m_step(self, resp, params, memory, first=False):
+        return m_step(*self.samples, resp, params, self.settings, memory, first=first,
+                      features=self.features, lyapunov_rows=self.lyapunov_rows)
+
+    def expectation(self):
+        """``(lower bound, responsibilities)`` at the current parameters."""
+        resp, lower_bound = e_step(*self.samples, self.params, self.features)
+        return lower_bound, resp
+
+    def maximization(self, resp):
+        """Update the parameters from the responsibilities ``resp``."""
+        self.params, self.memory = self._m_step(resp, self.params, self.memory)
+
+
 def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     """Run LPV-EM from initial responsibilities.
 
@@ -628,20 +681,6 @@ def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     EMResult
         ``params`` (LPVParams) and the mean per-sample log-likelihood at them.
     """
-    params = initial_params(state, resp, settings, velocity=velocity)
-    cuts = {}
-    fixed = dict(features=QuadraticFeatures(alpha, state, velocity),
-                 lyapunov_rows=lyapunov_subset(state))
-    params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, first=True,
-                          **fixed)
-
-    def e_step_at_params():
-        resp, lower_bound = e_step(alpha, state, velocity, params, fixed["features"])
-        return lower_bound, resp
-
-    def m_step_at_resp(resp):
-        nonlocal params, cuts
-        params, cuts = m_step(alpha, state, velocity, resp, params, settings, cuts, **fixed)
-
-    monitor = em_loop(e_step_at_params, m_step_at_resp, max_iter, tol)
-    return EMResult(params, monitor, cuts["diagnostics"])
+    run = LPVRun(alpha, state, velocity, resp, settings)
+    monitor = em_loop(run.expectation, run.maximization, max_iter, tol)
+    return EMResult(run.params, monitor, run.memory.diagnostics)
