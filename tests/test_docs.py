@@ -86,3 +86,60 @@ def test_pages_need_no_network(html):
     fonts = html / "_static" / "mathjax" / "output" / "chtml" / "fonts" / "woff-v2"
     assert len(list(fonts.glob("*.woff"))) >= 20
     assert (html / "_static" / "lpv.css").is_file()
+
+
+def _literal_block(page, first_line):
+    """The literal block of ``docs/<page>`` that starts at ``first_line``, dedented."""
+    text = (ROOT / "docs" / page).read_text(encoding="utf-8")
+    lines = []
+    for line in text[text.index(first_line):].splitlines():
+        if line and not line.startswith("    "):
+            break
+        lines.append(line[4:])
+    return "\n".join(lines)
+
+
+def test_the_sequence_snippet_states_todays_numbers():
+    """The numbers in the comments of the first snippet of ``sequences.rst`` are a run's."""
+    import numpy as np
+
+    code = _literal_block("sequences.rst", "    import numpy as np\n    from lpv_estimators import")
+    namespace = {}
+    exec(code, namespace)
+    seq, model, labels = namespace["seq"], namespace["model"], namespace["labels"]
+    n_demos, n_samples = re.search(r"# (\d+) demonstrations, (\d+) samples", code).groups()
+    assert (len(np.unique(seq.sequence_ids)), len(seq.data)) == (int(n_demos), int(n_samples))
+    accuracy = re.search(r"# ([0-9.]+) in this example", code).group(1)
+    assert f"{(labels == seq.subtasks).mean():.3f}" == accuracy
+    errors = re.search(r"# ([0-9.]+), ([0-9.]+) and ([0-9.]+) mm", code).groups()
+    distances = np.linalg.norm(model.attractors_ - seq.attractors, axis=1)
+    assert [f"{d:.2g}" for d in distances] == [f"{float(e):.2g}" for e in errors]
+
+
+def _sci(x):
+    """``1e-09`` -> ``1e-9``, ``1e+12`` -> ``1e12``: how the pages write a tolerance."""
+    return f"{x:.0e}".replace("e-0", "e-").replace("e+", "e")
+
+
+def test_the_export_page_states_the_readers_limits_and_tolerances():
+    """The limits table and the tolerances of docs/export.rst are the reader's constants."""
+    from lpv_estimators import export, policy
+    from lpv_estimators.policy import schema
+
+    text = (ROOT / "docs" / "export.rst").read_text(encoding="utf-8")
+    for name in ("MAX_STATE", "MAX_ALPHA", "MAX_FEATURES", "MAX_COMPONENTS", "MAX_SUBTASKS",
+                 "MAX_NUMBERS", "MAX_WARP_STEPS"):
+        row = re.search(rf"^``{name}``\s+([0-9,]+)\s", text, flags=re.M)
+        assert row, f"{name} is not in the limits table"
+        assert int(row.group(1).replace(",", "")) == getattr(policy, name), name
+    assert re.search(r"^``max_bytes``\s+64 MiB\s", text, flags=re.M)
+    assert export.MAX_BYTES == 64 * 2**20
+    for phrase in (f"summing to 1 to ``{_sci(schema._SUM_TOL)}``",
+                   f"symmetric (to ``{_sci(schema._SYM_TOL)}`` relative)",
+                   f"condition number above ``{_sci(schema._MAX_CONDITION)}``",
+                   f"(eq. 21, to ``{_sci(schema.EQ_TOL)}`` relative)",
+                   f"(more than ``{_sci(schema.ROUNDING)}`` of the largest eigenvalue",
+                   f"tolerance of ``{_sci(schema._CERT_TOL)}``"):
+        assert phrase in " ".join(text.split()), phrase
+    assert f"``schema_version`` {schema.SCHEMA_VERSION}" in text or \
+        f"version {schema.SCHEMA_VERSION}" in text
