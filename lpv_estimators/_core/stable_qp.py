@@ -229,7 +229,7 @@ def _solver_settings(solver, attempt):
     return {}
 
 
-def _with_active_row(P, q, G, h):
+def _with_active_row(H, q, G, h):
     """The QP with one more variable ``t``: ``0.5 t^2 - t`` subject to ``t <= 0``.
 
     The added constraint is active at every optimum (``t = 0``, multiplier
@@ -244,16 +244,16 @@ def _with_active_row(P, q, G, h):
     """
     # built from the CSC arrays and a dense G: scipy.sparse.block_diag took
     # 0.7 ms per solve here, more than OSQP's set-up and solve together
-    P, n = sp.csc_matrix(P), len(q)
-    P_aug = sp.csc_matrix((np.append(P.data, 1.0), np.append(P.indices, n),
-                           np.append(P.indptr, P.indptr[-1] + 1)), shape=(n + 1, n + 1))
+    H, n = sp.csc_matrix(H), len(q)
+    H_aug = sp.csc_matrix((np.append(H.data, 1.0), np.append(H.indices, n),
+                           np.append(H.indptr, H.indptr[-1] + 1)), shape=(n + 1, n + 1))
     G_aug = np.zeros((G.shape[0] + 1, n + 1))
     G_aug[:-1, :-1] = G.toarray() if sp.issparse(G) else G
     G_aug[-1, -1] = 1.0
-    return P_aug, np.append(q, -1.0), sp.csc_matrix(G_aug), np.append(h, 0.0)
+    return H_aug, np.append(q, -1.0), sp.csc_matrix(G_aug), np.append(h, 0.0)
 
 
-def _solve_qp(P, q, G, h, solver, strict=True):
+def _solve_qp(H, q, G, h, solver, strict=True):
     """One QP solve with retries and fallbacks; never returns ``None``.
 
     ``strict=False`` (the QP only refines an answer the caller already has):
@@ -265,13 +265,13 @@ def _solve_qp(P, q, G, h, solver, strict=True):
                              if s != solver and s in qpsolvers.available_solvers]
     if not strict:
         candidates = [solver]
-    P = P if sp.issparse(P) else sp.csc_matrix(P)
+    H = H if sp.issparse(H) else sp.csc_matrix(H)
     n_var = q.shape[0]
     failures = []
     for name in candidates:
         # a failed status is handled here (retry, fall back, raise)
-        problem = qpsolvers.Problem(*(_with_active_row(P, q, G, h) if name == "osqp"
-                                      else (P, q, sp.csc_matrix(G), h)))
+        problem = qpsolvers.Problem(*(_with_active_row(H, q, G, h) if name == "osqp"
+                                      else (H, q, sp.csc_matrix(G), h)))
         for attempt in range(2 if name == "osqp" and strict else 1):
             try:
                 solution = qpsolvers.solve_problem(
@@ -302,10 +302,10 @@ def _block(x, start, n):
 
 
 def solve_stable_lsq(
-    P, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-3, max_rounds=50,
+    hessian, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-3, max_rounds=50,
     constraint=None,
 ):
-    """Minimize ``0.5 z^T P z + q^T z`` subject to block Lyapunov LMIs.
+    """Minimize ``0.5 z^T H z + q^T z`` (``H``: ``hessian``) subject to block Lyapunov LMIs.
 
     Stages. (0) Independent 2 x 2 blocks (the 2-D forward and Lyapunov
     M-steps): the exact optimum in closed form
@@ -326,7 +326,7 @@ def solve_stable_lsq(
 
     Parameters
     ----------
-    P : ndarray of shape (n_variables, n_variables)
+    hessian : ndarray of shape (n_variables, n_variables)
         Symmetric positive semi-definite Hessian.
     q : ndarray of shape (n_variables,)
         Linear term.
@@ -364,7 +364,7 @@ def solve_stable_lsq(
     >>> bool(symmetric_margin(res.x.reshape(2, 2)) >= 0.1)
     True
     """
-    P = 0.5 * (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T)
+    hessian = 0.5 * (np.asarray(hessian, dtype=float) + np.asarray(hessian, dtype=float).T)
     q = np.asarray(q, dtype=float)
     n_var = q.shape[0]
     sizes = {n for _, n in blocks}
@@ -378,11 +378,11 @@ def solve_stable_lsq(
     if len(warm) != len(blocks):
         warm = [BlockWarmStart([]) for _ in blocks]
     cuts = [list(w.directions) for w in warm]
-    # Whiten: with P = L L^T and y = L^T z the QP solver sees an identity
+    # Whiten: with H = L L^T and y = L^T z the QP solver sees an identity
     # Hessian, which first-order solvers such as OSQP converge on quickly.
-    scale = max(np.abs(P).max(), 1e-300)
-    ridge = 1e-10 * max(np.trace(P) / (scale * n_var), 1e-3)
-    H = P / scale + ridge * np.eye(n_var)
+    scale = max(np.abs(hessian).max(), 1e-300)
+    ridge = 1e-10 * max(np.trace(hessian) / (scale * n_var), 1e-3)
+    H = hessian / scale + ridge * np.eye(n_var)
     if n == 2 and starts and _independent_blocks(H, starts, n):
         # on the boundary the optimum's margin is eps up to rounding: aim a relative
         # 1e-9 inside (the repair's cushion), so the margin survives a change of units
@@ -453,7 +453,7 @@ def solve_stable_lsq(
     x_qp, repair_qp = _certified(x_best, starts, constraint, eps)
 
     def objective(z):
-        return 0.5 * z @ P @ z + q @ z
+        return 0.5 * z @ hessian @ z + q @ z
 
     if objective(x_barrier) < objective(x_qp):
         return qp.result(x_barrier, qp.active_cuts(cuts, x_best), repair_barrier, point,

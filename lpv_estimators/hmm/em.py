@@ -306,7 +306,7 @@ def _equal_parts(starts, S, rng):
     return labels
 
 
-def initial_labels(alpha, state, velocity, starts, config, rng, run):
+def initial_labels(alpha, state, velocity, starts, settings, rng, run):
     """Initial subtask of every sample: equal parts, hand-overs or ordered k-means.
 
     Restarts (``run > 0``) jitter the split points / reseed k-means.
@@ -315,10 +315,10 @@ def initial_labels(alpha, state, velocity, starts, config, rng, run):
     -------
     Segmentation
     """
-    S, topology = config.n_subtasks, config.topology
-    if config.init_params == "speed":
+    S, topology = settings.n_subtasks, settings.topology
+    if settings.init_params == "speed":
         return handover_labels(state, velocity, starts, S, topology, rng, run)
-    if config.init_params == "uniform":
+    if settings.init_params == "uniform":
         return Segmentation(_equal_parts(starts, S, rng if run > 0 else None))
     return Segmentation(order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology))
 
@@ -381,7 +381,7 @@ def add_penalties(*penalties):
     return sum(p[0] for p in given), sum(p[1] for p in given)
 
 
-def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=None):
+def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=None):
     """Per-subtask first M-steps from the labels; termination from their spread.
 
     With ``ends`` (samples where a subtask is known to end: a hand-over
@@ -405,7 +405,7 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
     caps : list of float
         The termination precision caps.
     """
-    S, C = config.n_subtasks, config.n_components
+    S, C = settings.n_subtasks, settings.n_components
     N = alpha.shape[0]
     params, memories, term_prec, prior_cov, priors, caps = [], [], [], [], [], []
     step = step_lengths(state, starts)
@@ -428,13 +428,13 @@ def _initial_model(alpha, state, velocity, starts, labels, config, rng, ends=Non
         comp = _kmeans_labels(alpha[idx], C, rng)
         resp = np.zeros((len(idx), C))
         resp[np.arange(len(idx)), comp] = 1.0
-        p0 = initial_params(state[idx], resp, config.emission, velocity=velocity[idx])
+        p0 = initial_params(state[idx], resp, settings.emission, velocity=velocity[idx])
         penalty = prior = None
         if ends is not None and np.any(at_end):
             H = 2.0 * at_end.sum() * term_prec[s]
             penalty = (H, -H @ state[at_end].mean(axis=0))
             prior = attractor_prior(state, at_end, arrival_step(step, at_end))
-        p, memory = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, config.emission,
+        p, memory = m_step(alpha[idx], state[idx], velocity[idx], resp, p0, settings.emission,
                            first=True, attractor_penalty=add_penalties(penalty, prior))
         params.append(p)
         memories.append(memory)
@@ -474,17 +474,17 @@ class BaumWelchRun:
     caps, the attractor priors, and the last E-step's end events.
     """
 
-    def __init__(self, alpha, state, velocity, starts, config, rng, run):
-        init = initial_labels(alpha, state, velocity, starts, config, rng, run)
+    def __init__(self, alpha, state, velocity, starts, settings, rng, run):
+        init = initial_labels(alpha, state, velocity, starts, settings, rng, run)
         (self.subtasks, self.memories, self.term_prec, self.prior_cov, self.startprob,
          self.priors, self.caps) = _initial_model(alpha, state, velocity, starts, init.labels,
-                                                  config, rng, init.ends)
+                                                  settings, rng, init.ends)
         self.alpha, self.state, self.velocity = alpha, state, velocity
-        self.starts, self.config = starts, config
+        self.starts, self.settings = starts, settings
         self.end_weights = None  # (N, S) end events of the last E-step
 
     def _is_last_of_chain(self, s):
-        return self.config.topology == "left-to-right" and s == self.config.n_subtasks - 1
+        return self.settings.topology == "left-to-right" and s == self.settings.n_subtasks - 1
 
     def expectation(self):
         """``(mean log-likelihood, (gamma, stay, move, component responsibilities))``."""
@@ -492,7 +492,7 @@ class BaumWelchRun:
         means = np.array([p.attractor for p in self.subtasks])
         ll, gamma, stay, move = hmm_e_step(log_b, self.state, means, self.term_prec,
                                            log_start(self.startprob), self.starts,
-                                           self.config.topology)
+                                           self.settings.topology)
         return float(ll.sum() / self.alpha.shape[0]), (gamma, stay, move, comp_resp)
 
     def _end_penalty(self, s):
@@ -510,19 +510,19 @@ class BaumWelchRun:
     def maximization(self, statistics):
         """Update the model from an E-step's ``statistics``."""
         gamma, stay, move, comp_resp = statistics
-        config = self.config
+        settings = self.settings
         self.end_weights = move
         self.startprob = floor_probabilities(gamma[self.starts[:-1]].mean(axis=0))
-        for s in range(config.n_subtasks):
+        for s in range(settings.n_subtasks):
             rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
             if len(rows) < 2:
                 continue
             resp = gamma[rows, s, None] * comp_resp[s][rows]
             self.subtasks[s], self.memories[s] = m_step(
                 self.alpha[rows], self.state[rows], self.velocity[rows], resp,
-                self.subtasks[s], config.emission, self.memories[s],
+                self.subtasks[s], settings.emission, self.memories[s],
                 attractor_penalty=add_penalties(self._end_penalty(s), self.priors[s]))
-        for s in range(config.n_subtasks):
+        for s in range(settings.n_subtasks):
             if self._is_last_of_chain(s):
                 continue  # the last subtask never ends
             rows = np.flatnonzero(stay[:, s] + move[:, s] > _MIN_WEIGHT)
@@ -530,7 +530,7 @@ class BaumWelchRun:
                 continue
             self.term_prec[s] = fit_termination_precision(
                 self.state[rows] - self.subtasks[s].attractor, move[rows, s], stay[rows, s],
-                self.term_prec[s], self.prior_cov[s], config.termination_prior,
+                self.term_prec[s], self.prior_cov[s], settings.termination_prior,
                 max_eig=self.caps[s],
             )
 
@@ -539,13 +539,13 @@ class BaumWelchRun:
 
     def diagnostics(self):
         """The solver diagnostics of every subtask's M-steps, merged."""
-        merged = SolverDiagnostics(self.config.emission.solver)
+        merged = SolverDiagnostics(self.settings.emission.solver)
         for memory in self.memories:
             merged.merge(memory.diagnostics)
         return merged
 
 
-def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
+def fit_baum_welch(alpha, state, velocity, starts, settings, rng, run):
     """One Baum-Welch run from the ``run``-th initial segmentation.
 
     Returns
@@ -553,7 +553,7 @@ def fit_baum_welch(alpha, state, velocity, starts, config, rng, run):
     EMResult
         ``params`` is the fitted :class:`SequenceModel`.
     """
-    bw = BaumWelchRun(alpha, state, velocity, starts, config, rng, run)
-    monitor = em_loop(bw.expectation, bw.maximization, config.max_iter, config.tol,
-                      config.verbose)
+    bw = BaumWelchRun(alpha, state, velocity, starts, settings, rng, run)
+    monitor = em_loop(bw.expectation, bw.maximization, settings.max_iter, settings.tol,
+                      settings.verbose)
     return EMResult(bw.model(), monitor, bw.diagnostics())

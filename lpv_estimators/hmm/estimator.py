@@ -300,7 +300,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         quasi = alpha is state
         scaler = Standardizer(state, Y, alpha, quasi)
         z, u, a = scaler.transform(state, Y, alpha)
-        settings = EMSettings(
+        emission = EMSettings(
             eps=self.eps, eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
             attractor_estimator=self.attractor_estimator, lyapunov=self.lyapunov,
@@ -308,15 +308,15 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         init = self.init_params
         if init == "auto":
             init = "speed"
-        config = BaumWelchSettings(
+        settings = BaumWelchSettings(
             n_subtasks=S, n_components=C, topology=self.topology, init_params=init,
-            emission=settings, termination_prior=self.termination_prior,
+            emission=emission, termination_prior=self.termination_prior,
             max_iter=self.max_iter, tol=self.tol, verbose=self.verbose,
         )
         rng = check_random_state(self.random_state)
         # sequential: the restarts share one random generator, in order
         best = best_of_restarts(
-            fit_baum_welch, [(a, z, u, starts, config, rng, run) for run in range(self.n_init)],
+            fit_baum_welch, [(a, z, u, starts, settings, rng, run) for run in range(self.n_init)],
             name="Baum-Welch", verbose=self.verbose,
         )
         return self._store(best, scaler, n_state, y_1d, quasi, X.shape[1])

@@ -224,23 +224,23 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     nk, sv, sx, svv, sxv = moments if moments is not None else _moments(resp, velocity, state)
     n_comp, n = sv.shape
     n_var = n + n_comp * n * n
-    P = np.zeros((n_var, n_var))
+    H = np.zeros((n_var, n_var))
     q = np.zeros(n_var)
     for c in range(n_comp):
         W = weight_matrices[c]
         sl = slice(n + c * n * n, n + (c + 1) * n * n)
         cross = -np.kron(W, sv[c][None, :])  # (n, n*n)
-        P[:n, :n] += nk[c] * W
-        P[:n, sl] = cross
-        P[sl, :n] = cross.T
-        P[sl, sl] = np.kron(W, svv[c])
+        H[:n, :n] += nk[c] * W
+        H[:n, sl] = cross
+        H[sl, :n] = cross.T
+        H[sl, sl] = np.kron(W, svv[c])
         q[:n] -= W @ sx[c]
         q[sl] = (W @ sxv[c]).ravel()
     if attractor_penalty is not None:
-        P[:n, :n] += attractor_penalty[0]
+        H[:n, :n] += attractor_penalty[0]
         q[:n] += attractor_penalty[1]
     blocks = [(n + c * n * n, n) for c in range(n_comp)]
-    res = solve_stable_lsq(P, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
+    res = solve_stable_lsq(H, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
                            constraint=constraint)
     if diagnostics is not None:
         diagnostics.add(res)
@@ -274,10 +274,10 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     violated = np.flatnonzero(constraint.margin(A) < eps)
     if len(violated):
         size = n * n
-        P = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
+        H = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
         q = np.concatenate([(noise_precisions[c] @ svd[c]).ravel() for c in violated])
         blocks = [(k * size, n) for k in range(len(violated))]
-        res = solve_stable_lsq(P, q, blocks, eps=eps, solver=solver,
+        res = solve_stable_lsq(H, q, blocks, eps=eps, solver=solver,
                                cuts=[cuts[c] for c in violated], constraint=constraint)
         if diagnostics is not None:
             diagnostics.add(res)
