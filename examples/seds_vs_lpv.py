@@ -99,6 +99,14 @@ def main(argv=None):
             ax.set_title(f"{name}\nattractor error {att_err:.1f} mm")
             ax.set_xlabel(r"$\xi_1$ (mm)")
             ax.set_ylabel(r"$\xi_2$ (mm)")
+        from matplotlib.lines import Line2D
+
+        fig.legend(handles=[
+            Line2D([], [], color="black", lw=1.2, label="demonstrations"),
+            Line2D([], [], color="tab:blue", lw=1.2, label="streamlines of the learned dynamics"),
+            Line2D([], [], color="tab:red", marker="*", markersize=14, markeredgecolor="black",
+                   ls="none", label="attractor (given or learned)"),
+        ], loc="outside lower center", ncols=3)
         enlarge_small_text(fig)
         show_or_save({f"seds_vs_lpv_{args.shape}.png": fig}, args.output)
 

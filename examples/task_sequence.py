@@ -138,9 +138,12 @@ def main(argv=None):
         label_in_mm(sub_axes)
         enlarge_small_text(sub_fig)
 
-        fig, axes = plt.subplots(1, len(results), figsize=(10, 4.3), layout="constrained")
+        # the paper's trigger alone is printed above, not drawn: without pushes it
+        # draws the same rollouts as the default (the stall guard never fires there)
+        drawn = {name: results[name] for name in ("no perturbation", "pushed every second")}
+        fig, axes = plt.subplots(1, len(drawn), figsize=(10, 4.6), layout="constrained")
         legend = {}                      # one legend under the panels: label -> handle
-        for ax, (name, (traj, subtasks, corrected)) in zip(axes, results.items()):
+        for ax, (name, (traj, subtasks, corrected)) in zip(axes, drawn.items()):
             out = plot_rollouts(traj, subtasks, model=model, corrected=corrected, X=X,
                                 sequence_ids=ids, ax=ax)
             ax.set_title(f"rollouts:\n{name}")
