@@ -181,11 +181,13 @@ def main(argv=None):
         for col, dims in ((2, (0, 1)), (3, (0, 2))):
             ax = fig.add_subplot(grid[col - 1])
             out = plot_streamlines(model, X, sequence_ids=ids, dims=dims, ax=ax, n_grid=60)
+            # the held coordinate goes into the title, not over the field
+            held = out.slice_label.get_text().removeprefix("slice ")
+            out.slice_label.remove()
             ax.set_title(rf"field on the $\xi_{dims[0] + 1}$-$\xi_{dims[1] + 1}$ plane"
-                         "\nthrough the attractor")
+                         f"\nthrough the attractor\n({held} m)")
             ax.set_xlabel(rf"$\xi_{dims[0] + 1}$ (m)")
             ax.set_ylabel(rf"$\xi_{dims[1] + 1}$ (m)")
-            out.slice_label.set_text(out.slice_label.get_text() + " m")
         enlarge_small_text(fig)
         show_or_save({"own_demonstrations_3d.png": fig}, args.output)
 
