@@ -19,7 +19,7 @@ FIG2_LABELS = {"SEDS-unknown": "SEDS, likelihood objective",
                "LPV-EM-unknown": "LPV-EM, P = I (the paper)",
                "LPV-EM-P-unknown": "LPV-EM, learned P"}
 COLORS = {"SEDS-known": "tab:red", "SEDS-unknown": "tab:orange", "LPV-EM-known": "tab:blue",
-          "LPV-EM-unknown": "tab:cyan", "LPV-EM-P-known": "tab:olive",
+          "LPV-EM-unknown": "tab:purple", "LPV-EM-P-known": "tab:olive",
           "LPV-EM-P-unknown": "tab:green", "SEDS-unknown-mse": "tab:brown"}
 
 
@@ -45,16 +45,19 @@ def _c_ticks(ax, cs):
 def figure1(rows, path):
     """Velocity error, training time and attractor error against C (protocol all7).
 
-    Median (line) and interquartile range (band) over shapes, per condition.
+    Median (line) and interquartile range (band) over shapes, per condition;
+    a condition run at one C only (``SEDS-unknown-mse``) is a marker with its
+    interquartile range as an error bar.
     """
     plt = _pyplot()
     p1 = [r for r in rows if r["protocol"] == "all7" and not r.get("error")]
     cs = sorted({int(r["C"]) for r in p1})
     fig, axes = plt.subplots(1, 3, figsize=(11, 4.4), layout="constrained")
-    panels = [("velocity_error", "velocity error (mm/s)", MAIN_CONDITIONS, False),
-              ("fit_time", "training time (s)", MAIN_CONDITIONS, True),
+    every = MAIN_CONDITIONS + ["SEDS-unknown-mse"]
+    panels = [("velocity_error", "velocity error (mm/s)", every, False),
+              ("fit_time", "training time (s)", every, True),
               ("attractor_error", "attractor error (mm), attractor unknown",
-               ["SEDS-unknown", "LPV-EM-unknown", "LPV-EM-P-unknown"], True)]
+               ["SEDS-unknown", "SEDS-unknown-mse", "LPV-EM-unknown", "LPV-EM-P-unknown"], True)]
     handles = {}
     for ax, (key, label, conds, logy) in zip(axes, panels):
         for c in conds:
@@ -65,7 +68,10 @@ def figure1(rows, path):
                 if len(v):
                     q = np.percentile(v, [25, 50, 75])
                     xs.append(C), lo.append(q[0]), med.append(q[1]), hi.append(q[2])
-            if xs:
+            if len(xs) == 1:
+                handles[c] = ax.errorbar(xs, med, yerr=[np.subtract(med, lo), np.subtract(hi, med)],
+                                         fmt="s", color=COLORS[c], label=c, ms=5, capsize=3)
+            elif xs:
                 handles[c], = ax.plot(xs, med, "o-", color=COLORS[c], label=c, ms=4)
                 ax.fill_between(xs, lo, hi, color=COLORS[c], alpha=0.18)
         ax.set_xlabel("number of components C")
@@ -74,9 +80,9 @@ def figure1(rows, path):
         if logy:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    order = [c for c in MAIN_CONDITIONS if c in handles]
+    order = [c for c in every if c in handles]
     fig.legend([handles[c] for c in order], order, loc="outside lower center",
-               ncol=min(len(order), 4), fontsize=9, frameon=False)
+               ncol=min(len(order), 6), fontsize=9, frameon=False)
     n_shapes = len({r["shape"] for r in p1})
     fig.suptitle(f"LASA, {n_shapes} shape{'s' if n_shapes != 1 else ''}, all 7 demos "
                  "(protocol all7):\nmedian (line) and interquartile range (band) over shapes",
