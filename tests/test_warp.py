@@ -11,14 +11,14 @@ from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators._warp import STEP_BOUND, TranslationWarp
-from lpv_estimators._lpv_em import LPVParams
-from lpv_estimators._policy import MixturePolicy
-from lpv_estimators._units import Standardizer
-from lpv_estimators._warp_fit import (
+from lpv_estimators._core.units import Standardizer
+from lpv_estimators.lpv.em import LPVParams
+from lpv_estimators.lpv.warp_fit import (
     _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
     sequence_bounds,
 )
+from lpv_estimators.policy.fitted import MixturePolicy
+from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
 

@@ -1,0 +1,171 @@
+"""The EM driver shared by LPV-EM and HMM-LPV (Baum-Welch).
+
+* :class:`ConvergenceMonitor` -- the history of the lower bound of one run,
+  its stopping rule (the mean per-sample log-likelihood changes by less than
+  ``tol``, as :class:`sklearn.mixture.GaussianMixture`) and the decreases it saw;
+* :func:`em_loop` -- alternate E- and M-steps under a monitor, at most
+  ``max_iter`` times;
+* :func:`best_of_restarts` -- run restarts (in parallel through joblib when
+  ``n_jobs`` asks for it), keep the best lower bound, warn with a
+  :class:`~sklearn.exceptions.ConvergenceWarning` when that run did not
+  converge or its bound decreased by more than ``tol``, and report at ``verbose``.
+"""
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils.parallel import Parallel, delayed
+
+__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop"]
+
+
+class ConvergenceMonitor:
+    """The lower bound of one EM run, E-step by E-step.
+
+    Parameters
+    ----------
+    tol : float
+        The run has converged when the bound changes by less than ``tol``; a
+        fall by more than ``tol`` is a decrease (EM should never decrease it).
+    verbose : int, default=0
+        ``> 1`` prints every bound reported.
+
+    Attributes
+    ----------
+    history : list of float
+        Every bound reported, in order (the last one at the final parameters).
+    n_iter : int
+        Iterations (E-steps followed by an M-step, or the converged one).
+    largest_decrease : float
+        The largest fall of the bound from one E-step to the next (0: none).
+    """
+
+    def __init__(self, tol, verbose=0):
+        self.tol = tol
+        self.verbose = verbose
+        self.history = []
+        self.n_iter = 0
+        self.largest_decrease = 0.0
+
+    def report(self, lower_bound, *, iteration=True):
+        """Record the bound of an E-step (``iteration=False``: the final one)."""
+        if iteration:
+            self.n_iter += 1
+            if self.verbose > 1:
+                print(f"  iteration {self.n_iter}: {lower_bound:.5f}")
+        if self.history:
+            self.largest_decrease = max(self.largest_decrease, self.history[-1] - lower_bound)
+        self.history.append(lower_bound)
+
+    @property
+    def converged(self):
+        """The last two bounds differ by less than ``tol``."""
+        return len(self.history) > 1 and abs(self.history[-1] - self.history[-2]) < self.tol
+
+    @property
+    def decreased(self):
+        """The bound fell by more than ``tol`` somewhere in the run."""
+        return self.largest_decrease > self.tol
+
+    @property
+    def lower_bound(self):
+        return self.history[-1] if self.history else -np.inf
+
+
+@dataclass
+class EMResult:
+    """One EM run: its parameters and how it ended."""
+
+    params: Any
+    monitor: ConvergenceMonitor  # the run's lower bounds
+    diagnostics: Any = None  # SolverDiagnostics of the run's constrained M-steps
+
+    @property
+    def lower_bound(self):
+        """Mean per-sample log-likelihood at ``params``."""
+        return self.monitor.lower_bound
+
+    @property
+    def n_iter(self):
+        return self.monitor.n_iter
+
+    @property
+    def converged(self):
+        return self.monitor.converged
+
+
+def em_loop(e_step, m_step, max_iter, tol, verbose=0):
+    """Alternate ``e_step`` and ``m_step`` until the lower bound settles.
+
+    Parameters
+    ----------
+    e_step : callable
+        ``() -> (lower_bound, statistics)`` at the current parameters.
+    m_step : callable
+        ``statistics -> None``: updates the parameters the closures share.
+    max_iter : int
+    tol : float
+        Convergence threshold on the change of the lower bound.
+    verbose : int, default=0
+        ``> 1`` prints the lower bound of every iteration.
+
+    Returns
+    -------
+    ConvergenceMonitor
+        Its last bound is at the final parameters (after ``max_iter``
+        iterations without convergence, one more E-step computes it).
+    """
+    monitor = ConvergenceMonitor(tol, verbose)
+    for _ in range(max_iter):
+        lower_bound, statistics = e_step()
+        monitor.report(lower_bound)
+        if monitor.converged:
+            return monitor
+        m_step(statistics)
+    monitor.report(e_step()[0], iteration=False)
+    return monitor
+
+
+def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
+    """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
+
+    Ties go to the first run. Each run returns an :class:`EMResult`. With
+    ``n_jobs`` None or 1, or a single run, the runs are called in this
+    thread, in order, whatever joblib backend is active: inside a search that
+    joblib already runs in parallel (on dask, say) the restarts would
+    otherwise become nested tasks (measured: a search on a separately started
+    dask cluster then deadlocked, every worker waiting for its nested tasks),
+    and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
+    around each task (see :mod:`~lpv_estimators._core.threads`).
+    """
+    restarts = list(restarts)
+    if n_jobs in (None, 1) or len(restarts) < 2:
+        results = [run(*args) for args in restarts]
+    else:
+        results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)
+    best = results[int(np.argmax([r.lower_bound for r in results]))]
+    if not best.converged:
+        warnings.warn(
+            f"Best {name} run did not converge; try a larger max_iter, a larger tol or "
+            "other initializations.", ConvergenceWarning,
+        )
+    if best.monitor.decreased:
+        warnings.warn(
+            f"The lower bound of the best {name} run decreased by up to "
+            f"{best.monitor.largest_decrease:.3g} (> tol = {best.monitor.tol:g}) between "
+            "iterations: its constrained M-steps did not increase the likelihood there "
+            "(the run's bounds are in lower_bounds_).", ConvergenceWarning,
+        )
+    if verbose:
+        print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "
+              f"{best.n_iter} iterations, converged={best.converged}")
+        d = best.diagnostics
+        if d is not None:
+            used = ", ".join(f"{k}: {v}" for k, v in sorted(d.solvers_used.items())) or "none"
+            print(f"  QP solves {d.n_solves} in {d.n_calls} problems ({used}); "
+                  f"{d.n_fallbacks} answered by a fallback backend instead of "
+                  f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
+    return best

@@ -1,0 +1,686 @@
+"""LPV-EM (paper section 2.3) as pure functions on standardized data.
+
+Notation: ``state`` is xi, ``velocity`` is xi_dot, ``alpha`` the scheduling
+parameters (the state itself for a quasi-LPV model), ``resp`` the
+responsibilities ``P(C_i = c)`` of eq. 9. Every matrix problem is the
+weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
+``vec(M)`` (row-major), with Hessian ``kron(W, S_uu)`` and linear term
+``vec(W S_yu)``, solved under stability LMIs by
+:func:`~lpv_estimators._core.stable_qp.solve_stable_lsq`. In a fit, every sum over
+samples (the E-step's log-densities, the M-step's moments) is a matrix product
+with the samples' quadratic features
+(:class:`~lpv_estimators.lpv.features.QuadraticFeatures`).
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.linalg
+from joblib import parallel_config
+from sklearn.neighbors import NearestNeighbors
+
+from .._core.em import EMResult, em_loop
+from .features import QuadraticFeatures
+from ..policy.gaussian import (
+    cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
+    small_matmul,
+)
+from .hinge_barrier import hinge_lmi, screened_hinge_lmi
+from ..policy.lyapunov import LyapunovConstraint
+from .._core.stable_qp import SolverDiagnostics, solve_stable_lsq
+from .._core.threads import sklearn_lock
+from .._core.units import STATIONARY_SPEED
+
+ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
+ATTRACTOR_INITS = ("sink", "mean")
+LYAPUNOV_FORMS = ("learned", "identity")
+
+
+@dataclass
+class LPVParams:
+    """Parameters of a Gaussian-mixture LPV system (paper eq. 3-4)."""
+
+    weights: np.ndarray  # (C,)         pi_c
+    means: np.ndarray  # (C, m)         mu_{c, alpha}
+    covariances: np.ndarray  # (C, m, m) Sigma_{c, alpha}
+    attractor: np.ndarray  # (n,)        xi*
+    A: np.ndarray  # (C, n, n)           forward dynamics matrices
+    noise_covariances: np.ndarray  # (C, n, n) Sigma_{c, eps} of the velocity
+    inverse_covariances: np.ndarray  # (C, n, n) residual covariances of eq. 5
+    lyapunov_matrix: np.ndarray | None = None  # (n, n) P of V = d^T P d; None: identity
+
+    @property
+    def constraint(self):
+        """The stability LMI these parameters satisfy."""
+        if self.lyapunov_matrix is None:
+            return LyapunovConstraint(self.A.shape[1])
+        return LyapunovConstraint(self.lyapunov_matrix)
+
+
+@dataclass
+class EMSettings:
+    """Constants of one LPV-EM run (standardized units)."""
+
+    eps: float
+    eps_inv: float
+    reg_covar: float
+    solver: str
+    attractor_estimator: str = "inverse-hetero"
+    fixed_attractor: np.ndarray | None = None
+    attractor_init: str = "sink"
+    speed_offset: float = 0.1  # delta_v of the "inverse-hetero" noise scale
+    dist_offset: float = 0.01  # delta_d of the "inverse-hetero" noise scale
+    # once an inverse step moves the attractor less than this, it is kept
+    # (the inverse QP is skipped; the other blocks of the M-step continue)
+    attractor_tol: float = 1e-3
+    lyapunov: str = "identity"  # "learned": the P-step runs before the inverse step
+    demo_ends: np.ndarray | None = None  # last sample of each demonstration, if known
+    lyapunov_ridge: float = 1e-4  # pull of P towards I, per sample (P-step)
+    lyapunov_margin: float = 0.02  # relative decay rate the P-step asks of V
+
+
+@dataclass
+class MStepMemory:
+    """What an M-step of one EM run hands to the next.
+
+    The cutting planes of each constrained least squares (per component,
+    their warm start: :func:`~lpv_estimators._core.stable_qp.solve_stable_lsq`),
+    how far the last inverse step moved the attractor (once below
+    ``EMSettings.attractor_tol`` the attractor and ``P`` are kept), and the
+    run's solver diagnostics.
+    """
+
+    diagnostics: SolverDiagnostics
+    forward_cuts: list | None = None
+    inverse_cuts: list | None = None
+    lyapunov_cuts: list | None = None
+    attractor_shift: float = np.inf
+
+
+def _moments(resp, U, Y):
+    """Weighted moments ``N, sum r u, sum r y, sum r u u^T, sum r y u^T``.
+
+    The outer products are summed a block of rows at a time, so no
+    (n_samples, n^2) array is formed.
+    """
+    nk = resp.sum(axis=0)
+    su = resp.T @ U
+    sy = resp.T @ Y
+    n_samples, n = U.shape
+    n_comp = resp.shape[1]
+    suu = np.zeros((n_comp, n * n))
+    syu = np.zeros((n_comp, n * n))
+    for rows in row_chunks(n_samples, n * n):
+        u, r_t = U[rows], resp[rows].T
+        suu += r_t @ (u[:, :, None] * u[:, None, :]).reshape(-1, n * n)
+        syu += r_t @ (Y[rows, :, None] * u[:, None, :]).reshape(-1, n * n)
+    return nk, su, sy, suu.reshape(n_comp, n, n), syu.reshape(n_comp, n, n)
+
+
+def _joint_factors(params):
+    """What :func:`log_joint` evaluates at every sample: precisions, stacked factors, constants."""
+    n_comp, n = params.A.shape[:2]
+    U = cholesky_precisions(params.noise_covariances)
+    # whitened residuals (xi_dot + A_c d) U_c = [xi_dot, d] @ [U_c; A_c^T U_c] for all
+    # components in one narrow product, without forming the residuals
+    factors = np.concatenate([U, np.swapaxes(params.A, 1, 2) @ U], axis=1)  # (C, 2n, n)
+    stacked = np.swapaxes(factors, 0, 1).reshape(2 * n, n_comp * n)
+    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+    return cholesky_precisions(params.covariances), stacked, log_det
+
+
+def _log_joint_rows(alpha, state, velocity, params, factors):
+    n_comp, n = params.A.shape[:2]
+    alpha_prec, stacked, log_det = factors
+    log_alpha = log_gaussian(alpha, params.means, alpha_prec)
+    white = small_matmul(np.hstack([velocity, state - params.attractor]), stacked)
+    maha = row_sq_norms(white.reshape(-1, n_comp, n), axis=2)
+    log_dyn = log_det - 0.5 * (n * np.log(2 * np.pi) + maha)
+    return np.log(params.weights) + log_alpha + log_dyn
+
+
+def _joint_chunks(alpha, state, params):
+    """Row blocks of the E-step: its per-sample temporaries stay cache-sized."""
+    n_comp, n = params.A.shape[:2]
+    return row_chunks(len(state), n_comp * (n + alpha.shape[1]))
+
+
+def log_joint(alpha, state, velocity, params):
+    """``log pi_c + log N(alpha) + log N(xi_dot | xi, c)``, shape (n_samples, C)."""
+    factors = _joint_factors(params)
+    out = np.empty((len(state), params.A.shape[0]))
+    for rows in _joint_chunks(alpha, state, params):
+        out[rows] = _log_joint_rows(alpha[rows], state[rows], velocity[rows], params, factors)
+    return out
+
+
+def _joint_quadratic_forms(params, features):
+    """``Q_c`` and ``const_c`` with ``log pi_c N(alpha) N(xi_dot | xi) = const_c - z^T Q_c z / 2``.
+
+    The whitened residuals are ``G z`` with ``G = [-mu_c, I]`` on the columns
+    ``(1, alpha)`` for the Gaussian of ``alpha`` and ``G = [-A_c xi*, A_c, I]``
+    on ``(1, xi, xi_dot)`` for the dynamics.
+    """
+    n_comp, n = params.A.shape[:2]
+    m = params.means.shape[1]
+    U_alpha = cholesky_precisions(params.covariances)
+    U_noise = cholesky_precisions(params.noise_covariances)
+    G_alpha = np.zeros((n_comp, m, features.size))
+    G_alpha[:, :, 0] = -params.means
+    G_alpha[:, :, features.alpha] = np.eye(m)
+    G_dyn = np.zeros((n_comp, n, features.size))
+    G_dyn[:, :, 0] = -params.A @ params.attractor
+    G_dyn[:, :, features.state] = params.A
+    G_dyn[:, :, features.velocity] = np.eye(n)
+    Q = np.zeros((n_comp, features.size, features.size))
+    for U, G in ((U_alpha, G_alpha), (U_noise, G_dyn)):
+        white = np.swapaxes(U, 1, 2) @ G  # U^T G: |U^T G z|^2 is the Mahalanobis distance
+        Q += np.swapaxes(white, 1, 2) @ white
+    log_det = sum(np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+                  for U in (U_alpha, U_noise))
+    return Q, np.log(params.weights) + log_det - 0.5 * (m + n) * np.log(2 * np.pi)
+
+
+def e_step(alpha, state, velocity, params, features=None):
+    """Responsibilities (eq. 9) and the mean per-sample log-likelihood.
+
+    ``features`` (:class:`~lpv_estimators.lpv.features.QuadraticFeatures` of the
+    samples, built when not given) turn the log-densities into one matrix
+    product; large data are taken a block of rows at a time.
+    """
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    Q, const = _joint_quadratic_forms(params, features)
+    coef = features.coefficients(Q)
+    resp = np.empty((len(features), len(const)))
+    total = 0.0
+    for rows in features.chunks(len(const)):
+        log_p = const - 0.5 * (features.block(rows) @ coef)
+        log_norm = logsumexp_rows(log_p)
+        resp[rows] = np.exp(log_p - log_norm[:, None])
+        total += log_norm.sum()
+    return resp, float(total / len(features))
+
+
+def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts=None,
+                   constraint=None, diagnostics=None, attractor_penalty=None, moments=None):
+    """Attractor and inverse dynamics (eq. 12) under ``B_c^T P + P B_c >= eps_inv P``.
+
+    ``P`` is the Lyapunov matrix of ``constraint`` (default the identity:
+    ``B_c + B_c^T >= eps_inv I``, the paper).
+
+    Minimizes ``sum_c sum_i r_ic e^T W_c e / 2`` with ``e = xi_i - xi* + B_c xi_dot_i``
+    jointly over ``xi*`` and ``B_c = A_c^{-1}``. ``attractor_penalty``, a pair
+    ``(H, g)``, adds ``xi*^T H xi* / 2 + g^T xi*`` (the HMM's termination term).
+    ``moments``, the weighted sums ``(N_c, sum r v, sum r x, sum r v v^T, sum r x
+    v^T)`` if already known, replace ``state``, ``velocity`` and ``resp``.
+
+    Returns
+    -------
+    attractor : ndarray of shape (n,)
+    B : ndarray of shape (C, n, n)
+    cuts : list
+        Cutting planes, to warm-start the next call.
+    """
+    nk, sv, sx, svv, sxv = moments if moments is not None else _moments(resp, velocity, state)
+    n_comp, n = sv.shape
+    n_var = n + n_comp * n * n
+    H = np.zeros((n_var, n_var))
+    q = np.zeros(n_var)
+    for c in range(n_comp):
+        W = weight_matrices[c]
+        sl = slice(n + c * n * n, n + (c + 1) * n * n)
+        cross = -np.kron(W, sv[c][None, :])  # (n, n*n)
+        H[:n, :n] += nk[c] * W
+        H[:n, sl] = cross
+        H[sl, :n] = cross.T
+        H[sl, sl] = np.kron(W, svv[c])
+        q[:n] -= W @ sx[c]
+        q[sl] = (W @ sxv[c]).ravel()
+    if attractor_penalty is not None:
+        H[:n, :n] += attractor_penalty[0]
+        q[:n] += attractor_penalty[1]
+    blocks = [(n + c * n * n, n) for c in range(n_comp)]
+    res = solve_stable_lsq(H, q, blocks, eps=eps_inv, solver=solver, cuts=cuts,
+                           constraint=constraint)
+    if diagnostics is not None:
+        diagnostics.add(res)
+    return res.x[:n], res.x[n:].reshape(n_comp, n, n), res.cuts
+
+
+def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
+                   cuts=None, constraint=None, diagnostics=None, moments=None):
+    """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
+
+    The components decouple. A component whose unconstrained least-squares
+    solution is already stable keeps it (it is the constrained optimum); the
+    others are solved together as one block-diagonal QP, so each
+    cutting-plane round costs one solver call. ``moments``, the weighted sums
+    ``(sum r d d^T, sum r v d^T)`` with ``d = xi - xi*`` if already known,
+    replace ``state``, ``velocity`` and ``resp``.
+    """
+    if moments is None:
+        moments = _moments(resp, state - attractor, velocity)[3:]
+    sdd, svd = moments
+    n_comp, n = sdd.shape[:2]
+    constraint = constraint if constraint is not None else LyapunovConstraint(n)
+    cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
+    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W); least squares
+    # (the minimum-norm solution) where S_dd is singular
+    try:
+        A = -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
+    except np.linalg.LinAlgError:
+        A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+                      for c in range(n_comp)])
+    violated = np.flatnonzero(constraint.margin(A) < eps)
+    if len(violated):
+        size = n * n
+        H = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
+        q = np.concatenate([(noise_precisions[c] @ svd[c]).ravel() for c in violated])
+        blocks = [(k * size, n) for k in range(len(violated))]
+        res = solve_stable_lsq(H, q, blocks, eps=eps, solver=solver,
+                               cuts=[cuts[c] for c in violated], constraint=constraint)
+        if diagnostics is not None:
+            diagnostics.add(res)
+        for k, c in enumerate(violated):
+            A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
+            cuts[c] = res.cuts[k]
+    return A, cuts
+
+
+def lyapunov_subset(state, max_samples=20000):
+    """The samples of the Lyapunov step: all, or ``max_samples`` spread in position order.
+
+    ``P`` has ``n (n + 1) / 2`` entries, which such a spread pins down; taken in
+    position order, the subset does not depend on the order of the rows.
+
+    Returns
+    -------
+    ndarray of int or None
+        Row indices; None for all rows.
+    """
+    if state.shape[0] <= max_samples:
+        return None
+    return np.lexsort(state.T[::-1])[np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
+
+
+def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000, subset=None):
+    """Rows ``vec(S_i)`` of the Lyapunov step's hinge terms ``s_i(P) = <S_i, P>``.
+
+    ``S_i = w_i (sym(d_i v_i^T) / (|d_i| |v_i|) + delta d_i d_i^T / |d_i|^2)``
+    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i``, ``w_i = |v_i| / mean |v|``
+    and ``delta = margin``; samples at the attractor or at rest are left out.
+    Above ``max_samples`` samples, the :func:`lyapunov_subset` (``subset``, if
+    already known: it depends on the states only).
+
+    Returns
+    -------
+    ndarray of shape (n_kept, n * n)
+    """
+    n = state.shape[1]
+    subset = subset if subset is not None else lyapunov_subset(state, max_samples)
+    if subset is not None:
+        state, velocity = state[subset], velocity[subset]
+    d = state - attractor
+    d_norm = np.linalg.norm(d, axis=1)
+    norm = d_norm * np.linalg.norm(velocity, axis=1)
+    keep = norm > 1e-12 * max(norm.max(), 1e-300)
+    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    dn = d[keep] / d_norm[keep, None]
+    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
+    speed = np.linalg.norm(velocity[keep], axis=1)
+    return S * (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
+
+
+def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
+                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
+                    max_samples=20000, subset=None):
+    """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
+
+    Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
+    with a decay margin ``delta``,
+
+    ``sum_i w_i max(0, s_i(P)) + ridge n_samples |P - I|_F^2``,
+    ``s_i(P) = d_i^T P v_i / (|d_i| |v_i|) + delta d_i^T P d_i / |d_i|^2``,
+
+    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i`` and ``w_i = |v_i| /
+    mean |v|``, subject to ``P >= I`` (the normalisation
+    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows` (``max_samples``,
+    ``subset``: the samples it takes). Each ``s_i`` is
+    linear in ``P`` and invariant to the scale of ``d_i`` and ``v_i``; the
+    weights turn the sum over samples into one over arc length, so the
+    objective measures how much of the demonstrated paths climbs ``V``. The
+    hinge (not its square) lets the stretches no quadratic ``V`` can explain
+    stay violated rather than pull ``P`` back towards ``I`` (measured on
+    LASA: median DTW 1013 vs 1568 mm with the squared hinge on the 8 shapes
+    of the user guide).
+
+    Convex in ``P``, and solved exactly by the interior-point method of
+    :func:`~lpv_estimators.lpv.hinge_barrier.hinge_lmi`, warm-started at the
+    previous ``P`` on the hinges near their kink there
+    (:func:`~lpv_estimators.lpv.hinge_barrier.screened_hinge_lmi`, which checks
+    that the others kept their sign). Should it stop short of its
+    tolerances, majorize-minimize rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
+    ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
+    round is a least squares in ``P`` under ``P >= I`` -- the shared QP
+    helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
+    antisymmetric part the ridge sets to zero -- until one improves the
+    objective by less than ``tol`` relative.
+
+    Returns
+    -------
+    P : ndarray of shape (n, n)
+        Symmetric, ``lambda_min(P) >= 1``.
+    cuts : list
+        Cutting planes of the fallback rounds, to warm-start the next call.
+    """
+    n = state.shape[1]
+    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
+    lam = ridge * max(len(S), 1)
+    point = hinge_lmi(S, lam) if P is None else screened_hinge_lmi(S, lam, P)
+    if diagnostics is not None:
+        diagnostics.add_newton(point.n_newton)
+    best = point.P
+    if not point.converged:
+        best, cuts = _lyapunov_mm(S, lam, point.P, solver, cuts, max_rounds, tol, floor,
+                                  diagnostics)
+    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
+    w, V = np.linalg.eigh(0.5 * (best + best.T))
+    P = (V * np.maximum(w, 1.0)) @ V.T
+    return 0.5 * (P + P.T), cuts
+
+
+def _lyapunov_mm(S, lam, P, solver, cuts, max_rounds, tol, floor, diagnostics):
+    """Majorize-minimize rounds on the Lyapunov step's objective from ``P``."""
+    n = P.shape[0]
+    eye = np.eye(n).ravel()
+    linear = 0.5 * S.sum(axis=0) - 2.0 * lam * eye
+    best_value, best = np.inf, P
+    for _ in range(max_rounds):
+        s = S @ P.ravel()
+        value = np.maximum(s, 0.0).sum() + lam * np.sum((P - np.eye(n)) ** 2)
+        if value < best_value:
+            improvement, best_value, best = best_value - value, value, P
+        else:
+            improvement = 0.0
+        if improvement <= tol * max(abs(value), 1.0):
+            break
+        w = 0.5 / np.maximum(np.abs(s), floor)  # curvature of the |s| bound
+        H = (S.T * w) @ S + 2.0 * lam * np.eye(n * n)
+        res = solve_stable_lsq(H, linear, [(0, n)], eps=2.0, solver=solver, cuts=cuts)
+        if diagnostics is not None:
+            diagnostics.add(res)
+        cuts = res.cuts
+        P = res.x.reshape(n, n)
+        P = 0.5 * (P + P.T)
+    return best, cuts
+
+
+def m_step_attractor(state, velocity, resp, A, noise_precisions):
+    """Closed-form attractor maximizing the forward likelihood given ``A_c``."""
+    n = state.shape[1]
+    nk = resp.sum(axis=0)
+    sx = resp.T @ state
+    sv = resp.T @ velocity
+    H = np.zeros((n, n))
+    g = np.zeros(n)
+    for c in range(len(nk)):
+        AW = A[c].T @ noise_precisions[c]
+        H += nk[c] * AW @ A[c]
+        g += AW @ (sv[c] + A[c] @ sx[c])
+    return np.linalg.solve(H, g)
+
+
+def _centred(M, cols_a, cols_b, shift_a, shift_b):
+    """``sum_i r_i (a_i - shift_a)(b_i - shift_b)^T`` per component, from the moments of ``z``."""
+    S = M[:, cols_a, cols_b]
+    S = S - M[:, 0, cols_a][:, :, None] * shift_b[None, None, :]
+    S = S - shift_a[None, :, None] * M[:, 0, cols_b][:, None, :]
+    return S + M[:, 0, 0, None, None] * np.outer(shift_a, shift_b)
+
+
+def gaussians_from_moments(M, cols, reg_covar):
+    """Weights, means and covariances of the columns ``cols`` of ``z`` (closed-form M-step)."""
+    nk = M[:, 0, 0] + 10 * np.finfo(float).eps
+    means = M[:, 0, cols] / nk[:, None]
+    cov = M[:, cols, cols] / nk[:, None, None] - means[:, :, None] * means[:, None, :]
+    return nk / nk.sum(), means, _regularized(cov, reg_covar)
+
+
+def _regularized(cov, reg_covar):
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    n = cov.shape[1]
+    cov[:, np.arange(n), np.arange(n)] += reg_covar
+    return cov
+
+
+def residual_covariances(S_uu, S_uw, S_ww, M, normalizer, reg_covar):
+    """Covariances of the residuals ``e_c = u + M_c w`` from their moments.
+
+    ``sum_i r_i e e^T = S_uu + S_uw M^T + M S_uw^T + M S_ww M^T``, divided by
+    ``normalizer`` (per component).
+    """
+    MT = np.swapaxes(M, 1, 2)
+    cross = S_uw @ MT
+    cov = S_uu + cross + np.swapaxes(cross, 1, 2) + M @ S_ww @ MT
+    return _regularized(cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None], reg_covar)
+
+
+def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
+    """Per-sample variance factor ``s_i^2`` of the inverse residuals.
+
+    ``Cov(e_i | c) = s_i^2 Sigma_c`` with ``s_i^2 = (|xi_dot_i|^2 + delta_v)
+    (|xi_i - xi*_old|^2 + delta_d)``: a linear inverse model is trusted most
+    for slow samples near the current attractor estimate. The factor is frozen
+    at the previous attractor (iteratively reweighted least squares), so the
+    M-step stays the convex problem of eq. 12.
+    """
+    scale = np.sum(velocity ** 2, axis=1) + settings.speed_offset
+    if use_distance:
+        scale = scale * (np.sum((state - attractor) ** 2, axis=1) + settings.dist_offset)
+    return scale
+
+
+def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=False,
+           attractor_penalty=None, features=None, lyapunov_rows=None):
+    """One full M-step; returns new parameters and the updated :class:`MStepMemory`.
+
+    ``memory``: the previous M-step's of the same run (None: a new one).
+    ``attractor_penalty`` ``(H, g)`` adds ``xi*^T H xi* / 2 + g^T xi*`` to the
+    attractor step (see :func:`m_step_inverse`). ``features``: the samples'
+    :class:`~lpv_estimators.lpv.features.QuadraticFeatures` (built when not
+    given), from which every sum over samples is one matrix product;
+    ``lyapunov_rows``: their :func:`lyapunov_subset` (found when not given).
+    Both depend on the samples only, so a fit passes them to every M-step.
+
+    Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
+    current attractor); the attractor with the inverse dynamics under that
+    ``P``; the forward dynamics under that ``P``; the noise covariances.
+    """
+    features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
+    x, v = features.state, features.velocity
+    M = features.moments(resp)
+    weights, means, covariances = gaussians_from_moments(M, features.alpha, settings.reg_covar)
+    attractor = params.attractor
+    inverse_cov = params.inverse_covariances
+    mode = settings.attractor_estimator
+    memory = memory if memory is not None else MStepMemory(SolverDiagnostics(settings.solver))
+    settled = memory.attractor_shift < settings.attractor_tol
+    lyapunov_matrix = params.lyapunov_matrix
+    diagnostics = memory.diagnostics
+    if settings.lyapunov == "learned" and (first or not settled):
+        # P depends on the data and the attractor only: refreshed while it moves
+        lyapunov_matrix, memory.lyapunov_cuts = m_step_lyapunov(
+            state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
+            lyapunov_matrix, memory.lyapunov_cuts, margin=settings.lyapunov_margin,
+            diagnostics=diagnostics, subset=lyapunov_rows)
+    constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
+    if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
+        if mode == "inverse":
+            W = (resp.sum(axis=0) / resp.shape[0])[:, None, None] * np.eye(state.shape[1])
+        else:
+            W = np.linalg.inv(inverse_cov)
+        resp_inv = resp
+        if mode == "inverse-hetero":
+            resp_inv = resp / _inverse_noise_scale(
+                state, velocity, attractor, settings,
+                use_distance=not first or settings.attractor_init == "sink",
+            )[:, None]
+        # a sample at rest says only "this is an equilibrium": away from the
+        # attractor (a pause, or an HMM subtask's boundary sample that belongs
+        # to the previous subtask) it would drag the attractor to itself
+        resting = np.sum(velocity ** 2, axis=1) <= STATIONARY_SPEED ** 2
+        if np.any(resting):
+            resp_inv = np.where(resting[:, None], 0.0, resp_inv)
+        previous = attractor
+        M_inv = features.moments(resp_inv)
+        attractor, B, memory.inverse_cuts = m_step_inverse(
+            state, velocity, resp_inv, W, settings.eps_inv, settings.solver,
+            memory.inverse_cuts, constraint=constraint, diagnostics=diagnostics,
+            attractor_penalty=attractor_penalty,
+            moments=(M_inv[:, 0, 0], M_inv[:, 0, v], M_inv[:, 0, x], M_inv[:, v, v],
+                     M_inv[:, x, v]),
+        )
+        if not first:
+            memory.attractor_shift = float(np.linalg.norm(attractor - previous))
+        # maximum-likelihood Sigma_c under the (scaled) residual model
+        zero = np.zeros_like(attractor)
+        inverse_cov = residual_covariances(
+            _centred(M_inv, x, x, attractor, attractor), _centred(M_inv, x, v, attractor, zero),
+            M_inv[:, v, v], B, M[:, 0, 0], settings.reg_covar)
+    noise_prec = np.linalg.inv(params.noise_covariances)
+    if settings.fixed_attractor is None and mode == "likelihood" and not first:
+        attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
+    sdd = _centred(M, x, x, attractor, attractor)
+    svd = _centred(M, v, x, np.zeros_like(attractor), attractor)
+    A, memory.forward_cuts = m_step_forward(
+        state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
+        memory.forward_cuts, constraint=constraint, diagnostics=diagnostics,
+        moments=(sdd, svd),
+    )
+    noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
+    new = replace(params, weights=weights, means=means, covariances=covariances,
+                  attractor=attractor, A=A, noise_covariances=noise,
+                  inverse_covariances=inverse_cov, lyapunov_matrix=lyapunov_matrix)
+    return new, memory
+
+
+def sink_point(state, velocity, n_candidates=2000, ends=None):
+    """The sample where the demonstrations end: the best-aligned sink.
+
+    Each candidate sample is scored by how well the velocities of its nearest
+    samples point at it: ``sum_i v_i . u_i / sum_i |v_i|`` with ``u_i`` the
+    unit vector from neighbour ``i`` to the candidate. Weighting by speed
+    turns sample counts into arc length, so slow, densely sampled stretches
+    (a demonstration accelerating from rest) do not look like sinks. Where
+    demonstrations end every neighbour moves towards the point (score near
+    1); along a path the neighbours behind approach and those ahead leave
+    (near 0); at a start they leave (near -1).
+
+    Candidates: every sample when there are at most ``n_candidates``;
+    otherwise the slowest half of that budget (demonstrations slow down at
+    their goal) and an even spread over the samples sorted by position, so
+    the choice depends on the set of samples, not on their order. ``ends``
+    (indices of the demonstrations' last samples, when known) are always
+    candidates.
+    """
+    n_samples = state.shape[0]
+    if n_samples < 3:
+        return state.mean(axis=0)
+    k = min(n_samples - 1, max(5, min(n_samples // 100, 500)))  # 1% of the samples, <= 500
+    if n_samples <= n_candidates:
+        candidates = np.arange(n_samples)
+    else:
+        speed = np.linalg.norm(velocity, axis=1)
+        by_position = np.lexsort(state.T[::-1])
+        by_speed = np.lexsort(tuple(state.T[::-1]) + (speed,))  # ties by position
+        half = n_candidates // 2
+        spread = by_position[np.linspace(0, n_samples - 1, half).astype(int)]
+        candidates = np.union1d(by_speed[:half], spread)
+    if ends is not None:
+        candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
+    # the queries in this thread: inside a search that joblib parallelizes (on dask,
+    # say) kneighbors would submit them as nested tasks, while holding the lock
+    with sklearn_lock(), parallel_config(backend="sequential"):
+        _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
+    towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
+    dist = np.linalg.norm(towards, axis=2)
+    v = velocity[idx]
+    valid = dist > 0
+    along = np.where(valid, np.sum(towards * v, axis=2) / np.where(valid, dist, 1.0), 0.0)
+    speed = np.where(valid, np.linalg.norm(v, axis=2), 0.0).sum(axis=1)
+    score = np.where(speed > 0, along.sum(axis=1) / np.where(speed > 0, speed, 1.0), -np.inf)
+    if not np.any(np.isfinite(score)):
+        return state.mean(axis=0)
+    return state[candidates[int(np.argmax(score))]].copy()
+
+
+def initial_attractor(state, velocity, settings):
+    """The attractor EM starts from: fixed, the sink point, or the mean state."""
+    if settings.fixed_attractor is not None:
+        return np.asarray(settings.fixed_attractor, dtype=float)
+    if settings.attractor_init == "sink" and velocity is not None:
+        return sink_point(state, velocity, ends=settings.demo_ends)
+    return state.mean(axis=0)
+
+
+def initial_params(state, resp, settings, velocity=None):
+    """Starting point: the initial attractor, identity noise.
+
+    Without ``velocity`` the ``"sink"`` initialization falls back to the mean.
+    """
+    n_comp = resp.shape[1]
+    n = state.shape[1]
+    attractor = initial_attractor(state, velocity, settings)
+    eye = np.broadcast_to(np.eye(n), (n_comp, n, n)).copy()
+    return LPVParams(
+        weights=np.full(n_comp, 1.0 / n_comp), means=None, covariances=None,
+        attractor=np.asarray(attractor, dtype=float), A=eye.copy(),
+        noise_covariances=eye.copy(), inverse_covariances=eye.copy(),
+    )
+
+
+class LPVRun:
+    """The state of one LPV-EM run between its E- and M-steps.
+
+    Built with the first M-step (from initial responsibilities); then
+    :meth:`expectation` and :meth:`maximization` are :func:`em_loop`'s two
+    steps. ``params`` (:class:`LPVParams`) and ``memory``
+    (:class:`MStepMemory`) are the run's current parameters and what the
+    next M-step starts from; ``features`` and ``lyapunov_rows`` depend on the
+    samples only and serve every step.
+    """
+
+    def __init__(self, alpha, state, velocity, resp, settings):
+        self.samples = (alpha, state, velocity)
+        self.settings = settings
+        self.features = QuadraticFeatures(alpha, state, velocity)
+        self.lyapunov_rows = lyapunov_subset(state)
+        initial = initial_params(state, resp, settings, velocity=velocity)
+        self.params, self.memory = self._m_step(resp, initial, None, first=True)
+
+    def _m_step(self, resp, params, memory, first=False):
+        return m_step(*self.samples, resp, params, self.settings, memory, first=first,
+                      features=self.features, lyapunov_rows=self.lyapunov_rows)
+
+    def expectation(self):
+        """``(lower bound, responsibilities)`` at the current parameters."""
+        resp, lower_bound = e_step(*self.samples, self.params, self.features)
+        return lower_bound, resp
+
+    def maximization(self, resp):
+        """Update the parameters from the responsibilities ``resp``."""
+        self.params, self.memory = self._m_step(resp, self.params, self.memory)
+
+
+def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
+    """Run LPV-EM from initial responsibilities.
+
+    Returns
+    -------
+    EMResult
+        ``params`` (LPVParams) and the mean per-sample log-likelihood at them.
+    """
+    run = LPVRun(alpha, state, velocity, resp, settings)
+    monitor = em_loop(run.expectation, run.maximization, max_iter, tol)
+    return EMResult(run.params, monitor, run.memory.diagnostics)
