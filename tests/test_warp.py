@@ -147,7 +147,7 @@ def test_refinement_keeps_the_attractor_in_place(leaf, warped):
     assert np.array_equal(moved.A, params.A)
 
 
-@pytest.mark.parametrize("scale", [1.0, 1e3])
+@pytest.mark.parametrize("scale", [1.0, 1e3, 1e200])  # 1e200: far from every component
 def test_rollout_velocity_is_the_policy_velocity(warped, scale):
     latent = warped.policy_.latent
     unused = np.broadcast_to(np.eye(2), latent.A.shape)

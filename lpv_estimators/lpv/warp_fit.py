@@ -22,7 +22,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..policy.fitted import MixturePolicy
+from ..policy.gaussian import cholesky_precisions
+from ..policy.mixture import prepared_velocity
 from ..policy.warp import STEP_BOUND, TranslationWarp
 from ..metrics import dtw_distance
 
@@ -247,35 +248,16 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
 def rollout_velocity(params):
     """The quasi-LPV velocity ``f(z)`` (eq. 6) of ``params``, for a few rows at a time.
 
-    :meth:`MixturePolicy.velocity` with its per-call work done once: the
-    stacked Cholesky factors of the precisions, the log weights and
-    determinants, the stacked ``A_c``. No far-field fallback: a row far
-    enough for every density to underflow (``|z| ~ 1e154``) is not finite,
-    and its rollout is scored as diverged.
+    :func:`~lpv_estimators.policy.mixture.prepared_velocity` of the mixture
+    (its per-call work done once).
 
     Returns
     -------
     callable
         ``f(z)`` for rows ``z`` of shape (n_rows, n).
     """
-    latent = MixturePolicy(params.attractor, params.A, params.weights, params.means,
-                           params.covariances, lyapunov_matrix=params.lyapunov_matrix)
-    factors = latent.precisions_chol  # (C, n, n)
-    C, n = params.A.shape[:2]
-    stacked = np.swapaxes(factors, 0, 1).reshape(n, C * n)
-    shift = np.einsum("cj,cjk->ck", params.means, factors)
-    log_const = np.log(params.weights) + np.log(
-        np.diagonal(factors, axis1=1, axis2=2)).sum(axis=1)
-    dynamics = params.A.reshape(C * n, n).T
-
-    def velocity(z):
-        white = (z @ stacked).reshape(-1, C, n) - shift
-        log_p = log_const - 0.5 * np.einsum("icj,icj->ic", white, white)
-        h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-        local = ((z - params.attractor) @ dynamics).reshape(-1, C, n)
-        return -np.einsum("ic,icj->ij", h, local) / h.sum(axis=1, keepdims=True)
-
-    return velocity
+    return prepared_velocity(params.attractor, params.A, params.weights, params.means,
+                             cholesky_precisions(params.covariances))
 
 
 def refine_warp(params, warp, state, velocity, bounds, n_steps, errors):

@@ -19,8 +19,8 @@ from .gaussian import log_gaussian, logsumexp_rows, small_matmul
 
 __all__ = [
     "activation_logs", "activations", "local_velocities", "log_normalizers",
-    "log_weighted_densities", "mixed", "nearest_component_logs", "velocity",
-    "velocity_and_log_density", "velocity_one",
+    "log_weighted_densities", "mixed", "nearest_component_logs", "prepared_velocity",
+    "velocity", "velocity_and_log_density", "velocity_one",
 ]
 
 
@@ -139,3 +139,38 @@ def velocity_one(state, attractor, A, weights, means, precisions_chol, log_norm)
     if np.isfinite(v.sum()):
         return v
     return velocity(state[None], state[None], attractor, A, weights, means, precisions_chol)[0]
+
+
+def prepared_velocity(attractor, A, weights, means, precisions_chol):
+    """Eq. 6 as a function of quasi-LPV rows, its per-call work done once.
+
+    For many calls on a few rows (an RK4 rollout of every demonstration at
+    once): the stacked factors, :func:`log_normalizers` and the stacked
+    ``A_c`` are formed here, not at every call. Rows that come out not
+    finite (far from every component, an overflowed local velocity) are
+    evaluated again by :func:`velocity`.
+
+    Returns
+    -------
+    callable
+        ``f(x)`` for rows ``x`` of shape (n_rows, n).
+    """
+    C, n = A.shape[:2]
+    stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, C * n)
+    shift = np.einsum("cj,cjk->ck", means, precisions_chol)
+    log_norm = log_normalizers(weights, precisions_chol)
+    dynamics = A.reshape(C * n, n).T
+
+    def prepared(x):
+        with np.errstate(over="ignore", invalid="ignore"):
+            white = (x @ stacked).reshape(-1, C, n) - shift
+            log_p = log_norm - 0.5 * np.einsum("icj,icj->ic", white, white)
+            h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+            local = ((x - attractor) @ dynamics).reshape(-1, C, n)
+            out = -np.einsum("ic,icj->ij", h, local) / h.sum(axis=1, keepdims=True)
+        bad = ~np.all(np.isfinite(out), axis=1)
+        if np.any(bad):
+            out[bad] = velocity(x[bad], x[bad], attractor, A, weights, means, precisions_chol)
+        return out
+
+    return prepared
