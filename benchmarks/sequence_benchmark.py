@@ -27,6 +27,8 @@ built independently of ``make_lasa_sequence`` (``recorded_chains.py``).
 
 import argparse
 import csv
+import hashlib
+import json
 import sys
 import time
 import warnings
@@ -96,29 +98,56 @@ def best_relabelling(labels, truth, periodic, S):
     return max(range(S), key=lambda k: np.mean((labels + k) % S == truth))
 
 
-def rollout_success(model, seq, perturb):
-    """Share of rollouts from the demo starts that complete the task (see LEGEND)."""
+def _task_done(traj, sub, model, periodic):
+    """Whether each rollout completed the task (see LEGEND: arrive)."""
+    S = model.n_subtasks
+    if not periodic:
+        return (sub[:, -1] == S - 1) & (
+            np.linalg.norm(traj[:, -1] - model.attractors_[-1], axis=1) < 0.5)
+    ok = []
+    for s in sub:
+        ch = s[1:][s[1:] != s[:-1]]
+        prev = np.r_[s[0], ch[:-1]]
+        ok.append(len(ch) >= 2 * S and np.all(ch == (prev + 1) % S))
+    return np.array(ok)
+
+
+def rollout_success(model, seq):
+    """Rollouts from the demo starts that complete the task, unkicked and kicked.
+
+    Returns the shares that complete it within the fixed horizons (30 s
+    left-to-right, 50 s periodic; kicked left-to-right 60 s) and within the
+    demonstrations' own time scale (3 times the longest demonstration, kicked
+    25 s more; never shorter than the fixed horizons), and the share of the
+    unkicked steps (fixed horizon) with the stabilizing input; see LEGEND.
+    Every set is one ``simulate`` call to the longest horizon, judged on its
+    prefixes (the rows are independent: the unkicked ones get a zero
+    perturbation), which halves the per-step overhead.
+    """
     ids = seq.sequence_ids
     x0 = seq.data[np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])]
-    S = model.n_subtasks
-    n_steps = 5000 if seq.periodic else (6000 if perturb else 3000)
-    kicks = None
-    if perturb:  # a 5 mm kick every second during the first 25 s
-        rng = np.random.default_rng(0)
-        kicks = np.zeros((len(x0), n_steps, 2))
-        kicks[:, :2500:100] = rng.normal(scale=5.0, size=kicks[:, :2500:100].shape)
-    traj, sub, corr = model.simulate(x0, dt=0.01, n_steps=n_steps, perturbation=kicks)
-    if not seq.periodic:
-        ok = (sub[:, -1] == S - 1) & (
-            np.linalg.norm(traj[:, -1] - model.attractors_[-1], axis=1) < 0.5)
-    else:
-        ok = []
-        for s in sub:
-            ch = s[1:][s[1:] != s[:-1]]
-            prev = np.r_[s[0], ch[:-1]]
-            ok.append(len(ch) >= 2 * S and np.all(ch == (prev + 1) % S))
-        ok = np.array(ok)
-    return float(ok.mean()), float(corr.mean())
+    m = len(x0)
+    n_plain = 5000 if seq.periodic else 3000
+    n_kicked = 5000 if seq.periodic else 6000
+    durations = [np.ptp(seq.time[ids == d]) for d in np.unique(ids)]
+    n_scaled = max(n_plain, int(np.ceil(3 * max(durations) / 0.01)))
+    n_scaled_kicked = max(n_kicked, n_scaled + 2500)
+    n_steps = max(n_kicked, n_scaled_kicked)
+    # a 5 mm kick every second during the first 25 s of the kicked rollouts
+    rng = np.random.default_rng(0)
+    kicks = np.zeros((2 * m, n_steps, 2))
+    kicks[m:, :2500:100] = rng.normal(scale=5.0, size=kicks[m:, :2500:100].shape)
+    traj, sub, corr = model.simulate(np.vstack([x0, x0]), dt=0.01, n_steps=n_steps,
+                                     perturbation=kicks)
+
+    def done(rows, n):
+        return float(_task_done(traj[rows, :n + 1], sub[rows, :n + 1], model,
+                                seq.periodic).mean())
+    plain, kicked = slice(0, m), slice(m, 2 * m)
+    return dict(arrive=done(plain, n_plain), arrive_kicked=done(kicked, n_kicked),
+                arrive_scaled=done(plain, n_scaled),
+                arrive_kicked_scaled=done(kicked, n_scaled_kicked),
+                stab_input=float(corr[plain, :n_plain].mean()))
 
 
 def _runs(labels):
@@ -194,6 +223,9 @@ columns:
                 30 s; periodic: at least 2 full cycles in order within 50 s
   kicked        the same with a random kick (normal, 5 mm per coordinate) every second for
                 the first 25 s (left-to-right rollouts then run 60 s)
+  3T, 3T kicked the same two within the demonstrations' time scale: 3 times the longest
+                demonstration (kicked: 25 s more), never shorter than the fixed horizons
+                (CSV: arrive_scaled, arrive_kicked_scaled)
   stab.         share of the unkicked rollouts' steps with the stabilizing input (eq. 19)
   DTW (mm)      rollout from each demo start (its sample spacing, up to 3 demo durations,
                 cut when it has made the demo's subtask visits) against the demo: DTW /
@@ -216,7 +248,7 @@ summary table (per sequence and form, over the seeds):
 
 COLUMNS = ["shapes", "topology", "variant", "lyapunov", "seed", "N", "est_n_subtasks", "fit_s", "n_iter", "label_acc",
            "attractor_err_median_mm", "attractor_err_max_mm", "arrive", "arrive_kicked",
-           "stab_input", "dtw_mm", "dtw_worst_subtask_mm", "dtw_per_subtask_mm",
+           "arrive_scaled", "arrive_kicked_scaled", "stab_input", "dtw_mm", "dtw_worst_subtask_mm", "dtw_per_subtask_mm",
            "visits_missed", "hmm_label_acc", "hmm_fit_s", "n_warnings"]
 
 
@@ -242,8 +274,7 @@ def _run_case(seq, seed, form, baseline, dtw):
     shift = best_relabelling(labels, seq.subtasks, periodic, S)
     acc = float(np.mean((labels + shift) % S == seq.subtasks))
     err = np.linalg.norm(np.roll(model.attractors_, shift, axis=0) - seq.attractors, axis=1)
-    arrive, stab = rollout_success(model, seq, False)
-    kicked, _ = rollout_success(model, seq, True)
+    rollouts = rollout_success(model, seq)
     dtw_mm, per, missed = rollout_fidelity(model, seq, shift) if dtw else (
         np.nan, np.full(S, np.nan), 0)
     row = dict(shapes="-".join(shapes), topology="per" if periodic else "ltr", lyapunov=form,
@@ -251,8 +282,7 @@ def _run_case(seq, seed, form, baseline, dtw):
                est_n_subtasks=estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids),
                fit_s=fit_time, n_iter=model.n_iter_,
                label_acc=acc, attractor_err_median_mm=float(np.median(err)),
-               attractor_err_max_mm=float(err.max()), arrive=arrive, arrive_kicked=kicked,
-               stab_input=stab, dtw_mm=dtw_mm,
+               attractor_err_max_mm=float(err.max()), **rollouts, dtw_mm=dtw_mm,
                dtw_worst_subtask_mm=float(np.max(per)) if dtw else np.nan,
                dtw_per_subtask_mm=" ".join(f"{p:.2f}" for p in per), visits_missed=missed,
                hmm_label_acc=np.nan, hmm_fit_s=np.nan)
@@ -272,10 +302,32 @@ def baseline_for(seq, seed):
     return float(np.mean((labels + shift) % S == seq.subtasks)), fit_time
 
 
-def run_chain(shapes, periodic, seed, variant, forms, subsample, with_baseline, keep_models):
+def cached_baseline(seq, seed, variant, subsample, cache):
+    """``baseline_for``, looked up in / added to the JSON file ``cache`` (None: no cache).
+
+    The key is the chain, topology, variant, seed and subsample, and a digest of
+    the data, so a changed generator is never served an old result.
+    """
+    if cache is None:
+        return baseline_for(seq, seed)
+    digest = hashlib.sha1(np.ascontiguousarray(
+        np.column_stack([seq.data, seq.target, seq.subtasks])).tobytes()).hexdigest()[:16]
+    key = f"{'-'.join(seq.shapes)}|{int(seq.periodic)}|{variant}|{seed}|{subsample}|{digest}"
+    table = json.loads(cache.read_text()) if cache.exists() else {}
+    if key not in table:
+        table[key] = baseline_for(seq, seed)
+        if cache.exists():  # another process may have added entries meanwhile
+            table = {**json.loads(cache.read_text()), key: table[key]}
+        cache.write_text(json.dumps(table, indent=0, sort_keys=True))
+    return None if table[key] is None else tuple(table[key])
+
+
+def run_chain(shapes, periodic, seed, variant, forms, subsample, with_baseline, keep_models,
+              cache=None):
     """Every form on one (chain, seed, variant): rows (and models when asked)."""
     seq = make_chain(shapes, periodic, seed, variant, subsample)
-    baseline = baseline_for(seq, seed) if with_baseline else None
+    baseline = cached_baseline(seq, seed, variant, subsample, cache) if with_baseline \
+        else None
     out = []
     for form in forms:
         row, model = run_case(seq, seed, form, baseline, variant, dtw=variant == "exact")
@@ -300,8 +352,9 @@ def is_right(r):
 def robustness_table(rows):
     """Per variant and form: the targets' shares over every chain and seed (markdown)."""
     lines = ["| variant | lyapunov | fits | right (acc >= 0.95, max err <= 2.5 mm) | "
-             "median acc. | median max err (mm) | est. S right | rollouts complete | "
-             "kicked complete | GaussianHMM median acc. | chains HMM-LPV ahead |",
+             "median acc. | median max err (mm) | est. S right | rollouts complete "
+             "(fixed / 3T) | kicked complete (fixed / 3T) | GaussianHMM median acc. | "
+             "chains HMM-LPV ahead |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for variant in VARIANTS:
         for form in ("identity", "learned"):
@@ -320,11 +373,49 @@ def robustness_table(rows):
                 f"{np.median([r['label_acc'] for r in sel]):.3f} | "
                 f"{np.median([r['attractor_err_max_mm'] for r in sel]):.1f} | "
                 f"{np.mean([r['est_n_subtasks'] == S[r['shapes']] for r in sel]):.0%} | "
-                f"{np.mean([r['arrive'] == 1.0 for r in sel]):.0%} | "
-                f"{np.mean([r['arrive_kicked'] == 1.0 for r in sel]):.0%} | "
+                f"{_all_done(sel, 'arrive')} | {_all_done(sel, 'arrive_kicked')} | "
                 f"{np.nanmedian([r['hmm_label_acc'] for r in sel]):.3f} | "
                 f"{ahead}/{len(chains)} |")
     return "\n".join(lines)
+
+
+def _all_done(rows, name):
+    """Share of the fits whose every rollout completes, at the fixed horizon / at 3T."""
+    return (f"{np.mean([r[name] == 1.0 for r in rows]):.0%} / "
+            f"{np.mean([r[name + '_scaled'] == 1.0 for r in rows]):.0%}")
+
+
+def chain_table(rows):
+    """Per chain and form, over every variant and seed: the targets' shares (markdown)."""
+    lines = ["| chain | top | lyapunov | fits | right | median acc. | GaussianHMM median "
+             "acc. | HMM-LPV ahead | est. S right | rollouts complete (fixed / 3T) | "
+             "kicked complete (fixed / 3T) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for shapes, periodic in FULL + [c for c in QUICK if c not in FULL]:
+        for form in ("identity", "learned"):
+            key = ("-".join(shapes), "per" if periodic else "ltr", form)
+            sel = [r for r in rows if (r["shapes"], r["topology"], r["lyapunov"]) == key]
+            if not sel:
+                continue
+            acc = np.median([r["label_acc"] for r in sel])
+            hmm = np.nanmedian([r["hmm_label_acc"] for r in sel])
+            lines.append(
+                f"| {key[0]} | {key[1]} | {form} | {len(sel)} | "
+                f"{np.mean([is_right(r) for r in sel]):.0%} | {acc:.3f} | {hmm:.3f} | "
+                f"{'yes' if acc > hmm else 'no'} | "
+                f"{np.mean([r['est_n_subtasks'] == len(shapes) for r in sel]):.0%} | "
+                f"{_all_done(sel, 'arrive')} | {_all_done(sel, 'arrive_kicked')} |")
+    return "\n".join(lines)
+
+
+def totals_line(rows):
+    """The targets over every fit of the run (how many fits, which variants and seeds)."""
+    S = {r["shapes"]: len(r["shapes"].split("-")) for r in rows}
+    return (f"{len(rows)} fits ({len({r['variant'] for r in rows})} variants, seeds "
+            f"{sorted({int(r['seed']) for r in rows})}): right "
+            f"{np.mean([is_right(r) for r in rows]):.1%}, est. S right "
+            f"{np.mean([r['est_n_subtasks'] == S[r['shapes']] for r in rows]):.1%}, rollouts "
+            f"complete {_all_done(rows, 'arrive')}, kicked {_all_done(rows, 'arrive_kicked')}")
 
 
 def print_summary(rows):
@@ -348,6 +439,29 @@ def print_summary(rows):
               f"{med('label_acc'):>10.3f} {med('attractor_err_max_mm'):>12.1f} "
               f"{med('dtw_mm'):>8.2f} {med('hmm_label_acc'):>8.3f} {med('fit_s'):>7.2f} "
               f"{med('hmm_fit_s'):>11.2f}")
+
+
+def read_rows(path):
+    """The rows of a CSV written by this script, with numbers as numbers."""
+    text = ("shapes", "topology", "variant", "lyapunov", "dtw_per_subtask_mm")
+    with open(path, newline="") as f:
+        return [{k: (v if k in text else float(v) if v != "" else np.nan)
+                 for k, v in r.items()} for r in csv.DictReader(f)]
+
+
+def report(rows, markdown):
+    """The summary per sequence, the tables per variant and per chain, the totals."""
+    print_summary(rows)
+    tables = ("per variant (every chain and seed):\n\n" + robustness_table(rows)
+              + "\n\nper chain (every variant and seed):\n\n" + chain_table(rows)
+              + "\n\nall: " + totals_line(rows))
+    print("\n" + tables)
+    if markdown is not None:
+        markdown.write_text(tables + "\n")
+        print(f"tables written: {markdown.resolve()}")
+    n_warned = sum(r["n_warnings"] > 0 for r in rows)
+    print(f"\nwarnings: {sum(r['n_warnings'] for r in rows)} from {n_warned} of {len(rows)} rows "
+          "(column warn.; the CSV's n_warnings)")
 
 
 def plot_figure(path, fitted):
@@ -404,6 +518,12 @@ def build_parser():
                         help="skip hmmlearn's GaussianHMM")
     parser.add_argument("--csv", type=Path, default=None, metavar="PATH",
                         help="write every row to this CSV file")
+    parser.add_argument("--baseline-cache", type=Path, default=None, metavar="PATH",
+                        help="JSON file caching GaussianHMM's results per (chain, "
+                             "topology, variant, seed, subsample, data digest)")
+    parser.add_argument("--summarize", type=Path, default=None, metavar="CSV",
+                        help="only print the tables of the rows in this CSV (e.g. of a "
+                             "run still going: rows are written as they are done)")
     parser.add_argument("--figure", type=Path, default=None, metavar="PATH",
                         help="save a figure of the rollouts of the first left-to-right and "
                              "the first periodic sequence (seed 0, both forms)")
@@ -412,6 +532,9 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    if args.summarize is not None:
+        report(read_rows(args.summarize), args.markdown)
+        return
     forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
     cases = FULL if args.full else QUICK
     seeds = args.seeds if args.seeds is not None else ([0, 1, 2, 3, 4] if args.full else [0])
@@ -433,32 +556,29 @@ def main(argv=None):
     keep = args.figure is not None
     results = Parallel(n_jobs=args.n_jobs, return_as="generator")(
         delayed(run_chain)(shapes, periodic, seed, variant, forms, args.subsample,
-                           not args.no_baseline, keep and seed == seeds[0])
+                           not args.no_baseline, keep and seed == seeds[0],
+                           args.baseline_cache)
         for shapes, periodic, seed, variant in work)
     rows, fitted = [], []
+    csv_file = open(args.csv, "w", newline="") if args.csv is not None else None
+    writer = csv.DictWriter(csv_file, fieldnames=COLUMNS) if csv_file else None
+    if writer:
+        writer.writeheader()
     for (shapes, periodic, seed, variant), out in zip(work, results):  # in order, as done
         for row, model, seq in out:
             rows.append(row)
             print_row(row)
+            if writer:  # row by row: a run stopped early leaves every finished fit
+                writer.writerow(row)
+                csv_file.flush()
             if model is not None and variant == variants[0] \
                     and (shapes, periodic) in (cases[0], QUICK[1]):
                 fitted.append((f"{row['shapes']} ({row['topology']})\n{row['lyapunov']}: "
                                f"DTW {row['dtw_mm']:.1f} mm", model, seq))
-    print_summary(rows)
-    table = robustness_table(rows)
-    print("\nrobustness (every chain and seed per variant):\n" + table)
-    if args.markdown is not None:
-        args.markdown.write_text(table + "\n")
-        print(f"table written: {args.markdown.resolve()}")
-    n_warned = sum(r["n_warnings"] > 0 for r in rows)
-    print(f"\nwarnings: {sum(r['n_warnings'] for r in rows)} from {n_warned} of {len(rows)} rows "
-          "(column warn.; the CSV's n_warnings)")
-    if args.csv is not None:
-        with open(args.csv, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
+    if csv_file:
+        csv_file.close()
         print(f"rows written: {args.csv.resolve()}")
+    report(rows, args.markdown)
     if args.figure is not None and fitted:
         plot_figure(args.figure, fitted)
 

@@ -29,8 +29,8 @@ def chain_lasa_demos(*args, **kwargs):
     return module.chain_lasa_demos(*args, **kwargs)
 
 
-def _fit(seq, judged=None):
-    """Label accuracy (on the samples ``judged``, default all) and attractor errors."""
+def _fit(seq):
+    """Label accuracy and attractor errors."""
     S = len(seq.shapes)
     model = HMMLPVSequencer(n_subtasks=S, random_state=0,
                             topology="periodic" if seq.periodic else "left-to-right")
@@ -41,8 +41,7 @@ def _fit(seq, judged=None):
     shifts = range(S) if seq.periodic else [0]
     k = max(shifts, key=lambda k: np.mean((labels + k) % S == seq.subtasks))
     err = np.linalg.norm(np.roll(model.attractors_, k, axis=0) - seq.attractors, axis=1)
-    judged = np.ones(len(labels), dtype=bool) if judged is None else judged
-    return np.mean(((labels + k) % S == seq.subtasks)[judged]), err
+    return np.mean((labels + k) % S == seq.subtasks), err
 
 
 # ---------------------------------------------------------------- the generator
@@ -70,11 +69,15 @@ def test_rate_phase_pauses_and_gaps():
         ends = np.flatnonzero(lab[1:] != lab[:-1])
         assert len(ends) == 2 * 3 - 1
         for e in ends:
-            # pauses: the arriving subtask rests at its attractor for 0.2-0.5 s ...
-            at_rest = np.linalg.norm(X[e - 9:e + 1] - seq.attractors[lab[e]], axis=1)
-            assert np.all(at_rest < 1e-9)
-            # ... and the next one starts 4 mm away (within one sampling step)
-            assert 3.0 < np.linalg.norm(X[e + 1] - seq.attractors[lab[e]]) < 6.0
+            # pauses: 0.2-0.5 s at rest at the attractor that was reached, after the
+            # arriving subtask's last sample; they are the next subtask's ...
+            at_rest = np.linalg.norm(X[e + 1:] - seq.attractors[lab[e]], axis=1) < 1e-9
+            n_rest = int(np.argmin(at_rest))
+            assert 10 <= n_rest <= 25 and np.all(lab[e + 1:e + 1 + n_rest] == lab[e + 1])
+            assert np.linalg.norm(X[e] - seq.attractors[lab[e]]) > 1e-9
+            # ... which then starts 4 mm away (within one sampling step)
+            start = X[e + 1 + n_rest]
+            assert 3.0 < np.linalg.norm(start - seq.attractors[lab[e]]) < 6.0
 
 
 def test_derived_velocities_follow_noisy_positions():
@@ -178,11 +181,9 @@ def test_independent_chain_of_the_issue_is_segmented():
 def test_recorded_variants_are_segmented(shapes, periodic, kwargs):
     seq = make_lasa_sequence(shapes, periodic=periodic, subsample=10, random_state=0,
                              **kwargs)
-    # a pause rests exactly at the attractor, where the end is certain (eq. 18): the
-    # model hands over at its first sample, the ground truth gives it to the arriving
-    # subtask; the segmentation is judged where the demonstrations move
-    moving = np.r_[True, np.any(np.diff(seq.data, axis=0) != 0, axis=1)]
-    acc, err = _fit(seq, moving)
+    # a pause is the next subtask's (the arriving one's end is certain at its
+    # attractor, eq. 18); every sample is judged, the pauses too
+    acc, err = _fit(seq)
     assert acc >= 0.95
     assert err.max() <= 2.5
     assert estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids) == len(shapes)

@@ -108,8 +108,11 @@ def record_demonstration(segments, pauses, recording, split_pieces, rng):
     positions, velocities : ndarrays of shape (n, 2)
     times : ndarray of shape (n,)
     segment : ndarray of shape (n,) of int
-        Index of the segment each sample belongs to (a pause belongs to the
-        segment that arrived).
+        Index of the segment each sample belongs to. A segment ends when it
+        arrives (its last sample, or the exact instant of rest with
+        ``keep_end``); the samples at rest after that belong to the next
+        segment, which has not started moving yet (see ``make_lasa_sequence``,
+        ``pause``).
     """
     split_pieces = split_pieces or recording.rate is None
     if recording.rate is not None:
@@ -118,7 +121,7 @@ def record_demonstration(segments, pauses, recording, split_pieces, rng):
         ticks = _phase(recording, rng) * period + period * np.arange(
             int(np.floor(total / period)) + 1)
     t_start = 0.0
-    Z, W, T, seg = [], [], [], []
+    Z, W, T, seg, owner = [], [], [], [], []
     for i, ((z, w, time), pause) in enumerate(zip(segments, pauses)):
         last = i == len(segments) - 1
         pause = 0.0 if last else pause
@@ -133,6 +136,7 @@ def record_demonstration(segments, pauses, recording, split_pieces, rng):
         W.append(np.r_[wi, np.zeros(len(rest), dtype=complex)])
         T.append(np.r_[local - time[0] + t_start, rest])
         seg.append(np.full(len(local) + len(rest), i))
+        owner.append(np.r_[np.full(len(local), i), np.where(rest > t_end, i + 1, i)])
         t_start = t_next
     positions = np.concatenate(Z)
     positions = np.column_stack([positions.real, positions.imag])
@@ -152,4 +156,4 @@ def record_demonstration(segments, pauses, recording, split_pieces, rng):
     if recording.velocity_noise > 0:
         scale = recording.velocity_noise * np.median(np.linalg.norm(velocities, axis=1))
         velocities = velocities + rng.normal(scale=scale, size=velocities.shape)
-    return positions, velocities, times, segment
+    return positions, velocities, times, np.concatenate(owner)
