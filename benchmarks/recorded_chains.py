@@ -60,16 +60,16 @@ def chain_lasa_demos(shapes, *, periodic=False, n_cycles=2, every=4, n_demos=7, 
     Returns
     -------
     Bunch
-        ``data``, ``target``, ``sequence_ids``, ``subtasks``, ``attractors``,
-        ``periodic`` as ``make_lasa_sequence`` returns them.
+        ``data``, ``target``, ``sequence_ids``, ``subtasks``, ``time``,
+        ``attractors``, ``periodic`` as ``make_lasa_sequence`` returns them.
     """
     S = len(shapes)
     rng = np.random.default_rng(seed)
     demos = {}
     for name in set(shapes):
         lasa = load_lasa(name)
-        demos[name] = [(lasa.data[lasa.sequence_ids == j], lasa.target[lasa.sequence_ids == j])
-                       for j in range(7)]
+        demos[name] = [(lasa.data[lasa.sequence_ids == j], lasa.target[lasa.sequence_ids == j],
+                        lasa.time[lasa.sequence_ids == j]) for j in range(7)]
     points = irregular_waypoints(S if periodic else S + 1, seed=seed)
     if periodic:
         attractors = points
@@ -78,16 +78,21 @@ def chain_lasa_demos(shapes, *, periodic=False, n_cycles=2, every=4, n_demos=7, 
         attractors = points[1:]
         route = [(k, k + 1) for k in range(S)]
     pairing = [rng.permutation(7)[:n_demos] for _ in route]
-    X, V, ids, labels = [], [], [], []
+    X, V, ids, labels, times = [], [], [], [], []
     for d in range(n_demos):
+        t_offset = 0.0
         for r, (start, end) in enumerate(route):
             k = end if periodic else start
-            pos, vel = demos[shapes[k]][pairing[r][d]]
+            pos, vel, time = demos[shapes[k]][pairing[r][d]]
             M, b = _similarity_matrix(pos[0], pos[-1], points[start], points[end])
             X.append(pos[::every] @ M.T + b)
             V.append(vel[::every] @ M.T)
             labels.append(np.full(len(X[-1]), k))
             ids.append(np.full(len(X[-1]), d))
+            # each segment on its own LASA clock, one step after the previous one
+            step = time[every] - time[0] if len(time) > every else 0.0
+            times.append(time[::every] - time[0] + t_offset)
+            t_offset = times[-1][-1] + step
     return Bunch(data=np.vstack(X), target=np.vstack(V), sequence_ids=np.concatenate(ids),
-                 subtasks=np.concatenate(labels), attractors=attractors,
-                 shapes=list(shapes), periodic=bool(periodic))
+                 subtasks=np.concatenate(labels), time=np.concatenate(times),
+                 attractors=attractors, shapes=list(shapes), periodic=bool(periodic))
