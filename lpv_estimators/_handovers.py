@@ -29,6 +29,10 @@ __all__ = ["Place", "find_places", "find_stops", "handover_cuts", "meeting_point
 SMOOTHING = 1 / 16  # moving-average width, as a fraction of a subtask's samples
 MIN_SEPARATION = 1 / 8  # two slow points of a demo, as a fraction of a subtask
 CANDIDATE_DEPTH = 0.7  # slow: below this fraction of the demonstration's median speed
+# a single sample's speed counts (``raw``) where the smoothed speed is below this many
+# times the depth: a one-sample rest lies in a slow region; elsewhere a slow sample is
+# noise (velocities derived from noisy positions at a high rate)
+RAW_GATE = 1.5
 
 
 def smoothed_speed(velocity, width):
@@ -94,8 +98,10 @@ def _slow_points(state, velocity, starts, n_subtasks, depth, raw, skip_start):
         T = hi - lo
         speed = smoothed_speed(velocity[lo:hi], SMOOTHING * T / n_subtasks)
         median = np.median(speed) or 1.0
-        if raw:  # stops a single sample long too
-            speed = np.minimum(speed, np.linalg.norm(velocity[lo:hi], axis=1))
+        if raw:  # stops a single sample long too, inside slow regions only
+            slow = speed < RAW_GATE * depth * median
+            speed = np.where(slow, np.minimum(speed, np.linalg.norm(velocity[lo:hi], axis=1)),
+                             speed)
         gap = max(2, int(MIN_SEPARATION * T / n_subtasks))
         first = 2 * gap if skip_start else 0
         points += [(lo + c, d, speed[c] / median) for c in find_stops(speed, gap, depth)
@@ -130,7 +136,8 @@ def find_places(state, velocity, starts, n_subtasks, *, depth=CANDIDATE_DEPTH, r
     raw : bool
         Also take the raw speed's minima (a stop one sample long, between a
         slow approach and a finite-difference spike, which the smoothing
-        averages away).
+        averages away), where the smoothed speed is below ``RAW_GATE`` times
+        ``depth`` (a slow region; elsewhere a slow sample is noise).
     skip_start : bool
         Leave out the slow points near each demonstration's start (see
         :func:`_slow_points`), so that a rest before a left-to-right

@@ -20,7 +20,10 @@ __all__ = ["estimate_n_subtasks"]
 COUNT_DEPTH = 0.85  # a place counts below this score: depth + MISS_WEIGHT * miss / spread
 MISS_WEIGHT = 40.0  # how much the demonstrations' miss of a common point counts
 MERGE = 0.1  # meeting points closer than this (times the spread) are one attractor
-STOP_DEPTH = 0.1  # a stop: this slow (a place visited once counts only then)
+# a stop: this slow (a place visited once counts only then). 0.1 sat on the noise floor
+# of velocities derived from positions with 0.5 mm noise (about 0.1 of the median speed
+# at 20 Hz): right on 48% of such fits; 0.2 on 96-100% (see estimate_n_subtasks)
+STOP_DEPTH = 0.2
 REST_GAP, REST_RADIUS = 0.02, 0.2  # stops apart, and one place, as before recorded data
 
 
@@ -32,10 +35,11 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
     demonstration arrives. Two rules, the first that applies:
 
     1. *Stops.* The places where at least half of the demonstrations are
-       slower than ``STOP_DEPTH`` (0.1) times their median speed (raw or
-       smoothed speed, so one sample at rest counts), pooled with each
-       demonstration's last sample (single linkage within ``REST_RADIUS``
-       times the RMS spread of the positions), when there are at least two.
+       slower than ``STOP_DEPTH`` (0.2) times their median speed (smoothed
+       speed; inside slow regions also the raw speed, so one sample at rest
+       counts), pooled with each demonstration's last sample (single linkage
+       within ``REST_RADIUS`` times the RMS spread of the positions), when
+       there are at least two.
     2. *Meeting points.* Otherwise (demonstrations that only slow down a
        little between subtasks): the places where at least half of them
        slow down (minima of the speed of the smoothed velocity, see
@@ -49,12 +53,14 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
 
     Left-to-right and periodic tasks alike: a periodic demonstration visits
     each attractor once per cycle. No sample needs to be exactly at rest.
-    Measured (``docs/results/sequences/robustness.csv``, ten chains x five
-    seeds): right on every fit with a sample at rest, with pauses and on
-    chains built another way, on 90-96% with a random sampling phase,
-    velocity noise or 5 mm gaps, on 48% with 0.5 mm position noise and
-    Savitzky-Golay velocities (neither a stop nor a tight meeting point is
-    left there).
+    Measured (``make_lasa_sequence`` chains of ``sequence_benchmark.py``, ten
+    chains x five seeds per variant): right on 92% of the fits with 0.5 mm
+    position noise and Savitzky-Golay velocities (48% with the earlier
+    ``STOP_DEPTH`` of 0.1, which sat on those velocities' noise floor), on
+    96-100% of the others (sampling phase, velocity noise, pauses, gaps,
+    chains built another way). Noisier data are harder: with 1 mm noise,
+    or every 20th sample with 0.5 mm, it is right on 50-70% (see the user
+    guide, "Choosing the number of subtasks").
 
     Parameters
     ----------

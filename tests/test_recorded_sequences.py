@@ -218,3 +218,25 @@ def test_attractors_stay_where_the_subtasks_end(make):
     acc, err = _fit(make())
     assert err.max() <= 2.5
     assert acc >= 0.9
+
+
+# --------------------------------------------- counting subtasks in noisy data
+
+NOISY = dict(RECORDED, position_noise=0.5, velocities="savgol")
+
+
+@pytest.mark.parametrize("shapes, periodic, kwargs", [
+    # velocities derived from 0.5 mm noisy positions at 20 Hz: their noise floor is
+    # about 0.1 of the median speed, where the stop threshold was (2 counted, before)
+    (["Line", "Worm", "GShape"], False, dict(NOISY, random_state=0)),
+    (["Worm", "Line", "DoubleBendedLine"], True, dict(NOISY, random_state=0)),
+    # at 100 Hz single samples are slow by chance far from any hand-over (5, 4 and 5
+    # counted, before, when every raw minimum counted)
+    (["GShape", "Line", "Sine"], True, dict(NOISY, rate=100.0, random_state=1)),
+    (["Line", "Worm", "GShape"], False, dict(NOISY, rate=100.0, random_state=0)),
+    (["Line", "LShape", "Spoon", "JShape_2"], True, dict(NOISY, rate=100.0,
+                                                         random_state=1)),
+])
+def test_subtasks_counted_through_position_noise(shapes, periodic, kwargs):
+    seq = make_lasa_sequence(shapes, periodic=periodic, **kwargs)
+    assert estimate_n_subtasks(seq.data, seq.target, seq.sequence_ids) == len(shapes)
