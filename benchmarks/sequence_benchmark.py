@@ -449,6 +449,25 @@ def read_rows(path):
                  for k, v in r.items()} for r in csv.DictReader(f)]
 
 
+def write_rows(path, rows):
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def recount_subtasks(rows, subsample):
+    """The rows with ``est_n_subtasks`` recomputed on the data each one was fitted on."""
+    cases = {"-".join(shapes): shapes for shapes, _ in FULL + QUICK}
+    out = []
+    for r in rows:
+        seq = make_chain(cases[r["shapes"]], r["topology"] == "per", int(r["seed"]),
+                         r["variant"], subsample)
+        out.append(dict(r, est_n_subtasks=estimate_n_subtasks(seq.data, seq.target,
+                                                                seq.sequence_ids)))
+    return out
+
+
 def report(rows, markdown):
     """The summary per sequence, the tables per variant and per chain, the totals."""
     print_summary(rows)
@@ -460,7 +479,7 @@ def report(rows, markdown):
         markdown.write_text(tables + "\n")
         print(f"tables written: {markdown.resolve()}")
     n_warned = sum(r["n_warnings"] > 0 for r in rows)
-    print(f"\nwarnings: {sum(r['n_warnings'] for r in rows)} from {n_warned} of {len(rows)} rows "
+    print(f"\nwarnings: {int(sum(r['n_warnings'] for r in rows))} from {n_warned} of {len(rows)} rows "
           "(column warn.; the CSV's n_warnings)")
 
 
@@ -524,6 +543,10 @@ def build_parser():
     parser.add_argument("--summarize", type=Path, default=None, metavar="CSV",
                         help="only print the tables of the rows in this CSV (e.g. of a "
                              "run still going: rows are written as they are done)")
+    parser.add_argument("--recount-subtasks", action="store_true",
+                        help="with --summarize: recompute est. S (estimate_n_subtasks, "
+                             "cheap) on each row's data with the installed package, e.g. "
+                             "after a change to it, and rewrite the CSV")
     parser.add_argument("--figure", type=Path, default=None, metavar="PATH",
                         help="save a figure of the rollouts of the first left-to-right and "
                              "the first periodic sequence (seed 0, both forms)")
@@ -533,7 +556,11 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     if args.summarize is not None:
-        report(read_rows(args.summarize), args.markdown)
+        rows = read_rows(args.summarize)
+        if args.recount_subtasks:
+            rows = recount_subtasks(rows, args.subsample)
+            write_rows(args.summarize, rows)
+        report(rows, args.markdown)
         return
     forms = ["identity", "learned"] if args.lyapunov == "both" else [args.lyapunov]
     cases = FULL if args.full else QUICK
@@ -564,6 +591,7 @@ def main(argv=None):
     writer = csv.DictWriter(csv_file, fieldnames=COLUMNS) if csv_file else None
     if writer:
         writer.writeheader()
+        csv_file.flush()
     for (shapes, periodic, seed, variant), out in zip(work, results):  # in order, as done
         for row, model, seq in out:
             rows.append(row)

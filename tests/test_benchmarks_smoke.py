@@ -176,3 +176,69 @@ def test_every_help_is_complete(script):
         assert "main job" not in parser.description
     else:
         assert parser.description.startswith("The main job")
+
+
+# ------------------------------------------------ the sequence benchmark's helpers
+
+def load_sequence_benchmark():
+    spec = importlib.util.spec_from_file_location("sequence_benchmark",
+                                                  BENCH.parent / "sequence_benchmark.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_sequence_benchmark_judges_task_completion():
+    import numpy as np
+    from types import SimpleNamespace
+    bench = load_sequence_benchmark()
+    model = SimpleNamespace(n_subtasks=3, attractors_=np.array([[0.0, 0], [1, 0], [2, 0]]))
+    traj = np.zeros((3, 5, 2))
+    traj[:, -1] = [[2.0, 0.4], [2.0, 0.6], [2.0, 0.0]]
+    sub = np.array([[0, 1, 2, 2, 2], [0, 1, 2, 2, 2], [0, 1, 1, 1, 1]])
+    # left-to-right: in the last subtask, within 0.5 mm of its attractor, at the end
+    assert list(bench._task_done(traj, sub, model, False)) == [True, False, False]
+    cycles = np.array([[2, 0, 1, 2, 0, 1, 2, 2], [2, 0, 1, 2, 0, 1, 1, 1],
+                       [2, 0, 2, 1, 2, 0, 1, 2]])
+    # periodic: at least 2 cycles of hand-overs, every one to the next subtask
+    assert list(bench._task_done(None, cycles, model, True)) == [True, False, False]
+
+
+def test_sequence_benchmark_tables_from_a_partial_csv(tmp_path, capsys):
+    bench = load_sequence_benchmark()
+    base = dict(shapes="Line-Worm-GShape", topology="ltr", lyapunov="identity", N=100,
+                est_n_subtasks=3, fit_s=1.0, n_iter=10, attractor_err_median_mm=0.1,
+                arrive=1.0, arrive_kicked=1.0, arrive_scaled=1.0, arrive_kicked_scaled=1.0,
+                stab_input=0.1, dtw_mm=float("nan"), dtw_worst_subtask_mm=float("nan"),
+                dtw_per_subtask_mm="", visits_missed=0, hmm_label_acc=0.9, hmm_fit_s=1.0,
+                n_warnings=0)
+    rows = [dict(base, variant="exact", seed=0, label_acc=0.99, attractor_err_max_mm=1.0),
+            dict(base, variant="exact", seed=1, label_acc=0.90, attractor_err_max_mm=1.0,
+                 arrive=0.5, est_n_subtasks=2),
+            dict(base, variant="pause", seed=0, label_acc=0.97, attractor_err_max_mm=3.0)]
+    path = tmp_path / "rows.csv"
+    bench.write_rows(path, rows)
+    bench.main(["--summarize", str(path), "--markdown", str(tmp_path / "t.md")])
+    text = (tmp_path / "t.md").read_text()
+    assert "| exact | identity | 2 | 50% |" in text  # how many fits, and right on 1
+    assert "| pause | identity | 1 | 0% |" in text  # 3 mm off: not right
+    assert "| 50% / 100% |" in text  # every rollout complete: fixed horizon / 3T
+    assert "| Line-Worm-GShape | ltr | identity | 3 | 33% |" in text
+    assert "all: 3 fits (2 variants, seeds [0, 1]): right 33.3%, est. S right 66.7%" in text
+
+
+def test_sequence_benchmark_caches_the_baseline(tmp_path, monkeypatch):
+    import numpy as np
+    from sklearn.utils import Bunch
+    bench = load_sequence_benchmark()
+    calls = []
+    monkeypatch.setattr(bench, "baseline_for", lambda seq, seed: calls.append(seed) or (0.9, 1.5))
+    seq = Bunch(data=np.zeros((4, 2)), target=np.ones((4, 2)), subtasks=np.zeros(4),
+                shapes=["Line"], periodic=False)
+    cache = tmp_path / "cache.json"
+    for _ in range(2):
+        assert bench.cached_baseline(seq, 0, "exact", 10, cache) == (0.9, 1.5)
+    assert calls == [0]  # the second one came from the file
+    seq.data = seq.data + 1.0  # other data, same chain, variant and seed: fitted again
+    bench.cached_baseline(seq, 0, "exact", 10, cache)
+    assert calls == [0, 0]
