@@ -318,7 +318,9 @@ def cached_baseline(seq, seed, variant, subsample, cache):
         table[key] = baseline_for(seq, seed)
         if cache.exists():  # another process may have added entries meanwhile
             table = {**json.loads(cache.read_text()), key: table[key]}
-        cache.write_text(json.dumps(table, indent=0, sort_keys=True))
+        partial = cache.with_name(cache.name + ".part")  # a reader never sees half a file
+        partial.write_text(json.dumps(table, indent=0, sort_keys=True))
+        partial.replace(cache)
     return None if table[key] is None else tuple(table[key])
 
 

@@ -209,8 +209,9 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
         windows = [visit_window(starts, d, i, n_subtasks) for d, i in visits]
         centre, _ = meeting_point(state, np.linalg.norm(velocity, axis=1), windows)
         for d, (a, b) in zip((d for d, _ in visits), windows):
-            # the last of equally near samples: a pause at the attractor ends the
-            # subtask that arrived there
+            # the last of equally near samples: a pause at the attractor stays in the
+            # arriving piece (Baum-Welch then hands it over, eq. 18; cutting at the first
+            # one started Baum-Welch worse: see the user guide, "Pauses")
             dist = np.linalg.norm(state[a:b] - centre, axis=1)
             nearest = a + int(np.flatnonzero(dist <= dist.min() * (1 + 1e-9) + 1e-12)[-1])
             cuts[d].append((nearest + 1, k))
