@@ -21,8 +21,15 @@ built independently of ``make_lasa_sequence`` (``recorded_chains.py``).
     python benchmarks/sequence_benchmark.py --full --csv seq.csv --figure rollouts.png
     python benchmarks/sequence_benchmark.py --variants all --lyapunov identity   # quick
     python benchmarks/sequence_benchmark.py --full --variants all --lyapunov identity \
-        --n-jobs 2 --csv docs/results/sequences/robustness.csv \
-        --markdown docs/results/sequences/robustness.md      # ~1 h on 2 cores
+        --csv docs/results/sequences/robustness.csv --baseline-cache baselines.json \
+        --markdown docs/results/sequences/robustness.md      # ~75 min, 1 process
+    python benchmarks/sequence_benchmark.py --summarize robustness.csv   # tables so far
+
+Rows go to the CSV as they are done (seed by seed), so a stopped run leaves its
+finished fits; ``--summarize`` prints the tables of any such CSV. Most of a fit's
+time is its rollouts (2 x 7 starts for up to 3 demonstration durations), run as
+one ``simulate`` call; the GaussianHMM baseline is cached per chain, variant,
+seed and data with ``--baseline-cache``.
 """
 
 import argparse
