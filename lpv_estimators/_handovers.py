@@ -211,7 +211,7 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
         for d, (a, b) in zip((d for d, _ in visits), windows):
             # the last of equally near samples: a pause at the attractor stays in the
             # arriving piece (Baum-Welch then hands it over, eq. 18; cutting at the first
-            # one started Baum-Welch worse: see the user guide, "Pauses")
+            # one started Baum-Welch worse: docs/sequences.rst, "Pauses: which subtask")
             dist = np.linalg.norm(state[a:b] - centre, axis=1)
             nearest = a + int(np.flatnonzero(dist <= dist.min() * (1 + 1e-9) + 1e-12)[-1])
             cuts[d].append((nearest + 1, k))

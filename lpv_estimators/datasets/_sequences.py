@@ -126,8 +126,8 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
         the next subtask: a subtask ends on arrival at its attractor (its
         termination is certain there, eq. 18, so no model of the paper's
         class can stay in it at rest), and the rest that follows is the
-        next subtask's wait before it moves (see the user guide's section on
-        pauses in task sequences).
+        next subtask's wait before it moves (see "Pauses: which subtask they
+        belong to" in the task-sequences guide, ``docs/sequences.rst``).
     gap : float or (low, high), default=0.0
         Distance (mm) between a segment's end and the start of the next one,
         in a uniformly random direction, length uniform in ``[low, high]``
