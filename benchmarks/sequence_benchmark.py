@@ -22,7 +22,7 @@ built independently of ``make_lasa_sequence`` (``recorded_chains.py``).
     python benchmarks/sequence_benchmark.py --variants all --lyapunov identity   # quick
     python benchmarks/sequence_benchmark.py --full --variants all --lyapunov identity \
         --csv docs/results/sequences/robustness.csv --baseline-cache baselines.json \
-        --markdown docs/results/sequences/robustness.md      # ~75 min, 1 process
+        --markdown docs/results/sequences/robustness.md  # 1 process: ~33 min a seed
     python benchmarks/sequence_benchmark.py --summarize robustness.csv   # tables so far
 
 Rows go to the CSV as they are done (seed by seed), so a stopped run leaves its
