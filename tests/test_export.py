@@ -246,35 +246,37 @@ def test_rejects_bad_input(mixture_models, sequencer):
         SequenceController(to_dict(sequencer[0])).velocity(np.zeros(2), 0.01)
 
 
-@pytest.mark.parametrize("name", ["_policy_eval", "_warp"])
+@pytest.mark.parametrize("name", sorted(
+    p.stem for p in (Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy").glob("*.py")))
 def test_evaluator_imports_only_numpy(name):
-    """The reference evaluator must stay portable: numpy, the standard library and
-    its one companion file ``_warp.py`` (copied next to it), nothing else."""
-    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / f"{name}.py"
+    """The reference evaluator must stay portable: its folder ``policy/`` imports numpy,
+    the standard library and its own modules (``from .x import``), nothing else."""
+    source = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy" / f"{name}.py"
     tree = ast.parse(source.read_text())
     modules = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             modules.update(a.name.split(".")[0] for a in node.names)
         elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0 or node.module == "_warp", "no other relative imports"
-            modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math", "_warp"}
+            assert node.level in (0, 1), "no import from outside the folder"
+            if node.level == 0:
+                modules.add(node.module.split(".")[0])
+    assert modules <= {"numpy", "math", "dataclasses", "warnings"}, modules
 
 
 def test_copied_evaluator_runs_alone(tmp_path, lasa):
-    """``_policy_eval.py`` and ``_warp.py`` copied into a folder run without the package."""
+    """The folder ``lpv_estimators/policy/`` copied under another name runs without the
+    package (and without scikit-learn)."""
     import shutil
     import subprocess
     import sys
 
-    package = Path(__file__).resolve().parents[1] / "lpv_estimators"
-    for name in ("_policy_eval.py", "_warp.py"):
-        shutil.copy(package / name, tmp_path / name)
+    package = Path(__file__).resolve().parents[1] / "lpv_estimators" / "policy"
+    shutil.copytree(package, tmp_path / "lpv_policy", ignore=shutil.ignore_patterns("__pycache__"))
     model = StableLPVRegressor(n_components=2, warp=5, random_state=0).fit(
         lasa.data, lasa.target)
     (tmp_path / "policy.json").write_text(json.dumps(to_dict(model)))
-    code = ("import json, sys; import _policy_eval as e; "
+    code = ("import json, sys; import lpv_policy as e; "
             "d = json.load(open('policy.json')); e.check_policy(d); "
             "print(repr(e.mixture_velocity(d['policy'], [1.0, 2.0]).tolist())); "
             "print('sklearn' in sys.modules)")
@@ -313,7 +315,7 @@ def test_feature_names_survive(lasa):
 
 
 def _identity_margin(A):
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     return float(LyapunovConstraint(np.shape(A)[-1]).margin(A).min())
 

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lpv_estimators import QPSolverError
-from lpv_estimators import _stable_qp
-from lpv_estimators._stable_qp import (
+from lpv_estimators._core import stable_qp as _stable_qp
+from lpv_estimators._core.stable_qp import (
     check_solver, make_symmetric_part_definite, solve_stable_lsq, symmetric_margin,
 )
 
@@ -205,7 +205,7 @@ def _sdp_reference(H, q, starts, n, eps, P_lyap):
 def test_matches_sdp_reference_in_any_dimension(n, lyapunov):
     """Same optimum as an interior-point SDP solver, feasible and certified, 2-10 D,
     with a badly conditioned Hessian (nearly one-dimensional local data)."""
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
     rng = np.random.default_rng(n)
     n_blocks = 2
     size = n_blocks * n * n
@@ -236,8 +236,8 @@ def test_blocks_coupled_through_free_variables_match_sdp_reference(n):
     """The inverse M-step's structure -- free variables (the attractor) first, then
     blocks coupled with them but not with each other -- solved by eliminating the
     blocks: the same optimum as the SDP, and as the dense Newton solve."""
-    from lpv_estimators import _lmi_barrier
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators._core import lmi_barrier as _lmi_barrier
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
     rng = np.random.default_rng(10 + n)
     n_blocks, size = 3, n * n
     n_var = n + n_blocks * size
@@ -320,9 +320,9 @@ def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
     """The 2 x 2 closed form against the interior point, over every kind of optimum:
     a rank-one boundary, the apex ``sym(N) = eps / 2 I`` (negative definite targets),
     identity and non-identity Lyapunov matrices, badly conditioned Hessians."""
-    from lpv_estimators._lmi_2x2 import solve_2x2_blocks
-    from lpv_estimators._lmi_barrier import barrier_stable_lsq
-    from lpv_estimators._lyapunov import LyapunovConstraint
+    from lpv_estimators._core.lmi_2x2 import solve_2x2_blocks
+    from lpv_estimators._core.lmi_barrier import barrier_stable_lsq
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     rng = np.random.default_rng(seed)
     n_blocks = 1 + seed % 3
@@ -351,3 +351,139 @@ def test_closed_form_of_2x2_blocks_is_the_lmi_optimum(seed):
     # the same optimum: equal objectives, relative to what the constraint costs
     assert f(z) - f(x_free) == pytest.approx(f(ref) - f(x_free), rel=1e-6, abs=1e-12)
     np.testing.assert_allclose(z, ref, atol=1e-4 * max(1.0, np.abs(ref).max()))
+
+
+def test_fallbacks_follow_the_fixed_order_not_the_registry(monkeypatch, unconverged_barrier):
+    """After the requested backend fails, the installed backends are tried in
+    ``FALLBACK_ORDER``, whatever order qpsolvers lists them in."""
+    real = qpsolvers.solve_problem
+    tried = []
+
+    def failing_but_the_last(problem, solver, **kwargs):
+        tried.append(solver)
+        return real(problem, solver=solver, **kwargs) if solver == "scs" else None
+
+    installed = [s for s in _stable_qp.FALLBACK_ORDER if s in qpsolvers.available_solvers]
+    if "scs" not in installed or len(installed) < 3:
+        pytest.skip("needs scs and two other backends of FALLBACK_ORDER")
+    monkeypatch.setattr(_stable_qp.qpsolvers, "available_solvers",
+                        sorted(qpsolvers.available_solvers, reverse=True))  # another order
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing_but_the_last)
+    target = np.array([[1.0, 3.0], [-1.0, -0.5]])
+    res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
+    order = list(dict.fromkeys(tried))
+    assert order == installed[:installed.index("scs") + 1]
+    assert res.solver == "scs" and symmetric_margin(res.x.reshape(2, 2)) >= 0.1
+
+
+def test_a_solution_that_is_not_optimal_is_not_accepted(monkeypatch):
+    """``found`` and a finite ``x`` are not enough: ``Solution.is_optimal`` decides."""
+    real = qpsolvers.solve_problem
+
+    def off_optimum(problem, solver, **kwargs):
+        solution = real(problem, solver=solver, **kwargs)
+        if solver == "osqp":
+            solution.x = solution.x + 1e-2                 # found, finite, not optimal
+        return solution
+
+    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", off_optimum)
+    P, q = sp.identity(2, format="csc"), np.array([1.0, 1.0])
+    G, h = sp.csc_matrix(np.eye(2)), np.zeros(2)
+    x, used = _stable_qp._solve_qp(P, q, G, h, "osqp")
+    assert used != "osqp"
+    np.testing.assert_allclose(x, [-1.0, -1.0], atol=1e-5)
+    assert _stable_qp.OPTIMALITY_TOL == 1e-5
+
+
+def _few_sample_inverse_problem(seed):
+    """The inverse M-step's LMI least squares on 11 samples of a 5-D state with 7
+    components under a non-identity ``P``: Hessians of condition ~1e11."""
+    from lpv_estimators._core import lmi_barrier as _lmi_barrier
+    from lpv_estimators.lpv.em import m_step_inverse
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
+
+    rng = np.random.RandomState(seed)
+    n, n_comp, n_samples = 5, 7, 11
+    x, v = rng.randn(n_samples, n), rng.randn(n_samples, n)
+    resp = np.zeros((n_samples, n_comp))
+    resp[np.arange(n_samples), rng.randint(n_comp, size=n_samples)] = 1.0
+    P = rng.randn(n, n)
+    P = P @ P.T + np.eye(n)
+    captured = []
+    original = _lmi_barrier.barrier_stable_lsq
+
+    def capture(*args, **kwargs):
+        captured.append((args, kwargs))
+        return original(*args, **kwargs)
+
+    _stable_qp.barrier_stable_lsq = capture
+    try:
+        m_step_inverse(x, v, resp, np.stack([np.eye(n)] * n_comp), 0.5, "osqp",
+                       constraint=LyapunovConstraint(P / np.linalg.eigvalsh(P)[0]))
+    finally:
+        _stable_qp.barrier_stable_lsq = original
+    return captured[-1]
+
+
+@pytest.mark.parametrize("seed", range(2, 11))
+def test_interior_point_stops_at_its_best_point_when_rounding_stalls(seed, monkeypatch):
+    """On nearly singular Hessians rounding stops the duality gap just above its
+    tolerance; the method then stops at its best point, within 1e-6 (relative to
+    what the constraints cost) of where the whole Newton budget ends, strictly
+    feasible and certified."""
+    from lpv_estimators._core import lmi_barrier as _lmi_barrier
+
+    args, kwargs = _few_sample_inverse_problem(seed)
+    H, q, starts, n, eps, constraint = args
+    stalled = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
+    monkeypatch.setattr(_lmi_barrier, "_STALL_STEPS", 10 ** 6)
+    full = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
+
+    def objective(z):
+        return 0.5 * z @ H @ z + q @ z
+
+    cost = objective(full.x) - objective(np.linalg.solve(H, -q))
+    assert stalled.converged and stalled.n_newton < 40
+    assert abs(objective(stalled.x) - objective(full.x)) <= 1e-6 * cost
+    if stalled.n_stalled:
+        assert stalled.n_newton < full.n_newton
+    for start in starts:
+        M = stalled.x[start:start + n * n].reshape(n, n)
+        assert constraint.margin(M[None])[0] > eps
+
+
+def test_stalls_are_seen():
+    """The generator above does produce stalls (so the test above tests them).
+
+    How many of the nine problems stall is decided by rounding, so it depends on
+    the BLAS build: 5-7 seen with one numpy, 4 with numpy 2.4.6 (OpenBLAS).
+    """
+    from lpv_estimators._core import lmi_barrier as _lmi_barrier
+
+    n_stalled = sum(_lmi_barrier.barrier_stable_lsq(*args, **kwargs).n_stalled
+                    for args, kwargs in map(_few_sample_inverse_problem, range(2, 11)))
+    assert n_stalled >= 2
+
+
+def test_too_few_samples_for_a_learned_lyapunov_matrix_keep_the_identity():
+    """11 samples cannot determine the 15 entries of a 5-D ``P``: the learned form
+    warns and fits exactly the identity form, in a bounded number of problems."""
+    import warnings
+    from sklearn.datasets import make_regression
+    from lpv_estimators import StableLPVRegressor
+
+    X, y = make_regression(n_samples=11, n_features=10, n_targets=5, random_state=42)
+    with pytest.warns(UserWarning, match="15 entries of a learned 5-D Lyapunov"):
+        learned = StableLPVRegressor(random_state=0).fit(X, y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        identity = StableLPVRegressor(random_state=0, lyapunov="identity").fit(X, y)
+    np.testing.assert_array_equal(learned.lyapunov_matrix_, np.eye(5))
+    np.testing.assert_array_equal(learned.predict(X), identity.predict(X))
+    assert learned.bic(X, y) == identity.bic(X, y)
+    assert learned.solver_info_["n_calls"] <= 60  # was 303 (100 EM iterations)
+    with warnings.catch_warnings():  # enough samples: P is learned, no such warning
+        warnings.simplefilter("ignore")
+        warnings.filterwarnings("error", message=".*Lyapunov matrix: fitting")
+        StableLPVRegressor(n_components=2, max_iter=3, random_state=0).fit(
+            *make_regression(n_samples=40, n_features=5, n_targets=5, random_state=0))
