@@ -3,6 +3,7 @@
 import ast
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -261,7 +262,7 @@ def test_evaluator_imports_only_numpy(name):
             assert node.level in (0, 1), "no import from outside the folder"
             if node.level == 0:
                 modules.add(node.module.split(".")[0])
-    assert modules <= {"numpy", "math", "dataclasses", "warnings"}, modules
+    assert modules - {"numpy"} <= sys.stdlib_module_names, modules
 
 
 def test_copied_evaluator_runs_alone(tmp_path, lasa):

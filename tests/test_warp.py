@@ -11,8 +11,14 @@ from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import StableLPVRegressor
+from lpv_estimators._core.units import Standardizer
+from lpv_estimators.lpv.em import LPVParams
+from lpv_estimators.lpv.warp_fit import (
+    _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
+    sequence_bounds,
+)
+from lpv_estimators.policy.fitted import MixturePolicy
 from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
-from lpv_estimators.lpv.warp_fit import monotone_targets, sequence_bounds
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
 
@@ -67,17 +73,19 @@ def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     assert np.all(np.abs(np.linalg.det(J)) > 0)
 
 
-def test_passes_agree_with_the_jacobian():
+@pytest.mark.parametrize("n", [2, 3])  # pull_back_one: the planar path and the general one
+def test_passes_agree_with_the_jacobian(n):
     rng = np.random.default_rng(1)
-    warp = random_warp(rng, 3, 20)
-    x, u = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    warp = random_warp(rng, n, 20)
+    x, u = rng.normal(size=(50, n)), rng.normal(size=(50, n))
+    x[-1] = 30.0  # far from every bump: pull_back_one skips all steps there
     z, J = warp.transform_jacobian(x)
     z2, Ju = warp.push_forward(x, u)
     assert np.allclose(z2, z) and np.allclose(Ju, np.einsum("ijk,ik->ij", J, u))
-    w = rng.normal(size=(50, 3))
+    w = rng.normal(size=(50, n))
     z3, v = warp.pull_back(x, lambda zz: w)
     assert np.allclose(z3, z) and np.allclose(np.einsum("ijk,ik->ij", J, v), w)
-    for i in range(5):
+    for i in [0, 1, 2, 3, 4, 49]:
         z1, v1 = warp.pull_back_one(x[i], lambda zz: w[i])
         assert np.allclose(z1, z[i], atol=1e-14) and np.allclose(v1, v[i], atol=1e-13)
 
@@ -105,6 +113,53 @@ def test_monotone_targets_approach_the_goal():
     # rays kept: the direction from the goal does not change
     cos = np.sum((targets - goal) * (out - goal), axis=1)
     assert np.all(cos[:-1] > 0)
+
+
+def test_arc_matching_pairs_equal_fractions_of_length():
+    # a demonstration with uneven steps along a line, a path twice as long, evenly sampled
+    demo = np.column_stack([[0.0, 0.1, 0.5, 1.0], np.zeros(4)])
+    path = np.column_stack([np.zeros(5), np.linspace(0.0, 2.0, 5)])
+    matched = _arc_matched(demo, path)
+    assert np.allclose(matched, np.column_stack([np.zeros(4), [0.0, 0.2, 1.0, 2.0]]))
+    # a path that never moves is returned as it is
+    assert np.array_equal(_arc_matched(demo, np.zeros((4, 2))), np.zeros((4, 2)))
+
+
+def test_refinement_keeps_the_attractor_in_place(leaf, warped):
+    # the fitted model in dimensionless units, as fit sees it
+    scaler = Standardizer(leaf.data, leaf.target, leaf.data, True)
+    x, v, _ = scaler.transform(leaf.data, leaf.target, leaf.data)
+    latent = warped.policy_.latent
+    unused = np.broadcast_to(np.eye(2), latent.A.shape)  # the rollouts do not need them
+    params = scaler.from_data_units(LPVParams(
+        weights=latent.weights, means=latent.means, covariances=latent.covariances,
+        attractor=latent.attractor, A=latent.A, noise_covariances=unused,
+        inverse_covariances=unused, lyapunov_matrix=latent.lyapunov_matrix))
+    warp = warped.warp_.in_units(-scaler.offset / scaler.scale, 1.0 / scaler.scale)
+    goal = warp.inverse(params.attractor[None])[0]
+    bounds = sequence_bounds(leaf.sequence_ids, x)
+    errors = rollout_errors(params, warp, x, v, bounds)
+    refined, moved, refined_errors = refine_warp(params, warp, x, v, bounds, 20, errors)
+    assert refined.n_steps > warp.n_steps and np.mean(refined_errors) < np.mean(errors)
+    # the latent attractor moves with the new steps, x* = Phi^{-1}(z*) does not
+    assert np.linalg.norm(moved.attractor - params.attractor) > 1e-4
+    assert np.allclose(refined.inverse(moved.attractor[None])[0], goal, atol=1e-10)
+    assert np.array_equal(moved.A, params.A)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e3, 1e200])  # 1e200: far from every component
+def test_rollout_velocity_is_the_policy_velocity(warped, scale):
+    latent = warped.policy_.latent
+    unused = np.broadcast_to(np.eye(2), latent.A.shape)
+    params = LPVParams(weights=latent.weights, means=latent.means,
+                       covariances=latent.covariances, attractor=latent.attractor,
+                       A=latent.A, noise_covariances=unused, inverse_covariances=unused)
+    z = latent.attractor + scale * np.random.default_rng(3).normal(size=(50, 2))
+    policy = MixturePolicy(latent.attractor, latent.A, latent.weights, latent.means,
+                           latent.covariances)
+    expected = policy.velocity(z, z)
+    assert np.allclose(rollout_velocity(params)(z), expected, rtol=1e-10,
+                       atol=1e-12 * np.abs(expected).max())
 
 
 def test_sequence_bounds_without_ids_split_at_jumps():
@@ -269,12 +324,26 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     lasa = load_lasa(shape, subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
-    errors = model.warp_rollout_errors_  # no warp, then one warp per target slope
-    assert errors.shape == (3,) and np.all(np.isfinite(errors))
-    assert (model.warp_.n_steps > 0) == bool(errors[1:].min() < errors[0])
+    # no warp, one warp per target slope, then two candidates per refinement round
+    errors = model.warp_rollout_errors_
+    assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
+    assert np.all(np.isfinite(errors))
+    assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
+    # every round kept lowered the error of the round before it
+    best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
+    assert np.all(np.diff(best_per_round) < 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
     # either way the model is certified and exports with its warp (empty or not)
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
     d = json.loads(json.dumps(to_dict(model)))
     assert np.array_equal(from_dict(d).predict(lasa.data), model.predict(lasa.data))
+
+
+def test_auto_with_a_given_attractor_keeps_it(leaf):
+    model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0,
+                                         attractor=leaf.attractor),
+                      leaf.data, leaf.target, sequence_ids=leaf.sequence_ids)
+    assert model.warp_rollout_errors_.shape[0] > 3  # refinement rounds ran
+    assert np.allclose(model.attractor_, leaf.attractor, atol=1e-9)
+    assert model.stability_margin_ >= model.eps

@@ -28,16 +28,22 @@ from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
 from ..policy.warp import TranslationWarp
-from .warp_fit import fit_translation_warp, monotone_targets, rollout_error, sequence_bounds
+from .warp_fit import (
+    fit_translation_warp, monotone_targets, refine_warp, rollout_errors, sequence_bounds,
+)
 from ..policy.warped import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
 
 #: warp steps of ``warp="auto"``
-AUTO_WARP_STEPS = 150
+AUTO_WARP_STEPS = 80
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
 AUTO_WARP_SLOPES = (0.05, 0.2)
+#: rounds of "auto"'s refinement (steps that bring the demonstrations onto the kept
+#: model's own rollouts) and the steps each may add
+AUTO_REFINE_ROUNDS = 3
+AUTO_REFINE_STEPS = 20
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -121,14 +127,21 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         the goal all the way (nothing moves where a demonstration already
         approaches), fitted greedily, one step at a time. None: no warp
         (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
-        at most ``AUTO_WARP_STEPS = 150`` steps for two target slopes are
+        at most ``AUTO_WARP_STEPS = 80`` steps for two target slopes are
         fitted, and the model whose rollouts from the demonstrations' starts
-        follow them best is kept (``warp_rollout_errors_``; with external
-        scheduling parameters there are no rollouts and the slope-0.05 warp
-        is kept); an int: a warp of at most that many steps, always kept (0
-        is the identity warp). Requires the demonstrations' order: pass
-        ``sequence_ids`` (without them a new demonstration is assumed
-        wherever consecutive samples jump by more than 20 median steps).
+        follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
+        rounds of at most ``AUTO_REFINE_STEPS = 20`` steps, the kept warp is
+        extended by steps that bring the demonstrations onto the kept
+        system's own flow; a round is kept when it lowers the rollout error,
+        with the kept system or with LPV-EM refitted under the extended warp,
+        whichever follows better (``warp_rollout_errors_``; the latent
+        attractor moves with the added steps, so ``x*`` stays where it was;
+        with external scheduling parameters there are no rollouts and the
+        slope-0.05 warp is kept); an int: a warp of at most
+        that many steps, always kept (0 is the identity warp). Requires the
+        demonstrations' order: pass ``sequence_ids`` (without them a new
+        demonstration is assumed wherever consecutive samples jump by more
+        than 20 median steps).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
@@ -177,10 +190,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
     latent_attractor_ : ndarray of shape (n_state,)
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
-    warp_rollout_errors_ : ndarray of shape (3,)
+    warp_rollout_errors_ : ndarray of shape (3 + 2 * n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp and with the two warps; the
-        smallest was kept.
+        of the training rollouts without a warp, with the two warps, then of
+        every refinement round's two candidates (the kept system, LPV-EM
+        refitted); the smallest is the model's.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -361,7 +375,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             rng = check_random_state(self.random_state)
             return [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
 
-        bounds = sequence_bounds(sequence_ids, z)
+        bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
         if self.warp == "auto" and quasi:
             candidates = [TranslationWarp.identity(n_state)] + [
@@ -371,11 +385,25 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
         if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
-            errors = [rollout_error(best.params, warp, z, u, bounds)
-                      for (best, _), warp in zip(fits, candidates)]
-            choice = int(np.argmin(errors))
-            info["warp_rollout_errors"] = np.array(errors)
-        best, warp = fits[choice][0], candidates[choice]
+            errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
+            choice = int(np.argmin([np.mean(e) for e in errors]))
+            # then steps that bring the demonstrations onto the kept system's flow
+            # (z* moves with them, x* stays); each round's fixed-system candidate
+            # is lower than the round's start
+            for _ in range(AUTO_REFINE_ROUNDS):
+                best, warp = fits[choice]
+                refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
+                                      errors[choice])
+                if refined is None:
+                    break
+                # the kept system under the refined warp, and LPV-EM refitted under it
+                warp, params, kept_errors = refined
+                refit = self._run_em(z, u, a, warp, settings, initial)
+                fits += [(replace(best, params=params), warp), refit]
+                errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
+                choice = int(np.argmin([np.mean(e) for e in errors]))
+            info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
+        best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
         policy = self._new_policy(
