@@ -445,8 +445,9 @@ def test_interior_point_stops_at_its_best_point_when_rounding_stalls(seed, monke
     cost = objective(full.x) - objective(np.linalg.solve(H, -q))
     assert stalled.converged and stalled.n_newton < 40
     assert abs(objective(stalled.x) - objective(full.x)) <= 1e-6 * cost
-    if stalled.n_stalled:
-        assert stalled.n_newton < full.n_newton
+    # stopping at the best point never takes more steps (with multi-threaded BLAS the
+    # rounding differs: a stall can be seen on the step where the tolerances are met)
+    assert stalled.n_newton <= full.n_newton
     for start in starts:
         M = stalled.x[start:start + n * n].reshape(n, n)
         assert constraint.margin(M[None])[0] > eps
