@@ -231,6 +231,21 @@ def test_matches_sdp_reference_in_any_dimension(n, lyapunov):
     assert ours - ref >= -slack
 
 
+def _block_problem(rng, n, n_blocks, free):
+    """``n_blocks`` constrained ``n x n`` blocks after ``free`` free variables, each
+    block coupled with the free variables only, through a badly conditioned ``H``."""
+    size = n * n
+    n_var = free + n_blocks * size
+    H = np.zeros((n_var, n_var))
+    for k in range(n_blocks):
+        rows = np.r_[0:free, free + k * size:free + (k + 1) * size]
+        F = rng.standard_normal((len(rows), len(rows))) * np.geomspace(1.0, 1e-3, len(rows))
+        H[np.ix_(rows, rows)] += F @ F.T
+    H += 1e-8 * np.eye(n_var)
+    q = -H @ (3 * rng.standard_normal(n_var))
+    return H, q, [free + k * size for k in range(n_blocks)]
+
+
 @pytest.mark.parametrize("n", [4, 6])
 def test_blocks_coupled_through_free_variables_match_sdp_reference(n):
     """The inverse M-step's structure -- free variables (the attractor) first, then
@@ -238,17 +253,8 @@ def test_blocks_coupled_through_free_variables_match_sdp_reference(n):
     blocks: the same optimum as the SDP, and as the dense Newton solve."""
     from lpv_estimators._core import lmi_barrier as _lmi_barrier
     from lpv_estimators.policy.lyapunov import LyapunovConstraint
-    rng = np.random.default_rng(10 + n)
-    n_blocks, size = 3, n * n
-    n_var = n + n_blocks * size
-    H = np.zeros((n_var, n_var))
-    for k in range(n_blocks):
-        rows = np.r_[0:n, n + k * size:n + (k + 1) * size]
-        F = rng.standard_normal((len(rows), len(rows))) * np.geomspace(1.0, 1e-3, len(rows))
-        H[np.ix_(rows, rows)] += F @ F.T
-    H += 1e-8 * np.eye(n_var)
-    q = -H @ (3 * rng.standard_normal(n_var))
-    starts = [n + k * size for k in range(n_blocks)]
+    H, q, starts = _block_problem(np.random.default_rng(10 + n), n, 3, free=n)
+    size = n * n
     res = solve_stable_lsq(H, q, [(s, n) for s in starts], eps=0.3)
     for s in starts:
         assert symmetric_margin(res.x[s:s + size].reshape(n, n)) >= 0.3
@@ -488,3 +494,127 @@ def test_too_few_samples_for_a_learned_lyapunov_matrix_keep_the_identity():
         warnings.filterwarnings("error", message=".*Lyapunov matrix: fitting")
         StableLPVRegressor(n_components=2, max_iter=3, random_state=0).fit(
             *make_regression(n_samples=40, n_features=5, n_targets=5, random_state=0))
+
+
+def _nearby_problems(seed, n, n_blocks, free, change=1e-3):
+    """A block-LMI least squares and the same one with ``H`` and ``q`` changed by
+    ``change`` (relative), as between two EM iterations; badly conditioned ``H``,
+    ``free`` free variables coupled with every block (the attractor of the inverse
+    M-step)."""
+    rng = np.random.default_rng(seed)
+    H, q, starts = _block_problem(rng, n, n_blocks, free)
+    n_var = len(q)
+    E = rng.standard_normal((n_var, n_var))
+    H2 = H + change * np.abs(H).max() * (E @ E.T) / n_var * (H != 0)
+    H2 = 0.5 * (H2 + H2.T) + change * 1e-8 * np.eye(n_var)
+    q2 = q * (1 + change * rng.standard_normal(n_var))
+    return (H, q), (H2, q2), starts
+
+
+@pytest.mark.parametrize("free", [0, 4])
+def test_warm_started_interior_point_reaches_the_same_optimum_in_fewer_steps(free):
+    """Started from the previous call's restart points on a nearby problem: the
+    same optimum as the cold start (both within their tolerances), strictly
+    feasible, and fewer Newton steps (summed over 6 problems changed by 1e-4;
+    between late EM iterations the change is smaller still)."""
+    from lpv_estimators._core.lmi_barrier import barrier_stable_lsq
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
+    n, eps = 4, 0.3
+    constraint = LyapunovConstraint(n)
+    cold_steps = warm_steps = n_warm = 0
+    for seed in range(6):
+        (H, q), (H2, q2), starts = _nearby_problems(seed, n, 3, free, change=1e-4)
+        scale = np.abs(H).max()
+        first = barrier_stable_lsq(H / scale, q / scale, starts, n, eps, constraint,
+                                   x0=np.linalg.solve(H, -q))
+        assert first.converged and len(first.restarts) == len(starts)
+        args = (H2 / scale, q2 / scale, starts, n, eps, constraint)
+        x0 = np.linalg.solve(H2, -q2)
+        cold = barrier_stable_lsq(*args, x0=x0)
+        warm = barrier_stable_lsq(*args, x0=x0, warm=first.restarts)
+        assert cold.converged and warm.converged and cold.n_warm == 0
+        for point in (cold, warm):
+            for s in starts:
+                assert constraint.margin(point.x[s:s + n * n].reshape(n, n)) >= eps
+
+        def f(z):
+            return 0.5 * z @ H2 @ z + q2 @ z
+
+        cost = f(cold.x) - f(x0)  # what the constraints cost
+        assert abs(f(warm.x) - f(cold.x)) <= 1e-5 * cost + 1e-9 * abs(f(cold.x))
+        cold_steps += cold.n_newton
+        warm_steps += warm.n_newton
+        n_warm += warm.n_warm
+    assert n_warm >= 3  # the restart points were taken, not only offered
+    assert warm_steps < cold_steps
+
+
+def test_a_warm_point_outside_the_cones_is_not_taken():
+    """A warm point that violates an LMI (here: the unconstrained optimum, with a
+    positive dual) is ignored: the answer is the cold start's, bit for bit."""
+    from lpv_estimators._core.lmi_barrier import barrier_stable_lsq
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
+    n, eps = 4, 0.3
+    (H, q), _, starts = _nearby_problems(1, n, 3, 0)
+    H, q = H / np.abs(H).max(), q / np.abs(H).max()
+    x0 = np.linalg.solve(H, -q)
+    constraint = LyapunovConstraint(n)
+    assert np.any(constraint.margin(x0.reshape(-1, n, n)) < eps)  # infeasible
+    outside = [(x0[s:s + n * n], np.eye(n)) for s in starts]
+    cold = barrier_stable_lsq(H, q, starts, n, eps, constraint, x0=x0)
+    ignored = barrier_stable_lsq(H, q, starts, n, eps, constraint, x0=x0, warm=outside)
+    assert ignored.n_warm == 0 and ignored.n_newton == cold.n_newton
+    np.testing.assert_array_equal(ignored.x, cold.x)
+
+
+def test_solve_stable_lsq_hands_its_interior_point_to_the_next_call():
+    """From 4-D on, each block's warm start carries the interior point (variables
+    and dual in the problem's own units), and the next call on a nearby problem
+    takes it: fewer Newton steps, the same certified optimum."""
+    n = 5
+    (H, q), (H2, q2), starts = _nearby_problems(3, n, 3, 0)
+    blocks = [(s, n) for s in starts]
+    first = solve_stable_lsq(H, q, blocks, eps=0.3)
+    assert first.barrier_chosen
+    assert all(w.interior is not None and w.interior[1].shape == (n, n) for w in first.cuts)
+    cold = solve_stable_lsq(H2, q2, blocks, eps=0.3)
+    warm = solve_stable_lsq(H2, q2, blocks, eps=0.3, cuts=first.cuts)
+    assert warm.n_newton < cold.n_newton
+    for res in (cold, warm):
+        for s in starts:
+            assert symmetric_margin(res.x[s:s + n * n].reshape(n, n)) >= 0.3
+
+    def f(z):
+        return 0.5 * z @ H2 @ z + q2 @ z
+
+    cost = f(cold.x) - f(np.linalg.solve(H2, -q2))
+    assert abs(f(warm.x) - f(cold.x)) <= 1e-5 * cost
+
+
+@pytest.mark.parametrize("free", [0, 4])
+def test_a_warm_point_of_a_different_problem_costs_little(free):
+    """After a 10% change (early EM iterations, the attractor moving) the warm
+    point is worse than the cold start: it is left after one short step, and
+    the answer is the same certified optimum in at most twice the cold start's
+    Newton steps (measured: 0-7 more)."""
+    from lpv_estimators._core.lmi_barrier import barrier_stable_lsq
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
+    n, eps = 4, 0.3
+    constraint = LyapunovConstraint(n)
+    for seed in range(5):
+        (H, q), (H2, q2), starts = _nearby_problems(seed, n, 3, free, change=0.1)
+        scale = np.abs(H).max()
+        first = barrier_stable_lsq(H / scale, q / scale, starts, n, eps, constraint,
+                                   x0=np.linalg.solve(H, -q))
+        args = (H2 / scale, q2 / scale, starts, n, eps, constraint)
+        x0 = np.linalg.solve(H2, -q2)
+        cold = barrier_stable_lsq(*args, x0=x0)
+        warm = barrier_stable_lsq(*args, x0=x0, warm=first.restarts)
+        assert warm.converged and warm.n_newton <= 2 * cold.n_newton + 2
+        for s in starts:
+            assert constraint.margin(warm.x[s:s + n * n].reshape(n, n)) >= eps
+
+        def f(z):
+            return 0.5 * z @ H2 @ z + q2 @ z
+
+        assert abs(f(warm.x) - f(cold.x)) <= 1e-5 * (f(cold.x) - f(x0)) + 1e-9 * abs(f(cold.x))

@@ -14,7 +14,9 @@ data condition ``H`` (local demonstrations are nearly one-dimensional:
 condition numbers of 1e8-1e10 are common, where first-order methods need
 thousands of iterations): 12-20 steps per M-step in 2-7 D. It starts from
 the closed-form projection of the unconstrained minimizer onto the LMI set
-(:func:`project_onto_lmi`, pushed slightly inside) and stops when the
+(:func:`project_onto_lmi`, pushed slightly inside) -- or, on the next EM
+iteration's nearly unchanged problem, from a point of the previous call's
+path (:class:`_StartLadder`: 3-5 Newton steps instead of 12-17) -- and stops when the
 duality gap ``sum_k <S_k, Z_k>`` is below a tolerance relative to what the
 constraints cost. Two things come out (:class:`BarrierPoint`):
 
@@ -55,6 +57,16 @@ _DUAL_TOL = 1e-9  # dual residual |H z + q - F^T Z| relative to 1 + |q| + |H z| 
 # _STALL_STEPS steps stops at that point, and counts as converged.
 _STALL_STEPS = 8
 _STALL_FACTOR = 100.0
+# The restart point handed to the next call on a nearby problem (the next EM
+# iteration's): the last iterate still this factor from the tolerances --
+# centred and well inside the cones, which the final iterate is not (its
+# slacks have fallen to the gap's scale, where Newton steps are short).
+_RESTART_DISTANCE = 1e3
+# The rungs of the ladder of starts (see _StartLadder): the warm point moved
+# this fraction of the way to the cold start; a first step shorter than
+# _SHORT_STEP from a warm rung moves down to the next.
+_WARM_SHIFT = 0.5
+_SHORT_STEP = 0.3
 
 
 @dataclass
@@ -74,6 +86,12 @@ class BarrierPoint:
         of them.
     n_stalled : int
         Problems that stopped on a stall (at their best point).
+    restarts : list of (ndarray, ndarray)
+        Per block, its variables and dual matrix at the last iterate still
+        ``_RESTART_DISTANCE`` or more from the tolerances (or at the start):
+        the ``warm`` start of a call on a nearby problem.
+    n_warm : int
+        Problems started from their ``warm`` point.
     """
 
     x: np.ndarray
@@ -81,6 +99,8 @@ class BarrierPoint:
     n_newton: int
     converged: bool
     n_stalled: int = 0
+    restarts: list = None
+    n_warm: int = 0
 
 
 def project_onto_lmi(N, eps):
@@ -205,14 +225,20 @@ def _sym(X):
     return 0.5 * (X + np.swapaxes(X, -1, -2))
 
 
-def _max_step(X, dX):
+def _inverse_roots(X):
+    """``V diag(w)^{-1/2}`` of each positive definite ``X = V diag(w) V^T`` of a stack."""
+    w, V = np.linalg.eigh(X)
+    return V * (1.0 / np.sqrt(np.maximum(w, 1e-300)))[..., None, :]
+
+
+def _max_step(roots, dX):
     """Largest ``a`` with ``X + a dX >= 0`` (inf if every ``a`` is), per problem.
 
-    ``X`` and ``dX`` have shape (G, K, n, n); the minimum over the K blocks.
+    ``roots`` are ``X``'s :func:`_inverse_roots`; ``dX`` has shape
+    (2, G, K, n, n) (the slacks' and the duals' steps); the minimum over both
+    cones and the K blocks.
     """
-    w, V = np.linalg.eigh(X)
-    root = V * (1.0 / np.sqrt(np.maximum(w, 1e-300)))[..., None, :]  # X^{-1/2} V
-    low = np.linalg.eigvalsh(np.swapaxes(root, -1, -2) @ dX @ root)[..., 0].min(axis=1)
+    low = np.linalg.eigvalsh(np.swapaxes(roots, -1, -2) @ dX @ roots)[..., 0].min(axis=(0, 2))
     return np.where(low < 0, -1.0 / np.minimum(low, -1e-300), np.inf)
 
 
@@ -238,17 +264,18 @@ def _mehrotra_step(problem, S, Z, residual, mu, floor):
         dS = problem.linear(dz)
         return dz, dS, Y - _sym(S_inv @ dS @ Z)
 
+    roots = _inverse_roots(np.stack([S, Z]))  # shared by the predictor and the corrector
     dz, dS, dZ = direction(np.zeros(len(mu)), None)
-    a = np.minimum(1.0, np.minimum(_max_step(S, dS), _max_step(Z, dZ)))[:, None, None, None]
+    a = np.minimum(1.0, _max_step(roots, np.stack([dS, dZ])))[:, None, None, None]
     mu_aff = np.einsum("gkij,gkji->g", S + a * dS, Z + a * dZ) / (S.shape[1] * S.shape[2])
     sigma = np.clip(mu_aff / np.maximum(mu, 1e-300), 0.0, 1.0) ** 3
     dz, dS, dZ = direction(np.maximum(sigma * mu, floor), dS @ dZ)
-    a = np.minimum(1.0, _STEP * np.minimum(_max_step(S, dS), _max_step(Z, dZ)))
+    a = np.minimum(1.0, _STEP * _max_step(roots, np.stack([dS, dZ])))
     return dz, dZ, a
 
 
 def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
-                       max_newton=100):
+                       max_newton=100, warm=None):
     """Primal-dual interior-point method for ``min f`` under the block LMIs of ``constraint``.
 
     Parameters
@@ -273,6 +300,11 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     max_newton : int
         Budget of Newton steps (each one factorization and two solves: the
         predictor and the corrector).
+    warm : list of (ndarray, ndarray) or None, optional
+        Per block, a primal-dual point of an earlier call on a nearby problem
+        (its :attr:`BarrierPoint.restarts`, the dual in this problem's scale).
+        Used only where it is strictly inside both cones and nearer the
+        tolerances than the projected start (see :class:`_StartLadder`).
 
     Returns
     -------
@@ -304,19 +336,18 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     # suboptimality, which bounds the true gap
     mu0 = np.maximum(problem.objective(z) - f_free, 1e-12 * f_scale) / (_T0_FACTOR * cone_order)
     Z = mu0[:, None, None, None] * np.linalg.inv(S)
+    tolerances = (f_free, f_scale, q_scale, gap_tol)
+    ladder = _StartLadder(problem, z, Z, S, warm, tolerances)
+    z, Z, S = ladder.start()
+    n_warm = ladder.n_warm
     finished = np.zeros(len(z), dtype=bool)
     best = _BestPoint(z, Z, S)
+    restarts = [(z[g].copy(), Z[g].copy()) for g in range(len(z))]  # the start, or:
     n_newton = 0
     while n_newton < max_newton:
-        Hz, dual_force = (problem.H @ z[..., None])[..., 0], problem.adjoint(Z)
-        residual = Hz + problem.q - dual_force
-        gap = np.einsum("gkij,gkji->g", S, Z)
-        # the gap is measured against what the constraints cost, f(z) - f_free
-        # (floored: see _GAP_FLOOR); the dual residual against the problem's scale
-        excess = np.maximum(problem.objective(z) - f_free, _GAP_FLOOR * f_scale)
-        scale = q_scale + np.linalg.norm(Hz, axis=1) + np.linalg.norm(dual_force, axis=1)
-        distance = np.maximum(gap / (gap_tol * excess),
-                              np.linalg.norm(residual, axis=1) / (_DUAL_TOL * scale))
+        distance, residual, gap, excess = _distance(problem, z, Z, S, tolerances)
+        for g in np.flatnonzero(distance >= _RESTART_DISTANCE):  # the last one this far
+            restarts[g] = (z[g].copy(), Z[g].copy())
         finished |= distance <= 1.0
         best.update(z, Z, S, distance, finished)
         stalled = ~finished & best.stalled()
@@ -336,6 +367,8 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
         z = z + a[:, None] * dz
         Z = _sym(Z + a[:, None, None, None] * dZ)
         S = problem.slack(z)
+        (z, Z, S), moved = ladder.after_step(a, finished, (z, Z, S))
+        best.forget(moved)
         n_newton += 1
     if not np.all(finished):  # out of steps or stopped by rounding: the best point if near
         z, Z, S = best.restore(z, Z, S, ~finished & best.near())
@@ -353,7 +386,127 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
             x[s:s + size] = z[k]
     else:
         x = z[0]
-    return BarrierPoint(x, directions, n_newton, converged, best.n_stalled)
+    if independent:
+        restarts = [(z_g, Z_g[0]) for z_g, Z_g in restarts]
+    else:
+        restarts = [(restarts[0][0][cols], restarts[0][1][k])
+                    for k, cols in enumerate(problem.idx)]
+    return BarrierPoint(x, directions, n_newton, converged, best.n_stalled, restarts, n_warm)
+
+
+def _distance(problem, z, Z, S, tolerances):
+    """Per problem, how far ``(z, Z)`` is from the tolerances (<= 1: converged).
+
+    The gap is measured against what the constraints cost, ``f(z) - f_free``
+    (floored: see ``_GAP_FLOOR``); the dual residual against the problem's
+    scale. Also returns the residual, the gap and that cost.
+    """
+    f_free, f_scale, q_scale, gap_tol = tolerances
+    Hz, dual_force = (problem.H @ z[..., None])[..., 0], problem.adjoint(Z)
+    residual = Hz + problem.q - dual_force
+    gap = np.einsum("gkij,gkji->g", S, Z)
+    excess = np.maximum(problem.objective(z) - f_free, _GAP_FLOOR * f_scale)
+    scale = q_scale + np.linalg.norm(Hz, axis=1) + np.linalg.norm(dual_force, axis=1)
+    distance = np.maximum(gap / (gap_tol * excess),
+                          np.linalg.norm(residual, axis=1) / (_DUAL_TOL * scale))
+    return distance, residual, gap, excess
+
+
+def _warm_starts(problem, z, Z, warm):
+    """The ``warm`` points as full primal-dual points, and which problems have one.
+
+    ``warm`` holds a ``(block variables, dual)`` pair (or None) per block. A
+    problem with free variables has a warm point only when every block has;
+    its free variables are then the best ones given the blocks.
+    """
+    z_w, Z_w = z.copy(), Z.copy()
+    K = problem.idx.shape[0]
+    offered = np.zeros(len(z), dtype=bool)
+    for g in range(len(z)):
+        items = warm[g * K:(g + 1) * K]
+        if len(items) != K or any(item is None or item[0].shape != (problem.n ** 2,)
+                                  or item[1].shape != (problem.n, problem.n)
+                                  for item in items):
+            continue
+        for k, item in enumerate(items):
+            z_w[g, problem.idx[k]], Z_w[g, k] = item
+        offered[g] = True
+    if len(problem.free) and np.any(offered):
+        blocks = problem.idx.ravel()
+        rhs = problem.q[:, problem.free] + (
+            problem.H[:, problem.free[:, None], blocks] @ z_w[:, blocks, None])[..., 0]
+        z_w[:, problem.free] = -np.linalg.solve(problem.H_free, rhs[..., None])[..., 0]
+    return z_w, Z_w, offered
+
+
+class _StartLadder:
+    """Per problem, the starting points still to try, best first.
+
+    The rungs: the warm point (the previous call's restart point), the warm
+    point moved halfway to the cold start, and the cold start (the projection
+    of the unconstrained minimizer, its dual on the central path). A problem
+    starts on the first rung that is strictly inside both cones and nearer the
+    tolerances than the cold start. It steps down a rung when its first
+    Newton step from a rung is short: a warm point's slacks are small along
+    the directions that were active, and when the problem has changed more
+    than a little, the steps hit the cones' boundary (measured: steps of
+    length 0 for 50 iterations). Between two EM iterations the problem barely
+    changes and the first rung holds (4-7 Newton steps instead of 12-17).
+    """
+
+    def __init__(self, problem, z, Z, S, warm, tolerances):
+        G = len(z)
+        self.rungs = [(z, Z, S)]  # the cold start, last
+        self.usable = np.ones((1, G), dtype=bool)  # per rung and problem
+        self.level = np.zeros(G, dtype=int)
+        self.fresh = np.zeros(G, dtype=bool)  # on a warm rung, before its first step
+        if warm is None:
+            return
+        z_w, Z_w, offered = _warm_starts(problem, z, Z, warm)
+        if not np.any(offered):
+            return
+        cold_distance = _distance(problem, z, Z, S, tolerances)[0]
+        rungs = []
+        for shift in (0.0, _WARM_SHIFT):
+            z_r, Z_r = z_w + shift * (z - z_w), Z_w + shift * (Z - Z_w)
+            z_r[~offered], Z_r[~offered] = z[~offered], Z[~offered]
+            S_r = problem.slack(z_r)
+            inside = np.all(np.linalg.eigvalsh(np.stack([S_r, Z_r]))[..., 0] > 0, axis=(0, 2))
+            usable = offered & inside
+            if np.any(usable):
+                usable &= _distance(problem, z_r, Z_r, S_r, tolerances)[0] < cold_distance
+            rungs.append(((z_r, Z_r, S_r), usable))
+        self.rungs = [point for point, _ in rungs] + [(z, Z, S)]
+        self.usable = np.stack([u for _, u in rungs] + [np.ones(G, dtype=bool)])
+        self.level = np.argmax(self.usable, axis=0)  # the first usable rung
+        self.fresh = self.level < len(self.rungs) - 1
+
+    @property
+    def n_warm(self):
+        return int(np.count_nonzero(self.level < len(self.rungs) - 1))
+
+    def start(self):
+        """``(z, Z, S)``: every problem at its current rung."""
+        return self._at(self.rungs[-1], np.ones(len(self.level), dtype=bool))
+
+    def _at(self, current, which):
+        z, Z, S = (a.copy() for a in current)
+        for r, (z_r, Z_r, S_r) in enumerate(self.rungs):
+            on = which & (self.level == r)
+            z[on], Z[on], S[on] = z_r[on], Z_r[on], S_r[on]
+        return z, Z, S
+
+    def after_step(self, a, finished, point):
+        """Problems whose first step from a warm rung was short move down; the new point."""
+        short = self.fresh & ~finished & (a < _SHORT_STEP)
+        self.fresh[:] = False
+        if not np.any(short):
+            return point, short
+        for g in np.flatnonzero(short):
+            lower = np.flatnonzero(self.usable[self.level[g] + 1:, g])
+            self.level[g] += 1 + lower[0]
+            self.fresh[g] = self.level[g] < len(self.rungs) - 1
+        return self._at(point, short), short
 
 
 class _BestPoint:
@@ -371,6 +524,11 @@ class _BestPoint:
         halved = distance <= 0.5 * self.distance
         self.distance = np.minimum(self.distance, distance)
         self.age = np.where(halved | finished, 0, self.age + 1)
+
+    def forget(self, which):
+        """Problems ``which`` start again (from another point)."""
+        self.distance[which] = np.inf
+        self.age[which] = 0
 
     def stalled(self):
         """Near the tolerances and no longer approaching them (far away, Newton goes on)."""

@@ -30,10 +30,12 @@ When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
 """
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 import qpsolvers
+import scipy.linalg
 import scipy.sparse as sp
 
 from .lmi_2x2 import solve_2x2_blocks
@@ -139,9 +141,14 @@ class StableLSQResult:
 
 @dataclass
 class BlockWarmStart:
-    """Per-block warm start of :func:`solve_stable_lsq`."""
+    """Per-block warm start of :func:`solve_stable_lsq`.
+
+    ``interior``: the interior-point method's restart point of the block (its
+    variables and its dual matrix in the unscaled problem's units), or None.
+    """
 
     directions: list  # unit whitened cut directions that were active
+    interior: tuple | None = None
 
 
 @dataclass
@@ -316,7 +323,8 @@ def solve_stable_lsq(
     planes: the QP solver solves the problem cut along the previous call's
     active directions and the most violated eigenvectors, adding a cut per
     still-violated block each round. (3) Otherwise a primal-dual
-    interior-point method started from the exact projection onto the LMI set
+    interior-point method started from the exact projection onto the LMI set,
+    or from the previous call's interior point carried in ``cuts``
     (:func:`~lpv_estimators._core.lmi_barrier.barrier_stable_lsq`); its point,
     strictly feasible and within the duality gap of the optimum, is the
     answer. (4) If it stops short of its tolerances, the QP cut along its
@@ -341,7 +349,7 @@ def solve_stable_lsq(
         the fallbacks, in that order.
     cuts : list of BlockWarmStart (or of lists of ndarray), optional
         Per block, the warm start from an earlier call (its ``cuts``): cut
-        directions.
+        directions and, from the interior-point stage, a point of its path.
     tol : float
         Relative feasibility tolerance of the cutting-plane loop; any remaining
         violation is removed by the exact eigenvalue repair.
@@ -392,12 +400,15 @@ def solve_stable_lsq(
             return StableLSQResult(x_exact, [BlockWarmStart(c) for c in cuts],
                                    max_repair=repair)
     L = np.linalg.cholesky(H)
-    L_inv = np.linalg.inv(L)  # tiny and dense: matmuls beat triangular solves
-    q_white = L_inv @ (q / scale)
-    x = -L_inv.T @ q_white
+    if n <= _CUT_FIRST_MAX_DIM:  # the QP runs first: it needs the whitening now
+        qp = _CutQP(L, q / scale, starts, constraint, n_var, eps, solver)
+        x = -qp.L_inv.T @ qp.q_white
+    else:  # the interior point runs first: the whitening only if the QP is needed
+        x = scipy.linalg.cho_solve((L, True), -q / scale)
+        qp = _CutQP(L, q / scale, starts, constraint, n_var, eps, solver)
     if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
-    qp = _CutQP(L, L_inv, q_white, starts, constraint, n_var, eps, solver)
+    qp.interiors = [w.interior for w in warm]
     # Cutting planes first, up to 3-D (measured: a median of one QP round per
     # problem): the previous call's active cuts and, at the unconstrained
     # point, the most violated direction of every block with its fan of
@@ -419,7 +430,14 @@ def solve_stable_lsq(
                 return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
             for k, v in violated:
                 _add_cut(cuts[k], v)
-    point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x)
+    # the previous call's restart points (nearby problems: the next EM iteration)
+    warm_points = [None if w.interior is None else (w.interior[0], w.interior[1] / scale)
+                   for w in warm]
+    point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x,
+                               warm=warm_points)
+    qp.interiors = [w.interior for w in warm] if point.restarts is None else [
+        old.interior if new is None else (new[0], new[1] * scale)
+        for old, new in zip(warm, point.restarts)]
     x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
     if point.converged:
         # within the duality gap of the optimum and strictly feasible: a QP
@@ -479,11 +497,20 @@ def _active_directions(point):
 class _CutQP:
     """The least squares cut along given directions, whitened for the QP solver."""
 
-    def __init__(self, L, L_inv, q_white, starts, constraint, n_var, eps, solver):
-        self.L, self.L_inv, self.q_white = L, L_inv, q_white
+    def __init__(self, L, q, starts, constraint, n_var, eps, solver):
+        self.L, self.q = L, q
         self.starts, self.constraint, self.n_var, self.eps = starts, constraint, n_var, eps
         self.solver, self.used = solver, None
         self.by_solver, self.n_failed = {}, 0  # successful solves per backend; failed ones
+        self.interiors = None  # per block, the interior point to hand on (see BlockWarmStart)
+
+    @functools.cached_property
+    def L_inv(self):
+        return np.linalg.inv(self.L)  # tiny and dense: matmuls beat triangular solves
+
+    @functools.cached_property
+    def q_white(self):
+        return self.L_inv @ self.q
 
     def _rows(self, cuts):
         G, h = _cut_rows(cuts, self.starts, self.constraint, self.n_var, self.eps)
@@ -504,8 +531,10 @@ class _CutQP:
 
     def result(self, x, cuts, repair, point=None, barrier_chosen=False):
         """The :class:`StableLSQResult` of ``x`` with this QP's solver accounting."""
+        interiors = self.interiors if self.interiors is not None else [None] * len(cuts)
         return StableLSQResult(
-            x, [BlockWarmStart(c) for c in cuts], sum(self.by_solver.values()), self.used,
+            x, [BlockWarmStart(c, i) for c, i in zip(cuts, interiors)],
+            sum(self.by_solver.values()), self.used,
             repair, n_fallbacks=sum(c for k, c in self.by_solver.items() if k != self.solver),
             by_solver=dict(self.by_solver), n_newton=0 if point is None else point.n_newton,
             barrier_chosen=barrier_chosen, n_failed=self.n_failed)

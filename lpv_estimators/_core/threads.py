@@ -20,14 +20,28 @@ initializations, SEDS's optimizer); the package's own work (EM, QP solves,
 predictions, rollouts) changes nothing process-wide and runs concurrently.
 """
 
+import sys
 import threading
 from contextlib import contextmanager
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 __all__ = ["one_thread", "sklearn_lock"]
 
 _lock = threading.RLock()
+_controller = [None, None]  # threadpoolctl's controller, len(sys.modules) when it was made
+
+
+def _thread_pools():
+    """threadpoolctl's view of the process's thread pools (call with ``_lock`` held).
+
+    Finding them scans every loaded library (measured: 7 ms, a tenth of a 2-D
+    LASA fit), so the controller is kept and made anew only after modules
+    were imported, which is how new BLAS or OpenMP libraries get loaded.
+    """
+    if _controller[0] is None or _controller[1] != len(sys.modules):
+        _controller[:] = ThreadpoolController(), len(sys.modules)
+    return _controller[0]
 
 
 @contextmanager
@@ -50,5 +64,5 @@ def one_thread():
     thread, which keeps its result bit-identical to a serial run, and the
     count is restored when it ends.
     """
-    with _lock, threadpool_limits(limits=1):
+    with _lock, _thread_pools().limit(limits=1):
         yield
