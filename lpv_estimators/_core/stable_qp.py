@@ -435,9 +435,7 @@ def solve_stable_lsq(
                    for w in warm]
     point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x,
                                warm=warm_points)
-    qp.interiors = [w.interior for w in warm] if point.restarts is None else [
-        old.interior if new is None else (new[0], new[1] * scale)
-        for old, new in zip(warm, point.restarts)]
+    qp.interiors = [(z_k, Z_k * scale) for z_k, Z_k in point.restarts]
     x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
     if point.converged:
         # within the duality gap of the optimum and strictly feasible: a QP

@@ -35,8 +35,8 @@ _controller = [None, None]  # threadpoolctl's controller, len(sys.modules) when 
 def _thread_pools():
     """threadpoolctl's view of the process's thread pools (call with ``_lock`` held).
 
-    Finding them scans every loaded library (measured: 7 ms, a tenth of a 2-D
-    LASA fit), so the controller is kept and made anew only after modules
+    Finding them scans every loaded library (measured: 3-7 ms per call, and a
+    2-D LASA fit takes about 0.1 s), so the controller is kept and made anew only after modules
     were imported, which is how new BLAS or OpenMP libraries get loaded.
     """
     if _controller[0] is None or _controller[1] != len(sys.modules):
