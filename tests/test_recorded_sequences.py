@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
 
@@ -134,6 +134,7 @@ def _synthetic_chain(waypoints, n_demos, rate, phase, noise, pause, rng):
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10_000), rate=st.sampled_from([20.0, 50.0, 100.0]),
        noise=st.sampled_from([0.0, 0.05]), max_pause=st.sampled_from([0.0, 0.5]))
+@example(seed=0, rate=100.0, noise=0.0, max_pause=0.5)  # a cut at a segment's slow end
 def test_handovers_found_at_any_phase_noise_and_pause(seed, rate, noise, max_pause):
     """Left-to-right chains through random waypoints: every demonstration is cut
     within a few samples of each hand-over, whatever the sampling phase, the velocity
@@ -155,8 +156,10 @@ def test_handovers_found_at_any_phase_noise_and_pause(seed, rate, noise, max_pau
         true_cuts = starts[d] + 1 + np.flatnonzero(np.diff(truth[starts[d]:starts[d + 1]]))
         found = np.array([c for c, _ in cuts[d]])
         assert len(found) == 3
-        # within 10% of a segment (or the pause after it) of the true hand-over
-        slack = 0.1 * rate + max_pause * rate
+        # within 10% of a segment (they last up to 1.2 s) or the pause after it of the
+        # true hand-over (hypothesis found a cut 62 samples early at 100 Hz with a 0.5 s
+        # pause: 12 samples into the segment's slow end, the rest the pause)
+        slack = 0.1 * 1.2 * rate + max_pause * rate
         assert np.all(np.abs(found - true_cuts) <= slack + 1)
 
 
