@@ -140,15 +140,19 @@ def dtw_distance(a, b, *, normalize=False):
     # between nearby points, and DTW sums thousands of such costs.
     cost = cdist(a, b)
     # D[i, j] = cost[i, j] + min(D[i-1, j], D[i, j-1], D[i-1, j-1]); the cells of
-    # one anti-diagonal i + j = k depend only on the two previous diagonals.
-    D = np.full((n + 1, m + 1), np.inf)
-    D[0, 0] = 0.0
-    for k in range(2, n + m + 1):  # k = i + j in 1-based padded indices
-        i = np.arange(max(1, k - m), min(n, k - 1) + 1)
-        j = k - i
-        D[i, j] = cost[i - 1, j - 1] + np.minimum(
-            np.minimum(D[i - 1, j], D[i, j - 1]), D[i - 1, j - 1])
-    d = float(D[n, m])
+    # one anti-diagonal i + j = k depend only on the two previous diagonals. They
+    # are stored skewed, S[k, i] = D[i, k - i] (1-based padded indices), so every
+    # diagonal is a slice: no index arrays inside the loop.
+    S = np.full((n + m + 1, n + 1), np.inf)
+    S[0, 0] = 0.0
+    i, j = np.meshgrid(np.arange(1, n + 1), np.arange(1, m + 1), indexing="ij")
+    skewed = np.full_like(S, np.inf)
+    skewed[i + j, i] = cost
+    for k in range(2, n + m + 1):
+        lo, hi = max(1, k - m), min(n, k - 1) + 1
+        S[k, lo:hi] = skewed[k, lo:hi] + np.minimum(
+            np.minimum(S[k - 1, lo - 1:hi - 1], S[k - 1, lo:hi]), S[k - 2, lo - 1:hi - 1])
+    d = float(S[n + m, n])
     return d / (n + m) if normalize else d
 
 

@@ -58,7 +58,9 @@ def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     rng = np.random.default_rng(seed)
     warp = random_warp(rng, n, n_steps, fraction)
     assert warp.slack().min() > 0
-    x = np.vstack([rng.normal(size=(40, n)) * 2, rng.normal(size=(5, n)) * 1e3])
+    # with the bumps' centres, where a step's inverse has its root at the bracket's end
+    x = np.vstack([rng.normal(size=(40, n)) * 2, rng.normal(size=(5, n)) * 1e3,
+                   warp.centers])
     z = warp.transform(x)
     assert np.allclose(warp.inverse(z), x, rtol=0, atol=1e-10 * max(1, np.abs(x).max()))
     assert np.all(np.linalg.norm(z - x, axis=1) <= warp.max_displacement() + 1e-12)
@@ -88,6 +90,18 @@ def test_passes_agree_with_the_jacobian(n):
     for i in [0, 1, 2, 3, 4, 49]:
         z1, v1 = warp.pull_back_one(x[i], lambda zz: w[i])
         assert np.allclose(z1, z[i], atol=1e-14) and np.allclose(v1, v[i], atol=1e-13)
+
+
+def test_planar_pull_back_across_chunks():
+    # n = 2 carries the Jacobian forward in chunks of rows; the result is J^{-1} w
+    rng = np.random.default_rng(3)
+    warp = random_warp(rng, 2, 30)
+    x = rng.normal(size=(20_000, 2)) * 1.5
+    w = rng.normal(size=x.shape)
+    z, v = warp.pull_back(x, lambda zz: w)
+    z_ref, J = warp.transform_jacobian(x)
+    assert np.allclose(z, z_ref, rtol=0, atol=1e-13)
+    assert np.allclose(np.einsum("ijk,ik->ij", J, v), w, rtol=0, atol=1e-10)
 
 
 def test_units_change_keeps_the_warp():

@@ -36,14 +36,14 @@ from ..policy.warped import WarpedPolicy
 __all__ = ["StableLPVRegressor"]
 
 #: warp steps of ``warp="auto"``
-AUTO_WARP_STEPS = 80
+AUTO_WARP_STEPS = 24
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
 AUTO_WARP_SLOPES = (0.05, 0.2)
 #: rounds of "auto"'s refinement (steps that bring the demonstrations onto the kept
 #: model's own rollouts) and the steps each may add
 AUTO_REFINE_ROUNDS = 3
-AUTO_REFINE_STEPS = 20
+AUTO_REFINE_STEPS = 12
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -127,10 +127,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         the goal all the way (nothing moves where a demonstration already
         approaches), fitted greedily, one step at a time. None: no warp
         (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
-        at most ``AUTO_WARP_STEPS = 80`` steps for two target slopes are
+        at most ``AUTO_WARP_STEPS = 24`` steps for two target slopes are
         fitted, and the model whose rollouts from the demonstrations' starts
         follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
-        rounds of at most ``AUTO_REFINE_STEPS = 20`` steps, the kept warp is
+        rounds of at most ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is
         extended by steps that bring the demonstrations onto the kept
         system's own flow; a round is kept when it lowers the rollout error,
         with the kept system or with LPV-EM refitted under the extended warp,
@@ -378,10 +378,12 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
         if self.warp == "auto" and quasi:
+            goal = initial_attractor(z, u, settings)
             candidates = [TranslationWarp.identity(n_state)] + [
-                self._fit_warp(z, u, bounds, settings, slope) for slope in AUTO_WARP_SLOPES]
+                self._fit_warp(z, bounds, goal, slope) for slope in AUTO_WARP_SLOPES]
         elif self.warp is not None:
-            candidates = [self._fit_warp(z, u, bounds, settings, AUTO_WARP_SLOPES[0])]
+            candidates = [self._fit_warp(z, bounds, initial_attractor(z, u, settings),
+                                         AUTO_WARP_SLOPES[0])]
         fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
         if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
@@ -398,7 +400,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                     break
                 # the kept system under the refined warp, and LPV-EM refitted under it
                 warp, params, kept_errors = refined
-                refit = self._run_em(z, u, a, warp, settings, initial)
+                # LPV-EM refitted from the kept system's responsibilities (its own
+                # local optimum under the new warp, in a few iterations)
+                refit = self._run_em(z, u, a, warp, settings,
+                                     lambda a, z, u: [_posterior(a, z, u, params)])
                 fits += [(replace(best, params=params), warp), refit]
                 errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
                 choice = int(np.argmin([np.mean(e) for e in errors]))
@@ -434,9 +439,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             resp /= resp.sum(axis=1, keepdims=True)
         return resp
 
-    def _fit_warp(self, state, velocity, bounds, settings, slope):
-        """``Phi`` (dimensionless units) towards the initial attractor's monotone targets."""
-        goal = initial_attractor(state, velocity, settings)
+    def _fit_warp(self, state, bounds, goal, slope):
+        """``Phi`` (dimensionless units) towards the monotone targets around ``goal``."""
         targets = monotone_targets(state, bounds, goal, slope)
         n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
         return fit_translation_warp(state, targets, n_steps)
@@ -464,8 +468,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         """Responsibilities of the previous model's (latent) system, dimensionless data."""
         latent = getattr(previous, "latent", previous)
         params = scaler.from_data_units(_lpv_params(latent))
-        log_p = log_joint(alpha, state, velocity, params)
-        return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
+        return _posterior(alpha, state, velocity, params)
 
     def _params(self):
         return _lpv_params(getattr(self.policy_, "latent", self.policy_))
@@ -564,3 +567,9 @@ def _lpv_params(policy):
     return LPVParams(policy.weights, policy.means, policy.covariances, policy.attractor,
                      policy.A, policy.optional["noise_covariances"],
                      policy.optional["inverse_covariances"], policy.lyapunov_matrix)
+
+
+def _posterior(alpha, state, velocity, params):
+    """The responsibilities of LPV parameters ``params`` for the samples (dimensionless)."""
+    log_p = log_joint(alpha, state, velocity, params)
+    return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))

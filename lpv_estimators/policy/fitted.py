@@ -100,7 +100,6 @@ class MixturePolicy:
                          if v is not None}
         # derived caches of the activations
         self.precisions_chol = cholesky_precisions(self.covariances)
-        self.log_norm = mixture.log_normalizers(self.weights, self.precisions_chol)
 
     @property
     def n_state(self):
@@ -166,8 +165,11 @@ class MixturePolicy:
 
     def velocity_at(self, state):
         """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
-        return mixture.velocity_one(state, self.attractor, self.A, *self._gaussians(),
-                                    self.log_norm)
+        arrays = (self.attractor, self.A, self.weights, self.means, self.precisions_chol)
+        prepared = self.__dict__.get("_prepared_one")
+        if prepared is None or any(a is not b for a, b in zip(prepared[-1], arrays)):
+            prepared = self._prepared_one = mixture.prepare_one(*arrays)
+        return mixture.velocity_one(state, prepared)
 
     def lyapunov_value(self, state):
         """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""

@@ -20,7 +20,7 @@ from .gaussian import log_gaussian, logsumexp_rows, small_matmul
 __all__ = [
     "activation_logs", "activations", "local_velocities", "log_normalizers",
     "log_weighted_densities", "mixed", "nearest_component_logs", "prepared_velocity",
-    "velocity", "velocity_and_log_density", "velocity_one",
+    "prepare_one", "velocity", "velocity_and_log_density", "velocity_one",
 ]
 
 
@@ -119,26 +119,41 @@ def log_normalizers(weights, precisions_chol):
     return np.log(weights) + log_det - 0.5 * m * np.log(2 * np.pi)
 
 
-def velocity_one(state, attractor, A, weights, means, precisions_chol, log_norm):
+def prepare_one(attractor, A, weights, means, precisions_chol):
+    """The arrays :func:`velocity_one` takes, formed once per mixture (plain arrays)."""
+    C, n = A.shape[:2]
+    stacked, shift, log_norm, dynamics = _prepared_arrays(A, weights, means, precisions_chol)
+    return (stacked, shift.ravel(), log_norm, dynamics.T, attractor, (C, n),
+            (attractor, A, weights, means, precisions_chol))
+
+
+def velocity_one(state, prepared):
     """Eq. 6 at one quasi-LPV state (n,), the single-state fast path of a control loop.
 
-    ``log_norm`` is :func:`log_normalizers` of the mixture. Far from every
-    component, or where a local velocity overflowed, it falls back on
-    :func:`velocity`.
+    ``prepared`` is :func:`prepare_one` of the mixture; a call is then a
+    handful of small array operations. Far from every component, or where
+    a local velocity overflowed, it falls back on :func:`velocity`.
     """
-    y = np.einsum("cj,cjk->ck", state - means, precisions_chol)
-    log_p = log_norm - 0.5 * np.einsum("ck,ck->c", y, y)
+    stacked, shift, log_norm, dynamics, attractor, shape, arrays = prepared
+    white = (state @ stacked - shift).reshape(shape)
+    log_p = log_norm - 0.5 * np.einsum("ck,ck->c", white, white)
     top = log_p.max()
-    if not np.isfinite(top):  # far from every component: see activation_logs
-        return velocity(state[None], state[None], attractor, A, weights, means,
-                        precisions_chol)[0]
-    h = np.exp(log_p - top)
-    v = -(h @ (A @ (state - attractor))) / h.sum()
-    # not finite: an unweighted component's local velocity overflowed (see mixed),
-    # which only states near the largest float can do; velocity handles them
-    if np.isfinite(v.sum()):
-        return v
-    return velocity(state[None], state[None], attractor, A, weights, means, precisions_chol)[0]
+    if top > -np.inf:  # else far from every component: see activation_logs
+        h = np.exp(log_p - top)
+        v = (h @ (dynamics @ (state - attractor)).reshape(shape)) / -h.sum()
+        # not finite: an unweighted component's local velocity overflowed (see
+        # mixed), which only states near the largest float can do
+        if np.isfinite(v.sum()):
+            return v
+    return velocity(state[None], state[None], *arrays)[0]
+
+
+def _prepared_arrays(A, weights, means, precisions_chol):
+    """The stacked factors, their shifts, :func:`log_normalizers` and the stacked ``A_c``."""
+    C, n = A.shape[:2]
+    stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, C * n)
+    shift = np.einsum("cj,cjk->ck", means, precisions_chol)
+    return stacked, shift, log_normalizers(weights, precisions_chol), A.reshape(C * n, n).T
 
 
 def prepared_velocity(attractor, A, weights, means, precisions_chol):
@@ -156,21 +171,21 @@ def prepared_velocity(attractor, A, weights, means, precisions_chol):
         ``f(x)`` for rows ``x`` of shape (n_rows, n).
     """
     C, n = A.shape[:2]
-    stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, C * n)
-    shift = np.einsum("cj,cjk->ck", means, precisions_chol)
-    log_norm = log_normalizers(weights, precisions_chol)
-    dynamics = A.reshape(C * n, n).T
+    stacked, shift, log_norm, dynamics = _prepared_arrays(A, weights, means, precisions_chol)
 
     def prepared(x):
         with np.errstate(over="ignore", invalid="ignore"):
             white = (x @ stacked).reshape(-1, C, n) - shift
-            log_p = log_norm - 0.5 * np.einsum("icj,icj->ic", white, white)
+            white *= white
+            log_p = log_norm - 0.5 * white.sum(axis=2)
             h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
             local = ((x - attractor) @ dynamics).reshape(-1, C, n)
-            out = -np.einsum("ic,icj->ij", h, local) / h.sum(axis=1, keepdims=True)
+            out = (h[:, None, :] @ local)[:, 0]
+            out /= -h.sum(axis=1, keepdims=True)
+        if np.isfinite(out).all():
+            return out
         bad = ~np.all(np.isfinite(out), axis=1)
-        if np.any(bad):
-            out[bad] = velocity(x[bad], x[bad], attractor, A, weights, means, precisions_chol)
+        out[bad] = velocity(x[bad], x[bad], attractor, A, weights, means, precisions_chol)
         return out
 
     return prepared

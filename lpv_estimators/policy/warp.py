@@ -149,6 +149,8 @@ class TranslationWarp:
         -------
         z, velocity : ndarrays of shape (n_samples, n)
         """
+        if self.n_state == 2:
+            return _pull_back_planar_rows(self._step_floats(), x, latent_velocity)
         yt = np.array(np.asarray(x, dtype=float).T)
         grads = np.empty((self.n_steps,) + yt.shape)
         for j in range(self.n_steps):
@@ -173,11 +175,7 @@ class TranslationWarp:
         coordinates unrolled (measured 5x faster than the general one on a
         94-step LASA warp).
         """
-        steps = self.__dict__.get("_steps")
-        if steps is None:  # (c, rho^2, v, -2 rho^2) per step, as Python floats
-            steps = self._steps = [(c.tolist(), float(r * r), v.tolist(), float(-2.0 * r * r))
-                                   for c, r, v in zip(self.centers, self.widths,
-                                                      self.displacements)]
+        steps = self._step_floats()
         if self.n_state == 2:
             return _pull_back_planar(steps, x, latent_velocity)
         y = [float(t) for t in x]
@@ -198,6 +196,15 @@ class TranslationWarp:
             w = [a - k * b for a, b in zip(w, v)]
         return z, np.array(w)
 
+    def _step_floats(self):
+        """``(c, rho^2, v, -2 rho^2)`` of every step as Python floats, made once."""
+        steps = self.__dict__.get("_steps")
+        if steps is None:
+            steps = self._steps = [(c.tolist(), float(r * r), v.tolist(), float(-2.0 * r * r))
+                                   for c, r, v in zip(self.centers, self.widths,
+                                                      self.displacements)]
+        return steps
+
     def inverse(self, z, *, tol=1e-13, max_iter=100):
         """``Phi^{-1}(z)``, step by step backwards, each to ``tol`` (relative).
 
@@ -215,23 +222,25 @@ class TranslationWarp:
     def _invert_step(self, y, j, tol, max_iter):
         c, v, r2 = self.centers[j], self.displacements[j], self.widths[j] ** 2
         d, vv = y - c, v @ v
-        dv = d @ v
+        dd, dv = np.einsum("ij,ij->i", d, d), d @ v
         low, high = np.zeros(y.shape[0]), np.ones(y.shape[0])
-        t = np.exp(-r2 * np.einsum("ij,ij->i", d, d))  # the fixed-point iterate from t = 0
+        tried_one = np.zeros(y.shape[0], dtype=bool)
+        t = np.exp(-r2 * dd)  # the fixed-point iterate from t = 0
         for _ in range(max_iter):
-            q = np.einsum("ij,ij->i", d, d) - 2 * t * dv + t * t * vv  # |y - t v - c|^2
-            e = np.exp(-r2 * q)
+            e = np.exp(-r2 * (dd - 2 * t * dv + t * t * vv))  # of |y - t v - c|^2
             f = t - e  # increasing in t
             low, high = np.where(f < 0, t, low), np.where(f > 0, t, high)
-            slope = 1.0 - e * r2 * (2 * dv - 2 * t * vv)
-            step = f / slope
+            step = f / (1.0 - e * r2 * (2 * dv - 2 * t * vv))
+            if np.all(np.abs(step) <= tol * np.maximum(1.0, np.abs(t))):
+                return y - (t - step)[:, None] * v
             t_new = t - step
-            outside = (t_new <= low) | (t_new >= high)
-            t_new = np.where(outside, 0.5 * (low + high), t_new)
-            if np.all(np.abs(t_new - t) <= tol * np.maximum(1.0, np.abs(t))):
-                t = t_new
-                break
-            t = t_new
+            # outside the bracket: bisect, but try the bracket's end t = 1 (never
+            # evaluated) first, where a state at a bump's centre has its root
+            # (bisecting towards it took 30-40 iterations)
+            to_one = (t_new > high) & (high == 1.0) & ~tried_one
+            tried_one |= to_one
+            t = np.where((t_new < low) | (t_new > high), 0.5 * (low + high), t_new)
+            t[to_one] = 1.0
         return y - t[:, None] * v
 
     def in_units(self, offset, scale):
@@ -277,3 +286,55 @@ def _pull_back_planar(steps, x, latent_velocity):
         w0 -= k * v0
         w1 -= k * v1
     return z, np.array((w0, w1))
+
+
+def _pull_back_planar_rows(steps, x, latent_velocity, chunk=8192):
+    """:meth:`TranslationWarp.pull_back` for n = 2: the Jacobian carried forward.
+
+    ``J <- (I + v_j grad_j^T) J`` step by step, its four entries as separate
+    rows, then one 2 x 2 solve per state: no per-step storage and only
+    elementwise operations on contiguous rows, in place (measured 4x faster
+    than the backward pass on an 80-step LASA warp, 100,000 states).
+    """
+    x = np.asarray(x, dtype=float)
+    N = x.shape[0]
+    z = np.empty((N, 2))
+    J = np.empty((4, N))  # J00, J01, J10, J11
+    for start in range(0, N, chunk):
+        rows = slice(start, start + chunk)
+        y0, y1 = np.array(x[rows, 0]), np.array(x[rows, 1])
+        j00, j01, j10, j11 = J[:, rows]
+        j00.fill(1.0), j01.fill(0.0), j10.fill(0.0), j11.fill(1.0)
+        d0, d1, g, t, a0, a1 = np.empty((6, y0.shape[0]))
+        for (c0, c1), r2, (v0, v1), slope in steps:
+            np.subtract(y0, c0, out=d0)
+            np.subtract(y1, c1, out=d1)
+            np.multiply(d0, d0, out=g)
+            np.multiply(d1, d1, out=t)
+            g += t
+            g *= -r2
+            np.exp(g, out=g)  # the bump
+            np.multiply(g, v0, out=t)
+            y0 += t
+            np.multiply(g, v1, out=t)
+            y1 += t
+            g *= slope  # the gradient is g d; a = grad^T J
+            np.multiply(d0, j00, out=a0)
+            np.multiply(d1, j10, out=t)
+            a0 += t
+            a0 *= g
+            np.multiply(d0, j01, out=a1)
+            np.multiply(d1, j11, out=t)
+            a1 += t
+            a1 *= g
+            for entry, a, v in ((j00, a0, v0), (j01, a1, v0), (j10, a0, v1), (j11, a1, v1)):
+                np.multiply(a, v, out=t)
+                entry += t
+        z[rows, 0], z[rows, 1] = y0, y1
+    w = np.asarray(latent_velocity(z), dtype=float)
+    j00, j01, j10, j11 = J
+    det = j00 * j11 - j01 * j10
+    out = np.empty((N, 2))
+    out[:, 0] = (j11 * w[:, 0] - j01 * w[:, 1]) / det
+    out[:, 1] = (j00 * w[:, 1] - j10 * w[:, 0]) / det
+    return z, out

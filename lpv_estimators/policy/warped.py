@@ -20,7 +20,7 @@ __all__ = ["WarpedPolicy"]
 
 _DELEGATED = ("weights", "means", "covariances", "lyapunov_matrix", "scheduling",
               "output_1d", "time_scale", "optional", "n_components", "constraint",
-              "is_quasi_lpv", "split", "margin")
+              "split", "margin")
 
 
 class WarpedPolicy:
@@ -61,6 +61,10 @@ class WarpedPolicy:
     @property
     def n_state(self):
         return self.latent.n_state
+
+    @property
+    def is_quasi_lpv(self):  # not delegated: velocity_at's guard reads it at every call
+        return self.latent.is_quasi_lpv
 
     @property
     def latent_attractor(self):
