@@ -142,6 +142,19 @@ def test_predict_helpers_agree(small_2d):
     np.testing.assert_allclose(model.predict(X[:7]), pred[:7], rtol=1e-12)
 
 
+def test_velocity_at_follows_changed_arrays_and_pickles(small_2d):
+    # velocity_at keeps its prepared arrays on the policy: they are rebuilt when
+    # an array is replaced, and travel through pickle (then are rebuilt)
+    X, y, _ = small_2d
+    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
+    before = model.velocity_at(X[0])
+    clone = pickle.loads(pickle.dumps(model))
+    np.testing.assert_array_equal(clone.velocity_at(X[0]), before)
+    model.policy_.A = 2.0 * model.policy_.A
+    np.testing.assert_allclose(model.velocity_at(X[0]), 2.0 * before, rtol=1e-12)
+    np.testing.assert_allclose(model.velocity_at(X[0]), model.predict(X[:1])[0], rtol=1e-10)
+
+
 def test_standard_lpv_with_external_scheduling():
     rng = np.random.default_rng(0)
     state = rng.uniform(-2, 2, (600, 2))

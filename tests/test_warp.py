@@ -13,6 +13,9 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from lpv_estimators import StableLPVRegressor
 from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
+from lpv_estimators.lpv.estimator import (
+    AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
+)
 from lpv_estimators.lpv.warp_fit import (
     _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
     sequence_bounds,
@@ -343,6 +346,10 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
     assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
+    # the step budget: the base warp and the rounds' steps
+    n_rounds = (errors.shape[0] - 3) // 2
+    assert model.warp_.n_steps <= AUTO_WARP_STEPS + n_rounds * AUTO_REFINE_STEPS
+    assert n_rounds <= AUTO_REFINE_ROUNDS
     # every round kept lowered the error of the round before it
     best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
     assert np.all(np.diff(best_per_round) < 0)

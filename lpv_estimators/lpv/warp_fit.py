@@ -134,8 +134,9 @@ def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
         candidates = y[_spread_worst(y, squared, n_candidates, separation)]
         d2 = np.sum((y[None] - candidates[:, None]) ** 2, axis=2)  # (K, N)
         bumps = np.exp(-(widths ** 2)[None, :, None] * d2[:, None])  # (K, W, N)
-        pull = np.einsum("kwn,nj->kwj", bumps, error)
-        mass = np.einsum("kwn,kwn->kw", bumps, bumps)
+        K, W, N = bumps.shape
+        pull = (bumps.reshape(K * W, N) @ error).reshape(K, W, -1)
+        mass = np.square(bumps).sum(axis=2)
         v = pull / mass[..., None]
         length = np.linalg.norm(v, axis=2)
         v *= np.minimum(1.0, longest[None] / np.maximum(length, 1e-300))[..., None]
