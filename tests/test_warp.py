@@ -229,6 +229,34 @@ def test_rollouts_follow_a_looping_shape(leaf, warped):
     assert np.linalg.norm(far[0, -1] - warped.attractor_) < 1.0
 
 
+def test_auto_follows_a_loop_lifted_to_three_dimensions(leaf):
+    """Leaf_1 lifted out of its plane and rotated: the warp's fit and certificate are N-D."""
+    offset = leaf.data - leaf.attractor
+    radius = np.linalg.norm(offset, axis=1)
+    height = 0.3 * radius  # a third coordinate that falls with the distance to the goal
+    rate = 0.3 * np.einsum("ij,ij->i", offset, leaf.target) / np.maximum(radius, 1e-12)
+    Q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    X, Y = np.c_[leaf.data, height] @ Q.T, np.c_[leaf.target, rate] @ Q.T
+    fits = [fit_quiet(StableLPVRegressor(n_components=5, warp=w, random_state=0), X, Y,
+                      sequence_ids=leaf.sequence_ids) for w in (None, "auto")]
+    plain, warped = fits
+    assert warped.warp_.n_state == 3 and warped.warp_.n_steps > 0
+    assert warped.stability_margin_ >= warped.eps and warped.warp_slack_ > 0
+    first = X[leaf.sequence_ids == 0]
+    dt = float(np.median(np.diff(leaf.time[leaf.sequence_ids == 0])))
+    errors = [np.mean(np.linalg.norm(
+        m.simulate(first[0], dt=dt, n_steps=len(first) - 1, method="rk4")[0] - first, axis=1))
+        for m in fits]
+    assert errors[1] < 0.6 * errors[0]  # measured: 12.1 -> 5.2 mm
+    goal = np.r_[leaf.attractor, 0.0] @ Q.T
+    assert np.linalg.norm(warped.attractor_ - goal) < 2.0  # mm
+    # V decreases along the 3-D policy, also far from the data
+    x = warped.attractor_ + 200.0 * np.random.default_rng(1).normal(size=(300, 3))
+    z, u = warped.policy_.push_forward(x, warped.predict(x))
+    d = z - warped.latent_attractor_
+    assert np.all(np.einsum("ij,jk,ik->i", d, warped.lyapunov_matrix_, u) < 0)
+
+
 def test_zero_steps_is_the_unwarped_model(leaf):
     kw = dict(n_components=3, random_state=0)
     plain = fit_quiet(StableLPVRegressor(**kw), leaf.data, leaf.target)
