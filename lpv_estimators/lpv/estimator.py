@@ -133,9 +133,10 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         rounds of at most ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is
         extended by steps that bring the demonstrations onto the kept
         system's own flow; a round is kept when it lowers the rollout error,
-        with the kept system or with LPV-EM refitted under the extended warp,
-        whichever follows better (``warp_rollout_errors_``; the latent
-        attractor moves with the added steps, so ``x*`` stays where it was;
+        with the kept system or with LPV-EM refitted under the extended warp
+        (from the kept system's responsibilities), whichever follows better
+        (``warp_rollout_errors_``; the latent attractor moves with the added
+        steps, so ``x*`` stays where it was;
         with external scheduling parameters there are no rollouts and the
         slope-0.05 warp is kept); an int: a warp of at most
         that many steps, always kept (0 is the identity warp). Requires the

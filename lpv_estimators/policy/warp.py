@@ -197,12 +197,17 @@ class TranslationWarp:
         return z, np.array(w)
 
     def _step_floats(self):
-        """``(c, rho^2, v, -2 rho^2)`` of every step as Python floats, made once."""
-        steps = self.__dict__.get("_steps")
+        """``(c, rho^2, v, -2 rho^2)`` of every step as Python floats, made once.
+
+        Planar warps: flat tuples ``(c0, c1, rho^2, v0, v1, -2 rho^2)``.
+        """
+        steps = self.__dict__.get("_floats")  # (not "_steps": 0.2.0's nested planar cache)
         if steps is None:
-            steps = self._steps = [(c.tolist(), float(r * r), v.tolist(), float(-2.0 * r * r))
-                                   for c, r, v in zip(self.centers, self.widths,
-                                                      self.displacements)]
+            steps = [(c.tolist(), float(r * r), v.tolist(), float(-2.0 * r * r))
+                     for c, r, v in zip(self.centers, self.widths, self.displacements)]
+            if self.n_state == 2:
+                steps = [(c0, c1, r2, v0, v1, slope) for (c0, c1), r2, (v0, v1), slope in steps]
+            self._floats = steps
         return steps
 
     def inverse(self, z, *, tol=1e-13, max_iter=100):
@@ -269,14 +274,18 @@ def _pull_back_planar(steps, x, latent_velocity):
     exp = math.exp
     y0, y1 = float(x[0]), float(x[1])
     active = []
-    for (c0, c1), r2, (v0, v1), slope in steps:
-        d0, d1 = y0 - c0, y1 - c1
+    push = active.append
+    for c0, c1, r2, v0, v1, slope in steps:
+        d0 = y0 - c0
+        d1 = y1 - c1
         q = r2 * (d0 * d0 + d1 * d1)
         if q > 40.0:
             continue
         g = exp(-q)
-        g0, g1 = slope * g * d0, slope * g * d1  # the bump's gradient
-        active.append((g0, g1, v0, v1, 1.0 + g0 * v0 + g1 * v1))
+        rate = slope * g
+        g0 = rate * d0  # the bump's gradient
+        g1 = rate * d1
+        push((g0, g1, v0, v1, 1.0 + g0 * v0 + g1 * v1))
         y0 += g * v0
         y1 += g * v1
     z = np.array((y0, y1))
@@ -306,7 +315,7 @@ def _pull_back_planar_rows(steps, x, latent_velocity, chunk=8192):
         j00, j01, j10, j11 = J[:, rows]
         j00.fill(1.0), j01.fill(0.0), j10.fill(0.0), j11.fill(1.0)
         d0, d1, g, t, a0, a1 = np.empty((6, y0.shape[0]))
-        for (c0, c1), r2, (v0, v1), slope in steps:
+        for c0, c1, r2, v0, v1, slope in steps:
             np.subtract(y0, c0, out=d0)
             np.subtract(y1, c1, out=d1)
             np.multiply(d0, d0, out=g)
