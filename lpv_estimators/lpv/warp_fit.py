@@ -45,7 +45,7 @@ SLOPE = 0.05
 #: a step that removes less than this fraction of the initial squared error ends the fit
 GAIN_TOL = 1e-5
 #: rollout_error compares at most this many points of every demonstration
-ROLLOUT_POINTS = 100
+ROLLOUT_POINTS = 60
 
 
 def sequence_bounds(sequence_ids, state):
