@@ -155,9 +155,35 @@ def test_warp_shapes_one_shape(tmp_path, capsys):
     assert (tmp_path / "warp_shapes.png").stat().st_size > 100
 
 
-SCRIPTS = ["lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py", "select_subtasks.py",
-           "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
-           "warp_shapes.py"]
+def test_demo_spread_one_shape(tmp_path, capsys):
+    """The spread is the DTW to the nearest other demo; the table sets it beside the models."""
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("demo_spread", BENCH.parent / "demo_spread.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    line = np.column_stack([np.linspace(0, 1, 20), np.zeros(20)])
+    demos = [line, line + [0.0, 0.1], line + [0.0, 0.5]]
+    # the first two are 0.1 apart at every one of their 20 aligned points
+    np.testing.assert_allclose(module.nearest_other_dtw(demos), [2.0, 2.0, 8.0])
+    np.testing.assert_allclose(module.nearest_other_dtw(demos[:1], demos), [0.0])
+    warp_csv = tmp_path / "warp.csv"
+    warp_csv.write_text("shape,warp,dtw,heldout_dtw\nLeaf_1,none,900,950\nLeaf_1,auto,300,400\n")
+    rows = module.main(["--shapes", "Leaf_1", "--warp-results", str(warp_csv),
+                        "--out", str(tmp_path)])
+    assert [r["shape"] for r in rows] == ["Leaf_1"]
+    assert 300 < rows[0]["spread"] < 900 and rows[0]["heldout_spread"] > 0
+    text = (tmp_path / "demo_spread.md").read_text()
+    assert "| **median (1)** |" in text and "900 / 300" in text
+    assert "warp=auto: DTW below the spread on 1/1 shapes" in text
+    assert "warp=none: DTW below the spread on 0/1 shapes" in text
+    with open(tmp_path / "demo_spread.csv") as f:
+        assert float(next(csv.DictReader(f))["spread"]) == pytest.approx(rows[0]["spread"])
+
+
+SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py",
+           "select_subtasks.py", "sequence_benchmark.py", "speed.py", "seds_speed.py",
+           "sweep_projection.py", "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -179,7 +205,8 @@ def test_every_help_is_complete(script):
 
 
 @pytest.mark.parametrize("script, option", [
-    ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"), ("lyapunov_shapes", "--shapes"),
+    ("demo_spread", "--shapes"), ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
+    ("lyapunov_shapes", "--shapes"),
     ("seds_speed", "--shape"), ("speed", "--shape"),
 ])
 def test_an_unknown_shape_is_a_usage_error(script, option):
