@@ -231,3 +231,22 @@ def test_sequencer_learned_subtasks_are_certified_and_converge():
     traj, sub, _ = model.simulate(x0, dt=0.01, n_steps=3000)
     assert np.all(sub[:, -1] == S - 1)
     assert np.all(np.linalg.norm(traj[:, -1] - model.attractors_[-1], axis=1) < 0.5)
+
+
+def test_certify_beyond_rounding_lifts_a_stiff_margin_above_its_rounding():
+    from lpv_estimators.policy.lyapunov import ROUNDING, whitened_margins
+
+    rng = np.random.default_rng(3)
+    for P in (2, np.array([[2.0, 0.3], [0.3, 1.0]])):
+        constraint = LyapunovConstraint(P)
+        stiff = np.array([[[1e13, 5.0], [-5.0, -1.0]], [[2.0, 1.0], [0.0, 1.0]]])
+        A, margin = constraint.certify(stiff, 1e-3)
+        w = whitened_margins(A, constraint.matrix)
+        assert not margin > ROUNDING * np.abs(w).max()  # certify alone: within rounding
+        A, margin = constraint.certify_beyond_rounding(stiff, 1e-3)
+        w = whitened_margins(A, constraint.matrix)
+        assert w[:, 0].min() > ROUNDING * np.abs(w).max() and margin >= 1e-3
+        # an ordinary stack is certify's result, bit for bit
+        ordinary = rng.normal(size=(3, 2, 2))
+        np.testing.assert_array_equal(constraint.certify_beyond_rounding(ordinary, 1e-3)[0],
+                                      constraint.certify(ordinary, 1e-3)[0])

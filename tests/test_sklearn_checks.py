@@ -35,6 +35,12 @@ PREDICT_PROBA_IS_SUBTASKS = (
     "predict_proba returns the subtask posteriors of the HMM (part of the "
     "public contract), not class probabilities."
 )
+TOO_FEW_SAMPLES = (
+    "the check fits on 10-11 samples, fewer than this configuration needs (n_components "
+    "moving samples and more for LPV-EM, n_subtasks * n_components for HMM-LPV): the fit "
+    "refuses with a ValueError that says how many it needs; the same check passes with "
+    "the smaller configurations above."
+)
 _SEDS_MULTI_COLUMN_CHECKS = [
     "check_fit_score_takes_y", "check_estimators_overwrite_params",
     "check_dont_overwrite_parameters", "check_estimators_fit_returns_self",
@@ -57,24 +63,45 @@ def _expected_failed_checks(estimator):
             QUASI_LPV_ONLY + " Also: " + PREDICT_PROBA_IS_ACTIVATIONS)
         return failed
     if isinstance(estimator, HMMLPVSequencer):
-        return {
+        failed = {
             "check_methods_sample_order_invariance": SEQUENCE_MODEL,
             "check_methods_subset_invariance": SEQUENCE_MODEL,
             "check_regressors_no_decision_function": PREDICT_PROBA_IS_SUBTASKS,
         }
-    return {
+        needed = estimator.n_subtasks * estimator.n_components
+        if needed > 10:  # check_estimators_nan_inf fits on 10 samples
+            failed["check_estimators_nan_inf"] = TOO_FEW_SAMPLES
+            failed["check_regressors_no_decision_function"] += " Also: " + TOO_FEW_SAMPLES
+        if needed > 11:  # check_regressor_multioutput fits on 11
+            failed["check_regressor_multioutput"] = TOO_FEW_SAMPLES
+        return failed
+    failed = {
         "check_methods_sample_order_invariance": SCORE_SAMPLES_NEEDS_Y,
         "check_methods_subset_invariance": SCORE_SAMPLES_NEEDS_Y,
         "check_regressors_no_decision_function": PREDICT_PROBA_IS_ACTIVATIONS,
     }
+    if isinstance(estimator, StableLPVRegressor) and estimator.n_components > 5:
+        # 5 of the check's 10 samples move; LPV-EM needs n_components of them
+        failed["check_estimators_nan_inf"] = TOO_FEW_SAMPLES
+    return failed
 
 
 @parametrize_with_checks(
     [
+        # the defaults, and the configurations users construct
+        StableLPVRegressor(),
+        StableLPVRegressor(lyapunov="identity"),
+        StableLPVRegressor(warp="auto"),
+        StableLPVRegressor(n_init=2, random_state=0),
+        SEDSRegressor(),
+        HMMLPVSequencer(),
+        HMMLPVSequencer(topology="periodic", random_state=0),
+        # small enough for every check's data (10-11 samples)
         StableLPVRegressor(n_components=2, max_iter=20, random_state=0),
-        StableLPVRegressor(n_components=2, max_iter=20, warp="auto", random_state=0),
         SEDSRegressor(n_components=2, max_iter=20, random_state=0),
         HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=5, random_state=0),
+        HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=5, topology="periodic",
+                        random_state=0),
     ],
     expected_failed_checks=_expected_failed_checks,
 )

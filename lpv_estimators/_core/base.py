@@ -208,10 +208,11 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         The margin is certified with a cushion of 1e-12 (relative) in data
         units, so that multiplied back by ``time_scale`` it stays ``>= eps``
         (without it a margin repaired to exactly ``eps / time_scale`` could
-        round to just below ``eps`` and the fit would be refused).
+        round to just below ``eps`` and the fit would be refused), and above
+        the rounding of its own check (see ``certify_beyond_rounding``).
         """
-        policy.A, _ = policy.constraint.certify(policy.A,
-                                                self.eps * (1 + 1e-12) / policy.time_scale)
+        policy.A, _ = policy.constraint.certify_beyond_rounding(
+            policy.A, self.eps * (1 + 1e-12) / policy.time_scale)
         return self._publish(policy, n_features_in, **fit_info)
 
     def _new_policy(self, params, y_1d, n_features, time_scale, **optional):

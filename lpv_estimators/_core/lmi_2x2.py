@@ -52,7 +52,8 @@ def solve_2x2_blocks(H, q, starts, eps, constraint):
     -------
     ndarray of shape (4 K,) or None
         The minimizer; None when a block's candidate fails its KKT check
-        (rounding in a degenerate problem): the caller solves it another way.
+        (rounding in a degenerate problem) or a block's reduced Hessian is
+        not positive definite: the caller solves it another way.
     """
     if constraint.is_identity:
         T_inv = np.eye(4)
@@ -68,7 +69,10 @@ def solve_2x2_blocks(H, q, starts, eps, constraint):
     k = Q4[:, :3, 3] / Q4[:, 3, 3, None]
     Q = Q4[:, :3, :3] - k[:, :, None] * Q4[:, None, 3, :3]
     c = c4[:, :3] - k * c4[:, 3, None]
-    x = _cone_least_squares(0.5 * (Q + np.swapaxes(Q, 1, 2)), c)
+    try:
+        x = _cone_least_squares(0.5 * (Q + np.swapaxes(Q, 1, 2)), c)
+    except np.linalg.LinAlgError:  # H only semidefinite (a block the data do not determine)
+        return None
     if x is None:
         return None
     skew = -(c4[:, 3] + np.sum(Q4[:, 3, :3] * x, axis=1)) / Q4[:, 3, 3]

@@ -103,6 +103,12 @@ _MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
 _MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
 _STOPPED_SHORT_ROUNDS = 3  # QP rounds after an interior point that stopped short
 _CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
+#: eigenvalue floor (relative to the largest) of a least-squares Hessian that rounds to
+#: singular, see _hessian_factor
+HESSIAN_FLOOR = 1e-10
+#: ridge of the scaled least-squares Hessian (relative to its mean diagonal), and the one
+#: of the retry after every QP backend failed (see solve_stable_lsq)
+RIDGE, RETRY_RIDGE = 1e-10, 1e-6
 
 
 class QPSolverError(RuntimeError):
@@ -164,6 +170,7 @@ class SolverDiagnostics:
     n_newton: int = 0  # Newton steps of the barrier method
     n_barrier_chosen: int = 0  # problems answered by the barrier point
     n_failed: int = 0  # polishing QP solves that failed (the barrier point answered)
+    n_kept: int = 0  # local systems kept from the last iteration: no backend solved them
 
     def add(self, result):
         """Account for one :class:`StableLSQResult`."""
@@ -188,6 +195,7 @@ class SolverDiagnostics:
         self.n_newton += other.n_newton
         self.n_barrier_chosen += other.n_barrier_chosen
         self.n_failed += other.n_failed
+        self.n_kept += other.n_kept
         self.n_solves += other.n_solves
         self.n_fallbacks += other.n_fallbacks
         self.max_repair = max(self.max_repair, other.max_repair)
@@ -199,7 +207,8 @@ class SolverDiagnostics:
         return dict(solver=self.requested, n_calls=self.n_calls, n_solves=self.n_solves,
                     n_fallbacks=self.n_fallbacks, solvers_used=dict(self.solvers_used),
                     max_repair=float(self.max_repair), n_newton=self.n_newton,
-                    n_barrier_chosen=self.n_barrier_chosen, n_failed=self.n_failed)
+                    n_barrier_chosen=self.n_barrier_chosen, n_failed=self.n_failed,
+                    n_kept=self.n_kept)
 
 
 def check_solver(solver):
@@ -308,6 +317,26 @@ def _block(x, start, n):
     return x[start:start + n * n].reshape(n, n)
 
 
+def _hessian_factor(H):
+    """Cholesky factor of the (scaled, ridged) least-squares Hessian ``H``.
+
+    ``H`` is positive semidefinite by construction; where the data leave
+    directions undetermined (moments of samples that never move along
+    them, weights spread over a dynamic range wider than the ridge), its
+    smallest eigenvalues can round to zero or below. Those are then raised
+    to ``HESSIAN_FLOOR`` times the largest one, a ridge on the undetermined
+    directions only: there the solution nearest the origin, as the ridge
+    gives everywhere else.
+    """
+    try:
+        return np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(H)
+        floor = HESSIAN_FLOOR * max(w.max(), 1e-300)
+        H = (V * np.maximum(w, floor)) @ V.T
+        return np.linalg.cholesky(0.5 * (H + H.T))
+
+
 def solve_stable_lsq(
     hessian, q, blocks, *, eps, solver="osqp", cuts=None, tol=1e-3, max_rounds=50,
     constraint=None,
@@ -372,6 +401,56 @@ def solve_stable_lsq(
     >>> bool(symmetric_margin(res.x.reshape(2, 2)) >= 0.1)
     True
     """
+    try:
+        return _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds,
+                                 constraint, RIDGE)
+    except QPSolverError as first:
+        # no backend solved it: data that determine (next to) nothing along some
+        # directions (a subtask or component of a few collinear samples) make it too
+        # ill-conditioned; once more with a ridge that fixes those directions at the
+        # solution nearest the origin, each uncoupled block on its own
+        try:
+            return _retry_with_ridge(hessian, q, blocks, eps, solver, cuts, tol, max_rounds,
+                                     constraint)
+        except QPSolverError as second:
+            raise second from first
+
+
+def _retry_with_ridge(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, constraint):
+    """:func:`_solve_stable_lsq` with ``RETRY_RIDGE``; uncoupled blocks one at a time."""
+    hessian = 0.5 * (np.asarray(hessian, dtype=float) + np.asarray(hessian, dtype=float).T)
+    q = np.asarray(q, dtype=float)
+    sizes = {n for _, n in blocks}
+    n = sizes.pop() if len(sizes) == 1 else 0
+    starts = [start for start, _ in blocks]
+    if len(blocks) < 2 or not (n and _independent_blocks(hessian, starts, n)):
+        return _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds,
+                                 constraint, RETRY_RIDGE)
+    size = n * n
+    warm = list(cuts) if cuts is not None and len(cuts) == len(blocks) else [None] * len(blocks)
+    parts = [_solve_stable_lsq(hessian[a:a + size, a:a + size], q[a:a + size], [(0, n)], eps,
+                               solver, None if w is None else [w], tol, max_rounds, constraint,
+                               RETRY_RIDGE)
+             for a, w in zip(starts, warm)]
+    by_solver = {}
+    for part in parts:
+        for name, count in part.by_solver.items():
+            by_solver[name] = by_solver.get(name, 0) + count
+    x = np.zeros_like(q)
+    for a, part in zip(starts, parts):
+        x[a:a + size] = part.x
+    return StableLSQResult(
+        x, [part.cuts[0] for part in parts], sum(p.n_solves for p in parts),
+        next((p.solver for p in reversed(parts) if p.solver), None),
+        max(p.max_repair for p in parts), sum(p.n_fallbacks for p in parts), by_solver,
+        sum(p.n_newton for p in parts), any(p.barrier_chosen for p in parts),
+        sum(p.n_failed for p in parts))
+
+
+def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, constraint,
+                      relative_ridge):
+    """:func:`solve_stable_lsq` with the ridge ``relative_ridge`` (relative to the
+    mean diagonal of the scaled Hessian, at least ``1e-3``)."""
     hessian = 0.5 * (np.asarray(hessian, dtype=float) + np.asarray(hessian, dtype=float).T)
     q = np.asarray(q, dtype=float)
     n_var = q.shape[0]
@@ -389,7 +468,7 @@ def solve_stable_lsq(
     # Whiten: with H = L L^T and y = L^T z the QP solver sees an identity
     # Hessian, which first-order solvers such as OSQP converge on quickly.
     scale = max(np.abs(hessian).max(), 1e-300)
-    ridge = 1e-10 * max(np.trace(hessian) / (scale * n_var), 1e-3)
+    ridge = relative_ridge * max(np.trace(hessian) / (scale * n_var), 1e-3)
     H = hessian / scale + ridge * np.eye(n_var)
     if n == 2 and starts and _independent_blocks(H, starts, n):
         # on the boundary the optimum's margin is eps up to rounding: aim a relative
@@ -399,7 +478,7 @@ def solve_stable_lsq(
             x_exact, repair = _certified(x_exact, starts, constraint, eps)
             return StableLSQResult(x_exact, [BlockWarmStart(c) for c in cuts],
                                    max_repair=repair)
-    L = np.linalg.cholesky(H)
+    L = _hessian_factor(H)
     if n <= _CUT_FIRST_MAX_DIM:  # the QP runs first: it needs the whitening now
         qp = _CutQP(L, q / scale, starts, constraint, n_var, eps, solver)
         x = -qp.L_inv.T @ qp.q_white

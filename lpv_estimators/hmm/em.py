@@ -25,6 +25,7 @@ from .._core.threads import one_thread, sklearn_lock
 __all__ = [
     "BaumWelchRun", "BaumWelchSettings", "Segmentation", "SequenceModel", "emission_logs",
     "fit_baum_welch", "fit_termination_precision", "floor_probabilities", "handover_labels",
+    "termination_cap",
     "hmm_e_step", "initial_labels", "log_start", "order_clusters", "piece_ends",
 ]
 
@@ -148,6 +149,27 @@ def moving_arrival_step(step, at_end, member):
         if member[i] and step[i] >= _STILL:
             last.append(step[i])
     return float(np.sqrt(np.mean(np.square(last)))) if last else np.inf
+
+
+def termination_cap(step, at_end, member, n_state):
+    """The largest eigenvalue a subtask's termination precision may take.
+
+    ``n_state / r^2``, ``r`` the RMS last moving step into the subtask's
+    pieces' ends (:func:`moving_arrival_step`): a termination region no
+    sharper than the samples resolve where the motion arrives. Where no piece
+    moves into its end (a piece of one sample, or one at rest throughout),
+    ``r`` is the RMS moving step of the subtask's samples, else of all the
+    samples: the resolution of the recording. Without any moving step the
+    samples resolve nothing and there is no cap (``inf``); the cap is never 0,
+    so the precision stays positive definite.
+    """
+    r = moving_arrival_step(step, at_end, member)
+    for rows in (member, slice(None)):
+        if np.isfinite(r):
+            break
+        moving = step[rows][step[rows] >= _STILL]
+        r = float(np.sqrt(np.mean(np.square(moving)))) if moving.size else np.inf
+    return n_state / r ** 2 if np.isfinite(r) else np.inf
 
 
 def emission_logs(alpha, state, velocity, params):
@@ -423,7 +445,7 @@ def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=N
         # motion arrives (a sharper one only makes a rollout wait at the
         # attractor for the filter weight of eq. 17 to reach one)
         at_end = labels == s if ends is None else ends & (labels == s)
-        caps.append(state.shape[1] / moving_arrival_step(step, at_end, labels == s) ** 2)
+        caps.append(termination_cap(step, at_end, labels == s, state.shape[1]))
         term_prec.append(clip_eigenvalues(np.linalg.inv(cov), caps[s]))
         comp = _kmeans_labels(alpha[idx], C, rng)
         resp = np.zeros((len(idx), C))
@@ -515,8 +537,8 @@ class BaumWelchRun:
         self.startprob = floor_probabilities(gamma[self.starts[:-1]].mean(axis=0))
         for s in range(settings.n_subtasks):
             rows = np.flatnonzero(gamma[:, s] > _MIN_WEIGHT)
-            if len(rows) < 2:
-                continue
+            if gamma[rows, s].sum() < max(settings.n_components, 2):
+                continue  # fewer samples than its first M-step had: it keeps its system
             resp = gamma[rows, s, None] * comp_resp[s][rows]
             self.subtasks[s], self.memories[s] = m_step(
                 self.alpha[rows], self.state[rows], self.velocity[rows], resp,

@@ -328,7 +328,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         subtasks = []
         for params in fitted.subtasks:
             p = scaler.to_data_units(params)
-            A, _ = p.constraint.certify(p.A, self.eps / scaler.time_scale)
+            A, _ = p.constraint.certify_beyond_rounding(p.A, self.eps / scaler.time_scale)
             subtasks.append(MixturePolicy(
                 p.attractor, A, p.weights, p.means, p.covariances,
                 lyapunov_matrix=p.lyapunov_matrix, scheduling=scheduling,

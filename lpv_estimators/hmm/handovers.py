@@ -206,6 +206,8 @@ def handover_cuts(state, velocity, starts, n_subtasks, topology):
     cuts = [[] for _ in range(len(starts) - 1)]
     for k, place in enumerate(chosen):
         visits = place_visits(place, starts, ends)
+        if not visits:  # only demonstrations' last samples: a destination, nothing to cut
+            continue
         windows = [visit_window(starts, d, i, n_subtasks) for d, i in visits]
         centre, _ = meeting_point(state, np.linalg.norm(velocity, axis=1), windows)
         for d, (a, b) in zip((d for d, _ in visits), windows):

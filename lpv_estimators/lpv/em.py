@@ -26,8 +26,8 @@ from ..policy.gaussian import (
     small_matmul,
 )
 from .hinge_barrier import hinge_lmi, screened_hinge_lmi
-from ..policy.lyapunov import LyapunovConstraint
-from .._core.stable_qp import SolverDiagnostics, solve_stable_lsq
+from ..policy.lyapunov import LyapunovConstraint, StabilityRepairError
+from .._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
 from .._core.threads import sklearn_lock
 from .._core.units import STATIONARY_SPEED
 
@@ -248,7 +248,7 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
-                   cuts=None, constraint=None, diagnostics=None, moments=None):
+                   cuts=None, constraint=None, diagnostics=None, moments=None, previous=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
     The components decouple. A component whose unconstrained least-squares
@@ -256,7 +256,11 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     others are solved together as one block-diagonal QP, so each
     cutting-plane round costs one solver call. ``moments``, the weighted sums
     ``(sum r d d^T, sum r v d^T)`` with ``d = xi - xi*`` if already known,
-    replace ``state``, ``velocity`` and ``resp``.
+    replace ``state``, ``velocity`` and ``resp``. ``previous``, the last
+    iteration's (certified) matrices: where no QP backend solves the problem
+    (data that determine next to nothing, e.g. a component of two samples in
+    5-D), the violating components keep them, a generalized M-step
+    (``diagnostics.n_kept``); without ``previous`` the failure is raised.
     """
     if moments is None:
         moments = _moments(resp, state - attractor, velocity)[3:]
@@ -277,8 +281,16 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
         H = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
         q = np.concatenate([(noise_precisions[c] @ svd[c]).ravel() for c in violated])
         blocks = [(k * size, n) for k in range(len(violated))]
-        res = solve_stable_lsq(H, q, blocks, eps=eps, solver=solver,
-                               cuts=[cuts[c] for c in violated], constraint=constraint)
+        try:
+            res = solve_stable_lsq(H, q, blocks, eps=eps, solver=solver,
+                                   cuts=[cuts[c] for c in violated], constraint=constraint)
+        except (QPSolverError, StabilityRepairError):
+            if previous is None:
+                raise
+            A[violated] = constraint.certify(previous[violated], eps)[0]  # P may have moved
+            if diagnostics is not None:
+                diagnostics.n_kept += len(violated)
+            return A, cuts
         if diagnostics is not None:
             diagnostics.add(res)
         for k, c in enumerate(violated):
@@ -329,6 +341,8 @@ def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000, s
     dn = d[keep] / d_norm[keep, None]
     S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
     speed = np.linalg.norm(velocity[keep], axis=1)
+    if not len(S):
+        return S
     return S * (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
 
 
@@ -376,6 +390,8 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     """
     n = state.shape[1]
     S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
+    if not len(S):  # no sample away from the attractor: the ridge alone, minimized by I
+        return np.eye(n), cuts
     lam = ridge * max(len(S), 1)
     point = hinge_lmi(S, lam) if P is None else screened_hinge_lmi(S, lam, P)
     if diagnostics is not None:
@@ -463,7 +479,16 @@ def residual_covariances(S_uu, S_uw, S_ww, M, normalizer, reg_covar):
     MT = np.swapaxes(M, 1, 2)
     cross = S_uw @ MT
     cov = S_uu + cross + np.swapaxes(cross, 1, 2) + M @ S_ww @ MT
-    return _regularized(cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None], reg_covar)
+    cov = cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None]
+    # a sum of outer products is positive semidefinite; where M is huge (moments of a
+    # few collinear samples) the sum above cancels, and rounding can leave eigenvalues
+    # below -reg_covar: those are set to 0 (the residuals vanish along them)
+    w, V = np.linalg.eigh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
+    cancelled = w[:, 0] < -0.5 * reg_covar
+    if np.any(cancelled):
+        cov[cancelled] = (V[cancelled] * np.maximum(w[cancelled], 0.0)[:, None]) \
+            @ np.swapaxes(V[cancelled], 1, 2)
+    return _regularized(cov, reg_covar)
 
 
 def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
@@ -556,7 +581,7 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
     A, memory.forward_cuts = m_step_forward(
         state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
         memory.forward_cuts, constraint=constraint, diagnostics=diagnostics,
-        moments=(sdd, svd),
+        moments=(sdd, svd), previous=params.A,
     )
     noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     new = replace(params, weights=weights, means=means, covariances=covariances,

@@ -44,6 +44,9 @@ AUTO_WARP_SLOPES = (0.05, 0.2)
 #: model's own rollouts) and the steps each may add
 AUTO_REFINE_ROUNDS = 3
 AUTO_REFINE_STEPS = 12
+#: "auto" compares rollouts only where some demonstration has this many samples; with
+#: shorter recordings it keeps no warp (``warp_skipped_`` says why)
+AUTO_MIN_DEMO_SAMPLES = 10
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -195,7 +198,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
         of the training rollouts without a warp, with the two warps, then of
         every refinement round's two candidates (the kept system, LPV-EM
-        refitted); the smallest is the model's.
+        refitted); the smallest is the model's. Not set when the search was
+        skipped (``warp_skipped_``).
+    warp_skipped_ : str or None
+        Only with ``warp="auto"`` (quasi-LPV): None when the warps were
+        searched; otherwise why not (every demonstration shorter than
+        ``AUTO_MIN_DEMO_SAMPLES = 10`` samples, too short for rollouts to
+        choose by), and the model is the plain fit under the identity warp.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -378,7 +387,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
-        if self.warp == "auto" and quasi:
+        skipped = _warp_search_skipped(self.warp, quasi, bounds)
+        if skipped is not None:
+            candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
+        elif self.warp == "auto" and quasi:
+            info["warp_skipped"] = None
             goal = initial_attractor(z, u, settings)
             candidates = [TranslationWarp.identity(n_state)] + [
                 self._fit_warp(z, bounds, goal, slope) for slope in AUTO_WARP_SLOPES]
@@ -574,3 +587,18 @@ def _posterior(alpha, state, velocity, params):
     """The responsibilities of LPV parameters ``params`` for the samples (dimensionless)."""
     log_p = log_joint(alpha, state, velocity, params)
     return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
+
+
+def _warp_search_skipped(warp, quasi, bounds):
+    """Why ``warp="auto"`` searches no warp on these data (None: it searches).
+
+    Its choice compares rollouts with the demonstrations, which says nothing
+    on recordings of a few samples each.
+    """
+    if warp != "auto" or not quasi:
+        return None
+    longest = max((b - a for a, b in bounds), default=0)
+    if longest < AUTO_MIN_DEMO_SAMPLES:
+        return (f"no warp searched: the longest demonstration has {longest} samples, "
+                f"fewer than AUTO_MIN_DEMO_SAMPLES={AUTO_MIN_DEMO_SAMPLES}")
+    return None

@@ -132,6 +132,8 @@ def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
         squared = np.einsum("ij,ij->i", error, error)
         first = squared.sum() if first is None else first
         candidates = y[_spread_worst(y, squared, n_candidates, separation)]
+        if not len(candidates):
+            break  # every target met: nothing left to move
         d2 = np.sum((y[None] - candidates[:, None]) ** 2, axis=2)  # (K, N)
         bumps = np.exp(-(widths ** 2)[None, :, None] * d2[:, None])  # (K, W, N)
         K, W, N = bumps.shape

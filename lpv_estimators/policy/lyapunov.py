@@ -25,9 +25,13 @@ asks the same object.
 import numpy as np
 
 __all__ = [
-    "LyapunovConstraint", "StabilityRepairError", "lyapunov_whitening",
+    "LyapunovConstraint", "ROUNDING", "StabilityRepairError", "lyapunov_whitening",
     "make_symmetric_part_definite", "symmetric_margin", "whitened_margins",
 ]
+
+
+#: a margin below ``ROUNDING |N + N^T|`` (whitened) is rounding, not a certificate
+ROUNDING = 1e-12
 
 
 class StabilityRepairError(RuntimeError):
@@ -191,3 +195,23 @@ class LyapunovConstraint:
         if not margin >= eps:  # also catches NaN
             raise StabilityRepairError("Stability certificate failed.")
         return A, margin
+
+    def certify_beyond_rounding(self, A, eps):
+        """:meth:`certify`, with a margin above the rounding of its own check.
+
+        The rounding of a computed margin grows with ``s = max |eig(N + N^T)|``
+        (whitened), so a margin below ``ROUNDING s`` certifies nothing, and the
+        policy file's reader rejects it. That happens only to a stiff stack
+        (``s`` above ``1e12 eps``: local systems the data do not determine,
+        e.g. a component of a few collinear samples); it is then repaired once
+        more, to a margin of ``3 ROUNDING s``. Elsewhere the result is
+        :meth:`certify`'s, unchanged.
+        """
+        A, margin = self.certify(A, eps)
+        if not len(A):
+            return A, margin
+        N = self.whiten(A)
+        spread = float(np.max(np.abs(np.linalg.eigvalsh(N + np.swapaxes(N, -1, -2)))))
+        if margin > 2.0 * ROUNDING * spread:
+            return A, margin
+        return self.certify(A, max(eps, 3.0 * ROUNDING * spread))

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .lyapunov import whitened_margins
+from .lyapunov import ROUNDING, whitened_margins
 from .sequence import transition_matrix
 from .warp import STEP_BOUND, TranslationWarp
 
@@ -65,7 +65,6 @@ _SUM_TOL = 1e-9           # weights, startprob: |sum - 1| <= 1e-9
 _SYM_TOL = 1e-9           # |M - M^T| <= 1e-9 max |M|, per matrix
 EQ_TOL = 1e-9             # termination means vs attractors
 _MAX_CONDITION = 1e12     # lambda_max(P) / lambda_min(P): beyond it, no certificate
-ROUNDING = 1e-12          # a margin below 1e-12 |N + N^T| is rounding, not a certificate
 _CERT_TOL = 1e-9          # the evaluator's certificate check, relative (from_dict: exact)
 
 

@@ -1,0 +1,120 @@
+"""Degenerate cases handled on purpose: what each fix returns, on the smallest example.
+
+The random search over such problems is ``test_small_problems.py``; here each
+cause has its own example and the behaviour chosen for it.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
+from lpv_estimators._core import stable_qp as _stable_qp
+from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
+from lpv_estimators.hmm.em import termination_cap
+from lpv_estimators.lpv import em as _lpv_em
+from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.lpv.estimator import AUTO_MIN_DEMO_SAMPLES
+from lpv_estimators.lpv.warp_fit import fit_translation_warp
+from lpv_estimators.policy.lyapunov import LyapunovConstraint
+
+
+def _linear_recording(n_samples, n_sequences=1, dim=2, seed=0):
+    rng = np.random.default_rng(seed)
+    A = np.array([[1.0, 0.8], [-0.8, 1.0]])[:dim, :dim]
+    X, V, ids = [], [], []
+    for k, length in enumerate(np.array_split(np.arange(n_samples), n_sequences)):
+        x = rng.normal(size=dim) * 3
+        for _ in length:
+            X.append(x.copy())
+            V.append(-A @ x)
+            ids.append(k)
+            x = x - 0.1 * A @ x
+    return np.array(X), np.array(V), np.array(ids)
+
+
+def test_termination_cap_is_never_zero():
+    member = np.ones(6, dtype=bool)
+    at_end = np.zeros(6, dtype=bool)
+    at_end[[2, 5]] = True
+    moving = np.array([0.0, 1.0, 1.0, 0.0, 2.0, 2.0])
+    assert termination_cap(moving, at_end, member, 2) == pytest.approx(2 / 2.5)
+    # a subtask of pieces of one sample each (no step into their ends): the
+    # recording's resolution instead, the RMS moving step of all samples
+    one_sample = np.array([0.0, 1.0, 0.0, 0.0, 3.0, 0.0])
+    assert termination_cap(one_sample, at_end, at_end, 2) == pytest.approx(2 / 5.0)
+    # nothing moves anywhere: no cap
+    assert termination_cap(np.zeros(6), at_end, member, 2) == np.inf
+
+
+@pytest.mark.parametrize("topology", ["left-to-right", "periodic"])
+def test_sequencer_on_one_sample_demonstrations(topology):
+    # every demonstration a single sample: no step resolves anything (the cap was 0)
+    X, y, ids = _linear_recording(6, n_sequences=6)
+    model = HMMLPVSequencer(n_subtasks=2, n_components=2, max_iter=5, topology=topology,
+                            random_state=0).fit(X, y, sequence_ids=ids)
+    assert np.all(np.linalg.eigvalsh(model.termination_covariances_) > 0)
+    assert np.all(np.isfinite(model.predict(X, sequence_ids=ids)))
+
+
+def test_greedy_warp_stops_when_every_target_is_met():
+    state = np.random.default_rng(0).normal(size=(5, 3))
+    warp = fit_translation_warp(state, state.copy(), 10)
+    assert warp.n_steps == 0
+
+
+def test_auto_warp_on_a_short_recording_keeps_no_warp_and_says_why():
+    X, y, ids = _linear_recording(AUTO_MIN_DEMO_SAMPLES - 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto = StableLPVRegressor(n_components=2, warp="auto", random_state=0).fit(
+            X, y, sequence_ids=ids)
+        plain = StableLPVRegressor(n_components=2, random_state=0).fit(X, y, sequence_ids=ids)
+    assert "AUTO_MIN_DEMO_SAMPLES" in auto.warp_skipped_
+    assert auto.warp_.n_steps == 0 and not hasattr(auto, "warp_rollout_errors_")
+    np.testing.assert_allclose(auto.predict(X), plain.predict(X), rtol=1e-9, atol=1e-12)
+    X, y, ids = _linear_recording(3 * AUTO_MIN_DEMO_SAMPLES)
+    searched = StableLPVRegressor(n_components=2, warp="auto", random_state=0).fit(
+        X, y, sequence_ids=ids)
+    assert searched.warp_skipped_ is None and len(searched.warp_rollout_errors_) >= 3
+
+
+def test_failed_qp_is_retried_with_a_ridge_block_by_block(monkeypatch):
+    real = _stable_qp._solve_stable_lsq
+    ridges = []
+
+    def fail_first(hessian, q, blocks, *args):
+        ridges.append((args[-1], len(blocks)))
+        if args[-1] == _stable_qp.RIDGE:
+            raise QPSolverError("injected")
+        return real(hessian, q, blocks, *args)
+
+    monkeypatch.setattr(_stable_qp, "_solve_stable_lsq", fail_first)
+    rng = np.random.default_rng(1)
+    targets = rng.normal(size=(2, 3, 3)) - 2 * np.eye(3)  # unstable: constrained
+    H = np.eye(18)
+    res = solve_stable_lsq(H, targets.ravel(), [(0, 3), (9, 3)], eps=0.1)
+    assert ridges == [(_stable_qp.RIDGE, 2), (_stable_qp.RETRY_RIDGE, 1),
+                      (_stable_qp.RETRY_RIDGE, 1)]
+    margins = LyapunovConstraint(3).margin(res.x.reshape(2, 3, 3))
+    assert np.all(margins >= 0.1)
+
+
+def test_forward_m_step_keeps_the_previous_systems_when_no_solver_answers(monkeypatch):
+    def fail(*args, **kwargs):
+        raise QPSolverError("injected")
+
+    monkeypatch.setattr(_lpv_em, "solve_stable_lsq", fail)
+    rng = np.random.default_rng(2)
+    state = rng.normal(size=(40, 2))
+    velocity = state @ np.array([[1.0, 2.0], [0.0, 1.0]]).T  # x_dot = +M x: unstable
+    resp = np.ones((40, 1))
+    previous = np.eye(2)[None] * 0.7
+    diagnostics = SolverDiagnostics("osqp")
+    A, _ = m_step_forward(state, velocity, resp, np.zeros(2), np.eye(2)[None], 1e-3, "osqp",
+                          diagnostics=diagnostics, previous=previous)
+    np.testing.assert_array_equal(A, previous)
+    assert diagnostics.n_kept == 1
+    with pytest.raises(QPSolverError):
+        m_step_forward(state, velocity, resp, np.zeros(2), np.eye(2)[None], 1e-3, "osqp")
