@@ -8,7 +8,17 @@ distance 100, Euler steps of 0.01 s (``make_system``):
 * ``quadratic``: ``x_dot = -P^{-1} (Q + tanh(x_0 / 50) S) x`` with ``P`` of
   condition number 10 and ``Q`` symmetric positive definite: ``V = x^T P x``
   certifies it, while ``A(x) + A(x)^T`` is indefinite, so only a learned
-  ``P`` can fit it.
+  ``P`` can fit it;
+* ``conditioned``: the same form with ``P`` of condition number 100 and a
+  random ``Q`` (eigenvalues 1-3), a second construction of known ``P``.
+
+Beside R^2 every row has the *same-gates ceiling* (``r2_ceiling``): the R^2 of
+unconstrained per-component least squares with the fitted model's own
+activations and attractor, what a stable model with the right ``P`` reaches
+(the true local systems satisfy the LMI with the true ``P``); and the
+learned ``P`` against the true one: ``cond_p`` / ``cond_p_true`` and
+``p_error``, the relative Frobenius distance of the two, each scaled to
+``lambda_min = 1`` as the estimator scales ``P``.
 
 For every dimension and both Lyapunov forms the script fits
 ``StableLPVRegressor(n_components=7)`` (attractor unknown, ``sequence_ids``
@@ -46,24 +56,32 @@ from lpv_estimators._core.units import Standardizer
 QUICK_DIMS = [2, 3, 5, 7]
 FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]
 FULL_SIZES = [1000, 10000, 100000]
-SYSTEMS = ("skew", "quadratic")
+SYSTEMS = ("skew", "quadratic", "conditioned")
 
 
-def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale=100.0):
+def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale=100.0,
+                return_lyapunov=False):
     """Demonstrations of a stable nonlinear system in ``n`` dimensions.
 
-    Returns ``X`` (positions), ``y`` (velocities) and ``sequence_ids``.
+    Returns ``X`` (positions), ``y`` (velocities) and ``sequence_ids``; with
+    ``return_lyapunov`` also the ``P`` whose ``V = x^T P x`` certifies it.
     """
     rng = np.random.default_rng(seed)
     G = rng.standard_normal((n, n))
     S = G - G.T
     S *= 3.0 / max(np.abs(np.linalg.eigvals(S)).max(), 1e-12) if n > 1 else 0.0
     if kind == "skew":
-        base, P_inv = 1.5 * np.eye(n), np.eye(n)
-    else:
+        base, P = 1.5 * np.eye(n), np.eye(n)
+    elif kind == "quadratic":
         U = np.linalg.qr(rng.standard_normal((n, n)))[0]
         P = U @ np.diag(np.geomspace(1.0, 10.0, n)) @ U.T
-        base, P_inv = 1.5 * np.eye(n), np.linalg.inv(P)
+        base = 1.5 * np.eye(n)
+    else:
+        U = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        P = U @ np.diag(np.geomspace(1.0, 100.0, n)) @ U.T
+        W = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        base = W @ np.diag(rng.uniform(1.0, 3.0, n)) @ W.T
+    P_inv = np.linalg.inv(P)
     X, Y = [], []
     for _ in range(n_demos):
         x = rng.standard_normal(n)
@@ -74,7 +92,38 @@ def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale
             Y.append(v)
             x = x + dt * v
     ids = np.repeat(np.arange(n_demos), n_samples)
+    if return_lyapunov:
+        return np.array(X), np.array(Y), ids, 0.5 * (P + P.T)
     return np.array(X), np.array(Y), ids
+
+
+def same_gates_ceiling(model, X, y):
+    """R^2 of unconstrained per-component least squares under the model's gates.
+
+    With the fitted activations ``h_c`` and attractor ``x*``, each ``A_c``
+    minimizes ``sum_i h_ic |y_i + A_c (x_i - x*)|^2`` (no stability
+    constraint); the score is the R^2 of their mixture ``-sum_c h_c A_c d``.
+    """
+    h = model.predict_proba(X)
+    n = y.shape[1]
+    d = X[:, :n] - model.attractor_
+    prediction = np.zeros_like(y)
+    for c in range(h.shape[1]):
+        w = h[:, c]
+        sdd = (d * w[:, None]).T @ d
+        svd = (y * w[:, None]).T @ d
+        A = -np.linalg.lstsq(sdd, svd.T, rcond=None)[0].T  # minimum norm where singular
+        prediction -= w[:, None] * (d @ A.T)
+    residual = np.sum((y - prediction) ** 2)
+    return 1.0 - residual / np.sum((y - y.mean(axis=0)) ** 2)
+
+
+def lyapunov_agreement(learned, true):
+    """``(cond(learned), cond(true), |P~ - P~_true|_F / |P~_true|_F)``, ``P~ = P / lambda_min(P)``."""
+    w, w_true = np.linalg.eigvalsh(learned), np.linalg.eigvalsh(true)
+    scaled, scaled_true = learned / w[0], true / w_true[0]
+    return (float(w[-1] / w[0]), float(w_true[-1] / w_true[0]),
+            float(np.linalg.norm(scaled - scaled_true) / np.linalg.norm(scaled_true)))
 
 
 def resample(X, y, ids, n_total, seed=0):
@@ -161,7 +210,7 @@ def run(dims, sizes, systems, forms, repeats, reference):
     rows = []
     for kind in systems:
         for n in dims:
-            X0, y0, ids0 = make_system(n, kind)
+            X0, y0, ids0, P_true = make_system(n, kind, return_lyapunov=True)
             for n_total in sizes:
                 X, y, ids = resample(X0, y0, ids0, n_total) if n_total else (X0, y0, ids0)
                 for lyapunov in forms:
@@ -176,7 +225,9 @@ def run(dims, sizes, systems, forms, repeats, reference):
                         converged=model.converged_, qp_solves=info["n_solves"],
                         newton_steps=info["n_newton"], problems=info["n_calls"],
                         max_repair=info["max_repair"], r2=model.score(X, y),
-                        certified=certified(model))
+                        r2_ceiling=same_gates_ceiling(model, X, y), certified=certified(model))
+                    row.update(zip(("cond_p", "cond_p_true", "p_error"),
+                                   lyapunov_agreement(model.lyapunov_matrix_, P_true)))
                     if reference and n_total in (0, 3500):
                         ref = forward_reference(model, X, y)
                         if ref is not None:
@@ -221,6 +272,9 @@ def _format(row):
             f"{row['lyapunov']:8s} fit {row['fit_s']:7.2f} s  EM it {row['em_iter']:3d} "
             f"QP {row['qp_solves']:4d}  Newton {row['newton_steps']:5d}  "
             f"R2 {row['r2']:.3f}  certified {row['certified']}")
+    if "r2_ceiling" in row:
+        text += (f"  ceiling {row['r2_ceiling']:.3f}  cond(P) {row['cond_p']:.1f} "
+                 f"(true {row['cond_p_true']:.1f}, error {row['p_error']:.2f})")
     if "mstep_cvxpy_s" in row:
         text += (f"  | forward M-step ours {1e3 * row['mstep_ours_s']:.1f} ms, cvxpy SDP "
                  f"{1e3 * row['mstep_cvxpy_s']:.0f} ms "
@@ -243,7 +297,8 @@ def save(rows, out):
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    fig, axes = plt.subplots(1, len(SYSTEMS), figsize=(5 * len(SYSTEMS), 4),
+                             constrained_layout=True)
     for kind, ax in zip(SYSTEMS, axes):
         for lyapunov, marker in (("learned", "o"), ("identity", "s")):
             sel = [r for r in rows if r["system"] == kind and r["lyapunov"] == lyapunov

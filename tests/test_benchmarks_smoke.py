@@ -307,3 +307,36 @@ def test_sequence_benchmark_caches_the_baseline(tmp_path, monkeypatch):
     seq.data = seq.data + 1.0  # other data, same chain, variant and seed: fitted again
     bench.cached_baseline(seq, 0, "exact", 10, cache)
     assert calls == [0, 0]
+
+
+def _dimension_scaling():
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "dimension_scaling.py"
+    spec = importlib.util.spec_from_file_location("dimension_scaling", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_dimension_scaling_ceiling_and_lyapunov_agreement():
+    import numpy as np
+
+    from lpv_estimators import StableLPVRegressor
+
+    bench = _dimension_scaling()
+    # the known systems: P certifies the true local systems of x_dot = -P^-1 (Q + K) x
+    for kind, cond in (("skew", 1.0), ("quadratic", 10.0), ("conditioned", 100.0)):
+        X, y, ids, P = bench.make_system(3, kind, n_demos=2, n_samples=50,
+                                         return_lyapunov=True)
+        assert np.linalg.cond(P) == pytest.approx(cond)
+        assert bench.lyapunov_agreement(P, 7.0 * P) == pytest.approx((cond, cond, 0.0))
+    # a linear system is fitted exactly by unconstrained least squares under any gates
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 2))
+    y = -X @ np.array([[1.0, 2.0], [-2.0, 1.0]]).T
+    model = StableLPVRegressor(n_components=2, attractor=[0.0, 0.0], random_state=0).fit(X, y)
+    assert bench.same_gates_ceiling(model, X, y) == pytest.approx(1.0, abs=1e-9)
+    # the old systems' demonstrations are unchanged by the new construction
+    X_old, _, _ = bench.make_system(2, "quadratic", n_demos=1, n_samples=3)
+    X_new, _, _, _ = bench.make_system(2, "quadratic", n_demos=1, n_samples=3,
+                                       return_lyapunov=True)
+    np.testing.assert_array_equal(X_old, X_new)
