@@ -107,10 +107,9 @@ def lyapunov_form_for(lyapunov, n_samples, n_state):
 
     A learned ``P`` has ``n_state (n_state + 1) / 2`` entries; with fewer
     samples than that the P-step's optimum is set by its ridge alone, and the
-    attractor and ``P`` refitted in turn never settle (measured on
-    scikit-learn's 11-sample 5-D check: 100 EM iterations and 2.5-9 s, against
-    4-16 iterations and 0.2-0.8 s with ``P = I``). Such fits keep ``P = I``,
-    with a warning.
+    attractor and ``P`` refitted in turn never settle: EM runs to
+    ``max_iter`` where the identity form converges in a few iterations.
+    Such fits keep ``P = I``, with a warning.
     """
     n_entries = n_state * (n_state + 1) // 2
     if lyapunov == "learned" and n_state > 1 and n_samples < n_entries:
@@ -349,9 +348,8 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
         from the attractor than the starts) raises ``ValueError``, for Euler
         and RK4 alike; so does a rollout too large to allocate (stating its
         size). The cost is
-        linear in ``n_steps * n_starts`` (measured: about 25 us per Euler step
-        for one start at C=7 in 2-D, so ``n_steps=10**7`` takes some four
-        minutes; many starts share one step's work).
+        linear in ``n_steps * n_starts``, and many starts share one step's
+        work, so simulate the starts of interest in one call.
         """
         dt, n_steps = check_rollout_args(dt, n_steps, method, type(self).__name__)
         self._check_quasi_lpv()

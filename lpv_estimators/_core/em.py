@@ -136,8 +136,8 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
     ``n_jobs`` None or 1, or a single run, the runs are called in this
     thread, in order, whatever joblib backend is active: inside a search that
     joblib already runs in parallel (on dask, say) the restarts would
-    otherwise become nested tasks (measured: a search on a separately started
-    dask cluster then deadlocked, every worker waiting for its nested tasks),
+    otherwise become nested tasks (on a separately started dask cluster
+    every worker can then wait for its nested tasks: a deadlock),
     and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
     around each task (see :mod:`~lpv_estimators._core.threads`).
     """

@@ -12,11 +12,11 @@ Todd, Toh & Tutuncu 1998, Vandenberghe & Boyd 1996). Newton's method is
 affine invariant, so the number of steps does not depend on how badly the
 data condition ``H`` (local demonstrations are nearly one-dimensional:
 condition numbers of 1e8-1e10 are common, where first-order methods need
-thousands of iterations): 12-20 steps per M-step in 2-7 D. It starts from
+thousands of iterations). It starts from
 the closed-form projection of the unconstrained minimizer onto the LMI set
 (:func:`project_onto_lmi`, pushed slightly inside) -- or, on the next EM
 iteration's nearly unchanged problem, from a point of the previous call's
-path (:class:`_StartLadder`: 3-5 Newton steps instead of 12-17) -- and stops when the
+path (:class:`_StartLadder`: far fewer Newton steps than from the projection) -- and stops when the
 duality gap ``sum_k <S_k, Z_k>`` is below a tolerance relative to what the
 constraints cost. Two things come out (:class:`BarrierPoint`):
 
@@ -449,9 +449,9 @@ class _StartLadder:
     tolerances than the cold start. It steps down a rung when its first
     Newton step from a rung is short: a warm point's slacks are small along
     the directions that were active, and when the problem has changed more
-    than a little, the steps hit the cones' boundary (measured: steps of
-    length 0 for 50 iterations). Between two EM iterations the problem barely
-    changes and the first rung holds (4-7 Newton steps instead of 12-17).
+    than a little, the steps hit the cones' boundary and have length 0.
+    Between two EM iterations the problem barely changes and the first rung
+    holds, which saves most of a cold start's Newton steps.
     """
 
     def __init__(self, problem, z, Z, S, warm, tolerances):

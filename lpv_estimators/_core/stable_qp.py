@@ -83,8 +83,8 @@ def _resolve_osqp_algebra_once():
     """Make osqp>=1 pick its linear-algebra backend once, not on every solve.
 
     Each ``osqp.OSQP()`` tries to import the optional CUDA and MKL backends;
-    failed imports are not cached, which costs about 0.5 ms per QP here (more
-    than the solve itself). Resolving the default once chooses exactly the
+    failed imports are not cached, and retrying them on every QP can cost
+    more than the solve itself. Resolving the default once chooses exactly the
     backend osqp would choose, so behaviour is unchanged.
     """
     try:
@@ -226,9 +226,9 @@ def check_solver(solver):
 def _solver_settings(solver, attempt):
     """Backend settings of one attempt: quiet, and no status error raised.
 
-    OSQP's first attempt may take up to 40000 iterations (measured on the 26
-    LASA shapes, both Lyapunov forms, and 4-D and 5-D fits: 9 of 5880 solves
-    needed more than 4000, none more than 40000). A solve that returns
+    OSQP's first attempt may take up to 40000 iterations, ten times OSQP's
+    default: a few ill-conditioned M-step problems need more than the
+    default's 4000. A solve that returns
     without success makes qpsolvers warn ("OSQP exited with status ...");
     the caller handles it (retry, fallback, or a certified answer it already
     has), and the warning is not filtered: filtering would change the

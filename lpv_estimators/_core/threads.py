@@ -13,7 +13,7 @@ other's setting:
   (``sklearn.utils.parallel``, used inside ``KMeans``, ``GaussianMixture``
   and ``NearestNeighbors``) swap ``warnings.filters`` through
   ``warnings.catch_warnings``, which is not thread-safe before Python 3.14
-  (measured: concurrent fits left a filter added or rebuilt).
+  (concurrent fits can leave a filter added or rebuilt).
 
 Both take one lock. The blocks are short (validation, the k-means and GMM
 initializations, SEDS's optimizer); the package's own work (EM, QP solves,
@@ -35,8 +35,8 @@ _controller = [None, None]  # threadpoolctl's controller, len(sys.modules) when 
 def _thread_pools():
     """threadpoolctl's view of the process's thread pools (call with ``_lock`` held).
 
-    Finding them scans every loaded library (measured: 3-7 ms per call, and a
-    2-D LASA fit takes about 0.1 s), so the controller is kept and made anew only after modules
+    Finding them scans every loaded library, which costs a noticeable part of
+    a small fit, so the controller is kept and made anew only after modules
     were imported, which is how new BLAS or OpenMP libraries get loaded.
     """
     if _controller[0] is None or _controller[1] != len(sys.modules):
@@ -57,8 +57,8 @@ def one_thread():
     """Run the block with one BLAS and one OpenMP thread, one such block at a time.
 
     Small dense problems (k-means on a few thousand points, SEDS's
-    optimizer) run faster without thread start-up (measured on 2 cores: SEDS
-    fits up to 6x, LPV-EM fits 1.6x). OpenBLAS's thread count is
+    optimizer) run faster without thread start-up, SEDS fits most of all.
+    OpenBLAS's thread count is
     process-wide and threadpoolctl lets only one thread at a time set it,
     so concurrent blocks take turns: each runs with exactly one BLAS
     thread, which keeps its result bit-identical to a serial run, and the

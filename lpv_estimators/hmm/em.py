@@ -221,7 +221,7 @@ class Segmentation(NamedTuple):
 
 
 def handover_labels(state, velocity, starts, S, topology, rng, run):
-    """Initial labels from the hand-overs (:func:`~._handovers.handover_cuts`).
+    """Initial labels from the hand-overs (:func:`~lpv_estimators.hmm.handovers.handover_cuts`).
 
     Each demonstration is cut where it leaves a hand-over place, and each
     piece is labelled by where it goes: the place it ends at (its
@@ -372,7 +372,8 @@ def attractor_prior(state, at_end, resolution):
     ``m`` the mean of the ``n`` ends, ``r`` the RMS step into them
     (:func:`arrival_step`; 0 where the pieces end at rest, which then pins
     the place). A fixed prior: Baum-Welch then maximizes the
-    posterior (MAP-EM), its M-steps as monotone as before.
+    posterior (MAP-EM), whose iterations increase it monotonically as
+    plain EM's do the likelihood.
 
     Parameters
     ----------

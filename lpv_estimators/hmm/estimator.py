@@ -88,17 +88,17 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
       end-event term of the pieces' ends (as the Baum-Welch M-step does).
       Without enough shared slow places it falls back to equal parts.
       ``"uniform"`` splits each demonstration into ``n_subtasks``
-      equal-length parts (the left-to-right default before; a time-aware
-      alternative to the paper's k-means that respects the order);
+      equal-length parts (a time-aware alternative to the paper's k-means
+      that respects the order; what ``"speed"`` falls back to);
       ``"kmeans"`` is the paper's k-means on alpha, its clusters ordered
       along the demonstrations (on chained LASA data it mixes subtasks that
       share a region, and periodic fits from it often fail).
       Within each initial subtask, k-means with ``n_components`` clusters
       gives the responsibilities of the first LPV-EM M-step. The initial
       termination covariance is ``0.05**2`` times the covariance of the
-      subtask's states (the paper: the covariance itself, which let periodic
-      fits hand over up to ~20 mm before a stop and settle there; see the
-      user guide's task-sequence page). Restarts (``n_init``) jitter the
+      subtask's states (the paper: the covariance itself, which lets periodic
+      fits hand over well before a stop and settle there; see the user
+      guide's task-sequence page). Restarts (``n_init``) jitter the
       split points / reseed k-means.
     - In a left-to-right model the last subtask has no successor: it never
       terminates, and its termination parameters are kept at their initial
@@ -114,9 +114,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
       (``||xi_dot|| < min_rate ||l||``, ``simulate`` argument, default
       ``0.1 * eps_corr``): with the paper's trigger alone the
       filter-weighted mix of two subtasks can have an equilibrium away from
-      the attractor that is approached with ``l^T xi_dot -> 0+`` (observed:
-      rollouts stuck 54 mm from the last attractor). ``min_rate=0`` is the
-      paper's rule.
+      the attractor that is approached with ``l^T xi_dot -> 0+``, where
+      rollouts stall short of the last attractor (see the user guide's
+      task-sequence page). ``min_rate=0`` is the paper's rule.
     - Eq. 19 is implemented as the projection that removes the component of
       the velocity along ``l = xi*_curr - xi`` (division by ``||l||^2``; the
       paper prints ``||l||``, which is not dimensionally consistent) before

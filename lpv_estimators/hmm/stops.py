@@ -53,14 +53,11 @@ def estimate_n_subtasks(X, y, sequence_ids=None, *, depth=COUNT_DEPTH, min_gap=0
 
     Left-to-right and periodic tasks alike: a periodic demonstration visits
     each attractor once per cycle. No sample needs to be exactly at rest.
-    Measured (``make_lasa_sequence`` chains of ``sequence_benchmark.py``, ten
-    chains x five seeds per variant): right on 92% of the fits with 0.5 mm
-    position noise and Savitzky-Golay velocities (48% with the earlier
-    ``STOP_DEPTH`` of 0.1, which sat on those velocities' noise floor), on
-    96-100% of the others (sampling phase, velocity noise, pauses, gaps,
-    chains built another way). Noisier data are harder: with 1 mm noise,
-    or every 20th sample with 0.5 mm, it is right on 50-70% (see the user
-    guide, "Choosing the number of subtasks").
+    ``STOP_DEPTH`` sits above the noise floor of velocities derived from
+    noisy positions (Savitzky-Golay), so that such demonstrations count as
+    stopped at every hand-over, not at some. Noisier or sparser data are
+    harder; how often the count is right is in the user guide, "Choosing
+    the number of subtasks".
 
     Parameters
     ----------

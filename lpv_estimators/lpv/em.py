@@ -365,9 +365,8 @@ def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None
     weights turn the sum over samples into one over arc length, so the
     objective measures how much of the demonstrated paths climbs ``V``. The
     hinge (not its square) lets the stretches no quadratic ``V`` can explain
-    stay violated rather than pull ``P`` back towards ``I`` (measured on
-    LASA: median DTW 1013 vs 1568 mm with the squared hinge on the 8 shapes
-    of the user guide).
+    stay violated rather than pull ``P`` back towards ``I``, as the squared
+    hinge does (the user guide compares the two on LASA).
 
     Convex in ``P``, and solved exactly by the interior-point method of
     :func:`~lpv_estimators.lpv.hinge_barrier.hinge_lmi`, warm-started at the

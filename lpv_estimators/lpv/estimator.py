@@ -76,8 +76,9 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         along as much of the demonstrated paths as possible (see the user
         guide); the inverse-dynamics and forward steps are then solved under
         ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``.
-        Rollouts follow curved demonstrations (measured on LASA: median DTW
-        878 vs 2809 mm over the 26 shapes). ``"identity"``: ``P = I``, the
+        Rollouts can then follow curved demonstrations, which the identity
+        form cannot (see the results page, "Learned quadratic Lyapunov
+        function"). ``"identity"``: ``P = I``, the
         paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
         then shrinks monotonically along every trajectory, so rollouts cut
         inside curved shapes. With fewer samples than ``P`` has entries
@@ -93,8 +94,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         In the data's own time unit the margin is ``eps / time_scale_``.
         The paper uses 1e-6; that is certified too, but components on the
         boundary then converge so slowly that rollouts started far outside
-        the data take thousands of seconds (measured on LASA); 0.05 costs
-        about 4% velocity error and brings every far start in within a minute.
+        the data take very long to arrive; 0.05 trades a small velocity
+        error for a slowest mode fast enough to bring far starts in.
     eps_inv : float, default=0.5
         Margin of ``A_c^{-1}`` in the inverse problem (eq. 12), in the same
         form, dimensionless; the paper's value.
@@ -111,7 +112,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         eq. 12 once, then exact coordinate ascent of the forward likelihood.
         Once an inverse step moves the attractor by less than 1e-3 position
         scales, the attractor is kept for the remaining iterations (the
-        inverse QP is skipped; measured on LASA: 25% faster, same accuracy).
+        inverse QP is skipped, which shortens the fit without changing its
+        accuracy).
     attractor_init : {"sink", "mean"}, default="sink"
         Initial attractor. ``"mean"``: the mean state (the paper).
         ``"sink"``: the sample where the demonstrations end, i.e. whose
@@ -129,7 +131,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         initial attractor to the smallest distance profile that approaches
         the goal all the way (nothing moves where a demonstration already
         approaches), fitted greedily, one step at a time. None: no warp
-        (``Phi`` the identity: today's model). ``"auto"``: no warp and warps of
+        (``Phi`` the identity: the plain LPV system). ``"auto"``: no warp and warps of
         at most ``AUTO_WARP_STEPS = 24`` steps for two target slopes are
         fitted, and the model whose rollouts from the demonstrations' starts
         follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``

@@ -7,7 +7,7 @@ weighted sum of ``z_i z_i^T``:
 
 * the E-step's Mahalanobis distances (of ``alpha`` to the component's
   Gaussian, of the velocity to the component's dynamics) are
-  ``z_i^T Q_c z_i`` (:meth:`QuadraticFeatures.quadratic_forms`);
+  ``z_i^T Q_c z_i`` (:meth:`QuadraticFeatures.coefficients`);
 * the M-step's moments (the Gaussians of ``alpha``, the forward and inverse
   least squares, the noise covariances) are blocks of
   ``sum_i r_ic z_i z_i^T`` (:meth:`QuadraticFeatures.moments`).

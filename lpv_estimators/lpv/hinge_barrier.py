@@ -70,7 +70,7 @@ def screened_hinge_lmi(S, lam, P0, band=0.05, min_rows=16):
 
     A hinge with ``|<S_i, P0>| > band |S_i| |P0|`` is taken as linear
     (``<S_i, P>`` where positive, 0 where negative), and the interior point
-    runs on the others only (3-35% of the LASA samples once EM has moved
+    runs on the others only (a minority of the samples once EM has moved
     ``P`` near its optimum). The answer is then checked: if every fixed hinge
     kept its sign at the new ``P``, the KKT conditions of the full problem
     hold (a fixed hinge's subgradient is 1 or 0), so it is the full problem's

@@ -91,8 +91,9 @@ def row_chunks(n_rows, width, size=2 ** 17):
     """Slices of consecutive rows, about ``size / width`` rows each (at least 256).
 
     Per-sample temporaries of ``width`` columns then stay about 1 MB however
-    many samples there are (measured in 7-D: arrays of 56 MB and more per
-    step made 1e6 samples cost 14x the time of 1e5).
+    many samples there are: they stay in cache, so the time grows linearly
+    with the number of samples, which whole-array temporaries of many
+    megabytes do not.
     """
     step = max(256, size // max(int(width), 1))
     return [slice(start, min(start + step, n_rows)) for start in range(0, n_rows, step)]

@@ -142,8 +142,8 @@ def velocity_one(state, prepared):
     """Eq. 6 at one quasi-LPV state (n,), the single-state fast path of a control loop.
 
     ``prepared`` is :func:`prepare_one` of the mixture; a call is then a
-    handful of small array operations (planar states: Python floats,
-    measured 1.5-2x faster). Far from every component, or where a local
+    handful of small array operations (planar states: Python floats, which
+    are faster still at this size). Far from every component, or where a local
     velocity overflowed, it falls back on :func:`velocity`.
     """
     if prepared[0] == "planar":

@@ -18,8 +18,8 @@ Vectorized over start states. At every step, for each start:
    alone the mix of two subtasks can have an equilibrium away from
    ``xi*_curr`` (the filter weight of ``s_next`` settles where the emissions
    balance the small termination probability), which the state approaches
-   with ``l^T xi_dot -> 0+`` so the correction never fires (observed on
-   chained LASA data: rollouts stuck 54 mm from the last attractor). Near
+   with ``l^T xi_dot -> 0+`` so the correction never fires and rollouts
+   stall short of the last attractor (seen on chained LASA data). Near
    such an equilibrium the speed vanishes, so the guard fires; along the
    demonstrated paths the speed is far above ``min_rate ||l||`` and the
    paper's behaviour is unchanged. ``min_rate = 0`` is the paper's rule.

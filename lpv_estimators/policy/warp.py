@@ -172,8 +172,8 @@ class TranslationWarp:
         weighs less than ``exp(-40)`` at the current point (it would move it
         by less than ``4e-18 |v_j|``) is skipped, so the result agrees with
         :meth:`pull_back` to rounding. Planar states take a path with the
-        coordinates unrolled (measured 5x faster than the general one on a
-        94-step LASA warp).
+        coordinates unrolled, faster than the general one, which loops over
+        the coordinates.
         """
         steps = self._step_floats()
         if self.n_state == 2:
@@ -302,8 +302,8 @@ def _pull_back_planar_rows(steps, x, latent_velocity, chunk=8192):
 
     ``J <- (I + v_j grad_j^T) J`` step by step, its four entries as separate
     rows, then one 2 x 2 solve per state: no per-step storage and only
-    elementwise operations on contiguous rows, in place (measured 4x faster
-    than the backward pass on an 80-step LASA warp, 100,000 states).
+    elementwise operations on contiguous rows, in place, which is faster
+    than the backward pass over stored steps.
     """
     x = np.asarray(x, dtype=float)
     N = x.shape[0]
