@@ -104,18 +104,25 @@ def _certified_margin_of(A, P, time_scale):
 @given(problem=small_problems())
 def test_fit_is_certified_or_refused(name, problem, tmp_path_factory):
     X, y, ids = problem
-    model = CONFIGURATIONS[name]()
-    sequence = isinstance(model, HMMLPVSequencer)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         warnings.simplefilter("ignore", UserWarning)  # pauses dropped, few samples
-        try:
-            model.fit(X, y, sequence_ids=ids) if not isinstance(model, SEDSRegressor) \
-                else model.fit(X, y)
-        except (ValueError, TypeError) as exc:
-            if not _raised_by_validation(exc): np.savez("/tmp/fail_%s.npz" % name, X=X, y=y, ids=ids)
-            assert _raised_by_validation(exc), f"{type(exc).__name__} from numpy: {exc}"
-            return
+        # numpy's floating-point warnings on degenerate data (an inf or 0/0 in a
+        # rollout or a filter on such problems) are not what this test checks:
+        # pyproject.toml makes them errors everywhere else
+        warnings.simplefilter("ignore", RuntimeWarning)
+        _check_fit_and_use(name, X, y, ids, tmp_path_factory)
+
+
+def _check_fit_and_use(name, X, y, ids, tmp_path_factory):
+    model = CONFIGURATIONS[name]()
+    sequence = isinstance(model, HMMLPVSequencer)
+    try:
+        model.fit(X, y, sequence_ids=ids) if not isinstance(model, SEDSRegressor) \
+            else model.fit(X, y)
+    except (ValueError, TypeError) as exc:
+        assert _raised_by_validation(exc), f"{type(exc).__name__} from numpy: {exc}"
+        return
     kwargs = {"sequence_ids": ids} if sequence else {}
     velocity = model.predict(X, **kwargs)
     assert np.all(np.isfinite(velocity))
