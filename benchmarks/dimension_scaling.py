@@ -10,7 +10,12 @@ distance 100, Euler steps of 0.01 s (``make_system``):
   certifies it, while ``A(x) + A(x)^T`` is indefinite, so only a learned
   ``P`` can fit it;
 * ``conditioned``: the same form with ``P`` of condition number 100 and a
-  random ``Q`` (eigenvalues 1-3), a second construction of known ``P``.
+  random ``Q`` (eigenvalues 1-3), a second construction of known ``P``;
+* ``varying``: ``x_dot = -P^{-1} (Q + K(x)) x`` with ``P`` of condition
+  number 10, ``Q`` as in ``conditioned`` and a skew ``K(x) = 3 sum_j
+  sin(x_j / 25) S_j`` over the first three coordinates (unit-spectral-radius
+  random skew ``S_j``): the local systems change within each component's
+  region, the family on which the descent-only ``P`` loses most (issue 33).
 
 Beside R^2 every row has the *same-gates ceiling* (``r2_ceiling``): the R^2 of
 unconstrained per-component least squares with the fitted model's own
@@ -20,7 +25,8 @@ learned ``P`` against the true one: ``cond_p`` / ``cond_p_true`` and
 ``p_error``, the relative Frobenius distance of the two, each scaled to
 ``lambda_min = 1`` as the estimator scales ``P``.
 
-For every dimension and both Lyapunov forms the script fits
+For every dimension and Lyapunov form (``likelihood``: the descent ``P``
+refined for the fit; ``learned``: the descent ``P``; ``identity``) the script fits
 ``StableLPVRegressor(n_components=7)`` (attractor unknown, ``sequence_ids``
 given, defaults otherwise) ``--repeats`` times and reports the median fit
 time, EM iterations, QP solves, Newton steps of the barrier method, R^2 on
@@ -56,7 +62,8 @@ from lpv_estimators._core.units import Standardizer
 QUICK_DIMS = [2, 3, 5, 7]
 FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]
 FULL_SIZES = [1000, 10000, 100000]
-SYSTEMS = ("skew", "quadratic", "conditioned")
+SYSTEMS = ("skew", "quadratic", "conditioned", "varying")
+FORMS = ("likelihood", "learned", "identity")
 
 
 def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale=100.0,
@@ -78,16 +85,27 @@ def make_system(n, kind="skew", n_demos=7, n_samples=500, seed=0, dt=0.01, scale
         base = 1.5 * np.eye(n)
     else:
         U = np.linalg.qr(rng.standard_normal((n, n)))[0]
-        P = U @ np.diag(np.geomspace(1.0, 100.0, n)) @ U.T
+        P = U @ np.diag(np.geomspace(1.0, 100.0 if kind == "conditioned" else 10.0, n)) @ U.T
         W = np.linalg.qr(rng.standard_normal((n, n)))[0]
         base = W @ np.diag(rng.uniform(1.0, 3.0, n)) @ W.T
+    if kind == "varying":
+        skews = []
+        for _ in range(min(n, 3)):
+            G = rng.standard_normal((n, n))
+            skews.append((G - G.T) / max(np.abs(np.linalg.eigvals(G - G.T)).max(), 1e-12))
+
+        def K(x):
+            return 3.0 * sum(np.sin(x[j] / 25.0) * S_j for j, S_j in enumerate(skews))
+    else:
+        def K(x):
+            return 0.8 * np.tanh(x[0] / 50.0) * S
     P_inv = np.linalg.inv(P)
     X, Y = [], []
     for _ in range(n_demos):
         x = rng.standard_normal(n)
         x *= scale / np.linalg.norm(x)
         for _ in range(n_samples):
-            v = -P_inv @ (base + 0.8 * np.tanh(x[0] / 50.0) * S) @ x
+            v = -P_inv @ (base + K(x)) @ x
             X.append(x.copy())
             Y.append(v)
             x = x + dt * v
@@ -297,22 +315,30 @@ def save(rows, out):
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, axes = plt.subplots(1, len(SYSTEMS), figsize=(5 * len(SYSTEMS), 4),
-                             constrained_layout=True)
-    for kind, ax in zip(SYSTEMS, axes):
-        for lyapunov, marker in (("learned", "o"), ("identity", "s")):
+    fig, axes = plt.subplots(2, len(SYSTEMS), figsize=(5 * len(SYSTEMS), 7.5),
+                             constrained_layout=True, squeeze=False)
+    markers = {"likelihood": "^", "learned": "o", "identity": "s"}
+    for kind, (ax_time, ax_gap) in zip(SYSTEMS, axes.T):
+        for lyapunov, marker in markers.items():
             sel = [r for r in rows if r["system"] == kind and r["lyapunov"] == lyapunov
                    and r["n_samples"] == 3500]
             if sel:
-                ax.plot([r["n_state"] for r in sel], [r["fit_s"] for r in sel], marker=marker,
-                        label=f'lyapunov="{lyapunov}"')
-        ax.set_yscale("log")
-        ax.set_xlabel("state dimension n")
-        ax.set_ylabel("fit time (s, median)")
-        ax.set_title(f"{kind} system, 3,500 samples, C = 7")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.savefig(out / "dimension_scaling.png", dpi=120)
+                n = [r["n_state"] for r in sel]
+                label = f'lyapunov="{lyapunov}"'
+                ax_time.plot(n, [r["fit_s"] for r in sel], marker=marker, label=label)
+                ax_gap.plot(n, [max(r["r2_ceiling"] - r["r2"], 1e-4) for r in sel],
+                            marker=marker, label=label)
+        ax_time.set_yscale("log")
+        ax_time.set_ylabel("fit time (s, median)")
+        ax_time.set_title(f"{kind} system, 3,500 samples, C = 7")
+        ax_gap.set_yscale("log")
+        ax_gap.axhline(0.02, color="grey", ls="--", lw=1)
+        ax_gap.set_ylabel("same-gates ceiling - R^2 (floor 1e-4)")
+        for ax in (ax_time, ax_gap):
+            ax.set_xlabel("state dimension n")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend()
+    fig.savefig(out / "dimension_scaling.png", dpi=80)
 
 
 def main(argv=None):
@@ -333,6 +359,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3, help="fits per cell (median)")
     parser.add_argument("--systems", nargs="+", choices=SYSTEMS, default=list(SYSTEMS),
                         help="which test systems")
+    parser.add_argument("--forms", nargs="+", choices=FORMS, default=list(FORMS),
+                        help="Lyapunov forms to fit")
     parser.add_argument("--no-reference", action="store_true",
                         help="skip the cvxpy SDP of the forward M-step")
     parser.add_argument("--out", type=Path, help="folder for the CSV and the figure")
@@ -341,7 +369,7 @@ def main(argv=None):
     print("StableLPVRegressor(n_components=7), attractor unknown; median of "
           f"{args.repeats} fits per row")
     rows = [] if args.skip_dimensions else run(
-        dims, [3500], args.systems, ("learned", "identity"), args.repeats,
+        dims, [3500], args.systems, args.forms, args.repeats,
         not args.no_reference)
     sizes = args.sizes or (FULL_SIZES if args.full else None)
     if sizes:

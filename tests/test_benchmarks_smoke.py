@@ -151,6 +151,37 @@ def test_warp_shapes_one_shape(tmp_path, capsys):
     assert (tmp_path / "warp_shapes.png").stat().st_size > 100
 
 
+def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
+    """Both forms on one LASA shape and on a ds-opt-style file without ``dt``."""
+    import numpy as np
+    import scipy.io
+
+    module = load_benchmark("lyapunov_step.py")
+    t = np.linspace(0.0, 2.0, 201)
+    demos = np.empty((3, 1), dtype=object)
+    for k in range(3):  # x = x0 exp(-t) in metres: its velocity is -x, dt = 0.01
+        x = np.outer([0.1 + 0.02 * k, -0.05, 0.08], np.exp(-t))
+        demos[k, 0] = np.vstack([x, -x])
+    folder = tmp_path / "datasets"
+    folder.mkdir()
+    scipy.io.savemat(folder / "3D_sink.mat", {"data": demos})
+    loaded = load_benchmark("common/dsopt_data.py").kuka_tasks(folder)["3D_sink"]
+    assert len(loaded) == 3
+    X, y, times = loaded[0]
+    np.testing.assert_allclose(X[0], [100.0, -50.0, 80.0])  # mm
+    np.testing.assert_allclose(y, -X)  # mm/s
+    assert times[1] == pytest.approx(0.01, rel=1e-2)  # |dx| / |x_dot|, exp(-t) over one step
+    rows = module.main(["--shapes", "Line", "--kuka", str(folder), "--out", str(tmp_path)])
+    assert [(r["data"], r["form"]) for r in rows] == [
+        ("LASA", "learned"), ("LASA", "likelihood")] + [
+        (f"KUKA {p}", f) for f in ("learned", "likelihood") for p in ("full", "split")]
+    assert all(r["certified"] for r in rows)
+    assert all(r["home"] == r["n_demos"] for r in rows if "home" in r)  # a plain sink
+    text = (tmp_path / "lyapunov_step.md").read_text()
+    assert "| LASA | likelihood |" in text and "| KUKA split | learned |" in text
+    assert f"wrote {tmp_path / 'lyapunov_step.csv'}" in capsys.readouterr().out
+
+
 def test_demo_spread_one_shape(tmp_path, capsys):
     """The spread is the DTW to the nearest other demo; the table sets it beside the models."""
     import numpy as np
@@ -176,7 +207,7 @@ def test_demo_spread_one_shape(tmp_path, capsys):
 
 
 SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py",
-           "select_subtasks.py", "sequence_benchmark.py", "speed.py", "seds_speed.py",
+           "lyapunov_step.py", "select_subtasks.py", "sequence_benchmark.py", "speed.py", "seds_speed.py",
            "sweep_projection.py", "warp_shapes.py"]
 
 
@@ -198,7 +229,7 @@ def test_every_help_is_complete(script):
 
 @pytest.mark.parametrize("script, option", [
     ("demo_spread", "--shapes"), ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
-    ("lyapunov_shapes", "--shapes"),
+    ("lyapunov_shapes", "--shapes"), ("lyapunov_step", "--shapes"),
     ("seds_speed", "--shape"), ("speed", "--shape"),
 ])
 def test_an_unknown_shape_is_a_usage_error(script, option):
@@ -304,7 +335,8 @@ def test_dimension_scaling_ceiling_and_lyapunov_agreement():
 
     bench = load_benchmark("dimension_scaling.py")
     # the known systems: P certifies the true local systems of x_dot = -P^-1 (Q + K) x
-    for kind, cond in (("skew", 1.0), ("quadratic", 10.0), ("conditioned", 100.0)):
+    for kind, cond in (("skew", 1.0), ("quadratic", 10.0), ("conditioned", 100.0),
+                       ("varying", 10.0)):
         X, y, ids, P = bench.make_system(3, kind, n_demos=2, n_samples=50,
                                          return_lyapunov=True)
         assert np.linalg.cond(P) == pytest.approx(cond)

@@ -11,8 +11,9 @@ from scipy.special import logsumexp
 from lpv_estimators.hmm import passes
 from lpv_estimators.lpv.features import QuadraticFeatures
 from lpv_estimators.lpv.em import (
-    _moments, gaussians_from_moments, m_step_forward, m_step_inverse, m_step_lyapunov,
+    _moments, gaussians_from_moments, m_step_forward, m_step_inverse,
 )
+from lpv_estimators.lpv.lyapunov_step import m_step_lyapunov
 from lpv_estimators.policy.lyapunov import LyapunovConstraint, symmetric_margin
 from lpv_estimators.policy.fitted import successors
 
@@ -217,19 +218,20 @@ def test_hinge_interior_point_matches_an_sdp_solver(n, seed):
 
 def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
     """An interior point that stops short hands its point to the majorize-minimize rounds."""
-    from lpv_estimators.lpv import em as _lpv_em
+    from lpv_estimators.lpv import lyapunov_step as _step
     from lpv_estimators.lpv.hinge_barrier import hinge_lmi, hinge_objective
+    from lpv_estimators._core.stable_qp import SolverDiagnostics
 
     rng = np.random.default_rng(4)
     A = np.array([[1.0, -4.0], [0.0, 1.0]])
     X = rng.uniform(-1, 1, (200, 2))
     V = -X @ A.T + 0.5 * rng.standard_normal((200, 2))
     exact, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp")
-    monkeypatch.setattr(_lpv_em, "hinge_lmi",
+    monkeypatch.setattr(_step, "hinge_lmi",
                         lambda S, lam, P0=None: hinge_lmi(S, lam, P0, max_newton=3))
-    diagnostics = _lpv_em.SolverDiagnostics("osqp")
+    diagnostics = SolverDiagnostics("osqp")
     P, _ = m_step_lyapunov(X, V, np.zeros(2), 1e-4, "osqp", diagnostics=diagnostics)
-    S = _lpv_em.lyapunov_hinge_rows(X, V, np.zeros(2), 0.02)
+    S = _step.lyapunov_hinge_rows(X, V, np.zeros(2), 0.02)
     lam = 1e-4 * len(S)
     assert diagnostics.n_calls > 1 and np.linalg.eigvalsh(P)[0] >= 1 - 1e-9  # MM rounds ran
     assert hinge_objective(S, lam, P) <= hinge_objective(S, lam, exact) * 1.01

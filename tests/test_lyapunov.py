@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
-from lpv_estimators.lpv.em import m_step_lyapunov
+from lpv_estimators.lpv.lyapunov_step import m_step_lyapunov
 from lpv_estimators.policy.lyapunov import LyapunovConstraint, symmetric_margin
 from lpv_estimators._core.stable_qp import solve_stable_lsq
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence

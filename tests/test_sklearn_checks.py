@@ -91,6 +91,7 @@ def _expected_failed_checks(estimator):
         # the defaults, and the configurations users construct
         StableLPVRegressor(),
         StableLPVRegressor(lyapunov="identity"),
+        StableLPVRegressor(lyapunov="likelihood", random_state=0),
         StableLPVRegressor(warp="auto"),
         StableLPVRegressor(n_init=2, random_state=0),
         SEDSRegressor(),

@@ -112,7 +112,7 @@ def lyapunov_form_for(lyapunov, n_samples, n_state):
     Such fits keep ``P = I``, with a warning.
     """
     n_entries = n_state * (n_state + 1) // 2
-    if lyapunov == "learned" and n_state > 1 and n_samples < n_entries:
+    if lyapunov in ("learned", "likelihood") and n_state > 1 and n_samples < n_entries:
         warnings.warn(
             f"{n_samples} samples cannot determine the {n_entries} entries of a learned "
             f"{n_state}-D Lyapunov matrix: fitting with lyapunov_matrix_ = I (the "

@@ -171,6 +171,8 @@ class SolverDiagnostics:
     n_barrier_chosen: int = 0  # problems answered by the barrier point
     n_failed: int = 0  # polishing QP solves that failed (the barrier point answered)
     n_kept: int = 0  # local systems kept from the last iteration: no backend solved them
+    n_lyapunov_steps: int = 0  # accepted likelihood steps on P
+    n_lyapunov_refused: int = 0  # trial steps on P that did not fit better
 
     def add(self, result):
         """Account for one :class:`StableLSQResult`."""
@@ -196,6 +198,8 @@ class SolverDiagnostics:
         self.n_barrier_chosen += other.n_barrier_chosen
         self.n_failed += other.n_failed
         self.n_kept += other.n_kept
+        self.n_lyapunov_steps += other.n_lyapunov_steps
+        self.n_lyapunov_refused += other.n_lyapunov_refused
         self.n_solves += other.n_solves
         self.n_fallbacks += other.n_fallbacks
         self.max_repair = max(self.max_repair, other.max_repair)
@@ -208,7 +212,8 @@ class SolverDiagnostics:
                     n_fallbacks=self.n_fallbacks, solvers_used=dict(self.solvers_used),
                     max_repair=float(self.max_repair), n_newton=self.n_newton,
                     n_barrier_chosen=self.n_barrier_chosen, n_failed=self.n_failed,
-                    n_kept=self.n_kept)
+                    n_kept=self.n_kept, n_lyapunov_steps=self.n_lyapunov_steps,
+                    n_lyapunov_refused=self.n_lyapunov_refused)
 
 
 def check_solver(solver):

@@ -129,11 +129,12 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     n_components : int, default=5
         Number of local linear systems C per subtask.
     topology : {"left-to-right", "periodic"}, default="left-to-right"
-    lyapunov : {"identity", "learned"}, default="identity"
+    lyapunov : {"identity", "learned", "likelihood"}, default="identity"
         Each subtask's Lyapunov function ``V_s = (xi - xi*_s)^T P_s (xi -
-        xi*_s)``: ``"identity"`` (``P_s = I``, the paper) or ``"learned"``
+        xi*_s)``: ``"identity"`` (``P_s = I``, the paper), ``"learned"``
         (``P_s`` learned with the subtask's attractor, as in
-        StableLPVRegressor). The stabilizing input of eq. 19 uses ``V_s``.
+        StableLPVRegressor) or ``"likelihood"`` (that ``P_s`` refined for the
+        subtask's fit, as in StableLPVRegressor). The stabilizing input of eq. 19 uses ``V_s``.
     eps : float, default=1e-3
         Stability margin of every ``A_{s,c}`` in its subtask's form,
         dimensionless (time in ``time_scale_``, see StableLPVRegressor): the
@@ -501,7 +502,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         m = self.means_.shape[2]
         per_subtask = (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
             + C * n * (n + 1) // 2 + n
-        if self.lyapunov == "learned":
+        if self.lyapunov in ("learned", "likelihood"):
             per_subtask += n * (n + 1) // 2 - 1  # P_s, normalised
         n_term = S - 1 if self.topology == "left-to-right" else S
         return S * per_subtask + n_term * n * (n + 1) // 2 + (S - 1)

@@ -25,7 +25,10 @@ from ..policy.gaussian import (
     cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
     small_matmul,
 )
-from .hinge_barrier import hinge_lmi, screened_hinge_lmi
+from .lyapunov_step import (
+    LyapunovSearch, forward_objective, lyapunov_gradient, lyapunov_subset, m_step_lyapunov,
+    refine_lyapunov, residual_moments,
+)
 from ..policy.lyapunov import LyapunovConstraint, StabilityRepairError
 from .._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
 from .._core.threads import sklearn_lock
@@ -33,7 +36,7 @@ from .._core.units import STATIONARY_SPEED
 
 ATTRACTOR_ESTIMATORS = ("inverse-hetero", "inverse", "inverse-weighted", "likelihood")
 ATTRACTOR_INITS = ("sink", "mean")
-LYAPUNOV_FORMS = ("learned", "identity")
+LYAPUNOV_FORMS = ("learned", "likelihood", "identity")
 
 
 @dataclass
@@ -73,10 +76,18 @@ class EMSettings:
     # once an inverse step moves the attractor less than this, it is kept
     # (the inverse QP is skipped; the other blocks of the M-step continue)
     attractor_tol: float = 1e-3
-    lyapunov: str = "identity"  # "learned": the P-step runs before the inverse step
+    # "learned": the P-step (descent of the demonstrations) runs before the inverse
+    # step; "likelihood": its first P refined for the fit at every forward step;
+    # "identity": P = I
+    lyapunov: str = "identity"
     demo_ends: np.ndarray | None = None  # last sample of each demonstration, if known
     lyapunov_ridge: float = 1e-4  # pull of P towards I, per sample (P-step)
     lyapunov_margin: float = 0.02  # relative decay rate the P-step asks of V
+    # the likelihood refinement of P settles once a step gains less than this much mean
+    # per-sample log-likelihood, or once the constraints cost less than this fraction
+    # of the velocities' variance over the unconstrained optimum (an R^2 gap)
+    lyapunov_tol: float = 1e-4
+    lyapunov_cost_tol: float = 1e-3
 
 
 @dataclass
@@ -95,6 +106,7 @@ class MStepMemory:
     inverse_cuts: list | None = None
     lyapunov_cuts: list | None = None
     attractor_shift: float = np.inf
+    lyapunov_search: LyapunovSearch | None = None
 
 
 def _moments(resp, U, Y):
@@ -247,6 +259,18 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
     return res.x[:n], res.x[n:].reshape(n_comp, n, n), res.cuts
 
 
+def free_systems(sdd, svd):
+    """The unconstrained forward optima ``A_c = -S_vd S_dd^{-1}`` (independent of ``W``).
+
+    Least squares (the minimum-norm solution) where ``S_dd`` is singular.
+    """
+    try:
+        return -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
+    except np.linalg.LinAlgError:
+        return np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+                         for c in range(len(sdd))])
+
+
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,
                    cuts=None, constraint=None, diagnostics=None, moments=None, previous=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
@@ -268,13 +292,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     n_comp, n = sdd.shape[:2]
     constraint = constraint if constraint is not None else LyapunovConstraint(n)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
-    # unconstrained optima: A_c = -S_vd S_dd^{-1} (independent of W); least squares
-    # (the minimum-norm solution) where S_dd is singular
-    try:
-        A = -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
-    except np.linalg.LinAlgError:
-        A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
-                      for c in range(n_comp)])
+    A = free_systems(sdd, svd)
     violated = np.flatnonzero(constraint.margin(A) < eps)
     if len(violated):
         size = n * n
@@ -297,138 +315,6 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
             A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
             cuts[c] = res.cuts[k]
     return A, cuts
-
-
-def lyapunov_subset(state, max_samples=20000):
-    """The samples of the Lyapunov step: all, or ``max_samples`` spread in position order.
-
-    ``P`` has ``n (n + 1) / 2`` entries, which such a spread pins down; taken in
-    position order, the subset does not depend on the order of the rows.
-
-    Returns
-    -------
-    ndarray of int or None
-        Row indices; None for all rows.
-    """
-    if state.shape[0] <= max_samples:
-        return None
-    return np.lexsort(state.T[::-1])[np.linspace(0, state.shape[0] - 1, max_samples).astype(int)]
-
-
-def lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples=20000, subset=None):
-    """Rows ``vec(S_i)`` of the Lyapunov step's hinge terms ``s_i(P) = <S_i, P>``.
-
-    ``S_i = w_i (sym(d_i v_i^T) / (|d_i| |v_i|) + delta d_i d_i^T / |d_i|^2)``
-    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i``, ``w_i = |v_i| / mean |v|``
-    and ``delta = margin``; samples at the attractor or at rest are left out.
-    Above ``max_samples`` samples, the :func:`lyapunov_subset` (``subset``, if
-    already known: it depends on the states only).
-
-    Returns
-    -------
-    ndarray of shape (n_kept, n * n)
-    """
-    n = state.shape[1]
-    subset = subset if subset is not None else lyapunov_subset(state, max_samples)
-    if subset is not None:
-        state, velocity = state[subset], velocity[subset]
-    d = state - attractor
-    d_norm = np.linalg.norm(d, axis=1)
-    norm = d_norm * np.linalg.norm(velocity, axis=1)
-    keep = norm > 1e-12 * max(norm.max(), 1e-300)
-    S = (d[keep, :, None] * velocity[keep, None, :]) / norm[keep, None, None]
-    S = 0.5 * (S + np.swapaxes(S, 1, 2))
-    dn = d[keep] / d_norm[keep, None]
-    S = (S + margin * dn[:, :, None] * dn[:, None, :]).reshape(-1, n * n)
-    speed = np.linalg.norm(velocity[keep], axis=1)
-    if not len(S):
-        return S
-    return S * (speed / max(speed.mean(), 1e-300))[:, None]  # per unit of arc length
-
-
-def m_step_lyapunov(state, velocity, attractor, ridge, solver, P=None, cuts=None,
-                    margin=0.02, max_rounds=200, tol=1e-4, floor=1e-3, diagnostics=None,
-                    max_samples=20000, subset=None):
-    """Lyapunov matrix ``P >= I`` whose ``V`` the demonstrations descend best.
-
-    Minimizes the speed-weighted hinge of the normalised Lyapunov derivative
-    with a decay margin ``delta``,
-
-    ``sum_i w_i max(0, s_i(P)) + ridge n_samples |P - I|_F^2``,
-    ``s_i(P) = d_i^T P v_i / (|d_i| |v_i|) + delta d_i^T P d_i / |d_i|^2``,
-
-    with ``d_i = xi_i - xi*``, ``v_i = xi_dot_i`` and ``w_i = |v_i| /
-    mean |v|``, subject to ``P >= I`` (the normalisation
-    ``lambda_min(P) >= 1``); see :func:`lyapunov_hinge_rows` (``max_samples``,
-    ``subset``: the samples it takes). Each ``s_i`` is
-    linear in ``P`` and invariant to the scale of ``d_i`` and ``v_i``; the
-    weights turn the sum over samples into one over arc length, so the
-    objective measures how much of the demonstrated paths climbs ``V``. The
-    hinge (not its square) lets the stretches no quadratic ``V`` can explain
-    stay violated rather than pull ``P`` back towards ``I``, as the squared
-    hinge does (the user guide compares the two on LASA).
-
-    Convex in ``P``, and solved exactly by the interior-point method of
-    :func:`~lpv_estimators.lpv.hinge_barrier.hinge_lmi`, warm-started at the
-    previous ``P`` on the hinges near their kink there
-    (:func:`~lpv_estimators.lpv.hinge_barrier.screened_hinge_lmi`, which checks
-    that the others kept their sign). Should it stop short of its
-    tolerances, majorize-minimize rounds continue from its point: ``max(0, s) = (s + |s|)/2`` and
-    ``|s| <= s^2 / (2 t) + t / 2`` with ``t = max(|s_old|, floor)``, so each
-    round is a least squares in ``P`` under ``P >= I`` -- the shared QP
-    helper with ``P + P^T >= 2 I`` on the full ``n x n`` block, whose
-    antisymmetric part the ridge sets to zero -- until one improves the
-    objective by less than ``tol`` relative.
-
-    Returns
-    -------
-    P : ndarray of shape (n, n)
-        Symmetric, ``lambda_min(P) >= 1``.
-    cuts : list
-        Cutting planes of the fallback rounds, to warm-start the next call.
-    """
-    n = state.shape[1]
-    S = lyapunov_hinge_rows(state, velocity, attractor, margin, max_samples, subset)
-    if not len(S):  # no sample away from the attractor: the ridge alone, minimized by I
-        return np.eye(n), cuts
-    lam = ridge * max(len(S), 1)
-    point = hinge_lmi(S, lam) if P is None else screened_hinge_lmi(S, lam, P)
-    if diagnostics is not None:
-        diagnostics.add_newton(point.n_newton)
-    best = point.P
-    if not point.converged:
-        best, cuts = _lyapunov_mm(S, lam, point.P, solver, cuts, max_rounds, tol, floor,
-                                  diagnostics)
-    # exact normalisation: lambda_min(P) >= 1 after symmetrizing
-    w, V = np.linalg.eigh(0.5 * (best + best.T))
-    P = (V * np.maximum(w, 1.0)) @ V.T
-    return 0.5 * (P + P.T), cuts
-
-
-def _lyapunov_mm(S, lam, P, solver, cuts, max_rounds, tol, floor, diagnostics):
-    """Majorize-minimize rounds on the Lyapunov step's objective from ``P``."""
-    n = P.shape[0]
-    eye = np.eye(n).ravel()
-    linear = 0.5 * S.sum(axis=0) - 2.0 * lam * eye
-    best_value, best = np.inf, P
-    for _ in range(max_rounds):
-        s = S @ P.ravel()
-        value = np.maximum(s, 0.0).sum() + lam * np.sum((P - np.eye(n)) ** 2)
-        if value < best_value:
-            improvement, best_value, best = best_value - value, value, P
-        else:
-            improvement = 0.0
-        if improvement <= tol * max(abs(value), 1.0):
-            break
-        w = 0.5 / np.maximum(np.abs(s), floor)  # curvature of the |s| bound
-        H = (S.T * w) @ S + 2.0 * lam * np.eye(n * n)
-        res = solve_stable_lsq(H, linear, [(0, n)], eps=2.0, solver=solver, cuts=cuts)
-        if diagnostics is not None:
-            diagnostics.add(res)
-        cuts = res.cuts
-        P = res.x.reshape(n, n)
-        P = 0.5 * (P + P.T)
-    return best, cuts
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):
@@ -475,10 +361,7 @@ def residual_covariances(S_uu, S_uw, S_ww, M, normalizer, reg_covar):
     ``sum_i r_i e e^T = S_uu + S_uw M^T + M S_uw^T + M S_ww M^T``, divided by
     ``normalizer`` (per component).
     """
-    MT = np.swapaxes(M, 1, 2)
-    cross = S_uw @ MT
-    cov = S_uu + cross + np.swapaxes(cross, 1, 2) + M @ S_ww @ MT
-    cov = cov / (normalizer + 10 * np.finfo(float).eps)[:, None, None]
+    cov = residual_moments(S_uu, S_uw, S_ww, M) / (normalizer + 10 * np.finfo(float).eps)[:, None, None]
     # a sum of outer products is positive semidefinite; where M is huge (moments of a
     # few collinear samples) the sum above cancels, and rounding can leave eigenvalues
     # below -reg_covar: those are set to 0 (the residuals vanish along them)
@@ -505,6 +388,53 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
     return scale
 
 
+_RESET_SHIFT = 10.0  # an attractor step this many attractor_tol re-opens a settled P search
+
+
+def _lyapunov_refinement(moments, M, v, params, settings, memory, P):
+    """The likelihood refinement of ``P`` (:func:`~lpv_estimators.lpv.lyapunov_step.refine_lyapunov`).
+
+    One line-searched step from ``P`` on the constrained forward M-step's
+    fit at the current attractor (``moments``: ``(S_dd, S_vd, S_vv)``).
+    Returns the new ``P`` and ``(A, cuts)``, the forward M-step solved under
+    it.
+    """
+    search = memory.lyapunov_search
+    noise_prec = np.linalg.inv(params.noise_covariances)
+    diagnostics = memory.diagnostics
+    n_samples = M[:, 0, 0].sum()
+
+    def evaluate(P):
+        cuts = None if memory.forward_cuts is None else list(memory.forward_cuts)
+        A, cuts = m_step_forward(
+            None, None, None, None, noise_prec, settings.eps, settings.solver, cuts,
+            constraint=LyapunovConstraint(P), diagnostics=diagnostics, moments=moments[:2],
+            previous=params.A)
+        return forward_objective(A, moments, noise_prec), (A, cuts)
+
+    def gradient(P, solution):
+        return lyapunov_gradient(solution[0], P, moments, noise_prec, settings.eps)
+
+    # what the constraints cost in the data's own terms: the unwhitened residual over
+    # the unconstrained optimum's, against the velocities' variance
+    eye = np.broadcast_to(np.eye(P.shape[0]), noise_prec.shape)
+    free = forward_objective(free_systems(*moments[:2]), moments, eye)
+    mean_v = M[:, 0, v].sum(axis=0) / n_samples
+    spread = np.trace(M[:, v, v].sum(axis=0)) - n_samples * mean_v @ mean_v
+
+    def done(value, solution):
+        return forward_objective(solution[0], moments, eye) - free <= (
+            settings.lyapunov_cost_tol * spread)
+
+    steps, refused = search.n_steps, search.n_refused
+    P, _, solution = refine_lyapunov(
+        P, *evaluate(P), evaluate, gradient, search,
+        tol=2.0 * n_samples * settings.lyapunov_tol, done=done)
+    diagnostics.n_lyapunov_steps += search.n_steps - steps
+    diagnostics.n_lyapunov_refused += search.n_refused - refused
+    return P, solution
+
+
 def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=False,
            attractor_penalty=None, features=None, lyapunov_rows=None):
     """One full M-step; returns new parameters and the updated :class:`MStepMemory`.
@@ -518,8 +448,11 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
     Both depend on the samples only, so a fit passes them to every M-step.
 
     Order: Gaussians; the Lyapunov matrix (``lyapunov="learned"``, at the
-    current attractor); the attractor with the inverse dynamics under that
-    ``P``; the forward dynamics under that ``P``; the noise covariances.
+    current attractor: the descent of the demonstrations; ``"likelihood"``:
+    that ``P`` at the first M-step only); the attractor with the inverse
+    dynamics under that ``P``; with ``"likelihood"``, one step on ``P`` for
+    the forward fit at the new attractor (whose forward M-step it solves);
+    the forward dynamics under the final ``P``; the noise covariances.
     """
     features = features if features is not None else QuadraticFeatures(alpha, state, velocity)
     x, v = features.state, features.velocity
@@ -532,12 +465,14 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
     settled = memory.attractor_shift < settings.attractor_tol
     lyapunov_matrix = params.lyapunov_matrix
     diagnostics = memory.diagnostics
-    if settings.lyapunov == "learned" and (first or not settled):
-        # P depends on the data and the attractor only: refreshed while it moves
-        lyapunov_matrix, memory.lyapunov_cuts = m_step_lyapunov(
-            state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
-            lyapunov_matrix, memory.lyapunov_cuts, margin=settings.lyapunov_margin,
-            diagnostics=diagnostics, subset=lyapunov_rows)
+    if settings.lyapunov == "learned" or (settings.lyapunov == "likelihood" and first):
+        if first or not settled:
+            # the descent P depends on the data and the attractor only: refreshed while
+            # it moves ("learned"); the likelihood refinement starts from the first one
+            lyapunov_matrix, memory.lyapunov_cuts = m_step_lyapunov(
+                state, velocity, attractor, settings.lyapunov_ridge, settings.solver,
+                lyapunov_matrix, memory.lyapunov_cuts, margin=settings.lyapunov_margin,
+                diagnostics=diagnostics, subset=lyapunov_rows)
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     if settings.fixed_attractor is None and (first or mode != "likelihood") and not settled:
         if mode == "inverse":
@@ -577,11 +512,26 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
         attractor = m_step_attractor(state, velocity, resp, params.A, noise_prec)
     sdd = _centred(M, x, x, attractor, attractor)
     svd = _centred(M, v, x, np.zeros_like(attractor), attractor)
-    A, memory.forward_cuts = m_step_forward(
-        state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
-        memory.forward_cuts, constraint=constraint, diagnostics=diagnostics,
-        moments=(sdd, svd), previous=params.A,
-    )
+    refined = None
+    if settings.lyapunov == "likelihood":
+        search = memory.lyapunov_search
+        if search is None:
+            search = memory.lyapunov_search = LyapunovSearch()
+        if memory.attractor_shift > _RESET_SHIFT * settings.attractor_tol:
+            search.settled = False  # the objective has moved with the attractor
+        if not search.settled:
+            lyapunov_matrix, refined = _lyapunov_refinement(
+                (sdd, svd, M[:, v, v]), M, v, params, settings, memory, lyapunov_matrix)
+            constraint = LyapunovConstraint(lyapunov_matrix)
+    if refined is not None:
+        # the refinement solved this very problem (same moments, P and noise)
+        A, memory.forward_cuts = refined
+    else:
+        A, memory.forward_cuts = m_step_forward(
+            state, velocity, resp, attractor, noise_prec, settings.eps, settings.solver,
+            memory.forward_cuts, constraint=constraint, diagnostics=diagnostics,
+            moments=(sdd, svd), previous=params.A,
+        )
     noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     new = replace(params, weights=weights, means=means, covariances=covariances,
                   attractor=attractor, A=A, noise_covariances=noise,

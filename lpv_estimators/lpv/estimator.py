@@ -68,7 +68,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     attractor : array-like of shape (n_state,) or None, default=None
         None learns the attractor; an array fixes it (the inverse-dynamics
         M-step is then skipped).
-    lyapunov : {"learned", "identity"}, default="learned"
+    lyapunov : {"learned", "likelihood", "identity"}, default="learned"
         The Lyapunov function that certifies the model.
         ``"learned"``: ``V = (xi - xi*)^T P (xi - xi*)`` with a symmetric
         ``P >= I`` (``lambda_min(P) = 1``) learned in every M-step at the
@@ -78,7 +78,16 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``.
         Rollouts can then follow curved demonstrations, which the identity
         form cannot (see the results page, "Learned quadratic Lyapunov
-        function"). ``"identity"``: ``P = I``, the
+        function"). ``"likelihood"``: the same ``P`` to start with, then
+        moved at every forward M-step by a line-searched step that makes the
+        constrained local systems fit the data better (never worse: EM stays
+        monotone), until the constraints cost less than 0.1% of the
+        velocities' variance. Descent of the demonstrations does not
+        determine ``P`` from 3-D on; the refinement lets the local systems
+        reach what unconstrained ones fit under the same gates, and brings
+        more rollouts of real robot demonstrations home; on the 2-D LASA
+        shapes it fits velocities better but its rollouts are not closer
+        (the user guide's "The likelihood refinement"). ``"identity"``: ``P = I``, the
         paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
         then shrinks monotonically along every trajectory, so rollouts cut
         inside curved shapes. With fewer samples than ``P`` has entries
@@ -224,7 +233,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         solves), ``n_fallbacks`` (solves answered by another installed backend
         after the requested one failed), ``solvers_used`` (backend -> solves)
         and ``max_repair`` (largest eigenvalue shift of the exact certificate,
-        dimensionless).
+        dimensionless); with ``lyapunov="likelihood"``, ``n_lyapunov_steps``
+        and ``n_lyapunov_refused`` (steps on ``P`` accepted and refused).
     converged_ : bool
         Whether the best run's lower bound changed by less than ``tol`` before
         ``max_iter`` iterations.
@@ -529,7 +539,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         m = self.means_.shape[1]
         learned = 0 if self.attractor is not None else n
         learned_p = n * (n + 1) // 2 - 1 if getattr(
-            self, "_lyapunov_form", self.lyapunov) == "learned" else 0
+            self, "_lyapunov_form", self.lyapunov) in ("learned", "likelihood") else 0
         warp = getattr(self.policy_, "warp", None)
         warp_steps = 0 if warp is None else warp.n_steps * (2 * n + 1)
         return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \

@@ -1,6 +1,6 @@
 """The exact minimizer of a hinge loss plus a ridge over ``P >= I``.
 
-The Lyapunov step of LPV-EM (:func:`~lpv_estimators.lpv.em.m_step_lyapunov`)
+The Lyapunov step of LPV-EM (:func:`~lpv_estimators.lpv.lyapunov_step.m_step_lyapunov`)
 minimizes, over symmetric ``P``,
 
     f(P) = sum_i max(0, <S_i, P>) + lam |P - I|_F^2    subject to  P >= I,
