@@ -373,7 +373,9 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     errors = model.warp_rollout_errors_
     assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
-    assert (model.warp_.n_steps > 0) == (int(np.argmin(errors)) > 0)
+    held_out = model.warp_heldout_errors_
+    chosen = int(np.argmin(errors)) > 0 and (held_out is None or held_out[1] < held_out[0])
+    assert (model.warp_.n_steps > 0) == chosen
     # the step budget: the base warp and the rounds' steps
     n_rounds = (errors.shape[0] - 3) // 2
     assert model.warp_.n_steps <= AUTO_WARP_STEPS + n_rounds * AUTO_REFINE_STEPS
@@ -387,6 +389,28 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
     d = json.loads(json.dumps(to_dict(model)))
     assert np.array_equal(from_dict(d).predict(lasa.data), model.predict(lasa.data))
+
+
+def test_auto_keeps_a_warp_only_where_held_out_demonstrations_agree():
+    """CShape fitted on demonstrations 1-4: their rollouts prefer a warp, held-out ones do
+    not (on demonstrations 5-7 the warp chosen in training was 45% worse), so none is kept."""
+    lasa = load_lasa("CShape", subsample=2)
+    train = lasa.sequence_ids < 4
+    model = fit_quiet(StableLPVRegressor(warp="auto", random_state=0),
+                      lasa.data[train], lasa.target[train])
+    assert int(np.argmin(model.warp_rollout_errors_)) > 0  # training chose a warp
+    held_out = model.warp_heldout_errors_
+    assert held_out.shape == (2,) and np.all(np.isfinite(held_out))
+    assert held_out[1] >= held_out[0] and model.warp_.n_steps == 0
+    assert model.stability_margin_ >= model.eps
+
+
+def test_auto_on_one_demonstration_keeps_the_training_choice(leaf):
+    one = leaf.sequence_ids == 0
+    model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
+                      leaf.data[one], leaf.target[one], sequence_ids=leaf.sequence_ids[one])
+    assert model.warp_heldout_errors_ is None  # no demonstration to hold out
+    assert (model.warp_.n_steps > 0) == (int(np.argmin(model.warp_rollout_errors_)) > 0)
 
 
 def test_auto_with_a_given_attractor_keeps_it(leaf):

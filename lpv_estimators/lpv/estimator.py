@@ -47,6 +47,8 @@ AUTO_REFINE_STEPS = 12
 #: "auto" compares rollouts only where some demonstration has this many samples; with
 #: shorter recordings it keeps no warp (``warp_skipped_`` says why)
 AUTO_MIN_DEMO_SAMPLES = 10
+#: folds of demonstrations on which "auto" checks the warp it chose against no warp
+AUTO_HELDOUT_FOLDS = 3
 
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
@@ -150,7 +152,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         with the kept system or with LPV-EM refitted under the extended warp
         (from the kept system's responsibilities), whichever follows better
         (``warp_rollout_errors_``; the latent attractor moves with the added
-        steps, so ``x*`` stays where it was;
+        steps, so ``x*`` stays where it was); a warp so chosen is kept only
+        if, held fixed and LPV-EM refitted without some demonstrations, its
+        rollouts follow those demonstrations better than without a warp
+        (``warp_heldout_errors_``; choosing on the training rollouts alone
+        can prefer a warp that does not generalize;
         with external scheduling parameters there are no rollouts and the
         slope-0.05 warp is kept); an int: a warp of at most
         that many steps, always kept (0 is the identity warp). Requires the
@@ -209,8 +215,17 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
         of the training rollouts without a warp, with the two warps, then of
         every refinement round's two candidates (the kept system, LPV-EM
-        refitted); the smallest is the model's. Not set when the search was
-        skipped (``warp_skipped_``).
+        refitted); the smallest is the model's, unless held-out
+        demonstrations reject it (``warp_heldout_errors_``). Not set when the
+        search was skipped (``warp_skipped_``).
+    warp_heldout_errors_ : ndarray of shape (2,) or None
+        Set with ``warp_rollout_errors_``: where the training rollouts chose
+        a warp, the mean DTW (dimensionless) of rollouts on held-out
+        demonstrations without a warp and with that warp (each held fixed,
+        LPV-EM fitted on the other demonstrations, ``AUTO_HELDOUT_FOLDS = 3``
+        folds); the warp is kept only where its error is the lower. None
+        where the training rollouts chose no warp, or (the training choice
+        kept) with a single demonstration or folds too small to fit.
     warp_skipped_ : str or None
         Only with ``warp="auto"`` (quasi-LPV): None when the warps were
         searched; otherwise why not (every demonstration shorter than
@@ -434,6 +449,15 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                 errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
                 choice = int(np.argmin([np.mean(e) for e in errors]))
             info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
+            info["warp_heldout_errors"] = None
+            if choice != 0:
+                # the training demonstrations chose a warp; held-out ones decide whether
+                # it generalizes better than no warp (issue 31)
+                held_out = self._held_out_errors([fits[0][1], fits[choice][1]], z, u, bounds,
+                                                 settings)
+                info["warp_heldout_errors"] = held_out
+                if held_out is not None and not held_out[1] < held_out[0]:
+                    choice = 0
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
@@ -451,6 +475,44 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             lower_bounds=np.array(best.monitor.history) - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
+
+    def _held_out_errors(self, warps, z, u, bounds, settings):
+        """Mean rollout error on held-out demonstrations of LPV-EM under each warp.
+
+        The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
+        folds; under every warp (held fixed), LPV-EM is fitted on the other
+        folds (one k-means start) and its rollouts are compared with each
+        held-out demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
+        None when there are fewer than two demonstrations, or a fold leaves
+        too few samples to fit (quasi-LPV data, dimensionless units).
+        """
+        if len(bounds) < 2:
+            return None
+        fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
+        totals = np.zeros(len(warps))
+        for k in np.unique(fold):
+            train = [b for b, f in zip(bounds, fold) if f != k]
+            test = [b for b, f in zip(bounds, fold) if f == k]
+            rows = np.concatenate([np.arange(a, b) for a, b in train])
+            if len(rows) < max(2 * self.n_components, 10):
+                return None
+            ends = np.cumsum([b - a for a, b in train])[:-1] - 1
+            sub = replace(settings, demo_ends=ends if len(ends) else None)
+            z_test = np.concatenate([z[a:b] for a, b in test])
+            u_test = np.concatenate([u[a:b] for a, b in test])
+            edges = np.concatenate([[0], np.cumsum([b - a for a, b in test])])
+            test_bounds = list(zip(edges[:-1], edges[1:]))
+            seed = self.random_state
+
+            def initial(a, z, u):
+                return [self._initial_responsibilities(a, check_random_state(seed))]
+
+            z_train = z[rows]  # quasi-LPV: the scheduling parameters are the state itself
+            for j, warp in enumerate(warps):
+                best, _ = self._run_em(z_train, u[rows], z_train, warp, sub, initial)
+                totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test,
+                                                   test_bounds))
+        return totals / len(bounds)
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
