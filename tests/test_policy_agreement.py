@@ -103,3 +103,24 @@ def test_sequencer_subtasks_equal_the_numpy_evaluator(sequencers, lyapunov):
         np.testing.assert_array_equal(np.isfinite(package_log_density), finite)
         np.testing.assert_allclose(package_log_density[finite], log_density[finite],
                                    rtol=RTOL)
+
+
+def test_rk4_step_is_one_step_per_row_and_fourth_order():
+    """The one RK4 (policy, warp fit, benchmarks): per-row steps equal separate calls bit for
+    bit, and on x_dot = -A x the error of a step falls as dt^5."""
+    import scipy.linalg
+
+    from lpv_estimators.policy.rollout import euler_step, rk4_step
+
+    rng = np.random.default_rng(0)
+    A = np.array([[1.0, -2.0], [2.0, 0.5]])
+    f = lambda x: -x @ A.T  # noqa: E731
+    x = rng.normal(size=(3, 2)) * np.array([[1.0], [1e3], [1e-3]])  # near and far states
+    dt = np.array([[0.01], [0.1], [0.05]])
+    together = rk4_step(f, x, dt)
+    for i in range(3):
+        assert np.array_equal(together[i], rk4_step(f, x[i:i + 1], float(dt[i, 0]))[0])
+        assert np.array_equal(euler_step(f, x, dt)[i], x[i] + dt[i, 0] * f(x[i:i + 1])[0])
+    errors = [np.linalg.norm(rk4_step(f, x[:1], h)[0] - scipy.linalg.expm(-A * h) @ x[0])
+              for h in (0.02, 0.01)]
+    assert 2 ** 5 * 0.8 < errors[0] / errors[1] < 2 ** 5 * 1.2

@@ -17,6 +17,7 @@ Everything here works from the public surface of a fitted estimator
 import numpy as np
 
 from lpv_estimators.metrics import dtw_distance, swept_error_area
+from lpv_estimators.policy.rollout import euler_step, rk4_step
 
 ROLLOUT_HORIZON = 10.0  # convergence: integrate on (LSODA) for this many demo durations
 CONVERGENCE_TOL = 1.0  # mm from the model's attractor
@@ -58,11 +59,7 @@ def rollouts(model, demos):
     path[0] = x
     with np.errstate(all="ignore"):
         for t in range(1, n):
-            k1 = f(x)
-            k2 = f(x + 0.5 * dt * k1)
-            k3 = f(x + 0.5 * dt * k2)
-            k4 = f(x + dt * k3)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = rk4_step(f, x, dt)
             if not np.all(np.isfinite(x)):
                 x = np.where(np.isfinite(x), x, np.inf)
             path[t] = x
@@ -116,7 +113,7 @@ def arrival_ratios(model, demos, *, tol=CONVERGENCE_TOL, horizon=ARRIVAL_HORIZON
         for k in range(1, int(max_steps.max()) + 1):
             if done.all():
                 break
-            x = x + dt[:, None] * f(x)
+            x = euler_step(f, x, dt[:, None])
             dist = np.linalg.norm(x - goal, axis=1)
             new = ~done & (dist < tol) & (k <= max_steps)
             arrival[new] = k * dt[new]

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import prepared_velocity
+from ..policy.rollout import rk4_step
 from ..policy.warp import STEP_BOUND, TranslationWarp
 from ..metrics import dtw_distance
 
@@ -238,11 +239,7 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
     path = [z]
     with np.errstate(all="ignore"):
         for _ in range(max(len(x) for x in samples) - 1):
-            k1 = velocity_of(z)
-            k2 = velocity_of(z + 0.5 * h * k1)
-            k3 = velocity_of(z + 0.5 * h * k2)
-            k4 = velocity_of(z + h * k3)
-            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            z = rk4_step(velocity_of, z, h)
             path.append(z)
     path = np.stack(path, axis=1)  # (n_demos, n_points, n)
     return samples, [path[i, :len(x)] for i, x in enumerate(samples)]

@@ -74,6 +74,37 @@ def empty_rollout(shape, dtype=float):
         ) from None
 
 
+def euler_step(velocity, x, dt):
+    """One explicit Euler step ``x + dt f(x)`` of every row of ``x``.
+
+    ``dt`` is a scalar or a column ``(n_rows, 1)`` of per-row steps.
+    """
+    return x + dt * velocity(x)
+
+
+def rk4_step(velocity, x, dt):
+    """One classical Runge-Kutta step of every row of ``x``: the one home of RK4.
+
+    ``x + dt / 6 (k1 + 2 k2 + 2 k3 + k4)`` with ``k1 = f(x)``, ``k2 = f(x +
+    dt k1 / 2)``, ``k3 = f(x + dt k2 / 2)``, ``k4 = f(x + dt k3)``; ``dt`` is a
+    scalar or a column ``(n_rows, 1)`` of per-row steps (demonstrations
+    recorded at different rates integrated together).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators.policy.rollout import rk4_step
+    >>> x = rk4_step(lambda x: -x, np.array([[1.0], [1.0]]), np.array([[0.1], [0.2]]))
+    >>> bool(np.allclose(x.ravel(), np.exp([-0.1, -0.2]), rtol=1e-5))
+    True
+    """
+    k1 = velocity(x)
+    k2 = velocity(x + 0.5 * dt * k1)
+    k3 = velocity(x + 0.5 * dt * k2)
+    k4 = velocity(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def integrate(velocity, x0, *, dt, n_steps, method="euler"):
     """Integrate ``x_dot = velocity(x)`` from every row of ``x0``.
 
@@ -99,13 +130,6 @@ def integrate(velocity, x0, *, dt, n_steps, method="euler"):
         if not np.all(np.isfinite(x)):
             out[:, k + 1:] = np.nan  # diverged: the caller raises
             break
-        if method == "euler":
-            x = x + dt * velocity(x)
-        else:
-            k1 = velocity(x)
-            k2 = velocity(x + 0.5 * dt * k1)
-            k3 = velocity(x + 0.5 * dt * k2)
-            k4 = velocity(x + dt * k3)
-            x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = euler_step(velocity, x, dt) if method == "euler" else rk4_step(velocity, x, dt)
         out[:, k + 1] = x
     return out
