@@ -170,11 +170,9 @@ def _draw(ax, lasa, model, row, paths):
         ax.plot(p[:, 0], p[:, 1], color="tab:red", lw=1.0, zorder=3)
     goal = np.asarray(model.attractor_, dtype=float)
     if row["lyapunov"] == "learned":
-        P = np.asarray(model.lyapunov_matrix_, dtype=float)
-        D = grid - goal
-        Vq = np.einsum("ij,jk,ik->i", D, P, D).reshape(GX.shape)
-        starts = np.array([lasa.data[lasa.sequence_ids == k][0] for k in range(7)]) - goal
-        vmax = float(np.max(np.einsum("ij,jk,ik->i", starts, P, starts)))
+        Vq = model.policy_.lyapunov_value(grid).reshape(GX.shape)
+        starts = np.array([lasa.data[lasa.sequence_ids == k][0] for k in range(7)])
+        vmax = float(np.max(model.policy_.lyapunov_value(starts)))
         levels = [vmax * f ** 2 for f in LEVEL_FRACTIONS]
         ax.contour(GX, GY, Vq, levels=levels, colors="tab:blue", linestyles="--",
                    linewidths=0.9, zorder=2)

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import mixture
 from .gaussian import cholesky_precisions, logsumexp_rows
-from .lyapunov import LyapunovConstraint
+from .lyapunov import LyapunovConstraint, lyapunov_value
 from .sequence import log_termination, successors, transition_matrix
 
 __all__ = [
@@ -173,8 +173,7 @@ class MixturePolicy:
 
     def lyapunov_value(self, state):
         """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""
-        d = state - self.attractor
-        return np.einsum("ij,jk,ik->i", d, self.lyapunov_matrix, d)
+        return lyapunov_value(state - self.attractor, self.lyapunov_matrix)
 
     def fitted_arrays(self):
         """The estimator's ``*_`` attributes (names without the underscore)."""

@@ -25,7 +25,8 @@ asks the same object.
 import numpy as np
 
 __all__ = [
-    "LyapunovConstraint", "ROUNDING", "StabilityRepairError", "lyapunov_whitening",
+    "LyapunovConstraint", "ROUNDING", "StabilityRepairError", "lyapunov_value",
+    "lyapunov_whitening",
     "make_symmetric_part_definite", "symmetric_margin", "whitened_margins",
 ]
 
@@ -52,6 +53,19 @@ def lyapunov_whitening(P):
     """
     R = np.linalg.cholesky(0.5 * (P + P.T)).T
     return R, np.linalg.inv(R)
+
+
+def lyapunov_value(d, P):
+    """``V = d^T P d`` of every row ``d`` (offsets from the attractor): the one home of V.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lpv_estimators.policy.lyapunov import lyapunov_value
+    >>> lyapunov_value(np.array([[1.0, 2.0]]), np.diag([1.0, 3.0]))
+    array([13.])
+    """
+    return np.einsum("ij,jk,ik->i", d, P, d)
 
 
 def whitened_margins(A, P):

@@ -14,6 +14,7 @@ moves no state by more than ``sum_j |v_j|``: every trajectory converges to
 import numpy as np
 
 from .fitted import MixturePolicy
+from .lyapunov import lyapunov_value
 from .warp import TranslationWarp
 
 __all__ = ["WarpedPolicy"]
@@ -110,8 +111,8 @@ class WarpedPolicy:
 
     def lyapunov_value(self, state):
         """``V(x) = (Phi(x) - z*)^T P (Phi(x) - z*)`` of rows ``state``."""
-        d = self.warp.transform(state) - self.latent.attractor
-        return np.einsum("ij,jk,ik->i", d, self.latent.lyapunov_matrix, d)
+        return lyapunov_value(self.warp.transform(state) - self.latent.attractor,
+                              self.latent.lyapunov_matrix)
 
     def push_forward(self, state, velocity):
         """Latent states ``Phi(x)`` and velocities ``J_Phi(x) x_dot`` (the fit's data)."""
