@@ -138,8 +138,7 @@ def test_the_export_page_states_the_readers_limits_and_tolerances():
                    f"symmetric (to ``{_sci(schema._SYM_TOL)}`` relative)",
                    f"condition number above ``{_sci(schema._MAX_CONDITION)}``",
                    f"(eq. 21, to ``{_sci(schema.EQ_TOL)}`` relative)",
-                   f"(more than ``{_sci(schema.ROUNDING)}`` of the largest eigenvalue",
-                   f"tolerance of ``{_sci(schema._CERT_TOL)}``"):
+                   f"(more than ``{_sci(schema.ROUNDING)}`` of the largest eigenvalue"):
         assert phrase in " ".join(text.split()), phrase
     assert f"``schema_version`` {schema.SCHEMA_VERSION}" in text or \
         f"version {schema.SCHEMA_VERSION}" in text

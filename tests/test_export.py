@@ -13,7 +13,7 @@ from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 from lpv_estimators.export import (
     MAX_BYTES, MAX_COMPONENTS, MAX_STATE, MAX_SUBTASKS, SCHEMA_VERSION, SequenceController,
-    from_dict, load_json, policy_velocity, save_json, to_dict,
+    check_policy, from_dict, load_json, policy_velocity, save_json, to_dict,
 )
 
 
@@ -1039,3 +1039,20 @@ def test_version_1_file_without_lyapunov_hyperparameter(small):
     # any other missing hyperparameter is an error, also in version 1
     del d["hyperparameters"]["tol"]
     _rejected(d, re.escape("hyperparameters['tol']"), "missing")
+
+
+def test_the_evaluator_and_from_dict_apply_one_certificate_rule(learned_p_model):
+    """One check (``policy.lyapunov.check_certificate``) for fits, ``from_dict`` and the
+    numpy-only ``check_policy``: a file just below its eps is refused by both, one just above
+    it loads in both."""
+    margin = learned_p_model.stability_margin_
+    for factor, ok in ((1 + 1e-10, False), (1 - 1e-10, True)):
+        d = _json_round_trip(to_dict(learned_p_model))
+        d["hyperparameters"]["eps"] = margin * factor
+        if ok:
+            check_policy(d)
+            assert from_dict(d).stability_margin_ == pytest.approx(margin, rel=1e-12)
+        else:
+            for read in (check_policy, from_dict):
+                with pytest.raises(ValueError, match=r"policy\['A'\] violates"):
+                    read(d)

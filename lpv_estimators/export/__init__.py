@@ -160,14 +160,12 @@ import numpy as np
 from sklearn.utils._param_validation import InvalidParameterError, validate_parameter_constraints
 from sklearn.utils.validation import check_is_fitted
 
-from ..policy.lyapunov import LyapunovConstraint
 from ..policy.fitted import MixturePolicy, SequencePolicy, scheduling_mode
 from ..policy.evaluator import SequenceController, mixture_velocity, scheduling_vector
-from ..policy.lyapunov import whitened_margins
 from ..policy.schema import (
     EQ_TOL, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
-    READABLE_VERSIONS, ROUNDING, SCHEMA, SCHEMA_VERSION, check_policy, check_schema,
-    check_warp_certificate, float_array,
+    READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, check_block_certificate, check_policy,
+    check_schema, float_array,
 )
 from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.warped import WarpedPolicy
@@ -357,33 +355,6 @@ def _fixed_attractor(value, n):
     raise ValueError(f"{field} must be null or a list of n_state = {n} finite numbers.")
 
 
-def _checked_margin(block, n, eps, version):
-    """Re-verify ``A_c^T P + P A_c >= (eps / time_scale) P`` exactly (no repair).
-
-    The margin is computed as the estimators compute it (``LyapunovConstraint``),
-    so a policy that loads is one that ``from_policy`` accepts. A margin
-    within rounding of zero (``1e-12`` of the largest eigenvalue of the
-    whitened ``N + N^T``) certifies nothing and is rejected too.
-    """
-    where = block["where"]
-    P = block.get("lyapunov_matrix")
-    P = np.eye(n) if P is None else P
-    time_scale = block["time_scale"]
-    margin = float(LyapunovConstraint(P).margin(block["A"]).min()) * time_scale
-    scale = float(np.max(np.abs(whitened_margins(block["A"], P)))) * time_scale
-    if not (margin >= eps and margin > ROUNDING * scale):
-        form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
-                if version == 1 and "lyapunov_matrix" not in block
-                else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
-        scaled = "" if time_scale == 1.0 else f" (time_scale {time_scale:.6g})"
-        raise ValueError(
-            f"{where}['A'] violates the stability certificate {form}: margin {margin:.6g}"
-            f"{scaled} < eps = {eps:.6g}. Exported policies are verified, not repaired, "
-            "on load."
-        )
-    return margin
-
-
 def _check_consistency(cls, params, checked):
     """The policy's arrays agree with the hyperparameters that produced them."""
     name = cls.__name__
@@ -444,9 +415,7 @@ def _validated(d):
     # every block's certificate A_c^T P + P A_c >= (eps / time_scale) P is
     # verified before anything is built (no repair on load)
     for block in checked["blocks"]:
-        _checked_margin(block, checked["n_state"], eps, checked["version"])
-        if "warp" in block:
-            check_warp_certificate(block["warp"], block["where"])
+        check_block_certificate(block, checked["n_state"], eps)
     _check_consistency(cls, params, checked)
     return cls, params, checked
 

@@ -25,7 +25,8 @@ asks the same object.
 import numpy as np
 
 __all__ = [
-    "LyapunovConstraint", "ROUNDING", "StabilityRepairError", "lyapunov_value",
+    "LyapunovConstraint", "ROUNDING", "StabilityRepairError", "check_certificate",
+    "lyapunov_value",
     "lyapunov_whitening",
     "make_symmetric_part_definite", "symmetric_margin", "whitened_margins",
 ]
@@ -66,6 +67,43 @@ def lyapunov_value(d, P):
     array([13.])
     """
     return np.einsum("ij,jk,ik->i", d, P, d)
+
+
+def check_certificate(A, P, eps, *, time_scale=1.0, where="policy", form=None):
+    """The one certificate check, of a fit and of a policy read from a file.
+
+    ``A_c^T P + P A_c >= (eps / time_scale) P`` for every ``c``, computed as
+    the estimators compute it (:meth:`LyapunovConstraint.margin`, times
+    ``time_scale``), exactly, with a margin above rounding: more than
+    :data:`ROUNDING` of the largest eigenvalue of the whitened ``N + N^T``.
+    Nothing is repaired.
+
+    Parameters
+    ----------
+    A : ndarray of shape (C, n, n)
+    P : ndarray of shape (n, n) or None
+        None: the identity (the paper's form).
+    eps : float
+    time_scale : float
+    where, form : str
+        How the error names the matrices and the inequality.
+
+    Returns
+    -------
+    float
+        The dimensionless margin.
+    """
+    n = A.shape[-1]
+    P = np.eye(n) if P is None else P
+    margin = float(LyapunovConstraint(P).margin(A).min()) * time_scale
+    scale = float(np.max(np.abs(whitened_margins(A, P)))) * time_scale
+    if not (margin >= eps and margin > ROUNDING * scale):
+        form = form or f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']"
+        scaled = "" if time_scale == 1.0 else f" (time_scale {time_scale:.6g})"
+        raise ValueError(
+            f"{where}['A'] violates the stability certificate {form}: margin {margin:.6g}"
+            f"{scaled} < eps = {eps:.6g}. Policies are verified, not repaired.")
+    return margin
 
 
 def whitened_margins(A, P):

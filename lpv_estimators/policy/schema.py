@@ -19,14 +19,15 @@ import math
 
 import numpy as np
 
-from .lyapunov import ROUNDING, whitened_margins
+from .lyapunov import ROUNDING, check_certificate
 from .sequence import transition_matrix
 from .warp import STEP_BOUND, TranslationWarp
 
 __all__ = [
     "EQ_TOL", "MAX_ALPHA", "MAX_COMPONENTS", "MAX_FEATURES", "MAX_NUMBERS", "MAX_STATE",
     "MAX_SUBTASKS", "MAX_WARP_STEPS", "READABLE_VERSIONS", "ROUNDING", "SCHEMA",
-    "SCHEMA_VERSION", "check_policy", "check_schema", "check_warp_certificate", "float_array",
+    "SCHEMA_VERSION", "check_block_certificate", "check_policy", "check_schema",
+    "check_warp_certificate", "float_array",
 ]
 
 #: The ``"schema"`` of every exported policy.
@@ -65,7 +66,6 @@ _SUM_TOL = 1e-9           # weights, startprob: |sum - 1| <= 1e-9
 _SYM_TOL = 1e-9           # |M - M^T| <= 1e-9 max |M|, per matrix
 EQ_TOL = 1e-9             # termination means vs attractors
 _MAX_CONDITION = 1e12     # lambda_max(P) / lambda_min(P): beyond it, no certificate
-_CERT_TOL = 1e-9          # the evaluator's certificate check, relative (from_dict: exact)
 
 
 def _name(where, key):
@@ -340,18 +340,17 @@ def _check_block(block, where, estimator, n, m, C):
     return out
 
 
-def _check_certificate(block, n, eps):
-    """``A_c^T P + P A_c >= (eps / time_scale) P`` for every ``c``, to rounding."""
+def check_block_certificate(block, n, eps):
+    """``A_c^T P + P A_c >= (eps / time_scale) P`` for every ``c``, and the warp's bounds.
+
+    :func:`~lpv_estimators.policy.lyapunov.check_certificate`, the check of
+    every fit: the evaluator and ``from_dict`` accept the same files.
+    """
     where = block["where"]
-    P = block.get("lyapunov_matrix", np.eye(n))
-    w = whitened_margins(block["A"], P) * block["time_scale"]
-    margin, scale = float(w[:, 0].min()), float(np.max(np.abs(w)))
-    if not (margin >= eps - _CERT_TOL * max(eps, scale) and margin > ROUNDING * scale):
-        form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
-                if "lyapunov_matrix" not in block
-                else f"A_c^T P + P A_c >= eps P with P = {where}['lyapunov_matrix']")
-        raise ValueError(f"{where}['A'] violates the stability certificate {form}: margin "
-                         f"{margin:.6g} < eps = {eps:.6g}.")
+    form = ("A_c + A_c^T >= eps I (schema version 1: P = I)"
+            if "lyapunov_matrix" not in block else None)
+    margin = check_certificate(block["A"], block.get("lyapunov_matrix"), eps,
+                               time_scale=block["time_scale"], where=where, form=form)
     if "warp" in block:
         check_warp_certificate(block["warp"], where)
     return margin
@@ -438,7 +437,7 @@ def check_policy(policy, *, certificate=True):
         out["simulation"] = _check_simulation(policy["simulation"])
     if certificate:
         for block in blocks:
-            _check_certificate(block, n, eps)
+            check_block_certificate(block, n, eps)
     return out
 
 
