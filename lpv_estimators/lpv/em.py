@@ -517,7 +517,8 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
         search = memory.lyapunov_search
         if search is None:
             search = memory.lyapunov_search = LyapunovSearch()
-        if memory.attractor_shift > _RESET_SHIFT * settings.attractor_tol:
+        if settings.fixed_attractor is None and (
+                memory.attractor_shift > _RESET_SHIFT * settings.attractor_tol):
             search.settled = False  # the objective has moved with the attractor
         if not search.settled:
             lyapunov_matrix, refined = _lyapunov_refinement(
