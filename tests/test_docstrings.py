@@ -191,3 +191,13 @@ def test_cross_references_name_existing_objects():
             if not any(_resolves(c) for c in candidates):
                 stale.append(f"{name}: {target}")
     assert not stale, "stale cross-references:\n" + "\n".join(stale)
+
+
+def test_export_docstring_names_no_stale_versions():
+    """The file format's docstring quotes no package version and no hard-coded list of the
+    versions it reads (issue 35): both come from the code."""
+    import lpv_estimators.export as export
+
+    doc = export.__doc__
+    assert "0.1.0" not in doc and "reads 1 and 2" not in doc
+    assert f'"schema_version": {export.SCHEMA_VERSION}' in doc

@@ -18,7 +18,7 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
       "schema": "lpv-estimators/policy",
       "schema_version": 3,
       "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer",
-      "package_version": "0.1.0",
+      "package_version": "<the writer's lpv_estimators.__version__>",
       "n_state": n,                # state dimension (first n columns of X)
       "n_features_in": p,          # columns of X
       "scheduling": "state" | "extra_columns" | "all_columns",   # what alpha is
@@ -89,7 +89,8 @@ subtask of a sequence) has ``"lyapunov_matrix"``, and the constraint on
 ``"A"`` is ``A_c^T P + P A_c >= eps P`` instead of ``A_c + A_c^T >= eps I``.
 A version-1 file has no ``"lyapunov_matrix"``; it is read with ``P = I``,
 which is exactly its version-1 meaning. A reader must reject a
-``schema_version`` it does not know (this one reads 1 and 2); additions that
+``schema_version`` it does not know (this one reads those in
+:data:`~lpv_estimators.policy.schema.READABLE_VERSIONS`); additions that
 keep the meaning of every existing field do not change the version.
 
 Reading untrusted files
