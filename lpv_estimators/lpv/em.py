@@ -391,16 +391,15 @@ def _inverse_noise_scale(state, velocity, attractor, settings, use_distance):
 _RESET_SHIFT = 10.0  # an attractor step this many attractor_tol re-opens a settled P search
 
 
-def _lyapunov_refinement(moments, M, v, params, settings, memory, P):
+def _lyapunov_refinement(moments, M, v, noise_prec, params, settings, memory, P):
     """The likelihood refinement of ``P`` (:func:`~lpv_estimators.lpv.lyapunov_step.refine_lyapunov`).
 
     One line-searched step from ``P`` on the constrained forward M-step's
-    fit at the current attractor (``moments``: ``(S_dd, S_vd, S_vv)``).
-    Returns the new ``P`` and ``(A, cuts)``, the forward M-step solved under
-    it.
+    fit at the current attractor (``moments``: ``(S_dd, S_vd, S_vv)``;
+    ``noise_prec``: the noise precisions that M-step weighs by). Returns the
+    new ``P`` and ``(A, cuts)``, the forward M-step solved under it.
     """
     search = memory.lyapunov_search
-    noise_prec = np.linalg.inv(params.noise_covariances)
     diagnostics = memory.diagnostics
     n_samples = M[:, 0, 0].sum()
 
@@ -522,7 +521,8 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
             search.settled = False  # the objective has moved with the attractor
         if not search.settled:
             lyapunov_matrix, refined = _lyapunov_refinement(
-                (sdd, svd, M[:, v, v]), M, v, params, settings, memory, lyapunov_matrix)
+                (sdd, svd, M[:, v, v]), M, v, noise_prec, params, settings, memory,
+                lyapunov_matrix)
             constraint = LyapunovConstraint(lyapunov_matrix)
     if refined is not None:
         # the refinement solved this very problem (same moments, P and noise)
