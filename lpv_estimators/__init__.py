@@ -13,8 +13,8 @@ import importlib
 from ._compat import install as _install_renamed_modules
 
 __all__ = [
-    "HMMLPVSequencer", "QPSolverError", "SEDSRegressor", "StableLPVRegressor",
-    "estimate_n_subtasks",
+    "HMMLPVSequencer", "PoseLPVRegressor", "QPSolverError", "SEDSRegressor",
+    "StableLPVRegressor", "estimate_n_subtasks", "pose_velocities",
 ]
 __version__ = "0.2.0"
 
@@ -25,6 +25,8 @@ _HOMES = {
     "SEDSRegressor": ".seds.estimator",
     "QPSolverError": "._core.stable_qp",
     "estimate_n_subtasks": ".hmm.stops",
+    "PoseLPVRegressor": ".pose.estimator",
+    "pose_velocities": ".pose.velocities",
 }
 
 _install_renamed_modules(__name__)

@@ -31,6 +31,7 @@ MAY_IMPORT = {
     "lpv": {"_core", "policy", "metrics"},
     "seds": {"_core", "policy"},
     "hmm": {"lpv", "_core", "policy"},
+    "pose": {"lpv", "_core", "policy"},
     "export": {"lpv", "hmm", "seds", "_core", "policy"},
     "plotting": {"policy"},
 }

@@ -9,7 +9,7 @@ import warnings
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
+from lpv_estimators import HMMLPVSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor
 
 SCORE_SAMPLES_NEEDS_Y = (
     "score_samples(X, y) is the conditional log-likelihood of [alpha; xi_dot] "
@@ -41,6 +41,13 @@ TOO_FEW_SAMPLES = (
     "refuses with a ValueError that says how many it needs; the same check passes with "
     "the smaller configurations above."
 )
+POSE_DATA = (
+    "PoseLPVRegressor learns poses: X must have 7 columns (a position and a unit "
+    "quaternion) and y 6 (a twist); the check's random X of other widths is refused with "
+    "a ValueError that says so. The same property is tested on pose data in test_pose.py "
+    "(fit returns self, n_features_in_, dtypes, read-only input, idempotence, pickling, "
+    "NaN, parameters left unchanged, GridSearchCV)."
+)
 _SEDS_MULTI_COLUMN_CHECKS = [
     "check_fit_score_takes_y", "check_estimators_overwrite_params",
     "check_dont_overwrite_parameters", "check_estimators_fit_returns_self",
@@ -57,6 +64,10 @@ _SEDS_MULTI_COLUMN_CHECKS = [
 
 
 def _expected_failed_checks(estimator):
+    if isinstance(estimator, PoseLPVRegressor):
+        return dict.fromkeys(_SEDS_MULTI_COLUMN_CHECKS + [
+            "check_regressors_no_decision_function", "check_positive_only_tag_during_fit",
+            "check_regressor_multioutput"], POSE_DATA)
     if isinstance(estimator, SEDSRegressor):
         failed = dict.fromkeys(_SEDS_MULTI_COLUMN_CHECKS, QUASI_LPV_ONLY)
         failed["check_regressors_no_decision_function"] = (
@@ -97,6 +108,7 @@ def _expected_failed_checks(estimator):
         SEDSRegressor(),
         HMMLPVSequencer(),
         HMMLPVSequencer(topology="periodic", random_state=0),
+        PoseLPVRegressor(),
         # small enough for every check's data (10-11 samples)
         StableLPVRegressor(n_components=2, max_iter=20, random_state=0),
         SEDSRegressor(n_components=2, max_iter=20, random_state=0),

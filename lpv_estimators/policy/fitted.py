@@ -163,13 +163,18 @@ class MixturePolicy:
         return mixture.velocity_and_log_density(state, alpha, self.attractor, self.A,
                                                 *self._gaussians())
 
-    def velocity_at(self, state):
-        """Eq. 6 at one quasi-LPV state, without validation (control loops)."""
+    def velocity_at(self, state, alpha=None):
+        """Eq. 6 at one state, without validation (control loops).
+
+        ``alpha`` None for a quasi-LPV policy; the scheduling parameters of
+        the state otherwise.
+        """
         arrays = (self.attractor, self.A, self.weights, self.means, self.precisions_chol)
         prepared = self.__dict__.get("_prepared_one")
         if prepared is None or any(a is not b for a, b in zip(prepared[-1], arrays)):
-            prepared = self._prepared_one = mixture.prepare_one(*arrays)
-        return mixture.velocity_one(state, prepared)
+            prepared = self._prepared_one = mixture.prepare_one(
+                *arrays, quasi_lpv=self.is_quasi_lpv)
+        return mixture.velocity_one(state, prepared, alpha)
 
     def lyapunov_value(self, state):
         """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""

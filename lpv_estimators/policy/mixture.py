@@ -121,38 +121,42 @@ def log_normalizers(weights, precisions_chol):
     return np.log(weights) + log_det - 0.5 * m * np.log(2 * np.pi)
 
 
-def prepare_one(attractor, A, weights, means, precisions_chol):
+def prepare_one(attractor, A, weights, means, precisions_chol, *, quasi_lpv=True):
     """The arrays :func:`velocity_one` takes, formed once per mixture.
 
-    Plain arrays and Python floats (planar states take a path with the
-    coordinates unrolled); the mixture's arrays come last.
+    Plain arrays and Python floats (planar quasi-LPV states take a path with
+    the coordinates unrolled); the mixture's arrays come last. With
+    ``quasi_lpv=False`` the activations are of a separate ``alpha``.
     """
     C, n = A.shape[:2]
     arrays = (attractor, A, weights, means, precisions_chol)
-    if n == 2:
+    if n == 2 and quasi_lpv:
         log_norm = log_normalizers(weights, precisions_chol)
         components = [tuple(map(float, (*mu, *p.ravel(), ln, *a.ravel())))
                       for mu, p, ln, a in zip(means, precisions_chol, log_norm, A)]
         return ("planar", components, float(attractor[0]), float(attractor[1]), arrays)
     stacked, shift, log_norm, dynamics = _prepared_arrays(A, weights, means, precisions_chol)
-    return ("general", stacked, shift.ravel(), log_norm, dynamics.T, (C, n), arrays)
+    return ("general", stacked, shift.ravel(), log_norm, dynamics.T,
+            (C, means.shape[1]), (C, n), arrays)
 
 
-def velocity_one(state, prepared):
-    """Eq. 6 at one quasi-LPV state (n,), the single-state fast path of a control loop.
+def velocity_one(state, prepared, alpha=None):
+    """Eq. 6 at one state (n,), the single-state fast path of a control loop.
 
     ``prepared`` is :func:`prepare_one` of the mixture; a call is then a
     handful of small array operations (planar states: Python floats, which
-    are faster still at this size). Far from every component, or where a local
-    velocity overflowed, it falls back on :func:`velocity`.
+    are faster still at this size). ``alpha`` None: quasi-LPV (the
+    activations are of the state); otherwise the mixture must have been
+    prepared with ``quasi_lpv=False``. Far from every component, or where a
+    local velocity overflowed, it falls back on :func:`velocity`.
     """
     if prepared[0] == "planar":
         v = _velocity_planar(state, *prepared[1:4])
         if v is not None:
             return v
     else:
-        _, stacked, shift, log_norm, dynamics, shape, (attractor, *_) = prepared
-        white = (state @ stacked - shift).reshape(shape)
+        _, stacked, shift, log_norm, dynamics, gate_shape, shape, (attractor, *_) = prepared
+        white = ((state if alpha is None else alpha) @ stacked - shift).reshape(gate_shape)
         log_p = log_norm - 0.5 * np.einsum("ck,ck->c", white, white)
         top = log_p.max()
         if top > -np.inf:  # else far from every component: see activation_logs
@@ -162,7 +166,8 @@ def velocity_one(state, prepared):
             # mixed), which only states near the largest float can do
             if np.isfinite(v.sum()):
                 return v
-    return velocity(state[None], state[None], *prepared[-1])[0]
+    alpha = state if alpha is None else alpha
+    return velocity(state[None], alpha[None], *prepared[-1])[0]
 
 
 def _velocity_planar(state, components, a0, a1):
@@ -191,8 +196,8 @@ def _velocity_planar(state, components, a0, a1):
 
 def _prepared_arrays(A, weights, means, precisions_chol):
     """The stacked factors, their shifts, :func:`log_normalizers` and the stacked ``A_c``."""
-    C, n = A.shape[:2]
-    stacked = np.swapaxes(precisions_chol, 0, 1).reshape(n, C * n)
+    C, n, m = A.shape[0], A.shape[1], precisions_chol.shape[1]
+    stacked = np.swapaxes(precisions_chol, 0, 1).reshape(m, C * m)
     shift = np.einsum("cj,cjk->ck", means, precisions_chol)
     return stacked, shift, log_normalizers(weights, precisions_chol), A.reshape(C * n, n).T
 

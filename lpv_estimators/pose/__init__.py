@@ -1,0 +1,1 @@
+"""Pose policies: position and orientation (``PoseLPVRegressor``, ``pose_velocities``)."""
