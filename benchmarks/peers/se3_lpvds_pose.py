@@ -150,7 +150,8 @@ def _pose(p, q):
     return np.concatenate([np.ravel(p), q.as_quat()])
 
 
-def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_size=None):
+def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_size=None,
+                    starts=None, n_steps=0):
     """Fit se3_lpvds on pose demonstrations and roll it out from each demo's start.
 
     Parameters
@@ -166,6 +167,9 @@ def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_s
         ``K_init`` of ``se3_class`` (components of its Bayesian GMM).
     step_size : float, optional
         Integration step of ``_step``; default the data's mean sampling interval.
+    starts : ndarray of shape (k, 7), optional
+        Further start poses (scalar-last), each rolled out for ``n_steps``.
+    n_steps : int, default=0
 
     Returns
     -------
@@ -178,7 +182,8 @@ def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_s
         median seconds of one ``_step`` call over 200 calls integrated from the
         first demo's start. Also ``K`` (number of components kept),
         ``solver_status`` (the three cvxpy statuses) and ``warnings``
-        (messages raised during fit and rollouts).
+        (messages raised during fit and rollouts); ``start_rollouts`` : ndarray
+        (k, n_steps + 1, 7) from ``starts`` (None without).
 
     Notes
     -----
@@ -209,15 +214,19 @@ def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_s
         model.begin()
         fit_time = time.perf_counter() - t0
 
-        rollouts = []
-        for p_demo, q_demo in zip(p_list, q_list):
-            p, q = p_demo[:1], q_demo[0]
-            path = np.empty((len(p_demo), 7))
+        def rollout(p, q, length):
+            path = np.empty((length, 7))
             path[0] = _pose(p, q)
-            for i in range(1, len(p_demo)):
+            for i in range(1, length):
                 p, q, *_ = model._step(p, q, step)
                 path[i] = _pose(p, q)
-            rollouts.append(path)
+            return path
+
+        rollouts = [rollout(p_demo[:1], q_demo[0], len(p_demo))
+                    for p_demo, q_demo in zip(p_list, q_list)]
+        start_rollouts = None if starts is None else np.array([
+            rollout(np.asarray(x[:3], dtype=float)[None], R.from_quat(x[3:]), n_steps + 1)
+            for x in np.asarray(starts, dtype=float)])
 
         p, q = p_list[0][:1], q_list[0][0]
         durations = np.empty(N_TIMED_STEPS)
@@ -228,6 +237,7 @@ def fit_and_rollout(repo_dir, positions, quaternions, times, *, k_init=4, step_s
 
     return dict(fit_time=fit_time, rollouts=rollouts, goal=_pose(p_att, q_att),
                 velocity_time=float(np.median(durations)), K=int(model.K),
+                start_rollouts=start_rollouts,
                 solver_status=statuses, warnings=sorted(set(caught)))
 
 

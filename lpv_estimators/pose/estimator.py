@@ -212,6 +212,9 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 ahead = self._fit_orientation(rest, positions, quaternions, Y[:, 3:],
                                               sequence_ids, common, learn_goal=True)
             goal_quaternion = quaternion_multiply(rest, rotation_exp(ahead.attractor_))
+            # the final fit starts from the first one's responsibilities (the chart moved
+            # by the small rotation between the two goals)
+            common = dict(common, warm_start=ahead)
         orientation = self._fit_orientation(goal_quaternion, positions, quaternions, Y[:, 3:],
                                             sequence_ids, common)
         policy = PosePolicy(position.policy_, orientation.policy_, goal_quaternion,
@@ -231,11 +234,18 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             raise ValueError("The angular velocities in y are all zero: there is no "
                              "orientation motion to learn; fit StableLPVRegressor on the "
                              "positions.")
-        orientation = StableLPVRegressor(
-            attractor=None if learn_goal else np.zeros(3), lyapunov=self.orientation_lyapunov,
-            scheduling="auto" if self.scheduling == "position" else "all", **common)
+        common = dict(common)
+        orientation = common.pop("warm_start", None)
+        settings = dict(attractor=None if learn_goal else np.zeros(3),
+                        lyapunov=self.orientation_lyapunov,
+                        scheduling="auto" if self.scheduling == "position" else "all", **common)
+        if orientation is None:
+            orientation = StableLPVRegressor(**settings)
+        else:
+            orientation.set_params(warm_start=True, **settings)
         with _quiet_pauses():
-            return orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
+            orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
+        return orientation.set_params(warm_start=False)
 
     def _publish_pose(self, policy, position, orientation):
         margin = policy.margin()
