@@ -16,8 +16,9 @@ se3_lpvds as the first demonstration's last pose, as its pipeline does):
   (median over demos of the position DTW, mm) and ``angle_deg`` (median over
   demos of the median geodesic angle between rollout and demo at equal time);
 * **arrival**: from the demo starts and from 5 random starts 150 mm and
-  170 degrees from the goal, 3 demo durations: ``home`` = rollouts within 2 mm
-  and 1 degree of the model's goal;
+  170 degrees from the goal, 3 demo durations: ``home_demos`` and
+  ``home_random`` count the rollouts within 2 mm and 1 degree of the model's
+  goal (``worst_mm``, ``worst_deg``: the farthest);
 * ``goal_mm`` / ``goal_deg``: the learned goal against the demos' common end;
   ``fit_s`` (median of ``--repeats`` fits), ``twist_us`` (one ``velocity_at``;
   theirs: one ``_step``), ``certified`` (ours: both LMIs, checked here).
@@ -66,17 +67,17 @@ LASA_POSE_SHAPES = ("CShape", "GShape", "Sshape", "Angle")
 LASA_TURN = np.radians(120) * np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
 
 
-def clfd_tasks(folder, every=4):
+def clfd_tasks(folder, names=CLFD_TASKS, every=4):
     """``(name, demos, times, mm_per_unit)``: demos are (T, 7) pose arrays (cm)."""
-    for name in CLFD_TASKS:
+    for name in names:
         positions, quaternions, times = preprocess_clfd(np.load(Path(folder) / f"{name}.npy"),
                                                         every=every)
         yield name, [np.hstack(pq) for pq in zip(positions, quaternions)], times, 10.0
 
 
-def lasa_pose_tasks(every=4):
+def lasa_pose_tasks(names=LASA_POSE_SHAPES, every=4):
     """LASA positions on the plane z = 0; the tool turns as the remaining path shrinks."""
-    for name in LASA_POSE_SHAPES:
+    for name in names:
         lasa = load_lasa(name, subsample=every)
         demos, times = [], []
         for k in np.unique(lasa.sequence_ids):
@@ -108,9 +109,11 @@ def path_metrics(demos, rollouts, long_rollouts, goal, end, mm_per_unit):
     mm = mm_per_unit * np.linalg.norm(last[:, :3] - goal[:3], axis=1)
     deg = np.degrees(quaternion_angle(last[:, 3:], goal[3:]))
     home = (mm <= HOME_MM) & (deg <= HOME_DEG)
+    n = len(demos)  # the demos' starts first, then the random ones
     return dict(dtw_mm=statistics.median(dtw), angle_deg=statistics.median(angle),
-                home=f"{int(home.sum())}/{len(home)}", worst_mm=float(np.max(mm)),
-                worst_deg=float(np.max(deg)),
+                home_demos=f"{int(home[:n].sum())}/{n}",
+                home_random=f"{int(home[n:].sum())}/{len(home) - n}",
+                worst_mm=float(np.max(mm)), worst_deg=float(np.max(deg)),
                 goal_mm=mm_per_unit * float(np.linalg.norm(goal[:3] - end[:3])),
                 goal_deg=float(np.degrees(quaternion_angle(goal[3:], end[3:]))))
 
@@ -177,8 +180,8 @@ def run_peer(repo, name, demos, times, mm_per_unit, repeats, rng_seed):
     return row, first["rollouts"]
 
 
-COLUMNS = ("task", "method", "fit_s", "dtw_mm", "angle_deg", "home", "worst_mm", "worst_deg",
-           "goal_mm", "goal_deg", "twist_us", "certified")
+COLUMNS = ("task", "method", "fit_s", "dtw_mm", "angle_deg", "home_demos", "home_random",
+           "worst_mm", "worst_deg", "goal_mm", "goal_deg", "twist_us", "certified")
 
 
 def write_table(rows, out):
@@ -247,7 +250,8 @@ def build_parser():
     parser.add_argument("--clfd", type=Path, help="se3_lpvds's dataset/clfd folder")
     parser.add_argument("--se3-lpvds", type=Path, help="a checkout of SunannnSun/se3_lpvds")
     parser.add_argument("--repeats", type=int, default=3, help="fits per task (median time)")
-    parser.add_argument("--tasks", nargs="*", help="a subset of the task names")
+    parser.add_argument("--tasks", nargs="*",
+                        help="a subset of the tasks (clfd names, or LASA shapes)")
     parser.add_argument("--out", type=Path, default=Path("pose_tasks_results"))
     return parser
 
@@ -255,9 +259,10 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    tasks = list(clfd_tasks(args.clfd) if args.clfd else lasa_pose_tasks())
-    if args.tasks:
-        tasks = [t for t in tasks if t[0] in args.tasks or t[0].split()[-1] in args.tasks]
+    if args.clfd:
+        tasks = clfd_tasks(args.clfd, [t for t in CLFD_TASKS if t in (args.tasks or CLFD_TASKS)])
+    else:
+        tasks = lasa_pose_tasks(args.tasks or LASA_POSE_SHAPES)
     rows, figure = [], None
     for k, task in enumerate(tasks):
         row, ours, model = run_ours(*task, args.repeats, rng_seed=k)
@@ -268,7 +273,7 @@ def main(argv=None):
             rows.append(peer_row)
         print(f"{task[0]}: " + ", ".join(
             f"{r['method']} DTW {r['dtw_mm']:.0f} mm, angle {r['angle_deg']:.2f} deg, "
-            f"home {r['home']}, fit {r['fit_s']:.2f} s" for r in rows[-(1 + (peer is not None)):]),
+            f"home {r['home_demos']} + {r['home_random']}, fit {r['fit_s']:.2f} s" for r in rows[-(1 + (peer is not None)):]),
             flush=True)
         if figure is None:
             figure = (task, ours, peer, model)

@@ -352,3 +352,31 @@ def test_dimension_scaling_ceiling_and_lyapunov_agreement():
     X_new, _, _, _ = bench.make_system(2, "quadratic", n_demos=1, n_samples=3,
                                        return_lyapunov=True)
     np.testing.assert_array_equal(X_old, X_new)
+
+
+def test_pose_tasks_one_lasa_shape_and_a_clfd_file(tmp_path, capsys):
+    """A LASA pose task, and a clfd-style file (scalar-first quaternions) of a known system."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    module = load_benchmark("pose_tasks.py")
+    rows = module.main(["--tasks", "Sshape", "--repeats", "1", "--out", str(tmp_path)])
+    assert [r["task"] for r in rows] == ["LASA Sshape"]
+    assert rows[0]["certified"] and rows[0]["goal_mm"] < 3.0
+    assert (tmp_path / "pose_tasks.png").is_file()
+    t = np.linspace(0, 10, 1000, endpoint=False)[:, None]
+    rng = np.random.default_rng(0)
+    demos = []
+    for _ in range(3):  # every demo decays to the same pose: position in cm
+        p = 30.0 + np.exp(-0.6 * t) * rng.uniform(-20, 20, 3)
+        q = Rotation.from_rotvec(np.exp(-0.6 * t) * rng.uniform(-1, 1, 3)).as_quat()
+        demos.append(np.hstack([p, q[:, [3, 0, 1, 2]]]))
+    folder = tmp_path / "clfd"
+    folder.mkdir()
+    np.save(folder / "pouring.npy", np.array(demos))
+    rows = module.main(["--clfd", str(folder), "--tasks", "pouring", "--repeats", "1",
+                        "--out", str(tmp_path)])
+    assert rows[0]["home_demos"] == "3/3" and rows[0]["certified"]
+    assert rows[0]["home_random"].endswith("/5")
+    assert rows[0]["goal_mm"] < 3.0 and rows[0]["goal_deg"] < 2.0
+    assert f"wrote {tmp_path}" in capsys.readouterr().out

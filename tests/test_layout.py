@@ -32,7 +32,7 @@ MAY_IMPORT = {
     "seds": {"_core", "policy"},
     "hmm": {"lpv", "_core", "policy"},
     "pose": {"lpv", "_core", "policy"},
-    "export": {"lpv", "hmm", "seds", "_core", "policy"},
+    "export": {"lpv", "hmm", "seds", "pose", "_core", "policy"},
     "plotting": {"policy"},
 }
 TOP_LEVEL = {"__init__", "_compat"}  # the public names and the old module paths

@@ -273,7 +273,9 @@ def test_determinism_pickle_and_grid_search(known_system):
         est = PoseLPVRegressor(random_state=0).set_fit_request(sequence_ids="groups")
         search = GridSearchCV(est, {"n_components": [1, 3]}, cv=GroupKFold(3))
         search.fit(X, y, groups=ids)
-    assert search.best_params_["n_components"] == 3
+    # the demonstrated system is linear in both parts: one component generalizes best
+    assert search.best_params_["n_components"] == 1
+    assert search.cv_results_["split2_test_score"][0] > 0.95
     assert search.best_estimator_.stability_margin_ >= 0.05
 
 
@@ -367,3 +369,52 @@ def test_the_estimator_contract_on_pose_data(known_system):
     from sklearn.exceptions import NotFittedError
     with pytest.raises(NotFittedError):
         PoseLPVRegressor().predict(X[:5])
+
+
+def test_export_round_trip_and_the_numpy_evaluator(known_system, tmp_path):
+    import copy
+    import json
+
+    from lpv_estimators.export import from_dict, load_json, policy_velocity, save_json, to_dict
+    from lpv_estimators.policy.evaluator import pose_twist
+
+    model, X, y, ids = known_system
+    d = json.loads(json.dumps(to_dict(model)))
+    assert d["estimator"] == "PoseLPVRegressor" and d["scheduling"] == "position"
+    assert np.array_equal(from_dict(d).predict(X), model.predict(X))
+    assert np.array_equal(pose_twist(d, X), model.predict(X))
+    assert np.array_equal(policy_velocity(d, X[3]), model.predict(X[3:4])[0])
+    save_json(model, tmp_path / "pose.json")
+    loaded = load_json(tmp_path / "pose.json")
+    assert np.array_equal(loaded.simulate(X[:2], dt=0.01, n_steps=20),
+                          model.simulate(X[:2], dt=0.01, n_steps=20))
+    assert loaded.certified_angle_ == model.certified_angle_
+
+    def broken(change):
+        bad = copy.deepcopy(d)
+        change(bad)
+        return bad
+
+    def unstable(bad):  # one orientation system turned into a growing one
+        bad["policy"]["orientation"]["A"][0] = (-np.eye(3)).tolist()
+
+    def extra_warp(bad):
+        bad["policy"]["orientation"]["warp"] = {"centers": [], "widths": [],
+                                                "displacements": []}
+
+    def not_unit(bad):
+        bad["policy"]["goal_quaternion"] = [0.0, 0.0, 0.0, 2.0]
+
+    def other_goal(bad):
+        bad["hyperparameters"]["attractor"] = [0.0] * 6 + [1.0]
+
+    def old_version(bad):
+        bad["schema_version"] = 2
+
+    for change, match in ((unstable, r"policy\['orientation'\]"), (extra_warp, "warp"),
+                          (not_unit, "unit quaternion"), (other_goal, "fixed"),
+                          (old_version, "version 3")):
+        with pytest.raises(ValueError, match=match):
+            from_dict(broken(change))
+    with pytest.raises(ValueError, match=r"policy\['orientation'\]"):
+        pose_twist(broken(unstable), X)

@@ -17,7 +17,8 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
     {
       "schema": "lpv-estimators/policy",
       "schema_version": 3,
-      "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer",
+      "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer"
+                   | "PoseLPVRegressor",
       "package_version": "<the writer's lpv_estimators.__version__>",
       "n_state": n,                # state dimension (first n columns of X)
       "n_features_in": p,          # columns of X
@@ -26,7 +27,7 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
       "hyperparameters": {...},    # get_params(), JSON-able (rebuilds the estimator)
       "fit_info": {"stability_margin": ..., "lower_bound": ..., "n_iter": ...,
                    "converged": ...},
-      "policy": <mixture block> | <sequence block>,
+      "policy": <mixture block> | <sequence block> | <pose block>,
       "simulation": {...}          # sequence policies only, see below
     }
 
@@ -59,6 +60,16 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
       "termination_covariances": (S, n, n)  Sigma_b,s of eq. 14
       "startprob": (S,)                     initial subtask probabilities
       "transmat": (S, S)                    transition after termination (a_jk)
+
+    pose block (PoseLPVRegressor; n_state = n_features_in = 7, a pose [p, q];
+    "scheduling": "position" | "pose", what the orientation system's alpha is;
+    fit_info without "lower_bound"):
+      "goal_quaternion": (4,)      q*, unit, scalar-last, w >= 0
+      "position": <mixture block>  the position system (3-D, quasi-LPV, may carry a "warp")
+      "orientation": <mixture block>   the system of u = Log(q*^-1 q) (3-D,
+                                   attractor 0, alpha = p (m = 3) or [u, p] (m = 6));
+                                   the twist is v = position(p),
+                                   omega = R(q*) J_l(u) orientation(u, alpha)
 
     simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19):
       "eps_corr": gain of the stabilizing input (1 / time)
@@ -162,7 +173,9 @@ from sklearn.utils._param_validation import InvalidParameterError, validate_para
 from sklearn.utils.validation import check_is_fitted
 
 from ..policy.fitted import MixturePolicy, SequencePolicy, scheduling_mode
-from ..policy.evaluator import SequenceController, mixture_velocity, scheduling_vector
+from ..policy.evaluator import (
+    SequenceController, mixture_velocity, pose_twist, scheduling_vector,
+)
 from ..policy.schema import (
     EQ_TOL, MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
     READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, check_block_certificate, check_policy,
@@ -197,10 +210,11 @@ MAX_BYTES = 64 * 2**20
 def _estimator_classes():
     from ..hmm.estimator import HMMLPVSequencer
     from ..lpv.estimator import StableLPVRegressor
+    from ..pose.estimator import PoseLPVRegressor
     from ..seds.estimator import SEDSRegressor
 
     return {"StableLPVRegressor": StableLPVRegressor, "SEDSRegressor": SEDSRegressor,
-            "HMMLPVSequencer": HMMLPVSequencer}
+            "HMMLPVSequencer": HMMLPVSequencer, "PoseLPVRegressor": PoseLPVRegressor}
 
 
 def _jsonable(value):
@@ -228,7 +242,7 @@ def to_dict(model):
 
     Parameters
     ----------
-    model : StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
+    model : StableLPVRegressor, SEDSRegressor, HMMLPVSequencer or PoseLPVRegressor
         A fitted estimator.
 
     Returns
@@ -265,6 +279,8 @@ def to_dict(model):
             f"to_dict exports {sorted(classes)}, got {type(model).__name__}."
         )
     check_is_fitted(model)
+    if name == "PoseLPVRegressor":
+        return _pose_to_dict(model)
     d = {
         "schema": SCHEMA,
         "schema_version": SCHEMA_VERSION,
@@ -295,6 +311,55 @@ def to_dict(model):
             "switch_tol": DEFAULT_SWITCH_TOL,
         }
     return d
+
+
+def _pose_to_dict(model):
+    """:func:`to_dict` of a ``PoseLPVRegressor``: the goal orientation and two blocks."""
+    d = {
+        "schema": SCHEMA,
+        "schema_version": SCHEMA_VERSION,
+        "estimator": "PoseLPVRegressor",
+        "package_version": _package_version(),
+        "n_state": 7,
+        "n_features_in": 7,
+        "scheduling": model.policy_.scheduling,
+        "output_1d": False,
+        "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()},
+        "fit_info": {"stability_margin": float(model.stability_margin_),
+                     "n_iter": int(model.n_iter_), "converged": bool(model.converged_)},
+        "policy": {"goal_quaternion": model.policy_.goal_quaternion.tolist(),
+                   "position": model.policy_.position.to_dict(),
+                   "orientation": model.policy_.orientation.to_dict()},
+    }
+    if hasattr(model, "feature_names_in_"):
+        d["feature_names_in"] = [str(f) for f in model.feature_names_in_]
+    return d
+
+
+def _pose_from_checked(cls, params, checked, info):
+    """The fitted ``PoseLPVRegressor`` of a validated pose policy."""
+    from ..lpv.estimator import StableLPVRegressor
+    from ..policy.pose import PosePolicy
+
+    position_block, orientation_block = (_policy_block(b) for b in checked["blocks"])
+    kind = WarpedPolicy if "warp" in position_block else MixturePolicy
+    mode = checked["scheduling"]
+    common = {k: params[k] for k in ("n_components", "eps", "max_iter", "tol", "n_init",
+                                     "solver", "random_state")}
+    position = StableLPVRegressor.from_policy(
+        kind.from_dict(position_block, scheduling="state"),
+        params=dict(common, lyapunov=params["lyapunov"], warp=params["warp"]))
+    orientation = StableLPVRegressor.from_policy(
+        MixturePolicy.from_dict(orientation_block, scheduling="extra_columns"
+                                if mode == "position" else "all_columns"),
+        params=dict(common, attractor=np.zeros(3), lyapunov=params["orientation_lyapunov"],
+                    scheduling="auto" if mode == "position" else "all"),
+        n_features_in=6)
+    policy = PosePolicy(position.policy_, orientation.policy_, checked["goal_quaternion"],
+                        mode)
+    return cls(**params)._publish_pose(policy, position, orientation,
+                                       n_iter=int(info["n_iter"]),
+                                       converged=bool(info["converged"]))
 
 
 def _package_version():
@@ -359,6 +424,8 @@ def _fixed_attractor(value, n):
 def _check_consistency(cls, params, checked):
     """The policy's arrays agree with the hyperparameters that produced them."""
     name = cls.__name__
+    if name == "PoseLPVRegressor":
+        return _check_pose_consistency(params, checked)
     n, p, mode = checked["n_state"], checked["n_features_in"], checked["scheduling"]
     if name == "StableLPVRegressor":
         expected = scheduling_mode(params["scheduling"], p, n)
@@ -395,6 +462,36 @@ def _check_consistency(cls, params, checked):
         if checked["simulation"]["eps_corr"] != float(params["eps_corr"]):
             raise ValueError("simulation['eps_corr'] must equal hyperparameters['eps_corr'] "
                              f"= {params['eps_corr']!r}.")
+
+
+def _check_pose_consistency(params, checked):
+    """A pose policy's arrays agree with its hyperparameters."""
+    position, orientation = checked["blocks"]
+    if checked["scheduling"] != params["scheduling"]:
+        raise ValueError(f"scheduling {checked['scheduling']!r} does not match "
+                         f"hyperparameters['scheduling'] = {params['scheduling']!r}.")
+    if ("warp" in position) != (params.get("warp") is not None):
+        raise ValueError("policy['position']['warp'] must be present exactly when "
+                         f"hyperparameters['warp'] is set (it is {params.get('warp')!r}).")
+    if params.get("attractor") is not None:
+        fixed = _fixed_attractor(params["attractor"], 7)
+        goal_position = fixed[:3]
+        if "warp" in position:
+            goal_position = position["warp"].transform(goal_position[None])[0]
+        close = np.abs(position["attractor"] - goal_position) <= EQ_TOL * np.maximum(
+            1.0, np.abs(goal_position))
+        norm = float(np.linalg.norm(fixed[3:]))
+        same = norm > 0 and abs(abs(float(fixed[3:] @ checked["goal_quaternion"])) / norm
+                                - 1.0) <= EQ_TOL
+        if not (np.all(close) and same):
+            raise ValueError("policy['position']['attractor'] and policy['goal_quaternion'] "
+                             "must be the fixed hyperparameters['attractor'] (to "
+                             f"{EQ_TOL:g} relative).")
+    for block in (position, orientation):
+        C = block["weights"].shape[0]
+        if C != params["n_components"]:
+            raise ValueError(f"{block['where']} has {C} components but "
+                             f"hyperparameters['n_components'] = {params['n_components']}.")
 
 
 def _validated(d):
@@ -449,7 +546,7 @@ def from_dict(d):
 
     Returns
     -------
-    StableLPVRegressor, SEDSRegressor or HMMLPVSequencer
+    StableLPVRegressor, SEDSRegressor, HMMLPVSequencer or PoseLPVRegressor
         A fitted estimator.
 
     Raises
@@ -483,6 +580,11 @@ def from_dict(d):
     if params.get("attractor") is not None:
         params["attractor"] = np.array(params["attractor"], dtype=np.float64)
     info = d["fit_info"]
+    if cls.__name__ == "PoseLPVRegressor":
+        model = _pose_from_checked(cls, params, checked, info)
+        if "feature_names_in" in d:
+            model.feature_names_in_ = np.asarray(d["feature_names_in"], dtype=object)
+        return model
     fit_info = dict(lower_bound=float(info["lower_bound"]), n_iter=int(info["n_iter"]),
                     converged=bool(info["converged"]))
     scheduling, output_1d = checked["scheduling"], bool(d["output_1d"])
@@ -683,6 +785,8 @@ def policy_velocity(d, X):
         raise ValueError("policy_velocity evaluates mixture policies; for an "
                          "HMMLPVSequencer use SequenceController.")
     _, _, checked = _validated(d)
+    if d["estimator"] == "PoseLPVRegressor":
+        return pose_twist(d, X)
     n, p = checked["n_state"], checked["n_features_in"]
     try:
         X = np.asarray(X, dtype=float)

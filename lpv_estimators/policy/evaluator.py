@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from .gaussian import cholesky_precisions
+from .pose import pose_twist as _pose_twist
 from .mixture import velocity, velocity_and_log_density
 from .schema import READABLE_VERSIONS, _is_real, _real, check_policy
 from .sequence import (
@@ -47,7 +48,8 @@ from .sequence import (
 )
 from .warp import TranslationWarp
 
-__all__ = ["SequenceController", "lyapunov_matrix", "mixture_velocity", "scheduling_vector"]
+__all__ = ["SequenceController", "lyapunov_matrix", "mixture_velocity", "pose_twist",
+           "scheduling_vector"]
 
 
 def scheduling_vector(policy, features):
@@ -158,6 +160,40 @@ def _warped_velocity(block, x, alpha):
 
     v = warp.pull_back(states, latent)[1]
     return v[0] if np.ndim(x) == 1 else v
+
+
+def pose_twist(policy, poses):
+    """The twist ``[v, omega]`` (world frame) of an exported pose policy.
+
+    Parameters
+    ----------
+    policy : dict
+        An exported ``"PoseLPVRegressor"`` policy (validated here).
+    poses : array-like of shape (7,) or (n_points, 7)
+        Position, then a unit quaternion scalar-last (normalized here).
+
+    Returns
+    -------
+    ndarray of shape (6,) or (n_points, 6)
+    """
+    checked = check_policy(policy)
+    if checked["estimator"] != "PoseLPVRegressor":
+        raise ValueError("pose_twist evaluates PoseLPVRegressor policies; got "
+                         f"{checked['estimator']!r}.")
+    P = np.asarray(poses, dtype=float)
+    rows = np.atleast_2d(P)
+    if rows.ndim != 2 or rows.shape[1] != 7 or not np.all(np.isfinite(rows)):
+        raise ValueError(f"poses must be finite, of shape (7,) or (n_points, 7); got "
+                         f"{P.shape}.")
+    norms = np.linalg.norm(rows[:, 3:], axis=1, keepdims=True)
+    if not np.all(norms > 0):
+        raise ValueError("poses hold a zero quaternion.")
+    position, orientation = checked["blocks"]
+    twist = _pose_twist(rows[:, :3], rows[:, 3:] / norms, checked["goal_quaternion"],
+                        lambda p, _: mixture_velocity(position, p),
+                        lambda u, alpha: mixture_velocity(orientation, u, alpha),
+                        checked["scheduling"])
+    return twist[0] if P.ndim == 1 else twist
 
 
 class SequenceController:

@@ -28,10 +28,26 @@ from .rotations import (
     relative_log_one, rotate, rotation_exp, rotation_log, spatial_velocity_one,
 )
 
-__all__ = ["ORIENTATION_SCHEDULING", "PosePolicy"]
+__all__ = ["ORIENTATION_SCHEDULING", "PosePolicy", "pose_twist"]
 
 #: what the orientation system's activations depend on
 ORIENTATION_SCHEDULING = ("position", "pose")
+
+
+def pose_twist(positions, quaternions, goal_quaternion, position_velocity,
+               orientation_velocity, scheduling="position"):
+    """The twist of the pose policy at rows of poses, shape (n, 6): the cascade above.
+
+    ``position_velocity(p, p)`` and ``orientation_velocity(u, alpha)`` are the
+    two systems' eq. 6 (state, scheduling parameters); the fitted
+    :class:`PosePolicy` and the numpy-only evaluator of exported pose
+    policies both call this.
+    """
+    u = rotation_log(quaternion_multiply(quaternion_conjugate(goal_quaternion), quaternions))
+    alpha = positions if scheduling == "position" else np.hstack([u, positions])
+    u_dot = orientation_velocity(u, alpha)
+    omega = rotate(goal_quaternion, np.einsum("nij,nj->ni", left_jacobian(u), u_dot))
+    return np.hstack([position_velocity(positions, positions), omega])
 
 
 class PosePolicy:
@@ -86,10 +102,8 @@ class PosePolicy:
 
     def twist(self, positions, quaternions):
         """Linear and angular velocity (world frame) at rows of poses, shape (n, 6)."""
-        u = self.tangent(quaternions)
-        v = self.position.velocity(positions, positions)
-        u_dot = self.orientation.velocity(u, self.orientation_alpha(positions, u))
-        return np.hstack([v, self.angular_velocity(u, u_dot)])
+        return pose_twist(positions, quaternions, self.goal_quaternion,
+                          self.position.velocity, self.orientation.velocity, self.scheduling)
 
     def twist_at(self, pose):
         """The twist at one pose ``[p, q]`` of shape (7,), without validation.

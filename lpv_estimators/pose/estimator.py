@@ -219,7 +219,9 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                                             sequence_ids, common)
         policy = PosePolicy(position.policy_, orientation.policy_, goal_quaternion,
                             self.scheduling)
-        return self._publish_pose(policy, position, orientation)
+        return self._publish_pose(policy, position, orientation,
+                                  n_iter=max(position.n_iter_, orientation.n_iter_),
+                                  converged=position.converged_ and orientation.converged_)
 
     def _fit_orientation(self, goal, positions, quaternions, omega, sequence_ids, common,
                          learn_goal=False):
@@ -247,7 +249,8 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
         return orientation.set_params(warm_start=False)
 
-    def _publish_pose(self, policy, position, orientation):
+    def _publish_pose(self, policy, position, orientation, *, n_iter, converged):
+        """Check the pair's certificate, then set every fitted attribute together."""
         margin = policy.margin()
         if not margin >= self.eps:  # each part checked its own; this keeps the pair honest
             raise ValueError(f"The pose policy's certified margin {margin:.6g} is below "
@@ -260,8 +263,8 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         self.orientation_lyapunov_matrix_ = orientation.lyapunov_matrix_
         self.stability_margin_ = margin
         self.certified_angle_ = policy.certified_angle()
-        self.n_iter_ = max(position.n_iter_, orientation.n_iter_)
-        self.converged_ = bool(position.converged_ and orientation.converged_)
+        self.n_iter_ = int(n_iter)
+        self.converged_ = bool(converged)
         self.n_features_in_ = 7
         return self
 
