@@ -3,7 +3,9 @@
 Protocol, per task (defaults of both; the goal pose learned by us, given to
 se3_lpvds as the first demonstration's last pose, as its pipeline does):
 
-* **data**: ``--clfd DIR``: the four RoboTasks9 tasks of se3_lpvds's
+* **data**: ``--kinesthetic FILE`` adds se3_lpvds's ``dataset/demo/all.mat``
+  (a kinesthetic demonstration with time stamps, the rest before the motion
+  cut, every 5th sample); ``--clfd DIR``: the four RoboTasks9 tasks of se3_lpvds's
   ``dataset/clfd`` (9 kinesthetic demos x 1,000 poses, cm), pre-processed as
   its pipeline intends (``peers/se3_lpvds_pose.preprocess_clfd``: positions
   smoothed, every 4th sample, each demo moved to the common end pose);
@@ -41,6 +43,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import csv  # noqa: E402
+import itertools  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -54,7 +57,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from peers.se3_lpvds_pose import CLFD_TASKS, fit_and_rollout, preprocess_clfd  # noqa: E402
 
 from lpv_estimators import PoseLPVRegressor, pose_velocities  # noqa: E402
-from lpv_estimators.datasets import load_lasa  # noqa: E402
+from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
 from lpv_estimators.metrics import dtw_distance  # noqa: E402
 from lpv_estimators.policy.rotations import (  # noqa: E402
     quaternion_angle, quaternion_multiply, rotation_exp,
@@ -88,6 +91,27 @@ def lasa_pose_tasks(names=LASA_POSE_SHAPES, every=4):
             demos.append(np.hstack([p, rotation_exp(remaining[:, None] * LASA_TURN)]))
             times.append(lasa.time[rows] - lasa.time[rows][0])
         yield "LASA " + name, demos, times, 1.0
+
+
+def kinesthetic_task(path, every=5):
+    """se3_lpvds's ``dataset/demo/all.mat``: kinesthetic demonstrations with time stamps (m).
+
+    Every ``every``-th sample (as se3_lpvds's loader); the rest before the motion is cut
+    where the position first leaves the start by 2% of the largest distance it gets from
+    it (the rule of the "Your own demonstrations" page), in positions and orientations.
+    """
+    import scipy.io
+
+    cells = scipy.io.loadmat(path)["data_ee_pose"]
+    demos, times = [], []
+    for k in range(cells.shape[1]):
+        raw = np.asarray(cells[0, k]["pose"][0, 0], dtype=float)
+        p, q, t = 1000.0 * raw[:3].T, raw[3:7].T, raw[-1]
+        away = np.linalg.norm(p - p[0], axis=1)
+        first = int(np.argmax(away > 0.02 * away.max()))
+        demos.append(np.hstack([p, q / np.linalg.norm(q, axis=1, keepdims=True)])[first::every])
+        times.append(t[first::every] - t[first])
+    yield "kinesthetic", demos, times, 1.0
 
 
 def random_starts(goal, mm_per_unit, rng):
@@ -248,6 +272,8 @@ def draw(task, ours, peer, model, out):
 def build_parser():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clfd", type=Path, help="se3_lpvds's dataset/clfd folder")
+    parser.add_argument("--kinesthetic", type=Path,
+                        help="se3_lpvds's dataset/demo/all.mat (added to the tasks)")
     parser.add_argument("--se3-lpvds", type=Path, help="a checkout of SunannnSun/se3_lpvds")
     parser.add_argument("--repeats", type=int, default=3, help="fits per task (median time)")
     parser.add_argument("--tasks", nargs="*",
@@ -262,7 +288,11 @@ def main(argv=None):
     if args.clfd:
         tasks = clfd_tasks(args.clfd, [t for t in CLFD_TASKS if t in (args.tasks or CLFD_TASKS)])
     else:
-        tasks = lasa_pose_tasks(args.tasks or LASA_POSE_SHAPES)
+        shapes = LASA_POSE_SHAPES if args.tasks is None else [
+            t for t in args.tasks if t in lasa_shape_names()]
+        tasks = lasa_pose_tasks(shapes)
+    if args.kinesthetic:
+        tasks = itertools.chain(tasks, kinesthetic_task(args.kinesthetic))
     rows, figure = [], None
     for k, task in enumerate(tasks):
         row, ours, model = run_ours(*task, args.repeats, rng_seed=k)
