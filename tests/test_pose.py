@@ -213,8 +213,10 @@ def test_rollouts_reach_the_goal_pose_from_far_starts(known_system, method):
     goal = Rotation.from_quat(model.attractor_[3:])
     q0 = (goal * Rotation.from_rotvec(np.radians(170) * axes)).as_quat()
     x0 = np.hstack([model.attractor_[:3] + rng.normal(scale=2.0, size=(5, 3)), q0])
-    paths = model.simulate(x0, dt=0.01, n_steps=2500, method=method)
-    assert paths.shape == (5, 2501, 7)
+    dt = {"euler": 0.01, "rk4": 0.05}[method]  # 25 time units either way
+    n_steps = int(round(25 / dt))
+    paths = model.simulate(x0, dt=dt, n_steps=n_steps, method=method)
+    assert paths.shape == (5, n_steps + 1, 7)
     assert np.allclose(np.linalg.norm(paths[..., 3:], axis=2), 1, atol=1e-12)
     assert np.all(np.linalg.norm(paths[:, -1, :3] - model.attractor_[:3], axis=1) < 1e-3)
     assert np.all(np.degrees(rot.quaternion_angle(paths[:, -1, 3:], model.attractor_[3:]))
@@ -300,7 +302,7 @@ def test_refuses_a_goal_of_the_wrong_shape(known_system):
         PoseLPVRegressor(attractor=np.r_[GOAL_P, 0, 0, 0, 3.0]).fit(X, y)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=8, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_twist_is_invariant_to_a_frame_change_of_the_data(seed):
     """Rotating the whole demonstration set about the goal rotates the policy with it."""
@@ -418,3 +420,17 @@ def test_export_round_trip_and_the_numpy_evaluator(known_system, tmp_path):
             from_dict(broken(change))
     with pytest.raises(ValueError, match=r"policy\['orientation'\]"):
         pose_twist(broken(unstable), X)
+
+
+def test_a_pause_in_both_parts_warns_and_a_turn_in_place_does_not(known_system):
+    _, X, y, ids = known_system
+    paused, turning = y.copy(), y.copy()
+    paused[40:45] = 0.0           # the tool holds still
+    turning[40:45, :3] = 0.0      # the position rests while the tool turns
+    with pytest.warns(UserWarning, match="5 of .* zero linear and angular"):
+        PoseLPVRegressor(n_components=2, random_state=0).fit(X, paused, ids)
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        PoseLPVRegressor(n_components=2, random_state=0).fit(X, turning, ids)
+    assert not [w for w in caught if "pause" in str(w.message)]

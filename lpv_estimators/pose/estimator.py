@@ -13,6 +13,7 @@ from sklearn.exceptions import ConvergenceWarning
 
 from .._core.base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
 from .._core.threads import sklearn_lock
+from .._core.units import STATIONARY_SPEED
 from .._core.validation import check_dynamics_data, check_features, check_sequence_ids
 from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
@@ -32,6 +33,25 @@ def _quiet_pauses():
         warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
                                 category=UserWarning)
         yield
+
+
+def _warn_if_paused(Y):
+    """Warn about samples at rest in both position and orientation (pauses).
+
+    Each part leaves out its own samples at rest (``|y| <= 1e-3`` x its RMS
+    speed): a position at rest while the tool turns is motion of the
+    orientation, and the other way round. Samples at rest in both are a pause,
+    which a stable time-invariant policy has only at its goal.
+    """
+    rest = np.ones(len(Y), dtype=bool)
+    for part in (Y[:, :3], Y[:, 3:]):
+        speed = np.linalg.norm(part, axis=1)
+        rest &= speed <= STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
+    if rest.any():
+        warnings.warn(
+            f"{int(rest.sum())} of {len(Y)} samples have (near) zero linear and angular "
+            "velocity (pauses) and were left out of the fit: a stable policy rests only at "
+            "its goal pose.", UserWarning)
 
 
 class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
@@ -194,6 +214,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         goal_position, goal_quaternion = (None, None) if self.attractor is None \
             else check_goal_pose(self.attractor)
+        _warn_if_paused(Y)
         common = dict(n_components=self.n_components, eps=self.eps, max_iter=self.max_iter,
                       tol=self.tol, n_init=self.n_init, solver=self.solver,
                       random_state=self.random_state)
