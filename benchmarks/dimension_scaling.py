@@ -48,16 +48,19 @@ The quick run takes about two minutes on 2 cores.
 import argparse
 import csv
 import statistics
+import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from lpv_estimators import StableLPVRegressor
-from lpv_estimators.lpv.em import m_step_forward
-from lpv_estimators.policy.lyapunov import LyapunovConstraint
-from lpv_estimators._core.units import Standardizer
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common.checks import certified, timed_fit  # noqa: E402
+
+from lpv_estimators import StableLPVRegressor  # noqa: E402
+from lpv_estimators.lpv.em import m_step_forward  # noqa: E402
+from lpv_estimators.policy.lyapunov import LyapunovConstraint  # noqa: E402
+from lpv_estimators._core.units import Standardizer  # noqa: E402
 
 QUICK_DIMS = [2, 3, 5, 7]
 FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]
@@ -158,24 +161,9 @@ def resample(X, y, ids, n_total, seed=0):
 
 
 def fit_once(X, y, ids, lyapunov):
-    model = StableLPVRegressor(n_components=7, lyapunov=lyapunov, random_state=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # counted below: converged_
-        t0 = time.perf_counter()
-        model.fit(X, y, sequence_ids=ids)
-        elapsed = time.perf_counter() - t0
-    return model, elapsed
-
-
-def certified(model):
-    """Every component's margin re-checked by an exact eigenvalue computation.
-
-    ``eps`` is dimensionless: in the data's time unit the margin is
-    ``eps / time_scale_``.
-    """
-    c = LyapunovConstraint(model.lyapunov_matrix_)
-    margins = c.margin(model.A_ * model.time_scale_)
-    return bool(np.all(margins >= model.eps) and model.stability_margin_ >= model.eps)
+    # warnings silenced; convergence is counted from converged_
+    return timed_fit(StableLPVRegressor(n_components=7, lyapunov=lyapunov, random_state=0),
+                     X, y, ids)
 
 
 def forward_reference(model, X, y, repeats=3):

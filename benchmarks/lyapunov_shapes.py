@@ -24,8 +24,8 @@ Per shape and form it reports
   attractor divided by the demo's duration; the maximum over the 7 demos
   (``inf``: not there within 20 durations); as ``arrival_ratio_max`` in
   ``lasa_benchmark.py``;
-* ``certified``: ``stability_margin_ >= eps`` (the certificate in the
-  chosen form).
+* ``certified``: the certificate in the chosen form, re-checked from the
+  fitted arrays (``common/checks.py``).
 
 It prints the per-shape table and the medians over shapes, and writes to
 ``--out DIR``:
@@ -56,17 +56,17 @@ import argparse  # noqa: E402
 import csv  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common.lasa_rollouts import arrival_ratios, demo_arrays, rollouts  # noqa: E402
+from common.checks import certified, timed_fit  # noqa: E402
+from common.lasa_rollouts import arrival_ratios, demo_arrays, mean_dtw  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.metrics import attractor_error, dtw_distance, velocity_rmse  # noqa: E402
+from lpv_estimators.metrics import attractor_error, velocity_rmse  # noqa: E402
 
 DEFAULT_SHAPES = ["Angle", "CShape", "GShape", "Sshape", "Khamesh", "NShape", "Snake", "heee"]
 FORMS = ["identity", "learned"]
@@ -85,23 +85,17 @@ def fit_and_measure(lasa, lyapunov, *, n_components=N_COMPONENTS, seed=SEED):
     """Fit one form on all 7 demos; returns (model, row, rollouts)."""
     model = StableLPVRegressor(n_components=n_components, attractor=None, lyapunov=lyapunov,
                                random_state=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        t0 = time.perf_counter()
-        model.fit(lasa.data, lasa.target)
-        fit_s = time.perf_counter() - t0
+    model, fit_s = timed_fit(model, lasa.data, lasa.target)
     demos = demo_arrays(lasa, range(7))
-    paths = rollouts(model, demos)
-    dtws = [dtw_distance(x, p) if np.all(np.isfinite(p)) else np.inf
-            for (x, _, _), p in zip(demos, paths)]
+    dtw, paths = mean_dtw(model, demos)
     P = np.asarray(model.lyapunov_matrix_, dtype=float)
     row = dict(
         shape=lasa.name, lyapunov=lyapunov, fit_s=fit_s,
         velocity_rmse=velocity_rmse(lasa.target, model.predict(lasa.data)),
-        dtw=float(np.mean(dtws)),
+        dtw=dtw,
         attractor_error=attractor_error(lasa.attractor, model.attractor_),
         arrival_ratio=float(np.max(arrival_ratios(model, demos))),
-        certified=bool(model.stability_margin_ >= model.eps),
+        certified=certified(model),
         stability_margin=float(model.stability_margin_), eps=float(model.eps),
         n_iter=int(model.n_iter_), converged=bool(model.converged_),
         attractor_x=float(model.attractor_[0]), attractor_y=float(model.attractor_[1]),

@@ -39,19 +39,18 @@ import csv  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.dsopt_data import kuka_tasks  # noqa: E402
-from common.lasa_rollouts import demo_arrays, rollouts  # noqa: E402
+from common.checks import certified, path_dtw, timed_fit  # noqa: E402
+from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.metrics import dtw_distance, velocity_rmse  # noqa: E402
-from lpv_estimators.policy.lyapunov import LyapunovConstraint  # noqa: E402
+from lpv_estimators.metrics import velocity_rmse  # noqa: E402
 
 FORMS = ("learned", "likelihood")
 N_COMPONENTS = 7
@@ -62,22 +61,7 @@ HOME_DURATIONS = 3
 
 def fit(X, y, form, sequence_ids=None):
     model = StableLPVRegressor(n_components=N_COMPONENTS, lyapunov=form, random_state=SEED)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        t0 = time.perf_counter()
-        model.fit(X, y, sequence_ids=sequence_ids)
-    return model, time.perf_counter() - t0
-
-
-def certified(model):
-    margins = LyapunovConstraint(model.lyapunov_matrix_).margin(model.A_ * model.time_scale_)
-    return bool(np.all(margins >= model.eps))
-
-
-def mean_dtw(model, demos):
-    paths = rollouts(model, demos)
-    return float(np.mean([dtw_distance(x, p) if np.all(np.isfinite(p)) else np.inf
-                          for (x, _, _), p in zip(demos, paths)]))
+    return timed_fit(model, X, y, sequence_ids)
 
 
 def lasa_rows(shapes):
@@ -91,8 +75,8 @@ def lasa_rows(shapes):
             rows.append(dict(
                 data="LASA", task=name, form=form, fit_s=fit_s,
                 velocity_rmse=velocity_rmse(lasa.target, model.predict(lasa.data)),
-                dtw=mean_dtw(model, demo_arrays(lasa, range(7))),
-                heldout_dtw=mean_dtw(split, demo_arrays(lasa, range(4, 7))),
+                dtw=mean_dtw(model, demo_arrays(lasa, range(7)))[0],
+                heldout_dtw=mean_dtw(split, demo_arrays(lasa, range(4, 7)))[0],
                 cond_p=float(np.linalg.cond(model.lyapunov_matrix_)),
                 certified=certified(model) and certified(split)))
             print(_line(rows[-1]), flush=True)
@@ -105,7 +89,7 @@ def homecoming(model, demos):
              t[1] * np.arange(HOME_DURATIONS * len(x))) for x, _, t in demos]
     paths = rollouts(model, long)
     home = sum(bool(np.linalg.norm(p[-1] - model.attractor_) < HOME_TOL) for p in paths)
-    dtw = np.mean([dtw_distance(x, p[:len(x)]) for (x, _, _), p in zip(demos, paths)])
+    dtw = np.mean([path_dtw(x, p[:len(x)]) for (x, _, _), p in zip(demos, paths)])
     return home, float(dtw)
 
 

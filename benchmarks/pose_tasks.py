@@ -46,19 +46,17 @@ import csv  # noqa: E402
 import itertools  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 import timeit  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common.checks import certified, path_dtw, timed_fit  # noqa: E402
 from peers.se3_lpvds_pose import CLFD_TASKS, fit_and_rollout, preprocess_clfd  # noqa: E402
 
 from lpv_estimators import PoseLPVRegressor, pose_velocities  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.metrics import dtw_distance  # noqa: E402
 from lpv_estimators.policy.rotations import (  # noqa: E402
     quaternion_angle, quaternion_multiply, rotation_exp,
 )
@@ -125,8 +123,7 @@ def random_starts(goal, mm_per_unit, rng):
 
 def path_metrics(demos, rollouts, long_rollouts, goal, end, mm_per_unit):
     """DTW, orientation error along the path, arrival, goal error (see the module doc)."""
-    dtw = [mm_per_unit * dtw_distance(d[:, :3], r[:, :3]) if np.all(np.isfinite(r))
-           else np.inf for d, r in zip(demos, rollouts)]
+    dtw = [mm_per_unit * path_dtw(d[:, :3], r[:, :3]) for d, r in zip(demos, rollouts)]
     angle = [np.degrees(np.median(quaternion_angle(d[:, 3:], r[:, 3:])))
              for d, r in zip(demos, rollouts)]
     last = long_rollouts[:, -1]
@@ -142,30 +139,15 @@ def path_metrics(demos, rollouts, long_rollouts, goal, end, mm_per_unit):
                 goal_deg=float(np.degrees(quaternion_angle(goal[3:], end[3:]))))
 
 
-def certified(model):
-    """Both LMIs from the fitted matrices: ``A^T P + P A >= eps P`` (dimensionless)."""
-    ok = True
-    for part in (model.position_model_, model.orientation_model_):
-        P, A = part.lyapunov_matrix_, part.A_ * part.time_scale_
-        L = np.linalg.cholesky(P)
-        for a in A:
-            M = np.linalg.solve(L, np.linalg.solve(L, (a.T @ P + P @ a).T).T)
-            ok &= bool(np.linalg.eigvalsh((M + M.T) / 2)[0] >= part.eps * (1 - 1e-9))
-    return ok
-
-
 def run_ours(name, demos, times, mm_per_unit, repeats, rng_seed, params=None):
     X = np.vstack(demos)
     ids = np.repeat(np.arange(len(demos)), [len(d) for d in demos])
     y = np.vstack([pose_velocities(d, t) for d, t in zip(demos, times)])
     fit_times = []
     for _ in range(repeats):
-        model = PoseLPVRegressor(random_state=SEED, **(params or {}))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            t0 = time.perf_counter()
-            model.fit(X, y, ids)
-        fit_times.append(time.perf_counter() - t0)
+        model, seconds = timed_fit(PoseLPVRegressor(random_state=SEED, **(params or {})), X, y,
+                                   ids)
+        fit_times.append(seconds)
     dt = float(np.median(np.diff(times[0])))
     starts = np.array([d[0] for d in demos])
     length = max(len(d) for d in demos)

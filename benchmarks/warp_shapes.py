@@ -10,8 +10,9 @@ For each LASA shape (every 2nd sample, C=7, attractor unknown, learned
   length; mm), ``attractor_error`` (mm), ``arrival_ratio`` (the largest over
   the demos of the first time within 1 mm of the attractor / the demo's
   duration, explicit Euler), ``far_converged`` (3 starts 150 mm outside the
-  data end within 1 mm, LSODA) and ``certified`` (the latent LMI margin
-  ``>= eps`` and, with the warp, every step's slack ``> 0``);
+  data end within 1 mm, LSODA) and ``certified`` (the latent LMI re-checked
+  from the fitted arrays and, with the warp, every step's slack ``> 0``:
+  ``common/checks.py``);
 * **split protocol**: fit on demos 1-4, ``heldout_dtw`` on demos 5-7.
 
 With ``--peers CSV`` (``benchmarks/peers/dsopt_lasa.py``'s output) the
@@ -40,19 +41,19 @@ import argparse  # noqa: E402
 import csv  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common.checks import certified, timed_fit  # noqa: E402
 from common.lasa_rollouts import (  # noqa: E402
-    arrival_ratios, demo_arrays, far_start_metrics, rollouts,
+    arrival_ratios, demo_arrays, far_start_metrics, mean_dtw,
 )
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.metrics import attractor_error, dtw_distance, velocity_rmse  # noqa: E402
+from lpv_estimators.metrics import attractor_error, velocity_rmse  # noqa: E402
 
 DEFAULT_SHAPES = ["BendedLine", "DoubleBendedLine", "GShape", "JShape_2", "Leaf_1", "Snake",
                   "Angle", "CShape"]
@@ -76,27 +77,17 @@ LYAPUNOV = "learned"
 def _fit(X, y, ids, warp, seed):
     model = StableLPVRegressor(n_components=N_COMPONENTS, warp=warp, lyapunov=LYAPUNOV,
                                random_state=seed)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        t0 = time.perf_counter()
-        model.fit(X, y, sequence_ids=ids)
-    return model, time.perf_counter() - t0
-
-
-def _mean_dtw(model, demos):
-    paths = rollouts(model, demos)
-    return float(np.mean([dtw_distance(x, p) if np.all(np.isfinite(p)) else np.inf
-                          for (x, _, _), p in zip(demos, paths)])), paths
+    return timed_fit(model, X, y, ids)
 
 
 def measure(lasa, warp, seed=SEED):
     """One shape, one warp setting: (the full-protocol model, its row, its rollouts)."""
     model, fit_s = _fit(lasa.data, lasa.target, lasa.sequence_ids, warp, seed)
     demos = demo_arrays(lasa, range(7))
-    dtw, paths = _mean_dtw(model, demos)
+    dtw, paths = mean_dtw(model, demos)
     train = np.isin(lasa.sequence_ids, list(TRAIN_DEMOS))
     split, _ = _fit(lasa.data[train], lasa.target[train], lasa.sequence_ids[train], warp, seed)
-    heldout, _ = _mean_dtw(split, demo_arrays(lasa, TEST_DEMOS))
+    heldout, _ = mean_dtw(split, demo_arrays(lasa, TEST_DEMOS))
     slack = getattr(model, "warp_slack_", 1.0)
     row = dict(
         shape=lasa.name, warp=_label(warp), fit_s=fit_s,
@@ -104,7 +95,7 @@ def measure(lasa, warp, seed=SEED):
         heldout_dtw=heldout, attractor_error=attractor_error(lasa.attractor, model.attractor_),
         arrival_ratio=float(np.max(arrival_ratios(model, demos))),
         far_converged=far_start_metrics(model, lasa.data, demos)["far_starts_converged"],
-        certified=bool(model.stability_margin_ >= model.eps and slack > 0),
+        certified=certified(model),
         warp_steps=0 if warp is None else model.warp_.n_steps, warp_slack=slack,
         stability_margin=float(model.stability_margin_),
     )

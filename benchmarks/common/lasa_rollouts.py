@@ -5,7 +5,7 @@ Everything here works from the public surface of a fitted estimator
 
 * :func:`rollouts`: RK4 rollouts from every demo's start, each at the demo's
   own time step for the demo's length (DTW and swept area compare them with
-  the demos point by point);
+  the demos point by point); :func:`mean_dtw`: their mean DTW;
 * :func:`arrival_ratios`: first arrival within ``CONVERGENCE_TOL`` mm of the
   attractor (explicit Euler) divided by the demo's duration;
 * :func:`far_starts` / :func:`far_start_metrics`: 3 starts ``FAR_DISTANCE`` mm
@@ -16,8 +16,10 @@ Everything here works from the public surface of a fitted estimator
 
 import numpy as np
 
-from lpv_estimators.metrics import dtw_distance, swept_error_area
+from lpv_estimators.metrics import swept_error_area
 from lpv_estimators.policy.rollout import euler_step, rk4_step
+
+from .checks import path_dtw
 
 ROLLOUT_HORIZON = 10.0  # convergence: integrate on (LSODA) for this many demo durations
 CONVERGENCE_TOL = 1.0  # mm from the model's attractor
@@ -64,6 +66,12 @@ def rollouts(model, demos):
                 x = np.where(np.isfinite(x), x, np.inf)
             path[t] = x
     return [path[:len(d[0]), i] for i, d in enumerate(demos)]
+
+
+def mean_dtw(model, demos):
+    """The mean DTW of the rollouts from the demos' starts, and the rollouts."""
+    paths = rollouts(model, demos)
+    return float(np.mean([path_dtw(x, p) for (x, _, _), p in zip(demos, paths)])), paths
 
 
 def _settle(model, x0, horizon, stop_within=None):
@@ -151,12 +159,9 @@ def rollout_metrics(model, demos):
     paths = rollouts(model, demos)
     dtws, dtwn, seas = [], [], []
     for (x, _, _), path in zip(demos, paths):
-        if np.all(np.isfinite(path)):
-            dtws.append(dtw_distance(x, path))
-            dtwn.append(dtws[-1] / (2 * len(x)))
-            seas.append(swept_error_area(x, path))
-        else:
-            dtws.append(np.inf), dtwn.append(np.inf), seas.append(np.inf)
+        dtws.append(path_dtw(x, path))
+        dtwn.append(dtws[-1] / (2 * len(x)))
+        seas.append(swept_error_area(x, path) if np.isfinite(dtws[-1]) else np.inf)
     horizon = ROLLOUT_HORIZON * max(float(d[2][-1] - d[2][0]) for d in demos)
     ends = _settle(model, np.array([p[-1] for p in paths]), horizon)
     final = np.linalg.norm(ends - model.attractor_, axis=1)
