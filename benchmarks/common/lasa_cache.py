@@ -25,7 +25,7 @@ from pathlib import Path
 
 CACHE_VERSION = 3  # the layout of a cache file
 # The benchmark modules whose code determines a row (run_task and what it calls).
-ROW_MODULES = ("lasa_tasks.py", "lasa_rollouts.py", "lasa_cache.py")
+ROW_MODULES = ("lasa_tasks.py", "lasa_rollouts.py", "lasa_cache.py", "checks.py")
 DEPENDENCIES = ("numpy", "scipy", "scikit-learn", "osqp", "qpsolvers")
 
 

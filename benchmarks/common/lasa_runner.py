@@ -29,7 +29,7 @@ from .lasa_stats import fmt_time
 from .lasa_tasks import execute, expected_cost
 
 # The modules a dask scheduler and worker import to run execute(), in dependency order.
-WORKER_MODULES = ("lasa_cache.py", "lasa_rollouts.py", "lasa_tasks.py")
+WORKER_MODULES = ("checks.py", "lasa_cache.py", "lasa_rollouts.py", "lasa_tasks.py")
 # dask configuration of the LocalCluster's workers. dask's nanny sets MALLOC_TRIM_THRESHOLD_
 # (65536) in every worker's environment; that made the same fits 30-45% slower than in a loky
 # worker on the machine measured (glibc then returns freed memory to the OS at once, and numpy's
