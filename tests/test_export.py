@@ -924,13 +924,13 @@ def test_oversize_file_is_rejected_unread(small, tmp_path, monkeypatch):
     big = tmp_path / "big.json"
     with big.open("wb") as f:
         f.truncate(MAX_BYTES + 1)
-    from lpv_estimators import export
+    from lpv_estimators.export import jsonio
 
     def no_parsing(*args, **kwargs):
         raise AssertionError("an oversize file must be rejected before it is parsed")
 
-    monkeypatch.setattr(export.json, "loads", no_parsing)
-    monkeypatch.setattr(export.json, "load", no_parsing)
+    monkeypatch.setattr(jsonio.json, "loads", no_parsing)
+    monkeypatch.setattr(jsonio.json, "load", no_parsing)
     with pytest.raises(ValueError, match="max_bytes"):
         load_json(big)
 

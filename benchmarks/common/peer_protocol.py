@@ -8,6 +8,7 @@ and ``P`` its Lyapunov matrix.
 """
 
 import csv
+import sys
 import traceback
 from types import SimpleNamespace
 
