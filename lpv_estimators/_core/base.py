@@ -127,6 +127,14 @@ class FittedPolicyMixin:
     def __sklearn_is_fitted__(self):
         return hasattr(self, "policy_")
 
+    def _check_quasi_lpv(self):
+        check_is_fitted(self)
+        if not self.policy_.is_quasi_lpv:
+            raise ValueError(
+                "simulate needs a quasi-LPV model (alpha = state); this model "
+                "was fitted with external scheduling parameters."
+            )
+
     def __getstate__(self):
         state = super().__getstate__()
         state["_lpv_estimators_version"] = _package_version()
@@ -316,13 +324,6 @@ class MixtureDynamicsMixin(FittedPolicyMixin):
             raise ValueError("state contains NaN or infinity.")
         return policy.velocity_at(state)
 
-    def _check_quasi_lpv(self):
-        check_is_fitted(self)
-        if not self.policy_.is_quasi_lpv:
-            raise ValueError(
-                "simulate needs a quasi-LPV model (alpha = state); this model "
-                "was fitted with external scheduling parameters."
-            )
 
     def simulate(self, x0, *, dt=None, n_steps=None, method="euler"):
         """Roll out the learned dynamics from one or many start states.

@@ -19,7 +19,7 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
-__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop"]
+__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop", "kmeans_labels"]
 
 
 class ConvergenceMonitor:
@@ -169,3 +169,18 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
                   f"{d.n_fallbacks} answered by a fallback backend instead of "
                   f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
     return best
+
+
+def kmeans_labels(X, k, rng):
+    """k-means labels of the rows of ``X`` (one start, seeded from ``rng``): an initialization.
+
+    One thread (the problems are tiny: threads only add overhead) and under
+    the package's scikit-learn lock.
+    """
+    from sklearn.cluster import KMeans
+
+    from .threads import one_thread, sklearn_lock
+
+    km = KMeans(k, n_init=1, random_state=rng.randint(2**31 - 1))
+    with one_thread(), sklearn_lock():
+        return km.fit(X).labels_

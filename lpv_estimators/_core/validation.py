@@ -12,6 +12,7 @@ __all__ = [
     "check_features",
     "check_sequence_ids",
     "check_states",
+    "check_velocities",
     "split_state_alpha",
 ]
 
@@ -83,6 +84,17 @@ def check_attractor(attractor, n_state):
     if not np.all(np.isfinite(attractor)):
         raise ValueError("attractor contains NaN or infinity.")
     return attractor
+
+
+def check_velocities(y, state):
+    """Validate the velocities ``y`` of validated states: ``state``'s shape, finite (2-D float)."""
+    Y = np.asarray(y, dtype=np.float64)
+    Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
+    if Y.shape != state.shape:
+        raise ValueError(f"y must have shape {state.shape}, got {np.shape(y)}.")
+    if not np.all(np.isfinite(Y)):
+        raise ValueError("y contains NaN or infinity.")
+    return Y
 
 
 def check_states(x0, n_state):

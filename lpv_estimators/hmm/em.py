@@ -11,16 +11,14 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 import scipy.optimize
-from sklearn.cluster import KMeans
 
 from . import passes
-from .._core.em import EMResult, em_loop
+from .._core.em import EMResult, em_loop, kmeans_labels
 from ..policy.gaussian import logsumexp_rows
 from ..lpv.em import EMSettings, initial_params, log_joint, m_step
 from ..policy.fitted import log_termination
 from .._core.stable_qp import SolverDiagnostics
 from .handovers import handover_cuts
-from .._core.threads import one_thread, sklearn_lock
 
 __all__ = [
     "BaumWelchRun", "BaumWelchSettings", "Segmentation", "SequenceModel", "emission_logs",
@@ -342,13 +340,7 @@ def initial_labels(alpha, state, velocity, starts, settings, rng, run):
         return handover_labels(state, velocity, starts, S, topology, rng, run)
     if settings.init_params == "uniform":
         return Segmentation(_equal_parts(starts, S, rng if run > 0 else None))
-    return Segmentation(order_clusters(_kmeans_labels(alpha, S, rng), starts, S, topology))
-
-
-def _kmeans_labels(X, k, rng):
-    km = KMeans(k, n_init=1, random_state=rng.randint(2**31 - 1))
-    with one_thread(), sklearn_lock():  # tiny problem: threads only add overhead
-        return km.fit(X).labels_
+    return Segmentation(order_clusters(kmeans_labels(alpha, S, rng), starts, S, topology))
 
 
 def piece_ends(labels, starts):
@@ -448,7 +440,7 @@ def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=N
         at_end = labels == s if ends is None else ends & (labels == s)
         caps.append(termination_cap(step, at_end, labels == s, state.shape[1]))
         term_prec.append(clip_eigenvalues(np.linalg.inv(cov), caps[s]))
-        comp = _kmeans_labels(alpha[idx], C, rng)
+        comp = kmeans_labels(alpha[idx], C, rng)
         resp = np.zeros((len(idx), C))
         resp[np.arange(len(idx)), comp] = 1.0
         p0 = initial_params(state[idx], resp, settings.emission, velocity=velocity[idx])

@@ -28,8 +28,10 @@ from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
 from ..policy.sequence_rollout import simulate_sequence
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
-from .._core.validation import check_dynamics_data, check_features, check_sequence_ids, check_states, \
-    split_state_alpha
+from .._core.validation import (
+    check_dynamics_data, check_features, check_sequence_ids, check_states, check_velocities,
+    split_state_alpha,
+)
 
 __all__ = ["HMMLPVSequencer"]
 
@@ -351,10 +353,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     # ------------------------------------------------------------ inference
 
     def _params(self):
-        return [LPVParams(p.weights, p.means, p.covariances, p.attractor, p.A,
-                          p.optional["noise_covariances"], p.optional["inverse_covariances"],
-                          p.lyapunov_matrix)
-                for p in self.policy_.subtasks]
+        return [LPVParams.from_policy(p) for p in self.policy_.subtasks]
 
     def _check_X(self, X, sequence_ids):
         check_is_fitted(self)
@@ -362,15 +361,6 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         state, alpha = self.policy_.split(X)
         return state, alpha, starts
-
-    def _check_y(self, y, state):
-        Y = np.asarray(y, dtype=np.float64)
-        Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
-        if Y.shape != state.shape:
-            raise ValueError(f"y must have shape {state.shape}, got {np.shape(y)}.")
-        if not np.all(np.isfinite(Y)):
-            raise ValueError("y contains NaN or infinity.")
-        return Y
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
@@ -433,7 +423,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         ndarray of shape (n_samples, n_subtasks)
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = None if y is None else self._check_y(y, state)
+        Y = None if y is None else check_velocities(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
         log_alpha, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
@@ -461,7 +451,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         ndarray of shape (n_samples,) of int
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = None if y is None else self._check_y(y, state)
+        Y = None if y is None else check_velocities(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
         paths, _ = passes.viterbi(log_start(self.startprob_), Lb, a_stay, a_move,
@@ -470,7 +460,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _sequence_log_likelihood(self, X, y, sequence_ids):
         state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = self._check_y(y, state)
+        Y = check_velocities(y, state)
         log_b = self._log_emissions(state, alpha, Y)
         Lb, _, _, a_stay, a_move, _ = self._padded_model(state, log_b, starts)
         _, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
@@ -576,12 +566,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         corrected : ndarray of shape (n_starts, n_steps) of bool
             Whether the stabilizing input (eq. 19) was active at each step.
         """
-        check_is_fitted(self)
-        if not self.policy_.is_quasi_lpv:
-            raise ValueError(
-                "simulate needs a quasi-LPV model (alpha = state); this model was "
-                "fitted with external scheduling parameters."
-            )
+        self._check_quasi_lpv()
         x0 = check_states(x0, self.n_state_)
         dt, n_steps = check_rollout_args(dt, n_steps, "euler", type(self).__name__)
         if not (0 < switch_tol < 1):

@@ -52,6 +52,13 @@ class LPVParams:
     inverse_covariances: np.ndarray  # (C, n, n) residual covariances of eq. 5
     lyapunov_matrix: np.ndarray | None = None  # (n, n) P of V = d^T P d; None: identity
 
+    @classmethod
+    def from_policy(cls, policy):
+        """The parameters of a fitted (latent) mixture policy of LPV-EM, in its units."""
+        return cls(policy.weights, policy.means, policy.covariances, policy.attractor, policy.A,
+                   policy.optional["noise_covariances"], policy.optional["inverse_covariances"],
+                   policy.lyapunov_matrix)
+
     @property
     def constraint(self):
         """The stability LMI these parameters satisfy."""

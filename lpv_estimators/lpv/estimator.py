@@ -7,7 +7,6 @@ from numbers import Integral, Real
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
-from sklearn.cluster import KMeans
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
@@ -16,16 +15,15 @@ from .._core.base import (
     MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, lyapunov_form_for,
     warn_if_underdetermined,
 )
-from .._core.em import best_of_restarts
+from .._core.em import best_of_restarts, kmeans_labels
 from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
     initial_attractor, log_joint,
 )
 from .._core.stable_qp import check_solver
-from .._core.threads import one_thread, sklearn_lock
 from .._core.units import Standardizer
 from .._core.validation import (
-    check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
+    check_attractor, check_dynamics_data, check_sequence_ids, check_velocities, split_state_alpha,
 )
 from ..policy.warp import TranslationWarp
 from .warp_fit import (
@@ -517,9 +515,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
         if self.init_params == "kmeans":
-            kmeans = KMeans(C, n_init=1, random_state=rng.randint(2**31 - 1))
-            with one_thread(), sklearn_lock():  # tiny problem: threads only add overhead
-                labels = kmeans.fit(alpha).labels_
+            labels = kmeans_labels(alpha, C, rng)
             resp = np.zeros((n, C))
             resp[np.arange(n), labels] = 1.0
         else:
@@ -555,22 +551,16 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def _warm_responsibilities(self, alpha, state, velocity, previous, scaler):
         """Responsibilities of the previous model's (latent) system, dimensionless data."""
         latent = getattr(previous, "latent", previous)
-        params = scaler.from_data_units(_lpv_params(latent))
+        params = scaler.from_data_units(LPVParams.from_policy(latent))
         return _posterior(alpha, state, velocity, params)
 
     def _params(self):
-        return _lpv_params(getattr(self.policy_, "latent", self.policy_))
+        return LPVParams.from_policy(getattr(self.policy_, "latent", self.policy_))
 
     def _dynamics_data(self, X, y):
         check_is_fitted(self)
         state, alpha = self._state_alpha(X)
-        Y = np.asarray(y, dtype=np.float64)
-        Y = Y.reshape(-1, 1) if Y.ndim == 1 else Y
-        if Y.shape != state.shape:
-            raise ValueError(f"y must have shape {state.shape}, got {np.shape(y)}.")
-        if not np.all(np.isfinite(Y)):
-            raise ValueError("y contains NaN or infinity.")
-        return state, alpha, Y
+        return state, alpha, check_velocities(y, state)
 
     def score_samples(self, X, y):
         """Log-likelihood ``log P([alpha; xi_dot] | xi)`` of each sample (eq. 3).
@@ -648,13 +638,6 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # represented; generic regression targets score poorly by design.
         tags.regressor_tags.poor_score = True
         return tags
-
-
-def _lpv_params(policy):
-    """The :class:`LPVParams` of a (latent) mixture policy, in data units."""
-    return LPVParams(policy.weights, policy.means, policy.covariances, policy.attractor,
-                     policy.A, policy.optional["noise_covariances"],
-                     policy.optional["inverse_covariances"], policy.lyapunov_matrix)
 
 
 def _posterior(alpha, state, velocity, params):
