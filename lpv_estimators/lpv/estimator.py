@@ -26,28 +26,14 @@ from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, check_velocities, split_state_alpha,
 )
 from ..policy.warp import TranslationWarp
-from .warp_fit import (
-    fit_translation_warp, monotone_targets, refine_warp, rollout_errors, sequence_bounds,
+from .warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
+from .warp_select import (  # noqa: F401  (the AUTO_* constants: also this module's names)
+    AUTO_HELDOUT_FOLDS, AUTO_MIN_DEMO_SAMPLES, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS,
+    AUTO_WARP_SLOPES, AUTO_WARP_STEPS, choose_warp, posterior, search_skipped,
 )
 from ..policy.warped import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
-
-#: warp steps of ``warp="auto"``
-AUTO_WARP_STEPS = 24
-#: decrease of the warp's target distance to the goal per unit path length; "auto" tries
-#: each (and no warp), an int the first
-AUTO_WARP_SLOPES = (0.05, 0.2)
-#: rounds of "auto"'s refinement (steps that bring the demonstrations onto the kept
-#: model's own rollouts) and the steps each may add
-AUTO_REFINE_ROUNDS = 3
-AUTO_REFINE_STEPS = 12
-#: "auto" compares rollouts only where some demonstration has this many samples; with
-#: shorter recordings it keeps no warp (``warp_skipped_`` says why)
-AUTO_MIN_DEMO_SAMPLES = 10
-#: folds of demonstrations on which "auto" checks the warp it chose against no warp
-AUTO_HELDOUT_FOLDS = 3
-
 
 class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     """Stable Gaussian-mixture LPV dynamical system learned by LPV-EM.
@@ -412,7 +398,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
-        skipped = _warp_search_skipped(self.warp, quasi, bounds)
+        skipped = search_skipped(self.warp, quasi, bounds)
         if skipped is not None:
             candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
         elif self.warp == "auto" and quasi:
@@ -425,37 +411,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                                          AUTO_WARP_SLOPES[0])]
         fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
-        if len(fits) > 1:  # "auto": the one whose rollouts follow the demonstrations best
-            errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
-            choice = int(np.argmin([np.mean(e) for e in errors]))
-            # then steps that bring the demonstrations onto the kept system's flow
-            # (z* moves with them, x* stays); each round's fixed-system candidate
-            # is lower than the round's start
-            for _ in range(AUTO_REFINE_ROUNDS):
-                best, warp = fits[choice]
-                refined = refine_warp(best.params, warp, z, u, bounds, AUTO_REFINE_STEPS,
-                                      errors[choice])
-                if refined is None:
-                    break
-                # the kept system under the refined warp, and LPV-EM refitted under it
-                warp, params, kept_errors = refined
-                # LPV-EM refitted from the kept system's responsibilities (its own
-                # local optimum under the new warp, in a few iterations)
-                refit = self._run_em(z, u, a, warp, settings,
-                                     lambda a, z, u: [_posterior(a, z, u, params)])
-                fits += [(replace(best, params=params), warp), refit]
-                errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
-                choice = int(np.argmin([np.mean(e) for e in errors]))
-            info["warp_rollout_errors"] = np.array([np.mean(e) for e in errors])
-            info["warp_heldout_errors"] = None
-            if choice != 0:
-                # the training demonstrations chose a warp; held-out ones decide whether
-                # it generalizes better than no warp (issue 31)
-                held_out = self._held_out_errors([fits[0][1], fits[choice][1]], z, u, bounds,
-                                                 settings)
-                info["warp_heldout_errors"] = held_out
-                if held_out is not None and not held_out[1] < held_out[0]:
-                    choice = 0
+        if len(fits) > 1:  # "auto": see warp_select
+            fits, choice, selected = choose_warp(
+                fits, z, u, a, bounds, settings, self._run_em, self._initial_responsibilities,
+                self.random_state, self.n_components)
+            info.update(selected)
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
         p = scaler.to_data_units(params)
@@ -473,44 +433,6 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             lower_bounds=np.array(best.monitor.history) - scaler.log_jacobian(n_state),
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
-
-    def _held_out_errors(self, warps, z, u, bounds, settings):
-        """Mean rollout error on held-out demonstrations of LPV-EM under each warp.
-
-        The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
-        folds; under every warp (held fixed), LPV-EM is fitted on the other
-        folds (one k-means start) and its rollouts are compared with each
-        held-out demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
-        None when there are fewer than two demonstrations, or a fold leaves
-        too few samples to fit (quasi-LPV data, dimensionless units).
-        """
-        if len(bounds) < 2:
-            return None
-        fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
-        totals = np.zeros(len(warps))
-        for k in np.unique(fold):
-            train = [b for b, f in zip(bounds, fold) if f != k]
-            test = [b for b, f in zip(bounds, fold) if f == k]
-            rows = np.concatenate([np.arange(a, b) for a, b in train])
-            if len(rows) < max(2 * self.n_components, 10):
-                return None
-            ends = np.cumsum([b - a for a, b in train])[:-1] - 1
-            sub = replace(settings, demo_ends=ends if len(ends) else None)
-            z_test = np.concatenate([z[a:b] for a, b in test])
-            u_test = np.concatenate([u[a:b] for a, b in test])
-            edges = np.concatenate([[0], np.cumsum([b - a for a, b in test])])
-            test_bounds = list(zip(edges[:-1], edges[1:]))
-            seed = self.random_state
-
-            def initial(a, z, u):
-                return [self._initial_responsibilities(a, check_random_state(seed))]
-
-            z_train = z[rows]  # quasi-LPV: the scheduling parameters are the state itself
-            for j, warp in enumerate(warps):
-                best, _ = self._run_em(z_train, u[rows], z_train, warp, sub, initial)
-                totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test,
-                                                   test_bounds))
-        return totals / len(bounds)
 
     def _initial_responsibilities(self, alpha, rng):
         n, C = alpha.shape[0], self.n_components
@@ -552,7 +474,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         """Responsibilities of the previous model's (latent) system, dimensionless data."""
         latent = getattr(previous, "latent", previous)
         params = scaler.from_data_units(LPVParams.from_policy(latent))
-        return _posterior(alpha, state, velocity, params)
+        return posterior(alpha, state, velocity, params)
 
     def _params(self):
         return LPVParams.from_policy(getattr(self.policy_, "latent", self.policy_))
@@ -638,24 +560,3 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # represented; generic regression targets score poorly by design.
         tags.regressor_tags.poor_score = True
         return tags
-
-
-def _posterior(alpha, state, velocity, params):
-    """The responsibilities of LPV parameters ``params`` for the samples (dimensionless)."""
-    log_p = log_joint(alpha, state, velocity, params)
-    return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
-
-
-def _warp_search_skipped(warp, quasi, bounds):
-    """Why ``warp="auto"`` searches no warp on these data (None: it searches).
-
-    Its choice compares rollouts with the demonstrations, which says nothing
-    on recordings of a few samples each.
-    """
-    if warp != "auto" or not quasi:
-        return None
-    longest = max((b - a for a, b in bounds), default=0)
-    if longest < AUTO_MIN_DEMO_SAMPLES:
-        return (f"no warp searched: the longest demonstration has {longest} samples, "
-                f"fewer than AUTO_MIN_DEMO_SAMPLES={AUTO_MIN_DEMO_SAMPLES}")
-    return None
