@@ -28,10 +28,34 @@ from .rotations import (
     relative_log_one, rotate, rotation_exp, rotation_log, spatial_velocity_one,
 )
 
-__all__ = ["ORIENTATION_SCHEDULING", "PosePolicy", "pose_twist"]
+__all__ = [
+    "ORIENTATION_SCHEDULING", "PosePolicy", "angular_velocity", "chart_log", "chart_velocity",
+    "orientation_alpha", "pose_twist",
+]
 
 #: what the orientation system's activations depend on
 ORIENTATION_SCHEDULING = ("position", "pose")
+
+
+def chart_log(goal_quaternion, quaternions):
+    """``u = Log(q*^-1 q)``: orientations in the tangent chart at the goal, shape (n, 3)."""
+    return rotation_log(quaternion_multiply(quaternion_conjugate(goal_quaternion), quaternions))
+
+
+def chart_velocity(goal_quaternion, u, angular_velocity):
+    """``u_dot = J_l(u)^-1 R(q*)^T omega``: a world-frame angular velocity in the chart."""
+    local = rotate(quaternion_conjugate(goal_quaternion), angular_velocity)
+    return np.einsum("nij,nj->ni", left_jacobian_inverse(u), local)
+
+
+def angular_velocity(goal_quaternion, u, u_dot):
+    """``omega = R(q*) J_l(u) u_dot``, world frame (the inverse of :func:`chart_velocity`)."""
+    return rotate(goal_quaternion, np.einsum("nij,nj->ni", left_jacobian(u), u_dot))
+
+
+def orientation_alpha(scheduling, positions, u):
+    """The orientation system's scheduling parameters: ``p`` or ``[u, p]``."""
+    return positions if scheduling == "position" else np.hstack([u, positions])
 
 
 def pose_twist(positions, quaternions, goal_quaternion, position_velocity,
@@ -43,11 +67,10 @@ def pose_twist(positions, quaternions, goal_quaternion, position_velocity,
     :class:`PosePolicy` and the numpy-only evaluator of exported pose
     policies both call this.
     """
-    u = rotation_log(quaternion_multiply(quaternion_conjugate(goal_quaternion), quaternions))
-    alpha = positions if scheduling == "position" else np.hstack([u, positions])
-    u_dot = orientation_velocity(u, alpha)
-    omega = rotate(goal_quaternion, np.einsum("nij,nj->ni", left_jacobian(u), u_dot))
-    return np.hstack([position_velocity(positions, positions), omega])
+    u = chart_log(goal_quaternion, quaternions)
+    u_dot = orientation_velocity(u, orientation_alpha(scheduling, positions, u))
+    return np.hstack([position_velocity(positions, positions),
+                      angular_velocity(goal_quaternion, u, u_dot)])
 
 
 class PosePolicy:
@@ -84,21 +107,7 @@ class PosePolicy:
 
     def tangent(self, quaternions):
         """``u = Log(q*^-1 q)`` of rows ``quaternions``, shape (n, 3)."""
-        return rotation_log(quaternion_multiply(quaternion_conjugate(self.goal_quaternion),
-                                                quaternions))
-
-    def orientation_alpha(self, positions, u):
-        """The orientation system's scheduling parameters."""
-        return positions if self.scheduling == "position" else np.hstack([u, positions])
-
-    def tangent_velocity(self, angular_velocity, u):
-        """``u_dot = J_l(u)^-1 R(q*)^T omega``: a world-frame angular velocity in the chart."""
-        local = rotate(quaternion_conjugate(self.goal_quaternion), angular_velocity)
-        return np.einsum("nij,nj->ni", left_jacobian_inverse(u), local)
-
-    def angular_velocity(self, u, u_dot):
-        """``omega = R(q*) J_l(u) u_dot``, world frame (inverse of :meth:`tangent_velocity`)."""
-        return rotate(self.goal_quaternion, np.einsum("nij,nj->ni", left_jacobian(u), u_dot))
+        return chart_log(self.goal_quaternion, quaternions)
 
     def twist(self, positions, quaternions):
         """Linear and angular velocity (world frame) at rows of poses, shape (n, 6)."""

@@ -17,7 +17,7 @@ from .._core.units import STATIONARY_SPEED
 from .._core.validation import check_dynamics_data, check_features, check_sequence_ids
 from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
-from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
+from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy, chart_log, chart_velocity
 from ..policy.rotations import quaternion_multiply, rotation_exp
 from ..policy.rollout import check_step, raise_if_diverged
 from .goal import rest_orientation
@@ -250,9 +250,8 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
         Attractor ``u = 0`` (the goal), or learned (``learn_goal``).
         """
-        chart = PosePolicy(None, None, goal, self.scheduling)
-        u = chart.tangent(quaternions)
-        u_dot = chart.tangent_velocity(omega, u)
+        u = chart_log(goal, quaternions)
+        u_dot = chart_velocity(goal, u, omega)
         if not np.any(np.linalg.norm(u_dot, axis=1) > 0):
             raise ValueError("The angular velocities in y are all zero: there is no "
                              "orientation motion to learn; fit StableLPVRegressor on the "
