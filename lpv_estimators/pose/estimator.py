@@ -108,8 +108,9 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     position_model_ : StableLPVRegressor
         The position part, fitted on ``(p, v)``.
     orientation_model_ : StableLPVRegressor
-        The orientation part, fitted on ``([u, p], u_dot)`` (``[u, u, p]`` with
-        ``scheduling="pose"``), attractor 0.
+        The orientation part, fitted on ``([u, p], u_dot)`` with attractor 0:
+        its state ``u`` and scheduling parameters ``p`` (``scheduling="auto"``),
+        or ``[u, p]`` (``scheduling="all"``, for ``scheduling="pose"`` here).
     lyapunov_matrix_ : ndarray of shape (3, 3)
         ``P`` of ``V_p`` (latent with a warp, see :class:`StableLPVRegressor`).
     orientation_lyapunov_matrix_ : ndarray of shape (3, 3)
