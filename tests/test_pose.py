@@ -287,6 +287,7 @@ def test_determinism_pickle_and_grid_search(known_system):
     (lambda X, y: (np.c_[X[:, :3], 2 * X[:, 3:]], y), "unit quaternions"),
     (lambda X, y: (np.where(np.arange(X.size).reshape(X.shape) == 10, np.nan, X), y), "NaN"),
     (lambda X, y: (X, np.c_[y[:, :3], 0 * y[:, 3:]]), "angular velocities"),
+    (lambda X, y: (X, np.c_[0 * y[:, :3], y[:, 3:]]), "linear velocities"),
 ])
 def test_refuses_bad_input_clearly(known_system, change, match):
     _, X, y, _ = known_system

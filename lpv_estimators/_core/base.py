@@ -22,7 +22,7 @@ from .validation import check_features, check_states
 
 __all__ = [
     "FittedPolicyMixin", "InconsistentVersionWarning", "MixtureDynamicsMixin",
-    "drop_stationary", "keep_state_on_failure",
+    "drop_stationary", "keep_state_on_failure", "moving_samples",
 ]
 
 
@@ -57,6 +57,12 @@ def keep_state_on_failure(estimator):
         raise
 
 
+def moving_samples(Y):
+    """Rows of velocities ``Y`` that move: ``|y| > STATIONARY_SPEED`` x the RMS speed."""
+    speed = np.linalg.norm(Y, axis=1)
+    return speed > STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
+
+
 def drop_stationary(X, Y, sequence_ids, min_samples):
     """Leave out samples that do not move (pauses in a demonstration).
 
@@ -65,10 +71,9 @@ def drop_stationary(X, Y, sequence_ids, min_samples):
     a pause in the middle of a demonstration would pull the attractor
     estimate to it. Such samples are dropped with a warning.
     """
-    speed = np.linalg.norm(Y, axis=1)
-    if not np.any(speed > 0):
+    if not np.any(np.linalg.norm(Y, axis=1) > 0):
         raise ValueError("Every velocity in y is zero: there is no motion to learn.")
-    moving = speed > STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
+    moving = moving_samples(Y)
     if moving.all():
         return X, Y, sequence_ids
     n_drop = int((~moving).sum())

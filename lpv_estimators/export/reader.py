@@ -91,19 +91,11 @@ def _check_consistency(cls, params, checked):
     if name == "StableLPVRegressor" and warped != (params.get("warp") is not None):
         raise ValueError("policy['warp'] must be present exactly when hyperparameters['warp'] "
                          f"is set (it is {params.get('warp')!r}).")
-    if params.get("attractor") is not None:
-        fixed = _fixed_attractor(params["attractor"], n)
-        attractor = checked["blocks"][0]["attractor"]
-        if warped:  # the block holds z* = Phi(x*)
-            fixed = checked["blocks"][0]["warp"].transform(fixed[None])[0]
-        if not np.all(np.abs(attractor - fixed) <= EQ_TOL * np.maximum(1.0, np.abs(fixed))):
-            raise ValueError("policy['attractor'] must equal the fixed "
-                             f"hyperparameters['attractor'] (to {EQ_TOL:g} relative).")
-    for block in checked["blocks"]:
-        C = block["weights"].shape[0]
-        if C != params["n_components"]:
-            raise ValueError(f"{block['where']} has {C} components but "
-                             f"hyperparameters['n_components'] = {params['n_components']}.")
+    if params.get("attractor") is not None and not _is_fixed_attractor(
+            checked["blocks"][0], _fixed_attractor(params["attractor"], n)):
+        raise ValueError("policy['attractor'] must equal the fixed "
+                         f"hyperparameters['attractor'] (to {EQ_TOL:g} relative).")
+    _check_components(checked["blocks"], params)
     if name == "HMMLPVSequencer":
         S = len(checked["blocks"])
         if S != params["n_subtasks"]:
@@ -117,6 +109,23 @@ def _check_consistency(cls, params, checked):
                              f"= {params['eps_corr']!r}.")
 
 
+def _is_fixed_attractor(block, fixed):
+    """A block's attractor is the fixed one (a warped block holds ``z* = Phi(x*)``)."""
+    if "warp" in block:
+        fixed = block["warp"].transform(fixed[None])[0]
+    return bool(np.all(np.abs(block["attractor"] - fixed)
+                       <= EQ_TOL * np.maximum(1.0, np.abs(fixed))))
+
+
+def _check_components(blocks, params):
+    """Every block has ``hyperparameters['n_components']`` components."""
+    for block in blocks:
+        C = block["weights"].shape[0]
+        if C != params["n_components"]:
+            raise ValueError(f"{block['where']} has {C} components but "
+                             f"hyperparameters['n_components'] = {params['n_components']}.")
+
+
 def _check_pose_consistency(params, checked):
     """A pose policy's arrays agree with its hyperparameters."""
     position, orientation = checked["blocks"]
@@ -128,23 +137,14 @@ def _check_pose_consistency(params, checked):
                          f"hyperparameters['warp'] is set (it is {params.get('warp')!r}).")
     if params.get("attractor") is not None:
         fixed = _fixed_attractor(params["attractor"], 7)
-        goal_position = fixed[:3]
-        if "warp" in position:
-            goal_position = position["warp"].transform(goal_position[None])[0]
-        close = np.abs(position["attractor"] - goal_position) <= EQ_TOL * np.maximum(
-            1.0, np.abs(goal_position))
         norm = float(np.linalg.norm(fixed[3:]))
         same = norm > 0 and abs(abs(float(fixed[3:] @ checked["goal_quaternion"])) / norm
                                 - 1.0) <= EQ_TOL
-        if not (np.all(close) and same):
+        if not (_is_fixed_attractor(position, fixed[:3]) and same):
             raise ValueError("policy['position']['attractor'] and policy['goal_quaternion'] "
                              "must be the fixed hyperparameters['attractor'] (to "
                              f"{EQ_TOL:g} relative).")
-    for block in (position, orientation):
-        C = block["weights"].shape[0]
-        if C != params["n_components"]:
-            raise ValueError(f"{block['where']} has {C} components but "
-                             f"hyperparameters['n_components'] = {params['n_components']}.")
+    _check_components(checked["blocks"], params)
 
 
 def _validated(d):

@@ -489,6 +489,12 @@ def _check_dimensions(policy, estimator):
     if _boolean(policy["output_1d"], "output_1d") and n != 1:
         raise ValueError(f"output_1d is true but n_state = {n} (a 1-D target has one "
                          "state dimension).")
+    _check_provenance(policy, p)
+    return n, p, mode, m
+
+
+def _check_provenance(policy, p):
+    """``package_version`` a string, the optional ``feature_names_in`` ``p`` strings."""
     if not isinstance(policy["package_version"], str):
         raise ValueError("package_version must be a string.")
     if "feature_names_in" in policy:
@@ -497,7 +503,6 @@ def _check_dimensions(policy, estimator):
                 or not all(isinstance(f, str) for f in names):
             raise ValueError(f"feature_names_in must be a list of n_features_in = {p} "
                              "strings.")
-    return n, p, mode, m
 
 
 def _check_hyperparameters_and_fit_info(policy, estimator):
@@ -605,13 +610,7 @@ def _check_pose_policy(policy, version, certificate):
     mode = _choice(policy["scheduling"], "scheduling", _SCHEDULING["PoseLPVRegressor"])
     if _boolean(policy["output_1d"], "output_1d"):
         raise ValueError("output_1d must be false for a pose policy (twists are (n, 6)).")
-    if not isinstance(policy["package_version"], str):
-        raise ValueError("package_version must be a string.")
-    if "feature_names_in" in policy:
-        names = policy["feature_names_in"]
-        if not isinstance(names, (list, tuple)) or len(names) != 7 \
-                or not all(isinstance(f, str) for f in names):
-            raise ValueError("feature_names_in must be a list of 7 strings.")
+    _check_provenance(policy, 7)
     eps = _check_hyperparameters_and_fit_info(policy, "PoseLPVRegressor")
     top = policy["policy"]
     _check_keys(top, "policy", ["goal_quaternion", "position", "orientation"])

@@ -11,9 +11,10 @@ from sklearn.utils.validation import check_is_fitted
 
 from sklearn.exceptions import ConvergenceWarning
 
-from .._core.base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
+from .._core.base import (
+    FittedPolicyMixin, check_rollout_args, keep_state_on_failure, moving_samples,
+)
 from .._core.threads import sklearn_lock
-from .._core.units import STATIONARY_SPEED
 from .._core.validation import check_dynamics_data, check_features, check_sequence_ids
 from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
@@ -21,7 +22,7 @@ from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy, chart_log, chart_v
 from ..policy.rotations import quaternion_multiply, rotation_exp
 from ..policy.rollout import check_step, raise_if_diverged
 from .goal import rest_orientation
-from .validation import check_goal_pose, check_poses
+from .validation import check_goal_pose, check_poses, split_poses
 
 __all__ = ["PoseLPVRegressor"]
 
@@ -43,10 +44,7 @@ def _warn_if_paused(Y):
     orientation, and the other way round. Samples at rest in both are a pause,
     which a stable time-invariant policy has only at its goal.
     """
-    rest = np.ones(len(Y), dtype=bool)
-    for part in (Y[:, :3], Y[:, 3:]):
-        speed = np.linalg.norm(part, axis=1)
-        rest &= speed <= STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
+    rest = ~moving_samples(Y[:, :3]) & ~moving_samples(Y[:, 3:])
     if rest.any():
         warnings.warn(
             f"{int(rest.sum())} of {len(Y)} samples have (near) zero linear and angular "
@@ -208,13 +206,16 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _fit(self, X, y, sequence_ids):
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
-        positions, quaternions = check_poses(X)
+        positions, quaternions = split_poses(X)
         if y_1d or Y.shape[1] != 6:
             raise ValueError(f"y must have 6 columns (linear, then angular velocity), got "
                              f"shape {np.shape(y)}.")
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         goal_position, goal_quaternion = (None, None) if self.attractor is None \
             else check_goal_pose(self.attractor)
+        if not np.any(Y[:, :3]):
+            raise ValueError("The linear velocities in y are all zero: there is no position "
+                             "motion to learn.")
         _warn_if_paused(Y)
         common = dict(n_components=self.n_components, eps=self.eps, max_iter=self.max_iter,
                       tol=self.tol, n_init=self.n_init, solver=self.solver,
@@ -291,7 +292,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _poses(self, X):
         check_is_fitted(self)
-        return check_poses(check_features(self, X))
+        return split_poses(check_features(self, X))
 
     def predict(self, X):
         """The twist ``[v, omega]`` (world frame) at every pose.

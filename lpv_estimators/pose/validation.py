@@ -6,7 +6,7 @@ from sklearn.utils.validation import check_array
 from .._core.threads import sklearn_lock
 from ..policy.rotations import normalize_quaternions
 
-__all__ = ["QUATERNION_NORM_TOL", "check_goal_pose", "check_poses"]
+__all__ = ["QUATERNION_NORM_TOL", "check_goal_pose", "check_poses", "split_poses"]
 
 #: a quaternion whose norm is farther from 1 than this is refused, not renormalized
 #: (float32 logs round to about 1e-7; a larger error is a wrong column order or units)
@@ -29,6 +29,11 @@ def check_poses(X, *, name="X"):
     """Validate rows of poses ``[p (3), q (4)]``; return positions and unit quaternions."""
     with sklearn_lock():
         X = check_array(X, dtype=np.float64, input_name=name)
+    return split_poses(X, name=name)
+
+
+def split_poses(X, *, name="X"):
+    """Positions and unit quaternions of a validated 2-D float array of poses."""
     if X.shape[1] != 7:
         raise ValueError(f"{name} must have 7 columns (position, then a unit quaternion "
                          f"scalar-last), got n_features = {X.shape[1]}.")
