@@ -15,8 +15,11 @@ For each LASA shape (every 2nd sample, C=7, attractor unknown, learned
   ``common/checks.py``);
 * **split protocol**: fit on demos 1-4, ``heldout_dtw`` on demos 5-7.
 
-With ``--peers CSV`` (``benchmarks/peers/dsopt_lasa.py``'s output) the
-table adds the peer's DTW on the same protocol. It also times the warped
+The table gives Euclideanizing Flows' full-protocol DTW on the twelve shapes
+it was measured on (``EUCLIDEANIZING_FLOWS_DTW``, with its source) and the
+ratio of ``"auto"``'s to it. With ``--peers CSV``
+(``benchmarks/peers/dsopt_lasa.py``'s output) the table adds the peer's DTW
+on the same protocol. It also times the warped
 policy: ``velocity_at`` (median over 2,000 calls, us) and ``predict``
 (states per second on 100,000 states).
 
@@ -72,6 +75,15 @@ def _label(warp):
 
 
 LYAPUNOV = "learned"
+
+#: Euclideanizing Flows (Rana et al. 2020; the authors' code, 5,000 epochs, 260-1,043 s per
+#: shape on this machine), full-protocol DTW (mm) on the same protocol: measured for issue 31
+#: (the twelve shapes it lists), not rerun here (a run takes about 3 hours)
+EUCLIDEANIZING_FLOWS_DTW = {
+    "Angle": 644, "CShape": 779, "GShape": 614, "Snake": 497, "Sshape": 735,
+    "BendedLine": 451, "DoubleBendedLine": 385, "JShape_2": 1195, "Leaf_1": 669,
+    "WShape": 807, "Zshape": 889, "NShape": 734,
+}
 
 
 def _fit(X, y, ids, warp, seed):
@@ -133,8 +145,8 @@ def table_lines(rows, peers):
             ("arrival_ratio", "arrival ratio", "{:.2f}"), ("fit_s", "fit s", "{:.2f}")]
     peer_head = " dsopt DTW (full / split) |" if peers else ""
     lines = ["| shape | " + " | ".join(f"{c} (none / auto)" for _, c, _ in cols)
-             + " | far starts | certified |" + peer_head,
-             "|---" * (len(cols) + 3 + bool(peers)) + "|"]
+             + " | far starts | certified | Euclideanizing Flows DTW (auto / EF) |" + peer_head,
+             "|---" * (len(cols) + 4 + bool(peers)) + "|"]
     for s in shapes:
         a, b = by[(s, "none")], by[(s, "auto")]
         cells = [f"{f.format(a[k])} / {f.format(b[k])}" for k, _, f in cols]
@@ -144,10 +156,12 @@ def table_lines(rows, peers):
         if peers:
             peer = (f" {peers.get((s, 'full'), np.nan):.0f} / "
                     f"{peers.get((s, 'split'), np.nan):.0f} |")
-        lines.append(f"| {s} | " + " | ".join(cells) + f" | {far} | {cert} |" + peer)
+        ef = EUCLIDEANIZING_FLOWS_DTW.get(s)
+        ef_cell = f" {ef} ({b['dtw'] / ef:.2f}x) |" if ef else " |"
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {far} | {cert} |" + ef_cell + peer)
     med = [f"{f.format(np.median([by[(s, 'none')][k] for s in shapes]))} / "
            f"{f.format(np.median([by[(s, 'auto')][k] for s in shapes]))}" for k, _, f in cols]
-    lines.append(f"| **median ({len(shapes)})** | " + " | ".join(med) + " | | |"
+    lines.append(f"| **median ({len(shapes)})** | " + " | ".join(med) + " | | | |"
                  + (" |" if peers else ""))
     return lines
 
@@ -164,6 +178,12 @@ def summary_lines(rows, peers):
            f"far starts converged: {sum(by[(s, 'auto')]['far_converged'] for s in shapes)}/"
            f"{len(shapes)}; arrival <= 2 demo durations: "
            f"{sum(by[(s, 'auto')]['arrival_ratio'] <= 2 for s in shapes)}/{len(shapes)}."]
+    ef = [s for s in shapes if s in EUCLIDEANIZING_FLOWS_DTW]
+    if ef:
+        ratios = [by[(s, "auto")]["dtw"] / EUCLIDEANIZING_FLOWS_DTW[s] for s in ef]
+        out.append(f"- against Euclideanizing Flows (full protocol, {len(ef)} shapes): median "
+                   f"ratio {np.median(ratios):.2f}, within 1.1x on "
+                   f"{sum(r <= 1.1 for r in ratios)}/{len(ef)}.")
     if peers:
         known = [s for s in shapes if (s, "full") in peers]
         worse = [s for s in known if by[(s, "auto")]["dtw"] > peers[(s, "full")]]

@@ -14,7 +14,7 @@ from lpv_estimators import StableLPVRegressor
 from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
 from lpv_estimators.lpv.estimator import (
-    AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
+    AUTO_JOINT_ROUNDS, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
 )
 from lpv_estimators.lpv.warp_fit import (
     _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
@@ -242,12 +242,12 @@ def test_auto_follows_a_loop_lifted_to_three_dimensions(leaf):
     plain, warped = fits
     assert warped.warp_.n_state == 3 and warped.warp_.n_steps > 0
     assert warped.stability_margin_ >= warped.eps and warped.warp_slack_ > 0
-    first = X[leaf.sequence_ids == 0]
     dt = float(np.median(np.diff(leaf.time[leaf.sequence_ids == 0])))
-    errors = [np.mean(np.linalg.norm(
-        m.simulate(first[0], dt=dt, n_steps=len(first) - 1, method="rk4")[0] - first, axis=1))
-        for m in fits]
-    assert errors[1] < 0.6 * errors[0]  # measured: 12.1 -> 5.2 mm
+    demos = [X[leaf.sequence_ids == k] for k in np.unique(leaf.sequence_ids)]
+    errors = [np.mean([np.mean(np.linalg.norm(
+        m.simulate(d[0], dt=dt, n_steps=len(d) - 1, method="rk4")[0] - d, axis=1))
+        for d in demos]) for m in fits]
+    assert errors[1] < 0.6 * errors[0]  # mean distance to the demos, measured: 12.0 -> 5.8 mm
     goal = np.r_[leaf.attractor, 0.0] @ Q.T
     assert np.linalg.norm(warped.attractor_ - goal) < 2.0  # mm
     # V decreases along the 3-D policy, also far from the data
@@ -369,19 +369,22 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     lasa = load_lasa(shape, subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
-    # no warp, one warp per target slope, then two candidates per refinement round
+    # no warp, one warp per target slope, the joint round's two candidates, then two
+    # per refinement round
     errors = model.warp_rollout_errors_
-    assert errors.shape[0] >= 3 and (errors.shape[0] - 3) % 2 == 0
+    assert errors.shape[0] >= 3 + 2 * AUTO_JOINT_ROUNDS and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
     held_out = model.warp_heldout_errors_
-    chosen = int(np.argmin(errors)) > 0 and (held_out is None or held_out[1] < held_out[0])
+    chosen = int(np.argmin(errors)) > 0 and (held_out is None
+                                              or held_out[1:].min() < held_out[0])
     assert (model.warp_.n_steps > 0) == chosen
-    # the step budget: the base warp and the rounds' steps
-    n_rounds = (errors.shape[0] - 3) // 2
+    # the step budget: the base warp (the joint round keeps its steps) and the rounds'
+    n_rounds = (errors.shape[0] - 3) // 2 - AUTO_JOINT_ROUNDS
     assert model.warp_.n_steps <= AUTO_WARP_STEPS + n_rounds * AUTO_REFINE_STEPS
     assert n_rounds <= AUTO_REFINE_ROUNDS
-    # every round kept lowered the error of the round before it
-    best_per_round = np.r_[errors[:3].min(), errors[3:].reshape(-1, 2).min(axis=1)]
+    # every refinement round kept lowered the error of the best candidate before it
+    start = 3 + 2 * AUTO_JOINT_ROUNDS
+    best_per_round = np.r_[errors[:start].min(), errors[start:].reshape(-1, 2).min(axis=1)]
     assert np.all(np.diff(best_per_round) < 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
         assert errors[1:].min() < 0.5 * errors[0]
@@ -400,8 +403,8 @@ def test_auto_keeps_a_warp_only_where_held_out_demonstrations_agree():
                       lasa.data[train], lasa.target[train])
     assert int(np.argmin(model.warp_rollout_errors_)) > 0  # training chose a warp
     held_out = model.warp_heldout_errors_
-    assert held_out.shape == (2,) and np.all(np.isfinite(held_out))
-    assert held_out[1] >= held_out[0] and model.warp_.n_steps == 0
+    assert held_out.shape in [(2,), (3,)] and np.all(np.isfinite(held_out))
+    assert held_out[1:].min() >= held_out[0] and model.warp_.n_steps == 0
     assert model.stability_margin_ >= model.eps
 
 

@@ -28,8 +28,9 @@ from .._core.validation import (
 from ..policy.warp import TranslationWarp
 from .warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
 from .warp_select import (  # noqa: F401  (the AUTO_* constants: also this module's names)
-    AUTO_HELDOUT_FOLDS, AUTO_MIN_DEMO_SAMPLES, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS,
-    AUTO_WARP_SLOPES, AUTO_WARP_STEPS, choose_warp, posterior, search_skipped,
+    AUTO_HELDOUT_FOLDS, AUTO_HELDOUT_RATIO, AUTO_JOINT_ROUNDS, AUTO_MIN_DEMO_SAMPLES,
+    AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_SLOPES, AUTO_WARP_STEPS, choose_warp,
+    posterior, search_skipped,
 )
 from ..policy.warped import WarpedPolicy
 
@@ -128,20 +129,27 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         approaches), fitted greedily, one step at a time. None: no warp
         (``Phi`` the identity: the plain LPV system). ``"auto"``: no warp and warps of
         at most ``AUTO_WARP_STEPS = 24`` steps for two target slopes are
-        fitted, and the model whose rollouts from the demonstrations' starts
-        follow them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
+        fitted; the better of the two warps then has all its steps refitted
+        together (``AUTO_JOINT_ROUNDS = 1`` round: the policy's velocities
+        matched through the warp by Gauss-Newton with the latent system
+        fixed, then LPV-EM under the result; :mod:`~lpv_estimators.lpv.warp_joint`),
+        and the model whose rollouts from the demonstrations' starts follow
+        them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
         rounds of at most ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is
         extended by steps that bring the demonstrations onto the kept
         system's own flow; a round is kept when it lowers the rollout error,
         with the kept system or with LPV-EM refitted under the extended warp
         (from the kept system's responsibilities), whichever follows better
         (``warp_rollout_errors_``; the latent attractor moves with the added
-        steps, so ``x*`` stays where it was); a warp so chosen is kept only
-        if, held fixed and LPV-EM refitted without some demonstrations, its
-        rollouts follow those demonstrations better than without a warp
-        (``warp_heldout_errors_``; choosing on the training rollouts alone
-        can prefer a warp that does not generalize;
-        with external scheduling parameters there are no rollouts and the
+        steps, so ``x*`` stays where it was). Unless its training rollouts
+        err less than half as much as without a warp
+        (``AUTO_HELDOUT_RATIO``), a warp so chosen is kept only if the way it
+        was made, repeated without some demonstrations, follows those
+        demonstrations better than no warp (``warp_heldout_errors_``;
+        choosing on the training rollouts alone can prefer a warp that does
+        not generalize); a jointly fitted warp whose greedy start does
+        better held out gives way to that start. With external scheduling
+        parameters there are no rollouts and the
         slope-0.05 warp is kept); an int: a warp of at most
         that many steps, always kept (0 is the identity warp). Requires the
         demonstrations' order: pass ``sequence_ids`` (without them a new
@@ -197,19 +205,24 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
     warp_rollout_errors_ : ndarray of shape (3 + 2 * n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp, with the two warps, then of
-        every refinement round's two candidates (the kept system, LPV-EM
-        refitted); the smallest is the model's, unless held-out
-        demonstrations reject it (``warp_heldout_errors_``). Not set when the
-        search was skipped (``warp_skipped_``).
-    warp_heldout_errors_ : ndarray of shape (2,) or None
+        of the training rollouts without a warp, with the two greedy warps,
+        then of the joint round's two candidates (the latent system under
+        the jointly fitted warp, LPV-EM refitted under it; absent where the
+        joint fit gained nothing) and of every refinement round's two; the
+        smallest is the model's, unless held-out demonstrations reject it
+        (``warp_heldout_errors_``). Not set when the search was skipped
+        (``warp_skipped_``).
+    warp_heldout_errors_ : ndarray of shape (2,) or (3,), or None
         Set with ``warp_rollout_errors_``: where the training rollouts chose
-        a warp, the mean DTW (dimensionless) of rollouts on held-out
-        demonstrations without a warp and with that warp (each held fixed,
-        LPV-EM fitted on the other demonstrations, ``AUTO_HELDOUT_FOLDS = 3``
-        folds); the warp is kept only where its error is the lower. None
-        where the training rollouts chose no warp, or (the training choice
-        kept) with a single demonstration or folds too small to fit.
+        a warp (by less than ``AUTO_HELDOUT_RATIO``), the mean DTW
+        (dimensionless) of rollouts on held-out demonstrations of LPV-EM
+        fitted on the others (``AUTO_HELDOUT_FOLDS = 3`` folds) without a
+        warp, under the greedy warp of the chosen warp's slope refitted on
+        them, and (where the chosen warp was fitted jointly) after a joint
+        round; the warp is kept only where one of its errors is the lower.
+        None where the training rollouts chose no warp or a warp by more
+        than that margin, or (the training choice kept) with a single
+        demonstration or folds too small to fit.
     warp_skipped_ : str or None
         Only with ``warp="auto"`` (quasi-LPV): None when the warps were
         searched; otherwise why not (every demonstration shorter than
@@ -414,7 +427,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         if len(fits) > 1:  # "auto": see warp_select
             fits, choice, selected = choose_warp(
                 fits, z, u, a, bounds, settings, self._run_em, self._initial_responsibilities,
-                self.random_state, self.n_components)
+                self.random_state, self.n_components,
+                lambda state, demos, slope: self._fit_warp(state, demos, goal, slope))
             info.update(selected)
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound

@@ -16,12 +16,14 @@ from scipy.special import logsumexp
 from sklearn.utils import check_random_state
 
 from .em import log_joint
+from ..policy.warp import TranslationWarp
 from .warp_fit import refine_warp, rollout_errors
+from .warp_joint import optimize_warp
 
 __all__ = [
-    "AUTO_HELDOUT_FOLDS", "AUTO_MIN_DEMO_SAMPLES", "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS",
-    "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS", "choose_warp", "held_out_errors", "posterior",
-    "search_skipped",
+    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MIN_DEMO_SAMPLES",
+    "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
+    "choose_warp", "held_out_errors", "joint_warp", "posterior", "search_skipped",
 ]
 
 #: warp steps of ``warp="auto"``
@@ -33,25 +35,38 @@ AUTO_WARP_SLOPES = (0.05, 0.2)
 #: model's own rollouts) and the steps each may add
 AUTO_REFINE_ROUNDS = 3
 AUTO_REFINE_STEPS = 12
+#: rounds in which "auto" refits every step of its best greedy warp together (the latent
+#: system fixed, :func:`~.warp_joint.optimize_warp`), then LPV-EM under the result
+AUTO_JOINT_ROUNDS = 1
 #: "auto" compares rollouts only where some demonstration has this many samples; with
 #: shorter recordings it keeps no warp (``warp_skipped_`` says why)
 AUTO_MIN_DEMO_SAMPLES = 10
 #: folds of demonstrations on which "auto" checks the warp it chose against no warp
 AUTO_HELDOUT_FOLDS = 3
+#: a warp whose training rollouts err less than this fraction of no warp's is kept
+#: without the held-out check
+AUTO_HELDOUT_RATIO = 0.5
 
 
 def choose_warp(fits, z, u, a, bounds, settings, run_em, initial_responsibilities, seed,
-                n_components):
-    """The candidate ``warp="auto"`` keeps, after refinement rounds and the held-out check.
+                n_components, greedy_warp):
+    """The candidate ``warp="auto"`` keeps: joint and refinement rounds, then the held-out check.
 
-    ``fits`` are ``(best, warp)`` of the candidates (the identity warp
-    first), each fitted by ``run_em(z, u, a, warp, settings, initial)``.
-    Returns ``(fits, choice, info)``: the candidates with the refinement
-    rounds' two each (the kept system under the refined warp, LPV-EM refitted
-    under it), the index kept, and ``warp_rollout_errors`` /
-    ``warp_heldout_errors`` for the estimator's attributes.
+    ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
+    the greedy warps ``greedy_warp(state, bounds, slope)`` of
+    ``AUTO_WARP_SLOPES``, each fitted by ``run_em(z, u, a, warp, settings,
+    initial)``. Returns ``(fits, choice, info)``: the candidates with the
+    joint rounds' and refinement rounds' two each (the kept system under
+    the new warp, LPV-EM refitted under it), the index kept, and
+    ``warp_rollout_errors`` / ``warp_heldout_errors`` for the estimator's
+    attributes.
     """
     errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
+    # how each candidate was made: (its greedy warp's slope, joint rounds); the
+    # held-out check makes it again on the training folds
+    recipes = [(None, 0)] + [(slope, 0) for slope in AUTO_WARP_SLOPES[:len(fits) - 1]]
+    fits, errors, recipes = _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds,
+                                          run_em)
     choice = int(np.argmin([np.mean(e) for e in errors]))
     # then steps that bring the demonstrations onto the kept system's flow
     # (z* moves with them, x* stays); each round's fixed-system candidate
@@ -69,57 +84,125 @@ def choose_warp(fits, z, u, a, bounds, settings, run_em, initial_responsibilitie
         refit = run_em(z, u, a, warp, settings, lambda a, z, u: [posterior(a, z, u, params)])
         fits = fits + [(replace(best, params=params), warp), refit]
         errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
+        recipes += [recipes[choice]] * 2
         choice = int(np.argmin([np.mean(e) for e in errors]))
-    info = {"warp_rollout_errors": np.array([np.mean(e) for e in errors]),
-            "warp_heldout_errors": None}
-    if choice != 0:
-        # the training demonstrations chose a warp; held-out ones decide whether
-        # it generalizes better than no warp
-        held_out = held_out_errors([fits[0][1], fits[choice][1]], z, u, bounds, settings,
-                                   run_em, initial_responsibilities, seed, n_components)
+    mean = np.array([np.mean(e) for e in errors])
+    info = {"warp_rollout_errors": mean, "warp_heldout_errors": None}
+    if choice != 0 and not mean[choice] < AUTO_HELDOUT_RATIO * mean[0]:
+        # the training demonstrations chose a warp, by a margin held-out ones
+        # might not confirm: they decide whether the way it was made (or, for a
+        # jointly fitted warp, its greedy start) generalizes better than no warp
+        slope, joint_rounds = recipes[choice]
+        checked = [(None, 0), (slope, 0)] + ([(slope, joint_rounds)] if joint_rounds else [])
+        held_out = held_out_errors(checked, z, u, bounds, settings, run_em,
+                                   initial_responsibilities, seed, n_components, greedy_warp)
         info["warp_heldout_errors"] = held_out
-        if held_out is not None and not held_out[1] < held_out[0]:
-            choice = 0
+        if held_out is not None:
+            best = int(np.argmin(held_out))
+            if best == 0 or not held_out[best] < held_out[0]:
+                choice = 0
+            elif best == 1 and joint_rounds:  # the greedy warp, without the joint fit
+                choice = recipes.index((slope, 0))
     return fits, choice, info
 
 
-def held_out_errors(warps, z, u, bounds, settings, run_em, initial_responsibilities,
-                seed, n_components):
-    """Mean rollout error on held-out demonstrations of LPV-EM under each warp.
+def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
+    """The candidates, errors and recipes with ``AUTO_JOINT_ROUNDS`` rounds' two each.
+
+    From the greedy candidate (not the identity) whose rollouts follow the
+    demonstrations best: all its steps refitted together with the latent
+    system fixed (:func:`joint_warp`; the system under the new warp is a
+    candidate), then LPV-EM refitted under it from that system's
+    responsibilities (the second, and the next round's start).
+    """
+    if len(fits) < 2:
+        return fits, errors, recipes
+    k = 1 + int(np.argmin([np.mean(e) for e in errors[1:]]))
+    (best, warp), (slope, _) = fits[k], recipes[k]
+    for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
+        joint = joint_warp(best.params, warp, z, u)
+        if joint is None:
+            break
+        # z* follows x* = Phi^{-1}(z*) exactly (the fit held it to rounding, not exactly)
+        x_star = warp.inverse(best.params.attractor[None])
+        params = replace(best.params, attractor=joint.transform(x_star)[0])
+        refit = run_em(z, u, a, joint, settings, lambda a, z, u: [posterior(a, z, u, params)])
+        fits = fits + [(replace(best, params=params), joint), refit]
+        errors = errors + [rollout_errors(params, joint, z, u, bounds),
+                           rollout_errors(refit[0].params, joint, z, u, bounds)]
+        recipes = recipes + [(slope, rounds)] * 2
+        best, warp = refit
+    return fits, errors, recipes
+
+
+def joint_warp(params, warp, z, u):
+    """:func:`~.warp_joint.optimize_warp` of ``warp`` under ``params`` (None: no gain).
+
+    ``x* = Phi^{-1}(z*)`` is held where it is.
+    """
+    if warp.n_steps == 0:
+        return None
+    return optimize_warp(params, warp, z, u, warp.inverse(params.attractor[None])[0])
+
+
+def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibilities,
+                    seed, n_components, greedy_warp):
+    """Mean rollout error on held-out demonstrations of each way of making a warp.
+
+    A recipe with joint rounds must follow the one without them of the same
+    slope (its start, fitted once per fold for both).
 
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
-    folds; under every warp (held fixed), LPV-EM is fitted on the other
-    folds (one k-means start) and its rollouts are compared with each
-    held-out demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
+    folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
+    made again from the other folds alone: none (slope None), or the
+    greedy warp of that slope (``greedy_warp``), and LPV-EM is fitted under
+    it (one k-means start); where the recipe had joint rounds, one joint
+    round follows (the warp refitted under that system, then LPV-EM under
+    the result). The rollouts are compared with each held-out
+    demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
     None when there are fewer than two demonstrations, or a fold leaves
     too few samples to fit (quasi-LPV data, dimensionless units).
     """
     if len(bounds) < 2:
         return None
     fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
-    totals = np.zeros(len(warps))
+    totals = np.zeros(len(recipes))
     for k in np.unique(fold):
         train = [b for b, f in zip(bounds, fold) if f != k]
         test = [b for b, f in zip(bounds, fold) if f == k]
-        rows = np.concatenate([np.arange(a, b) for a, b in train])
-        if len(rows) < max(2 * n_components, 10):
+        z_train, u_train, train_bounds = _gather(z, u, train)
+        if len(z_train) < max(2 * n_components, 10):
             return None
-        ends = np.cumsum([b - a for a, b in train])[:-1] - 1
-        sub = replace(settings, demo_ends=ends if len(ends) else None)
-        z_test = np.concatenate([z[a:b] for a, b in test])
-        u_test = np.concatenate([u[a:b] for a, b in test])
-        edges = np.concatenate([[0], np.cumsum([b - a for a, b in test])])
-        test_bounds = list(zip(edges[:-1], edges[1:]))
+        z_test, u_test, test_bounds = _gather(z, u, test)
+        ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
+        sub = replace(settings, demo_ends=ends - 1 if len(ends) else None)
 
         def initial(a, z, u):
             return [initial_responsibilities(a, check_random_state(seed))]
 
-        z_train = z[rows]  # quasi-LPV: the scheduling parameters are the state itself
-        for j, warp in enumerate(warps):
-            best, _ = run_em(z_train, u[rows], z_train, warp, sub, initial)
-            totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test,
-                                               test_bounds))
+        made = {}
+        for j, (slope, joint_rounds) in enumerate(recipes):
+            if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
+                best, warp = made[slope]
+                joint = joint_warp(best.params, warp, z_train, u_train)
+                if joint is not None:  # and LPV-EM under it
+                    params = best.params
+                    best, warp = run_em(z_train, u_train, z_train, joint, sub,
+                                        lambda a, z, u: [posterior(a, z, u, params)])
+            else:
+                warp = (TranslationWarp.identity(z.shape[1]) if slope is None
+                        else greedy_warp(z_train, train_bounds, slope))
+                # quasi-LPV: the scheduling parameters are the state itself
+                best, warp = made[slope] = run_em(z_train, u_train, z_train, warp, sub, initial)
+            totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
     return totals / len(bounds)
+
+
+def _gather(z, u, bounds):
+    """The rows of the demonstrations ``bounds``, and their bounds in the gathered rows."""
+    edges = np.concatenate([[0], np.cumsum([b - a for a, b in bounds])])
+    rows = np.concatenate([np.arange(a, b) for a, b in bounds])
+    return z[rows], u[rows], list(zip(edges[:-1], edges[1:]))
 
 
 def posterior(alpha, state, velocity, params):

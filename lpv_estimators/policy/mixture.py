@@ -22,7 +22,7 @@ from .gaussian import log_gaussian, logsumexp_rows, small_matmul
 __all__ = [
     "activation_logs", "activations", "local_velocities", "log_normalizers",
     "log_weighted_densities", "mixed", "nearest_component_logs", "prepared_velocity",
-    "prepare_one", "velocity", "velocity_and_log_density", "velocity_one",
+    "prepare_one", "velocity", "velocity_and_log_density", "velocity_jacobian", "velocity_one",
 ]
 
 
@@ -112,6 +112,31 @@ def velocity_and_log_density(state, alpha, attractor, A, weights, means, precisi
         log_p[far] = nearest_component_logs(alpha[far], means, precisions_chol)
     h = np.exp(log_p - np.where(far, 0.0, log_density)[:, None])
     return -mixed(h, local_velocities(state, attractor, A)), log_density
+
+
+def velocity_jacobian(state, attractor, A, weights, means, precisions_chol):
+    """Eq. 6 of a quasi-LPV mixture (``alpha = xi``) and its Jacobian in the state.
+
+    ``f(x) = -sum_c h_c(x) A_c (x - x*)``, so
+
+        df/dx = -sum_c h_c A_c - sum_c A_c (x - x*) grad h_c^T,
+        grad h_c = h_c (g_c - sum_k h_k g_k),   g_c = -Sigma_c^{-1} (x - mu_c),
+
+    the gradient of the log-density ``g_c``. What a warp fitted through
+    the latent system differentiates (and an implicit integrator would).
+
+    Returns
+    -------
+    velocity : ndarray of shape (n_samples, n)
+    jacobian : ndarray of shape (n_samples, n, n)
+    """
+    h = activations(state, weights, means, precisions_chol)  # (N, C)
+    local = local_velocities(state, attractor, A)  # (N, C, n)
+    precisions = precisions_chol @ np.swapaxes(precisions_chol, 1, 2)  # (C, n, n)
+    g = -np.einsum("cjk,ick->icj", precisions, state[:, None, :] - means[None])  # (N, C, n)
+    grad_h = h[:, :, None] * (g - np.einsum("ic,icj->ij", h, g)[:, None, :])
+    jacobian = -np.einsum("ic,cjk->ijk", h, A) - np.einsum("icj,ick->ijk", local, grad_h)
+    return -np.einsum("ic,icj->ij", h, local), jacobian
 
 
 def log_normalizers(weights, precisions_chol):

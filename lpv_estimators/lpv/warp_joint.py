@@ -1,0 +1,264 @@
+"""All of a warp's steps fitted together: the policy's velocities matched through it.
+
+The greedy fits (:mod:`.warp_fit`) place one bump at a time and never move
+it again. Here every step's centre, width and displacement is optimized at
+once, from a greedy warp as the start, on the velocity error of the warped
+policy with the latent LPV system ``f`` held fixed (Euclideanizing Flows'
+objective, Rana et al. 2020),
+
+    sum_i |J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i|^2  +  N |Phi(x*) - z*|^2,
+
+the last term keeping the attractor ``x*`` where it was (``z*`` is the latent
+system's). It is minimized by a trust-region Gauss-Newton method
+(:func:`scipy.optimize.least_squares`) with the Jacobian in closed form:
+forward-mode tangents through the composition (:func:`warp_tangents`) and
+the Jacobian of eq. 6 (:func:`~lpv_estimators.policy.mixture.velocity_jacobian`).
+
+Every step stays invertible whatever the optimizer does: a step is
+parametrized by ``(c, s, w)`` with
+
+    rho = exp(s),   v = (BOUND / rho) tanh(|w|) w / |w|,
+
+so ``rho |v| = BOUND tanh(|w|) < BOUND`` (a slack of at least
+``1 - JOINT_STEP_FRACTION``), and the displacement stays bounded, so ``Phi``
+stays a radially unbounded diffeomorphism and the certificate exact.
+
+All in the estimators' dimensionless units.
+"""
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..policy.gaussian import cholesky_precisions
+from ..policy.mixture import velocity as mixture_velocity, velocity_jacobian
+from ..policy.warp import STEP_BOUND, TranslationWarp
+
+__all__ = ["JOINT_STEP_FRACTION", "optimize_warp", "pack", "unpack", "velocity_residuals",
+           "warp_tangents"]
+
+#: the fraction of the invertibility bound a jointly fitted step may approach
+JOINT_STEP_FRACTION = 0.95
+#: samples the joint fit matches (an even stride through the data above it)
+JOINT_MAX_SAMPLES = 400
+#: weight of the centres' squared moves, per sample (dimensionless: a unit move costs
+#: as much as a unit velocity error at every sample)
+JOINT_CENTER_RIDGE = 1.0
+#: residual evaluations of one joint fit (each accepted one with a Jacobian)
+JOINT_MAX_EVALUATIONS = 30
+
+_BOUND = JOINT_STEP_FRACTION * STEP_BOUND
+
+
+def pack(warp):
+    """The parameters ``(c_j, s_j, w_j)`` of every step of ``warp``, one vector.
+
+    Inverse of :func:`unpack` for steps inside the joint bound; a step
+    beyond it (a greedy step at its own, larger fraction is not) is
+    shortened to 99.9% of it.
+    """
+    rho = warp.widths
+    length = np.linalg.norm(warp.displacements, axis=1)
+    ratio = np.minimum(rho * length / _BOUND, 0.999)
+    w = np.arctanh(ratio) / np.maximum(length, 1e-300)
+    rows = np.column_stack([warp.centers, np.log(rho), warp.displacements * w[:, None]])
+    return rows.ravel()
+
+
+def unpack(theta, n_state):
+    """The :class:`TranslationWarp` of a parameter vector (:func:`pack`)."""
+    rows = np.reshape(theta, (-1, 2 * n_state + 1))
+    centers, s, w = rows[:, :n_state], rows[:, n_state], rows[:, n_state + 1:]
+    rho = np.exp(s)
+    return TranslationWarp(centers, rho, w * (_BOUND / rho * _phi(np.linalg.norm(w, axis=1)))
+                           [:, None])
+
+
+def _phi(r):
+    """``tanh(r) / r`` (1 at 0)."""
+    small = r < 1e-4
+    return np.where(small, 1.0 - r * r / 3.0, np.tanh(r) / np.where(small, 1.0, r))
+
+
+def _phi_slope(r):
+    """``phi'(r) / r`` (``-2/3`` at 0)."""
+    small = r < 1e-3
+    safe = np.where(small, 1.0, r)
+    exact = (safe / np.cosh(safe) ** 2 - np.tanh(safe)) / safe ** 3
+    return np.where(small, -2.0 / 3.0 + 8.0 * r * r / 15.0, exact)
+
+
+def warp_tangents(theta, x, vector):
+    """``Phi(x)``, ``J_Phi(x) vector`` and their derivatives in the parameters.
+
+    Step ``j`` maps ``(y, omega)`` (a state and the vector pushed forward to
+    it) to ``(y + g v, omega + a v)`` with the bump ``g = exp(-rho^2 |d|^2)``,
+    ``d = y - c`` and ``a = grad g . omega = -2 rho^2 g d . omega``. Its
+    derivative in its input is, per state, the 2n x 2n matrix
+
+        [[I + v alpha^T, 0], [v beta^T, I + v alpha^T]],
+        alpha = -2 rho^2 g d,   beta = 4 rho^4 g (d . omega) d - 2 rho^2 g omega,
+
+    so a parameter of step ``j`` moves the output by the product of the
+    later steps' matrices times its own step's derivative: one backward pass
+    accumulates that product, all in closed form.
+
+    Parameters
+    ----------
+    theta : ndarray of shape (K (2n + 1),)
+        :func:`pack`'s parameters.
+    x, vector : ndarrays of shape (N, n)
+        The states and a vector at each (held fixed).
+
+    Returns
+    -------
+    z, pushed : ndarrays of shape (N, n)
+    dz, dpushed : ndarrays of shape (N, n, P)
+        ``d Phi(x) / d theta_p`` and ``d (J_Phi(x) vector) / d theta_p``.
+    """
+    N, n = x.shape
+    rows = np.reshape(theta, (-1, 2 * n + 1))
+    K, width = rows.shape
+    c, w = rows[:, :n], rows[:, n + 1:]
+    r2 = np.exp(2.0 * rows[:, n])  # rho^2
+    length = np.linalg.norm(w, axis=1)
+    scale = _BOUND * np.exp(-rows[:, n])  # BOUND / rho
+    v = (scale * _phi(length))[:, None] * w  # (K, n)
+    dv = scale[:, None, None] * (_phi(length)[:, None, None] * np.eye(n)
+                                 + _phi_slope(length)[:, None, None] * w[:, :, None] * w[:, None])
+    y, om = np.array(x, dtype=float), np.array(vector, dtype=float)
+    d, inputs = np.empty((K, N, n)), np.empty((K, N, n))
+    g, a, sd = np.empty((K, N)), np.empty((K, N)), np.empty((K, N))
+    for j in range(K):  # forward: every step's input
+        np.subtract(y, c[j], out=d[j])
+        inputs[j] = om
+        g[j] = np.exp(-r2[j] * np.einsum("ik,ik->i", d[j], d[j]))
+        sd[j] = np.einsum("ik,ik->i", d[j], om)  # d . omega
+        a[j] = -2.0 * r2[j] * g[j] * sd[j]
+        y += g[j][:, None] * v[j]
+        om += a[j][:, None] * v[j]
+    # every step's own derivative and its input map, all steps at once
+    k2 = (2.0 * r2)[:, None]
+    dd = np.einsum("kin,kin->ki", d, d)
+    alpha = (-k2 * g)[..., None] * d  # (K, N, n): the bump's gradient
+    beta = (k2 * k2 * g * sd)[..., None] * d - (k2 * g)[..., None] * inputs
+    # columns (c, s, w): d g and d a in this step's parameters, and d v
+    zeros = np.zeros((K, N, n))
+    dg = np.concatenate([-alpha, (-k2 * g * dd)[..., None], zeros], axis=2)  # (K, N, width)
+    da = np.concatenate([-beta, (-2.0 * k2 * g * sd - k2 * dg[..., n] * sd)[..., None], zeros],
+                        axis=2)
+    dvs = np.concatenate([np.zeros((K, n, n)), -v[:, :, None], dv], axis=2)  # (K, n, width)
+    own = np.empty((K, N, 2 * n, width))
+    own[:, :, :n] = g[..., None, None] * dvs[:, None] + v[:, None, :, None] * dg[:, :, None]
+    own[:, :, n:] = a[..., None, None] * dvs[:, None] + v[:, None, :, None] * da[:, :, None]
+    maps = np.zeros((K, N, 2, n, 2, n))
+    block = np.eye(n) + v[:, None, :, None] * alpha[:, :, None, :]
+    maps[:, :, 0, :, 0], maps[:, :, 1, :, 1] = block, block
+    maps[:, :, 1, :, 0] = v[:, None, :, None] * beta[:, :, None, :]
+    maps = maps.reshape(K, N, 2 * n, 2 * n)
+    out = np.empty((N, 2 * n, K * width))
+    later = np.broadcast_to(np.eye(2 * n), (N, 2 * n, 2 * n))
+    for j in range(K - 1, -1, -1):  # backward: the product of the later steps' maps
+        out[:, :, j * width:(j + 1) * width] = later @ own[j]
+        later = later @ maps[j]
+    return y, om, out[:, :n], out[:, n:]
+
+
+def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=True):
+    """The residuals of the joint fit and (``jacobian=True``) their Jacobian in ``theta``.
+
+    Rows: ``J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i`` (flattened), then
+    ``sqrt(weight) (Phi(pin) - z*)``.
+
+    Returns
+    -------
+    residuals : ndarray of shape (N n + n,)
+    jacobian : ndarray of shape (N n + n, P)
+        Only with ``jacobian=True``.
+    """
+    n = state.shape[1]
+    warp = unpack(theta, n)
+    z, J = warp.transform_jacobian(state)
+    chol = cholesky_precisions(params.covariances)
+    root = np.sqrt(weight)
+    if not jacobian:
+        f = mixture_velocity(z, z, params.attractor, params.A, params.weights, params.means,
+                             chol)
+        predicted = np.linalg.solve(J, f[:, :, None])[:, :, 0]
+        return np.concatenate([(predicted - velocity).ravel(),
+                               root * (warp.transform(pin[None])[0] - params.attractor)])
+    f, Jf = velocity_jacobian(z, params.attractor, params.A, params.weights, params.means,
+                              chol)
+    predicted = np.linalg.solve(J, f[:, :, None])[:, :, 0]
+    points = np.vstack([state, pin[None]])
+    carried = np.vstack([predicted, np.zeros((1, n))])
+    z_all, _, dz, dpush = warp_tangents(theta, points, carried)
+    # J p = f(z)  =>  dp = J^{-1} (Jf dz - d(J p)|_p)
+    dp = np.linalg.solve(J, Jf @ dz[:-1] - dpush[:-1])  # (N, n, P)
+    residuals = np.concatenate([(predicted - velocity).ravel(),
+                                root * (z_all[-1] - params.attractor)])
+    jacobian = np.vstack([dp.reshape(-1, dp.shape[2]), root * dz[-1]])
+    return residuals, jacobian
+
+
+def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT_MAX_SAMPLES,
+                  max_evaluations=JOINT_MAX_EVALUATIONS, center_ridge=JOINT_CENTER_RIDGE):
+    """``warp`` with all its steps refitted together, the latent system ``params`` fixed.
+
+    Parameters
+    ----------
+    params : LPVParams
+        The latent LPV system (its attractor ``z*`` stays).
+    warp : TranslationWarp
+        The start (a greedy warp); at least one step.
+    state, velocity : ndarrays of shape (n_samples, n)
+        The demonstrations (dimensionless).
+    attractor : ndarray of shape (n,)
+        ``x*``, kept at ``Phi^{-1}(z*)`` by a term as heavy as all samples.
+    center_ridge : float
+        Weight per sample of the centres' squared moves from the start.
+
+    Returns
+    -------
+    TranslationWarp or None
+        Every step inside ``JOINT_STEP_FRACTION`` of its bound; None when
+        the optimizer failed or did not lower the objective.
+    """
+    stride = max(1, -(-state.shape[0] // max_samples))
+    x, u = state[::stride], velocity[::stride]
+    weight = float(x.shape[0])
+
+    start = pack(warp)
+    n = state.shape[1]
+    # the centres held near the start's: a bump the data do not want is shrunk, not
+    # moved away from them (where it would bend the flow the data never saw)
+    ridge = np.sqrt(center_ridge * weight) * np.tile(np.r_[np.ones(n), np.zeros(n + 1)],
+                                                           warp.n_steps)
+
+    def residuals(theta):
+        with np.errstate(all="ignore"):  # a trial step far out: rejected as not finite
+            r = velocity_residuals(theta, params, x, u, attractor, weight, jacobian=False)
+        return np.concatenate([r, ridge * (theta - start)])
+
+    def jacobian(theta):
+        with np.errstate(all="ignore"):
+            J = velocity_residuals(theta, params, x, u, attractor, weight)[1]
+        # 0 * inf: a bump so narrow (rho overflowing) that it moves nothing, nor
+        # does its parameters' change
+        return np.vstack([np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0), np.diag(ridge)])
+
+    initial = residuals(start)
+    if not np.all(np.isfinite(initial)):
+        return None
+    try:
+        result = least_squares(residuals, start, jac=jacobian, method="trf", x_scale="jac",
+                               max_nfev=max_evaluations)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    with np.errstate(over="ignore"):
+        fitted = unpack(result.x, state.shape[1])
+    # a bump narrower than 1e-3 of the data's spread (or wider than 1e3 of it) moves
+    # nothing the data can see, and its squared width may overflow in evaluation
+    usable = (np.all(np.isfinite(fitted.centers)) and np.all(np.isfinite(fitted.displacements))
+              and np.all((fitted.widths > 1e-3) & (fitted.widths < 1e3))
+              and fitted.slack().min() > 0)
+    return fitted if usable and 2.0 * result.cost < initial @ initial else None
