@@ -123,7 +123,7 @@ def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
         joint = joint_warp(best.params, warp, z, u)
         if joint is None:
             break
-        # z* follows x* = Phi^{-1}(z*) exactly (the fit held it to rounding, not exactly)
+        # z* follows x* = Phi^{-1}(z*) exactly (the fit's pin term holds it only nearly)
         x_star = warp.inverse(best.params.attractor[None])
         params = replace(best.params, attractor=joint.transform(x_star)[0])
         refit = run_em(z, u, a, joint, settings, lambda a, z, u: [posterior(a, z, u, params)])
