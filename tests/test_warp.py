@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from sklearn.model_selection import GridSearchCV, GroupKFold
 
@@ -57,6 +57,9 @@ def warped(leaf):
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 5), n_steps=st.integers(1, 30),
        fraction=st.floats(0.05, 0.999))
+# steps near their bound, overlapping in 1-D: the warp squeezes a stretch of states into
+# 1e-6 of its length, where no inverse can recover them to 1e-10
+@example(seed=40325, n=1, n_steps=24, fraction=0.99609375)
 def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     rng = np.random.default_rng(seed)
     warp = random_warp(rng, n, n_steps, fraction)
@@ -65,7 +68,14 @@ def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     x = np.vstack([rng.normal(size=(40, n)) * 2, rng.normal(size=(5, n)) * 1e3,
                    warp.centers])
     z = warp.transform(x)
-    assert np.allclose(warp.inverse(z), x, rtol=0, atol=1e-10 * max(1, np.abs(x).max()))
+    back = warp.inverse(z)
+    scale = max(1, np.abs(x).max())
+    # the inverse solves Phi(x) = z; it recovers x itself wherever the warp does not
+    # squeeze states by more than 100x (an error in z grows by 1 / sigma_min in x)
+    assert np.allclose(warp.transform(back), z, rtol=0, atol=1e-10 * scale)
+    _, J_all = warp.transform_jacobian(x)
+    kept = np.linalg.svd(J_all, compute_uv=False)[:, -1] > 1e-2
+    assert np.allclose(back[kept], x[kept], rtol=0, atol=1e-10 * scale)
     assert np.all(np.linalg.norm(z - x, axis=1) <= warp.max_displacement() + 1e-12)
     # the Jacobian against central differences, and never singular
     _, J = warp.transform_jacobian(x[:10])
