@@ -6,13 +6,17 @@ once, from a greedy warp as the start, on the velocity error of the warped
 policy with the latent LPV system ``f`` held fixed (Euclideanizing Flows'
 objective, Rana et al. 2020),
 
-    sum_i |J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i|^2  +  N |Phi(x*) - z*|^2,
+    sum_i |J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i|^2  +  N |Phi(x*) - z*|^2
+        +  N JOINT_CENTER_RIDGE sum_j |c_j - c_j^0|^2,
 
-the last term keeping the attractor ``x*`` where it was (``z*`` is the latent
-system's). It is minimized by a trust-region Gauss-Newton method
-(:func:`scipy.optimize.least_squares`) with the Jacobian in closed form:
-forward-mode tangents through the composition (:func:`warp_tangents`) and
-the Jacobian of eq. 6 (:func:`~lpv_estimators.policy.mixture.velocity_jacobian`).
+the second term keeping the attractor ``x*`` where it was (``z*`` is the
+latent system's), the third the centres near the start's (a bump the data do
+not want is shrunk rather than moved away from them, where it would bend a
+flow no demonstration constrains). It is minimized by a trust-region
+Gauss-Newton method (:func:`scipy.optimize.least_squares`) with the Jacobian
+in closed form: every step's derivatives multiplied through the later steps
+(:func:`warp_tangents`) and the Jacobian of eq. 6
+(:func:`~lpv_estimators.policy.mixture.velocity_jacobian`).
 
 Every step stays invertible whatever the optimizer does: a step is
 parametrized by ``(c, s, w)`` with
