@@ -150,7 +150,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         not generalize); a jointly fitted warp whose greedy start does
         better held out gives way to that start. With external scheduling
         parameters there are no rollouts and the
-        slope-0.05 warp is kept); an int: a warp of at most
+        slope-0.05 warp is kept. An int: a warp of at most
         that many steps, always kept (0 is the identity warp). Requires the
         demonstrations' order: pass ``sequence_ids`` (without them a new
         demonstration is assumed wherever consecutive samples jump by more
