@@ -78,7 +78,7 @@ def test_warp_is_a_diffeomorphism(seed, n, n_steps, fraction):
     assert np.allclose(back[kept], x[kept], rtol=0, atol=1e-10 * scale)
     assert np.all(np.linalg.norm(z - x, axis=1) <= warp.max_displacement() + 1e-12)
     # the Jacobian against central differences, and never singular
-    _, J = warp.transform_jacobian(x[:10])
+    J = J_all[:10]
     h = 1e-6
     for k in range(n):
         e = np.zeros(n)

@@ -120,12 +120,10 @@ def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
     k = 1 + int(np.argmin([np.mean(e) for e in errors[1:]]))
     (best, warp), (slope, _) = fits[k], recipes[k]
     for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
-        joint = joint_warp(best.params, warp, z, u)
-        if joint is None:
+        made = joint_warp(best.params, warp, z, u)
+        if made is None:
             break
-        # z* follows x* = Phi^{-1}(z*) exactly (the fit's pin term holds it only nearly)
-        x_star = warp.inverse(best.params.attractor[None])
-        params = replace(best.params, attractor=joint.transform(x_star)[0])
+        joint, params = made
         refit = run_em(z, u, a, joint, settings, lambda a, z, u: [posterior(a, z, u, params)])
         fits = fits + [(replace(best, params=params), joint), refit]
         errors = errors + [rollout_errors(params, joint, z, u, bounds),
@@ -136,13 +134,19 @@ def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
 
 
 def joint_warp(params, warp, z, u):
-    """:func:`~.warp_joint.optimize_warp` of ``warp`` under ``params`` (None: no gain).
+    """:func:`~.warp_joint.optimize_warp` of ``warp`` under ``params``; None: no gain.
 
-    ``x* = Phi^{-1}(z*)`` is held where it is.
+    Returns the jointly fitted warp and ``params`` with ``z*`` moved so that
+    ``x* = Phi^{-1}(z*)`` stays exactly where it was (the fit's pin term holds
+    it only nearly).
     """
     if warp.n_steps == 0:
         return None
-    return optimize_warp(params, warp, z, u, warp.inverse(params.attractor[None])[0])
+    x_star = warp.inverse(params.attractor[None])
+    joint = optimize_warp(params, warp, z, u, x_star[0])
+    if joint is None:
+        return None
+    return joint, replace(params, attractor=joint.transform(x_star)[0])
 
 
 def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibilities,
@@ -184,10 +188,10 @@ def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibil
         for j, (slope, joint_rounds) in enumerate(recipes):
             if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
                 best, warp = made[slope]
-                joint = joint_warp(best.params, warp, z_train, u_train)
-                if joint is not None:  # and LPV-EM under it
+                fitted = joint_warp(best.params, warp, z_train, u_train)
+                if fitted is not None:  # and LPV-EM under it
                     params = best.params
-                    best, warp = run_em(z_train, u_train, z_train, joint, sub,
+                    best, warp = run_em(z_train, u_train, z_train, fitted[0], sub,
                                         lambda a, z, u: [posterior(a, z, u, params)])
             else:
                 warp = (TranslationWarp.identity(z.shape[1]) if slope is None
