@@ -27,7 +27,7 @@ learned ``P`` against the true one: ``cond_p`` / ``cond_p_true`` and
 
 For every dimension and Lyapunov form (``likelihood``: the descent ``P``
 refined for the fit; ``learned``: the descent ``P``; ``identity``) the script fits
-``StableLPVRegressor(n_components=7)`` (attractor unknown, ``sequence_ids``
+``StableLPVRegressor(n_components=7, warp=None)`` (attractor unknown, ``sequence_ids``
 given, defaults otherwise) ``--repeats`` times and reports the median fit
 time, EM iterations, QP solves, Newton steps of the barrier method, R^2 on
 the demonstrations and whether every component is certified. With cvxpy
@@ -162,7 +162,8 @@ def resample(X, y, ids, n_total, seed=0):
 
 def fit_once(X, y, ids, lyapunov):
     # warnings silenced; convergence is counted from converged_
-    return timed_fit(StableLPVRegressor(n_components=7, lyapunov=lyapunov, random_state=0),
+    return timed_fit(StableLPVRegressor(n_components=7, lyapunov=lyapunov, warp=None,
+                                        random_state=0),
                      X, y, ids)
 
 
@@ -354,7 +355,7 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, help="folder for the CSV and the figure")
     args = parser.parse_args(argv)
     dims = args.dims or (FULL_DIMS if args.full else QUICK_DIMS)
-    print("StableLPVRegressor(n_components=7), attractor unknown; median of "
+    print("StableLPVRegressor(n_components=7, warp=None), attractor unknown; median of "
           f"{args.repeats} fits per row")
     rows = [] if args.skip_dimensions else run(
         dims, [3500], args.systems, args.forms, args.repeats,

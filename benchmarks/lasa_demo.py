@@ -46,11 +46,12 @@ def fit_shape(name, *, subsample, n_components, attractor_estimator, attractor_i
     t0 = time.perf_counter()
     model = StableLPVRegressor(
         n_components=n_components, attractor_estimator=attractor_estimator,
-        attractor_init=attractor_init, random_state=random_state,
+        attractor_init=attractor_init, warp=None, random_state=random_state,
     ).fit(lasa.data, lasa.target)
     fit_time = time.perf_counter() - t0
     known = StableLPVRegressor(
-        n_components=n_components, attractor=lasa.attractor, random_state=random_state,
+        n_components=n_components, attractor=lasa.attractor, warp=None,
+        random_state=random_state,
     ).fit(lasa.data, lasa.target)
     starts = lasa.data[np.searchsorted(lasa.sequence_ids, np.unique(lasa.sequence_ids))]
     far = model.attractor_ + FAR_OFFSETS

@@ -84,7 +84,7 @@ CSV_FIELDS = ["shape", "lyapunov", "fit_s", "velocity_rmse", "dtw", "attractor_e
 def fit_and_measure(lasa, lyapunov, *, n_components=N_COMPONENTS, seed=SEED):
     """Fit one form on all 7 demos; returns (model, row, rollouts)."""
     model = StableLPVRegressor(n_components=n_components, attractor=None, lyapunov=lyapunov,
-                               random_state=seed)
+                               warp=None, random_state=seed)
     model, fit_s = timed_fit(model, lasa.data, lasa.target)
     demos = demo_arrays(lasa, range(7))
     dtw, paths = mean_dtw(model, demos)
@@ -239,7 +239,7 @@ def _save_png(fig, path, dpi):
 # ----------------------------------------------------------------------------- main
 
 EPILOG = """\
-Fits StableLPVRegressor(n_components=C, attractor=None, lyapunov=FORM,
+Fits StableLPVRegressor(n_components=C, attractor=None, lyapunov=FORM, warp=None,
 random_state=SEED) on all 7 demos of each shape, FORM in {identity, learned}:
   identity  A_c + A_c^T >= eps I (the paper's form)
   learned   A_c^T P + P A_c >= eps P, V = (x - x*)^T P (x - x*), P learned

@@ -60,7 +60,8 @@ HOME_DURATIONS = 3
 
 
 def fit(X, y, form, sequence_ids=None):
-    model = StableLPVRegressor(n_components=N_COMPONENTS, lyapunov=form, random_state=SEED)
+    model = StableLPVRegressor(n_components=N_COMPONENTS, lyapunov=form, warp=None,
+                               random_state=SEED)
     return timed_fit(model, X, y, sequence_ids)
 
 

@@ -68,7 +68,7 @@ def main(argv=None):
               f"attractor error {err:.2f} mm, max repair {model.max_repair_:.1e}")
     for label, attractor in [("unknown", None), ("known", lasa.attractor)]:
         def fit_lpv():
-            return StableLPVRegressor(C, attractor=attractor, random_state=0).fit(X, y)
+            return StableLPVRegressor(C, attractor=attractor, warp=None, random_state=0).fit(X, y)
 
         fit_lpv()
         times = []

@@ -162,7 +162,7 @@ def main(argv=None):
     X, y = lasa.data, lasa.target
 
     def fit():
-        return StableLPVRegressor(n_components=args.n_components, random_state=0).fit(X, y)
+        return StableLPVRegressor(n_components=args.n_components, warp=None, random_state=0).fit(X, y)
 
     model = fit()  # warm-up (imports, thread pools)
     fit_median, fit_times = median_time(fit, args.repeats)
@@ -189,7 +189,7 @@ def main(argv=None):
     if not args.no_seds:
         def known_lpv():
             return StableLPVRegressor(n_components=C, attractor=lasa.attractor,
-                                      random_state=0).fit(X, y)
+                                      warp=None, random_state=0).fit(X, y)
 
         known_lpv()
         known_median, _ = median_time(known_lpv, args.repeats)
@@ -210,14 +210,14 @@ def main(argv=None):
     if args.scaling_samples:
         run_scaling(
             "samples", args.sizes,
-            lambda n: StableLPVRegressor(n_components=C, random_state=0),
+            lambda n: StableLPVRegressor(n_components=C, warp=None, random_state=0),
             lambda n: SEDSRegressor(C, objective="likelihood", random_state=0),
             lambda n: resize(lasa_full.data, lasa_full.target, n),
             args.scaling_repeats, -1 if args.no_seds else args.seds_max_samples)
     if args.scaling_components:
         run_scaling(
             "C", args.components,
-            lambda c: StableLPVRegressor(n_components=c, random_state=0),
+            lambda c: StableLPVRegressor(n_components=c, warp=None, random_state=0),
             lambda c: SEDSRegressor(c, objective="likelihood", random_state=0),
             lambda c: (X, y),
             args.scaling_repeats, -1 if args.no_seds else args.seds_max_components)

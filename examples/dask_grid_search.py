@@ -43,7 +43,8 @@ def searches():
     """``(name, search, X, y, groups)`` for the three estimators."""
     lasa = load_lasa("Angle", subsample=20)      # 7 demos, 50 samples each
     seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], subsample=25, random_state=0)
-    lpv = StableLPVRegressor(random_state=0).set_fit_request(sequence_ids="groups")
+    # warp=None: the grid chooses C for the LPV system (see model_selection.py)
+    lpv = StableLPVRegressor(warp=None, random_state=0).set_fit_request(sequence_ids="groups")
     seds = SEDSRegressor(random_state=0).set_fit_request(sequence_ids="groups")
     hmm = HMMLPVSequencer(n_subtasks=3, random_state=0)
     hmm.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")

@@ -5,6 +5,9 @@ groups), so a model is never tested on a trajectory it was trained on.
 
 1. ``StableLPVRegressor``: ``GridSearchCV`` over ``n_components`` scored by
    the velocity R^2, next to the BIC of each candidate fitted on all data.
+   The search fits ``warp=None`` (the paper's model: ``C`` is a property of
+   the LPV system, and each fit is about 20x cheaper than with the default
+   warp search); fit the chosen ``C`` with the default ``warp="auto"``.
 2. ``HMMLPVSequencer``: its ``fit`` and ``score`` need the sequence ids of the
    samples of each fold; scikit-learn's metadata routing hands the ``groups``
    to both (``set_fit_request`` / ``set_score_request``), also through a
@@ -44,14 +47,15 @@ def at_grid_edge(search, name, values, advice):
 def select_components(shape):
     lasa = load_lasa(shape, subsample=10)
     grid = {"n_components": [3, 5, 7]}
-    search = GridSearchCV(StableLPVRegressor(random_state=0), grid,
+    search = GridSearchCV(StableLPVRegressor(warp=None, random_state=0), grid,
                           cv=GroupKFold(n_splits=7))          # LASA: 7 demonstrations
     search.fit(lasa.data, lasa.target, groups=lasa.sequence_ids)
     print(f"StableLPVRegressor on {shape}: held-out velocity R^2 by n_components")
     for params, mean, std in zip(search.cv_results_["params"],
                                  search.cv_results_["mean_test_score"],
                                  search.cv_results_["std_test_score"]):
-        model = StableLPVRegressor(random_state=0, **params).fit(lasa.data, lasa.target)
+        model = StableLPVRegressor(warp=None, random_state=0, **params).fit(
+            lasa.data, lasa.target)
         print(f"  C={params['n_components']}: R^2 = {mean:.3f} +- {std:.3f}, "
               f"BIC = {model.bic(lasa.data, lasa.target):.0f}")
     print(f"  best: {search.best_params_}")

@@ -80,8 +80,10 @@ def main(argv=None):
     models = {
         "SEDS, known attractor": SEDSRegressor(C, attractor=goal, random_state=0),
         "SEDS, attractor learned": SEDSRegressor(C, random_state=0),
-        "LPV-EM, known attractor": StableLPVRegressor(C, attractor=goal, random_state=0),
-        "LPV-EM, attractor learned": StableLPVRegressor(C, random_state=0),
+        # warp=None: the paper's LPV-EM, the model it compares with SEDS
+        "LPV-EM, known attractor": StableLPVRegressor(C, attractor=goal, warp=None,
+                                                      random_state=0),
+        "LPV-EM, attractor learned": StableLPVRegressor(C, warp=None, random_state=0),
     }
     print(f"{args.shape}, {C} components, {len(X)} samples")
     print(f"{'model':28s} {'attractor error':>16s} {'velocity error':>15s} {'fit':>7s}")

@@ -151,12 +151,11 @@ def test_warp_shapes_one_shape(tmp_path, capsys):
     assert (tmp_path / "warp_shapes.png").stat().st_size > 100
 
 
-def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
-    """Both forms on one LASA shape and on a ds-opt-style file without ``dt``."""
+def _dsopt_sink_folder(tmp_path):
+    """A ds-opt-style ``datasets`` folder: ``3D_sink.mat``, 3 demos of a plain sink, no ``dt``."""
     import numpy as np
     import scipy.io
 
-    module = load_benchmark("lyapunov_step.py")
     t = np.linspace(0.0, 2.0, 201)
     demos = np.empty((3, 1), dtype=object)
     for k in range(3):  # x = x0 exp(-t) in metres: its velocity is -x, dt = 0.01
@@ -165,6 +164,30 @@ def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
     folder = tmp_path / "datasets"
     folder.mkdir()
     scipy.io.savemat(folder / "3D_sink.mat", {"data": demos})
+    return folder
+
+
+def test_warp_default_on_a_family_and_a_kuka_file(tmp_path, capsys):
+    module = load_benchmark("warp_default.py")
+    rows = module.main(["--systems", "skew", "--dims", "2", "--noise", "0",
+                        "--kuka", str(_dsopt_sink_folder(tmp_path)), "--out", str(tmp_path)])
+    assert [(r["data"], r["warp"]) for r in rows] == [
+        (data, warp) for data in ("synthetic", "KUKA full", "KUKA split")
+        for warp in ("auto", "None")]
+    assert all(r["certified"] for r in rows)
+    # the noiseless skew family approaches its goal: the default searched nothing, said so
+    assert "approach the goal" in rows[0]["skipped"] and rows[1]["skipped"] == ""
+    assert all(r["home"] == r["n_demos"] for r in rows if "home" in r)  # a plain sink
+    text = (tmp_path / "warp_default.md").read_text()
+    assert "| skew 2-D | 0.00 |" in text and "KUKA, split:" in text
+
+
+def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
+    """Both forms on one LASA shape and on a ds-opt-style file without ``dt``."""
+    import numpy as np
+
+    module = load_benchmark("lyapunov_step.py")
+    folder = _dsopt_sink_folder(tmp_path)
     loaded = load_benchmark("common/dsopt_data.py").kuka_tasks(folder)["3D_sink"]
     assert len(loaded) == 3
     X, y, times = loaded[0]
@@ -208,7 +231,7 @@ def test_demo_spread_one_shape(tmp_path, capsys):
 
 SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py",
            "lyapunov_step.py", "select_subtasks.py", "sequence_benchmark.py", "speed.py", "seds_speed.py",
-           "sweep_projection.py", "warp_shapes.py"]
+           "sweep_projection.py", "warp_default.py", "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

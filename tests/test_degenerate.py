@@ -14,15 +14,15 @@ from lpv_estimators._core import stable_qp as _stable_qp
 from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
 from lpv_estimators.hmm.em import termination_cap
 from lpv_estimators.lpv import em as _lpv_em
-from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.lpv.em import EMSettings, fit_lpv_em, free_systems, m_step_forward
 from lpv_estimators.lpv.estimator import AUTO_MIN_DEMO_SAMPLES
 from lpv_estimators.lpv.warp_fit import fit_translation_warp
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
 
-def _linear_recording(n_samples, n_sequences=1, dim=2, seed=0):
+def _linear_recording(n_samples, n_sequences=1, dim=2, seed=0, A=((1.0, 0.8), (-0.8, 1.0))):
     rng = np.random.default_rng(seed)
-    A = np.array([[1.0, 0.8], [-0.8, 1.0]])[:dim, :dim]
+    A = np.array(A)[:dim, :dim]
     X, V, ids = [], [], []
     for k, length in enumerate(np.array_split(np.arange(n_samples), n_sequences)):
         x = rng.normal(size=dim) * 3
@@ -64,20 +64,54 @@ def test_greedy_warp_stops_when_every_target_is_met():
     assert warp.n_steps == 0
 
 
-def test_auto_warp_on_a_short_recording_keeps_no_warp_and_says_why():
-    X, y, ids = _linear_recording(AUTO_MIN_DEMO_SAMPLES - 1)
+def _skipped_like_the_plain_fit(X, y, ids, reason):
+    """``warp="auto"`` searched nothing, said ``reason``, and is the plain fit."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        auto = StableLPVRegressor(n_components=2, warp="auto", random_state=0).fit(
-            X, y, sequence_ids=ids)
-        plain = StableLPVRegressor(n_components=2, random_state=0).fit(X, y, sequence_ids=ids)
-    assert "AUTO_MIN_DEMO_SAMPLES" in auto.warp_skipped_
+        auto, plain = (StableLPVRegressor(n_components=2, warp=warp, random_state=0).fit(
+            X, y, sequence_ids=ids) for warp in ("auto", None))
+    assert reason in auto.warp_skipped_
     assert auto.warp_.n_steps == 0 and not hasattr(auto, "warp_rollout_errors_")
     np.testing.assert_allclose(auto.predict(X), plain.predict(X), rtol=1e-9, atol=1e-12)
-    X, y, ids = _linear_recording(3 * AUTO_MIN_DEMO_SAMPLES)
+
+
+def test_auto_warp_on_a_short_recording_keeps_no_warp_and_says_why():
+    _skipped_like_the_plain_fit(*_linear_recording(AUTO_MIN_DEMO_SAMPLES - 1),
+                                "AUTO_MIN_DEMO_SAMPLES")
+    # a stable spiral whose distance to the goal rises and falls: a warp is searched
+    X, y, ids = _linear_recording(3 * AUTO_MIN_DEMO_SAMPLES, A=((0.2, 3.0), (-0.3, 0.2)))
     searched = StableLPVRegressor(n_components=2, warp="auto", random_state=0).fit(
         X, y, sequence_ids=ids)
     assert searched.warp_skipped_ is None and len(searched.warp_rollout_errors_) >= 3
+
+
+def test_auto_warp_on_demonstrations_that_approach_the_goal_searches_nothing():
+    # straight, noiseless approaches (1-D: x -> 0 monotonically along every
+    # recording): every monotone target is the sample itself
+    _skipped_like_the_plain_fit(
+        *_linear_recording(3 * AUTO_MIN_DEMO_SAMPLES, n_sequences=3, dim=1, seed=3),
+        "approach the goal already")
+
+
+@pytest.mark.parametrize("mass", [0.0, 1e-300])
+def test_a_component_without_responsibility_gets_finite_certified_systems(mass):
+    # responsibilities handed to EM (a posterior under another warp) can leave a
+    # component with none: its moments underflow and a plain solve overflows
+    rng = np.random.default_rng(4)
+    state = rng.normal(size=(200, 2))
+    velocity = -state @ np.array([[1.0, 0.5], [-0.5, 1.0]]).T
+    resp = np.column_stack([np.full(200, mass), np.ones(200), np.ones(200)])
+    resp /= resp.sum(axis=1, keepdims=True)
+    sdd = np.einsum("i,ij,ik->jk", resp[:, 0], state, state)
+    svd = np.einsum("i,ij,ik->jk", resp[:, 0], velocity, state)
+    assert np.all(np.isfinite(free_systems(sdd[None], svd[None])))
+    result = fit_lpv_em(state, state, velocity, resp, EMSettings(
+        eps=1e-3, eps_inv=1e-3, reg_covar=1e-6, solver="osqp", lyapunov="learned"),
+                        20, 1e-3)
+    A = result.params.A
+    assert np.all(np.isfinite(A)) and np.all(np.isfinite(result.params.means))
+    margins = result.params.constraint.margin(A)
+    assert np.all(margins >= 1e-3 * (1 - 1e-9))
 
 
 def test_failed_qp_is_retried_with_a_ridge_block_by_block(monkeypatch):

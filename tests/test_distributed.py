@@ -115,12 +115,13 @@ def test_workers_resolve_the_osqp_backend_themselves(client):
         return est.fit(X, y), osqp.interface.OSQP_ALGEBRA_BACKEND
 
     lasa = load_lasa("Angle", subsample=50)
-    est = StableLPVRegressor(n_components=2, random_state=0)
+    est = StableLPVRegressor(warp=None, n_components=2, random_state=0)
     fitted, backend = client.submit(fit_in_worker, est, lasa.data, lasa.target).result()
     assert backend is not None
     assert client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_") == dict.fromkeys(
         client.nthreads(), None)  # the docs' configuration reached the workers
-    local = StableLPVRegressor(n_components=2, random_state=0).fit(lasa.data, lasa.target)
+    local = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(
+        lasa.data, lasa.target)
     np.testing.assert_array_equal(fitted.attractor_, local.attractor_)
     np.testing.assert_array_equal(fitted.predict(lasa.data), local.predict(lasa.data))
 
@@ -129,7 +130,7 @@ def _searches():
     lasa = load_lasa("Angle", subsample=25)
     seq = make_lasa_sequence(["Angle", "CShape", "Sshape"], subsample=25, random_state=0)
     # sequence_ids routed to every fit (all three) and score (HMMLPVSequencer)
-    lpv = StableLPVRegressor(random_state=0).set_fit_request(sequence_ids="groups")
+    lpv = StableLPVRegressor(warp=None, random_state=0).set_fit_request(sequence_ids="groups")
     seds = SEDSRegressor(random_state=0).set_fit_request(sequence_ids="groups")
     hmm = HMMLPVSequencer(n_subtasks=3, max_iter=10, random_state=0)
     hmm.set_fit_request(sequence_ids="groups").set_score_request(sequence_ids="groups")

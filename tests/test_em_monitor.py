@@ -55,9 +55,10 @@ def _check_history(model):
 @pytest.mark.parametrize("lyapunov", ["learned", "identity"])
 def test_estimators_keep_the_history(lyapunov):
     lasa = load_lasa("Sshape", subsample=20)
-    model = StableLPVRegressor(n_components=3, lyapunov=lyapunov, random_state=0)
+    model = StableLPVRegressor(warp=None, n_components=3, lyapunov=lyapunov, random_state=0)
     _check_history(model.fit(lasa.data, lasa.target, sequence_ids=lasa.sequence_ids))
-    short = StableLPVRegressor(n_components=3, lyapunov=lyapunov, max_iter=2, random_state=0)
+    short = StableLPVRegressor(warp=None, n_components=3, lyapunov=lyapunov, max_iter=2,
+                               random_state=0)
     with pytest.warns(ConvergenceWarning, match="did not converge"):
         short.fit(lasa.data, lasa.target)
     _check_history(short)

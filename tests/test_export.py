@@ -46,7 +46,7 @@ def lasa():
 def mixture_models(lasa):
     return {
         "lpv": StableLPVRegressor(n_components=4, random_state=0).fit(lasa.data, lasa.target),
-        "lpv_known": StableLPVRegressor(n_components=3, attractor=[0.0, 0.0],
+        "lpv_known": StableLPVRegressor(n_components=3, attractor=[0.0, 0.0], warp=None,
                                         random_state=0).fit(lasa.data, lasa.target),
         "seds": SEDSRegressor(n_components=3, random_state=0).fit(lasa.data, lasa.target),
     }
@@ -328,7 +328,7 @@ def cshape():
 
 @pytest.fixture(scope="module")
 def learned_p_model(cshape):
-    model = StableLPVRegressor(n_components=3, lyapunov="learned", random_state=0)
+    model = StableLPVRegressor(n_components=3, lyapunov="learned", warp=None, random_state=0)
     return model.fit(cshape.data, cshape.target)
 
 
@@ -364,7 +364,7 @@ def test_learned_lyapunov_round_trip_is_exact(learned_p_model, cshape):
 
 
 def test_version_1_policy_loads_with_identity(cshape, tmp_path):
-    model = StableLPVRegressor(n_components=3, lyapunov="identity", random_state=0)
+    model = StableLPVRegressor(n_components=3, lyapunov="identity", warp=None, random_state=0)
     model.fit(cshape.data, cshape.target)
     d1 = _as_version_1(to_dict(model))
     assert "lyapunov_matrix" not in d1["policy"]
@@ -431,7 +431,7 @@ def test_rejects_forged_certificate(learned_p_model, sequencer):
 
 def test_accepts_valid_non_identity_p(cshape):
     # A + A^T is indefinite, yet A^T P + P A >= eps P for P = diag(1, 16)
-    model = StableLPVRegressor(n_components=1, lyapunov="identity", random_state=0)
+    model = StableLPVRegressor(n_components=1, lyapunov="identity", warp=None, random_state=0)
     model.fit(cshape.data, cshape.target)
     d = _json_round_trip(to_dict(model))
     A = np.array([[1.0, -4.0], [0.0, 1.0]])
@@ -525,10 +525,10 @@ def small():
     """Exported dictionaries of three quick fits (the valid baselines of the tests below)."""
     lasa = load_lasa("Angle", subsample=20)
     seq = make_lasa_sequence(["Angle", "CShape"], subsample=25, random_state=0)
-    models = {  # every fit converges (16, 14, 53 and 15 iterations)
-        "lpv": StableLPVRegressor(n_components=2, max_iter=20, random_state=0)
+    models = {  # every fit converges (16, 14, 53 and 15 iterations); the mixture format
+        "lpv": StableLPVRegressor(n_components=2, max_iter=20, warp=None, random_state=0)
         .fit(lasa.data, lasa.target),
-        "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity",
+        "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity", warp=None,
                                            max_iter=20, random_state=0)
         .fit(lasa.data, lasa.target),
         "seds": SEDSRegressor(n_components=2, max_iter=200, random_state=0)

@@ -1,4 +1,8 @@
-"""StableLPVRegressor: recovery, LASA, invariances, sklearn integration."""
+"""StableLPVRegressor: recovery, LASA, invariances, sklearn integration.
+
+LPV-EM itself, the paper's model (``warp=None``); the default's warp search is
+tested in ``test_warp.py`` (and the default estimator in ``test_sklearn_checks.py``).
+"""
 
 import pickle
 import warnings
@@ -58,7 +62,7 @@ def small_2d():
 
 def test_recovers_known_3d_system(known_system_3d):
     d = known_system_3d
-    model = StableLPVRegressor(n_components=2, random_state=0).fit(d["X"], d["y"])
+    model = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(d["X"], d["y"])
     assert_certified(model)
     assert np.linalg.norm(model.attractor_ - d["attractor"]) < 0.05
     # held-out trajectories of the same system
@@ -73,7 +77,7 @@ def test_recovers_known_3d_system(known_system_3d):
 
 def test_fixed_attractor_is_kept(known_system_3d):
     d = known_system_3d
-    model = StableLPVRegressor(n_components=2, attractor=d["attractor"], random_state=0)
+    model = StableLPVRegressor(warp=None, n_components=2, attractor=d["attractor"], random_state=0)
     model.fit(d["X"], d["y"])
     np.testing.assert_allclose(model.attractor_, d["attractor"], atol=1e-12)
     assert_certified(model)
@@ -81,7 +85,7 @@ def test_fixed_attractor_is_kept(known_system_3d):
 
 def test_far_starts_converge_to_attractor(small_2d):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=3, random_state=0).fit(X, y)
     rng = np.random.default_rng(0)
     starts = model.attractor_ + 50.0 * rng.standard_normal((20, 2))
     paths = model.simulate(starts, dt=0.01, n_steps=20000)
@@ -95,7 +99,7 @@ def test_far_starts_converge_to_attractor(small_2d):
 
 def test_lyapunov_derivative_is_negative(small_2d):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=3, random_state=0).fit(X, y)
     pts = model.attractor_ + np.random.default_rng(1).uniform(-100, 100, (5000, 2))
     d = pts - model.attractor_
     Pd = d @ model.lyapunov_matrix_
@@ -111,7 +115,8 @@ def test_lasa_unknown_attractor(shape):
     lasa = load_lasa(shape, subsample=4)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # converges, and the solver stays quiet
-        model = StableLPVRegressor(n_components=7, random_state=0).fit(lasa.data, lasa.target)
+        model = StableLPVRegressor(warp=None, n_components=7, random_state=0).fit(
+            lasa.data, lasa.target)
     assert_certified(model)
     assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm
     starts = lasa.data[np.searchsorted(lasa.sequence_ids, np.arange(7))]
@@ -131,7 +136,7 @@ def test_lower_bound_matches_score_samples(small_2d):
 
 def test_predict_helpers_agree(small_2d):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=3, random_state=0).fit(X, y)
     proba = model.predict_proba(X)
     np.testing.assert_allclose(proba.sum(axis=1), 1.0)
     pred = model.predict(X)
@@ -146,7 +151,7 @@ def test_velocity_at_follows_changed_arrays_and_pickles(small_2d):
     # velocity_at keeps its prepared arrays on the policy: they are rebuilt when
     # an array is replaced, and travel through pickle (then are rebuilt)
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=3, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=3, random_state=0).fit(X, y)
     before = model.velocity_at(X[0])
     clone = pickle.loads(pickle.dumps(model))
     np.testing.assert_array_equal(clone.velocity_at(X[0]), before)
@@ -163,7 +168,7 @@ def test_standard_lpv_with_external_scheduling():
     A = np.where(alpha[:, :, None] > 0, fast, slow)
     y = -np.einsum("ijk,ik->ij", A, state) + 0.01 * rng.standard_normal((600, 2))
     X = np.hstack([state, alpha])
-    model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(X, y)
     assert_certified(model)
     assert model.means_.shape == (2, 1)
     assert np.linalg.norm(model.attractor_) < 0.05
@@ -177,8 +182,8 @@ def test_standard_lpv_with_external_scheduling():
        k=st.floats(1e-2, 1e2))
 def test_translation_and_scale_equivariance(small_2d, shift, k):
     X, y, _ = small_2d
-    base = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
-    moved = StableLPVRegressor(n_components=2, random_state=0).fit(k * X + shift, k * y)
+    base = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(X, y)
+    moved = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(k * X + shift, k * y)
     np.testing.assert_allclose(moved.attractor_, k * base.attractor_ + shift,
                                atol=1e-6 * (k + np.abs(shift).max()))
     np.testing.assert_allclose(moved.predict(k * X + shift), k * base.predict(X),
@@ -188,7 +193,7 @@ def test_translation_and_scale_equivariance(small_2d, shift, k):
 
 def test_pickle_and_joblib_round_trip(small_2d, tmp_path):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(X, y)
     again = pickle.loads(pickle.dumps(model))
     np.testing.assert_array_equal(again.predict(X), model.predict(X))
     joblib.dump(model, tmp_path / "m.joblib")
@@ -197,8 +202,8 @@ def test_pickle_and_joblib_round_trip(small_2d, tmp_path):
 
 def test_random_state_determinism_and_parallel_restarts(small_2d):
     X, y, _ = small_2d
-    a = StableLPVRegressor(n_components=3, n_init=2, random_state=5).fit(X, y)
-    b = StableLPVRegressor(n_components=3, n_init=2, random_state=5, n_jobs=2).fit(X, y)
+    a = StableLPVRegressor(warp=None, n_components=3, n_init=2, random_state=5).fit(X, y)
+    b = StableLPVRegressor(warp=None, n_components=3, n_init=2, random_state=5, n_jobs=2).fit(X, y)
     np.testing.assert_array_equal(a.A_, b.A_)
     np.testing.assert_array_equal(a.attractor_, b.attractor_)
     assert a.lower_bound_ == b.lower_bound_
@@ -206,15 +211,16 @@ def test_random_state_determinism_and_parallel_restarts(small_2d):
 
 def test_n_init_keeps_best(small_2d):
     X, y, _ = small_2d
-    bounds = [StableLPVRegressor(n_components=3, random_state=s).fit(X, y).lower_bound_
+    bounds = [StableLPVRegressor(warp=None, n_components=3, random_state=s).fit(X, y).lower_bound_
               for s in range(3)]
-    best = StableLPVRegressor(n_components=3, n_init=3, random_state=0).fit(X, y)
+    best = StableLPVRegressor(warp=None, n_components=3, n_init=3, random_state=0).fit(X, y)
     assert best.lower_bound_ >= min(bounds) - 1e-9
 
 
 def test_warm_start_continues(small_2d):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=2, max_iter=2, warm_start=True, random_state=0)
+    model = StableLPVRegressor(warp=None, n_components=2, max_iter=2, warm_start=True,
+                               random_state=0)
     with pytest.warns(ConvergenceWarning):
         model.fit(X, y)
     first = model.lower_bound_
@@ -227,7 +233,7 @@ def test_warm_start_continues(small_2d):
 def test_random_init_and_other_estimators(small_2d):
     X, y, attractor = small_2d
     for est in ("inverse", "likelihood"):
-        model = StableLPVRegressor(n_components=2, attractor_estimator=est,
+        model = StableLPVRegressor(warp=None, n_components=2, attractor_estimator=est,
                                    init_params="random", random_state=0).fit(X, y)
         assert_certified(model)
         assert np.linalg.norm(model.attractor_ - attractor) < 0.5
@@ -235,15 +241,15 @@ def test_random_init_and_other_estimators(small_2d):
 
 def test_other_qp_backend_gives_same_model(small_2d):
     X, y, _ = small_2d
-    a = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
-    b = StableLPVRegressor(n_components=2, solver="clarabel", random_state=0).fit(X, y)
+    a = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(X, y)
+    b = StableLPVRegressor(warp=None, n_components=2, solver="clarabel", random_state=0).fit(X, y)
     np.testing.assert_allclose(a.attractor_, b.attractor_, atol=1e-3)
     assert_certified(b)
 
 
 def test_grid_search_by_demonstration_in_pipeline():
     lasa = load_lasa("Sshape", subsample=10)
-    pipe = make_pipeline(StableLPVRegressor(random_state=0))
+    pipe = make_pipeline(StableLPVRegressor(warp=None, random_state=0))
     search = GridSearchCV(pipe, {"stablelpvregressor__n_components": [2, 4]},
                           cv=GroupKFold(n_splits=3), n_jobs=2)
     search.fit(lasa.data, lasa.target, groups=lasa.sequence_ids)
@@ -270,7 +276,7 @@ def test_bad_input(small_2d, case, make, exc, match):
     X, y, _ = small_2d
     Xb, yb = make(X.copy(), y.copy())
     with pytest.raises(exc, match=match):
-        StableLPVRegressor(n_components=3).fit(Xb, yb)
+        StableLPVRegressor(warp=None, n_components=3).fit(Xb, yb)
 
 
 @pytest.mark.parametrize("params, exc, match", [
@@ -286,12 +292,12 @@ def test_bad_input(small_2d, case, make, exc, match):
 def test_bad_parameters(small_2d, params, exc, match):
     X, y, _ = small_2d
     with pytest.raises(exc, match=match):
-        StableLPVRegressor(**{"n_components": 2, **params}).fit(X, y)
+        StableLPVRegressor(warp=None, **{"n_components": 2, **params}).fit(X, y)
 
 
 def test_predict_rejects_wrong_width(small_2d):
     X, y, _ = small_2d
-    model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)
+    model = StableLPVRegressor(warp=None, n_components=2, random_state=0).fit(X, y)
     with pytest.raises(ValueError, match="features"):
         model.predict(np.ones((3, 3)))
     with pytest.raises(ValueError, match="shape"):
@@ -305,7 +311,7 @@ def test_predict_rejects_wrong_width(small_2d):
 def test_convergence_warning(small_2d):
     X, y, _ = small_2d
     with pytest.warns(ConvergenceWarning):
-        model = StableLPVRegressor(n_components=2, max_iter=1, random_state=0).fit(X, y)
+        model = StableLPVRegressor(warp=None, n_components=2, max_iter=1, random_state=0).fit(X, y)
     assert not model.converged_
     assert model.n_iter_ == 1
     assert_certified(model)

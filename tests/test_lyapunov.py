@@ -169,7 +169,7 @@ def test_learned_form_recovers_system_the_identity_form_cannot(n):
     X, V = linear_demos(A, attractor, rng)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
-        learned = StableLPVRegressor(n_components=1, random_state=0).fit(X, V)
+        learned = StableLPVRegressor(warp=None, n_components=1, random_state=0).fit(X, V)
     assert learned.converged_                                 # the learned form converges
     # its bound is not monotone on these noise-free linear systems (it rises above its
     # final value, then falls back), which the monitor reports; nothing else warns
@@ -178,7 +178,7 @@ def test_learned_form_recovers_system_the_identity_form_cannot(n):
     with warnings.catch_warnings():
         # the identity form cannot represent A; its EM wanders (not converged)
         warnings.simplefilter("ignore", ConvergenceWarning)
-        identity = StableLPVRegressor(n_components=1, lyapunov="identity",
+        identity = StableLPVRegressor(warp=None, n_components=1, lyapunov="identity",
                                       random_state=0).fit(X, V)
     assert_certified(learned)
     assert_certified(identity)
@@ -201,7 +201,7 @@ def test_lasa_learned_follows_cshape_better_than_identity():
     dt = float(np.median(np.diff(lasa.time[starts[0]:starts[1]])))
     dtw = {}
     for form in ("identity", "learned"):
-        model = StableLPVRegressor(n_components=7, lyapunov=form, random_state=0)
+        model = StableLPVRegressor(warp=None, n_components=7, lyapunov=form, random_state=0)
         model.fit(lasa.data, lasa.target)
         assert_certified(model)
         assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm

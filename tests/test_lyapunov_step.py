@@ -108,7 +108,7 @@ def test_fit_reaches_the_same_gates_ceiling_where_only_a_learned_p_certifies(kin
     X, y, ids = scaling.make_system(3, kind)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = StableLPVRegressor(lyapunov="likelihood", random_state=0).fit(
+        model = StableLPVRegressor(warp=None, lyapunov="likelihood", random_state=0).fit(
             X, y, sequence_ids=ids)
     assert model.score(X, y) >= scaling.same_gates_ceiling(model, X, y) - 0.02
     assert model.stability_margin_ >= model.eps
@@ -122,7 +122,7 @@ def test_learned_form_takes_no_likelihood_step():
     X, y, ids = scaling.make_system(2, "quadratic")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = StableLPVRegressor(lyapunov="learned", random_state=0).fit(
+        model = StableLPVRegressor(warp=None, lyapunov="learned", random_state=0).fit(
             X, y, sequence_ids=ids)
     assert model.solver_info_["n_lyapunov_steps"] == 0
     assert model.stability_margin_ >= model.eps
@@ -136,9 +136,9 @@ def test_likelihood_fits_are_deterministic_and_survive_export_and_pickle():
     X, y, ids = scaling.make_system(3, "conditioned", n_samples=200)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        first = StableLPVRegressor(lyapunov="likelihood", random_state=3).fit(
+        first = StableLPVRegressor(warp=None, lyapunov="likelihood", random_state=3).fit(
             X, y, sequence_ids=ids)
-        second = StableLPVRegressor(lyapunov="likelihood", random_state=3).fit(
+        second = StableLPVRegressor(warp=None, lyapunov="likelihood", random_state=3).fit(
             X, y, sequence_ids=ids)
     np.testing.assert_array_equal(first.lyapunov_matrix_, second.lyapunov_matrix_)
     np.testing.assert_array_equal(first.A_, second.A_)

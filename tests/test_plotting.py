@@ -54,7 +54,8 @@ def lasa():
 
 @pytest.fixture(scope="module")
 def lpv(lasa):
-    return StableLPVRegressor(n_components=5, random_state=0).fit(lasa.data, lasa.target)
+    return StableLPVRegressor(warp=None, n_components=5, random_state=0).fit(
+        lasa.data, lasa.target)
 
 
 @pytest.fixture(scope="module")

@@ -46,11 +46,11 @@ def _states(attractor, means, rng, n=N_STATES):
     ])
 
 
-def assert_same_velocity(actual, desired):
-    """Finite, and equal to ``RTOL`` of each velocity's largest entry."""
+def assert_same_velocity(actual, desired, floor=1e-300):
+    """Finite, and equal to ``RTOL`` of each velocity's largest entry (or of ``floor``)."""
     assert np.all(np.isfinite(actual)) and np.all(np.isfinite(desired))
     error = np.abs(actual - desired).max(axis=1) / np.maximum(np.abs(desired).max(axis=1),
-                                                              1e-300)
+                                                              floor)
     assert error.max() <= RTOL, f"relative error {error.max():.3g} at row {error.argmax()}"
 
 
@@ -59,8 +59,10 @@ def mixtures():
     lasa = load_lasa("Angle", subsample=10)
     models = {
         "lpv-learned": StableLPVRegressor(n_components=4, random_state=0),
-        "lpv-identity": StableLPVRegressor(n_components=4, lyapunov="identity", random_state=0),
-        "lpv-known": StableLPVRegressor(n_components=3, attractor=[0.0, 0.0], random_state=0),
+        "lpv-identity": StableLPVRegressor(warp=None, n_components=4, lyapunov="identity",
+                                           random_state=0),
+        "lpv-known": StableLPVRegressor(warp=None, n_components=3, attractor=[0.0, 0.0],
+                                        random_state=0),
         "seds": SEDSRegressor(n_components=3, random_state=0),
     }
     return {k: m.fit(lasa.data, lasa.target) for k, m in models.items()}
@@ -83,7 +85,12 @@ def test_predict_equals_the_numpy_evaluator(mixtures, name):
     np.testing.assert_array_equal(model.predict(X), expected)   # one implementation
     rows = np.random.default_rng(1).choice(len(X), 300, replace=False)
     rows = np.concatenate([rows, np.arange(len(X) - 30, len(X))])  # the degenerate ones
-    assert_same_velocity(np.array([model.velocity_at(x) for x in X[rows]]), expected[rows])
+    # a warped policy's z - z* = Phi(x) - Phi(x*) is a difference of O(|z|) numbers: near
+    # the attractor both paths return velocities of rounding size (~1e-16 mm/s), each
+    # its own; they agree to RTOL of any velocity above 1e-6 of the demonstrated speeds
+    floor = 1e-6 * np.abs(model.predict(X[:1000])).max() if hasattr(model, "warp_") else 1e-300
+    assert_same_velocity(np.array([model.velocity_at(x) for x in X[rows]]), expected[rows],
+                         floor)
 
 
 @pytest.mark.parametrize("lyapunov", ["identity", "learned"])

@@ -1,5 +1,6 @@
 """No silent wrong model: units, row order, pauses, demonstrations, failed fits."""
 
+import functools
 import warnings
 
 import numpy as np
@@ -36,7 +37,7 @@ def with_pauses(lasa, length=0.1):
 
 @pytest.mark.parametrize("estimator", [
     StableLPVRegressor(n_components=5, random_state=0),
-    StableLPVRegressor(n_components=5, lyapunov="identity", random_state=0),
+    StableLPVRegressor(warp=None, n_components=5, lyapunov="identity", random_state=0),
     SEDSRegressor(n_components=3, max_iter=100, random_state=0),
 ])
 @pytest.mark.parametrize("length, time", [(1.0, 1e-3), (1e-3, 1.0), (1e-3, 1e-3)])
@@ -90,6 +91,8 @@ def test_states_that_do_not_vary_raise():
 
 @pytest.mark.parametrize("cls", [StableLPVRegressor, SEDSRegressor])
 def test_sequence_ids_are_accepted_and_routed(angle, cls):
+    # LPV-EM itself: the routing, not the warp search (tested in test_warp.py)
+    cls = functools.partial(cls, warp=None) if cls is StableLPVRegressor else cls
     model = cls(n_components=3, random_state=0)
     model.fit(angle.data, angle.target, sequence_ids=angle.sequence_ids)
     assert np.linalg.norm(model.attractor_ - angle.attractor) < 15.0
@@ -167,13 +170,14 @@ def test_failed_sequencer_fit_leaves_it_unfitted(angle, monkeypatch):
 
 
 def test_warm_start_with_changed_components_refits_cleanly(angle):
-    model = StableLPVRegressor(n_components=3, warm_start=True, random_state=0)
+    model = StableLPVRegressor(warp=None, n_components=3, warm_start=True, random_state=0)
     model.fit(angle.data, angle.target)
     model.set_params(n_components=5)
     with pytest.warns(UserWarning, match="warm_start"):
         model.fit(angle.data, angle.target)
     assert model.A_.shape[0] == 5
-    fresh = StableLPVRegressor(n_components=5, random_state=0).fit(angle.data, angle.target)
+    fresh = StableLPVRegressor(warp=None, n_components=5, random_state=0).fit(
+        angle.data, angle.target)
     np.testing.assert_allclose(model.predict(angle.data), fresh.predict(angle.data))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a compatible warm start is silent

@@ -99,11 +99,11 @@ def _expected_failed_checks(estimator):
 
 @parametrize_with_checks(
     [
-        # the defaults, and the configurations users construct
+        # the defaults (warp="auto"), and the configurations users construct
         StableLPVRegressor(),
         StableLPVRegressor(lyapunov="identity"),
         StableLPVRegressor(lyapunov="likelihood", random_state=0),
-        StableLPVRegressor(warp="auto"),
+        StableLPVRegressor(warp=None),
         StableLPVRegressor(n_init=2, random_state=0),
         SEDSRegressor(),
         HMMLPVSequencer(),

@@ -26,10 +26,12 @@ from lpv_estimators.export import load_json, save_json
 N_EXAMPLES = 120
 
 CONFIGURATIONS = {
-    "lpv-learned": lambda: StableLPVRegressor(n_components=3, max_iter=10, random_state=0),
-    "lpv-likelihood": lambda: StableLPVRegressor(n_components=3, lyapunov="likelihood",
-                                                 max_iter=10, random_state=0),
-    "lpv-identity": lambda: StableLPVRegressor(n_components=3, lyapunov="identity",
+    "lpv-learned": lambda: StableLPVRegressor(warp=None, n_components=3, max_iter=10,
+                                              random_state=0),
+    "lpv-likelihood": lambda: StableLPVRegressor(warp=None, n_components=3,
+                                                 lyapunov="likelihood", max_iter=10,
+                                                 random_state=0),
+    "lpv-identity": lambda: StableLPVRegressor(warp=None, n_components=3, lyapunov="identity",
                                                max_iter=10, random_state=0),
     "lpv-warp-auto": lambda: StableLPVRegressor(n_components=2, warp="auto", max_iter=5,
                                                 random_state=0),

@@ -175,7 +175,7 @@ def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys, unconverged_b
         lambda problem, solver, **kw: (qpsolvers.Solution(problem) if solver == "osqp"
                                        else real(problem, solver=solver, **kw)))
     lasa = load_lasa("CShape", subsample=8)
-    model = StableLPVRegressor(n_components=4, random_state=0, verbose=1)
+    model = StableLPVRegressor(warp=None, n_components=4, random_state=0, verbose=1)
     model.fit(lasa.data, lasa.target)
     info = model.solver_info_
     assert info["solver"] == "osqp" and "osqp" not in info["solvers_used"]
@@ -295,7 +295,7 @@ def test_tiny_degenerate_fit_does_bounded_solver_work():
     X, y = rng.rand(11, 10), rng.rand(11, 5)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = StableLPVRegressor(lyapunov="identity").fit(X, y)
+        model = StableLPVRegressor(warp=None, lyapunov="identity").fit(X, y)
     info = model.solver_info_
     assert info["n_solves"] <= 8 * info["n_calls"]  # the cutting-plane loop allowed 50
     assert info["n_newton"] <= 60 * info["n_calls"]  # the log-barrier path took up to 150
@@ -312,13 +312,13 @@ def test_underdetermined_data_warns_and_supported_data_does_not():
     rng = np.random.RandomState(0)
     X, y = rng.rand(11, 10), rng.rand(11, 5)
     with pytest.warns(UserWarning, match="cannot determine the model"):
-        model = StableLPVRegressor(n_components=3, max_iter=5).fit(X, y)
+        model = StableLPVRegressor(warp=None, n_components=3, max_iter=5).fit(X, y)
     assert model.stability_margin_ >= model.eps
     t = np.linspace(0, 3, 200)[:, None]
     X = np.hstack([np.exp(-t) * 2.0, np.exp(-2 * t) * -1.0])
     with warnings.catch_warnings():
         warnings.filterwarnings("error", message=".*cannot determine the model")
-        StableLPVRegressor(n_components=3, max_iter=5).fit(X, -X * [1.0, 2.0])
+        StableLPVRegressor(warp=None, n_components=3, max_iter=5).fit(X, -X * [1.0, 2.0])
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -481,10 +481,10 @@ def test_too_few_samples_for_a_learned_lyapunov_matrix_keep_the_identity():
 
     X, y = make_regression(n_samples=11, n_features=10, n_targets=5, random_state=42)
     with pytest.warns(UserWarning, match="15 entries of a learned 5-D Lyapunov"):
-        learned = StableLPVRegressor(random_state=0).fit(X, y)
+        learned = StableLPVRegressor(warp=None, random_state=0).fit(X, y)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        identity = StableLPVRegressor(random_state=0, lyapunov="identity").fit(X, y)
+        identity = StableLPVRegressor(warp=None, random_state=0, lyapunov="identity").fit(X, y)
     np.testing.assert_array_equal(learned.lyapunov_matrix_, np.eye(5))
     np.testing.assert_array_equal(learned.predict(X), identity.predict(X))
     assert learned.bic(X, y) == identity.bic(X, y)
@@ -492,7 +492,7 @@ def test_too_few_samples_for_a_learned_lyapunov_matrix_keep_the_identity():
     with warnings.catch_warnings():  # enough samples: P is learned, no such warning
         warnings.simplefilter("ignore")
         warnings.filterwarnings("error", message=".*Lyapunov matrix: fitting")
-        StableLPVRegressor(n_components=2, max_iter=3, random_state=0).fit(
+        StableLPVRegressor(warp=None, n_components=2, max_iter=3, random_state=0).fit(
             *make_regression(n_samples=40, n_features=5, n_targets=5, random_state=0))
 
 

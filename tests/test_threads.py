@@ -44,7 +44,7 @@ def _sequencer_job(k):
 
 JOBS = {
     "StableLPVRegressor": _mixture_job(lambda k: StableLPVRegressor(
-        n_components=3, lyapunov=("learned", "identity")[k % 2], random_state=k)),
+        n_components=3, lyapunov=("learned", "identity")[k % 2], warp=None, random_state=k)),
     "SEDSRegressor": _mixture_job(lambda k: SEDSRegressor(
         n_components=2, max_iter=30, random_state=k)),
     "HMMLPVSequencer": _sequencer_job,

@@ -14,7 +14,8 @@ from lpv_estimators import StableLPVRegressor
 from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
 from lpv_estimators.lpv.estimator import (
-    AUTO_JOINT_ROUNDS, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
+    AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS,
+    AUTO_WARP_STEPS,
 )
 from lpv_estimators.lpv.warp_fit import (
     _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
@@ -225,7 +226,7 @@ def test_lyapunov_function_decreases_everywhere(warped, seed, scale):
 
 def test_rollouts_follow_a_looping_shape(leaf, warped):
     """Leaf_1 moves away from its goal: the warp follows it, no warp cannot."""
-    plain = fit_quiet(StableLPVRegressor(n_components=5, random_state=0), leaf.data,
+    plain = fit_quiet(StableLPVRegressor(n_components=5, warp=None, random_state=0), leaf.data,
                       leaf.target, sequence_ids=leaf.sequence_ids)
     first = leaf.data[leaf.sequence_ids == 0]
     dt = float(np.median(np.diff(leaf.time[leaf.sequence_ids == 0])))
@@ -269,7 +270,7 @@ def test_auto_follows_a_loop_lifted_to_three_dimensions(leaf):
 
 def test_zero_steps_is_the_unwarped_model(leaf):
     kw = dict(n_components=3, random_state=0)
-    plain = fit_quiet(StableLPVRegressor(**kw), leaf.data, leaf.target)
+    plain = fit_quiet(StableLPVRegressor(warp=None, **kw), leaf.data, leaf.target)
     zero = fit_quiet(StableLPVRegressor(warp=0, **kw), leaf.data, leaf.target)
     assert zero.warp_.n_steps == 0
     assert np.array_equal(zero.predict(leaf.data), plain.predict(leaf.data))
@@ -328,7 +329,7 @@ def test_export_rejects_a_broken_warp(warped):
 
 
 def test_version_2_files_read_without_warp(leaf):
-    model = fit_quiet(StableLPVRegressor(n_components=2, random_state=0), leaf.data,
+    model = fit_quiet(StableLPVRegressor(n_components=2, warp=None, random_state=0), leaf.data,
                       leaf.target)
     d = to_dict(model)
     d["schema_version"] = 2
@@ -384,9 +385,13 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     errors = model.warp_rollout_errors_
     assert errors.shape[0] >= 3 + 2 * AUTO_JOINT_ROUNDS and (errors.shape[0] - 3) % 2 == 0
     assert np.all(np.isfinite(errors))
+    # the best rollouts among the candidates whose velocities fit
+    velocity = model.warp_velocity_errors_
+    assert velocity.shape == errors.shape and np.all(velocity > 0)
+    fits = velocity <= AUTO_MAX_VELOCITY_RATIO * velocity[0]
+    best = int(np.flatnonzero(fits)[np.argmin(errors[fits])])
     held_out = model.warp_heldout_errors_
-    chosen = int(np.argmin(errors)) > 0 and (held_out is None
-                                              or held_out[1:].min() < held_out[0])
+    chosen = best > 0 and (held_out is None or held_out[1:].min() < held_out[0])
     assert (model.warp_.n_steps > 0) == chosen
     # the step budget: the base warp (the joint round keeps its steps) and the rounds'
     n_rounds = (errors.shape[0] - 3) // 2 - AUTO_JOINT_ROUNDS
@@ -433,3 +438,53 @@ def test_auto_with_a_given_attractor_keeps_it(leaf):
     assert model.warp_rollout_errors_.shape[0] > 3  # refinement rounds ran
     assert np.allclose(model.attractor_, leaf.attractor, atol=1e-9)
     assert model.stability_margin_ >= model.eps
+
+
+def test_noisy_recordings_do_not_ask_the_warp_to_straighten_their_noise():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    approach = np.hstack([1 - t, 0.5 * (1 - t) ** 2])  # straight at the goal (0, 0)
+    goal = np.zeros(2)
+    # smooth: the samples are their own targets, at full resolution as before
+    assert np.allclose(monotone_targets(approach, [(0, 400)], goal), approach, atol=1e-12)
+    noisy = approach + 0.005 * rng.normal(size=approach.shape)
+    moved = np.linalg.norm(monotone_targets(noisy, [(0, 400)], goal) - noisy, axis=1)
+    raw = np.linalg.norm(monotone_targets(noisy, [(0, 400)], goal, n_points=400) - noisy,
+                         axis=1)  # every sample a point: the noise counts as path
+    assert np.sqrt(np.mean(moved ** 2)) < 0.1 * np.sqrt(np.mean(raw ** 2))
+    # a loop still asks to be moved, noisy or not
+    s = np.linspace(0, 2 * np.pi, 400)
+    loop = np.column_stack([np.sin(s) + s / 6, 1 - np.cos(s)])[::-1] - [np.pi / 3, 0]
+    loop += 0.005 * rng.normal(size=loop.shape)
+    shift = np.linalg.norm(monotone_targets(loop, [(0, 400)], loop[-1]) - loop, axis=1)
+    assert shift.max() > 0.5
+
+
+def test_auto_keeps_the_best_rollouts_whose_velocities_fit():
+    from lpv_estimators.lpv.warp_select import _kept
+    errors = [[3.0], [1.0], [2.0], [2.5]]
+    # the best rollouts (1) fit the velocities 2x worse than no warp: the next best is kept
+    assert _kept(errors, [1.0, 2.0, 1.2, 1.3]) == 2
+    # none but no warp within AUTO_MAX_VELOCITY_RATIO: no warp, whatever its rollouts
+    assert _kept(errors, [1.0, 2.0, 1.3, 1.3]) == 0
+    # no warp is kept whenever its rollouts are the best
+    assert _kept([[0.5], [1.0], [2.0], [2.5]], [1.0, 0.5, 0.5, 0.5]) == 0
+
+
+def test_auto_searches_no_warp_where_it_has_nothing_to_choose_by():
+    rng = np.random.default_rng(6)
+    # four state dimensions: above AUTO_MAX_STATE_DIM
+    x = rng.normal(size=(300, 4))
+    auto = fit_quiet(StableLPVRegressor(n_components=2, random_state=0), x, -x)
+    plain = fit_quiet(StableLPVRegressor(n_components=2, warp=None, random_state=0), x, -x)
+    assert "AUTO_MAX_STATE_DIM" in auto.warp_skipped_ and auto.warp_.n_steps == 0
+    np.testing.assert_allclose(auto.predict(x), plain.predict(x), rtol=1e-9, atol=1e-12)
+    # external scheduling parameters: no rollouts
+    X = np.hstack([x[:, :2], rng.uniform(-1, 1, size=(300, 1))])
+    auto = fit_quiet(StableLPVRegressor(n_components=2, scheduling="auto", random_state=0),
+                     X, -x[:, :2])
+    assert "external scheduling" in auto.warp_skipped_ and auto.warp_.n_steps == 0
+    # an int still fits a warp there
+    forced = fit_quiet(StableLPVRegressor(n_components=2, scheduling="auto", warp=4,
+                                          random_state=0), X, -x[:, :2])
+    assert not hasattr(forced, "warp_skipped_") or forced.warp_skipped_ is None

@@ -111,7 +111,7 @@ def make_estimator(condition, C, attractor, seed):
         return SEDSRegressor(n_components=C, attractor=att, objective=objective,
                              random_state=seed)
     return StableLPVRegressor(n_components=C, attractor=att, lyapunov=lyapunov,
-                              random_state=seed)
+                              warp=None, random_state=seed)
 
 
 def run_task(task):

@@ -269,13 +269,25 @@ def m_step_inverse(state, velocity, resp, weight_matrices, eps_inv, solver, cuts
 def free_systems(sdd, svd):
     """The unconstrained forward optima ``A_c = -S_vd S_dd^{-1}`` (independent of ``W``).
 
-    Least squares (the minimum-norm solution) where ``S_dd`` is singular.
+    Least squares (the minimum-norm solution) where ``S_dd`` is singular,
+    and where a component holds so little responsibility that its moments
+    underflow (the solve overflows): then from the moments divided by their
+    trace, zero where even those are empty.
     """
     try:
-        return -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
+        A = -np.swapaxes(np.linalg.solve(sdd, np.swapaxes(svd, 1, 2)), 1, 2)
     except np.linalg.LinAlgError:
-        return np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
-                         for c in range(len(sdd))])
+        A = np.stack([-np.linalg.lstsq(sdd[c], svd[c].T, rcond=None)[0].T
+                      for c in range(len(sdd))])
+    for c in np.flatnonzero(~np.all(np.isfinite(A), axis=(1, 2))):
+        scale = np.trace(sdd[c])
+        if not scale > 0:
+            A[c] = 0.0
+            continue
+        A[c] = -np.linalg.lstsq(sdd[c] / scale, svd[c].T / scale, rcond=None)[0].T
+        if not np.all(np.isfinite(A[c])):
+            A[c] = 0.0
+    return A
 
 
 def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solver,

@@ -17,8 +17,8 @@ from .._core.base import (
 )
 from .._core.em import best_of_restarts, kmeans_labels
 from .em import (
-    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
-    initial_attractor, log_joint,
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, e_step,
+    fit_lpv_em, initial_attractor, log_joint,
 )
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
@@ -28,7 +28,8 @@ from .._core.validation import (
 from ..policy.warp import TranslationWarp
 from .warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
 from .warp_select import (  # noqa: F401  (the AUTO_* constants: also this module's names)
-    AUTO_HELDOUT_FOLDS, AUTO_HELDOUT_RATIO, AUTO_JOINT_ROUNDS, AUTO_MIN_DEMO_SAMPLES,
+    AUTO_HELDOUT_FOLDS, AUTO_HELDOUT_RATIO, AUTO_JOINT_ROUNDS, AUTO_MAX_STATE_DIM,
+    AUTO_MAX_VELOCITY_RATIO, AUTO_MIN_DEMO_SAMPLES, AUTO_MIN_PATH_AGREEMENT,
     AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_SLOPES, AUTO_WARP_STEPS, choose_warp,
     posterior, search_skipped,
 )
@@ -114,7 +115,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Initial attractor. ``"mean"``: the mean state (the paper).
         ``"sink"``: the sample where the demonstrations end, i.e. whose
         neighbours' velocities point at it best (speed-weighted mean cosine).
-    warp : None, "auto" or int, default=None
+    warp : None, "auto" or int, default="auto"
         A learned diffeomorphism ``z = Phi(x)`` around the LPV system, for
         demonstrations that move away from their goal on the way (loops),
         which no quadratic ``V`` in ``x`` can follow. ``Phi`` is a
@@ -148,10 +149,13 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         demonstrations better than no warp (``warp_heldout_errors_``;
         choosing on the training rollouts alone can prefer a warp that does
         not generalize); a jointly fitted warp whose greedy start does
-        better held out gives way to that start. With external scheduling
-        parameters there are no rollouts and the
-        slope-0.05 warp is kept. An int: a warp of at most
-        that many steps, always kept (0 is the identity warp). Requires the
+        better held out gives way to that start. Where there is nothing to
+        choose by (external scheduling parameters, recordings too short for
+        rollouts) or nothing to warp (demonstrations that approach the goal
+        already), the identity warp is kept and ``warp_skipped_`` says why.
+        An int: a warp of at most that many steps, always kept (0 is the
+        identity warp); with external scheduling, the slope-0.05 greedy warp.
+        None is the paper's model. Requires the
         demonstrations' order: pass ``sequence_ids`` (without them a new
         demonstration is assumed wherever consecutive samples jump by more
         than 20 median steps).
@@ -203,15 +207,22 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         system's (in ``z = Phi(x)``); ``attractor_`` is ``Phi^{-1}(z*)``.
     latent_attractor_ : ndarray of shape (n_state,)
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
-    warp_rollout_errors_ : ndarray of shape (3 + 2 * n_rounds,)
+    warp_rollout_errors_ : ndarray of shape (1 + n_greedy + 2 * n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp, with the two greedy warps,
+        of the training rollouts without a warp, with the greedy warps (the
+        two slopes', less one that moves no sample),
         then of the joint round's two candidates (the latent system under
         the jointly fitted warp, LPV-EM refitted under it; absent where the
         joint fit gained nothing) and of every refinement round's two; the
-        smallest is the model's, unless held-out demonstrations reject it
+        smallest of those whose velocities fit (``warp_velocity_errors_``)
+        is the model's, unless held-out demonstrations reject it
         (``warp_heldout_errors_``). Not set when the search was skipped
         (``warp_skipped_``).
+    warp_velocity_errors_ : ndarray of the shape of ``warp_rollout_errors_``
+        Set with it: the RMS velocity error (dimensionless) of each
+        candidate on the training samples; a candidate above
+        ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times the first's (no warp) is
+        not kept, however its rollouts follow (a warp fitted to noise).
     warp_heldout_errors_ : ndarray of shape (2,) or (3,), or None
         Set with ``warp_rollout_errors_``: where the training rollouts chose
         a warp (by less than ``AUTO_HELDOUT_RATIO``), the mean DTW
@@ -222,12 +233,15 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         round; the warp is kept only where one of its errors is the lower.
         None where the training rollouts chose no warp or a warp by more
         than that margin, or (the training choice kept) with a single
-        demonstration or folds too small to fit.
+        demonstration or folds too small to fit, or where the chosen warp
+        was refinement steps on no warp (which the folds cannot repeat:
+        no warp is kept).
     warp_skipped_ : str or None
-        Only with ``warp="auto"`` (quasi-LPV): None when the warps were
-        searched; otherwise why not (every demonstration shorter than
+        Only with ``warp="auto"``: None when the warps were searched;
+        otherwise why not (every demonstration shorter than
         ``AUTO_MIN_DEMO_SAMPLES = 10`` samples, too short for rollouts to
-        choose by), and the model is the plain fit under the identity warp.
+        choose by; external scheduling parameters; no greedy warp moves a
+        sample), and the model is the plain fit under the identity warp.
     warp_slack_ : float
         Only with ``warp`` set: the smallest ``1 - rho_j |v_j| /
         (exp(1/2) / sqrt(2))`` over the warp's steps, always > 0 (each step
@@ -307,7 +321,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
     def __init__(self, n_components=7, *, attractor=None, lyapunov="learned", eps=0.05,
                  eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
-                 warp=None, reg_covar=1e-6, max_iter=100,
+                 warp="auto", reg_covar=1e-6, max_iter=100,
                  tol=1e-3, n_init=1, init_params="kmeans", solver="osqp",
                  scheduling="auto", random_state=None, warm_start=False, verbose=0,
                  n_jobs=None):
@@ -411,14 +425,20 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
         candidates, info = [None], {}
-        skipped = search_skipped(self.warp, quasi, bounds)
+        skipped = search_skipped(self.warp, quasi, bounds, z, u)
         if skipped is not None:
             candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
         elif self.warp == "auto" and quasi:
-            info["warp_skipped"] = None
             goal = initial_attractor(z, u, settings)
-            candidates = [TranslationWarp.identity(n_state)] + [
-                self._fit_warp(z, bounds, goal, slope) for slope in AUTO_WARP_SLOPES]
+            greedy = [(slope, self._fit_warp(z, bounds, goal, slope))
+                      for slope in AUTO_WARP_SLOPES]
+            # a greedy warp that moves no sample is the identity, fitted already
+            greedy = [(slope, warp) for slope, warp in greedy if warp.n_steps]
+            slopes = [slope for slope, _ in greedy]
+            candidates = [TranslationWarp.identity(n_state)] + [warp for _, warp in greedy]
+            info["warp_skipped"] = None if greedy else (
+                "no warp searched: the demonstrations approach the goal already (no greedy "
+                "warp of AUTO_WARP_SLOPES moves a sample)")
         elif self.warp is not None:
             candidates = [self._fit_warp(z, bounds, initial_attractor(z, u, settings),
                                          AUTO_WARP_SLOPES[0])]
@@ -426,12 +446,18 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         choice = 0
         if len(fits) > 1:  # "auto": see warp_select
             fits, choice, selected = choose_warp(
-                fits, z, u, a, bounds, settings, self._run_em, self._initial_responsibilities,
+                fits, slopes, z, u, a, bounds, settings, self._run_em,
+                self._initial_responsibilities,
                 self.random_state, self.n_components,
                 lambda state, demos, slope: self._fit_warp(state, demos, goal, slope))
             info.update(selected)
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
+        if len(fits) > 1:
+            # "auto" keeps some systems under a warp other than their EM run's: the
+            # bound at the kept parameters under the kept warp
+            zw, uw = warp.push_forward(z, u)
+            lower_bound = e_step(zw if quasi else a, zw, uw, params)[1]
         p = scaler.to_data_units(params)
         policy = self._new_policy(
             dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
@@ -439,12 +465,18 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             y_1d, X.shape[1], time_scale=scaler.time_scale,
             noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,
         )
+        # the bound in data units: the standardization's Jacobian, and the warp's
+        # (the densities of alpha and x_dot both change with z = Phi(x) when quasi-LPV)
+        to_data = -scaler.log_jacobian(n_state)
         if warp is not None:
             policy = WarpedPolicy(policy, warp.in_units(scaler.offset, scaler.scale))
+            if warp.n_steps:
+                log_det = np.linalg.slogdet(warp.transform_jacobian(z)[1])[1]
+                to_data += np.mean(log_det) * (2 if quasi else 1)
         self._lyapunov_form = settings.lyapunov  # "identity" where P cannot be learned
         return self._certify_and_publish(
-            policy, X.shape[1], lower_bound=lower_bound - scaler.log_jacobian(n_state),
-            lower_bounds=np.array(best.monitor.history) - scaler.log_jacobian(n_state),
+            policy, X.shape[1], lower_bound=lower_bound + to_data,
+            lower_bounds=np.array(best.monitor.history) + to_data,
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
 

@@ -28,8 +28,8 @@ from ..policy.rollout import rk4_step
 from ..policy.warp import STEP_BOUND, TranslationWarp
 from ..metrics import dtw_distance
 
-__all__ = ["fit_translation_warp", "latent_rollouts", "monotone_targets", "refine_warp",
-           "rollout_errors", "rollout_velocity", "sequence_bounds"]
+__all__ = ["fit_translation_warp", "latent_rollouts", "monotone_targets", "path_agreement",
+           "refine_warp", "rollout_errors", "rollout_velocity", "sequence_bounds"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -43,8 +43,17 @@ SEPARATION = 0.15
 MAX_FIT_SAMPLES = 1000
 #: decrease of the target distance to the goal per unit path length
 SLOPE = 0.05
+#: a demonstration whose path through its samples is longer by more than this fraction
+#: than through the means of TARGET_POINTS blocks of them is noisy: its targets are
+#: computed on those means (smooth recordings, e.g. LASA and the KUKA demonstrations, differ
+#: by less than 1%; 0.1% noise in 7-D adds 10%)
+NOISE_PATH_EXCESS = 0.02
+TARGET_POINTS = 100
 #: a step that removes less than this fraction of the initial squared error ends the fit
 GAIN_TOL = 1e-5
+#: targets within this RMS distance of the samples (dimensionless) are met: no step is fitted
+#: (the targets of demonstrations that already approach the goal differ from them by rounding)
+TARGET_TOL = 1e-9
 #: rollout_error compares at most this many points of every demonstration
 ROLLOUT_POINTS = 60
 
@@ -69,8 +78,17 @@ def sequence_bounds(sequence_ids, state):
     return list(zip(edges[:-1], edges[1:]))
 
 
-def monotone_targets(state, bounds, goal, slope=SLOPE):
+def monotone_targets(state, bounds, goal, slope=SLOPE, n_points=TARGET_POINTS):
     """Every sample moved along its ray from ``goal`` to the approaching distance.
+
+    A recording noisy at the scale of its samples would have its noise
+    count as path length and as distance that rises and falls, and the
+    targets would ask the warp to straighten the noise. So where a
+    demonstration's path through its samples is more than
+    ``NOISE_PATH_EXCESS`` longer than through the means of ``n_points``
+    consecutive blocks of them, the profile is computed on those means and
+    each sample is scaled along its ray by its block's factor, interpolated
+    between block centres (1 past the last: the end stays).
 
     Parameters
     ----------
@@ -80,6 +98,8 @@ def monotone_targets(state, bounds, goal, slope=SLOPE):
     goal : ndarray of shape (n,)
     slope : float
         Decrease of the target distance per unit path length.
+    n_points : int
+        Points a noisy demonstration is seen at.
 
     Returns
     -------
@@ -88,14 +108,59 @@ def monotone_targets(state, bounds, goal, slope=SLOPE):
     targets = state.copy()
     for start, stop in bounds:
         x = state[start:stop]
-        r = np.linalg.norm(x - goal, axis=1)
-        fall = slope * np.linalg.norm(np.diff(x, axis=0), axis=1)
-        # r~_i = max_{k >= i} (r_k + slope * path length from i to k): a reversed running max
-        ahead = np.concatenate([np.cumsum(fall[::-1])[::-1], [0.0]])  # path from i to the end
-        profile = np.maximum.accumulate((r - ahead)[::-1])[::-1] + ahead
-        scale = np.divide(profile, r, out=np.ones_like(r), where=r > 0)
+        coarse, centres = _block_means(x, n_points)
+        noisy = _path_length(x) > (1 + NOISE_PATH_EXCESS) * _path_length(coarse)
+        scale = _approach_scale(coarse if noisy else x, goal, slope)
+        if noisy:
+            scale = np.interp(np.arange(len(x)), centres, scale, right=1.0)
         targets[start:stop] = goal + (x - goal) * scale[:, None]
     return targets
+
+
+def path_agreement(state, velocity, bounds, n_points=TARGET_POINTS):
+    """How well the recorded velocities point along the recorded paths, in [-1, 1].
+
+    The mean cosine between each step of a demonstration's path and the
+    mean velocity at its ends, weighted by the step's length, with both
+    seen at ``n_points`` block means per demonstration (so a recording's
+    noise averages out). Trajectories score near 1 (LASA and the KUKA
+    demonstrations above 0.99; 3% noise 0.8); samples in no time order, or
+    velocities unrelated to the path, near 0.
+    """
+    along = length = 0.0
+    for start, stop in bounds:
+        if stop - start < 2:
+            continue
+        path, _ = _block_means(state[start:stop], n_points)
+        mean_velocity, _ = _block_means(velocity[start:stop], n_points)
+        steps = np.diff(path, axis=0)
+        ends = 0.5 * (mean_velocity[1:] + mean_velocity[:-1])
+        speed = np.linalg.norm(ends, axis=1)
+        moving = speed > 0
+        along += np.sum(np.sum(steps * ends, axis=1)[moving] / speed[moving])
+        length += np.sum(np.linalg.norm(steps, axis=1)[moving])
+    return along / length if length > 0 else 0.0
+
+
+def _block_means(x, n_points):
+    """The means of ``min(len(x), n_points)`` consecutive blocks of rows, and their centres."""
+    edges = np.linspace(0, len(x), min(len(x), n_points) + 1).astype(int)
+    sizes = np.diff(edges)
+    return np.add.reduceat(x, edges[:-1], axis=0) / sizes[:, None], edges[:-1] + (sizes - 1) / 2
+
+
+def _path_length(path):
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+
+
+def _approach_scale(path, goal, slope):
+    """``r~_i / r_i`` along ``path`` (1 where it is at the goal)."""
+    r = np.linalg.norm(path - goal, axis=1)
+    fall = slope * np.linalg.norm(np.diff(path, axis=0), axis=1)
+    # r~_i = max_{k >= i} (r_k + slope * path length from i to k): a reversed running max
+    ahead = np.concatenate([np.cumsum(fall[::-1])[::-1], [0.0]])  # path from i to the end
+    profile = np.maximum.accumulate((r - ahead)[::-1])[::-1] + ahead
+    return np.divide(profile, r, out=np.ones_like(r), where=r > 0)
 
 
 def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
@@ -110,7 +175,8 @@ def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
     displacement is the least-squares one, shortened to ``STEP_FRACTION``
     of the step bound; the pair that lowers the squared error most is kept.
     The fit ends after ``n_steps`` steps or when a step removes less than
-    ``gain_tol`` of the initial squared error.
+    ``gain_tol`` of the initial squared error; where the targets are met to
+    ``TARGET_TOL`` (RMS) from the start, it has no steps.
 
     Parameters
     ----------
@@ -131,7 +197,10 @@ def fit_translation_warp(state, targets, n_steps, *, widths=WIDTHS,
     for _ in range(n_steps):
         error = goal - y
         squared = np.einsum("ij,ij->i", error, error)
-        first = squared.sum() if first is None else first
+        if first is None:
+            first = squared.sum()
+            if not first > TARGET_TOL ** 2 * squared.size:
+                break  # every target met: nothing to move
         candidates = y[_spread_worst(y, squared, n_candidates, separation)]
         if not len(candidates):
             break  # every target met: nothing left to move

@@ -16,14 +16,18 @@ from scipy.special import logsumexp
 from sklearn.utils import check_random_state
 
 from .em import log_joint
+from ..policy.gaussian import cholesky_precisions
+from ..policy.mixture import velocity as mixture_velocity
 from ..policy.warp import TranslationWarp
-from .warp_fit import refine_warp, rollout_errors
+from .warp_fit import path_agreement, refine_warp, rollout_errors
 from .warp_joint import optimize_warp
 
 __all__ = [
-    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MIN_DEMO_SAMPLES",
+    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MAX_STATE_DIM",
+    "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES", "AUTO_MIN_PATH_AGREEMENT",
     "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
-    "choose_warp", "held_out_errors", "joint_warp", "posterior", "search_skipped",
+    "choose_warp",
+    "held_out_errors", "joint_warp", "posterior", "search_skipped", "velocity_error",
 ]
 
 #: warp steps of ``warp="auto"``
@@ -46,16 +50,24 @@ AUTO_HELDOUT_FOLDS = 3
 #: a warp whose training rollouts err less than this fraction of no warp's is kept
 #: without the held-out check
 AUTO_HELDOUT_RATIO = 0.5
+#: a candidate whose velocities on the training samples err (RMS) by more than this
+#: factor of no warp's is not kept, however its rollouts follow (a warp fitted to noise)
+AUTO_MAX_VELOCITY_RATIO = 1.25
+#: "auto" searches warps for states of at most this many dimensions
+AUTO_MAX_STATE_DIM = 3
+#: "auto" searches warps only where the velocities point along the demonstrations' paths
+#: by at least this mean cosine (:func:`~.warp_fit.path_agreement`)
+AUTO_MIN_PATH_AGREEMENT = 0.5
 
 
-def choose_warp(fits, z, u, a, bounds, settings, run_em, initial_responsibilities, seed,
-                n_components, greedy_warp):
+def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_responsibilities,
+                seed, n_components, greedy_warp):
     """The candidate ``warp="auto"`` keeps: joint and refinement rounds, then the held-out check.
 
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
-    the greedy warps ``greedy_warp(state, bounds, slope)`` of
-    ``AUTO_WARP_SLOPES``, each fitted by ``run_em(z, u, a, warp, settings,
-    initial)``. Returns ``(fits, choice, info)``: the candidates with the
+    the greedy warps ``greedy_warp(state, bounds, slope)`` of ``slopes``
+    (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample), each
+    fitted by ``run_em(z, u, a, warp, settings, initial)``. Returns ``(fits, choice, info)``: the candidates with the
     joint rounds' and refinement rounds' two each (the kept system under
     the new warp, LPV-EM refitted under it), the index kept, and
     ``warp_rollout_errors`` / ``warp_heldout_errors`` for the estimator's
@@ -64,10 +76,11 @@ def choose_warp(fits, z, u, a, bounds, settings, run_em, initial_responsibilitie
     errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
     # how each candidate was made: (its greedy warp's slope, joint rounds); the
     # held-out check makes it again on the training folds
-    recipes = [(None, 0)] + [(slope, 0) for slope in AUTO_WARP_SLOPES[:len(fits) - 1]]
+    recipes = [(None, 0)] + [(slope, 0) for slope in slopes]
     fits, errors, recipes = _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds,
                                           run_em)
-    choice = int(np.argmin([np.mean(e) for e in errors]))
+    velocity = [velocity_error(best.params, warp, z, u) for best, warp in fits]
+    choice = _kept(errors, velocity)
     # then steps that bring the demonstrations onto the kept system's flow
     # (z* moves with them, x* stays); each round's fixed-system candidate
     # is lower than the round's start
@@ -84,26 +97,53 @@ def choose_warp(fits, z, u, a, bounds, settings, run_em, initial_responsibilitie
         refit = run_em(z, u, a, warp, settings, lambda a, z, u: [posterior(a, z, u, params)])
         fits = fits + [(replace(best, params=params), warp), refit]
         errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
+        velocity += [velocity_error(best.params, warp, z, u) for best, warp in fits[-2:]]
         recipes += [recipes[choice]] * 2
-        choice = int(np.argmin([np.mean(e) for e in errors]))
+        start, choice = choice, _kept(errors, velocity)
+        if choice == start:  # neither is kept: the next round would add the same steps
+            break
     mean = np.array([np.mean(e) for e in errors])
-    info = {"warp_rollout_errors": mean, "warp_heldout_errors": None}
+    info = {"warp_rollout_errors": mean, "warp_velocity_errors": np.array(velocity),
+            "warp_heldout_errors": None}
     if choice != 0 and not mean[choice] < AUTO_HELDOUT_RATIO * mean[0]:
         # the training demonstrations chose a warp, by a margin held-out ones
         # might not confirm: they decide whether the way it was made (or, for a
         # jointly fitted warp, its greedy start) generalizes better than no warp
         slope, joint_rounds = recipes[choice]
+        if slope is None:
+            # refinement steps on no warp: made without a greedy warp, so the folds
+            # could only compare no warp with itself; the refinement is not repeated
+            return fits, 0, info
         checked = [(None, 0), (slope, 0)] + ([(slope, joint_rounds)] if joint_rounds else [])
         held_out = held_out_errors(checked, z, u, bounds, settings, run_em,
                                    initial_responsibilities, seed, n_components, greedy_warp)
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
+            greedy = recipes.index((slope, 0))
             if best == 0 or not held_out[best] < held_out[0]:
                 choice = 0
-            elif best == 1 and joint_rounds:  # the greedy warp, without the joint fit
-                choice = recipes.index((slope, 0))
+            elif best == 1 and joint_rounds and (
+                    velocity[greedy] <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
+                choice = greedy  # the greedy warp, without the joint fit
     return fits, choice, info
+
+
+def _kept(errors, velocity):
+    """The candidate whose rollouts follow best (``errors``), of those whose velocity
+    errors do not exceed ``AUTO_MAX_VELOCITY_RATIO`` times no warp's (the first)."""
+    mean = np.array([np.mean(e) for e in errors])
+    eligible = np.asarray(velocity) <= AUTO_MAX_VELOCITY_RATIO * velocity[0]
+    eligible[0] = True
+    return int(np.flatnonzero(eligible)[np.argmin(mean[eligible])])
+
+
+def velocity_error(params, warp, state, velocity):
+    """RMS error of the warped policy's velocities ``J_Phi^-1 f(Phi(x))`` on the samples."""
+    chol = cholesky_precisions(params.covariances)
+    _, predicted = warp.pull_back(state, lambda z: mixture_velocity(
+        z, z, params.attractor, params.A, params.weights, params.means, chol))
+    return float(np.sqrt(np.mean(np.sum((predicted - velocity) ** 2, axis=1))))
 
 
 def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
@@ -215,16 +255,34 @@ def posterior(alpha, state, velocity, params):
     return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
 
 
-def search_skipped(warp, quasi, bounds):
+def search_skipped(warp, quasi, bounds, state, velocity):
     """Why ``warp="auto"`` searches no warp on these data (None: it searches).
 
     Its choice compares rollouts with the demonstrations, which says nothing
-    on recordings of a few samples each.
+    on recordings of a few samples each, and which external scheduling
+    parameters do not allow (their future values are not the model's).
+    Above ``AUTO_MAX_STATE_DIM`` dimensions the search costs 10-40 times the
+    plain fit and, on the systems measured, kept no warp that fitted better.
+    Samples whose velocities do not point along their path
+    (:func:`~.warp_fit.path_agreement` below ``AUTO_MIN_PATH_AGREEMENT``) are
+    no trajectories for rollouts to follow.
     """
-    if warp != "auto" or not quasi:
+    if warp != "auto":
         return None
+    if not quasi:
+        return ("no warp searched: with external scheduling parameters there are no "
+                "rollouts to choose a warp by (an int warp fits one)")
+    n_state = state.shape[1]
+    if n_state > AUTO_MAX_STATE_DIM:
+        return (f"no warp searched: the state has {n_state} dimensions, more than "
+                f"AUTO_MAX_STATE_DIM={AUTO_MAX_STATE_DIM} (an int warp fits one)")
     longest = max((b - a for a, b in bounds), default=0)
     if longest < AUTO_MIN_DEMO_SAMPLES:
         return (f"no warp searched: the longest demonstration has {longest} samples, "
                 f"fewer than AUTO_MIN_DEMO_SAMPLES={AUTO_MIN_DEMO_SAMPLES}")
+    agreement = path_agreement(state, velocity, bounds)
+    if not agreement >= AUTO_MIN_PATH_AGREEMENT:
+        return (f"no warp searched: the velocities point along the demonstrations' paths "
+                f"by a mean cosine of {agreement:.2f}, below AUTO_MIN_PATH_AGREEMENT="
+                f"{AUTO_MIN_PATH_AGREEMENT} (samples in time order per sequence_ids?)")
     return None

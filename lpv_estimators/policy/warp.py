@@ -20,6 +20,7 @@ This module is numpy only (no scikit-learn): it is what a controller
 evaluates, next to :mod:`lpv_estimators.policy.evaluator`.
 """
 
+import functools
 import math
 import operator
 
@@ -29,6 +30,16 @@ __all__ = ["STEP_BOUND", "TranslationWarp"]
 
 #: ``rho |v|`` below which a step is invertible: ``exp(1/2) / sqrt(2)``.
 STEP_BOUND = math.exp(0.5) / math.sqrt(2.0)
+
+
+def _far_states_exact(method):
+    """Evaluate ``method`` without overflow warnings: far from every centre
+    ``|y - c|^2`` overflows to inf, and the bump ``exp(-inf) = 0`` is exact there."""
+    @functools.wraps(method)
+    def quiet(*args, **kwargs):
+        with np.errstate(over="ignore"):
+            return method(*args, **kwargs)
+    return quiet
 
 
 class TranslationWarp:
@@ -99,6 +110,7 @@ class TranslationWarp:
         d = yt - self.centers[j][:, None]
         return np.exp(-self.widths[j] ** 2 * np.sum(d * d, axis=0)), d
 
+    @_far_states_exact
     def transform(self, x):
         """``Phi(x)`` of rows ``x`` (n_samples, n)."""
         yt = np.array(np.asarray(x, dtype=float).T)
@@ -107,6 +119,7 @@ class TranslationWarp:
             yt += self.displacements[j][:, None] * g
         return yt.T.copy()
 
+    @_far_states_exact
     def transform_jacobian(self, x):
         """``Phi(x)`` and its Jacobian ``J_Phi(x)`` (n_samples, n, n)."""
         yt = np.array(np.asarray(x, dtype=float).T)
@@ -120,6 +133,7 @@ class TranslationWarp:
             yt += self.displacements[j][:, None] * g
         return yt.T.copy(), np.moveaxis(J, 2, 0).copy()
 
+    @_far_states_exact
     def push_forward(self, x, velocity):
         """``Phi(x)`` and ``J_Phi(x) velocity`` without forming the Jacobian."""
         yt = np.array(np.asarray(x, dtype=float).T)
@@ -131,6 +145,7 @@ class TranslationWarp:
             yt += self.displacements[j][:, None] * g
         return yt.T.copy(), ut.T.copy()
 
+    @_far_states_exact
     def pull_back(self, x, latent_velocity):
         """``Phi(x)`` and ``J_Phi(x)^{-1} w`` for latent velocities ``w`` at ``Phi(x)``.
 

@@ -260,7 +260,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                              "positions.")
         common = dict(common)
         orientation = common.pop("warm_start", None)
-        settings = dict(attractor=None if learn_goal else np.zeros(3),
+        settings = dict(attractor=None if learn_goal else np.zeros(3), warp=None,
                         lyapunov=self.orientation_lyapunov,
                         scheduling="auto" if self.scheduling == "position" else "all", **common)
         if orientation is None:

@@ -1,0 +1,181 @@
+"""What the default ``warp="auto"`` costs and buys against ``warp=None``, outside LASA.
+
+The LASA comparison is ``warp_shapes.py``. This script fits
+``StableLPVRegressor(n_components=7, random_state=0)`` with ``warp="auto"``
+(the default) and ``warp=None`` on the same data in the same run:
+
+* **synthetic** (``dimension_scaling.make_system``: the ``skew``,
+  ``quadratic`` and ``varying`` families, 7 demonstrations x 500 samples,
+  ``sequence_ids`` given), in ``--dims`` dimensions, as generated and with
+  white noise of ``--noise`` times each coordinate's spread added to the
+  positions: ``r2`` (velocity R^2 on the data), ``fit_s``, the warp's steps
+  and, where the search was skipped, why (``warp_skipped_``);
+* **KUKA** (``--kuka DIR``: the six ``3D_*.mat`` files of ds-opt's
+  ``datasets``, see ``common/dsopt_data.py``): per task, ``home`` (rollouts
+  from the demos' starts within 10 mm of the attractor after 3 demo
+  durations), ``dtw`` (rollout against the demo over its length, mm) and
+  ``fit_s``; ``split``: fit on the even demos, measured on the odd ones.
+
+Every fit's certificate is checked. Writes ``warp_default.csv`` and
+``warp_default.md`` to ``--out``.
+
+Usage::
+
+    python benchmarks/warp_default.py                       # synthetic, ~2 min
+    python benchmarks/warp_default.py --kuka /work/peers/ds-opt-py/datasets \\
+        --out docs/results/warp_default                     # + KUKA, ~5 min
+"""
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common.checks import certified, timed_fit  # noqa: E402
+from common.dsopt_data import kuka_tasks  # noqa: E402
+from dimension_scaling import make_system  # noqa: E402
+from lyapunov_step import homecoming  # noqa: E402
+
+from lpv_estimators import StableLPVRegressor  # noqa: E402
+
+WARPS = ("auto", None)
+SYSTEMS = ("skew", "quadratic", "varying")
+
+
+def fit(X, y, warp, ids):
+    model = StableLPVRegressor(n_components=7, warp=warp, random_state=0)
+    return timed_fit(model, X, y, ids)
+
+
+def _warp_fields(model):
+    return dict(warp_steps=model.warp_.n_steps if hasattr(model, "warp_") else 0,
+                skipped=getattr(model, "warp_skipped_", None) or "")
+
+
+def synthetic_rows(systems, dims, noises):
+    rows = []
+    for system in systems:
+        for n in dims:
+            X, y, ids = make_system(n, system)
+            rng = np.random.default_rng(1)
+            for noise in noises:
+                Xn = X + noise * X.std(axis=0) * rng.normal(size=X.shape)
+                for warp in WARPS:
+                    model, fit_s = fit(Xn, y, warp, ids)
+                    rows.append(dict(data="synthetic", task=f"{system} {n}-D", noise=noise,
+                                     warp=str(warp), fit_s=fit_s, r2=model.score(Xn, y),
+                                     certified=certified(model), **_warp_fields(model)))
+                    print(_line(rows[-1]), flush=True)
+    return rows
+
+
+def kuka_rows(folder):
+    rows = []
+    for name, demos in kuka_tasks(folder).items():
+        for protocol, train, test in (("full", demos, demos),
+                                      ("split", demos[0::2], demos[1::2])):
+            X = np.vstack([d[0] for d in train])
+            y = np.vstack([d[1] for d in train])
+            ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(train)])
+            for warp in WARPS:
+                model, fit_s = fit(X, y, warp, ids)
+                home, dtw = homecoming(model, test)
+                rows.append(dict(data=f"KUKA {protocol}", task=name, warp=str(warp),
+                                 fit_s=fit_s, home=home, n_demos=len(test), dtw=dtw,
+                                 certified=certified(model), **_warp_fields(model)))
+                print(_line(rows[-1]), flush=True)
+    return rows
+
+
+def _line(row):
+    what = (f"home {row['home']}/{row['n_demos']} DTW {row['dtw']:8.0f}" if "home" in row
+            else f"noise {row['noise']:.2f} R^2 {row['r2']:.4f}")
+    return (f"{row['data']:10s} {row['task']:18s} warp={row['warp']:4s} {what} "
+            f"fit {row['fit_s']:6.2f} s steps {row['warp_steps']:2d} "
+            f"certified {row['certified']} {row['skipped'][:60]}")
+
+
+def summary(rows):
+    lines = ["# The default warp (`warp=\"auto\"`) against `warp=None`", "",
+             "StableLPVRegressor(n_components=7, random_state=0); cells: auto / None.", ""]
+    synthetic = [r for r in rows if r["data"] == "synthetic"]
+    if synthetic:
+        lines += ["| system | noise | R^2 | fit s | warp steps | search skipped because |",
+                  "|---|---|---|---|---|---|"]
+        for auto, plain in zip(synthetic[0::2], synthetic[1::2]):
+            lines.append(f"| {auto['task']} | {auto['noise']:.2f} | {auto['r2']:.4f} / "
+                         f"{plain['r2']:.4f} | {auto['fit_s']:.2f} / {plain['fit_s']:.2f} | "
+                         f"{auto['warp_steps']} | {auto['skipped'].split(':')[-1].strip()} |")
+        lines.append("")
+    for protocol in ("full", "split"):
+        kuka = [r for r in rows if r["data"] == f"KUKA {protocol}"]
+        if not kuka:
+            continue
+        lines += [f"KUKA, {protocol}:", "", "| task | home | DTW mm | fit s | warp steps |",
+                  "|---|---|---|---|---|"]
+        for auto, plain in zip(kuka[0::2], kuka[1::2]):
+            lines.append(f"| {auto['task']} | {auto['home']}/{auto['n_demos']} / "
+                         f"{plain['home']}/{plain['n_demos']} | {auto['dtw']:.0f} / "
+                         f"{plain['dtw']:.0f} | {auto['fit_s']:.2f} / {plain['fit_s']:.2f} | "
+                         f"{auto['warp_steps']} |")
+        by = {w: [r for r in kuka if r["warp"] == w] for w in ("auto", "None")}
+        med = {w: (statistics.median(r["dtw"] for r in v), statistics.median(r["fit_s"] for r in v),
+                   sum(r["home"] for r in v), sum(r["n_demos"] for r in v))
+               for w, v in by.items()}
+        lines += ["", f"- median DTW {med['auto'][0]:.0f} / {med['None'][0]:.0f} mm "
+                  f"({med['auto'][0] / med['None'][0]:.2f}x); home {med['auto'][2]}/"
+                  f"{med['auto'][3]} / {med['None'][2]}/{med['None'][3]}; fit median "
+                  f"{med['auto'][1]:.2f} / {med['None'][1]:.2f} s.", ""]
+    lines.append(f"- certified: {sum(bool(r['certified']) for r in rows)}/{len(rows)} fits.")
+    return "\n".join(lines) + "\n"
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=SYSTEMS,
+                        help="synthetic families (default: all three)")
+    parser.add_argument("--dims", type=int, nargs="+", default=[2, 3, 7],
+                        help="state dimensions of the synthetic families (default: 2 3 7)")
+    parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.01],
+                        help="position noise, a fraction of each coordinate's spread "
+                             "(default: 0 0.01)")
+    parser.add_argument("--kuka", metavar="DIR", help="folder of ds-opt's 3D_*.mat files")
+    parser.add_argument("--skip-synthetic", action="store_true",
+                        help="only the KUKA demonstrations")
+    parser.add_argument("--out", default="warp_default_results",
+                        help="output folder (default: warp_default_results/)")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    rows = [] if args.skip_synthetic else synthetic_rows(args.systems, args.dims, args.noise)
+    if args.kuka:
+        rows += kuka_rows(args.kuka)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = sorted({k for r in rows for k in r})
+    with open(out / "warp_default.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    text = summary(rows)
+    (out / "warp_default.md").write_text(text)
+    print(text)
+    print(f"wrote {out}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
