@@ -35,6 +35,9 @@ def with_pauses(lasa, length=0.1):
 
 # ---------------------------------------------------------------- units and order
 
+_BASE_FITS = {}
+
+
 @pytest.mark.parametrize("estimator", [
     StableLPVRegressor(n_components=5, random_state=0),
     StableLPVRegressor(warp=None, n_components=5, lyapunov="identity", random_state=0),
@@ -43,7 +46,10 @@ def with_pauses(lasa, length=0.1):
 @pytest.mark.parametrize("length, time", [(1.0, 1e-3), (1e-3, 1.0), (1e-3, 1e-3)])
 def test_model_does_not_depend_on_units(angle, estimator, length, time):
     """Seconds vs milliseconds, metres vs millimetres: the same model."""
-    base = sklearn.clone(estimator).fit(angle.data, angle.target)
+    key = repr(estimator)
+    if key not in _BASE_FITS:  # the fit in the recorded units, once per estimator
+        _BASE_FITS[key] = sklearn.clone(estimator).fit(angle.data, angle.target)
+    base = _BASE_FITS[key]
     X, y = angle.data * length, angle.target * length / time
     other = sklearn.clone(estimator).fit(X, y)
     np.testing.assert_allclose(other.attractor_, length * base.attractor_,
@@ -59,8 +65,10 @@ def test_model_does_not_depend_on_units(angle, estimator, length, time):
 
 
 def test_tiny_position_spread_is_still_standardized(angle):
-    base = StableLPVRegressor(n_components=5, random_state=0).fit(angle.data, angle.target)
-    tiny = StableLPVRegressor(n_components=5, random_state=0).fit(
+    # the standardization of LPV-EM's data (the warp's units: test_model_does_not_depend_on_units)
+    base = StableLPVRegressor(n_components=5, warp=None, random_state=0).fit(
+        angle.data, angle.target)
+    tiny = StableLPVRegressor(n_components=5, warp=None, random_state=0).fit(
         angle.data * 1e-15, angle.target * 1e-15)
     np.testing.assert_allclose(tiny.attractor_ * 1e15, base.attractor_, atol=1e-6)
 
