@@ -128,7 +128,8 @@ def summary(rows):
                          f"{plain['dtw']:.0f} | {auto['fit_s']:.2f} / {plain['fit_s']:.2f} | "
                          f"{auto['warp_steps']} |")
         by = {w: [r for r in kuka if r["warp"] == w] for w in ("auto", "None")}
-        med = {w: (statistics.median(r["dtw"] for r in v), statistics.median(r["fit_s"] for r in v),
+        med = {w: (statistics.median(r["dtw"] for r in v),
+                   statistics.median(r["fit_s"] for r in v),
                    sum(r["home"] for r in v), sum(r["n_demos"] for r in v))
                for w, v in by.items()}
         lines += ["", f"- median DTW {med['auto'][0]:.0f} / {med['None'][0]:.0f} mm "

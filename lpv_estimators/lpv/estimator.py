@@ -135,12 +135,14 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         matched through the warp by Gauss-Newton with the latent system
         fixed, then LPV-EM under the result; :mod:`~lpv_estimators.lpv.warp_joint`),
         and the model whose rollouts from the demonstrations' starts follow
-        them best is kept; then, in up to ``AUTO_REFINE_ROUNDS = 3``
-        rounds of at most ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is
-        extended by steps that bring the demonstrations onto the kept
-        system's own flow; a round is kept when it lowers the rollout error,
-        with the kept system or with LPV-EM refitted under the extended warp
-        (from the kept system's responsibilities), whichever follows better
+        them best is kept (of those whose velocities on the samples err by
+        at most ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times the plain fit's);
+        then, in up to ``AUTO_REFINE_ROUNDS = 3`` rounds of at most
+        ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is extended by steps
+        that bring the demonstrations onto the kept system's own flow; a
+        round is kept when it lowers the rollout error, with the kept system
+        or with LPV-EM refitted under the extended warp (from the kept
+        system's responsibilities), whichever follows better
         (``warp_rollout_errors_``; the latent attractor moves with the added
         steps, so ``x*`` stays where it was). Unless its training rollouts
         err less than half as much as without a warp

@@ -1,10 +1,12 @@
 """``warp="auto"``: which warp a StableLPVRegressor keeps.
 
 The candidates (no warp, and greedy warps towards monotone targets) are each
-fitted by LPV-EM; the one whose rollouts from the demonstrations' starts
-follow them best is kept and refined in rounds (:func:`choose_warp`); a
-warp so chosen is kept only if it also follows held-out demonstrations
-better than no warp (:func:`held_out_errors`). The estimator hands in its
+fitted by LPV-EM; of those whose velocities fit the samples nearly as well
+as no warp's, the one whose rollouts from the demonstrations' starts follow
+them best is kept and refined in rounds (:func:`choose_warp`); a warp so
+chosen is kept only if it also follows held-out demonstrations better than
+no warp (:func:`held_out_errors`). Where there is nothing to choose by or
+to warp, nothing is searched (:func:`search_skipped`). The estimator hands in its
 LPV-EM run (``run_em``) and its initialization, so this module holds the
 choice and nothing else.
 """
@@ -26,8 +28,8 @@ __all__ = [
     "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MAX_STATE_DIM",
     "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES", "AUTO_MIN_PATH_AGREEMENT",
     "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
-    "choose_warp",
-    "held_out_errors", "joint_warp", "posterior", "search_skipped", "velocity_error",
+    "choose_warp", "held_out_errors", "joint_warp", "posterior", "search_skipped",
+    "velocity_error",
 ]
 
 #: warp steps of ``warp="auto"``
@@ -67,8 +69,9 @@ def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_respons
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
     the greedy warps ``greedy_warp(state, bounds, slope)`` of ``slopes``
     (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample), each
-    fitted by ``run_em(z, u, a, warp, settings, initial)``. Returns ``(fits, choice, info)``: the candidates with the
-    joint rounds' and refinement rounds' two each (the kept system under
+    fitted by ``run_em(z, u, a, warp, settings, initial)``. Returns
+    ``(fits, choice, info)``: the candidates with the joint rounds' and
+    refinement rounds' two each (the kept system under
     the new warp, LPV-EM refitted under it), the index kept, and
     ``warp_rollout_errors`` / ``warp_heldout_errors`` for the estimator's
     attributes.
@@ -79,7 +82,7 @@ def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_respons
     recipes = [(None, 0)] + [(slope, 0) for slope in slopes]
     fits, errors, recipes = _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds,
                                           run_em)
-    velocity = [velocity_error(best.params, warp, z, u) for best, warp in fits]
+    velocity = [velocity_error(fit.params, w, z, u) for fit, w in fits]
     choice = _kept(errors, velocity)
     # then steps that bring the demonstrations onto the kept system's flow
     # (z* moves with them, x* stays); each round's fixed-system candidate
@@ -97,7 +100,7 @@ def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_respons
         refit = run_em(z, u, a, warp, settings, lambda a, z, u: [posterior(a, z, u, params)])
         fits = fits + [(replace(best, params=params), warp), refit]
         errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
-        velocity += [velocity_error(best.params, warp, z, u) for best, warp in fits[-2:]]
+        velocity += [velocity_error(fit.params, w, z, u) for fit, w in fits[-2:]]
         recipes += [recipes[choice]] * 2
         start, choice = choice, _kept(errors, velocity)
         if choice == start:  # neither is kept: the next round would add the same steps
