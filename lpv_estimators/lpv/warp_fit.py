@@ -45,9 +45,9 @@ MAX_FIT_SAMPLES = 1000
 SLOPE = 0.05
 #: a demonstration whose path through its samples is longer by more than this fraction
 #: than through the means of TARGET_POINTS blocks of them is noisy: its targets are
-#: computed on those means (smooth recordings, e.g. LASA and the KUKA demonstrations, differ
-#: by less than 1%; 0.1% noise in 7-D adds 10%)
+#: computed on those means
 NOISE_PATH_EXCESS = 0.02
+#: points (block means) a demonstration is seen at to tell noise from its path
 TARGET_POINTS = 100
 #: a step that removes less than this fraction of the initial squared error ends the fit
 GAIN_TOL = 1e-5
@@ -123,9 +123,8 @@ def path_agreement(state, velocity, bounds, n_points=TARGET_POINTS):
     The mean cosine between each step of a demonstration's path and the
     mean velocity at its ends, weighted by the step's length, with both
     seen at ``n_points`` block means per demonstration (so a recording's
-    noise averages out). Trajectories score near 1 (LASA and the KUKA
-    demonstrations above 0.99; 3% noise 0.8); samples in no time order, or
-    velocities unrelated to the path, near 0.
+    noise averages out). Trajectories score near 1; samples in no time
+    order, or velocities unrelated to the path, near 0.
     """
     along = length = 0.0
     for start, stop in bounds:

@@ -264,8 +264,9 @@ def search_skipped(warp, quasi, bounds, state, velocity):
     Its choice compares rollouts with the demonstrations, which says nothing
     on recordings of a few samples each, and which external scheduling
     parameters do not allow (their future values are not the model's).
-    Above ``AUTO_MAX_STATE_DIM`` dimensions the search costs 10-40 times the
-    plain fit and, on the systems measured, kept no warp that fitted better.
+    Above ``AUTO_MAX_STATE_DIM`` dimensions it is not searched: its cost
+    grows with the dimension, and there it kept no warp that fitted better
+    (the measurements are in the results, ``docs/results/warp_default``).
     Samples whose velocities do not point along their path
     (:func:`~.warp_fit.path_agreement` below ``AUTO_MIN_PATH_AGREEMENT``) are
     no trajectories for rollouts to follow.
