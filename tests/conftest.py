@@ -1,5 +1,17 @@
-import numpy as np
-import pytest
+import os
+
+# The suite runs in parallel processes (``pytest -n auto``, as the README says): one BLAS thread
+# each, or the processes' BLAS threads contend for the two cores (the fits' matrices are
+# small, so BLAS threads buy nothing here). Set before numpy loads, and for the examples'
+# and the dask workers' child processes, which inherit it.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+threadpool_limits(1)  # where a plugin loaded numpy before this file
 
 
 def integrate_quasi_lpv(A, attractor, centers, widths, x0, dt, n_steps):
