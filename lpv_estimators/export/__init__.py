@@ -162,6 +162,12 @@ The structural part of these checks is numpy-only,
 ``lpv_estimators.policy.schema.check_policy`` (re-exported here as
 :func:`check_policy`), so that the reference evaluator validates its input
 without the package; :func:`from_dict` adds the checks that need it.
+
+Outside Python, a file's structure (keys, types, nesting, allowed strings and
+versions, signs and size limits) is checked by any JSON Schema validator
+against ``policy.schema.json`` (draft 2020-12), shipped in this package:
+:func:`json_schema` builds it from the reader's own constants,
+:func:`load_json_schema` reads the shipped file (:mod:`.json_schema`).
 """
 
 from ..policy.evaluator import SequenceController
@@ -169,6 +175,7 @@ from ..policy.schema import (
     MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
     READABLE_VERSIONS, SCHEMA_VERSION, check_policy,
 )
+from .json_schema import json_schema, load_json_schema
 from .jsonio import MAX_BYTES, load_json, save_json
 from .reader import from_dict, policy_velocity
 from .writer import to_dict
@@ -186,7 +193,9 @@ __all__ = [
     "SequenceController",
     "check_policy",
     "from_dict",
+    "json_schema",
     "load_json",
+    "load_json_schema",
     "policy_velocity",
     "save_json",
     "to_dict",
