@@ -260,6 +260,8 @@ def build_parser():
     parser.add_argument("--repeats", type=int, default=3, help="fits per task (median time)")
     parser.add_argument("--tasks", nargs="*",
                         help="a subset of the tasks (clfd names, or LASA shapes)")
+    parser.add_argument("--warp", choices=["none", "auto"], default="none",
+                        help="the position part's warp (default: none, the estimator's)")
     parser.add_argument("--out", type=Path, default=Path("pose_tasks_results"))
     return parser
 
@@ -277,7 +279,8 @@ def main(argv=None):
         tasks = itertools.chain(tasks, kinesthetic_task(args.kinesthetic))
     rows, figure = [], None
     for k, task in enumerate(tasks):
-        row, ours, model = run_ours(*task, args.repeats, rng_seed=k)
+        row, ours, model = run_ours(*task, args.repeats, rng_seed=k,
+                                    params={"warp": None if args.warp == "none" else "auto"})
         rows.append(row)
         peer = None
         if args.se3_lpvds is not None:
