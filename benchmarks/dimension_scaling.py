@@ -48,19 +48,17 @@ The quick run takes about two minutes on 2 cores.
 import argparse
 import csv
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common.checks import certified, timed_fit  # noqa: E402
+from common.checks import certified, timed_fit
 
-from lpv_estimators import StableLPVRegressor  # noqa: E402
-from lpv_estimators.lpv.em import m_step_forward  # noqa: E402
-from lpv_estimators.policy.lyapunov import LyapunovConstraint  # noqa: E402
-from lpv_estimators._core.units import Standardizer  # noqa: E402
+from lpv_estimators import StableLPVRegressor
+from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.policy.lyapunov import LyapunovConstraint
+from lpv_estimators._core.units import Standardizer
 
 QUICK_DIMS = [2, 3, 5, 7]
 FULL_DIMS = [2, 3, 4, 5, 6, 7, 10]

@@ -60,7 +60,6 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.checks import certified, timed_fit  # noqa: E402
 from common.lasa_rollouts import arrival_ratios, demo_arrays, mean_dtw  # noqa: E402
 

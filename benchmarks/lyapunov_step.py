@@ -37,13 +37,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import csv  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.dsopt_data import kuka_tasks  # noqa: E402
 from common.checks import certified, path_dtw, timed_fit  # noqa: E402
 from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts  # noqa: E402

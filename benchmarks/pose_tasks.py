@@ -45,13 +45,11 @@ import argparse  # noqa: E402
 import csv  # noqa: E402
 import itertools  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import timeit  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.checks import certified, path_dtw, timed_fit  # noqa: E402
 from peers.se3_lpvds_pose import CLFD_TASKS, fit_and_rollout, preprocess_clfd  # noqa: E402
 

@@ -36,7 +36,6 @@ import argparse
 import csv
 import hashlib
 import json
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -48,8 +47,7 @@ from lpv_estimators import HMMLPVSequencer, estimate_n_subtasks
 from lpv_estimators.datasets import make_lasa_sequence
 from lpv_estimators.metrics import dtw_distance
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common.recorded_chains import chain_lasa_demos  # noqa: E402
+from common.recorded_chains import chain_lasa_demos
 
 try:
     from common.sequence_baselines import fit_gaussian_hmm

@@ -26,19 +26,16 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 import timeit
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from lpv_estimators import SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import lasa_shape_names, load_lasa
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from seds_speed import time_seds_fit  # noqa: E402
+from seds_speed import time_seds_fit
 
 SAMPLE_SIZES = [1000, 3000, 10000, 30000, 100000]
 COMPONENTS = [1, 2, 3, 5, 7, 10, 15, 20, 25]

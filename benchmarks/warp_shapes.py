@@ -48,7 +48,6 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.checks import certified, timed_fit  # noqa: E402
 from common.lasa_rollouts import (  # noqa: E402
     arrival_ratios, demo_arrays, far_start_metrics, mean_dtw,

@@ -8,5 +8,8 @@ code key), ``lasa_runner`` (local or dask execution, progress), ``lasa_stats``
 ``make_lasa_sequence``), ``sequence_baselines`` (hmmlearn's GaussianHMM).
 Peers: ``peer_protocol`` (the LASA protocol both peer scripts run).
 
-The scripts put ``benchmarks/`` on ``sys.path`` and import ``common.<module>``.
+The scripts import ``common.<module>``: run as ``python benchmarks/<script>.py``, a
+script's folder is first on ``sys.path``; the tests have ``benchmarks/`` on theirs
+(pytest's ``pythonpath``). The two LASA peer scripts in ``peers/`` put ``benchmarks/``
+there themselves (they run from that folder, next to the peers' own checkouts).
 """
