@@ -488,3 +488,27 @@ def test_auto_searches_no_warp_where_it_has_nothing_to_choose_by():
     forced = fit_quiet(StableLPVRegressor(n_components=2, scheduling="auto", warp=4,
                                           random_state=0), X, -x[:, :2])
     assert not hasattr(forced, "warp_skipped_") or forced.warp_skipped_ is None
+
+
+@pytest.mark.parametrize("shape", ["BendedLine", "Angle"])
+def test_convergence_warnings_speak_of_the_kept_model(shape, monkeypatch):
+    """``"auto"`` fits several LPV-EM runs (candidates, held-out folds) and keeps one: a
+    run it does not keep warns of nothing; the kept one warns exactly when the fitted
+    model did not converge (``converged_``)."""
+    runs = []
+    run_em = StableLPVRegressor._run_em
+
+    def counted(self, *args, **kwargs):
+        out = run_em(self, *args, **kwargs)
+        runs.append(out[0].converged)
+        return out
+
+    monkeypatch.setattr(StableLPVRegressor, "_run_em", counted)
+    lasa = load_lasa(shape, subsample=5)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = StableLPVRegressor(max_iter=15, random_state=0).fit(
+            lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+    unconverged = [w for w in caught if "did not converge" in str(w.message)]
+    assert len(runs) > 1 and not all(runs)  # some runs of the search stopped at max_iter
+    assert len(unconverged) == (0 if model.converged_ else 1)

@@ -8,7 +8,8 @@
 * :func:`best_of_restarts` -- run restarts (in parallel through joblib when
   ``n_jobs`` asks for it), keep the best lower bound, warn with a
   :class:`~sklearn.exceptions.ConvergenceWarning` when that run did not
-  converge or its bound decreased by more than ``tol``, and report at ``verbose``.
+  converge or its bound decreased by more than ``tol`` (:func:`warn_about_run`),
+  and report at ``verbose``.
 """
 
 import warnings
@@ -19,7 +20,8 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
-__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop", "kmeans_labels"]
+__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop", "kmeans_labels",
+           "warn_about_run"]
 
 
 class ConvergenceMonitor:
@@ -129,10 +131,13 @@ def em_loop(e_step, m_step, max_iter, tol, verbose=0):
     return monitor
 
 
-def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
+def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
     """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
 
-    Ties go to the first run. Each run returns an :class:`EMResult`. With
+    Ties go to the first run. Each run returns an :class:`EMResult`; with
+    ``warn``, :func:`warn_about_run` warns about the best one (a caller that
+    compares several such runs and keeps one passes False and warns about the
+    one it keeps). With
     ``n_jobs`` None or 1, or a single run, the runs are called in this
     thread, in order, whatever joblib backend is active: inside a search that
     joblib already runs in parallel (on dask, say) the restarts would
@@ -147,6 +152,24 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
     else:
         results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)
     best = results[int(np.argmax([r.lower_bound for r in results]))]
+    if warn:
+        warn_about_run(best, name)
+    if verbose:
+        print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "
+              f"{best.n_iter} iterations, converged={best.converged}")
+        d = best.diagnostics
+        if d is not None:
+            used = ", ".join(f"{k}: {v}" for k, v in sorted(d.solvers_used.items())) or "none"
+            print(f"  QP solves {d.n_solves} in {d.n_calls} problems ({used}); "
+                  f"{d.n_fallbacks} answered by a fallback backend instead of "
+                  f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
+    return best
+
+
+def warn_about_run(best, name):
+    """A :class:`~sklearn.exceptions.ConvergenceWarning` where the run ``best`` (an
+    :class:`EMResult`) did not converge, or its lower bound decreased by more than
+    ``tol``."""
     if not best.converged:
         warnings.warn(
             f"Best {name} run did not converge; try a larger max_iter, a larger tol or "
@@ -159,16 +182,6 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0):
             "iterations: its constrained M-steps did not increase the likelihood there "
             "(the run's bounds are in lower_bounds_).", ConvergenceWarning,
         )
-    if verbose:
-        print(f"{name}: best of {len(results)} runs, lower bound {best.lower_bound:.4f}, "
-              f"{best.n_iter} iterations, converged={best.converged}")
-        d = best.diagnostics
-        if d is not None:
-            used = ", ".join(f"{k}: {v}" for k, v in sorted(d.solvers_used.items())) or "none"
-            print(f"  QP solves {d.n_solves} in {d.n_calls} problems ({used}); "
-                  f"{d.n_fallbacks} answered by a fallback backend instead of "
-                  f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
-    return best
 
 
 def kmeans_labels(X, k, rng):

@@ -1,5 +1,6 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
+import functools
 import warnings
 from dataclasses import replace
 from numbers import Integral, Real
@@ -15,7 +16,7 @@ from .._core.base import (
     MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, lyapunov_form_for,
     warn_if_underdetermined,
 )
-from .._core.em import best_of_restarts, kmeans_labels
+from .._core.em import best_of_restarts, kmeans_labels, warn_about_run
 from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, e_step,
     fit_lpv_em, initial_attractor, log_joint,
@@ -444,15 +445,19 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         elif self.warp is not None:
             candidates = [self._fit_warp(z, bounds, initial_attractor(z, u, settings),
                                          AUTO_WARP_SLOPES[0])]
-        fits = [self._run_em(z, u, a, warp, settings, initial) for warp in candidates]
+        # "auto" compares several runs (see warp_select): they do not warn, the kept one does
+        search = len(candidates) > 1
+        run_em = functools.partial(self._run_em, warn=not search)
+        fits = [run_em(z, u, a, warp, settings, initial) for warp in candidates]
         choice = 0
-        if len(fits) > 1:  # "auto": see warp_select
+        if search:
             fits, choice, selected = choose_warp(
-                fits, slopes, z, u, a, bounds, settings, self._run_em,
+                fits, slopes, z, u, a, bounds, settings, run_em,
                 self._initial_responsibilities,
                 self.random_state, self.n_components,
                 lambda state, demos, slope: self._fit_warp(state, demos, goal, slope))
             info.update(selected)
+            warn_about_run(fits[choice][0], "LPV-EM")
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
         if len(fits) > 1:
@@ -499,10 +504,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
         return fit_translation_warp(state, targets, n_steps)
 
-    def _run_em(self, z, u, a, warp, settings, initial):
+    def _run_em(self, z, u, a, warp, settings, initial, warn=True):
         """LPV-EM on the data, warped by ``warp`` (None: as they are); ``(best, warp)``.
 
-        ``initial(a, z, u)`` gives the restarts' initial responsibilities.
+        ``initial(a, z, u)`` gives the restarts' initial responsibilities;
+        ``warn``: a ConvergenceWarning where the best run did not converge.
         """
         if warp is not None:
             quasi = a is z
@@ -514,7 +520,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         inits = initial(a, z, u)
         best = best_of_restarts(
             fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
-            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose,
+            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose, warn=warn,
         )
         return best, warp
 
