@@ -2,7 +2,7 @@
 
 import functools
 import warnings
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from numbers import Integral, Real
 
 import numpy as np
@@ -383,6 +383,12 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             return self._fit(X, y, sequence_ids, previous)
 
     def _fit(self, X, y, sequence_ids, previous):
+        data = self._fit_data(X, y, sequence_ids)
+        fits, choice, info = self._fit_candidates(data, _Restarts(self, data, previous))
+        return self._publish_fit(data, fits, choice, info)
+
+    def _fit_data(self, X, y, sequence_ids):
+        """The checked data, dimensionless, and LPV-EM's settings (a :class:`_FitData`)."""
         check_solver(self.solver)
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
         check_sequence_ids(sequence_ids, X.shape[0])
@@ -396,8 +402,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         warn_if_underdetermined(X.shape[0], self.n_components, n_state)
         lyapunov = lyapunov_form_for(self.lyapunov, X.shape[0], n_state)
         state, alpha = split_state_alpha(X, n_state, self.scheduling)
-        quasi = alpha is state
-        scaler = Standardizer(state, Y, alpha, quasi)
+        scaler = Standardizer(state, Y, alpha, alpha is state)
         z, u, a = scaler.transform(state, Y, alpha)
         fixed = None
         if self.attractor is not None:
@@ -409,29 +414,23 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             attractor_init=self.attractor_init, lyapunov=lyapunov,
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
-        warm = self.warm_start and previous is not None
-        if warm and (previous.n_components != self.n_components
-                     or previous.n_state != n_state
-                     or previous.means.shape[1] != a.shape[1]):
-            warnings.warn(
-                "warm_start=True but n_components or the data's dimensions changed since "
-                "the last fit: fitting from a new initialization.", UserWarning)
-            warm = False
-
-        def initial(a, z, u):
-            # per candidate (the same seeds for an int random_state): each warp's EM
-            # is the plain EM on its latent data
-            if warm:
-                return [self._warm_responsibilities(a, z, u, previous, scaler)]
-            rng = check_random_state(self.random_state)
-            return [self._initial_responsibilities(a, rng) for _ in range(self.n_init)]
-
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
+        return _FitData(n_features=X.shape[1], y_1d=y_1d, quasi=alpha is state,
+                        scaler=scaler, z=z, u=u, a=a, settings=settings, bounds=bounds)
+
+    def _fit_candidates(self, data, initial):
+        """LPV-EM under every warp ``warp`` asks for; ``(fits, choice, info)``.
+
+        ``fits`` are ``(best, warp)``, ``choice`` the index kept and ``info``
+        the ``warp_*`` attributes of ``warp="auto"`` (:mod:`.warp_select`).
+        """
+        z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
+        n_state = z.shape[1]
         candidates, info = [None], {}
-        skipped = search_skipped(self.warp, quasi, bounds, z, u)
+        skipped = search_skipped(self.warp, data.quasi, bounds, z, u)
         if skipped is not None:
             candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
-        elif self.warp == "auto" and quasi:
+        elif self.warp == "auto" and data.quasi:
             goal = initial_attractor(z, u, settings)
             greedy = [(slope, self._fit_warp(z, bounds, goal, slope))
                       for slope in AUTO_WARP_SLOPES]
@@ -458,31 +457,36 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
                 lambda state, demos, slope: self._fit_warp(state, demos, goal, slope))
             info.update(selected)
             warn_about_run(fits[choice][0], "LPV-EM")
+        return fits, choice, info
+
+    def _publish_fit(self, data, fits, choice, info):
+        """The kept fit as a policy in data units, certified and published."""
         best, warp = fits[choice]
         params, lower_bound = best.params, best.lower_bound
+        z, u, scaler, quasi = data.z, data.u, data.scaler, data.quasi
         if len(fits) > 1:
             # "auto" keeps some systems under a warp other than their EM run's: the
             # bound at the kept parameters under the kept warp
             zw, uw = warp.push_forward(z, u)
-            lower_bound = e_step(zw if quasi else a, zw, uw, params)[1]
+            lower_bound = e_step(zw if quasi else data.a, zw, uw, params)[1]
         p = scaler.to_data_units(params)
         policy = self._new_policy(
             dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
                  covariances=p.covariances, lyapunov_matrix=p.lyapunov_matrix),
-            y_1d, X.shape[1], time_scale=scaler.time_scale,
+            data.y_1d, data.n_features, time_scale=scaler.time_scale,
             noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,
         )
         # the bound in data units: the standardization's Jacobian, and the warp's
         # (the densities of alpha and x_dot both change with z = Phi(x) when quasi-LPV)
-        to_data = -scaler.log_jacobian(n_state)
+        to_data = -scaler.log_jacobian(z.shape[1])
         if warp is not None:
             policy = WarpedPolicy(policy, warp.in_units(scaler.offset, scaler.scale))
             if warp.n_steps:
                 log_det = np.linalg.slogdet(warp.transform_jacobian(z)[1])[1]
                 to_data += np.mean(log_det) * (2 if quasi else 1)
-        self._lyapunov_form = settings.lyapunov  # "identity" where P cannot be learned
+        self._lyapunov_form = data.settings.lyapunov  # "identity" where P cannot be learned
         return self._certify_and_publish(
-            policy, X.shape[1], lower_bound=lower_bound + to_data,
+            policy, data.n_features, lower_bound=lower_bound + to_data,
             lower_bounds=np.array(best.monitor.history) + to_data,
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
@@ -614,3 +618,47 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # represented; generic regression targets score poorly by design.
         tags.regressor_tags.poor_score = True
         return tags
+
+
+@dataclass(frozen=True, eq=False)
+class _FitData:
+    """What a fit of :class:`StableLPVRegressor` works on, in dimensionless units."""
+
+    n_features: int        # columns of X
+    y_1d: bool             # fitted on a 1-D target
+    quasi: bool            # the scheduling parameters are the state
+    scaler: Standardizer   # the units: data <-> dimensionless
+    z: np.ndarray          # states
+    u: np.ndarray          # velocities
+    a: np.ndarray          # scheduling parameters (``z`` itself when quasi-LPV)
+    settings: EMSettings
+    bounds: list           # ``(start, stop)`` rows of every demonstration of 2+ samples
+
+
+class _Restarts:
+    """The initial responsibilities of an LPV-EM run's restarts: ``(a, z, u) -> list``.
+
+    The same for every candidate warp (the same seeds for an int
+    ``random_state``): each warp's EM is the plain EM on its latent data. With
+    ``warm_start`` and a previous model of the same sizes, one restart from
+    the previous model's responsibilities.
+    """
+
+    def __init__(self, estimator, data, previous):
+        warm = estimator.warm_start and previous is not None
+        if warm and (previous.n_components != estimator.n_components
+                     or previous.n_state != data.z.shape[1]
+                     or previous.means.shape[1] != data.a.shape[1]):
+            warnings.warn(
+                "warm_start=True but n_components or the data's dimensions changed since "
+                "the last fit: fitting from a new initialization.", UserWarning)
+            warm = False
+        self.estimator, self.scaler = estimator, data.scaler
+        self.previous = previous if warm else None
+
+    def __call__(self, a, z, u):
+        estimator = self.estimator
+        if self.previous is not None:
+            return [estimator._warm_responsibilities(a, z, u, self.previous, self.scaler)]
+        rng = check_random_state(estimator.random_state)
+        return [estimator._initial_responsibilities(a, rng) for _ in range(estimator.n_init)]
