@@ -254,8 +254,11 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
     if not np.all(np.isfinite(initial)):
         return None
     try:
-        result = least_squares(residuals, start, jac=jacobian, method="trf", x_scale="jac",
-                               max_nfev=max_evaluations)
+        # a trial step far out has finite but huge residuals, whose cost overflows in
+        # scipy's own sum of squares: it is inf there, and the step rejected
+        with np.errstate(over="ignore"):
+            result = least_squares(residuals, start, jac=jacobian, method="trf",
+                                   x_scale="jac", max_nfev=max_evaluations)
     except (ValueError, np.linalg.LinAlgError):
         return None
     with np.errstate(over="ignore"):
