@@ -34,6 +34,8 @@ Usage::
     python benchmarks/pose_tasks.py                                # LASA poses, ~1 min
     python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --se3-lpvds SE3 \\
         --out docs/results/pose_tasks                              # ~4 min
+    python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --warp auto --repeats 1
+                                           # the position part warped, ~1 min
 """
 
 import os
@@ -158,7 +160,9 @@ def run_ours(name, demos, times, mm_per_unit, repeats, rng_seed, params=None):
     model.velocity_at(pose)
     twist_us = 1e6 * min(timeit.repeat(lambda: model.velocity_at(pose), number=200,
                                        repeat=5)) / 200
-    row = dict(task=name, method="PoseLPVRegressor", fit_s=statistics.median(fit_times),
+    warp = (params or {}).get("warp")
+    method = "PoseLPVRegressor" if warp is None else f"PoseLPVRegressor(warp={warp!r})"
+    row = dict(task=name, method=method, fit_s=statistics.median(fit_times),
                twist_us=twist_us, certified=certified(model),
                **path_metrics(demos, rollouts, long, model.attractor_, demos[0][-1],
                               mm_per_unit))
@@ -200,7 +204,7 @@ def write_table(rows, out):
     for row in rows:
         lines.append("| " + " | ".join(fmt.get(k, "{}").format(row[k]) for k in COLUMNS)
                      + " |")
-    ours = [r for r in rows if r["method"] == "PoseLPVRegressor"]
+    ours = [r for r in rows if r["method"].startswith("PoseLPVRegressor")]
     peer = {r["task"]: r for r in rows if r["method"] == "se3_lpvds"}
     if peer:
         lines += ["", "Ratios, ours / se3_lpvds, per task (DTW, angle along the path, fit):"]

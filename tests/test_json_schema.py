@@ -2,6 +2,8 @@
 
 import functools
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ from lpv_estimators import (
 )
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 from lpv_estimators.export import check_policy, from_dict, json_schema, load_json_schema, to_dict
-from lpv_estimators.export.json_schema import _document
+from lpv_estimators.export.schema_file import document
 
 jsonschema = pytest.importorskip("jsonschema")
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
@@ -103,11 +105,14 @@ def test_the_document_is_a_draft_2020_12_schema():
 
 def test_the_shipped_file_is_the_generated_document():
     """``policy.schema.json`` is what ``json_schema()`` builds from the reader's constants
-    (regenerate it with ``python -m lpv_estimators.export.json_schema``)."""
+    (regenerate it with ``python -m lpv_estimators.export > policy.schema.json``)."""
     from importlib import resources
     shipped = resources.files("lpv_estimators.export").joinpath("policy.schema.json")
-    assert shipped.read_text("utf-8") == _document()
+    assert shipped.read_text("utf-8") == document()
     assert load_json_schema() == json_schema()
+    printed = subprocess.run([sys.executable, "-W", "error", "-m", "lpv_estimators.export"],
+                             capture_output=True, text=True, check=True)
+    assert printed.stdout == document() and not printed.stderr
 
 
 def test_every_exported_policy_is_valid(policies, validator):
@@ -163,6 +168,24 @@ def test_faults_of_each_estimator_are_rejected_by_both(policies, validator, name
     fault(d)
     assert not validator.is_valid(d)
     assert not _accepted_by_reader(d)
+
+
+@pytest.mark.parametrize("name", ["lpv", "seds", "hmm"])
+def test_a_policy_of_many_components_is_valid(policies, name):
+    """Every component repeated 125 times (C = 250: more components than a state or
+    scheduling dimension may have): still one the reader accepts, and valid."""
+    d = json.loads(json.dumps(policies[name]))
+    for block in d["policy"].get("subtasks", [d["policy"]]):
+        C = len(block["weights"])
+        for key, value in block.items():
+            if key in ("warp", "lyapunov_matrix", "attractor", "time_scale"):
+                continue
+            block[key] = [item for item in value for _ in range(125)]
+        block["weights"] = [1.0 / (125 * C)] * (125 * C)
+    d["hyperparameters"]["n_components"] = 125 * len(policies[name]["policy"].get(
+        "subtasks", [policies[name]["policy"]])[0]["weights"])
+    assert _accepted_by_reader(d)
+    assert _validator().is_valid(d), next(iter(_validator().iter_errors(d))).message
 
 
 def _paths(node, prefix=()):

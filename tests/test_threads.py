@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_info
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from lpv_estimators import HMMLPVSequencer, SEDSRegressor, StableLPVRegressor
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
@@ -72,3 +72,10 @@ def test_concurrent_jobs_equal_serial_and_leave_the_process_alone(name, capfd):
     for k, (a, b) in enumerate(zip(serial, concurrent)):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y, err_msg=f"job {k}")
+    # the suite runs with one BLAS thread (conftest.py): under two, concurrent fits that
+    # left their own limit of one behind would show
+    with threadpool_limits(2):
+        counts = _thread_counts()
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(job, range(2)))
+        assert _thread_counts() == counts

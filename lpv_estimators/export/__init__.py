@@ -167,7 +167,8 @@ Outside Python, a file's structure (keys, types, nesting, allowed strings and
 versions, signs and size limits) is checked by any JSON Schema validator
 against ``policy.schema.json`` (draft 2020-12), shipped in this package:
 :func:`json_schema` builds it from the reader's own constants,
-:func:`load_json_schema` reads the shipped file (:mod:`.json_schema`).
+:func:`load_json_schema` reads the shipped file (:mod:`.schema_file`;
+``python -m lpv_estimators.export`` prints it).
 """
 
 from ..policy.evaluator import SequenceController
@@ -175,7 +176,7 @@ from ..policy.schema import (
     MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
     READABLE_VERSIONS, SCHEMA_VERSION, check_policy,
 )
-from .json_schema import json_schema, load_json_schema
+from .schema_file import json_schema, load_json_schema
 from .jsonio import MAX_BYTES, load_json, save_json
 from .reader import from_dict, policy_velocity
 from .writer import to_dict

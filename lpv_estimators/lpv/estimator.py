@@ -512,7 +512,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         """LPV-EM on the data, warped by ``warp`` (None: as they are); ``(best, warp)``.
 
         ``initial(a, z, u)`` gives the restarts' initial responsibilities;
-        ``warn``: a ConvergenceWarning where the best run did not converge.
+        ``warn``: :func:`~lpv_estimators._core.em.warn_about_run`'s
+        ConvergenceWarnings about the best run.
         """
         if warp is not None:
             quasi = a is z

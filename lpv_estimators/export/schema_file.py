@@ -2,11 +2,11 @@
 
 A controller outside Python validates a policy file with any standard JSON
 Schema validator against ``policy.schema.json``, shipped in this package
-(``python -m lpv_estimators.export.json_schema`` prints it). The document is
+(``python -m lpv_estimators.export`` prints it). The document is
 built here from the constants and key lists of
 :mod:`lpv_estimators.policy.schema`, the reader's own, so the two cannot
-disagree on a key, a type, a readable version or a size limit; a test keeps
-the shipped file equal to :func:`json_schema`.
+disagree on a key, a readable version or a size limit; a test keeps the
+shipped file equal to :func:`json_schema`.
 
 JSON Schema states the structure: every key (required and optional, no
 unknown ones), every type (a number is never a bool or a string, also inside
@@ -17,11 +17,12 @@ only) and :func:`~lpv_estimators.export.from_dict`: shapes relative to each
 other (``n``, ``C``, ``m``, ``S``), symmetry and definiteness, sums to 1,
 the topology's ``transmat``, the attractors' equalities and the stability
 certificate. A file the reader accepts is valid under the schema; one the
-schema rejects, the reader rejects too.
+schema rejects, the reader rejects too. (JSON Schema's ``"integer"`` is any
+number with no fractional part: ``7.0`` passes it, the reader wants ``7``.)
 
 Examples
 --------
->>> from lpv_estimators.export.json_schema import json_schema
+>>> from lpv_estimators.export import json_schema
 >>> schema = json_schema()
 >>> schema["$schema"]
 'https://json-schema.org/draft/2020-12/schema'
@@ -38,7 +39,7 @@ from ..policy.schema import (
     SCHEMA, _ESTIMATORS, _SCHEDULING, _TOPOLOGIES, _block_arrays, _fit_info_keys,
 )
 
-__all__ = ["SCHEMA_FILE", "json_schema", "load_json_schema"]
+__all__ = ["SCHEMA_FILE", "document", "json_schema", "load_json_schema"]
 
 #: The shipped document's file name, inside ``lpv_estimators/export``.
 SCHEMA_FILE = "policy.schema.json"
@@ -53,11 +54,14 @@ def _array(items, low, high):
     return {"type": "array", "items": items, "minItems": low, "maxItems": high}
 
 
-# the nested arrays of a block: a vector of a state, scheduling or joint dimension
-# (at most MAX_FEATURES = 2 MAX_STATE entries), a matrix, a stack of C matrices
+# the nested arrays of a block: a vector of a state, scheduling or joint dimension (n,
+# m <= MAX_FEATURES, 2 n), a square matrix of such a dimension, ``rows`` of such vectors,
+# one per component (``means``, ``joint_means``), a stack of C square matrices
+_LONGEST = max(MAX_FEATURES, 2 * MAX_STATE)
 _DEFS = {
-    "vector": _array(_NUMBER, 1, MAX_FEATURES),
-    "matrix": _array({"$ref": "#/$defs/vector"}, 1, MAX_FEATURES),
+    "vector": _array(_NUMBER, 1, _LONGEST),
+    "matrix": _array({"$ref": "#/$defs/vector"}, 1, _LONGEST),
+    "rows": _array({"$ref": "#/$defs/vector"}, 1, MAX_COMPONENTS),
     "stack": _array({"$ref": "#/$defs/matrix"}, 1, MAX_COMPONENTS),
     "weights": _array(_POSITIVE, 1, MAX_COMPONENTS),
     "warp": {
@@ -75,8 +79,8 @@ _DEFS = {
 }
 _BLOCK_FIELDS = {
     "attractor": "vector", "A": "stack", "lyapunov_matrix": "matrix", "weights": "weights",
-    "means": "matrix", "covariances": "stack", "noise_covariances": "stack",
-    "inverse_covariances": "stack", "joint_means": "matrix", "joint_covariances": "stack",
+    "means": "rows", "covariances": "stack", "noise_covariances": "stack",
+    "inverse_covariances": "stack", "joint_means": "rows", "joint_covariances": "stack",
     "warp": "warp",
 }
 
@@ -228,10 +232,12 @@ def load_json_schema():
     return json.loads(resources.files(__package__).joinpath(SCHEMA_FILE).read_text("utf-8"))
 
 
-def _document():
-    """The shipped file's text: :func:`json_schema`, indented, one trailing newline."""
+def document():
+    """The shipped file's text: :func:`json_schema`, indented, one trailing newline.
+
+    Returns
+    -------
+    str
+    """
     return json.dumps(json_schema(), indent=2) + "\n"
 
-
-if __name__ == "__main__":  # python -m lpv_estimators.export.json_schema > policy.schema.json
-    print(_document(), end="")
