@@ -55,6 +55,7 @@ from common.lasa_rollouts import (  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
+from lpv_estimators.lpv import estimator as lpv_estimator  # noqa: E402
 from lpv_estimators.metrics import attractor_error, velocity_rmse  # noqa: E402
 
 DEFAULT_SHAPES = ["BendedLine", "DoubleBendedLine", "GShape", "JShape_2", "Leaf_1", "Snake",
@@ -251,6 +252,9 @@ def build_parser():
     parser.add_argument("--lyapunov", choices=["learned", "identity"], default=LYAPUNOV,
                         help="the Lyapunov form of both fits (default: %(default)s)")
     parser.add_argument("--no-figure", action="store_true", help="skip warp_shapes.png")
+    parser.add_argument("--auto-steps", type=int, metavar="K",
+                        help="steps of the greedy warps of warp='auto' (default: the package's "
+                             "AUTO_WARP_STEPS); to measure another size")
     return parser
 
 
@@ -258,6 +262,8 @@ def main(argv=None):
     global LYAPUNOV
     args = build_parser().parse_args(sys.argv[1:] if argv is None else list(argv))
     LYAPUNOV = args.lyapunov
+    if args.auto_steps is not None:  # the estimator reads it at every fit
+        lpv_estimator.AUTO_WARP_STEPS = args.auto_steps
     shapes = lasa_shape_names("single") if args.all else (args.shapes or DEFAULT_SHAPES)
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
