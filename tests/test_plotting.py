@@ -247,7 +247,7 @@ def test_clear_error_without_matplotlib(monkeypatch, lpv):
 
 def test_plotted_fields_are_the_models(lpv, sequence, lasa):
     """The plots evaluate eq. 6 from the fitted attributes: check against the estimators."""
-    from lpv_estimators.plotting import _check_model, _mixture_field
+    from lpv_estimators.plotting._common import _check_model, _mixture_field
 
     v, h = _mixture_field(_check_model(lpv), lasa.data)
     np.testing.assert_allclose(v, lpv.predict(lasa.data), rtol=1e-9, atol=1e-9)
@@ -345,7 +345,7 @@ def test_3d_streamlines_are_a_slice_through_the_attractor(spiral3d, dims, out_di
 
 def test_3d_slice_evaluates_the_model_on_the_plane(spiral3d):
     """The plotted field at a point of the plane is the dims part of predict there."""
-    from lpv_estimators.plotting import _check_model, _mixture_field, _Plane
+    from lpv_estimators.plotting._common import _check_model, _mixture_field, _Plane
 
     model, *_ = spiral3d
     plane = _Plane(3, (2, 0), model.attractor_)

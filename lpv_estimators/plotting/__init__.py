@@ -25,7 +25,6 @@ S``, as in the paper), while the ``subtask=`` arguments and
 subtask ``k + 1``.
 """
 
-from ._common import _check_model, _mixture_field, _Plane  # noqa: F401  (the tests' handles)
 from .fields import plot_activations, plot_demonstrations, plot_lyapunov, plot_streamlines
 from .poses import plot_angle_to_goal, plot_pose_paths
 from .sequences import plot_rollouts, plot_subtasks
