@@ -1,9 +1,9 @@
 import os
 
-# The suite runs in parallel processes (``pytest -n auto``, as the README says): one BLAS thread
-# each, or the processes' BLAS threads contend for the two cores (the fits' matrices are
-# small, so BLAS threads buy nothing here). Set before numpy loads, and for the examples'
-# and the dask workers' child processes, which inherit it.
+# The suite runs in parallel processes (``pytest -n auto --dist loadfile``, as the README
+# says): one BLAS thread each, or the processes' BLAS threads contend for the two cores
+# (the fits' matrices are small, so BLAS threads buy nothing here). Set before numpy
+# loads, and for the examples' and the dask workers' child processes, which inherit it.
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
