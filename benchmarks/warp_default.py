@@ -38,13 +38,14 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from common.checks import certified, timed_fit  # noqa: E402
+from common.checks import (  # noqa: E402
+    add_auto_steps_option, certified, timed_fit, use_auto_steps,
+)
 from common.dsopt_data import kuka_tasks  # noqa: E402
 from dimension_scaling import make_system  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
-from lpv_estimators.lpv import estimator as lpv_estimator  # noqa: E402
 
 WARPS = ("auto", None)
 SYSTEMS = ("skew", "quadratic", "varying")
@@ -153,9 +154,7 @@ def build_parser():
     parser.add_argument("--kuka", metavar="DIR", help="folder of ds-opt's 3D_*.mat files")
     parser.add_argument("--skip-synthetic", action="store_true",
                         help="only the KUKA demonstrations")
-    parser.add_argument("--auto-steps", type=int, metavar="K",
-                        help="steps of the greedy warps of warp='auto' (default: the package's "
-                             "AUTO_WARP_STEPS); to measure another size")
+    add_auto_steps_option(parser)
     parser.add_argument("--out", default="warp_default_results",
                         help="output folder (default: warp_default_results/)")
     return parser
@@ -163,8 +162,7 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    if args.auto_steps is not None:  # the estimator reads it at every fit
-        lpv_estimator.AUTO_WARP_STEPS = args.auto_steps
+    use_auto_steps(args.auto_steps)
     rows = [] if args.skip_synthetic else synthetic_rows(args.systems, args.dims, args.noise)
     if args.kuka:
         rows += kuka_rows(args.kuka)

@@ -48,14 +48,15 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from common.checks import certified, timed_fit  # noqa: E402
+from common.checks import (  # noqa: E402
+    add_auto_steps_option, certified, timed_fit, use_auto_steps,
+)
 from common.lasa_rollouts import (  # noqa: E402
     arrival_ratios, demo_arrays, far_start_metrics, mean_dtw,
 )
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
-from lpv_estimators.lpv import estimator as lpv_estimator  # noqa: E402
 from lpv_estimators.metrics import attractor_error, velocity_rmse  # noqa: E402
 
 DEFAULT_SHAPES = ["BendedLine", "DoubleBendedLine", "GShape", "JShape_2", "Leaf_1", "Snake",
@@ -252,9 +253,7 @@ def build_parser():
     parser.add_argument("--lyapunov", choices=["learned", "identity"], default=LYAPUNOV,
                         help="the Lyapunov form of both fits (default: %(default)s)")
     parser.add_argument("--no-figure", action="store_true", help="skip warp_shapes.png")
-    parser.add_argument("--auto-steps", type=int, metavar="K",
-                        help="steps of the greedy warps of warp='auto' (default: the package's "
-                             "AUTO_WARP_STEPS); to measure another size")
+    add_auto_steps_option(parser)
     return parser
 
 
@@ -262,8 +261,7 @@ def main(argv=None):
     global LYAPUNOV
     args = build_parser().parse_args(sys.argv[1:] if argv is None else list(argv))
     LYAPUNOV = args.lyapunov
-    if args.auto_steps is not None:  # the estimator reads it at every fit
-        lpv_estimator.AUTO_WARP_STEPS = args.auto_steps
+    use_auto_steps(args.auto_steps)
     shapes = lasa_shape_names("single") if args.all else (args.shapes or DEFAULT_SHAPES)
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,6 @@
 """The shipped JSON Schema of policy files against the package's own reader."""
 
 import functools
-import json
 import subprocess
 import sys
 
@@ -17,6 +16,8 @@ from lpv_estimators import (
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 from lpv_estimators.export import check_policy, from_dict, json_schema, load_json_schema, to_dict
 from lpv_estimators.export.schema_file import document
+
+from .test_export import _as_version_1, _get, _json_round_trip, _set
 
 jsonschema = pytest.importorskip("jsonschema")
 pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
@@ -36,14 +37,6 @@ def _pose_fit():
     X, ids = np.vstack(X), np.concatenate(ids)
     y = pose_velocities(X, lasa.dt * 20, ids)
     return PoseLPVRegressor(n_components=2, random_state=0).fit(X, y, ids)
-
-
-def _as_version_1(d):
-    d = json.loads(json.dumps(d))
-    d["schema_version"] = 1
-    for block in d["policy"].get("subtasks", [d["policy"]]):
-        del block["lyapunov_matrix"]
-    return d
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +66,7 @@ def policies():
         .fit(periodic.data, periodic.target, sequence_ids=periodic.sequence_ids),
         "pose": _pose_fit(),
     }
-    dicts = {name: json.loads(json.dumps(to_dict(m))) for name, m in models.items()}
+    dicts = {name: _json_round_trip(to_dict(m)) for name, m in models.items()}
     dicts["lpv_version_1"] = _as_version_1(dicts["lpv_identity"])
     dicts["hmm_version_1"] = _as_version_1(dicts["hmm"])
     for d in dicts.values():
@@ -140,11 +133,8 @@ def test_every_exported_policy_is_valid(policies, validator):
     (("scheduling",), "everything"),
 ])
 def test_structural_faults_are_rejected_by_both(policies, validator, path, value):
-    d = json.loads(json.dumps(policies["lpv"]))
-    target = d
-    for key in path[:-1]:
-        target = target[key]
-    target[path[-1]] = value
+    d = _json_round_trip(policies["lpv"])
+    _set(d, path, value)
     assert not validator.is_valid(d)
     assert not _accepted_by_reader(d)
 
@@ -164,7 +154,7 @@ def test_structural_faults_are_rejected_by_both(policies, validator, path, value
     ("pose", lambda d: d["policy"].update(goal_quaternion=[0.0, 0.0, 1.0])),
 ])
 def test_faults_of_each_estimator_are_rejected_by_both(policies, validator, name, fault):
-    d = json.loads(json.dumps(policies[name]))
+    d = _json_round_trip(policies[name])
     fault(d)
     assert not validator.is_valid(d)
     assert not _accepted_by_reader(d)
@@ -174,7 +164,7 @@ def test_faults_of_each_estimator_are_rejected_by_both(policies, validator, name
 def test_a_policy_of_many_components_is_valid(policies, name):
     """Every component repeated 125 times (C = 250: more components than a state or
     scheduling dimension may have): still one the reader accepts, and valid."""
-    d = json.loads(json.dumps(policies[name]))
+    d = _json_round_trip(policies[name])
     for block in d["policy"].get("subtasks", [d["policy"]]):
         C = len(block["weights"])
         for key, value in block.items():
@@ -203,11 +193,8 @@ _TYPE_FAULTS = ["delete", "unknown key", "string", "bool", "null", "object", "wr
 
 
 def _mutated(d, path, fault):
-    d = json.loads(json.dumps(d))
-    parent = d
-    for key in path[:-1]:
-        parent = parent[key]
-    key = path[-1]
+    d = _json_round_trip(d)
+    parent, key = _get(d, path[:-1]), path[-1]
     if fault == "delete":
         if isinstance(parent, list):  # a shape, not a type: the reader's business
             return None
@@ -247,17 +234,10 @@ def test_a_file_the_reader_accepts_is_valid(policies, data):
     """Any number of the file scaled or negated: where the reader (shapes, definiteness,
     sums, certificate) still accepts it, the schema does (it is never stricter)."""
     name = data.draw(st.sampled_from(_NAMES))
-    d = json.loads(json.dumps(policies[name]))
-    numbers = [p for p in _paths(d) if isinstance(_at(d, p), float)]
+    d = _json_round_trip(policies[name])
+    numbers = [p for p in _paths(d) if isinstance(_get(d, p), float)]
     path = numbers[data.draw(st.integers(0, len(numbers) - 1))]
     factor = data.draw(st.sampled_from([-1.0, 0.0, 0.5, 2.0, 1e6]))
-    parent = _at(d, path[:-1])
-    parent[path[-1]] *= factor
+    _set(d, path, _get(d, path) * factor)
     if _accepted_by_reader(d):
         assert _validator().is_valid(d), path
-
-
-def _at(d, path):
-    for key in path:
-        d = d[key]
-    return d

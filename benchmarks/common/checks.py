@@ -3,7 +3,9 @@
 ``certified`` re-checks a fitted model's certificate from its arrays (an
 exact eigenvalue computation, not the estimator's own attribute alone);
 ``path_dtw`` is the DTW of a rollout that diverges counted as infinite;
-``timed_fit`` fits with the warnings of the benchmark's many fits silenced.
+``timed_fit`` fits with the warnings of the benchmark's many fits silenced;
+``add_auto_steps_option`` / ``use_auto_steps``: the ``--auto-steps K`` of the
+warp benchmarks (the greedy warps' size of ``warp="auto"``, to measure another).
 """
 
 import time
@@ -11,6 +13,7 @@ import warnings
 
 import numpy as np
 
+from lpv_estimators.lpv import estimator as lpv_estimator
 from lpv_estimators.metrics import dtw_distance
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
@@ -48,3 +51,20 @@ def timed_fit(model, X, y, sequence_ids=None):
         t0 = time.perf_counter()
         model.fit(X, y, sequence_ids=sequence_ids)
     return model, time.perf_counter() - t0
+
+
+def add_auto_steps_option(parser):
+    """``--auto-steps K`` on a benchmark's ``parser`` (default: the package's size)."""
+    parser.add_argument("--auto-steps", type=int, metavar="K",
+                        help="steps of the greedy warps of warp='auto' (default: the package's "
+                             "AUTO_WARP_STEPS); to measure another size")
+
+
+def use_auto_steps(n_steps):
+    """Fit ``warp="auto"`` with greedy warps of ``n_steps`` (None: the package's size).
+
+    The estimator reads ``AUTO_WARP_STEPS`` at every fit, so this holds for the
+    rest of the run.
+    """
+    if n_steps is not None:
+        lpv_estimator.AUTO_WARP_STEPS = n_steps

@@ -77,20 +77,22 @@ _DEFS = {
         "additionalProperties": False,
     },
 }
+# every key a block may have (a key the reader adds and this map lacks fails the build)
 _BLOCK_FIELDS = {
-    "attractor": "vector", "A": "stack", "lyapunov_matrix": "matrix", "weights": "weights",
-    "means": "rows", "covariances": "stack", "noise_covariances": "stack",
-    "inverse_covariances": "stack", "joint_means": "rows", "joint_covariances": "stack",
-    "warp": "warp",
+    key: {"$ref": f"#/$defs/{kind}"} for key, kind in {
+        "attractor": "vector", "A": "stack", "lyapunov_matrix": "matrix",
+        "weights": "weights", "means": "rows", "covariances": "stack",
+        "noise_covariances": "stack", "inverse_covariances": "stack", "joint_means": "rows",
+        "joint_covariances": "stack", "warp": "warp"}.items()
 }
+_BLOCK_FIELDS["time_scale"] = _POSITIVE
 
 
 def _block(estimator, version, *, warp=True):
     """A mixture block of ``estimator`` in ``version`` (:func:`_block_arrays`' keys)."""
     required, optional = _block_arrays(estimator, version)
     optional = [key for key in optional if warp or key != "warp"]
-    properties = {key: ({"$ref": f"#/$defs/{_BLOCK_FIELDS[key]}"} if key in _BLOCK_FIELDS
-                        else _POSITIVE) for key in required + optional}  # time_scale > 0
+    properties = {key: _BLOCK_FIELDS[key] for key in required + optional}
     return {"type": "object", "properties": properties, "required": required,
             "additionalProperties": False}
 

@@ -415,8 +415,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
-        return _FitData(n_features=X.shape[1], y_1d=y_1d, quasi=alpha is state,
-                        scaler=scaler, z=z, u=u, a=a, settings=settings, bounds=bounds)
+        return _FitData(n_features=X.shape[1], y_1d=y_1d, scaler=scaler, z=z, u=u, a=a,
+                        settings=settings, bounds=bounds)
 
     def _fit_candidates(self, data, initial):
         """LPV-EM under every warp ``warp`` asks for; ``(fits, choice, info)``.
@@ -627,13 +627,17 @@ class _FitData:
 
     n_features: int        # columns of X
     y_1d: bool             # fitted on a 1-D target
-    quasi: bool            # the scheduling parameters are the state
     scaler: Standardizer   # the units: data <-> dimensionless
     z: np.ndarray          # states
     u: np.ndarray          # velocities
     a: np.ndarray          # scheduling parameters (``z`` itself when quasi-LPV)
     settings: EMSettings
     bounds: list           # ``(start, stop)`` rows of every demonstration of 2+ samples
+
+    @property
+    def quasi(self):
+        """The scheduling parameters are the state (quasi-LPV)."""
+        return self.scaler.quasi
 
 
 class _Restarts:
