@@ -13,7 +13,7 @@ import importlib
 from ._compat import install as _install_renamed_modules
 
 __all__ = [
-    "HMMLPVSequencer", "PoseLPVRegressor", "QPSolverError", "SEDSRegressor",
+    "HMMLPVSequencer", "PoseHMMSequencer", "PoseLPVRegressor", "QPSolverError", "SEDSRegressor",
     "StableLPVRegressor", "estimate_n_subtasks", "pose_velocities",
 ]
 __version__ = "0.2.0"
@@ -26,6 +26,7 @@ _HOMES = {
     "QPSolverError": "._core.stable_qp",
     "estimate_n_subtasks": ".hmm.stops",
     "PoseLPVRegressor": ".pose.estimator",
+    "PoseHMMSequencer": ".pose.sequencer",
     "pose_velocities": ".pose.velocities",
 }
 

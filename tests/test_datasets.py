@@ -57,3 +57,30 @@ def test_loading_prints_nothing(capsys):
     _lasa._read.cache_clear()
     load_lasa("Sine")
     assert capsys.readouterr().out == ""
+
+
+def test_lasa_pose_sequence_ends_each_segment_at_its_goal_pose_with_exact_twists():
+    from scipy.spatial.transform import Rotation
+
+    from lpv_estimators import pose_velocities
+    from lpv_estimators.datasets import make_lasa_pose_sequence
+
+    seq = make_lasa_pose_sequence(["Angle", "CShape"], subsample=2, random_state=0)
+    assert seq.data.shape[1] == 7 and seq.target.shape[1] == 6
+    assert np.allclose(np.linalg.norm(seq.data[:, 3:], axis=1), 1.0)
+    ids, labels = seq.sequence_ids, seq.subtasks
+    last = np.r_[(ids[1:] != ids[:-1]) | (labels[1:] != labels[:-1]), True]
+    for i in np.flatnonzero(last):
+        goal = seq.attractors[labels[i]]
+        assert np.linalg.norm(seq.data[i, :3] - goal[:3]) < 1e-9
+        angle = (Rotation.from_quat(seq.data[i, 3:]).inv()
+                 * Rotation.from_quat(goal[3:])).magnitude()
+        assert angle < 1e-9
+    # the angular velocities are those of the orientations (finite differences within
+    # each segment agree; a segment starts where and when the one before ends)
+    inside = ~last & np.r_[False, ~last[:-1]]
+    omega = pose_velocities(seq.data, seq.time, np.cumsum(np.r_[True, last[:-1]]))[:, 3:]
+    scale = np.abs(seq.target[:, 3:]).max()
+    assert np.median(np.abs(omega - seq.target[:, 3:])[inside]) < 1e-2 * scale
+    with pytest.raises(ValueError, match="goal_rotations"):
+        make_lasa_pose_sequence(["Angle", "CShape"], goal_rotations=np.zeros((3, 3)))

@@ -31,7 +31,7 @@ MAY_IMPORT = {
     "lpv": {"_core", "policy", "metrics"},
     "seds": {"_core", "policy"},
     "hmm": {"lpv", "_core", "policy"},
-    "pose": {"lpv", "_core", "policy"},
+    "pose": {"lpv", "hmm", "_core", "policy"},
     "export": {"lpv", "hmm", "seds", "pose", "_core", "policy"},
     "plotting": {"policy"},
 }

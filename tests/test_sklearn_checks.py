@@ -9,7 +9,9 @@ import warnings
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from lpv_estimators import HMMLPVSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor
+from lpv_estimators import (
+    HMMLPVSequencer, PoseHMMSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor,
+)
 
 SCORE_SAMPLES_NEEDS_Y = (
     "score_samples(X, y) is the conditional log-likelihood of [alpha; xi_dot] "
@@ -42,11 +44,11 @@ TOO_FEW_SAMPLES = (
     "the smaller configurations above."
 )
 POSE_DATA = (
-    "PoseLPVRegressor learns poses: X must have 7 columns (a position and a unit "
+    "The pose estimators learn poses: X must have 7 columns (a position and a unit "
     "quaternion) and y 6 (a twist); the check's random X of other widths is refused with "
     "a ValueError that says so. The same property is tested on pose data in test_pose.py "
-    "(fit returns self, n_features_in_, dtypes, read-only input, idempotence, pickling, "
-    "NaN, parameters left unchanged, GridSearchCV)."
+    "and test_pose_sequence.py (fit returns self, n_features_in_, dtypes, read-only "
+    "input, idempotence, pickling, NaN, parameters left unchanged, GridSearchCV)."
 )
 _SEDS_MULTI_COLUMN_CHECKS = [
     "check_fit_score_takes_y", "check_estimators_overwrite_params",
@@ -64,7 +66,7 @@ _SEDS_MULTI_COLUMN_CHECKS = [
 
 
 def _expected_failed_checks(estimator):
-    if isinstance(estimator, PoseLPVRegressor):
+    if isinstance(estimator, (PoseLPVRegressor, PoseHMMSequencer)):
         return dict.fromkeys(_SEDS_MULTI_COLUMN_CHECKS + [
             "check_regressors_no_decision_function", "check_positive_only_tag_during_fit",
             "check_regressor_multioutput"], POSE_DATA)
@@ -109,6 +111,7 @@ def _expected_failed_checks(estimator):
         HMMLPVSequencer(),
         HMMLPVSequencer(topology="periodic", random_state=0),
         PoseLPVRegressor(),
+        PoseHMMSequencer(),
         # small enough for every check's data (10-11 samples)
         StableLPVRegressor(n_components=2, max_iter=20, random_state=0),
         SEDSRegressor(n_components=2, max_iter=20, random_state=0),

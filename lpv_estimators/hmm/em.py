@@ -33,7 +33,7 @@ __all__ = [
 
 
 def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
-                              max_iter=100, max_eig=np.inf):
+                              max_iter=100, max_eig=np.inf, offset=0.0):
     """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
 
     Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
@@ -43,7 +43,10 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
         p_i = exp(-d_i^T P d_i),   d_i = xi_i - xi*_s,
 
     where ``w_end_i`` / ``w_stay_i`` are the posterior weights of
-    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With the mean fixed at the
+    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With an ``offset``
+    ``o_i >= 0``, ``p_i = exp(-o_i - d_i^T P d_i)``: a termination whose
+    quadratic form has a fixed part (a pose subtask's position term, its
+    orientation's ``P`` fitted). With the mean fixed at the
     attractor (constraint 21, ``P(b=1 | s, xi*_s) = 1``) the objective is
     concave in ``P`` (``q -> log(1 - e^{-q})`` is concave, ``q`` linear in
     ``P``); the Wishart-type prior keeps it strictly concave and bounded
@@ -76,7 +79,7 @@ def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
             return np.inf, np.zeros_like(theta)  # outside the range P stays invertible
         L = unpack(theta)
         P = L @ L.T
-        q = np.maximum(np.einsum("ijk,jk->i", outer, P), 1e-300)
+        q = np.maximum(offset + np.einsum("ijk,jk->i", outer, P), 1e-300)
         log_stay = np.log(-np.expm1(-q))
         sign, logdet = np.linalg.slogdet(P)
         value = -w_end @ q + w_stay @ log_stay \

@@ -9,7 +9,6 @@ M-step, reused per subtask with the HMM's responsibilities) and
 from numbers import Integral, Real
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
@@ -370,13 +369,9 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             return np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
         return emission_logs(alpha, state, Y, self._params())[0]
 
-    def _padded_model(self, state, log_b, starts):
+    def _sequence_logs(self, state, log_b, starts):
         log_end, log_stay = self.policy_.termination(state)
-        Lb, mask = passes.pad(log_b, starts)
-        Le, _ = passes.pad(log_end, starts)
-        Ls, _ = passes.pad(log_stay, starts)
-        a_stay, a_move = passes.transition_logs(Le, Ls, self.topology, mask)
-        return Lb, Le, Ls, a_stay, a_move, mask
+        return passes.sequence_logs(log_b, log_end, log_stay, starts, self.topology)
 
     def predict(self, X, sequence_ids=None):
         """Forward-filtered expected velocity (eq. 15-16).
@@ -399,11 +394,8 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             fitted on a 1-D ``y``.
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
-        log_b = self._log_emissions(state, alpha, None)
-        Lb, Le, Ls, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        log_alpha, _ = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
-                                      self.topology)
-        h = np.exp(passes.predictive(log_alpha, Le, Ls, self.topology)[mask])
+        logs = self._sequence_logs(state, self._log_emissions(state, alpha, None), starts)
+        h = passes.filtered_weights(log_start(self.startprob_), logs, self.topology)
         v = np.einsum("is,isj->ij", h, self.policy_.evaluate(state, alpha)[0])
         return v[:, 0] if self.policy_.output_1d else v
 
@@ -424,14 +416,8 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
         Y = None if y is None else check_velocities(y, state)
-        log_b = self._log_emissions(state, alpha, Y)
-        Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        log_alpha, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
-                                       self.topology)
-        log_beta = passes.backward(Lb, a_stay, a_move, self.topology)
-        log_gamma = log_alpha + log_beta
-        log_gamma -= logsumexp(log_gamma, axis=2, keepdims=True)
-        return np.exp(log_gamma[mask])
+        logs = self._sequence_logs(state, self._log_emissions(state, alpha, Y), starts)
+        return passes.smoothed_weights(log_start(self.startprob_), logs, self.topology)
 
     def predict_subtasks(self, X, sequence_ids=None, *, y=None):
         """Most likely subtask of every sample (Viterbi).
@@ -452,17 +438,14 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         """
         state, alpha, starts = self._check_X(X, sequence_ids)
         Y = None if y is None else check_velocities(y, state)
-        log_b = self._log_emissions(state, alpha, Y)
-        Lb, _, _, a_stay, a_move, mask = self._padded_model(state, log_b, starts)
-        paths, _ = passes.viterbi(log_start(self.startprob_), Lb, a_stay, a_move,
-                                  self.topology)
-        return paths[mask]
+        logs = self._sequence_logs(state, self._log_emissions(state, alpha, Y), starts)
+        return passes.viterbi_labels(log_start(self.startprob_), logs, self.topology)
 
     def _sequence_log_likelihood(self, X, y, sequence_ids):
         state, alpha, starts = self._check_X(X, sequence_ids)
         Y = check_velocities(y, state)
-        log_b = self._log_emissions(state, alpha, Y)
-        Lb, _, _, a_stay, a_move, _ = self._padded_model(state, log_b, starts)
+        Lb, _, _, a_stay, a_move, _ = self._sequence_logs(
+            state, self._log_emissions(state, alpha, Y), starts)
         _, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
                                self.topology)
         return ll, state.shape[0]

@@ -23,7 +23,8 @@ import numpy as np
 from scipy.special import logsumexp
 
 __all__ = [
-    "backward", "forward", "pad", "posteriors", "transition_logs", "viterbi",
+    "backward", "filtered_weights", "forward", "pad", "posteriors", "sequence_logs",
+    "smoothed_weights", "transition_logs", "viterbi", "viterbi_labels",
 ]
 
 
@@ -210,3 +211,55 @@ def predictive(log_alpha, log_end, log_stay, topology):
         out = np.logaddexp(log_alpha + a_stay, _shift_down(log_alpha + a_move, topology))
         out = out - logsumexp(out, axis=-1, keepdims=True)
     return out
+
+
+# ----------------------------------------------------------------------------
+# whole-sequence inference from per-sample logs (what the estimators' predict_* run)
+# ----------------------------------------------------------------------------
+
+def sequence_logs(log_b, log_end, log_stay, starts, topology):
+    """Pad per-sample emission and termination logs and build the transitions.
+
+    Parameters
+    ----------
+    log_b, log_end, log_stay : ndarrays of shape (n_samples, S)
+        Log-emissions and the termination's ``log P(b=1)`` / ``log P(b=0)``.
+    starts : ndarray of int
+        First sample of each sequence, then ``n_samples``.
+
+    Returns
+    -------
+    log_b, log_end, log_stay, log_a_stay, log_a_move : ndarrays of shape (n_seq, T_max, S)
+    mask : ndarray of shape (n_seq, T_max) of bool
+        The real samples.
+    """
+    Lb, mask = pad(log_b, starts)
+    Le, _ = pad(log_end, starts)
+    Ls, _ = pad(log_stay, starts)
+    a_stay, a_move = transition_logs(Le, Ls, topology, mask)
+    return Lb, Le, Ls, a_stay, a_move, mask
+
+
+def filtered_weights(log_start, logs, topology):
+    """``P(s_{i+1} | o_1..o_i)`` of every real sample (eq. 16), shape (n_samples, S).
+
+    ``logs`` is :func:`sequence_logs`'s output.
+    """
+    Lb, Le, Ls, a_stay, a_move, mask = logs
+    log_alpha, _ = forward(log_start, Lb, a_stay, a_move, topology)
+    return np.exp(predictive(log_alpha, Le, Ls, topology)[mask])
+
+
+def smoothed_weights(log_start, logs, topology):
+    """``P(s_i | o_1..o_T)`` of every real sample, shape (n_samples, S)."""
+    Lb, _, _, a_stay, a_move, mask = logs
+    log_alpha, _ = forward(log_start, Lb, a_stay, a_move, topology)
+    log_gamma = log_alpha + backward(Lb, a_stay, a_move, topology)
+    log_gamma -= logsumexp(log_gamma, axis=2, keepdims=True)
+    return np.exp(log_gamma[mask])
+
+
+def viterbi_labels(log_start, logs, topology):
+    """The most likely subtask of every real sample, shape (n_samples,)."""
+    Lb, _, _, a_stay, a_move, mask = logs
+    return viterbi(log_start, Lb, a_stay, a_move, topology)[0][mask]

@@ -12,8 +12,9 @@ of eq. 19 and the hand-over of eq. 17. ``HMMLPVSequencer.simulate``
 import numpy as np
 
 __all__ = [
-    "DEFAULT_SWITCH_TOL", "STALL_RATE", "expected_dynamics", "hands_over", "log_termination",
-    "pair_filter", "stabilizing_input", "successors", "transition_matrix",
+    "DEFAULT_SWITCH_TOL", "STALL_RATE", "expected_dynamics", "hand_over", "hands_over",
+    "log_termination",
+    "pair_filter", "stabilizing_input", "successors", "termination_logs", "transition_matrix",
 ]
 
 STALL_RATE = 0.1  # default min_rate of a rollout, in units of eps_corr
@@ -56,8 +57,17 @@ def log_termination(state, means, precisions):
     diff = state[:, None, :] - means[None]
     with np.errstate(over="ignore", invalid="ignore"):
         q = np.einsum("isj,sjk,isk->is", diff, precisions, diff)
-    # NaN: inf - inf of overflowed terms far away, where the quadratic form is huge
-    q = np.maximum(np.where(np.isnan(q), np.inf, q), 1e-300)
+    return termination_logs(q)
+
+
+def termination_logs(form):
+    """``(log P(b=1), log P(b=0))`` of eq. 14 from its quadratic form ``q >= 0``.
+
+    ``P(b=1) = exp(-q)``; a NaN form (``inf - inf`` of overflowed terms far
+    away, where the form is huge) counts as ``inf``, and ``q`` is floored at
+    ``1e-300`` so that ``log P(b=0)`` stays finite at the attractor itself.
+    """
+    q = np.maximum(np.where(np.isnan(form), np.inf, form), 1e-300)
     return -q, np.log(-np.expm1(-q))
 
 
@@ -124,3 +134,19 @@ def stabilizing_input(v, ell, P, *, eps_corr, min_rate, dt):
 def hands_over(log_h, has_next, switch_tol):
     """Eq. 17: the next subtask takes over when its weight is ``>= 1 - switch_tol``."""
     return has_next & (log_h[:, 1] >= np.log1p(-switch_tol))
+
+
+def hand_over(curr, nxt, log_h, has_next, switch_tol, next_of):
+    """Eq. 17 applied: the rows whose next subtask takes over move on, in place.
+
+    ``curr`` / ``nxt`` (the current and next subtask of each row, ``nxt``
+    clipped to ``curr`` where there is none) and ``log_h`` are updated: a row
+    that hands over has its next subtask as current, that one's successor as
+    next and the whole filter weight on the current one.
+    """
+    switch = hands_over(log_h, has_next, switch_tol)
+    if np.any(switch):
+        nxt_i = np.where(has_next, nxt, curr)
+        curr[:] = np.where(switch, nxt_i, curr)
+        nxt[:] = np.where(switch, next_of[nxt_i], nxt)
+        log_h[switch] = [0.0, -np.inf]

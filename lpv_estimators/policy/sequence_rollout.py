@@ -43,7 +43,7 @@ periodic model cycles through its subtasks.
 import numpy as np
 
 from .rollout import empty_rollout
-from .sequence import expected_dynamics, hands_over, pair_filter, stabilizing_input, successors
+from .sequence import expected_dynamics, hand_over, pair_filter, stabilizing_input, successors
 
 __all__ = ["simulate_sequence"]
 
@@ -122,11 +122,7 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     curr = np.asarray(first, dtype=int).copy()
 
     next_of = successors(S, topology)
-
-    def successor(s):
-        return next_of[s]
-
-    nxt = successor(curr)
+    nxt = next_of[curr]
     log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)
     log_h[:, 1] = -np.inf
     for k in range(n_steps):
@@ -148,10 +144,6 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
             x = x + np.asarray(perturb(k, x), dtype=float).reshape(m, n)
         traj[:, k + 1] = x
         # eq. 17: hand over when the next subtask has all the weight
-        switch = hands_over(log_h, has_next, switch_tol)
-        if np.any(switch):
-            curr = np.where(switch, nxt_i, curr)
-            nxt = np.where(switch, successor(nxt_i), nxt)
-            log_h[switch] = [0.0, -np.inf]
+        hand_over(curr, nxt, log_h, has_next, switch_tol, next_of)
     subtasks[:, n_steps] = curr
     return traj, subtasks, corrected

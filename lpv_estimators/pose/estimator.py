@@ -1,7 +1,6 @@
 """PoseLPVRegressor: a certified pose policy (position and orientation) with the goal learned."""
 
 import warnings
-from contextlib import contextmanager
 from numbers import Integral, Real
 
 import numpy as np
@@ -9,31 +8,19 @@ from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from sklearn.exceptions import ConvergenceWarning
-
 from .._core.base import (
     FittedPolicyMixin, check_rollout_args, keep_state_on_failure, moving_samples,
 )
 from .._core.threads import sklearn_lock
-from .._core.validation import check_dynamics_data, check_features, check_sequence_ids
+from .._core.validation import check_features, check_sequence_ids
 from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
-from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy, chart_log, chart_velocity
-from ..policy.rotations import quaternion_multiply, rotation_exp
+from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
 from ..policy.rollout import check_step, raise_if_diverged
-from .goal import rest_orientation
-from .validation import check_goal_pose, check_poses, split_poses
+from .orientation import fit_orientation, learn_goal_orientation, quiet_pauses
+from .validation import check_goal_pose, check_pose_data, check_poses, split_poses
 
 __all__ = ["PoseLPVRegressor"]
-
-
-@contextmanager
-def _quiet_pauses():
-    """Each part drops its own rest samples; a pause of one part is motion of the other."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
-                                category=UserWarning)
-        yield
 
 
 def _warn_if_paused(Y):
@@ -205,71 +192,35 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             return self._fit(X, y, sequence_ids)
 
     def _fit(self, X, y, sequence_ids):
-        X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
-        positions, quaternions = split_poses(X)
-        if y_1d or Y.shape[1] != 6:
-            raise ValueError(f"y must have 6 columns (linear, then angular velocity), got "
-                             f"shape {np.shape(y)}.")
-        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
+        positions, quaternions, Y = check_pose_data(self, X, y)
+        _, starts = check_sequence_ids(sequence_ids, len(positions))
         goal_position, goal_quaternion = (None, None) if self.attractor is None \
             else check_goal_pose(self.attractor)
-        if not np.any(Y[:, :3]):
-            raise ValueError("The linear velocities in y are all zero: there is no position "
-                             "motion to learn.")
         _warn_if_paused(Y)
         common = dict(n_components=self.n_components, eps=self.eps, max_iter=self.max_iter,
                       tol=self.tol, n_init=self.n_init, solver=self.solver,
                       random_state=self.random_state)
         position = StableLPVRegressor(attractor=goal_position, lyapunov=self.lyapunov,
                                       warp=self.warp, **common)
-        with _quiet_pauses():
+        with quiet_pauses():
             position.fit(positions, Y[:, :3], sequence_ids)
+        settings = dict(common, lyapunov=self.orientation_lyapunov,
+                        scheduling="auto" if self.scheduling == "position" else "all")
+        first = None
         if goal_quaternion is None:
-            # where the demonstrations end, then where their rotations lead (LPV-EM's
-            # attractor in the chart around it): demonstrations stopped short of
-            # the goal orientation do not bias it
             ends = None if sequence_ids is None else starts[1:] - 1
-            rest = rest_orientation(positions, quaternions, position.attractor_, ends)
-            with warnings.catch_warnings():  # an intermediate fit: the final one reports
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                ahead = self._fit_orientation(rest, positions, quaternions, Y[:, 3:],
-                                              sequence_ids, common, learn_goal=True)
-            goal_quaternion = quaternion_multiply(rest, rotation_exp(ahead.attractor_))
-            # the final fit starts from the first one's responsibilities (the chart moved
-            # by the small rotation between the two goals)
-            common = dict(common, warm_start=ahead)
-        orientation = self._fit_orientation(goal_quaternion, positions, quaternions, Y[:, 3:],
-                                            sequence_ids, common)
+            goal_quaternion, first = learn_goal_orientation(
+                positions, quaternions, Y[:, 3:], sequence_ids, ends, position.attractor_,
+                settings)
+        # the final fit starts from the first one's responsibilities (the chart moved
+        # by the small rotation between the two goals)
+        orientation = fit_orientation(goal_quaternion, positions, quaternions, Y[:, 3:],
+                                      sequence_ids, settings, warm_start=first)
         policy = PosePolicy(position.policy_, orientation.policy_, goal_quaternion,
                             self.scheduling)
         return self._publish_pose(policy, position, orientation,
                                   n_iter=max(position.n_iter_, orientation.n_iter_),
                                   converged=position.converged_ and orientation.converged_)
-
-    def _fit_orientation(self, goal, positions, quaternions, omega, sequence_ids, common,
-                         learn_goal=False):
-        """LPV-EM of ``u_dot`` in the chart around ``goal``, scheduled on the position.
-
-        Attractor ``u = 0`` (the goal), or learned (``learn_goal``).
-        """
-        u = chart_log(goal, quaternions)
-        u_dot = chart_velocity(goal, u, omega)
-        if not np.any(np.linalg.norm(u_dot, axis=1) > 0):
-            raise ValueError("The angular velocities in y are all zero: there is no "
-                             "orientation motion to learn; fit StableLPVRegressor on the "
-                             "positions.")
-        common = dict(common)
-        orientation = common.pop("warm_start", None)
-        settings = dict(attractor=None if learn_goal else np.zeros(3), warp=None,
-                        lyapunov=self.orientation_lyapunov,
-                        scheduling="auto" if self.scheduling == "position" else "all", **common)
-        if orientation is None:
-            orientation = StableLPVRegressor(**settings)
-        else:
-            orientation.set_params(warm_start=True, **settings)
-        with _quiet_pauses():
-            orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
-        return orientation.set_params(warm_start=False)
 
     def _publish_pose(self, policy, position, orientation, *, n_iter, converged):
         """Check the pair's certificate, then set every fitted attribute together."""

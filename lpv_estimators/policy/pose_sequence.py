@@ -1,0 +1,167 @@
+"""A task sequence of pose subtasks: HMM-LPV on the position, one orientation chart per subtask.
+
+Subtask ``s`` is a pose policy (:class:`~.pose.PosePolicy`) with goal pose
+``(p*_s, q*_s)``: the HMM-LPV subtask ``p_dot = f_s(p)`` of the position and
+``u_s_dot = -sum_c g_{s,c}(p) B_{s,c} u_s`` in the tangent chart at its own
+goal orientation, ``u_s = Log(q*_s^-1 q)``. The subtask ends with
+
+    ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T Sigma_b,s^{-1} (p - p*_s) - u_s^T T_s u_s)``,
+
+which is 1 at the goal pose (eq. 18 on the pose). Motion generation is the
+paper's (eq. 15-19, :mod:`.sequence`) with the orientation alongside the
+position: the filter of eq. 16 over ``{s_curr, s_next}`` (position emissions,
+the pose termination), the filter-weighted twist of eq. 15, and the
+stabilizing input of eq. 19 applied to each part in the current subtask's
+metric: to ``p_dot`` with ``V_p = l^T P_s l`` and, in the chart of
+``s_curr``, to ``u_dot`` with ``V_u = u^T Q_s u``. Each part's ``V`` of the
+current subtask therefore decreases while it is current; both parts reach the
+goal pose, where the termination is certain, so the subtask hands over in
+finite time; a left-to-right sequence ends at the last goal pose (every
+orientation converges there but the rotations by ``pi`` from a goal, where its
+chart ends) and a periodic one cycles through its goal poses.
+"""
+
+import numpy as np
+
+from .pose import angular_velocity, chart_log, chart_velocity
+from .rollout import empty_rollout
+from .rotations import quaternion_multiply, rotation_exp
+from .sequence import (
+    expected_dynamics, hand_over, pair_filter, stabilizing_input, successors, termination_logs,
+)
+
+__all__ = ["PoseSequencePolicy", "simulate_pose_sequence"]
+
+
+class PoseSequencePolicy:
+    """What a fitted pose task sequence evaluates, in data units.
+
+    Parameters
+    ----------
+    position : SequencePolicy
+        The HMM-LPV policy of the position (3-D, quasi-LPV).
+    subtasks : list of PosePolicy
+        Subtask ``s``'s pose policy: ``position.subtasks[s]`` and its orientation
+        system in the chart at its goal orientation.
+    orientation_precisions : ndarray of shape (S, 3, 3)
+        ``T_s`` of each subtask's termination on orientation.
+    """
+
+    def __init__(self, position, subtasks, orientation_precisions):
+        self.position = position
+        self.subtasks = list(subtasks)
+        self.orientation_precisions = np.asarray(orientation_precisions, dtype=float)
+
+    @property
+    def n_subtasks(self):
+        return len(self.subtasks)
+
+    @property
+    def topology(self):
+        return self.position.topology
+
+    @property
+    def attractors(self):
+        """The goal poses ``[p*_s, q*_s]``, shape (S, 7)."""
+        return np.array([p.attractor for p in self.subtasks])
+
+    @property
+    def goal_quaternions(self):
+        return np.array([p.goal_quaternion for p in self.subtasks])
+
+    @property
+    def orientation_lyapunov_matrices(self):
+        return np.array([p.orientation.lyapunov_matrix for p in self.subtasks])
+
+    def margin(self):
+        """The smallest dimensionless certified margin of any subtask's two systems."""
+        return min(self.position.margin(), min(p.orientation.margin() for p in self.subtasks))
+
+    def certified_angle(self):
+        """Rotations closer than this to a subtask's goal converge in it (radians)."""
+        return min(p.certified_angle() for p in self.subtasks)
+
+    def tangents(self, quaternions):
+        """``u_s`` of every subtask at rows ``quaternions``, shape (n, S, 3)."""
+        return np.stack([p.tangent(quaternions) for p in self.subtasks], axis=1)
+
+    def evaluate(self, positions, quaternions):
+        """Each subtask's twist (n, S, 6) and ``log P(p | s)`` (n, S)."""
+        twists = np.stack([p.twist(positions, quaternions) for p in self.subtasks], axis=1)
+        return twists, self.position.log_alpha_densities(positions)
+
+    def termination(self, positions, quaternions):
+        """``(log P(b=1 | s, p, q), log P(b=0 | s, p, q))``, each (n, S)."""
+        log_end, _ = self.position.termination(positions)
+        u = self.tangents(quaternions)
+        form = -log_end + np.einsum("nsi,sij,nsj->ns", u, self.orientation_precisions, u)
+        return termination_logs(form)
+
+
+def simulate_pose_sequence(policy, first, poses, *, dt, n_steps, eps_corr, min_rate=0.0,
+                           switch_tol=1e-3):
+    """Roll out the pose task sequence (eq. 15-19 on poses) from every row of ``poses``.
+
+    Euler steps: ``p + dt v`` and ``Exp(dt omega) q`` (the quaternion renormalized
+    and kept in the previous step's hemisphere).
+
+    Parameters
+    ----------
+    policy : PoseSequencePolicy
+    first : ndarray of shape (m,) of int
+        Starting subtask of each rollout.
+    poses : ndarray of shape (m, 7)
+        Start poses, unit quaternions.
+    dt, n_steps, eps_corr, min_rate, switch_tol
+        As in :func:`~.sequence_rollout.simulate_sequence`.
+
+    Returns
+    -------
+    trajectory : ndarray of shape (m, n_steps + 1, 7)
+    subtasks : ndarray of shape (m, n_steps + 1) of int
+    corrected : ndarray of shape (m, n_steps, 2) of bool
+        Whether the stabilizing input was active on the position (``[..., 0]``)
+        and on the orientation (``[..., 1]``) at each step.
+    """
+    m = poses.shape[0]
+    goal_p = policy.position.attractors
+    goal_q = policy.goal_quaternions
+    P = policy.position.lyapunov_matrices
+    Q = policy.orientation_lyapunov_matrices
+    traj = empty_rollout((m, n_steps + 1, 7))
+    subtasks = empty_rollout((m, n_steps + 1), dtype=int)
+    corrected = empty_rollout((m, n_steps, 2), dtype=bool)
+    rows = np.arange(m)
+    p, q = poses[:, :3].copy(), poses[:, 3:].copy()
+    traj[:, 0] = poses
+    curr = np.asarray(first, dtype=int).copy()
+    next_of = successors(policy.n_subtasks, policy.topology)
+    nxt = next_of[curr]
+    log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)
+    log_h[:, 1] = -np.inf
+    for k in range(n_steps):
+        subtasks[:, k] = curr
+        has_next = nxt >= 0
+        nxt_i = np.where(has_next, nxt, curr)
+        twists, emis = policy.evaluate(p, q)
+        log_end, log_stay = policy.termination(p, q)
+        log_h = pair_filter(log_h, emis[rows, curr], emis[rows, nxt_i], log_end[rows, curr],
+                            log_stay[rows, curr], has_next)
+        twist = expected_dynamics(log_h, twists[rows, curr], twists[rows, nxt_i])
+        v, corrected[:, k, 0] = stabilizing_input(
+            twist[:, :3], goal_p[curr] - p, P[curr], eps_corr=eps_corr, min_rate=min_rate,
+            dt=dt)
+        # the orientation's eq. 19, in the chart of the current subtask
+        u = chart_log(goal_q[curr], q)
+        u_dot, corrected[:, k, 1] = stabilizing_input(
+            chart_velocity(goal_q[curr], u, twist[:, 3:]), -u, Q[curr], eps_corr=eps_corr,
+            min_rate=min_rate, dt=dt)
+        omega = angular_velocity(goal_q[curr], u, u_dot)
+        p = p + dt * v
+        q_next = quaternion_multiply(rotation_exp(dt * omega), q)
+        q_next /= np.linalg.norm(q_next, axis=1, keepdims=True)
+        q = np.where(np.sum(q_next * q, axis=1, keepdims=True) < 0, -q_next, q_next)
+        traj[:, k + 1, :3], traj[:, k + 1, 3:] = p, q
+        hand_over(curr, nxt, log_h, has_next, switch_tol, next_of)  # eq. 17
+    subtasks[:, n_steps] = curr
+    return traj, subtasks, corrected

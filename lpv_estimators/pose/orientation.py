@@ -1,0 +1,147 @@
+"""The orientation part of a pose policy: its goal, its stable LPV system and its termination.
+
+Shared by :class:`~lpv_estimators.PoseLPVRegressor` (one goal pose) and
+:class:`~lpv_estimators.PoseHMMSequencer` (one goal pose per subtask, each
+orientation system in the tangent chart at its own goal orientation).
+"""
+
+import warnings
+from contextlib import contextmanager
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+
+from ..hmm.em import (
+    TERMINATION_FRACTION, clip_eigenvalues, fit_termination_precision, step_lengths,
+    termination_cap,
+)
+from ..lpv.estimator import StableLPVRegressor
+from ..policy.pose import chart_log, chart_velocity
+from ..policy.rotations import quaternion_multiply, rotation_exp
+from .goal import rest_orientation
+
+#: the prior's smallest termination radius on orientation (radians)
+TERMINATION_ANGLE = np.radians(1.0)
+
+__all__ = ["fit_orientation", "fit_orientation_termination", "learn_goal_orientation",
+           "quiet_pauses"]
+
+
+@contextmanager
+def quiet_pauses():
+    """Each part drops its own rest samples; a pause of one part is motion of the other."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
+                                category=UserWarning)
+        yield
+
+
+def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings, *,
+                    learn_goal=False, warm_start=None):
+    """LPV-EM of ``u_dot`` in the chart around ``goal``, scheduled on the position.
+
+    Parameters
+    ----------
+    goal : ndarray of shape (4,)
+        The chart's centre ``q*`` (unit, scalar-last).
+    positions, quaternions, omega : ndarrays of shape (n, 3), (n, 4), (n, 3)
+    sequence_ids : array-like of shape (n,) or None
+    settings : dict
+        :class:`~lpv_estimators.StableLPVRegressor` parameters (``lyapunov``
+        and ``scheduling`` of the orientation system among them).
+    learn_goal : bool, default=False
+        Learn the attractor in the chart (else it is ``u = 0``, the goal).
+    warm_start : StableLPVRegressor, optional
+        A fitted orientation system to start from.
+
+    Returns
+    -------
+    StableLPVRegressor
+        Fitted on ``([u, p], u_dot)``.
+    """
+    u = chart_log(goal, quaternions)
+    u_dot = chart_velocity(goal, u, omega)
+    if not np.any(np.linalg.norm(u_dot, axis=1) > 0):
+        raise ValueError("The angular velocities in y are all zero: there is no "
+                         "orientation motion to learn; fit StableLPVRegressor on the "
+                         "positions.")
+    settings = dict(settings, attractor=None if learn_goal else np.zeros(3), warp=None)
+    if warm_start is None:
+        orientation = StableLPVRegressor(**settings)
+    else:
+        orientation = warm_start.set_params(warm_start=True, **settings)
+    with quiet_pauses():
+        orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
+    return orientation.set_params(warm_start=False)
+
+
+def learn_goal_orientation(positions, quaternions, omega, sequence_ids, ends, goal_position,
+                           settings):
+    """The goal orientation where the demonstrations come to rest and their rotations lead.
+
+    First the mean orientation where the demonstrations end
+    (:func:`~lpv_estimators.pose.goal.rest_orientation`; ``ends`` their last
+    samples, or None: the samples nearest ``goal_position``), then LPV-EM's
+    attractor of the orientation system fitted in the chart around it, so
+    demonstrations that stop short of the goal orientation do not bias it.
+
+    Returns
+    -------
+    goal : ndarray of shape (4,)
+    first : StableLPVRegressor
+        The fit with the learned attractor, the final fit's warm start.
+    """
+    rest = rest_orientation(positions, quaternions, goal_position, ends)
+    with warnings.catch_warnings():  # an intermediate fit: the final one reports
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        first = fit_orientation(rest, positions, quaternions, omega, sequence_ids, settings,
+                                learn_goal=True)
+    return quaternion_multiply(rest, rotation_exp(first.attractor_)), first
+
+
+def fit_orientation_termination(u, position_form, moving_on, staying, starts, prior_weight,
+                                fit=True):
+    """The precision ``T`` of a pose subtask's termination on orientation.
+
+    The subtask ends with ``P(b=1 | s, p, q) = exp(-q_p(p) - u^T T u)``, ``u``
+    the rotation vector from its goal orientation and ``q_p`` its termination's
+    (fixed) position term, so it is 1 at the goal pose (eq. 18). ``T``
+    maximizes the Bernoulli log-likelihood of the subtask's pieces handing
+    over where they do (``moving_on``, events of weight 1) and staying at
+    their other samples (``staying``), with the weak prior of the position's
+    termination (:func:`~lpv_estimators.hmm.em.fit_termination_precision`):
+    centred on ``TERMINATION_FRACTION**2`` times the spread of ``u`` plus
+    ``TERMINATION_ANGLE**2`` (1 degree: a direction the demonstrations never
+    turn in does not ask for a sharper arrival), its eigenvalues capped where
+    the samples stop resolving the arrival.
+
+    Parameters
+    ----------
+    u : ndarray of shape (n, 3)
+        The subtask's samples in its chart (radians), pieces in time order.
+    position_form : ndarray of shape (n,)
+        ``q_p`` at the samples.
+    moving_on, staying : ndarrays of shape (n,) of bool
+        The hand-over samples, and the samples followed by one of the same
+        piece (a piece's last sample is neither when its demonstration ends).
+    starts : ndarray of int
+        First sample of each piece, then ``n``.
+    prior_weight : float
+    fit : bool, default=True
+        False: the initial precision (a subtask that never ends).
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        ``T`` in 1 / rad^2.
+    """
+    cov = TERMINATION_FRACTION ** 2 * np.atleast_2d(np.cov(u.T)) \
+        + TERMINATION_ANGLE ** 2 * np.eye(3)
+    piece_end = np.zeros(len(u), dtype=bool)
+    piece_end[starts[1:] - 1] = True
+    cap = termination_cap(step_lengths(u, starts), piece_end, np.ones(len(u), dtype=bool), 3)
+    P0 = clip_eigenvalues(np.linalg.inv(cov), cap)
+    if not fit or not moving_on.any():
+        return P0
+    return fit_termination_precision(u, moving_on.astype(float), staying.astype(float), P0,
+                                     cov, prior_weight, max_eig=cap, offset=position_form)
