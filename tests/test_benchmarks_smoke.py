@@ -230,8 +230,9 @@ def test_demo_spread_one_shape(tmp_path, capsys):
 
 
 SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py",
-           "lyapunov_step.py", "select_subtasks.py", "sequence_benchmark.py", "speed.py", "seds_speed.py",
-           "sweep_projection.py", "warp_default.py", "warp_shapes.py"]
+           "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py", "sequence_benchmark.py",
+           "speed.py", "seds_speed.py", "sweep_projection.py", "warp_default.py",
+           "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -402,4 +403,34 @@ def test_pose_tasks_one_lasa_shape_and_a_clfd_file(tmp_path, capsys):
     assert rows[0]["home_demos"] == "3/3" and rows[0]["certified"]
     assert rows[0]["home_random"].endswith("/5")
     assert rows[0]["goal_mm"] < 3.0 and rows[0]["goal_deg"] < 2.0
+    assert f"wrote {tmp_path}" in capsys.readouterr().out
+
+
+def test_pose_sequences_one_lasa_chain_and_a_clfd_pair(tmp_path, capsys):
+    """A LASA pose chain, and a pair of clfd-style files (scalar-first quaternions, cm)."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    module = load_benchmark("pose_sequences.py")
+    t = np.linspace(0, 10, 1000, endpoint=False)[:, None]
+    rng = np.random.default_rng(0)
+    folder = tmp_path / "clfd"
+    folder.mkdir()
+    for name, goal in (("first", 30.0), ("second", -10.0)):
+        demos = []
+        for _ in range(3):  # every demo decays to the same pose
+            p = goal + np.exp(-0.8 * t) * rng.uniform(-20, 20, 3)
+            q = Rotation.from_rotvec(np.exp(-0.8 * t) * rng.uniform(-1, 1, 3)).as_quat()
+            demos.append(np.hstack([p, q[:, [3, 0, 1, 2]]]))
+        np.save(folder / f"{name}.npy", np.array(demos))
+    rows = module.main(["--chains", "GShape+NShape", "--clfd", str(folder), "--clfd-chains",
+                        "first+second", "--repeats", "1", "--out", str(tmp_path)])
+    ours = [r for r in rows if r["method"] == "PoseHMMSequencer"]
+    assert [r["task"] for r in ours] == ["LASA GShape+NShape", "RoboTasks9 first+second"]
+    for row in ours:
+        assert row["certified"] and row["labels"] > 0.9 and row["goal_mm"] < 3.0
+        demos, random = row["home"].split(" + ")
+        assert demos.split("/")[0] == demos.split("/")[1] and random == "5/5"
+    assert len(rows) == 4  # and the chains of PoseLPVRegressor
+    assert (tmp_path / "pose_sequences.png").is_file()
     assert f"wrote {tmp_path}" in capsys.readouterr().out

@@ -10,7 +10,7 @@ from sklearn.metrics import r2_score
 
 from lpv_estimators import PoseHMMSequencer, pose_velocities
 from lpv_estimators.datasets import make_lasa_pose_sequence
-from lpv_estimators.pose.sequencer import subtask_pieces
+from lpv_estimators.pose.segmentation import subtask_pieces
 
 GOALS = [(np.array([0.0, 0.0, 0.0]), Rotation.from_rotvec([0.0, 0.0, 0.9])),
          (np.array([1.0, 0.5, -0.3]), Rotation.from_rotvec([0.7, -0.2, 0.0]))]
@@ -258,3 +258,24 @@ def test_the_estimator_contract_on_pose_data(known_sequence):
         est.predict(X[:5, :6])
     with pytest.raises(NotFittedError):
         PoseHMMSequencer().predict(X[:5])
+
+
+def test_the_segmentation_uses_the_orientation(known_sequence):
+    """The pose model's Viterbi (with each chart's likelihood of omega) finds the subtasks."""
+    from lpv_estimators._core.validation import check_sequence_ids
+    from lpv_estimators.pose.orientation import orientation_log_likelihood
+    from lpv_estimators.pose.segmentation import pose_labels
+
+    model, X, y, ids, truth = known_sequence
+    _, starts = check_sequence_ids(ids, len(X))
+    labels = pose_labels(model.policy_, model.orientation_models_, model.scheduling,
+                         (X[:, :3], X[:, 3:], y, starts))
+    assert (labels == truth).mean() > 0.97
+    # on their own, the orientation systems' likelihoods of the angular velocity tell
+    # the subtasks apart while they turn
+    ll = np.column_stack([
+        orientation_log_likelihood(m, sub.goal_quaternion, model.scheduling, X[:, :3],
+                                   X[:, 3:], y[:, 3:])
+        for m, sub in zip(model.orientation_models_, model.policy_.subtasks)])
+    turning = np.tile((np.arange(240) % 120 >= 5) & (np.arange(240) % 120 < 60), 6)
+    assert (np.argmax(ll[turning], axis=1) == truth[turning]).mean() > 0.9

@@ -42,7 +42,8 @@ import numpy as np
 from .gaussian import cholesky_precisions
 from .pose import pose_twist as _pose_twist
 from .mixture import velocity, velocity_and_log_density
-from .schema import READABLE_VERSIONS, _is_real, _real, check_policy
+from .json_values import _is_real, _real
+from .schema import READABLE_VERSIONS, check_policy
 from .sequence import (
     expected_dynamics, hands_over, log_termination, pair_filter, stabilizing_input, successors,
 )

@@ -16,15 +16,15 @@ from ..hmm.em import (
     termination_cap,
 )
 from ..lpv.estimator import StableLPVRegressor
-from ..policy.pose import chart_log, chart_velocity
-from ..policy.rotations import quaternion_multiply, rotation_exp
+from ..policy.pose import chart_log, chart_velocity, orientation_alpha
+from ..policy.rotations import left_jacobian_inverse, quaternion_multiply, rotation_exp
 from .goal import rest_orientation
 
 #: the prior's smallest termination radius on orientation (radians)
 TERMINATION_ANGLE = np.radians(1.0)
 
 __all__ = ["fit_orientation", "fit_orientation_termination", "learn_goal_orientation",
-           "quiet_pauses"]
+           "orientation_log_likelihood", "quiet_pauses"]
 
 
 @contextmanager
@@ -73,6 +73,21 @@ def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings,
     with quiet_pauses():
         orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
     return orientation.set_params(warm_start=False)
+
+
+def orientation_log_likelihood(model, goal, scheduling, positions, quaternions, omega):
+    """``log P(omega | p, q)`` under an orientation system fitted in the chart at ``goal``.
+
+    The system's ``log P(alpha, u_dot | u)`` (``score_samples``) less its
+    ``log P(alpha)``, plus ``log |det J_l(u)^-1|``: the density of the angular
+    velocity ``omega`` itself (``u_dot = J_l(u)^-1 R(q*)^T omega``), so systems
+    in different charts compare. Shape (n_samples,).
+    """
+    u = chart_log(goal, quaternions)
+    joint = model.score_samples(np.hstack([u, positions]), chart_velocity(goal, u, omega))
+    alpha = orientation_alpha(scheduling, positions, u)
+    log_det = np.linalg.slogdet(left_jacobian_inverse(u))[1]
+    return joint - model.policy_.log_density(alpha) + log_det
 
 
 def learn_goal_orientation(positions, quaternions, omega, sequence_ids, ends, goal_position,

@@ -15,35 +15,16 @@ from ..lpv.em import LYAPUNOV_FORMS
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy, chart_log
 from ..policy.pose_sequence import PoseSequencePolicy, simulate_pose_sequence
 from ..policy.rollout import check_step, raise_if_diverged
-from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE, successors
+from ..policy.sequence import STALL_RATE, successors
 from .goal import rest_orientation
 from .orientation import fit_orientation, fit_orientation_termination
+from .segmentation import pose_labels, subtask_pieces
 from .validation import check_pose_data, check_poses, split_poses
 
 __all__ = ["PoseHMMSequencer"]
 
-
-def subtask_pieces(labels, starts):
-    """Each sample's piece (a run of one subtask within a demonstration) and its hand-overs.
-
-    Returns
-    -------
-    piece : ndarray of shape (n,) of int
-        Piece index of every sample, increasing in time.
-    hands_over : ndarray of shape (n,) of bool
-        The pieces' last samples that the next subtask follows in the same
-        demonstration (a piece that ends with its demonstration hands over to
-        nothing).
-    """
-    n = len(labels)
-    new = np.zeros(n, dtype=bool)
-    new[starts[:-1]] = True
-    new[1:] |= labels[1:] != labels[:-1]
-    piece = np.cumsum(new) - 1
-    hands = np.zeros(n, dtype=bool)
-    hands[:-1] = new[1:] & (labels[1:] != labels[:-1])
-    hands[starts[1:-1] - 1] = False  # the next sample starts another demonstration
-    return piece, hands
+#: ``simulate``'s default: the next subtask takes over once it holds half the filter weight
+HAND_OVER_TOL = 0.5
 
 
 class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
@@ -61,7 +42,11 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     lead. A subtask ends with ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T
     Sigma_b,s^{-1} (p - p*_s) - u_s^T T_s u_s)`` (1 at the goal pose, eq. 18):
     the position's termination from Baum-Welch, ``T_s`` by maximum likelihood
-    of the pieces' hand-overs given it.
+    of the pieces' hand-overs given it. The segmentation is then redone once
+    with the orientation
+    (:func:`~lpv_estimators.pose.segmentation.pose_labels`: the Viterbi path
+    with each orientation system's likelihood of the angular velocity and the
+    pose termination) and the orientation parts refitted on its pieces.
 
     Motion generation (:meth:`simulate`) is the paper's (eq. 15-19) on poses:
     the filter over the current and the next subtask, the filter-weighted
@@ -223,6 +208,21 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             "solver", "random_state", "verbose")}
         position = HMMLPVSequencer(**hmm_params).fit(positions, Y[:, :3], sequence_ids)
         labels = position.predict_subtasks(positions, sequence_ids, y=Y[:, :3])
+        data = (positions, quaternions, Y, starts)
+        policy, models = self._fit_orientations(position, labels, data)
+        # the segmentation again with the orientation (its emissions and termination),
+        # then the orientation systems of the new pieces, once
+        refined = pose_labels(policy, models, self.scheduling, data)
+        if np.any(refined != labels):
+            try:
+                policy, models = self._fit_orientations(position, refined, data)
+            except ValueError:
+                pass  # a subtask the new labels leave too few samples keeps the first fit
+        return self._publish_sequence(policy, position, models)
+
+    def _fit_orientations(self, position, labels, data):
+        """Each subtask's goal orientation, orientation system and termination on ``labels``."""
+        positions, quaternions, Y, starts = data
         piece, hands = subtask_pieces(labels, starts)
         log_end, _ = position.policy_.termination(positions)
         settings = dict(n_components=self.n_components, eps=self.eps,
@@ -242,11 +242,11 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
             ids = piece[rows]
             local = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
             ends = np.r_[local[1:], len(rows)] - 1
-            # where the pieces hand over (the Viterbi segmentation's ends; a piece that
-            # ends with its demonstration only for a subtask that never hands over,
-            # the last of a left-to-right task); no LPV-EM
-            # extrapolation as in PoseLPVRegressor: a subtask that turns about one axis
-            # leaves that attractor unidentified across it
+            # where the pieces hand over (the segmentation's ends; a piece that ends with
+            # its demonstration only for a subtask that never hands over, the last of a
+            # left-to-right task); no LPV-EM extrapolation as in PoseLPVRegressor: a
+            # subtask that turns about one axis leaves that attractor unidentified
+            # across it
             moving_on = hands[rows] & ~last[s]
             arrivals = np.flatnonzero(moving_on) if moving_on.any() else ends
             goal = rest_orientation(positions[rows], quaternions[rows], None, arrivals)
@@ -261,8 +261,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                 chart_log(subtasks[s].goal_quaternion, quaternions[rows]), -log_end[rows, s],
                 moving_on, staying, np.r_[local, len(rows)], self.termination_prior,
                 fit=not last[s]))
-        policy = PoseSequencePolicy(position.policy_, subtasks, np.array(precisions))
-        return self._publish_sequence(policy, position, models)
+        return PoseSequencePolicy(position.policy_, subtasks, np.array(precisions)), models
 
     def _publish_sequence(self, policy, position, models):
         """Check every system's certificate, then set the fitted attributes together."""
@@ -364,8 +363,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     # ------------------------------------------------------------ rollouts
 
-    def simulate(self, x0, *, dt=None, n_steps=None, min_rate=None,
-                 switch_tol=DEFAULT_SWITCH_TOL):
+    def simulate(self, x0, *, dt=None, n_steps=None, min_rate=None, switch_tol=HAND_OVER_TOL):
         """Generate pose motions through the task sequence (eq. 15-19 on poses).
 
         Parameters
@@ -379,7 +377,16 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         min_rate : float or None, default=None
             The stall trigger of the stabilizing input (see
             :meth:`HMMLPVSequencer.simulate`); None means ``0.1 * eps_corr``.
-        switch_tol : float, default=1e-3
+        switch_tol : float, default=0.5
+            The next subtask takes over when its filter weight is
+            ``>= 1 - switch_tol`` (eq. 17's ``h_next = 1``; HMMLPVSequencer's
+            default is ``1e-3``). Where the next subtask explains the
+            hand-over poses much less well than the current one, its weight
+            stays near the termination probability, so ``1e-3`` waits until
+            the pose is within a small fraction of the termination region,
+            which an exponentially converging subtask reaches late; half the
+            weight hands over where the termination is as likely as not. Any
+            value in ``(0, 1)`` keeps the convergence through the sequence.
 
         Returns
         -------
