@@ -168,8 +168,13 @@ def far_starts(task):
     return random_starts(task.demos[0][0], task.mm_per_unit, np.random.default_rng(SEED))
 
 
-def run_sequencer(task, repeats):
-    fits = [timed_fit(PoseHMMSequencer(n_subtasks=task.n_subtasks, random_state=SEED),
+def _components(n_components):
+    return {} if n_components is None else {"n_components": n_components}
+
+
+def run_sequencer(task, repeats, n_components=None):
+    fits = [timed_fit(PoseHMMSequencer(n_subtasks=task.n_subtasks, random_state=SEED,
+                                       **_components(n_components)),
                       task.X, task.y, task.ids) for _ in range(repeats)]
     model = fits[0][0]
     substeps = int(np.ceil(task.dt / (0.9 * model.max_stable_step())))
@@ -213,14 +218,14 @@ def _chain(task, roll, starts):
     return np.concatenate(pieces, axis=1)
 
 
-def run_oracle_chain(task, repeats):
+def run_oracle_chain(task, repeats, n_components=None):
     models, fit_s = [], 0.0
     for k in range(task.n_subtasks):
         demos, _, twists = _segments(task, k)
         X, y = np.vstack(demos), np.vstack(twists)
         ids = np.repeat(np.arange(len(demos)), [len(d) for d in demos])
-        fits = [timed_fit(PoseLPVRegressor(random_state=SEED), X, y, ids)
-                for _ in range(repeats)]
+        fits = [timed_fit(PoseLPVRegressor(random_state=SEED, **_components(n_components)),
+                          X, y, ids) for _ in range(repeats)]
         models.append(fits[0][0])
         fit_s += statistics.median(s for _, s in fits)
     starts = np.vstack([[d[0] for d in task.demos], far_starts(task)])
@@ -326,7 +331,10 @@ def build_parser():
     parser.add_argument("--recorded", action="store_true",
                         help="also the LASA chains as recorded (noise, clock, pauses, gaps)")
     parser.add_argument("--repeats", type=int, default=3, help="fits per task (median time)")
-    parser.add_argument("--out", type=Path, default=Path("pose_sequences_results"))
+    parser.add_argument("--components", type=int,
+                        help="n_components of our models (default: the estimators' own)")
+    parser.add_argument("--out", type=Path, default=Path("pose_sequences_results"),
+                        help="folder for the table (.csv, .md) and the figure")
     return parser
 
 
@@ -340,8 +348,8 @@ def main(argv=None):
         tasks += [clfd_chain(args.clfd, names) for names in args.clfd_chains]
     rows, figure = [], None
     for task in tasks:
-        row, paths, model = run_sequencer(task, args.repeats)
-        found = [row, run_oracle_chain(task, args.repeats)[0]]
+        row, paths, model = run_sequencer(task, args.repeats, args.components)
+        found = [row, run_oracle_chain(task, args.repeats, args.components)[0]]
         if args.se3_lpvds is not None:
             found.append(run_peer_chain(task, args.se3_lpvds)[0])
         rows += found

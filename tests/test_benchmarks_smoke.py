@@ -406,8 +406,9 @@ def test_pose_tasks_one_lasa_shape_and_a_clfd_file(tmp_path, capsys):
     assert f"wrote {tmp_path}" in capsys.readouterr().out
 
 
-def test_pose_sequences_one_lasa_chain_and_a_clfd_pair(tmp_path, capsys):
-    """A LASA pose chain, and a pair of clfd-style files (scalar-first quaternions, cm)."""
+def test_pose_sequences_on_a_clfd_pair(tmp_path, capsys):
+    """A pair of clfd-style files (scalar-first quaternions, cm), without the LASA chains
+    (which test_pose_sequence.py fits)."""
     import numpy as np
     from scipy.spatial.transform import Rotation
 
@@ -423,14 +424,14 @@ def test_pose_sequences_one_lasa_chain_and_a_clfd_pair(tmp_path, capsys):
             q = Rotation.from_rotvec(np.exp(-0.8 * t) * rng.uniform(-1, 1, 3)).as_quat()
             demos.append(np.hstack([p, q[:, [3, 0, 1, 2]]]))
         np.save(folder / f"{name}.npy", np.array(demos))
-    rows = module.main(["--chains", "GShape+NShape", "--clfd", str(folder), "--clfd-chains",
-                        "first+second", "--repeats", "1", "--out", str(tmp_path)])
+    rows = module.main(["--chains", "--clfd", str(folder), "--clfd-chains", "first+second",
+                        "--components", "2", "--repeats", "1", "--out", str(tmp_path)])
     ours = [r for r in rows if r["method"] == "PoseHMMSequencer"]
-    assert [r["task"] for r in ours] == ["LASA GShape+NShape", "RoboTasks9 first+second"]
+    assert [r["task"] for r in ours] == ["RoboTasks9 first+second"]
     for row in ours:
         assert row["certified"] and row["labels"] > 0.9 and row["goal_mm"] < 3.0
         demos, random = row["home"].split(" + ")
         assert demos.split("/")[0] == demos.split("/")[1] and random == "5/5"
-    assert len(rows) == 4  # and the chains of PoseLPVRegressor
+    assert len(rows) == 2  # and the chain of PoseLPVRegressor
     assert (tmp_path / "pose_sequences.png").is_file()
     assert f"wrote {tmp_path}" in capsys.readouterr().out

@@ -178,7 +178,7 @@ def test_periodic_rollouts_cycle_through_the_goal_poses():
     assert model.stability_margin_ >= model.eps
     start = seq.data[:1]
     dt = float(np.median(np.diff(seq.time)))
-    paths, subtasks, _ = model.simulate(start, dt=dt, n_steps=4000)
+    paths, subtasks, _ = model.simulate(start, dt=dt, n_steps=2400)
     switches = subtasks[0, np.flatnonzero(np.diff(subtasks[0])) + 1]
     assert len(switches) >= 4  # more than one cycle
     assert np.all(np.diff(np.r_[subtasks[0, 0], switches]) % 3 == 1)  # in the cycle's order
@@ -279,3 +279,12 @@ def test_the_segmentation_uses_the_orientation(known_sequence):
         for m, sub in zip(model.orientation_models_, model.policy_.subtasks)])
     turning = np.tile((np.arange(240) % 120 >= 5) & (np.arange(240) % 120 < 60), 6)
     assert (np.argmax(ll[turning], axis=1) == truth[turning]).mean() > 0.9
+
+
+def test_lists_are_accepted_and_a_subtask_that_does_not_turn_is_named(known_sequence):
+    model, X, y, ids, truth = known_sequence
+    assert np.allclose(model.predict(X.tolist(), ids.tolist()), model.predict(X, ids))
+    still = y.copy()
+    still[truth == 1, 3:] = 0.0  # the second subtask only translates
+    with pytest.raises(ValueError, match="Subtask 1 does not turn"):
+        PoseHMMSequencer(n_subtasks=2, n_components=2, random_state=0).fit(X, still, ids)

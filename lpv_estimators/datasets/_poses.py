@@ -25,7 +25,11 @@ def make_lasa_pose_sequence(shapes, *, goal_rotations=None, start_spread=0.5,
     from the last goal's in a periodic task, which starts there) to
     ``R_k`` by the rotation about one fixed axis, its angle in proportion to
     the path already travelled in the segment, so that the segment arrives at
-    its goal pose. The angular velocities are exact (world frame).
+    its goal pose. The angular velocities (world frame) are exact for the
+    positions' path without noise; with ``position_noise`` the angle follows
+    the noisy path's length while the angular velocity follows the speed, so
+    differentiate the poses (:func:`~lpv_estimators.pose_velocities`) for
+    twists that agree with them.
 
     Parameters
     ----------

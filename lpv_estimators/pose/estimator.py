@@ -18,7 +18,9 @@ from ..lpv.estimator import StableLPVRegressor
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
 from ..policy.rollout import check_step, raise_if_diverged
 from .orientation import fit_orientation, learn_goal_orientation, quiet_pauses
-from .validation import check_goal_pose, check_pose_data, check_poses, split_poses
+from .validation import (
+    check_goal_pose, check_pose_data, check_position_motion, check_poses, split_poses,
+)
 
 __all__ = ["PoseLPVRegressor"]
 
@@ -196,6 +198,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         _, starts = check_sequence_ids(sequence_ids, len(positions))
         goal_position, goal_quaternion = (None, None) if self.attractor is None \
             else check_goal_pose(self.attractor)
+        check_position_motion(Y)
         _warn_if_paused(Y)
         common = dict(n_components=self.n_components, eps=self.eps, max_iter=self.max_iter,
                       tol=self.tol, n_init=self.n_init, solver=self.solver,

@@ -19,7 +19,7 @@ from ..policy.sequence import STALL_RATE, successors
 from .goal import rest_orientation
 from .orientation import fit_orientation, fit_orientation_termination
 from .segmentation import pose_labels, subtask_pieces
-from .validation import check_pose_data, check_poses, split_poses
+from .validation import check_pose_data, check_position_motion, check_poses, split_poses
 
 __all__ = ["PoseHMMSequencer"]
 
@@ -38,8 +38,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     ``u_s_dot = -sum_c g_{s,c}(p) B_{s,c} u_s`` with ``B_{s,c}^T Q_s + Q_s
     B_{s,c} >= eps Q_s``, fitted as in :class:`PoseLPVRegressor` on the samples
     of the subtask's pieces (the Viterbi segmentation of the position HMM), its
-    goal ``q*_s`` learned where those pieces come to rest and their rotations
-    lead. A subtask ends with ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T
+    goal ``q*_s`` the mean orientation where those pieces hand over. A subtask ends with ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T
     Sigma_b,s^{-1} (p - p*_s) - u_s^T T_s u_s)`` (1 at the goal pose, eq. 18):
     the position's termination from Baum-Welch, ``T_s`` by maximum likelihood
     of the pieces' hand-overs given it. The segmentation is then redone once
@@ -202,6 +201,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     def _fit(self, X, y, sequence_ids):
         positions, quaternions, Y = check_pose_data(self, X, y)
         _, starts = check_sequence_ids(sequence_ids, len(positions))
+        check_position_motion(Y)
         hmm_params = {k: getattr(self, k) for k in (
             "n_subtasks", "n_components", "topology", "lyapunov", "eps", "eps_inv",
             "eps_corr", "termination_prior", "max_iter", "tol", "n_init", "init_params",
@@ -213,12 +213,16 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         # the segmentation again with the orientation (its emissions and termination),
         # then the orientation systems of the new pieces, once
         refined = pose_labels(policy, models, self.scheduling, data)
-        if np.any(refined != labels):
-            try:
-                policy, models = self._fit_orientations(position, refined, data)
-            except ValueError:
-                pass  # a subtask the new labels leave too few samples keeps the first fit
+        # (labels that leave a subtask too few samples, or none turning, keep the first fit)
+        usable = all(np.sum(refined == s) >= self._min_samples() and np.any(Y[refined == s, 3:])
+                     for s in range(self.n_subtasks))
+        if usable and np.any(refined != labels):
+            policy, models = self._fit_orientations(position, refined, data)
         return self._publish_sequence(policy, position, models)
+
+    def _min_samples(self):
+        """Samples a subtask needs for its orientation system."""
+        return max(self.n_components, 2)
 
     def _fit_orientations(self, position, labels, data):
         """Each subtask's goal orientation, orientation system and termination on ``labels``."""
@@ -234,11 +238,16 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         last = successors(self.n_subtasks, self.topology) < 0
         for s in range(self.n_subtasks):
             rows = np.flatnonzero(labels == s)
-            if len(rows) < max(self.n_components, 2):
+            if len(rows) < self._min_samples():
                 raise ValueError(
-                    f"Subtask {s} explains {len(rows)} samples, fewer than n_components="
-                    f"{self.n_components}: too few for its orientation system; use fewer "
+                    f"Subtask {s} explains {len(rows)} samples, fewer than the "
+                    f"{self._min_samples()} its orientation system needs; use fewer "
                     "subtasks or components.")
+            if not np.any(Y[rows, 3:]):
+                raise ValueError(
+                    f"Subtask {s} does not turn (its angular velocities are all zero): a "
+                    "pose subtask needs orientation motion to learn; subtasks that only "
+                    "translate are not supported yet.")
             ids = piece[rows]
             local = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
             ends = np.r_[local[1:], len(rows)] - 1
@@ -288,7 +297,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     def _sequence_logs(self, X, sequence_ids):
         check_is_fitted(self)
         positions, quaternions = split_poses(check_features(self, X))
-        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
+        _, starts = check_sequence_ids(sequence_ids, positions.shape[0])
         twists, log_b = self.policy_.evaluate(positions, quaternions)
         # a pose no subtask explains tells the filter nothing (as in HMMLPVSequencer)
         log_b = np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)

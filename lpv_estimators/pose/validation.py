@@ -7,8 +7,8 @@ from .._core.threads import sklearn_lock
 from .._core.validation import check_dynamics_data
 from ..policy.rotations import normalize_quaternions
 
-__all__ = ["QUATERNION_NORM_TOL", "check_goal_pose", "check_pose_data", "check_poses",
-           "split_poses"]
+__all__ = ["QUATERNION_NORM_TOL", "check_goal_pose", "check_pose_data", "check_position_motion",
+           "check_poses", "split_poses"]
 
 #: a quaternion whose norm is farther from 1 than this is refused, not renormalized
 #: (float32 logs round to about 1e-7; a larger error is a wrong column order or units)
@@ -45,18 +45,21 @@ def split_poses(X, *, name="X"):
 def check_pose_data(estimator, X, y):
     """Validate poses ``X`` and twists ``y`` for ``fit``: ``(positions, quaternions, y)``.
 
-    Refuses what no pose policy can learn from: ``y`` without 6 columns, and
-    linear velocities that are all zero.
+    Refuses ``y`` without 6 columns (linear, then angular velocity).
     """
     X, Y, y_1d = check_dynamics_data(estimator, X, y, min_samples=2)
     positions, quaternions = split_poses(X)
     if y_1d or Y.shape[1] != 6:
         raise ValueError(f"y must have 6 columns (linear, then angular velocity), got "
                          f"shape {np.shape(y)}.")
+    return positions, quaternions, Y
+
+
+def check_position_motion(Y):
+    """Refuse twists whose linear velocities are all zero: no position motion to learn."""
     if not np.any(Y[:, :3]):
         raise ValueError("The linear velocities in y are all zero: there is no position "
                          "motion to learn.")
-    return positions, quaternions, Y
 
 
 def check_goal_pose(attractor):
