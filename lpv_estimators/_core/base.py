@@ -16,6 +16,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ..policy.fitted import MixturePolicy, scheduling_mode
 from ..policy.rollout import check_step, integrate, max_stable_step, raise_if_diverged
+from ..policy.sequence import STALL_RATE
 from .threads import sklearn_lock
 from .units import STATIONARY_SPEED  # samples slower than this x the RMS speed rest
 from .validation import check_features, check_states
@@ -404,3 +405,16 @@ def check_rollout_args(dt, n_steps, method, owner="simulate"):
     if method not in ("euler", "rk4"):
         raise ValueError(f"method must be 'euler' or 'rk4', got {method!r}.")
     return float(dt), int(n_steps)
+
+
+def check_hand_over_args(switch_tol, min_rate, eps_corr):
+    """Validate a sequence rollout's ``switch_tol`` and ``min_rate``; returns ``min_rate``.
+
+    ``min_rate=None`` means ``STALL_RATE * eps_corr``.
+    """
+    if not (0 < switch_tol < 1):
+        raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
+    min_rate = STALL_RATE * eps_corr if min_rate is None else float(min_rate)
+    if not (np.isfinite(min_rate) and min_rate >= 0):
+        raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
+    return min_rate

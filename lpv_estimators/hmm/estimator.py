@@ -15,7 +15,9 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from . import passes
-from .._core.base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
+from .._core.base import (
+    FittedPolicyMixin, check_hand_over_args, check_rollout_args, keep_state_on_failure,
+)
 from ..policy.rollout import check_step, max_stable_step, raise_if_diverged
 from .._core.em import best_of_restarts
 from .em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
@@ -23,7 +25,7 @@ from ..lpv.em import (
     ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
 )
 from ..policy.fitted import MixturePolicy, SequencePolicy
-from ..policy.sequence import DEFAULT_SWITCH_TOL, STALL_RATE
+from ..policy.sequence import DEFAULT_SWITCH_TOL
 from ..policy.sequence_rollout import simulate_sequence
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
@@ -363,10 +365,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
 
     def _log_emissions(self, state, alpha, Y):
         if Y is None:
-            log_b = self.policy_.log_alpha_densities(alpha)
-            # a state no subtask explains (every density underflows, far from the data)
-            # tells the filter nothing: it keeps its weights, as SequenceController does
-            return np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
+            return passes.neutral_where_unexplained(self.policy_.log_alpha_densities(alpha))
         return emission_logs(alpha, state, Y, self._params())[0]
 
     def _sequence_logs(self, state, log_b, starts):
@@ -552,11 +551,7 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         self._check_quasi_lpv()
         x0 = check_states(x0, self.n_state_)
         dt, n_steps = check_rollout_args(dt, n_steps, "euler", type(self).__name__)
-        if not (0 < switch_tol < 1):
-            raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
-        min_rate = STALL_RATE * self.eps_corr if min_rate is None else float(min_rate)
-        if not (np.isfinite(min_rate) and min_rate >= 0):
-            raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
+        min_rate = check_hand_over_args(switch_tol, min_rate, self.eps_corr)
         log_p0 = log_start(self.startprob_)
 
         dt_max = self.max_stable_step()

@@ -23,7 +23,8 @@ import numpy as np
 from scipy.special import logsumexp
 
 __all__ = [
-    "backward", "filtered_weights", "forward", "pad", "posteriors", "sequence_logs",
+    "backward", "filtered_weights", "forward", "neutral_where_unexplained", "pad", "posteriors",
+    "sequence_logs",
     "smoothed_weights", "transition_logs", "viterbi", "viterbi_labels",
 ]
 
@@ -216,6 +217,13 @@ def predictive(log_alpha, log_end, log_stay, topology):
 # ----------------------------------------------------------------------------
 # whole-sequence inference from per-sample logs (what the estimators' predict_* run)
 # ----------------------------------------------------------------------------
+
+def neutral_where_unexplained(log_b):
+    """``log_b`` with rows that no subtask explains (every density underflows, far from
+    the data) set to 0: such a sample tells the filter nothing, so it keeps its weights,
+    as the controller's pair filter does."""
+    return np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
+
 
 def sequence_logs(log_b, log_end, log_stay, starts, topology):
     """Pad per-sample emission and termination logs and build the transitions.

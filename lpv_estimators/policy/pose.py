@@ -30,7 +30,7 @@ from .rotations import (
 
 __all__ = [
     "ORIENTATION_SCHEDULING", "PosePolicy", "angular_velocity", "chart_log", "chart_velocity",
-    "orientation_alpha", "pose_twist",
+    "orientation_alpha", "orientation_twist", "pose_twist",
 ]
 
 #: what the orientation system's activations depend on
@@ -67,10 +67,17 @@ def pose_twist(positions, quaternions, goal_quaternion, position_velocity,
     :class:`PosePolicy` and the numpy-only evaluator of exported pose
     policies both call this.
     """
+    return np.hstack([position_velocity(positions, positions),
+                      orientation_twist(positions, quaternions, goal_quaternion,
+                                        orientation_velocity, scheduling)])
+
+
+def orientation_twist(positions, quaternions, goal_quaternion, orientation_velocity,
+                      scheduling="position"):
+    """The angular part of :func:`pose_twist`, ``omega = R(q*) J_l(u) u_dot``, shape (n, 3)."""
     u = chart_log(goal_quaternion, quaternions)
     u_dot = orientation_velocity(u, orientation_alpha(scheduling, positions, u))
-    return np.hstack([position_velocity(positions, positions),
-                      angular_velocity(goal_quaternion, u, u_dot)])
+    return angular_velocity(goal_quaternion, u, u_dot)
 
 
 class PosePolicy:
@@ -113,6 +120,11 @@ class PosePolicy:
         """Linear and angular velocity (world frame) at rows of poses, shape (n, 6)."""
         return pose_twist(positions, quaternions, self.goal_quaternion,
                           self.position.velocity, self.orientation.velocity, self.scheduling)
+
+    def angular_velocity(self, positions, quaternions):
+        """The angular velocity (world frame) at rows of poses, shape (n, 3)."""
+        return orientation_twist(positions, quaternions, self.goal_quaternion,
+                                 self.orientation.velocity, self.scheduling)
 
     def twist_at(self, pose):
         """The twist at one pose ``[p, q]`` of shape (7,), without validation.

@@ -87,8 +87,10 @@ class PoseSequencePolicy:
 
     def evaluate(self, positions, quaternions):
         """Each subtask's twist (n, S, 6) and ``log P(p | s)`` (n, S)."""
-        twists = np.stack([p.twist(positions, quaternions) for p in self.subtasks], axis=1)
-        return twists, self.position.log_alpha_densities(positions)
+        velocities, log_b = self.position.evaluate(positions, positions)  # one pass
+        omegas = np.stack([p.angular_velocity(positions, quaternions) for p in self.subtasks],
+                          axis=1)
+        return np.concatenate([velocities, omegas], axis=2), log_b
 
     def termination(self, positions, quaternions):
         """``(log P(b=1 | s, p, q), log P(b=0 | s, p, q))``, each (n, S)."""

@@ -5,7 +5,9 @@ from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
 from sklearn.utils._param_validation import StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from .._core.base import FittedPolicyMixin, check_rollout_args, keep_state_on_failure
+from .._core.base import (
+    FittedPolicyMixin, check_hand_over_args, check_rollout_args, keep_state_on_failure,
+)
 from .._core.threads import sklearn_lock
 from .._core.validation import check_features, check_sequence_ids
 from ..hmm import passes
@@ -15,7 +17,7 @@ from ..lpv.em import LYAPUNOV_FORMS
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy, chart_log
 from ..policy.pose_sequence import PoseSequencePolicy, simulate_pose_sequence
 from ..policy.rollout import check_step, raise_if_diverged
-from ..policy.sequence import STALL_RATE, successors
+from ..policy.sequence import successors
 from .goal import rest_orientation
 from .orientation import fit_orientation, fit_orientation_termination
 from .segmentation import pose_labels, subtask_pieces
@@ -299,8 +301,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         positions, quaternions = split_poses(check_features(self, X))
         _, starts = check_sequence_ids(sequence_ids, positions.shape[0])
         twists, log_b = self.policy_.evaluate(positions, quaternions)
-        # a pose no subtask explains tells the filter nothing (as in HMMLPVSequencer)
-        log_b = np.where(np.isneginf(log_b).all(axis=1, keepdims=True), 0.0, log_b)
+        log_b = passes.neutral_where_unexplained(log_b)
         log_end, log_stay = self.policy_.termination(positions, quaternions)
         return twists, passes.sequence_logs(log_b, log_end, log_stay, starts, self.topology)
 
@@ -407,11 +408,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         dt, n_steps = check_rollout_args(dt, n_steps, "euler", type(self).__name__)
         check_is_fitted(self)
         positions, quaternions = check_poses(np.atleast_2d(x0), name="x0")
-        if not (0 < switch_tol < 1):
-            raise ValueError(f"switch_tol must be in (0, 1), got {switch_tol!r}.")
-        min_rate = STALL_RATE * self.eps_corr if min_rate is None else float(min_rate)
-        if not (np.isfinite(min_rate) and min_rate >= 0):
-            raise ValueError(f"min_rate must be a non-negative float, got {min_rate!r}.")
+        min_rate = check_hand_over_args(switch_tol, min_rate, self.eps_corr)
         dt_max = self.max_stable_step()
         check_step(dt, dt_max, "euler")
         log_b = self.policy_.position.log_alpha_densities(positions)
