@@ -15,7 +15,7 @@ from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, sol
 from lpv_estimators.hmm.em import termination_cap
 from lpv_estimators.lpv import em as _lpv_em
 from lpv_estimators.lpv.em import EMSettings, fit_lpv_em, free_systems, m_step_forward
-from lpv_estimators.lpv.estimator import AUTO_MIN_DEMO_SAMPLES
+from lpv_estimators.lpv.warp_select import AUTO_MIN_DEMO_SAMPLES
 from lpv_estimators.lpv.warp_fit import fit_translation_warp
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
 

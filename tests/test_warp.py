@@ -13,10 +13,11 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from lpv_estimators import StableLPVRegressor
 from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
-from lpv_estimators.lpv.estimator import (
+from lpv_estimators.lpv.warp_select import (
     AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS,
     AUTO_WARP_STEPS,
 )
+from lpv_estimators.lpv.runs import LPVEMRuns
 from lpv_estimators.lpv.warp_fit import (
     _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
     sequence_bounds,
@@ -496,14 +497,14 @@ def test_convergence_warnings_speak_of_the_kept_model(shape, monkeypatch):
     run it does not keep warns of nothing; the kept one warns exactly when the fitted
     model did not converge (``converged_``)."""
     runs = []
-    run_em = StableLPVRegressor._run_em
+    run_em = LPVEMRuns.run
 
     def counted(self, *args, **kwargs):
         out = run_em(self, *args, **kwargs)
         runs.append(out[0].converged)
         return out
 
-    monkeypatch.setattr(StableLPVRegressor, "_run_em", counted)
+    monkeypatch.setattr(LPVEMRuns, "run", counted)
     lasa = load_lasa(shape, subsample=5)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from lpv_estimators.lpv import estimator as lpv_estimator
+from lpv_estimators.lpv import warp_select
 from lpv_estimators.metrics import dtw_distance
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
@@ -67,4 +67,4 @@ def use_auto_steps(n_steps):
     rest of the run.
     """
     if n_steps is not None:
-        lpv_estimator.AUTO_WARP_STEPS = n_steps
+        warp_select.AUTO_WARP_STEPS = n_steps

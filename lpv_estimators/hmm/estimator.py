@@ -1,8 +1,8 @@
 """HMMLPVSequencer: task sequences of stable LPV subtasks (paper section 3).
 
-A thin estimator over :mod:`lpv_estimators.hmm.passes` (forward / backward / Viterbi in
-log space with the termination variable), :mod:`lpv_estimators.lpv.em` (the LPV-EM
-M-step, reused per subtask with the HMM's responsibilities) and
+A thin estimator over :mod:`lpv_estimators.hmm.em` (Baum-Welch, with the LPV-EM M-step
+reused per subtask with the HMM's responsibilities), :mod:`lpv_estimators.hmm.inference`
+(filtering, smoothing, Viterbi and the likelihood of fitted models) and
 :mod:`lpv_estimators.policy.sequence_rollout` (motion generation, eq. 15-19).
 """
 
@@ -14,35 +14,32 @@ from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from . import passes
 from .._core.base import (
     FittedPolicyMixin, check_hand_over_args, check_rollout_args, keep_state_on_failure,
 )
 from ..policy.rollout import check_step, max_stable_step, raise_if_diverged
 from .._core.em import best_of_restarts
-from .em import BaumWelchSettings, emission_logs, fit_baum_welch, log_start
-from ..lpv.em import (
-    ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings, LPVParams,
-)
+from .em import BaumWelchSettings, fit_baum_welch, log_start
+from .inference import SequenceInferenceMixin
+from ..lpv.em import ATTRACTOR_ESTIMATORS, LYAPUNOV_FORMS, EMSettings
 from ..policy.fitted import MixturePolicy, SequencePolicy
 from ..policy.sequence import DEFAULT_SWITCH_TOL
 from ..policy.sequence_rollout import simulate_sequence
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (
-    check_dynamics_data, check_features, check_sequence_ids, check_states, check_velocities,
-    split_state_alpha,
+    check_dynamics_data, check_sequence_ids, check_states, split_state_alpha,
 )
 
 __all__ = ["HMMLPVSequencer"]
-
 
 
 # ----------------------------------------------------------------------------
 # the estimator
 # ----------------------------------------------------------------------------
 
-class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
+class HMMLPVSequencer(SequenceInferenceMixin, FittedPolicyMixin, RegressorMixin,
+                      BaseEstimator):
     """HMM whose hidden states are stable LPV subtasks (HMM-LPV).
 
     Medina & Billard, CoRL 2017, section 3. Each subtask ``s`` is a stable
@@ -63,67 +60,17 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     termination covariance by maximizing its Bernoulli log-likelihood
     (below).
 
-    Deviations from the paper (section 3.4):
-
-    - The paper solves the joint maximization of the termination and
-      emission parameters with FMINSDP. Here the M-step is split: emissions
-      first (the convex LPV-EM M-step, whose attractor also fixes
-      ``mu_b,s``; its attractor step includes the termination's term of the
-      end events, ``sum_i w_end_i (xi_i - xi*)^T Sigma_b^{-1} (xi_i - xi*)``,
-      which keeps it a QP), then the termination covariance given that mean.
-      The constraint ``P(b=1 | s, xi*_s) = 1`` is imposed exactly by setting
-      ``mu_b,s = xi*_s``, which makes the termination problem concave in the
-      precision (solved by BFGS over a log-Cholesky factor, with a weak
-      Wishart-type prior of weight ``termination_prior`` centred on the
-      initial covariance so it stays bounded). This is a generalized EM
-      step (each block increases its own term), not the joint optimum.
-    - Initialization: ``init_params="speed"`` (the default, ``"auto"``, for
-      both topologies) cuts each demonstration at its hand-overs
-      (:mod:`lpv_estimators.hmm.handovers`): the *slow regions* (minima of the speed of the
-      smoothed velocity) at places that at least half of the demonstrations
-      share, the ``n_subtasks`` (periodic) or ``n_subtasks - 1``
-      (left-to-right) slowest of them; each visit is cut after its sample
-      nearest to where the demonstrations meet, and each piece is labelled by
-      the place it goes to. No sample needs to be at rest (recorded data:
-      any sampling phase, noisy or differentiated velocities, pauses of any
-      length, gaps of a few mm between segments). The first M-steps leave
-      out the slow regions around the cuts and include the termination's
-      end-event term of the pieces' ends (as the Baum-Welch M-step does).
-      Without enough shared slow places it falls back to equal parts.
-      ``"uniform"`` splits each demonstration into ``n_subtasks``
-      equal-length parts (a time-aware alternative to the paper's k-means
-      that respects the order; what ``"speed"`` falls back to);
-      ``"kmeans"`` is the paper's k-means on alpha, its clusters ordered
-      along the demonstrations (on chained LASA data it mixes subtasks that
-      share a region, and periodic fits from it often fail).
-      Within each initial subtask, k-means with ``n_components`` clusters
-      gives the responsibilities of the first LPV-EM M-step. The initial
-      termination covariance is ``0.05**2`` times the covariance of the
-      subtask's states (the paper: the covariance itself, which lets periodic
-      fits hand over well before a stop and settle there; see the user
-      guide's task-sequence page). Restarts (``n_init``) jitter the
-      split points / reseed k-means.
-    - In a left-to-right model the last subtask has no successor: it never
-      terminates, and its termination parameters are kept at their initial
-      values (they are unused).
-    - ``predict``, ``predict_proba`` and ``predict_subtasks`` see only ``X``:
-      their emissions are the alpha-marginals ``P(alpha | s)``, as in the
-      forward filter of eq. 16. Passing the velocities (``y=``) to
-      ``predict_proba`` / ``predict_subtasks`` uses the full emission
-      ``P([alpha; xi_dot] | xi, s)`` of training.
-    - The stabilizing input of eq. 19 is triggered, as in the paper, when the
-      velocity stops approaching ``xi*_curr`` (``l^T xi_dot <= 0``), and
-      also when the motion has stalled away from it
-      (``||xi_dot|| < min_rate ||l||``, ``simulate`` argument, default
-      ``0.1 * eps_corr``): with the paper's trigger alone the
-      filter-weighted mix of two subtasks can have an equilibrium away from
-      the attractor that is approached with ``l^T xi_dot -> 0+``, where
-      rollouts stall short of the last attractor (see the user guide's
-      task-sequence page). ``min_rate=0`` is the paper's rule.
-    - Eq. 19 is implemented as the projection that removes the component of
-      the velocity along ``l = xi*_curr - xi`` (division by ``||l||^2``; the
-      paper prints ``||l||``, which is not dimensionally consistent) before
-      adding ``eps_corr * l``; ``eps_corr`` has units of 1 / time.
+    Deviations from the paper (section 3.4), each with its reason in the
+    task-sequence page (``docs/sequences.rst``, "Deviations from the
+    paper"): the M-step is split
+    (emissions, then the termination precision given ``mu_b,s = xi*_s``: a
+    generalized EM step instead of the joint FMINSDP problem); the
+    initialization cuts the demonstrations at their shared hand-overs
+    (``init_params="speed"``, the default) instead of k-means; the last
+    subtask of a left-to-right model never terminates; ``predict*`` filter
+    on the alpha-marginals unless given ``y``; the stabilizing input of
+    eq. 19 also fires when the motion stalls (``min_rate``) and projects
+    with ``||l||^2``.
 
     Parameters
     ----------
@@ -350,162 +297,6 @@ class HMMLPVSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                                            - scaler.log_jacobian(n_state)),
                              n_iter=best.n_iter, converged=best.converged,
                              solver_info=best.diagnostics.as_dict())
-
-    # ------------------------------------------------------------ inference
-
-    def _params(self):
-        return [LPVParams.from_policy(p) for p in self.policy_.subtasks]
-
-    def _check_X(self, X, sequence_ids):
-        check_is_fitted(self)
-        X = check_features(self, X)
-        _, starts = check_sequence_ids(sequence_ids, X.shape[0])
-        state, alpha = self.policy_.split(X)
-        return state, alpha, starts
-
-    def _log_emissions(self, state, alpha, Y):
-        if Y is None:
-            return passes.neutral_where_unexplained(self.policy_.log_alpha_densities(alpha))
-        return emission_logs(alpha, state, Y, self._params())[0]
-
-    def _sequence_logs(self, state, log_b, starts):
-        log_end, log_stay = self.policy_.termination(state)
-        return passes.sequence_logs(log_b, log_end, log_stay, starts, self.topology)
-
-    def predict(self, X, sequence_ids=None):
-        """Forward-filtered expected velocity (eq. 15-16).
-
-        At sample ``i`` of each sequence, the subtasks' dynamics (eq. 6) are
-        mixed with ``P(s_{i+1} | alpha_1..alpha_i)`` (eq. 16), which uses the
-        samples up to ``i`` only, as a controller would.
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-        sequence_ids : array-like of shape (n_samples,), default=None
-            Demonstration label of each sample (contiguous, in time order);
-            None: one sequence.
-
-        Returns
-        -------
-        velocities : ndarray of shape (n_samples, n_state_) or (n_samples,)
-            Forward-filtered expected velocities; 1-D when the model was
-            fitted on a 1-D ``y``.
-        """
-        state, alpha, starts = self._check_X(X, sequence_ids)
-        logs = self._sequence_logs(state, self._log_emissions(state, alpha, None), starts)
-        h = passes.filtered_weights(log_start(self.startprob_), logs, self.topology)
-        v = np.einsum("is,isj->ij", h, self.policy_.evaluate(state, alpha)[0])
-        return v[:, 0] if self.policy_.output_1d else v
-
-    def predict_proba(self, X, sequence_ids=None, *, y=None):
-        """Posterior subtask probabilities ``P(s_i | whole sequence)``.
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-        sequence_ids : array-like of shape (n_samples,), default=None
-        y : array-like of shape (n_samples, n_state), default=None
-            Velocities; when given, the full emission of training is used,
-            otherwise the alpha-marginal ``P(alpha | s)``.
-
-        Returns
-        -------
-        ndarray of shape (n_samples, n_subtasks)
-        """
-        state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = None if y is None else check_velocities(y, state)
-        logs = self._sequence_logs(state, self._log_emissions(state, alpha, Y), starts)
-        return passes.smoothed_weights(log_start(self.startprob_), logs, self.topology)
-
-    def predict_subtasks(self, X, sequence_ids=None, *, y=None):
-        """Most likely subtask of every sample (Viterbi).
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-        sequence_ids : array-like of shape (n_samples,), default=None
-            Demonstration label of each sample (contiguous, in time order);
-            None: one sequence.
-        y : array-like of shape (n_samples, n_state), default=None
-            Velocities; when given, the full emission of training is used,
-            otherwise the alpha-marginal ``P(alpha | s)``.
-
-        Returns
-        -------
-        ndarray of shape (n_samples,) of int
-        """
-        state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = None if y is None else check_velocities(y, state)
-        logs = self._sequence_logs(state, self._log_emissions(state, alpha, Y), starts)
-        return passes.viterbi_labels(log_start(self.startprob_), logs, self.topology)
-
-    def _sequence_log_likelihood(self, X, y, sequence_ids):
-        state, alpha, starts = self._check_X(X, sequence_ids)
-        Y = check_velocities(y, state)
-        Lb, _, _, a_stay, a_move, _ = self._sequence_logs(
-            state, self._log_emissions(state, alpha, Y), starts)
-        _, ll = passes.forward(log_start(self.startprob_), Lb, a_stay, a_move,
-                               self.topology)
-        return ll, state.shape[0]
-
-    def score(self, X, y, sequence_ids=None, sample_weight=None):
-        """Mean per-sample log-likelihood ``sum_d log P(Xi_d) / n_samples`` (eq. 13).
-
-        Parameters
-        ----------
-        X, y, sequence_ids : as in :meth:`fit`.
-        sample_weight : None
-            Accepted for meta-estimators (``Pipeline.score`` routing); only
-            None is supported, a sequence log-likelihood has no per-sample
-            weighting.
-
-        Returns
-        -------
-        float
-        """
-        if sample_weight is not None:
-            raise ValueError("HMMLPVSequencer.score does not support sample_weight.")
-        ll, n = self._sequence_log_likelihood(X, y, sequence_ids)
-        return float(ll.sum() / n)
-
-    def _n_parameters(self):
-        S, C, n = self.A_.shape[:3]
-        m = self.means_.shape[2]
-        per_subtask = (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
-            + C * n * (n + 1) // 2 + n
-        if self.lyapunov in ("learned", "likelihood"):
-            per_subtask += n * (n + 1) // 2 - 1  # P_s, normalised
-        n_term = S - 1 if self.topology == "left-to-right" else S
-        return S * per_subtask + n_term * n * (n + 1) // 2 + (S - 1)
-
-    def bic(self, X, y, sequence_ids=None):
-        """Bayesian information criterion (lower is better).
-
-        Parameters
-        ----------
-        X, y, sequence_ids : as in :meth:`fit`.
-
-        Returns
-        -------
-        float
-        """
-        ll, n = self._sequence_log_likelihood(X, y, sequence_ids)
-        return float(-2 * ll.sum() + self._n_parameters() * np.log(n))
-
-    def aic(self, X, y, sequence_ids=None):
-        """Akaike information criterion (lower is better).
-
-        Parameters
-        ----------
-        X, y, sequence_ids : as in :meth:`fit`.
-
-        Returns
-        -------
-        float
-        """
-        ll, _ = self._sequence_log_likelihood(X, y, sequence_ids)
-        return float(-2 * ll.sum() + 2 * self._n_parameters())
 
     # ------------------------------------------------------------ rollouts
 

@@ -1,44 +1,34 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
-import functools
-import warnings
-from dataclasses import dataclass, replace
 from numbers import Integral, Real
 
 import numpy as np
-from scipy.special import logsumexp
 from sklearn.base import BaseEstimator, RegressorMixin, _fit_context
-from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted
 
 from .._core.base import (
     MixtureDynamicsMixin, drop_stationary, keep_state_on_failure, lyapunov_form_for,
     warn_if_underdetermined,
 )
-from .._core.em import best_of_restarts, kmeans_labels, warn_about_run
 from .em import (
-    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, e_step,
-    fit_lpv_em, initial_attractor, log_joint,
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, e_step,
 )
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (
-    check_attractor, check_dynamics_data, check_sequence_ids, check_velocities, split_state_alpha,
+    check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
 )
-from ..policy.warp import TranslationWarp
-from .warp_fit import fit_translation_warp, monotone_targets, sequence_bounds
-from .warp_select import (  # noqa: F401  (the AUTO_* constants: also this module's names)
-    AUTO_HELDOUT_FOLDS, AUTO_HELDOUT_RATIO, AUTO_JOINT_ROUNDS, AUTO_MAX_STATE_DIM,
-    AUTO_MAX_VELOCITY_RATIO, AUTO_MIN_DEMO_SAMPLES, AUTO_MIN_PATH_AGREEMENT,
-    AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS, AUTO_WARP_SLOPES, AUTO_WARP_STEPS, choose_warp,
-    posterior, search_skipped,
-)
+from .likelihood import LPVLikelihoodMixin
+from .runs import FitData, LPVEMRuns
+from .warp_fit import sequence_bounds
+from .warp_select import search_warps
 from ..policy.warped import WarpedPolicy
 
 __all__ = ["StableLPVRegressor"]
 
-class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
+
+class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixin,
+                         BaseEstimator):
     """Stable Gaussian-mixture LPV dynamical system learned by LPV-EM.
 
     Learns ``xi_dot = -sum_c h_c(alpha) A_c (xi - xi*)`` with
@@ -62,26 +52,20 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         ``"learned"``: ``V = (xi - xi*)^T P (xi - xi*)`` with a symmetric
         ``P >= I`` (``lambda_min(P) = 1``) learned in every M-step at the
         current attractor, by a convex problem that asks ``V`` to decrease
-        along as much of the demonstrated paths as possible (see the user
-        guide); the inverse-dynamics and forward steps are then solved under
-        ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``.
-        Rollouts can then follow curved demonstrations, which the identity
-        form cannot (see the results page, "Learned quadratic Lyapunov
-        function"). ``"likelihood"``: the same ``P`` to start with, then
-        moved at every forward M-step by a line-searched step that makes the
-        constrained local systems fit the data better (never worse: EM stays
-        monotone), until the constraints cost less than 0.1% of the
-        velocities' variance. Descent of the demonstrations does not
-        determine ``P`` from 3-D on; the refinement lets the local systems
-        reach what unconstrained ones fit under the same gates, and brings
-        more rollouts of real robot demonstrations home; on the 2-D LASA
-        shapes it fits velocities better but its rollouts are not closer
-        (the user guide's "The likelihood refinement"). ``"identity"``: ``P = I``, the
-        paper's ``A_c + A_c^T >= eps I``; the Euclidean distance to the goal
-        then shrinks monotonically along every trajectory, so rollouts cut
-        inside curved shapes. With fewer samples than ``P`` has entries
-        (``n_state (n_state + 1) / 2``) a learned ``P`` is not determined by
-        the data: such a fit keeps ``P = I`` and warns.
+        along as much of the demonstrated paths as possible; the
+        inverse-dynamics and forward steps are then solved under
+        ``B_c^T P + P B_c >= eps_inv P`` and ``A_c^T P + P A_c >= eps P``, so
+        rollouts can follow curved demonstrations. ``"likelihood"``: the same
+        ``P`` to start with, then moved at every forward M-step by a
+        line-searched step that makes the constrained local systems fit the
+        data better (never worse: EM stays monotone); from 3-D on, where
+        descent alone does not determine ``P``. ``"identity"``: ``P = I``,
+        the paper's ``A_c + A_c^T >= eps I``: the Euclidean distance to the
+        goal shrinks along every trajectory, so rollouts cut inside curved
+        shapes. With fewer samples than ``P`` has entries a learned ``P`` is
+        not determined by the data: such a fit keeps ``P = I`` and warns.
+        The user guide's "The learned Lyapunov function" and "The likelihood
+        refinement" say how each is solved.
     eps : float, default=0.05
         Stability margin: the smallest eigenvalue of ``A_c^T P + P A_c``
         relative to ``P`` (of ``A_c + A_c^T`` for the identity form; the decay
@@ -109,9 +93,7 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         attractor so every step stays the convex eq. 12. ``"likelihood"``:
         eq. 12 once, then exact coordinate ascent of the forward likelihood.
         Once an inverse step moves the attractor by less than 1e-3 position
-        scales, the attractor is kept for the remaining iterations (the
-        inverse QP is skipped, which shortens the fit without changing its
-        accuracy).
+        scales, the attractor is kept (the inverse QP is skipped).
     attractor_init : {"sink", "mean"}, default="sink"
         Initial attractor. ``"mean"``: the mean state (the paper).
         ``"sink"``: the sample where the demonstrations end, i.e. whose
@@ -122,43 +104,20 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         which no quadratic ``V`` in ``x`` can follow. ``Phi`` is a
         composition of locally weighted translations, each kept inside its
         invertibility bound; the LPV system is fitted on
-        ``(Phi(x), J_Phi(x) x_dot)`` and the policy is
-        ``x_dot = J_Phi(x)^{-1} f(Phi(x))``, certified by
-        ``V(x) = (Phi(x) - z*)^T P (Phi(x) - z*)`` (see the user guide).
-        ``Phi`` moves every demonstrated sample along its ray from the
-        initial attractor to the smallest distance profile that approaches
-        the goal all the way (nothing moves where a demonstration already
-        approaches), fitted greedily, one step at a time. None: no warp
-        (``Phi`` the identity: the plain LPV system). ``"auto"``: no warp and warps of
-        at most ``AUTO_WARP_STEPS = 24`` steps for two target slopes are
-        fitted; the better of the two warps then has all its steps refitted
-        together (``AUTO_JOINT_ROUNDS = 1`` round: the policy's velocities
-        matched through the warp by Gauss-Newton with the latent system
-        fixed, then LPV-EM under the result; :mod:`~lpv_estimators.lpv.warp_joint`),
-        and the model whose rollouts from the demonstrations' starts follow
-        them best is kept (of those whose velocities on the samples err by
-        at most ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times the plain fit's);
-        then, in up to ``AUTO_REFINE_ROUNDS = 3`` rounds of at most
-        ``AUTO_REFINE_STEPS = 12`` steps, the kept warp is extended by steps
-        that bring the demonstrations onto the kept system's own flow; a
-        round is kept when it lowers the rollout error, with the kept system
-        or with LPV-EM refitted under the extended warp (from the kept
-        system's responsibilities), whichever follows better
-        (``warp_rollout_errors_``; the latent attractor moves with the added
-        steps, so ``x*`` stays where it was). Unless its training rollouts
-        err less than half as much as without a warp
-        (``AUTO_HELDOUT_RATIO``), a warp so chosen is kept only if the way it
-        was made, repeated without some demonstrations, follows those
-        demonstrations better than no warp (``warp_heldout_errors_``;
-        choosing on the training rollouts alone can prefer a warp that does
-        not generalize); a jointly fitted warp whose greedy start does
-        better held out gives way to that start. Where there is nothing to
-        choose by (external scheduling parameters, recordings too short for
-        rollouts) or nothing to warp (demonstrations that approach the goal
-        already), the identity warp is kept and ``warp_skipped_`` says why.
-        An int: a warp of at most that many steps, always kept (0 is the
-        identity warp); with external scheduling, the slope-0.05 greedy warp.
-        None is the paper's model. Requires the
+        ``(Phi(x), J_Phi(x) x_dot)``, the policy is
+        ``x_dot = J_Phi(x)^{-1} f(Phi(x))`` and it is certified by
+        ``V(x) = (Phi(x) - z*)^T P (Phi(x) - z*)``. None: no warp, the
+        paper's model. ``"auto"``: no warp and greedy warps of at most
+        ``AUTO_WARP_STEPS = 24`` steps towards two target slopes, the better
+        one refitted jointly and refined in rounds; the candidate whose
+        rollouts from the demonstrations' starts follow them best is kept
+        (among those whose velocities fit nearly as well as no warp's), and a
+        warp only if the way it was made also follows held-out demonstrations
+        better than no warp. Where there is nothing to choose by or to warp,
+        the identity warp is kept and ``warp_skipped_`` says why. An int: a
+        greedy warp of at most that many steps, always kept. The user guide's
+        "Warped policies" section has every step and constant
+        (:mod:`~lpv_estimators.lpv.warp_select`). Requires the
         demonstrations' order: pass ``sequence_ids`` (without them a new
         demonstration is assumed wherever consecutive samples jump by more
         than 20 median steps).
@@ -212,33 +171,21 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Only with ``warp`` set: ``z* = Phi(attractor_)``.
     warp_rollout_errors_ : ndarray of shape (1 + n_greedy + 2 * n_rounds,)
         Only with ``warp="auto"`` (quasi-LPV): the mean DTW (dimensionless)
-        of the training rollouts without a warp, with the greedy warps (the
-        two slopes', less one that moves no sample),
-        then of the joint round's two candidates (the latent system under
-        the jointly fitted warp, LPV-EM refitted under it; absent where the
-        joint fit gained nothing) and of every refinement round's two; the
-        smallest of those whose velocities fit (``warp_velocity_errors_``)
-        is the model's, unless held-out demonstrations reject it
-        (``warp_heldout_errors_``). Not set when the search was skipped
-        (``warp_skipped_``).
+        of the training rollouts of every candidate: no warp, the greedy
+        warps, then two per joint or refinement round (the kept latent system
+        under the new warp, LPV-EM refitted under it). Not set when the
+        search was skipped (``warp_skipped_``).
     warp_velocity_errors_ : ndarray of the shape of ``warp_rollout_errors_``
-        Set with it: the RMS velocity error (dimensionless) of each
-        candidate on the training samples; a candidate above
-        ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times the first's (no warp) is
-        not kept, however its rollouts follow (a warp fitted to noise).
+        The RMS velocity error (dimensionless) of each candidate on the
+        training samples; one above ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times
+        no warp's is not kept, however its rollouts follow.
     warp_heldout_errors_ : ndarray of shape (2,) or (3,), or None
-        Set with ``warp_rollout_errors_``: where the training rollouts chose
-        a warp (by less than ``AUTO_HELDOUT_RATIO``), the mean DTW
-        (dimensionless) of rollouts on held-out demonstrations of LPV-EM
-        fitted on the others (``AUTO_HELDOUT_FOLDS = 3`` folds) without a
-        warp, under the greedy warp of the chosen warp's slope refitted on
-        them, and (where the chosen warp was fitted jointly) after a joint
-        round; the warp is kept only where one of its errors is the lower.
-        None where the training rollouts chose no warp or a warp by more
-        than that margin, or (the training choice kept) with a single
-        demonstration or folds too small to fit, or where the chosen warp
-        was refinement steps on no warp (which the folds cannot repeat:
-        no warp is kept).
+        Where the training rollouts chose a warp by less than
+        ``AUTO_HELDOUT_RATIO``: the mean held-out rollout DTW
+        (``AUTO_HELDOUT_FOLDS = 3`` folds of demonstrations) without a warp,
+        under the greedy warp remade on the other folds, and after a joint
+        round where the chosen warp had one; the warp is kept only where one
+        of its errors is the lower. None where no check ran.
     warp_skipped_ : str or None
         Only with ``warp="auto"``: None when the warps were searched;
         otherwise why not (every demonstration shorter than
@@ -384,11 +331,11 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
 
     def _fit(self, X, y, sequence_ids, previous):
         data = self._fit_data(X, y, sequence_ids)
-        fits, choice, info = self._fit_candidates(data, _Restarts(self, data, previous))
+        fits, choice, info = search_warps(self.warp, data, LPVEMRuns(self, data, previous))
         return self._publish_fit(data, fits, choice, info)
 
     def _fit_data(self, X, y, sequence_ids):
-        """The checked data, dimensionless, and LPV-EM's settings (a :class:`_FitData`)."""
+        """The checked data, dimensionless, and LPV-EM's settings (a :class:`~.runs.FitData`)."""
         check_solver(self.solver)
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
         check_sequence_ids(sequence_ids, X.shape[0])
@@ -415,49 +362,8 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             demo_ends=None if sequence_ids is None else starts[1:] - 1,
         )
         bounds = [(a, b) for a, b in sequence_bounds(sequence_ids, z) if b - a >= 2]
-        return _FitData(n_features=X.shape[1], y_1d=y_1d, scaler=scaler, z=z, u=u, a=a,
-                        settings=settings, bounds=bounds)
-
-    def _fit_candidates(self, data, initial):
-        """LPV-EM under every warp ``warp`` asks for; ``(fits, choice, info)``.
-
-        ``fits`` are ``(best, warp)``, ``choice`` the index kept and ``info``
-        the ``warp_*`` attributes of ``warp="auto"`` (:mod:`.warp_select`).
-        """
-        z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
-        n_state = z.shape[1]
-        candidates, info = [None], {}
-        skipped = search_skipped(self.warp, data.quasi, bounds, z, u)
-        if skipped is not None:
-            candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
-        elif self.warp == "auto" and data.quasi:
-            goal = initial_attractor(z, u, settings)
-            greedy = [(slope, self._fit_warp(z, bounds, goal, slope))
-                      for slope in AUTO_WARP_SLOPES]
-            # a greedy warp that moves no sample is the identity, fitted already
-            greedy = [(slope, warp) for slope, warp in greedy if warp.n_steps]
-            slopes = [slope for slope, _ in greedy]
-            candidates = [TranslationWarp.identity(n_state)] + [warp for _, warp in greedy]
-            info["warp_skipped"] = None if greedy else (
-                "no warp searched: the demonstrations approach the goal already (no greedy "
-                "warp of AUTO_WARP_SLOPES moves a sample)")
-        elif self.warp is not None:
-            candidates = [self._fit_warp(z, bounds, initial_attractor(z, u, settings),
-                                         AUTO_WARP_SLOPES[0])]
-        # "auto" compares several runs (see warp_select): they do not warn, the kept one does
-        search = len(candidates) > 1
-        run_em = functools.partial(self._run_em, warn=not search)
-        fits = [run_em(z, u, a, warp, settings, initial) for warp in candidates]
-        choice = 0
-        if search:
-            fits, choice, selected = choose_warp(
-                fits, slopes, z, u, a, bounds, settings, run_em,
-                self._initial_responsibilities,
-                self.random_state, self.n_components,
-                lambda state, demos, slope: self._fit_warp(state, demos, goal, slope))
-            info.update(selected)
-            warn_about_run(fits[choice][0], "LPV-EM")
-        return fits, choice, info
+        return FitData(n_features=X.shape[1], y_1d=y_1d, scaler=scaler, z=z, u=u, a=a,
+                       settings=settings, bounds=bounds)
 
     def _publish_fit(self, data, fits, choice, info):
         """The kept fit as a policy in data units, certified and published."""
@@ -491,126 +397,6 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             n_iter=best.n_iter, converged=best.converged,
             solver_info=best.diagnostics.as_dict(), **info)
 
-    def _initial_responsibilities(self, alpha, rng):
-        n, C = alpha.shape[0], self.n_components
-        if self.init_params == "kmeans":
-            labels = kmeans_labels(alpha, C, rng)
-            resp = np.zeros((n, C))
-            resp[np.arange(n), labels] = 1.0
-        else:
-            resp = rng.uniform(size=(n, C))
-            resp /= resp.sum(axis=1, keepdims=True)
-        return resp
-
-    def _fit_warp(self, state, bounds, goal, slope):
-        """``Phi`` (dimensionless units) towards the monotone targets around ``goal``."""
-        targets = monotone_targets(state, bounds, goal, slope)
-        n_steps = AUTO_WARP_STEPS if self.warp == "auto" else int(self.warp)
-        return fit_translation_warp(state, targets, n_steps)
-
-    def _run_em(self, z, u, a, warp, settings, initial, warn=True):
-        """LPV-EM on the data, warped by ``warp`` (None: as they are); ``(best, warp)``.
-
-        ``initial(a, z, u)`` gives the restarts' initial responsibilities;
-        ``warn``: :func:`~lpv_estimators._core.em.warn_about_run`'s
-        ConvergenceWarnings about the best run.
-        """
-        if warp is not None:
-            quasi = a is z
-            z, u = warp.push_forward(z, u)
-            a = z if quasi else a
-            if settings.fixed_attractor is not None:
-                settings = replace(settings, fixed_attractor=warp.transform(
-                    settings.fixed_attractor[None])[0])
-        inits = initial(a, z, u)
-        best = best_of_restarts(
-            fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
-            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose, warn=warn,
-        )
-        return best, warp
-
-    def _warm_responsibilities(self, alpha, state, velocity, previous, scaler):
-        """Responsibilities of the previous model's (latent) system, dimensionless data."""
-        latent = getattr(previous, "latent", previous)
-        params = scaler.from_data_units(LPVParams.from_policy(latent))
-        return posterior(alpha, state, velocity, params)
-
-    def _params(self):
-        return LPVParams.from_policy(getattr(self.policy_, "latent", self.policy_))
-
-    def _dynamics_data(self, X, y):
-        check_is_fitted(self)
-        state, alpha = self._state_alpha(X)
-        return state, alpha, check_velocities(y, state)
-
-    def score_samples(self, X, y):
-        """Log-likelihood ``log P([alpha; xi_dot] | xi)`` of each sample (eq. 3).
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-            States (first ``n_state_`` columns) and scheduling parameters.
-        y : array-like of shape (n_samples, n_state) or (n_samples,)
-            Velocities.
-
-        Returns
-        -------
-        ndarray of shape (n_samples,)
-        """
-        state, alpha, Y = self._dynamics_data(X, y)
-        policy = self.policy_
-        if not hasattr(policy, "warp"):
-            return logsumexp(log_joint(alpha, state, Y, self._params()), axis=1)
-        # densities of (alpha, x_dot) from those of the latent (alpha, J x_dot)
-        z, u = policy.push_forward(state, Y)
-        log_det = policy.log_abs_det_jacobian(state)
-        latent = logsumexp(log_joint(policy.latent_alpha(alpha), z, u, self._params()), axis=1)
-        return latent + log_det * (2 if policy.is_quasi_lpv else 1)
-
-    def _n_parameters(self):
-        C, n = self.A_.shape[:2]
-        m = self.means_.shape[1]
-        learned = 0 if self.attractor is not None else n
-        learned_p = n * (n + 1) // 2 - 1 if getattr(
-            self, "_lyapunov_form", self.lyapunov) in ("learned", "likelihood") else 0
-        warp = getattr(self.policy_, "warp", None)
-        warp_steps = 0 if warp is None else warp.n_steps * (2 * n + 1)
-        return (C - 1) + C * m + C * m * (m + 1) // 2 + C * n * n \
-            + C * n * (n + 1) // 2 + learned + learned_p + warp_steps
-
-    def bic(self, X, y):
-        """Bayesian information criterion (lower is better).
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-            States (first ``n_state_`` columns) and scheduling parameters.
-        y : array-like of shape (n_samples, n_state) or (n_samples,)
-            Velocities.
-
-        Returns
-        -------
-        float
-        """
-        ll = self.score_samples(X, y)
-        return -2 * ll.sum() + self._n_parameters() * np.log(len(ll))
-
-    def aic(self, X, y):
-        """Akaike information criterion (lower is better).
-
-        Parameters
-        ----------
-        X : array-like of shape (n_samples, n_features)
-            States (first ``n_state_`` columns) and scheduling parameters.
-        y : array-like of shape (n_samples, n_state) or (n_samples,)
-            Velocities.
-
-        Returns
-        -------
-        float
-        """
-        return -2 * self.score_samples(X, y).sum() + 2 * self._n_parameters()
-
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.target_tags.multi_output = True
@@ -619,51 +405,3 @@ class StableLPVRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # represented; generic regression targets score poorly by design.
         tags.regressor_tags.poor_score = True
         return tags
-
-
-@dataclass(frozen=True, eq=False)
-class _FitData:
-    """What a fit of :class:`StableLPVRegressor` works on, in dimensionless units."""
-
-    n_features: int        # columns of X
-    y_1d: bool             # fitted on a 1-D target
-    scaler: Standardizer   # the units: data <-> dimensionless
-    z: np.ndarray          # states
-    u: np.ndarray          # velocities
-    a: np.ndarray          # scheduling parameters (``z`` itself when quasi-LPV)
-    settings: EMSettings
-    bounds: list           # ``(start, stop)`` rows of every demonstration of 2+ samples
-
-    @property
-    def quasi(self):
-        """The scheduling parameters are the state (quasi-LPV)."""
-        return self.scaler.quasi
-
-
-class _Restarts:
-    """The initial responsibilities of an LPV-EM run's restarts: ``(a, z, u) -> list``.
-
-    The same for every candidate warp (the same seeds for an int
-    ``random_state``): each warp's EM is the plain EM on its latent data. With
-    ``warm_start`` and a previous model of the same sizes, one restart from
-    the previous model's responsibilities.
-    """
-
-    def __init__(self, estimator, data, previous):
-        warm = estimator.warm_start and previous is not None
-        if warm and (previous.n_components != estimator.n_components
-                     or previous.n_state != data.z.shape[1]
-                     or previous.means.shape[1] != data.a.shape[1]):
-            warnings.warn(
-                "warm_start=True but n_components or the data's dimensions changed since "
-                "the last fit: fitting from a new initialization.", UserWarning)
-            warm = False
-        self.estimator, self.scaler = estimator, data.scaler
-        self.previous = previous if warm else None
-
-    def __call__(self, a, z, u):
-        estimator = self.estimator
-        if self.previous is not None:
-            return [estimator._warm_responsibilities(a, z, u, self.previous, self.scaler)]
-        rng = check_random_state(estimator.random_state)
-        return [estimator._initial_responsibilities(a, rng) for _ in range(estimator.n_init)]

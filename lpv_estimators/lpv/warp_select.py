@@ -6,30 +6,32 @@ as no warp's, the one whose rollouts from the demonstrations' starts follow
 them best is kept and refined in rounds (:func:`choose_warp`); a warp so
 chosen is kept only if it also follows held-out demonstrations better than
 no warp (:func:`held_out_errors`). Where there is nothing to choose by or
-to warp, nothing is searched (:func:`search_skipped`). The estimator hands in its
-LPV-EM run (``run_em``) and its initialization, so this module holds the
-choice and nothing else.
+to warp, nothing is searched (:func:`search_skipped`). The estimator calls
+:func:`search_warps` once; every LPV-EM run of the search goes through the
+estimator's :class:`~lpv_estimators.lpv.runs.LPVEMRuns`.
 """
 
 from dataclasses import replace
 
 import numpy as np
-from scipy.special import logsumexp
-from sklearn.utils import check_random_state
 
-from .em import log_joint
+from .._core.em import warn_about_run
+from .em import initial_attractor
 from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import velocity as mixture_velocity
 from ..policy.warp import TranslationWarp
-from .warp_fit import path_agreement, refine_warp, rollout_errors
+from .runs import FromParams
+from .warp_fit import (
+    fit_translation_warp, monotone_targets, path_agreement, refine_warp, rollout_errors,
+)
 from .warp_joint import optimize_warp
 
 __all__ = [
     "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MAX_STATE_DIM",
     "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES", "AUTO_MIN_PATH_AGREEMENT",
     "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
-    "choose_warp", "held_out_errors", "joint_warp", "posterior", "search_skipped",
-    "velocity_error",
+    "choose_warp", "greedy_warp", "held_out_errors", "joint_warp", "search_skipped",
+    "search_warps", "velocity_error",
 ]
 
 #: warp steps of ``warp="auto"``
@@ -62,26 +64,82 @@ AUTO_MAX_STATE_DIM = 3
 AUTO_MIN_PATH_AGREEMENT = 0.5
 
 
-def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_responsibilities,
-                seed, n_components, greedy_warp):
+def search_warps(warp, data, runs):
+    """LPV-EM under every warp ``warp`` asks for; ``(fits, choice, info)``.
+
+    Parameters
+    ----------
+    warp : None, "auto" or int
+        The estimator's ``warp``.
+    data : FitData
+    runs : LPVEMRuns
+        The estimator's LPV-EM runs.
+
+    Returns
+    -------
+    fits : list of (EMResult, TranslationWarp or None)
+        Every candidate fitted.
+    choice : int
+        The index of the one kept.
+    info : dict
+        The ``warp_*`` attributes of ``warp="auto"``.
+    """
+    z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
+    n_state = z.shape[1]
+    candidates, info = [None], {}
+    skipped = search_skipped(warp, data.quasi, bounds, z, u)
+    if skipped is not None:
+        candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
+    elif warp == "auto" and data.quasi:
+        goal = initial_attractor(z, u, settings)
+        greedy = [(slope, greedy_warp(z, bounds, goal, slope)) for slope in AUTO_WARP_SLOPES]
+        # a greedy warp that moves no sample is the identity, fitted already
+        greedy = [(slope, w) for slope, w in greedy if w.n_steps]
+        slopes = [slope for slope, _ in greedy]
+        candidates = [TranslationWarp.identity(n_state)] + [w for _, w in greedy]
+        info["warp_skipped"] = None if greedy else (
+            "no warp searched: the demonstrations approach the goal already (no greedy "
+            "warp of AUTO_WARP_SLOPES moves a sample)")
+    elif warp is not None:
+        candidates = [greedy_warp(z, bounds, initial_attractor(z, u, settings),
+                                  AUTO_WARP_SLOPES[0], int(warp))]
+    # "auto" compares several runs: they do not warn, the kept one does
+    search = len(candidates) > 1
+    fits = [runs.run(z, u, a, w, settings, warn=not search) for w in candidates]
+    choice = 0
+    if search:
+        fits, choice, selected = choose_warp(fits, slopes, data, runs, goal)
+        info.update(selected)
+        warn_about_run(fits[choice][0], "LPV-EM")
+    return fits, choice, info
+
+
+def greedy_warp(state, bounds, goal, slope, n_steps=None):
+    """``Phi`` (dimensionless) of at most ``n_steps`` steps (None: ``AUTO_WARP_STEPS``,
+    read at every call) towards the monotone targets of ``slope`` around ``goal``."""
+    targets = monotone_targets(state, bounds, goal, slope)
+    return fit_translation_warp(state, targets, AUTO_WARP_STEPS if n_steps is None else n_steps)
+
+
+def choose_warp(fits, slopes, data, runs, goal):
     """The candidate ``warp="auto"`` keeps: joint and refinement rounds, then the held-out check.
 
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
-    the greedy warps ``greedy_warp(state, bounds, slope)`` of ``slopes``
-    (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample), each
-    fitted by ``run_em(z, u, a, warp, settings, initial)``. Returns
+    the greedy warps ``greedy_warp(state, bounds, goal, slope)`` of
+    ``slopes`` (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample),
+    each fitted by ``runs.run`` on ``data``. Returns
     ``(fits, choice, info)``: the candidates with the joint rounds' and
     refinement rounds' two each (the kept system under
     the new warp, LPV-EM refitted under it), the index kept, and
     ``warp_rollout_errors`` / ``warp_heldout_errors`` for the estimator's
     attributes.
     """
+    z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
     errors = [rollout_errors(best.params, warp, z, u, bounds) for best, warp in fits]
     # how each candidate was made: (its greedy warp's slope, joint rounds); the
     # held-out check makes it again on the training folds
     recipes = [(None, 0)] + [(slope, 0) for slope in slopes]
-    fits, errors, recipes = _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds,
-                                          run_em)
+    fits, errors, recipes = _joint_rounds(fits, errors, recipes, data, runs)
     velocity = [velocity_error(fit.params, w, z, u) for fit, w in fits]
     choice = _kept(errors, velocity)
     # then steps that bring the demonstrations onto the kept system's flow
@@ -97,7 +155,7 @@ def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_respons
         warp, params, kept_errors = refined
         # LPV-EM refitted from the kept system's responsibilities (its own
         # local optimum under the new warp, in a few iterations)
-        refit = run_em(z, u, a, warp, settings, lambda a, z, u: [posterior(a, z, u, params)])
+        refit = runs.run(z, u, a, warp, settings, FromParams(params), warn=False)
         fits = fits + [(replace(best, params=params), warp), refit]
         errors += [kept_errors, rollout_errors(refit[0].params, warp, z, u, bounds)]
         velocity += [velocity_error(fit.params, w, z, u) for fit, w in fits[-2:]]
@@ -118,8 +176,7 @@ def choose_warp(fits, slopes, z, u, a, bounds, settings, run_em, initial_respons
             # could only compare no warp with itself; the refinement is not repeated
             return fits, 0, info
         checked = [(None, 0), (slope, 0)] + ([(slope, joint_rounds)] if joint_rounds else [])
-        held_out = held_out_errors(checked, z, u, bounds, settings, run_em,
-                                   initial_responsibilities, seed, n_components, greedy_warp)
+        held_out = held_out_errors(checked, data, runs, goal)
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
@@ -149,7 +206,7 @@ def velocity_error(params, warp, state, velocity):
     return float(np.sqrt(np.mean(np.sum((predicted - velocity) ** 2, axis=1))))
 
 
-def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
+def _joint_rounds(fits, errors, recipes, data, runs):
     """The candidates, errors and recipes with ``AUTO_JOINT_ROUNDS`` rounds' two each.
 
     From the greedy candidate (not the identity) whose rollouts follow the
@@ -160,6 +217,7 @@ def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
     """
     if len(fits) < 2:
         return fits, errors, recipes
+    z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
     k = 1 + int(np.argmin([np.mean(e) for e in errors[1:]]))
     (best, warp), (slope, _) = fits[k], recipes[k]
     for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
@@ -167,7 +225,7 @@ def _joint_rounds(fits, errors, recipes, z, u, a, settings, bounds, run_em):
         if made is None:
             break
         joint, params = made
-        refit = run_em(z, u, a, joint, settings, lambda a, z, u: [posterior(a, z, u, params)])
+        refit = runs.run(z, u, a, joint, settings, FromParams(params), warn=False)
         fits = fits + [(replace(best, params=params), joint), refit]
         errors = errors + [rollout_errors(params, joint, z, u, bounds),
                            rollout_errors(refit[0].params, joint, z, u, bounds)]
@@ -192,8 +250,7 @@ def joint_warp(params, warp, z, u):
     return joint, replace(params, attractor=joint.transform(x_star)[0])
 
 
-def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibilities,
-                    seed, n_components, greedy_warp):
+def held_out_errors(recipes, data, runs, goal):
     """Mean rollout error on held-out demonstrations of each way of making a warp.
 
     A recipe with joint rounds must follow the one without them of the same
@@ -202,14 +259,15 @@ def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibil
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
     made again from the other folds alone: none (slope None), or the
-    greedy warp of that slope (``greedy_warp``), and LPV-EM is fitted under
-    it (one k-means start); where the recipe had joint rounds, one joint
+    greedy warp of that slope around ``goal`` (:func:`greedy_warp`), and
+    LPV-EM is fitted under it (one start, :meth:`~.runs.LPVEMRuns.one_start`); where the recipe had joint rounds, one joint
     round follows (the warp refitted under that system, then LPV-EM under
     the result). The rollouts are compared with each held-out
     demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
     None when there are fewer than two demonstrations, or a fold leaves
     too few samples to fit (quasi-LPV data, dimensionless units).
     """
+    z, u, settings, bounds = data.z, data.u, data.settings, data.bounds
     if len(bounds) < 2:
         return None
     fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
@@ -218,15 +276,11 @@ def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibil
         train = [b for b, f in zip(bounds, fold) if f != k]
         test = [b for b, f in zip(bounds, fold) if f == k]
         z_train, u_train, train_bounds = _gather(z, u, train)
-        if len(z_train) < max(2 * n_components, 10):
+        if len(z_train) < max(2 * runs.n_components, 10):
             return None
         z_test, u_test, test_bounds = _gather(z, u, test)
         ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
         sub = replace(settings, demo_ends=ends - 1 if len(ends) else None)
-
-        def initial(a, z, u):
-            return [initial_responsibilities(a, check_random_state(seed))]
-
         made = {}
         for j, (slope, joint_rounds) in enumerate(recipes):
             if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
@@ -234,13 +288,14 @@ def held_out_errors(recipes, z, u, bounds, settings, run_em, initial_responsibil
                 fitted = joint_warp(best.params, warp, z_train, u_train)
                 if fitted is not None:  # and LPV-EM under it
                     params = best.params
-                    best, warp = run_em(z_train, u_train, z_train, fitted[0], sub,
-                                        lambda a, z, u: [posterior(a, z, u, params)])
+                    best, warp = runs.run(z_train, u_train, z_train, fitted[0], sub,
+                                          FromParams(params), warn=False)
             else:
                 warp = (TranslationWarp.identity(z.shape[1]) if slope is None
-                        else greedy_warp(z_train, train_bounds, slope))
+                        else greedy_warp(z_train, train_bounds, goal, slope))
                 # quasi-LPV: the scheduling parameters are the state itself
-                best, warp = made[slope] = run_em(z_train, u_train, z_train, warp, sub, initial)
+                best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
+                                                    runs.one_start, warn=False)
             totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
     return totals / len(bounds)
 
@@ -250,12 +305,6 @@ def _gather(z, u, bounds):
     edges = np.concatenate([[0], np.cumsum([b - a for a, b in bounds])])
     rows = np.concatenate([np.arange(a, b) for a, b in bounds])
     return z[rows], u[rows], list(zip(edges[:-1], edges[1:]))
-
-
-def posterior(alpha, state, velocity, params):
-    """The responsibilities of LPV parameters ``params`` for the samples (dimensionless)."""
-    log_p = log_joint(alpha, state, velocity, params)
-    return np.exp(log_p - logsumexp(log_p, axis=1, keepdims=True))
 
 
 def search_skipped(warp, quasi, bounds, state, velocity):
