@@ -124,7 +124,7 @@ def _sci(x):
 def test_the_export_page_states_the_readers_limits_and_tolerances():
     """The limits table and the tolerances of docs/export.rst are the reader's constants."""
     from lpv_estimators import export, policy
-    from lpv_estimators.policy import json_values, schema
+    from lpv_estimators.policy import json_values, schema, schema_blocks
 
     text = (ROOT / "docs" / "export.rst").read_text(encoding="utf-8")
     for name in ("MAX_STATE", "MAX_ALPHA", "MAX_FEATURES", "MAX_COMPONENTS", "MAX_SUBTASKS",
@@ -136,7 +136,7 @@ def test_the_export_page_states_the_readers_limits_and_tolerances():
     assert export.MAX_BYTES == 64 * 2**20
     for phrase in (f"summing to 1 to ``{_sci(json_values._SUM_TOL)}``",
                    f"symmetric (to ``{_sci(json_values._SYM_TOL)}`` relative)",
-                   f"condition number above ``{_sci(schema._MAX_CONDITION)}``",
+                   f"condition number above ``{_sci(schema_blocks._MAX_CONDITION)}``",
                    f"(eq. 21, to ``{_sci(schema.EQ_TOL)}`` relative)",
                    f"(more than ``{_sci(schema.ROUNDING)}`` of the largest eigenvalue"):
         assert phrase in " ".join(text.split()), phrase

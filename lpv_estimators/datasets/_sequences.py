@@ -165,17 +165,7 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
     >>> bool(abs(float(rec.time[1] - rec.time[0]) - 0.01) < 1e-9)
     True
     """
-    if isinstance(shapes, str) or len(shapes) < 1:
-        raise ValueError("shapes must be a non-empty sequence of LASA shape names.")
-    names = lasa_shape_names("single")
-    for name in shapes:
-        if name not in names:
-            raise ValueError(f"Unknown LASA shape {name!r}; valid names are {names}.")
-    for value, label in ((subsample, "subsample"), (n_cycles, "n_cycles")):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-            raise ValueError(f"{label} must be a positive int, got {value!r}.")
-    if not (np.isfinite(segment_length) and segment_length > 0):
-        raise ValueError(f"segment_length must be positive, got {segment_length!r}.")
+    _check_chain(shapes, subsample, n_cycles, segment_length)
     recording = _check_recording(subsample, keep_end, phase, rate, position_noise,
                                  velocity_noise, velocities)
     pause = _check_range(pause, "pause", 10.0)
@@ -190,7 +180,7 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
     # one common map per shape for the first segment (varied starts)
     first_pos = raw[0][0]
     mean_start = np.mean([p[0, 0] + 1j * p[0, 1] for p in first_pos])
-    a0, b0 = _similarity(mean_start, 0j, start_point, targets[0])
+    a0 = _similarity(mean_start, 0j, start_point, targets[0])[0]
     as_before = recording.is_default() and pause == (0.0, 0.0) and gap == (0.0, 0.0)
     X, V, ids, labels, times = [], [], [], [], []
     for d in range(n_demos):
@@ -203,34 +193,18 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
                 j = pairing[r][k][d]
                 z = pos[j][:, 0] + 1j * pos[j][:, 1]
                 w = vel[j][:, 0] + 1j * vel[j][:, 1]
-                z_end = z[-1]
-                if prev_end is None:
-                    a, b = a0, b0 + 0j
-                    # shift so that the segment still ends at its attractor
-                    b = targets[k] - a * z_end
-                else:
-                    start = prev_end
-                    if not as_before:
-                        start = start + rng.uniform(*gap) * np.exp(2j * np.pi * rng.uniform())
-                    a, b = _similarity(z[0], z_end, start, targets[k])
+                a, b = _segment_map(z, a0, prev_end, targets[k], None if as_before else gap,
+                                    rng)
                 prev_end = targets[k]
                 if not as_before:
                     segments.append((a * z + b, a * w, time[j]))
                     subtasks.append(k)
                     continue
-                zs = (a * z + b)[::subsample]
-                ws = (a * w)[::subsample]
-                # keep the exact end point of the segment
-                if (len(z) - 1) % subsample:
-                    zs = np.append(zs, a * z_end + b)
-                    ws = np.append(ws, a * w[-1])
-                    ts = np.append(time[j][::subsample], time[j][-1])
-                else:
-                    ts = time[j][::subsample]
-                X.append(np.column_stack([zs.real, zs.imag]))
-                V.append(np.column_stack([ws.real, ws.imag]))
-                labels.append(np.full(len(zs), k))
-                ids.append(np.full(len(zs), d))
+                x, v, ts = _subsampled_segment(a * z + b, a * w, time[j], subsample)
+                X.append(x)
+                V.append(v)
+                labels.append(np.full(len(x), k))
+                ids.append(np.full(len(x), d))
                 times.append(ts - ts[0] + t_offset)
                 t_offset = times[-1][-1]
         if not as_before:
@@ -248,3 +222,39 @@ def make_lasa_sequence(shapes, *, periodic=False, n_cycles=2, subsample=10,
         attractors=np.column_stack([targets.real, targets.imag]),
         shapes=list(shapes), periodic=bool(periodic),
     )
+
+
+def _check_chain(shapes, subsample, n_cycles, segment_length):
+    """The shape names and sizes of :func:`make_lasa_sequence`, or a ``ValueError``."""
+    if isinstance(shapes, str) or len(shapes) < 1:
+        raise ValueError("shapes must be a non-empty sequence of LASA shape names.")
+    names = lasa_shape_names("single")
+    for name in shapes:
+        if name not in names:
+            raise ValueError(f"Unknown LASA shape {name!r}; valid names are {names}.")
+    for value, label in ((subsample, "subsample"), (n_cycles, "n_cycles")):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"{label} must be a positive int, got {value!r}.")
+    if not (np.isfinite(segment_length) and segment_length > 0):
+        raise ValueError(f"segment_length must be positive, got {segment_length!r}.")
+
+
+def _segment_map(z, a0, prev_end, target, gap, rng):
+    """The similarity ``z -> a z + b`` of a segment that ends at ``target``: the first
+    segment's common rotation ``a0``, shifted; a later one's from where the previous
+    ended (``prev_end``, moved by a random gap in ``gap``, None: none) to ``target``."""
+    if prev_end is None:
+        return a0, target - a0 * z[-1]
+    start = prev_end
+    if gap is not None:
+        start = start + rng.uniform(*gap) * np.exp(2j * np.pi * rng.uniform())
+    return _similarity(z[0], z[-1], start, target)
+
+
+def _subsampled_segment(z, w, time, subsample):
+    """Every ``subsample``-th sample of a mapped segment (complex positions ``z`` and
+    velocities ``w``), its exact end point kept: ``(positions, velocities, times)``."""
+    zs, ws, ts = z[::subsample], w[::subsample], time[::subsample]
+    if (len(z) - 1) % subsample:
+        zs, ws, ts = np.append(zs, z[-1]), np.append(ws, w[-1]), np.append(ts, time[-1])
+    return np.column_stack([zs.real, zs.imag]), np.column_stack([ws.real, ws.imag]), ts

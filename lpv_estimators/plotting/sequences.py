@@ -209,10 +209,6 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     n = traj.shape[2]
     three_d = n == 3
     ax = _axes(ax, three_d=three_d)
-    if three_d:
-        from mpl_toolkits.mplot3d.art3d import Line3DCollection as Collection
-    else:
-        from matplotlib.collections import LineCollection as Collection
     sub = None
     if subtasks is not None:
         sub = np.asarray(subtasks, dtype=int).reshape(traj.shape[:2])
@@ -226,20 +222,7 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     if X is not None:
         demos = _draw_lines(ax, np.asarray(X, dtype=float)[:, :n], sequence_ids,
                             color="0.7", linewidth=0.8)
-    lines = []
-    for k, path in enumerate(traj):
-        if sub is None:  # one polyline per rollout
-            segments, seg_colors = [path], [color]
-        else:  # one segment per step, coloured by the subtask at its start
-            segments = np.stack([path[:-1], path[1:]], axis=1)
-            seg_colors = [colors[s] for s in sub[k, :-1]]
-        lc = Collection(segments, colors=seg_colors, linewidths=linewidth, zorder=3,
-                        capstyle="round", joinstyle="round")
-        if three_d:
-            ax.add_collection3d(lc)
-        else:
-            ax.add_collection(lc)
-        lines.append(lc)
+    lines = _draw_rollouts(ax, traj, sub, colors, color, linewidth)
     starts = ax.scatter(*traj[:, 0].T, marker="o", s=40, facecolors="w",
                         edgecolors="k", zorder=4, label="start")
     corrections, pts = None, np.empty((0, n))
@@ -248,16 +231,7 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
         pts = traj[:, :-1][mask]
         corrections = ax.scatter(*pts.T, marker="x", s=12, c="tab:red",
                                  linewidths=0.8, zorder=4, label="stabilizing input")
-    attractors, att = None, np.empty((0, n))
-    if model is not None:
-        check_is_fitted(model)
-        if _is_sequencer(model):
-            att = model.attractors_[:, :n]
-            attractors = ax.scatter(*att.T, marker="*", s=200, c=colors[:len(att)],
-                                    edgecolors="k", zorder=5, label="attractors")
-        else:
-            att = model.attractor_[None, :n]
-            attractors = _draw_attractor(ax, att)
+    attractors, att = _draw_model_attractors(ax, model, n, colors)
     handles = []
     if sub is not None:
         handles = [Line2D([], [], color=colors[s], linewidth=linewidth,
@@ -277,3 +251,41 @@ def plot_rollouts(trajectory, subtasks=None, *, model=None, corrected=None, ax=N
     _label_axes(ax)
     return Bunch(ax=ax, lines=lines, starts=starts, corrections=corrections,
                  attractors=attractors, demonstrations=demos)
+
+
+def _draw_rollouts(ax, traj, sub, colors, color, linewidth):
+    """One line collection per rollout: one polyline in ``color`` (``sub`` None), or one
+    segment per step coloured by the subtask at its start."""
+    if traj.shape[2] == 3:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection as Collection
+    else:
+        from matplotlib.collections import LineCollection as Collection
+    lines = []
+    for k, path in enumerate(traj):
+        if sub is None:
+            segments, seg_colors = [path], [color]
+        else:
+            segments = np.stack([path[:-1], path[1:]], axis=1)
+            seg_colors = [colors[s] for s in sub[k, :-1]]
+        lc = Collection(segments, colors=seg_colors, linewidths=linewidth, zorder=3,
+                        capstyle="round", joinstyle="round")
+        if traj.shape[2] == 3:
+            ax.add_collection3d(lc)
+        else:
+            ax.add_collection(lc)
+        lines.append(lc)
+    return lines
+
+
+def _draw_model_attractors(ax, model, n, colors):
+    """The attractors of ``model`` (None: none), coloured per subtask for a sequencer:
+    ``(artist or None, (k, n) positions)``."""
+    if model is None:
+        return None, np.empty((0, n))
+    check_is_fitted(model)
+    if _is_sequencer(model):
+        att = model.attractors_[:, :n]
+        return ax.scatter(*att.T, marker="*", s=200, c=colors[:len(att)],
+                          edgecolors="k", zorder=5, label="attractors"), att
+    att = model.attractor_[None, :n]
+    return _draw_attractor(ax, att), att
