@@ -437,12 +437,13 @@ def test_interior_point_stops_at_its_best_point_when_rounding_stalls(seed, monke
     tolerance; the method then stops at its best point, within 1e-6 (relative to
     what the constraints cost) of where the whole Newton budget ends, strictly
     feasible and certified."""
+    from lpv_estimators._core import barrier_starts as _barrier_starts
     from lpv_estimators._core import lmi_barrier as _lmi_barrier
 
     args, kwargs = _few_sample_inverse_problem(seed)
     H, q, starts, n, eps, constraint = args
     stalled = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
-    monkeypatch.setattr(_lmi_barrier, "_STALL_STEPS", 10 ** 6)
+    monkeypatch.setattr(_barrier_starts, "_STALL_STEPS", 10 ** 6)
     full = _lmi_barrier.barrier_stable_lsq(*args, **kwargs)
 
     def objective(z):
