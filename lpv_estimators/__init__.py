@@ -23,7 +23,7 @@ _HOMES = {
     "HMMLPVSequencer": ".hmm.estimator",
     "StableLPVRegressor": ".lpv.estimator",
     "SEDSRegressor": ".seds.estimator",
-    "QPSolverError": "._core.stable_qp",
+    "QPSolverError": "._core.qp_backend",
     "estimate_n_subtasks": ".hmm.stops",
     "PoseLPVRegressor": ".pose.estimator",
     "PoseHMMSequencer": ".pose.sequencer",

@@ -11,7 +11,9 @@ import pytest
 
 from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
 from lpv_estimators._core import stable_qp as _stable_qp
-from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
+from lpv_estimators._core.lsq_results import SolverDiagnostics
+from lpv_estimators._core.qp_backend import QPSolverError
+from lpv_estimators._core.stable_qp import solve_stable_lsq
 from lpv_estimators.hmm.em import termination_cap
 from lpv_estimators.lpv import em as _lpv_em
 from lpv_estimators.lpv.em import EMSettings, fit_lpv_em, free_systems, m_step_forward

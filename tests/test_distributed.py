@@ -107,7 +107,7 @@ def client(address):
 
 
 def test_workers_resolve_the_osqp_backend_themselves(client):
-    # _stable_qp resolves osqp's algebra backend when it is imported; a worker
+    # _core.qp_backend resolves osqp's algebra backend when it is imported; a worker
     # that unpickles an estimator imports the package, so it resolves its own.
     def fit_in_worker(est, X, y):  # nested: pickled by value, the workers cannot import tests
         import osqp.interface

@@ -220,7 +220,7 @@ def test_lyapunov_step_falls_back_to_mm_rounds(monkeypatch):
     """An interior point that stops short hands its point to the majorize-minimize rounds."""
     from lpv_estimators.lpv import lyapunov_step as _step
     from lpv_estimators.lpv.hinge_barrier import hinge_lmi, hinge_objective
-    from lpv_estimators._core.stable_qp import SolverDiagnostics
+    from lpv_estimators._core.lsq_results import SolverDiagnostics
 
     rng = np.random.default_rng(4)
     A = np.array([[1.0, -4.0], [0.0, 1.0]])

@@ -3,7 +3,7 @@
 import numpy as np
 import scipy.sparse as sp
 
-from lpv_estimators._core.stable_qp import _solve_qp
+from lpv_estimators._core.qp_backend import _solve_qp
 
 
 def test_osqp_prints_nothing(capfd):

@@ -8,9 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lpv_estimators import QPSolverError
+from lpv_estimators._core import qp_backend as _qp_backend
 from lpv_estimators._core import stable_qp as _stable_qp
+from lpv_estimators._core.qp_backend import check_solver
 from lpv_estimators._core.stable_qp import (
-    check_solver, make_symmetric_part_definite, solve_stable_lsq, symmetric_margin,
+    make_symmetric_part_definite, solve_stable_lsq, symmetric_margin,
 )
 
 
@@ -104,7 +106,7 @@ def test_failing_cut_qp_leaves_the_answer_to_the_interior_point(monkeypatch, no_
         calls.append(solver)
         return qpsolvers.Solution(problem)  # found is None: a failure
 
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing)
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem", failing)
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
     # one attempt at the cutting-plane QP (no retries, no fallbacks): the
@@ -128,7 +130,7 @@ def test_solver_failure_falls_back(monkeypatch, unconverged_barrier):
             return qpsolvers.Solution(problem)  # found is None: a failure
         return real(problem, solver=solver, **kwargs)
 
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", flaky)
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem", flaky)
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
     assert calls[:2] == ["osqp", "osqp"]  # retried with other settings first
@@ -137,7 +139,7 @@ def test_solver_failure_falls_back(monkeypatch, unconverged_barrier):
 
 
 def test_all_solvers_failing_raises(monkeypatch, unconverged_barrier):
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem",
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem",
                         lambda problem, solver, **kw: qpsolvers.Solution(problem))
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     with pytest.raises(QPSolverError, match="No QP solver returned a solution"):
@@ -158,7 +160,7 @@ def test_backend_returning_none_falls_back(monkeypatch, unconverged_barrier):
     def none_for_osqp(problem, solver, **kwargs):
         return None if solver == "osqp" else real(problem, solver=solver, **kwargs)
 
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", none_for_osqp)
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem", none_for_osqp)
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
     assert res.solver != "osqp" and res.n_fallbacks == res.n_solves > 0
@@ -171,7 +173,7 @@ def test_fallbacks_reach_the_fitted_estimator(monkeypatch, capsys, unconverged_b
 
     real = qpsolvers.solve_problem
     monkeypatch.setattr(
-        _stable_qp.qpsolvers, "solve_problem",
+        _qp_backend.qpsolvers, "solve_problem",
         lambda problem, solver, **kw: (qpsolvers.Solution(problem) if solver == "osqp"
                                        else real(problem, solver=solver, **kw)))
     lasa = load_lasa("CShape", subsample=8)
@@ -369,12 +371,12 @@ def test_fallbacks_follow_the_fixed_order_not_the_registry(monkeypatch, unconver
         tried.append(solver)
         return real(problem, solver=solver, **kwargs) if solver == "scs" else None
 
-    installed = [s for s in _stable_qp.FALLBACK_ORDER if s in qpsolvers.available_solvers]
+    installed = [s for s in _qp_backend.FALLBACK_ORDER if s in qpsolvers.available_solvers]
     if "scs" not in installed or len(installed) < 3:
         pytest.skip("needs scs and two other backends of FALLBACK_ORDER")
-    monkeypatch.setattr(_stable_qp.qpsolvers, "available_solvers",
+    monkeypatch.setattr(_qp_backend.qpsolvers, "available_solvers",
                         sorted(qpsolvers.available_solvers, reverse=True))  # another order
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", failing_but_the_last)
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem", failing_but_the_last)
     target = np.array([[1.0, 3.0], [-1.0, -0.5]])
     res = solve_stable_lsq(np.eye(4), -target.ravel(), [(0, 2)], eps=0.1)
     order = list(dict.fromkeys(tried))
@@ -392,13 +394,13 @@ def test_a_solution_that_is_not_optimal_is_not_accepted(monkeypatch):
             solution.x = solution.x + 1e-2                 # found, finite, not optimal
         return solution
 
-    monkeypatch.setattr(_stable_qp.qpsolvers, "solve_problem", off_optimum)
+    monkeypatch.setattr(_qp_backend.qpsolvers, "solve_problem", off_optimum)
     P, q = sp.identity(2, format="csc"), np.array([1.0, 1.0])
     G, h = sp.csc_matrix(np.eye(2)), np.zeros(2)
-    x, used = _stable_qp._solve_qp(P, q, G, h, "osqp")
+    x, used = _qp_backend._solve_qp(P, q, G, h, "osqp")
     assert used != "osqp"
     np.testing.assert_allclose(x, [-1.0, -1.0], atol=1e-5)
-    assert _stable_qp.OPTIMALITY_TOL == 1e-5
+    assert _qp_backend.OPTIMALITY_TOL == 1e-5
 
 
 def _few_sample_inverse_problem(seed):

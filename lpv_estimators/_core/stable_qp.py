@@ -28,78 +28,34 @@ only if that method stops short.
 
 When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
+
+This module holds those stages; the QP backends (their order, settings and
+fallbacks) are in :mod:`~lpv_estimators._core.qp_backend`, the cuts and the
+certificate in :mod:`~lpv_estimators._core.cutting_planes`, and the results and
+a fit's diagnostics in :mod:`~lpv_estimators._core.lsq_results`.
 """
 
-import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-import qpsolvers
 import scipy.linalg
-import scipy.sparse as sp
 
+from .cutting_planes import (
+    _CutQP, _active_directions, _add_cut, _block_eigh, _certified, _cut_fan, _violations,
+)
 from .lmi_2x2 import solve_2x2_blocks
 from .lmi_barrier import barrier_stable_lsq
+from .lsq_results import BlockWarmStart, StableLSQResult, _as_block_warm_start
+from .qp_backend import QPSolverError
 from ..policy.lyapunov import LyapunovConstraint, make_symmetric_part_definite, symmetric_margin
 
 __all__ = [
-    "FALLBACK_ORDER",
-    "OPTIMALITY_TOL",
-    "BlockWarmStart",
-    "QPSolverError",
-    "SolverDiagnostics",
-    "StableLSQResult",
-    "check_solver",
     "make_symmetric_part_definite",
     "solve_stable_lsq",
     "symmetric_margin",
 ]
 
 
-#: The backends tried, in this order, after the requested one fails (those installed):
-#: OSQP (the solver of record), then interior-point methods (Clarabel, PIQP), an
-#: augmented Lagrangian (ProxQP), HiGHS, CVXOPT, and SCS (first order, least accurate)
-#: last. Fixed, so that a fit does not depend on what else happens to be installed;
-#: another backend is used only when asked for by name.
-FALLBACK_ORDER = ("osqp", "clarabel", "piqp", "proxqp", "highs", "cvxopt", "scs")
-#: A solution is accepted when its primal residual, dual residual and duality gap
-#: are all at most this (``qpsolvers.Solution.is_optimal``; the QPs are scaled to
-#: a unit Hessian, where OSQP's answers measured up to 3e-7).
-OPTIMALITY_TOL = 1e-5
-
-
-def _is_optimal(solution):
-    """A finite solution that ``Solution.is_optimal(OPTIMALITY_TOL)`` accepts."""
-    x = getattr(solution, "x", None)  # a backend may return no solution object
-    if not getattr(solution, "found", False) or x is None or not np.all(np.isfinite(x)):
-        return False
-    try:
-        return bool(solution.is_optimal(OPTIMALITY_TOL))
-    except Exception:  # a backend without dual multipliers: unverifiable
-        return False
-
-
-def _resolve_osqp_algebra_once():
-    """Make osqp>=1 pick its linear-algebra backend once, not on every solve.
-
-    Each ``osqp.OSQP()`` tries to import the optional CUDA and MKL backends;
-    failed imports are not cached, and retrying them on every QP can cost
-    more than the solve itself. Resolving the default once chooses exactly the
-    backend osqp would choose, so behaviour is unchanged.
-    """
-    try:
-        import osqp.interface as interface
-    except ImportError:  # pragma: no cover - osqp is a dependency
-        return
-    if getattr(interface, "OSQP_ALGEBRA_BACKEND", "unset") is None and hasattr(
-            interface, "default_algebra"):
-        interface.OSQP_ALGEBRA_BACKEND = interface.default_algebra()
-
-
-_resolve_osqp_algebra_once()
-
-
-_MAX_WARM_CUTS = 8  # cuts per block carried over to the next call
 _MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
 _STOPPED_SHORT_ROUNDS = 3  # QP rounds after an interior point that stopped short
 _CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
@@ -109,217 +65,6 @@ HESSIAN_FLOOR = 1e-10
 #: ridge of the scaled least-squares Hessian (relative to its mean diagonal), and the one
 #: of the retry after every QP backend failed (see solve_stable_lsq)
 RIDGE, RETRY_RIDGE = 1e-10, 1e-6
-
-
-class QPSolverError(RuntimeError):
-    """Raised when no QP solver returns a usable solution."""
-
-
-@dataclass
-class StableLSQResult:
-    """Solution of :func:`solve_stable_lsq`.
-
-    Attributes
-    ----------
-    x : ndarray of shape (n_variables,)
-        Minimizer; every constrained block satisfies its LMI exactly.
-    cuts : list of BlockWarmStart
-        Per block: the active cut directions, reusable as a warm start.
-    n_solves : int
-        Number of QP solves (0 when the unconstrained optimum was feasible).
-    solver : str or None
-        Backend that produced the last solve.
-    max_repair : float
-        Largest eigenvalue shift applied by the final certificate.
-    """
-
-    x: np.ndarray
-    cuts: list = field(default_factory=list)
-    n_solves: int = 0
-    solver: str | None = None
-    max_repair: float = 0.0
-    n_fallbacks: int = 0  # solves answered by another backend than the requested one
-    by_solver: dict = field(default_factory=dict)  # backend -> number of solves
-    n_newton: int = 0  # Newton steps of the barrier method (0: not needed)
-    barrier_chosen: bool = False  # the barrier point beat the QP's (repaired) answer
-    n_failed: int = 0  # QP solves that refined a certified answer and failed (ignored)
-
-
-@dataclass
-class BlockWarmStart:
-    """Per-block warm start of :func:`solve_stable_lsq`.
-
-    ``interior``: the interior-point method's restart point of the block (its
-    variables and its dual matrix in the unscaled problem's units), or None.
-    """
-
-    directions: list  # unit whitened cut directions that were active
-    interior: tuple | None = None
-
-
-@dataclass
-class SolverDiagnostics:
-    """What the QP solver did over a fit: reaches the estimator as ``solver_info_``."""
-
-    requested: str
-    n_calls: int = 0  # constrained least-squares problems
-    n_solves: int = 0  # QP solves (cutting-plane rounds)
-    n_fallbacks: int = 0
-    max_repair: float = 0.0
-    solvers_used: dict = field(default_factory=dict)
-    n_newton: int = 0  # Newton steps of the barrier method
-    n_barrier_chosen: int = 0  # problems answered by the barrier point
-    n_failed: int = 0  # polishing QP solves that failed (the barrier point answered)
-    n_kept: int = 0  # local systems kept from the last iteration: no backend solved them
-    n_lyapunov_steps: int = 0  # accepted likelihood steps on P
-    n_lyapunov_refused: int = 0  # trial steps on P that did not fit better
-
-    def add(self, result):
-        """Account for one :class:`StableLSQResult`."""
-        self.n_calls += 1
-        self.n_newton += result.n_newton
-        self.n_barrier_chosen += int(result.barrier_chosen)
-        self.n_failed += result.n_failed
-        self.n_solves += result.n_solves
-        self.n_fallbacks += result.n_fallbacks
-        self.max_repair = max(self.max_repair, result.max_repair)
-        for name, count in result.by_solver.items():
-            self.solvers_used[name] = self.solvers_used.get(name, 0) + count
-
-    def add_newton(self, n_newton):
-        """Account for one problem solved by an interior-point method alone."""
-        self.n_calls += 1
-        self.n_newton += n_newton
-
-    def merge(self, other):
-        """Accumulate another fit stage's diagnostics (e.g. an HMM subtask's)."""
-        self.n_calls += other.n_calls
-        self.n_newton += other.n_newton
-        self.n_barrier_chosen += other.n_barrier_chosen
-        self.n_failed += other.n_failed
-        self.n_kept += other.n_kept
-        self.n_lyapunov_steps += other.n_lyapunov_steps
-        self.n_lyapunov_refused += other.n_lyapunov_refused
-        self.n_solves += other.n_solves
-        self.n_fallbacks += other.n_fallbacks
-        self.max_repair = max(self.max_repair, other.max_repair)
-        for name, count in other.solvers_used.items():
-            self.solvers_used[name] = self.solvers_used.get(name, 0) + count
-        return self
-
-    def as_dict(self):
-        return dict(solver=self.requested, n_calls=self.n_calls, n_solves=self.n_solves,
-                    n_fallbacks=self.n_fallbacks, solvers_used=dict(self.solvers_used),
-                    max_repair=float(self.max_repair), n_newton=self.n_newton,
-                    n_barrier_chosen=self.n_barrier_chosen, n_failed=self.n_failed,
-                    n_kept=self.n_kept, n_lyapunov_steps=self.n_lyapunov_steps,
-                    n_lyapunov_refused=self.n_lyapunov_refused)
-
-
-def check_solver(solver):
-    """Validate a qpsolvers backend name and return it."""
-    if not isinstance(solver, str):
-        raise TypeError(f"solver must be a str, got {type(solver).__name__}.")
-    if solver not in qpsolvers.available_solvers:
-        raise ValueError(
-            f"Unknown or unavailable QP solver {solver!r}; installed qpsolvers "
-            f"backends are {sorted(qpsolvers.available_solvers)}."
-        )
-    return solver
-
-
-def _solver_settings(solver, attempt):
-    """Backend settings of one attempt: quiet, and no status error raised.
-
-    OSQP's first attempt may take up to 40000 iterations, ten times OSQP's
-    default: a few ill-conditioned M-step problems need more than the
-    default's 4000. A solve that returns
-    without success makes qpsolvers warn ("OSQP exited with status ...");
-    the caller handles it (retry, fallback, or a certified answer it already
-    has), and the warning is not filtered: filtering would change the
-    process-wide warnings filters, which is not safe in threads.
-    """
-    if solver == "osqp":
-        base = dict(
-            eps_abs=1e-7, eps_rel=1e-7, max_iter=40000, polishing=True,
-            raise_error=False, verbose=False,
-        )
-        if attempt > 0:
-            base.update(max_iter=200000, rho=1.0, adaptive_rho=True, scaling=20)
-        return base
-    return {}
-
-
-def _with_active_row(H, q, G, h):
-    """The QP with one more variable ``t``: ``0.5 t^2 - t`` subject to ``t <= 0``.
-
-    The added constraint is active at every optimum (``t = 0``, multiplier
-    1) and leaves the other variables' solution unchanged. osqp 1.x prints
-    "Polishing not needed - no active set detected at optimal point" on
-    ``sys.stdout`` whatever its ``verbose`` setting when no constraint is
-    active (osqp/osqp issue 785); with this row one always is, so nothing is
-    printed and, when no cut is active, polishing solves the unconstrained
-    problem exactly. Silencing the message at its source keeps ``sys.stdout``
-    untouched, which redirecting it would not (a process-wide change that
-    breaks concurrent fits in threads).
-    """
-    # built from the CSC arrays and a dense G: scipy.sparse.block_diag took
-    # 0.7 ms per solve here, more than OSQP's set-up and solve together
-    H, n = sp.csc_matrix(H), len(q)
-    H_aug = sp.csc_matrix((np.append(H.data, 1.0), np.append(H.indices, n),
-                           np.append(H.indptr, H.indptr[-1] + 1)), shape=(n + 1, n + 1))
-    G_aug = np.zeros((G.shape[0] + 1, n + 1))
-    G_aug[:-1, :-1] = G.toarray() if sp.issparse(G) else G
-    G_aug[-1, -1] = 1.0
-    return H_aug, np.append(q, -1.0), sp.csc_matrix(G_aug), np.append(h, 0.0)
-
-
-def _solve_qp(H, q, G, h, solver, strict=True):
-    """One QP solve with retries and fallbacks; never returns ``None``.
-
-    ``strict=False`` (the QP only refines an answer the caller already has):
-    one attempt of ``solver``, ``(None, None)`` when it fails. Nothing here
-    changes process-wide state (``sys.stdout``, the warnings filters), so
-    concurrent solves in threads are safe.
-    """
-    candidates = [solver] + [s for s in FALLBACK_ORDER
-                             if s != solver and s in qpsolvers.available_solvers]
-    if not strict:
-        candidates = [solver]
-    H = H if sp.issparse(H) else sp.csc_matrix(H)
-    n_var = q.shape[0]
-    failures = []
-    for name in candidates:
-        # a failed status is handled here (retry, fall back, raise)
-        problem = qpsolvers.Problem(*(_with_active_row(H, q, G, h) if name == "osqp"
-                                      else (H, q, sp.csc_matrix(G), h)))
-        for attempt in range(2 if name == "osqp" and strict else 1):
-            try:
-                solution = qpsolvers.solve_problem(
-                    problem, solver=name, **_solver_settings(name, attempt))
-            except Exception as exc:  # solver-specific errors
-                failures.append(f"{name}: {exc}")
-                continue
-            if _is_optimal(solution):
-                return solution.x[:n_var], name
-            failures.append(f"{name}: no optimal solution (attempt {attempt + 1})")
-    if not strict:
-        return None, None
-    raise QPSolverError(
-        "No QP solver returned a solution for the stability-constrained "
-        "least-squares problem: " + "; ".join(failures)
-    )
-
-
-def _block_eigh(x, blocks, constraint):
-    """Whitened eigen-decompositions of every block (eigenvalues ascending)."""
-    n = constraint.n
-    M = np.stack([x[start:start + n * n].reshape(n, n) for start in blocks])
-    return constraint.eigh(M)
-
-
-def _block(x, start, n):
-    return x[start:start + n * n].reshape(n, n)
 
 
 def _hessian_factor(H):
@@ -379,7 +124,8 @@ def solve_stable_lsq(
     eps : float
         Margin of the LMI, > 0.
     solver : str, default="osqp"
-        qpsolvers backend; the installed backends of :data:`FALLBACK_ORDER` are
+        qpsolvers backend; the installed backends of
+        :data:`~lpv_estimators._core.qp_backend.FALLBACK_ORDER` are
         the fallbacks, in that order.
     cuts : list of BlockWarmStart (or of lists of ndarray), optional
         Per block, the warm start from an earlier call (its ``cuts``): cut
@@ -452,10 +198,28 @@ def _retry_with_ridge(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
         sum(p.n_failed for p in parts))
 
 
-def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, constraint,
-                      relative_ridge):
-    """:func:`solve_stable_lsq` with the ridge ``relative_ridge`` (relative to the
-    mean diagonal of the scaled Hessian, at least ``1e-3``)."""
+@dataclass
+class _ScaledLSQ:
+    """One problem of :func:`_solve_stable_lsq`, as given and as the solvers see it.
+
+    ``H`` is ``hessian`` over ``scale`` (its largest entry in magnitude) plus the ridge, and
+    ``q / scale`` its linear term. ``cuts`` holds, per block, the cut directions
+    so far: the warm start's, then those every stage adds (in place).
+    """
+
+    hessian: np.ndarray  # symmetrized, in the caller's units: the objective compared
+    q: np.ndarray
+    H: np.ndarray
+    scale: float
+    starts: list
+    constraint: LyapunovConstraint
+    eps: float
+    warm: list  # BlockWarmStart per block
+    cuts: list
+
+
+def _scaled_problem(hessian, q, blocks, eps, cuts, constraint, relative_ridge):
+    """The :class:`_ScaledLSQ` of a call: its constraint, warm starts and ridged Hessian."""
     hessian = 0.5 * (np.asarray(hessian, dtype=float) + np.asarray(hessian, dtype=float).T)
     q = np.asarray(q, dtype=float)
     n_var = q.shape[0]
@@ -464,7 +228,6 @@ def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
         raise ValueError(f"All constrained blocks must have one size, got {sorted(sizes)}.")
     constraint = constraint if constraint is not None else LyapunovConstraint(
         sizes.pop() if sizes else 1)
-    n = constraint.n
     starts = [start for start, _ in blocks]
     warm = [_as_block_warm_start(c) for c in cuts] if cuts is not None else []
     if len(warm) != len(blocks):
@@ -475,24 +238,23 @@ def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
     scale = max(np.abs(hessian).max(), 1e-300)
     ridge = relative_ridge * max(np.trace(hessian) / (scale * n_var), 1e-3)
     H = hessian / scale + ridge * np.eye(n_var)
-    if n == 2 and starts and _independent_blocks(H, starts, n):
-        # on the boundary the optimum's margin is eps up to rounding: aim a relative
-        # 1e-9 inside (the repair's cushion), so the margin survives a change of units
-        x_exact = solve_2x2_blocks(H, q / scale, starts, eps * (1 + 1e-9) + 1e-15, constraint)
-        if x_exact is not None:
-            x_exact, repair = _certified(x_exact, starts, constraint, eps)
-            return StableLSQResult(x_exact, [BlockWarmStart(c) for c in cuts],
-                                   max_repair=repair)
-    L = _hessian_factor(H)
-    if n <= _CUT_FIRST_MAX_DIM:  # the QP runs first: it needs the whitening now
-        qp = _CutQP(L, q / scale, starts, constraint, n_var, eps, solver)
-        x = -qp.L_inv.T @ qp.q_white
-    else:  # the interior point runs first: the whitening only if the QP is needed
-        x = scipy.linalg.cho_solve((L, True), -q / scale)
-        qp = _CutQP(L, q / scale, starts, constraint, n_var, eps, solver)
-    if not starts or np.all(_block_eigh(x, starts, constraint)[0][:, 0] >= eps):
-        return StableLSQResult(x, warm)  # the unconstrained optimum is feasible
-    qp.interiors = [w.interior for w in warm]
+    return _ScaledLSQ(hessian, q, H, scale, starts, constraint, eps, warm, cuts)
+
+
+def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, constraint,
+                      relative_ridge):
+    """:func:`solve_stable_lsq` with the ridge ``relative_ridge`` (relative to the
+    mean diagonal of the scaled Hessian, at least ``1e-3``)."""
+    lsq = _scaled_problem(hessian, q, blocks, eps, cuts, constraint, relative_ridge)
+    n, starts = lsq.constraint.n, lsq.starts
+    if n == 2 and starts and _independent_blocks(lsq.H, starts, n):
+        exact = _closed_form(lsq)
+        if exact is not None:
+            return exact
+    qp, x = _unconstrained(lsq, solver)
+    if not starts or np.all(_block_eigh(x, starts, lsq.constraint)[0][:, 0] >= eps):
+        return StableLSQResult(x, lsq.warm)  # the unconstrained optimum is feasible
+    qp.interiors = [w.interior for w in lsq.warm]
     # Cutting planes first, up to 3-D (measured: a median of one QP round per
     # problem): the previous call's active cuts and, at the unconstrained
     # point, the most violated direction of every block with its fan of
@@ -501,26 +263,11 @@ def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
     # in 1 of 38 forward M-steps of a 7-D fit: the interior-point method runs
     # at once.
     if n <= _CUT_FIRST_MAX_DIM:
-        for k, v in _violations(x, starts, constraint, eps, 0.0):
-            for u in _cut_fan(_block_eigh(x, [starts[k]], constraint)[1][0], first=True):
-                _add_cut(cuts[k], u)
-        for _ in range(min(max_rounds, _MAX_CUT_ROUNDS)):
-            x_cut = qp.solve(cuts, strict=False)
-            if x_cut is None:
-                break
-            violated = _violations(x_cut, starts, constraint, eps, tol)
-            if not violated:
-                x_qp, repair = _certified(x_cut, starts, constraint, eps)
-                return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
-            for k, v in violated:
-                _add_cut(cuts[k], v)
-    # the previous call's restart points (nearby problems: the next EM iteration)
-    warm_points = [None if w.interior is None else (w.interior[0], w.interior[1] / scale)
-                   for w in warm]
-    point = barrier_stable_lsq(H, q / scale, starts, n, eps, constraint, x0=x,
-                               warm=warm_points)
-    qp.interiors = [(z_k, Z_k * scale) for z_k, Z_k in point.restarts]
-    x_barrier, repair_barrier = _certified(point.x, starts, constraint, eps)
+        answer = _cut_first(lsq, qp, x, tol, max_rounds)
+        if answer is not None:
+            return answer
+    point = _interior_point(lsq, qp, x)
+    x_barrier, repair_barrier = _certified(point.x, starts, lsq.constraint, eps)
     if point.converged:
         # within the duality gap of the optimum and strictly feasible: a QP
         # cut along its active directions could only gain the gap (measured
@@ -528,37 +275,114 @@ def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
         # 10-25 ms per problem)
         return qp.result(x_barrier, _active_directions(point), repair_barrier, point,
                          barrier_chosen=True)
-    # The interior-point method stopped short: the QP cut along its active
-    # directions is the answer, with retries, fallbacks and rounds.
+    return _after_stopping_short(lsq, qp, x, point, x_barrier, repair_barrier, tol,
+                                 max_rounds)
+
+
+def _closed_form(lsq):
+    """Independent 2 x 2 blocks: the exact optimum, certified; None if a candidate fails."""
+    # on the boundary the optimum's margin is eps up to rounding: aim a relative
+    # 1e-9 inside (the repair's cushion), so the margin survives a change of units
+    x_exact = solve_2x2_blocks(lsq.H, lsq.q / lsq.scale, lsq.starts,
+                               lsq.eps * (1 + 1e-9) + 1e-15, lsq.constraint)
+    if x_exact is None:
+        return None
+    x_exact, repair = _certified(x_exact, lsq.starts, lsq.constraint, lsq.eps)
+    return StableLSQResult(x_exact, [BlockWarmStart(c) for c in lsq.cuts], max_repair=repair)
+
+
+def _unconstrained(lsq, solver):
+    """``(the whitened cut QP, the unconstrained minimizer)`` of ``lsq``."""
+    n, n_var = lsq.constraint.n, lsq.q.shape[0]
+    L = _hessian_factor(lsq.H)
+    if n <= _CUT_FIRST_MAX_DIM:  # the QP runs first: it needs the whitening now
+        qp = _CutQP(L, lsq.q / lsq.scale, lsq.starts, lsq.constraint, n_var, lsq.eps, solver)
+        x = -qp.L_inv.T @ qp.q_white
+    else:  # the interior point runs first: the whitening only if the QP is needed
+        x = scipy.linalg.cho_solve((L, True), -lsq.q / lsq.scale)
+        qp = _CutQP(L, lsq.q / lsq.scale, lsq.starts, lsq.constraint, n_var, lsq.eps, solver)
+    return qp, x
+
+
+def _cut_first(lsq, qp, x, tol, max_rounds):
+    """A few cutting-plane rounds from the unconstrained minimizer ``x``: the
+    certified answer once no block is violated beyond ``tol``, else None."""
+    starts, constraint, eps, cuts = lsq.starts, lsq.constraint, lsq.eps, lsq.cuts
+    for k, v in _violations(x, starts, constraint, eps, 0.0):
+        for u in _cut_fan(_block_eigh(x, [starts[k]], constraint)[1][0], first=True):
+            _add_cut(cuts[k], u)
+    for _ in range(min(max_rounds, _MAX_CUT_ROUNDS)):
+        x_cut = qp.solve(cuts, strict=False)
+        if x_cut is None:
+            break
+        violated = _violations(x_cut, starts, constraint, eps, tol)
+        if not violated:
+            x_qp, repair = _certified(x_cut, starts, constraint, eps)
+            return qp.result(x_qp, qp.active_cuts(cuts, x_cut), repair)
+        for k, v in violated:
+            _add_cut(cuts[k], v)
+    return None
+
+
+def _interior_point(lsq, qp, x):
+    """The interior-point method's :class:`~lpv_estimators._core.lmi_barrier.BarrierPoint`
+    from the unconstrained minimizer ``x``; its restart points go to ``qp``."""
+    # the previous call's restart points (nearby problems: the next EM iteration)
+    warm_points = [None if w.interior is None else (w.interior[0], w.interior[1] / lsq.scale)
+                   for w in lsq.warm]
+    point = barrier_stable_lsq(lsq.H, lsq.q / lsq.scale, lsq.starts, lsq.constraint.n,
+                               lsq.eps, lsq.constraint, x0=x, warm=warm_points)
+    qp.interiors = [(z_k, Z_k * lsq.scale) for z_k, Z_k in point.restarts]
+    return point
+
+
+def _after_stopping_short(lsq, qp, x, point, x_barrier, repair_barrier, tol, max_rounds):
+    """The interior-point method stopped short: the QP cut along its active
+    directions is the answer, with retries, fallbacks and rounds, unless the
+    interior point (``x_barrier``, certified) has the lower objective."""
+    _cut_along_active_directions(lsq, point, x)
+    x_best = _stopped_short_rounds(lsq, qp, tol, max_rounds)
+    x_qp, repair_qp = _certified(x_best, lsq.starts, lsq.constraint, lsq.eps)
+    if _objective(lsq, x_barrier) < _objective(lsq, x_qp):
+        return qp.result(x_barrier, qp.active_cuts(lsq.cuts, x_best), repair_barrier, point,
+                         barrier_chosen=True)
+    return qp.result(x_qp, qp.active_cuts(lsq.cuts, x_best), repair_qp, point)
+
+
+def _cut_along_active_directions(lsq, point, x):
+    """Add the interior point's active directions to the cuts; if it found none, the
+    fan of the most violated direction of every block violated at ``x``."""
+    cuts = lsq.cuts
     for k, directions in enumerate(point.directions):
         for v in directions:
             _add_cut(cuts[k], v)
     if not any(cuts):  # no active direction found: cut where x violates most
-        w_all, V_all = _block_eigh(x, starts, constraint)
+        w_all, V_all = _block_eigh(x, lsq.starts, lsq.constraint)
         for k, (w, V) in enumerate(zip(w_all, V_all)):
-            if w[0] < eps:
+            if w[0] < lsq.eps:
                 cuts[k].extend(_cut_fan(V, first=True))
+
+
+def _stopped_short_rounds(lsq, qp, tol, max_rounds):
+    """The last of a few strict QP rounds, each adding the cuts its answer violates."""
     x_best = None
     # the interior point's answer is strictly feasible and certified: the QP may
     # only improve on it, in a few rounds (measured: 50 rounds of failing solves
     # and fallbacks took a minute per M-step on scikit-learn's 11-sample checks)
     for _ in range(max(1, min(max_rounds, _STOPPED_SHORT_ROUNDS))):
-        x_qp = qp.solve(cuts, strict=True)
+        x_qp = qp.solve(lsq.cuts, strict=True)
         x_best = x_qp
         new_cut = False
-        for k, v in _violations(x_qp, starts, constraint, eps, tol):
-            new_cut |= _add_cut(cuts[k], v)
+        for k, v in _violations(x_qp, lsq.starts, lsq.constraint, lsq.eps, tol):
+            new_cut |= _add_cut(lsq.cuts[k], v)
         if not new_cut:
             break
-    x_qp, repair_qp = _certified(x_best, starts, constraint, eps)
+    return x_best
 
-    def objective(z):
-        return 0.5 * z @ hessian @ z + q @ z
 
-    if objective(x_barrier) < objective(x_qp):
-        return qp.result(x_barrier, qp.active_cuts(cuts, x_best), repair_barrier, point,
-                         barrier_chosen=True)
-    return qp.result(x_qp, qp.active_cuts(cuts, x_best), repair_qp, point)
+def _objective(lsq, z):
+    """``0.5 z^T H z + q^T z`` in the caller's units."""
+    return 0.5 * z @ lsq.hessian @ z + lsq.q @ z
 
 
 def _independent_blocks(H, starts, n):
@@ -570,127 +394,3 @@ def _independent_blocks(H, starts, n):
     for start in starts:
         mask[start:start + size, start:start + size] = False
     return not np.any(H[mask])
-
-
-def _active_directions(point):
-    return [list(d)[-_MAX_WARM_CUTS:] for d in point.directions]
-
-
-class _CutQP:
-    """The least squares cut along given directions, whitened for the QP solver."""
-
-    def __init__(self, L, q, starts, constraint, n_var, eps, solver):
-        self.L, self.q = L, q
-        self.starts, self.constraint, self.n_var, self.eps = starts, constraint, n_var, eps
-        self.solver, self.used = solver, None
-        self.by_solver, self.n_failed = {}, 0  # successful solves per backend; failed ones
-        self.interiors = None  # per block, the interior point to hand on (see BlockWarmStart)
-
-    @functools.cached_property
-    def L_inv(self):
-        return np.linalg.inv(self.L)  # tiny and dense: matmuls beat triangular solves
-
-    @functools.cached_property
-    def q_white(self):
-        return self.L_inv @ self.q
-
-    def _rows(self, cuts):
-        G, h = _cut_rows(cuts, self.starts, self.constraint, self.n_var, self.eps)
-        G_white = G @ self.L_inv.T
-        norms = np.linalg.norm(G_white, axis=1)
-        return G_white / norms[:, None], h / norms
-
-    def solve(self, cuts, strict=True):
-        """Minimizer of the QP with every cut of ``cuts``; None if a non-strict solve fails."""
-        G_white, h = self._rows(cuts)
-        y, self.used = _solve_qp(sp.identity(self.n_var, format="csc"), self.q_white,
-                                 G_white, h, self.solver, strict=strict)
-        if y is None:
-            self.n_failed += 1
-            return None
-        self.by_solver[self.used] = self.by_solver.get(self.used, 0) + 1
-        return self.L_inv.T @ y
-
-    def result(self, x, cuts, repair, point=None, barrier_chosen=False):
-        """The :class:`StableLSQResult` of ``x`` with this QP's solver accounting."""
-        interiors = self.interiors if self.interiors is not None else [None] * len(cuts)
-        return StableLSQResult(
-            x, [BlockWarmStart(c, i) for c, i in zip(cuts, interiors)],
-            sum(self.by_solver.values()), self.used,
-            repair, n_fallbacks=sum(c for k, c in self.by_solver.items() if k != self.solver),
-            by_solver=dict(self.by_solver), n_newton=0 if point is None else point.n_newton,
-            barrier_chosen=barrier_chosen, n_failed=self.n_failed)
-
-    def active_cuts(self, cuts, x):
-        """Per block, the cuts (nearly) active at ``x``, newest last, at most a few."""
-        G_white, h = self._rows(cuts)
-        active = G_white @ (self.L.T @ x) - h > -1e-6
-        flat = [(k, v) for k, block_cuts in enumerate(cuts) for v in block_cuts]
-        kept = [[] for _ in cuts]
-        for (k, v), keep in zip(flat, active):
-            if keep:
-                kept[k].append(v)
-        # near-parallel active cuts make the QP degenerate: keep the newest few
-        return [block_cuts[-_MAX_WARM_CUTS:] for block_cuts in kept]
-
-
-def _violations(x, starts, constraint, eps, tol):
-    """``(block, most violated whitened direction)`` where the LMI fails beyond ``tol``."""
-    w_all, V_all = _block_eigh(x, starts, constraint)
-    return [(k, V[:, 0]) for k, (w, V) in enumerate(zip(w_all, V_all))
-            if w[0] < eps - tol * max(eps, np.abs(w).max())]
-
-
-def _as_block_warm_start(item):
-    return item if isinstance(item, BlockWarmStart) else BlockWarmStart(list(item))
-
-
-def _add_cut(block_cuts, v):
-    """Append the unit direction ``v`` unless it (or ``-v``) is already cut."""
-    if block_cuts and np.any(np.abs(np.asarray(block_cuts) @ v) >= 1.0 - 1e-10):
-        return False  # a direction already cut is violated only by solver accuracy
-    block_cuts.append(v)
-    return True
-
-
-def _certified(x, starts, constraint, eps):
-    """``x`` with every block repaired to margin ``>= eps``; the largest shift."""
-    x = np.array(x, dtype=float)
-    n = constraint.n
-    max_repair = 0.0
-    w_all, _ = _block_eigh(x, starts, constraint)
-    for start, w in zip(starts, w_all):
-        if w[0] >= eps:
-            continue  # certified as it is
-        M, shift = constraint.repair(_block(x, start, n), eps)
-        x[start:start + n * n] = M.ravel()
-        max_repair = max(max_repair, shift)
-    return x, max_repair
-
-
-def _cut_fan(V, first):
-    """Cut directions: the most violated eigenvector, and on the first round
-    also its tilts towards the other eigenvectors, which outline the curved
-    LMI boundary around it and save solver rounds."""
-    v0 = V[:, 0]
-    fan = [v0.copy()]
-    if first:
-        for j in range(1, V.shape[1]):
-            for t in (-0.4, 0.4):
-                v = v0 + t * V[:, j]
-                fan.append(v / np.linalg.norm(v))
-    return fan
-
-
-def _cut_rows(cuts, starts, constraint, n_var, eps):
-    """Rows of ``G z <= h`` (the negated cuts) for every cut of every block."""
-    n_rows = sum(len(c) for c in cuts)
-    G = np.zeros((n_rows, n_var))
-    n = constraint.n
-    row = 0
-    for start, block_cuts in zip(starts, cuts):
-        if block_cuts:
-            G[row:row + len(block_cuts), start:start + n * n] = -constraint.cut_rows(
-                np.asarray(block_cuts))
-            row += len(block_cuts)
-    return G, np.full(n_rows, -eps)

@@ -17,7 +17,7 @@ from .._core.em import EMResult, em_loop, kmeans_labels
 from ..policy.gaussian import logsumexp_rows
 from ..lpv.em import EMSettings, initial_params, log_joint, m_step
 from ..policy.fitted import log_termination
-from .._core.stable_qp import SolverDiagnostics
+from .._core.lsq_results import SolverDiagnostics
 from .handovers import handover_cuts
 
 __all__ = [

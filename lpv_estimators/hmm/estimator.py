@@ -27,7 +27,7 @@ from ..lpv.em import (
 from ..policy.fitted import MixturePolicy, SequencePolicy
 from ..policy.sequence import DEFAULT_SWITCH_TOL
 from ..policy.sequence_rollout import simulate_sequence
-from .._core.stable_qp import check_solver
+from .._core.qp_backend import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (
     check_dynamics_data, check_features, check_sequence_ids, check_states, check_velocities,

@@ -30,7 +30,9 @@ from .lyapunov_step import (
     refine_lyapunov, residual_moments,
 )
 from ..policy.lyapunov import LyapunovConstraint, StabilityRepairError
-from .._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
+from .._core.lsq_results import SolverDiagnostics
+from .._core.qp_backend import QPSolverError
+from .._core.stable_qp import solve_stable_lsq
 from .._core.threads import sklearn_lock
 from .._core.units import STATIONARY_SPEED
 

@@ -21,7 +21,7 @@ from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, e_step,
     fit_lpv_em, initial_attractor, log_joint,
 )
-from .._core.stable_qp import check_solver
+from .._core.qp_backend import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, check_velocities, split_state_alpha,
