@@ -13,7 +13,7 @@ from .._core.base import (
 from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, e_step,
 )
-from .._core.stable_qp import check_solver
+from .._core.qp_backend import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
