@@ -3,7 +3,8 @@
 import numpy as np
 
 __all__ = [
-    "cholesky_precisions", "log_gaussian", "logsumexp_rows",
+    "cholesky_log_det", "cholesky_precisions", "log_gaussian", "logsumexp_rows",
+    "normalized_rows",
     "row_chunks", "row_sq_norms", "small_matmul",
 ]
 
@@ -25,6 +26,12 @@ def cholesky_precisions(covariances):
     return np.swapaxes(np.linalg.solve(chol, np.broadcast_to(np.eye(n), chol.shape)), -1, -2)
 
 
+def cholesky_log_det(precisions_chol):
+    """``log det U_c`` of each Cholesky factor of a precision (half the log-det of
+    ``Sigma_c^{-1}``), shape (n_components,)."""
+    return np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), axis=1)
+
+
 def log_gaussian(X, means, precisions_chol):
     """Log-density of each row of ``X`` under each Gaussian.
 
@@ -40,7 +47,7 @@ def log_gaussian(X, means, precisions_chol):
     ndarray of shape (n_samples, n_components)
     """
     n = means.shape[1]
-    log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), axis=1)
+    log_det = cholesky_log_det(precisions_chol)
     n_comp = means.shape[0]
     shift = np.einsum("cj,cjk->ck", means, precisions_chol)
     if X.ndim == 2:
@@ -74,6 +81,24 @@ def logsumexp_rows(a):
     top = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(divide="ignore"):
         return np.log(np.exp(a - top[:, None]).sum(axis=1)) + top
+
+
+def normalized_rows(log_p):
+    """``(logsumexp_rows(log_p), exp(log_p) / sum(exp(log_p), axis=1))`` in one pass.
+
+    The log-normalizer and the posteriors (activations, responsibilities) of
+    rows of finite log-weights: each row shifted by its maximum, exponentiated
+    once and divided by its sum. Equal to :func:`logsumexp_rows` and to
+    ``exp(log_p - logsumexp_rows(log_p))`` up to rounding; a row without a
+    finite entry gives NaN posteriors (callers that must answer there, as
+    :func:`~lpv_estimators.policy.mixture.activation_logs` far from every
+    component, make the row finite first).
+    """
+    top = log_p.max(axis=1, keepdims=True)
+    post = np.exp(log_p - top)
+    total = post.sum(axis=1, keepdims=True)
+    post /= total
+    return (np.log(total) + top)[:, 0], post
 
 
 def small_matmul(X, M):

@@ -17,7 +17,9 @@ import math
 
 import numpy as np
 
-from .gaussian import log_gaussian, logsumexp_rows, small_matmul
+from .gaussian import (
+    cholesky_log_det, log_gaussian, logsumexp_rows, normalized_rows, small_matmul,
+)
 
 __all__ = [
     "activation_logs", "activations", "local_velocities", "log_normalizers",
@@ -28,7 +30,7 @@ __all__ = [
 
 def log_weighted_densities(alpha, weights, means, precisions_chol):
     """``log pi_c N(alpha | mu_c, Sigma_c)``, shape (n_samples, C)."""
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a weight 0: -inf
         return log_gaussian(alpha, means, precisions_chol) + np.log(weights)
 
 
@@ -59,9 +61,7 @@ def activation_logs(alpha, weights, means, precisions_chol):
 
 def activations(alpha, weights, means, precisions_chol):
     """``h_c(alpha)``, shape (n_samples, C); rows sum to one."""
-    log_p = activation_logs(alpha, weights, means, precisions_chol)
-    h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-    return h / h.sum(axis=1, keepdims=True)
+    return normalized_rows(activation_logs(alpha, weights, means, precisions_chol))[1]
 
 
 def local_velocities(state, attractor, A):
@@ -141,7 +141,7 @@ def velocity_jacobian(state, attractor, A, weights, means, precisions_chol):
 
 def log_normalizers(weights, precisions_chol):
     """``log pi_c - 0.5 m log(2 pi) + log det(precisions_chol_c)``, shape (C,)."""
-    log_det = np.sum(np.log(np.diagonal(precisions_chol, axis1=1, axis2=2)), 1)
+    log_det = cholesky_log_det(precisions_chol)
     m = precisions_chol.shape[1]
     return np.log(weights) + log_det - 0.5 * m * np.log(2 * np.pi)
 

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import softmax
 
-from ..policy.gaussian import cholesky_precisions, log_gaussian
+from ..policy.gaussian import cholesky_precisions, log_gaussian, normalized_rows
+from ..policy.mixture import activations
 from ..policy.lyapunov import LyapunovConstraint
 
 __all__ = [
@@ -100,16 +101,6 @@ def pack(logits, mu, L, attractor, spec):
     return np.concatenate(parts).astype(float)
 
 
-def _normalize_rows(log_p):
-    """Row-wise log-sum-exp and normalized posteriors (plain numpy: this is
-    the hot loop of the optimizer and scipy's logsumexp costs more)."""
-    top = log_p.max(axis=1, keepdims=True)
-    post = np.exp(log_p - top)
-    total = post.sum(axis=1, keepdims=True)
-    post /= total
-    return (np.log(total) + top)[:, 0], post
-
-
 def _gradient(spec, g_logits, g_mu, G_Sigma, g_attractor, L):
     """Assemble the gradient vector from gradients w.r.t. (logits, mu, Sigma, xi*).
 
@@ -147,7 +138,7 @@ def negative_log_likelihood(theta, Z, U, spec):
     prec_chol = cholesky_precisions(p.Sigma)
     with np.errstate(divide="ignore"):  # a weight the optimizer drove to 0: log 0 = -inf
         log_p = log_gaussian(W, means, prec_chol) + np.log(p.weights)
-    lse, gamma = _normalize_rows(log_p)
+    lse, gamma = normalized_rows(log_p)
     value = -lse.mean()
     Nk = gamma.sum(axis=0)
     g_logits = p.weights - Nk / N
@@ -172,9 +163,7 @@ def gmr_velocity(Z, p):
     """GMR velocity ``sum_k h_k(z) A_k (z - xi*)`` and the pieces the gradient needs."""
     d = Z.shape[1]
     prec_chol = cholesky_precisions(p.Sigma[:, :d, :d])
-    with np.errstate(divide="ignore"):  # a weight driven to 0: log 0 = -inf
-        log_h = log_gaussian(Z, p.mu, prec_chol) + np.log(p.weights)
-    h = _normalize_rows(log_h)[1]
+    h = activations(Z, p.weights, p.mu, prec_chol)  # eq. 6
     F = np.einsum("ij,kaj->ika", Z - p.attractor, p.A)  # (N, C, d)
     return np.einsum("ik,ika->ia", h, F), h, F, prec_chol
 

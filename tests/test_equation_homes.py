@@ -1,0 +1,93 @@
+"""Each equation's reference function against its fast variants (docs/architecture.rst).
+
+Random mixtures and states, near the components and far from them (where
+densities underflow and the variants fall back on the reference); the
+variants must agree to 1e-12 relative.
+"""
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp, softmax
+from scipy.stats import multivariate_normal
+
+from lpv_estimators.policy import gaussian, mixture
+
+TOL = 1e-12
+
+
+def _mixture(rng, C, n):
+    """A random quasi-LPV mixture: stable-ish A_c, SPD covariances, positive weights."""
+    A = np.stack([np.eye(n) + 0.3 * rng.standard_normal((n, n)) for _ in range(C)])
+    L = rng.standard_normal((C, n, n))
+    covariances = L @ np.swapaxes(L, 1, 2) + 0.5 * np.eye(n)
+    weights = rng.dirichlet(np.ones(C))
+    means = 3.0 * rng.standard_normal((C, n))
+    return rng.standard_normal(n), A, weights, means, gaussian.cholesky_precisions(covariances)
+
+
+def _states(rng, n):
+    near = 3.0 * rng.standard_normal((40, n))
+    far = 1e3 * rng.standard_normal((6, n))  # every density underflows there
+    return np.vstack([near, far])
+
+
+def _close(a, b):
+    scale = np.maximum(np.abs(b), 1.0)
+    np.testing.assert_array_less(np.abs(a - b), TOL * scale * 10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gaussian_log_density_and_log_det(seed):
+    rng = np.random.default_rng(seed)
+    n, C = 3, 4
+    _, _, _, means, chol = _mixture(rng, C, n)
+    X = rng.standard_normal((25, n))
+    covariances = np.linalg.inv(chol @ np.swapaxes(chol, 1, 2))
+    expected = np.column_stack([multivariate_normal(m, c).logpdf(X)
+                                for m, c in zip(means, covariances)])
+    np.testing.assert_allclose(gaussian.log_gaussian(X, means, chol), expected, rtol=1e-10)
+    # the component-specific form (residuals per component) equals the shared one
+    stacked = np.broadcast_to(X, (C, *X.shape))
+    np.testing.assert_allclose(gaussian.log_gaussian(stacked, means, chol),
+                               gaussian.log_gaussian(X, means, chol), rtol=TOL, atol=TOL)
+    np.testing.assert_allclose(2 * gaussian.cholesky_log_det(chol),
+                               -np.linalg.slogdet(covariances)[1], rtol=1e-10)
+
+
+def test_log_sum_exp_and_normalized_rows_equal_scipy():
+    rng = np.random.default_rng(0)
+    a = np.vstack([rng.standard_normal((20, 5)) * 30, rng.standard_normal((3, 5)) - 800])
+    lse, post = gaussian.normalized_rows(a)
+    _close(lse, logsumexp(a, axis=1))
+    _close(gaussian.logsumexp_rows(a), logsumexp(a, axis=1))
+    np.testing.assert_allclose(post, softmax(a, axis=1), rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(post.sum(axis=1), 1.0, rtol=TOL)
+    row = np.full((1, 3), -np.inf)
+    assert gaussian.logsumexp_rows(row)[0] == -np.inf
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+@pytest.mark.parametrize("seed", range(2))
+def test_mixture_velocity_variants_equal_the_reference(n, seed):
+    """Eq. 6: ``velocity`` (chunked), ``velocity_and_log_density``, ``velocity_one`` (the
+    planar Python-float path for n = 2) and ``prepared_velocity``, near and far."""
+    rng = np.random.default_rng(seed)
+    attractor, A, weights, means, chol = _mixture(rng, 4, n)
+    x = _states(rng, n)
+    h = mixture.activations(x, weights, means, chol)
+    reference = -np.einsum("ic,icj->ij", h, np.einsum("cjk,ik->icj", A, x - attractor))
+    _close(mixture.velocity(x, x, attractor, A, weights, means, chol, chunk=7), reference)
+    v, _ = mixture.velocity_and_log_density(x, x, attractor, A, weights, means, chol)
+    _close(v, reference)
+    prepared = mixture.prepare_one(attractor, A, weights, means, chol)
+    _close(np.array([mixture.velocity_one(row, prepared) for row in x]), reference)
+    _close(mixture.prepared_velocity(attractor, A, weights, means, chol)(x), reference)
+
+
+def test_activations_far_away_are_the_nearest_component():
+    rng = np.random.default_rng(1)
+    _, _, weights, means, chol = _mixture(rng, 3, 2)
+    x = np.array([[1e200, -1e200], [3e5, 2e5]])
+    h = mixture.activations(x, weights, means, chol)
+    assert np.all(np.isfinite(h)) and np.all(h.sum(axis=1) == 1.0)
+    assert np.all(np.sort(h, axis=1)[:, -1] == 1.0)
