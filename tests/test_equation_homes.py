@@ -91,3 +91,57 @@ def test_activations_far_away_are_the_nearest_component():
     h = mixture.activations(x, weights, means, chol)
     assert np.all(np.isfinite(h)) and np.all(h.sum(axis=1) == 1.0)
     assert np.all(np.sort(h, axis=1)[:, -1] == 1.0)
+
+
+def _warp(rng, n, K=6):
+    """A random warp of K steps, each at 80% of its invertibility bound."""
+    from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
+
+    centers = 2.0 * rng.standard_normal((K, n))
+    widths = rng.uniform(0.3, 1.5, K)
+    directions = rng.standard_normal((K, n))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return TranslationWarp(centers, widths, (0.8 * STEP_BOUND / widths)[:, None] * directions)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_warp_passes_equal_the_jacobian_and_each_other(n):
+    """The warp step psi_j composed: transform, push_forward, pull_back (the planar rows'
+    forward Jacobian for n = 2, the stored-gradient backward pass otherwise),
+    pull_back_one (Python floats) and inverse, against J_Phi from transform_jacobian."""
+    rng = np.random.default_rng(n)
+    warp = _warp(rng, n)
+    x = np.vstack([2.0 * rng.standard_normal((30, n)), 1e3 * rng.standard_normal((4, n))])
+    u = rng.standard_normal(x.shape)
+    z, J = warp.transform_jacobian(x)
+    _close(warp.transform(x), z)
+    zp, up = warp.push_forward(x, u)
+    _close(zp, z)
+    _close(up, np.einsum("ijk,ik->ij", J, u))
+    zb, ub = warp.pull_back(x, lambda rows: u)
+    _close(zb, z)
+    _close(ub, np.linalg.solve(J, u[:, :, None])[:, :, 0])
+    for i in range(len(x)):
+        z1, u1 = warp.pull_back_one(x[i], lambda row: u[i])
+        _close(z1, z[i])
+        _close(u1, ub[i])
+    np.testing.assert_allclose(warp.inverse(z), x, rtol=1e-10, atol=1e-10)
+
+
+def test_controller_pair_filter_is_the_predictive_filter_of_its_pair():
+    """Eq. 16 for control: the rollouts' filter over ``{s_curr, s_next}`` is the batch
+    predictive filter of the two-subtask chain whose second subtask is absorbing."""
+    from lpv_estimators.hmm.passes import predictive
+    from lpv_estimators.policy.sequence import pair_filter, termination_logs
+
+    rng = np.random.default_rng(0)
+    m = 50
+    log_h = np.log(rng.dirichlet([1.0, 1.0], size=m))
+    e_curr, e_next = rng.normal(-3, 4, m), rng.normal(-3, 4, m)
+    log_end, log_stay = termination_logs(rng.exponential(2.0, m))
+    fast = pair_filter(log_h, e_curr, e_next, log_end, log_stay, np.ones(m, bool))
+    ends = np.column_stack([log_end, np.zeros(m)])
+    stays = np.column_stack([log_stay, np.zeros(m)])
+    batch = predictive(log_h + np.column_stack([e_curr, e_next]), ends, stays,
+                       "left-to-right")
+    _close(fast, batch)

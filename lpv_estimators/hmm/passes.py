@@ -67,15 +67,27 @@ def transition_logs(log_end, log_stay, topology, mask):
         Transition from sample ``t`` to ``t + 1``. The last real sample of a
         sequence (and padding) stays with probability one.
     """
-    a_stay = log_stay.copy()
-    a_move = log_end.copy()
-    if topology == "left-to-right":
-        a_stay[..., -1] = 0.0
-        a_move[..., -1] = -np.inf
+    a_stay, a_move = _chain_transitions(log_end, log_stay, topology)
     last = ~np.concatenate([mask[:, 1:], np.zeros((mask.shape[0], 1), bool)], axis=1)
     a_stay[last] = 0.0
     a_move[last] = -np.inf
     return a_stay, a_move
+
+
+def _chain_transitions(log_end, log_stay, topology):
+    """Copies of ``(log_stay, log_end)``, the last subtask of a left-to-right chain
+    absorbing (it stays with probability one)."""
+    a_stay, a_move = log_stay.copy(), log_end.copy()
+    if topology == "left-to-right":
+        a_stay[..., -1] = 0.0
+        a_move[..., -1] = -np.inf
+    return a_stay, a_move
+
+
+def _propagate(log_w, log_a_stay, log_a_move, topology):
+    """One transition of the chain: ``log sum_s' w(s') a(s' -> s)`` for every ``s``
+    (stay in ``s``, or move from its predecessor), over the last axis."""
+    return np.logaddexp(log_w + log_a_stay, _shift_down(log_w + log_a_move, topology))
 
 
 def _shift_down(x, topology):
@@ -114,11 +126,8 @@ def forward(log_start, log_b, log_a_stay, log_a_move, topology):
     log_alpha[:, 0] = log_start + log_b[:, 0]
     with np.errstate(invalid="ignore"):
         for t in range(t_max - 1):
-            prev = log_alpha[:, t]
-            log_alpha[:, t + 1] = np.logaddexp(
-                prev + log_a_stay[:, t],
-                _shift_down(prev + log_a_move[:, t], topology),
-            ) + log_b[:, t + 1]
+            log_alpha[:, t + 1] = _propagate(log_alpha[:, t], log_a_stay[:, t],
+                                             log_a_move[:, t], topology) + log_b[:, t + 1]
     return log_alpha, logsumexp(log_alpha[:, -1], axis=1)
 
 
@@ -204,12 +213,9 @@ def predictive(log_alpha, log_end, log_stay, topology):
     -------
     ndarray of shape (..., S), normalized over the last axis.
     """
-    a_stay, a_move = log_stay.copy(), log_end.copy()
-    if topology == "left-to-right":
-        a_stay[..., -1] = 0.0
-        a_move[..., -1] = -np.inf
+    a_stay, a_move = _chain_transitions(log_end, log_stay, topology)
     with np.errstate(invalid="ignore"):
-        out = np.logaddexp(log_alpha + a_stay, _shift_down(log_alpha + a_move, topology))
+        out = _propagate(log_alpha, a_stay, a_move, topology)
         out = out - logsumexp(out, axis=-1, keepdims=True)
     return out
 
