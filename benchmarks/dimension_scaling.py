@@ -56,7 +56,7 @@ import numpy as np
 from common.checks import certified, timed_fit
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.lpv.mstep_blocks import m_step_forward
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
 from lpv_estimators._core.units import Standardizer
 

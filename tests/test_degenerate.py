@@ -13,8 +13,9 @@ from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
 from lpv_estimators._core import stable_qp as _stable_qp
 from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
 from lpv_estimators.hmm.em import termination_cap
-from lpv_estimators.lpv import em as _lpv_em
-from lpv_estimators.lpv.em import EMSettings, fit_lpv_em, free_systems, m_step_forward
+from lpv_estimators.lpv import mstep_blocks as _mstep_blocks
+from lpv_estimators.lpv.em import EMSettings, fit_lpv_em
+from lpv_estimators.lpv.mstep_blocks import free_systems, m_step_forward
 from lpv_estimators.lpv.estimator import AUTO_MIN_DEMO_SAMPLES
 from lpv_estimators.lpv.warp_fit import fit_translation_warp
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
@@ -139,7 +140,7 @@ def test_forward_m_step_keeps_the_previous_systems_when_no_solver_answers(monkey
     def fail(*args, **kwargs):
         raise QPSolverError("injected")
 
-    monkeypatch.setattr(_lpv_em, "solve_stable_lsq", fail)
+    monkeypatch.setattr(_mstep_blocks, "solve_stable_lsq", fail)
     rng = np.random.default_rng(2)
     state = rng.normal(size=(40, 2))
     velocity = state @ np.array([[1.0, 2.0], [0.0, 1.0]]).T  # x_dot = +M x: unstable

@@ -1,4 +1,5 @@
-"""The EM convergence monitor: the history of the bound, its stopping rule, its warning."""
+"""The EM skeleton: the run's template and its monitor (the history of the bound, its
+stopping rule, its warning)."""
 
 import warnings
 
@@ -7,16 +8,36 @@ import pytest
 from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
-from lpv_estimators._core.em import ConvergenceMonitor, EMResult, best_of_restarts, em_loop
+from lpv_estimators._core.em import ConvergenceMonitor, EMResult, EMRun, best_of_restarts
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
 
 
+class ScriptedRun(EMRun):
+    """E-steps that return ``bounds`` in turn; records the calls of the template."""
+
+    def __init__(self, bounds):
+        self.bounds = iter(bounds)
+        self.calls = []
+
+    def expectation(self):
+        self.calls.append("E")
+        return next(self.bounds), len(self.calls)
+
+    def maximization(self, statistics):
+        assert statistics == len(self.calls)          # the statistics of the last E-step
+        self.calls.append("M")
+
+    def result_params(self):
+        self.calls.append("params")
+        return "params"
+
+
 def scripted_run(bounds, max_iter, tol):
-    """em_loop over E-steps that return ``bounds`` in turn; counts the M-steps."""
-    it = iter(bounds)
-    m_steps = []
-    monitor = em_loop(lambda: (next(it), None), m_steps.append, max_iter, tol)
-    return monitor, len(m_steps)
+    """The monitor of a :class:`ScriptedRun` and its number of M-steps."""
+    run = ScriptedRun(bounds)
+    result = run.fit(max_iter, tol)
+    assert result.params == "params" and result.diagnostics is None
+    return result.monitor, run.calls.count("M")
 
 
 def test_monitor_stops_when_the_bound_settles():
@@ -93,6 +114,73 @@ def test_an_lpv_run_carries_its_state_from_m_step_to_m_step():
     assert np.isfinite(bound) and np.allclose(resp.sum(axis=1), 1.0)
     before = run.params.attractor.copy()
     run.maximization(resp)
-    assert run.memory.attractor_shift == pytest.approx(np.linalg.norm(run.params.attractor - before))
+    shift = np.linalg.norm(run.params.attractor - before)
+    assert run.memory.attractor_shift == pytest.approx(shift)
     assert run.expectation()[0] >= bound - 1e-9          # EM on a linear system: no decrease
 
+
+
+def test_the_template_calls_e_m_in_turn_and_ends_with_a_final_e_step():
+    run = ScriptedRun([-3.0, -2.0, -1.5, -1.45, -1.449])
+    result = run.fit(max_iter=10, tol=0.01)
+    assert run.calls == ["E", "M"] * 4 + ["E", "params"]          # converged: no M after
+    assert result.converged and result.n_iter == 5 and result.lower_bound == -1.449
+    run = ScriptedRun([-3.0, -2.0, -1.0, -0.5])
+    result = run.fit(max_iter=3, tol=1e-3)
+    assert run.calls == ["E", "M"] * 3 + ["E", "params"]          # the final E-step
+    assert result.n_iter == 3 and result.monitor.history == [-3.0, -2.0, -1.0, -0.5]
+    run = ScriptedRun([-1.0])
+    assert run.fit(max_iter=0, tol=1e-3).monitor.history == [-1.0] and run.calls == ["E", "params"]
+
+
+class TwoGaussians(EMRun):
+    """EM of a 1-D mixture of two Gaussians: the smallest real run on the skeleton."""
+
+    def __init__(self, x, means):
+        self.x = x
+        self.weights = np.full(2, 0.5)
+        self.means = np.asarray(means, dtype=float)
+        self.variances = np.full(2, x.var())
+        self.calls = []
+
+    def expectation(self):
+        self.calls.append("E")
+        log_p = np.log(self.weights) - 0.5 * (np.log(2 * np.pi * self.variances)
+                                              + (self.x[:, None] - self.means) ** 2
+                                              / self.variances)
+        log_norm = np.logaddexp(log_p[:, 0], log_p[:, 1])
+        return float(log_norm.mean()), np.exp(log_p - log_norm[:, None])
+
+    def maximization(self, resp):
+        self.calls.append("M")
+        nk = resp.sum(axis=0)
+        self.weights = nk / len(self.x)
+        self.means = resp.T @ self.x / nk
+        self.variances = np.sum(resp * (self.x[:, None] - self.means) ** 2, axis=0) / nk
+
+    def result_params(self):
+        return self.weights, self.means, self.variances
+
+    def diagnostics(self):
+        return "diagnostics"
+
+
+def test_a_gaussian_mixture_run_converges_on_the_skeleton():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(-2.0, 0.5, 300), rng.normal(3.0, 1.0, 700)])
+    run = TwoGaussians(x, [-1.0, 1.0])
+    result = run.fit(max_iter=200, tol=1e-8)
+    weights, means, variances = result.params
+    assert result.converged and result.diagnostics == "diagnostics"
+    assert run.calls == ["E", "M"] * (result.n_iter - 1) + ["E"]
+    assert len(result.monitor.history) == result.n_iter and not result.monitor.decreased
+    assert np.all(np.diff(result.monitor.history) >= -1e-12)      # EM never decreases it
+    np.testing.assert_allclose(means, [-2.0, 3.0], atol=0.1)
+    np.testing.assert_allclose(weights, [0.3, 0.7], atol=0.03)
+    np.testing.assert_allclose(np.sqrt(variances), [0.5, 1.0], atol=0.1)
+    # stopped at max_iter: one more E-step, at the final parameters, closes the history
+    short = TwoGaussians(x, [-1.0, 1.0])
+    result = short.fit(max_iter=2, tol=1e-8)
+    assert short.calls == ["E", "M", "E", "M", "E"] and not result.converged
+    assert result.n_iter == 2 and len(result.monitor.history) == 3
+    assert result.lower_bound == short.expectation()[0]

@@ -10,7 +10,7 @@ from scipy.special import logsumexp
 
 from lpv_estimators.hmm import passes
 from lpv_estimators.lpv.features import QuadraticFeatures
-from lpv_estimators.lpv.em import (
+from lpv_estimators.lpv.mstep_blocks import (
     _moments, gaussians_from_moments, m_step_forward, m_step_inverse,
 )
 from lpv_estimators.lpv.lyapunov_step import m_step_lyapunov
@@ -241,8 +241,10 @@ def test_chunked_statistics_equal_one_block(monkeypatch):
     """E-step and moments summed over blocks of rows equal one pass to 1e-12, and the
     moments are the sums they stand for."""
     from lpv_estimators.lpv import features as _features
-    from lpv_estimators.lpv import em as _lpv_em
-    from lpv_estimators.lpv.em import LPVParams, e_step, log_joint
+    from lpv_estimators.lpv import joint_density as _joint_density
+    from lpv_estimators.lpv import mstep_blocks as _mstep_blocks
+    from lpv_estimators.lpv.em import LPVParams
+    from lpv_estimators.lpv.joint_density import e_step, log_joint
 
     rng = np.random.default_rng(5)
     n, C, N = 3, 4, 1000
@@ -267,7 +269,8 @@ def test_chunked_statistics_equal_one_block(monkeypatch):
 
     monkeypatch.setattr(_features, "_MAX_STORED", 0)
     monkeypatch.setattr(_features, "row_chunks", blocks)
-    monkeypatch.setattr(_lpv_em, "row_chunks", blocks)
+    monkeypatch.setattr(_joint_density, "row_chunks", blocks)
+    monkeypatch.setattr(_mstep_blocks, "row_chunks", blocks)
     for a, b in zip(whole, statistics(), strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
     # the E-step's quadratic forms are the log-densities, the moments the weighted sums

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lpv_estimators import StableLPVRegressor
-from lpv_estimators.lpv.em import m_step_forward
+from lpv_estimators.lpv.mstep_blocks import m_step_forward
 from lpv_estimators.lpv.lyapunov_step import (
     LyapunovSearch, forward_objective, lyapunov_gradient, lyapunov_retraction, refine_lyapunov,
 )

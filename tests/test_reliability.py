@@ -11,7 +11,7 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from lpv_estimators import HMMLPVSequencer, QPSolverError, SEDSRegressor, StableLPVRegressor
 from lpv_estimators.lpv import em as _lpv_em
-from lpv_estimators.lpv.em import sink_point
+from lpv_estimators.lpv.sink import sink_point
 from lpv_estimators.datasets import load_lasa
 
 

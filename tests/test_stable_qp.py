@@ -405,7 +405,7 @@ def _few_sample_inverse_problem(seed):
     """The inverse M-step's LMI least squares on 11 samples of a 5-D state with 7
     components under a non-identity ``P``: Hessians of condition ~1e11."""
     from lpv_estimators._core import lmi_barrier as _lmi_barrier
-    from lpv_estimators.lpv.em import m_step_inverse
+    from lpv_estimators.lpv.mstep_blocks import m_step_inverse
     from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     rng = np.random.RandomState(seed)

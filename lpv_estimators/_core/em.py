@@ -1,18 +1,45 @@
-"""The EM driver shared by LPV-EM and HMM-LPV (Baum-Welch).
+"""The EM skeleton shared by LPV-EM and HMM-LPV (Baum-Welch).
 
 * :class:`ConvergenceMonitor` -- the history of the lower bound of one run,
   its stopping rule (the mean per-sample log-likelihood changes by less than
   ``tol``, as :class:`sklearn.mixture.GaussianMixture`) and the decreases it saw;
-* :func:`em_loop` -- alternate E- and M-steps under a monitor, at most
-  ``max_iter`` times;
+* :class:`EMRun` -- one EM run as a template with hooks, after
+  :class:`sklearn.mixture._base.BaseMixture`: a subclass initializes the run
+  in its constructor and supplies the E-step (:meth:`EMRun.expectation`), the
+  M-step (:meth:`EMRun.maximization`) and what the run publishes
+  (:meth:`EMRun.result_params`, :meth:`EMRun.diagnostics`); the concrete
+  :meth:`EMRun.fit` alternates them under a monitor, at most ``max_iter``
+  times, and returns an :class:`EMResult`;
 * :func:`best_of_restarts` -- run restarts (in parallel through joblib when
   ``n_jobs`` asks for it), keep the best lower bound, warn with a
   :class:`~sklearn.exceptions.ConvergenceWarning` when that run did not
   converge or its bound decreased by more than ``tol`` (:func:`warn_about_run`),
   and report at ``verbose``.
+
+How the two EM algorithms plug in:
+
+* LPV-EM (:class:`lpv_estimators.lpv.em.LPVRun`): the constructor runs the
+  first M-step from the initial responsibilities; the E-step returns the mean
+  log-likelihood and the responsibilities (eq. 9); the M-step updates the
+  :class:`~lpv_estimators.lpv.em.LPVParams` and the M-step memory (cutting
+  planes, attractor shift); the run publishes those parameters and its
+  solver diagnostics.
+* Baum-Welch (:class:`lpv_estimators.hmm.em.BaumWelchRun`): the constructor
+  segments the demonstrations and fits the first model on the segments; the
+  E-step returns the mean log-likelihood and the subtask, termination and
+  component posteriors; the M-step refits every subtask's LPV system and
+  termination; the run publishes the
+  :class:`~lpv_estimators.hmm.em.SequenceModel` and the subtasks' merged
+  solver diagnostics.
+
+SEDS does not plug in: its EM is the initial Gaussian mixture, which is
+scikit-learn's own :class:`~sklearn.mixture.GaussianMixture` (a
+``BaseMixture``); re-implementing it on this skeleton would change SEDS fits.
+Restarts stay outside a run, in :func:`best_of_restarts`.
 """
 
 import warnings
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +47,7 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
-__all__ = ["ConvergenceMonitor", "EMResult", "best_of_restarts", "em_loop", "kmeans_labels",
+__all__ = ["ConvergenceMonitor", "EMResult", "EMRun", "best_of_restarts", "kmeans_labels",
            "warn_about_run"]
 
 
@@ -99,36 +126,71 @@ class EMResult:
         return self.monitor.converged
 
 
-def em_loop(e_step, m_step, max_iter, tol, verbose=0):
-    """Alternate ``e_step`` and ``m_step`` until the lower bound settles.
+class EMRun(ABC):
+    """One EM run: the loop as a template method, the steps as hooks.
 
-    Parameters
-    ----------
-    e_step : callable
-        ``() -> (lower_bound, statistics)`` at the current parameters.
-    m_step : callable
-        ``statistics -> None``: updates the parameters the closures share.
-    max_iter : int
-    tol : float
-        Convergence threshold on the change of the lower bound.
-    verbose : int, default=0
-        ``> 1`` prints the lower bound of every iteration.
+    A subclass initializes the run in its constructor (built, it is ready for
+    its first E-step) and implements the hooks:
 
-    Returns
-    -------
-    ConvergenceMonitor
-        Its last bound is at the final parameters (after ``max_iter``
-        iterations without convergence, one more E-step computes it).
+    * :meth:`expectation` ``() -> (lower_bound, statistics)`` at the current
+      parameters;
+    * :meth:`maximization` ``(statistics) -> None``: updates the parameters
+      the run holds;
+    * :meth:`result_params`: the parameters the run publishes;
+    * :meth:`diagnostics` (optional): the solver diagnostics of its M-steps.
+
+    :meth:`fit` runs them; restarts are :func:`best_of_restarts`'s.
     """
-    monitor = ConvergenceMonitor(tol, verbose)
-    for _ in range(max_iter):
-        lower_bound, statistics = e_step()
-        monitor.report(lower_bound)
-        if monitor.converged:
-            return monitor
-        m_step(statistics)
-    monitor.report(e_step()[0], iteration=False)
-    return monitor
+
+    @abstractmethod
+    def expectation(self):
+        """``(lower_bound, statistics)`` at the current parameters."""
+
+    @abstractmethod
+    def maximization(self, statistics):
+        """Update the parameters from an E-step's ``statistics``."""
+
+    @abstractmethod
+    def result_params(self):
+        """The parameters an :class:`EMResult` of the run holds."""
+
+    def diagnostics(self):
+        """The solver diagnostics of the run's M-steps (None: none kept)."""
+        return None
+
+    def fit(self, max_iter, tol, verbose=0):
+        """Alternate E- and M-steps until the lower bound settles.
+
+        Every iteration is an E-step, its bound reported to a
+        :class:`ConvergenceMonitor`, the convergence check, then (not
+        converged) an M-step. After ``max_iter`` iterations without
+        convergence one more E-step computes the bound at the final
+        parameters (reported with ``iteration=False``).
+
+        Parameters
+        ----------
+        max_iter : int
+        tol : float
+            Convergence threshold on the change of the lower bound.
+        verbose : int, default=0
+            ``> 1`` prints the lower bound of every iteration.
+
+        Returns
+        -------
+        EMResult
+            :meth:`result_params`, the monitor (its last bound at those
+            parameters) and :meth:`diagnostics`.
+        """
+        monitor = ConvergenceMonitor(tol, verbose)
+        for _ in range(max_iter):
+            lower_bound, statistics = self.expectation()
+            monitor.report(lower_bound)
+            if monitor.converged:
+                break
+            self.maximization(statistics)
+        else:
+            monitor.report(self.expectation()[0], iteration=False)
+        return EMResult(self.result_params(), monitor, self.diagnostics())
 
 
 def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):

@@ -3,7 +3,8 @@
 Emission log-likelihoods per subtask (reusing the LPV-EM E-step), the E-step
 with the termination variable over :mod:`lpv_estimators.hmm.passes`, the termination
 M-step, the initial segmentations, and one Baum-Welch run
-(:func:`fit_baum_welch`) on the shared convergence monitor of :mod:`lpv_estimators._core.em`.
+(:class:`BaumWelchRun`, :func:`fit_baum_welch`) on the EM skeleton of
+:mod:`lpv_estimators._core.em`.
 """
 
 from dataclasses import dataclass
@@ -13,9 +14,11 @@ import numpy as np
 import scipy.optimize
 
 from . import passes
-from .._core.em import EMResult, em_loop, kmeans_labels
+from .._core.em import EMRun, kmeans_labels
 from ..policy.gaussian import logsumexp_rows
-from ..lpv.em import EMSettings, initial_params, log_joint, m_step
+from ..lpv.em import EMSettings, initial_params
+from ..lpv.joint_density import log_joint
+from ..lpv.mstep import m_step
 from ..policy.fitted import log_termination
 from .._core.stable_qp import SolverDiagnostics
 from .handovers import handover_cuts
@@ -417,7 +420,8 @@ def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=N
     Returns
     -------
     params, memories, term_prec, prior_cov, startprob
-        The first model (``memories``: each subtask's :class:`~lpv_estimators.lpv.em.MStepMemory`).
+        The first model (``memories``: each subtask's
+        :class:`~lpv_estimators.lpv.mstep.MStepMemory`).
     priors : list of (H, g) or None
         The attractor priors.
     caps : list of float
@@ -481,14 +485,14 @@ class SequenceModel:
     startprob: np.ndarray
 
 
-class BaumWelchRun:
-    """The state of one Baum-Welch run between its E- and M-steps.
+class BaumWelchRun(EMRun):
+    """One Baum-Welch run: the :class:`~lpv_estimators._core.em.EMRun` of HMM-LPV.
 
     Built from the ``run``-th initial segmentation and the first model on it
     (:func:`_initial_model`); then :meth:`expectation` and
-    :meth:`maximization` are :func:`em_loop`'s two steps. Besides the model
+    :meth:`maximization` are the skeleton's two steps. Besides the model
     it holds what the M-steps reuse: each subtask's
-    :class:`~lpv_estimators.lpv.em.MStepMemory`, the termination priors and
+    :class:`~lpv_estimators.lpv.mstep.MStepMemory`, the termination priors and
     caps, the attractor priors, and the last E-step's end events.
     """
 
@@ -552,7 +556,8 @@ class BaumWelchRun:
                 max_eig=self.caps[s],
             )
 
-    def model(self):
+    def result_params(self):
+        """The current :class:`SequenceModel`."""
         return SequenceModel(self.subtasks, self.term_prec, self.startprob)
 
     def diagnostics(self):
@@ -564,14 +569,12 @@ class BaumWelchRun:
 
 
 def fit_baum_welch(alpha, state, velocity, starts, settings, rng, run):
-    """One Baum-Welch run from the ``run``-th initial segmentation.
+    """One Baum-Welch run from the ``run``-th initial segmentation (:meth:`BaumWelchRun.fit`).
 
     Returns
     -------
     EMResult
         ``params`` is the fitted :class:`SequenceModel`.
     """
-    bw = BaumWelchRun(alpha, state, velocity, starts, settings, rng, run)
-    monitor = em_loop(bw.expectation, bw.maximization, settings.max_iter, settings.tol,
-                      settings.verbose)
-    return EMResult(bw.model(), monitor, bw.diagnostics())
+    return BaumWelchRun(alpha, state, velocity, starts, settings, rng, run).fit(
+        settings.max_iter, settings.tol, settings.verbose)

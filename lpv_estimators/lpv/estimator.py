@@ -18,9 +18,10 @@ from .._core.base import (
 )
 from .._core.em import best_of_restarts, kmeans_labels, warn_about_run
 from .em import (
-    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, e_step,
-    fit_lpv_em, initial_attractor, log_joint,
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, LPVParams, fit_lpv_em,
 )
+from .joint_density import e_step, log_joint
+from .sink import initial_attractor
 from .._core.stable_qp import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.special import logsumexp
 from sklearn.utils import check_random_state
 
-from .em import log_joint
+from .joint_density import log_joint
 from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import velocity as mixture_velocity
 from ..policy.warp import TranslationWarp

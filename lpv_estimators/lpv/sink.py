@@ -1,0 +1,76 @@
+"""Where LPV-EM's attractor starts: the sink of the demonstrations.
+
+:func:`sink_point` finds the sample the demonstrations' velocities point at
+(where they end) from the data alone; :func:`initial_attractor` picks the
+run's starting attractor from the settings (fixed, that sink, or the mean
+state). Apart from the EM run (:mod:`~lpv_estimators.lpv.em`) because the
+estimator also needs the goal before any run: the warp search centres its
+targets there.
+"""
+
+import numpy as np
+from joblib import parallel_config
+from sklearn.neighbors import NearestNeighbors
+
+from .._core.threads import sklearn_lock
+
+__all__ = ["initial_attractor", "sink_point"]
+
+
+def sink_point(state, velocity, n_candidates=2000, ends=None):
+    """The sample where the demonstrations end: the best-aligned sink.
+
+    Each candidate sample is scored by how well the velocities of its nearest
+    samples point at it: ``sum_i v_i . u_i / sum_i |v_i|`` with ``u_i`` the
+    unit vector from neighbour ``i`` to the candidate. Weighting by speed
+    turns sample counts into arc length, so slow, densely sampled stretches
+    (a demonstration accelerating from rest) do not look like sinks. Where
+    demonstrations end every neighbour moves towards the point (score near
+    1); along a path the neighbours behind approach and those ahead leave
+    (near 0); at a start they leave (near -1).
+
+    Candidates: every sample when there are at most ``n_candidates``;
+    otherwise the slowest half of that budget (demonstrations slow down at
+    their goal) and an even spread over the samples sorted by position, so
+    the choice depends on the set of samples, not on their order. ``ends``
+    (indices of the demonstrations' last samples, when known) are always
+    candidates.
+    """
+    n_samples = state.shape[0]
+    if n_samples < 3:
+        return state.mean(axis=0)
+    k = min(n_samples - 1, max(5, min(n_samples // 100, 500)))  # 1% of the samples, <= 500
+    if n_samples <= n_candidates:
+        candidates = np.arange(n_samples)
+    else:
+        speed = np.linalg.norm(velocity, axis=1)
+        by_position = np.lexsort(state.T[::-1])
+        by_speed = np.lexsort(tuple(state.T[::-1]) + (speed,))  # ties by position
+        half = n_candidates // 2
+        spread = by_position[np.linspace(0, n_samples - 1, half).astype(int)]
+        candidates = np.union1d(by_speed[:half], spread)
+    if ends is not None:
+        candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
+    # the queries in this thread: inside a search that joblib parallelizes (on dask,
+    # say) kneighbors would submit them as nested tasks, while holding the lock
+    with sklearn_lock(), parallel_config(backend="sequential"):
+        _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
+    towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
+    dist = np.linalg.norm(towards, axis=2)
+    v = velocity[idx]
+    valid = dist > 0
+    along = np.where(valid, np.sum(towards * v, axis=2) / np.where(valid, dist, 1.0), 0.0)
+    speed = np.where(valid, np.linalg.norm(v, axis=2), 0.0).sum(axis=1)
+    score = np.where(speed > 0, along.sum(axis=1) / np.where(speed > 0, speed, 1.0), -np.inf)
+    if not np.any(np.isfinite(score)):
+        return state.mean(axis=0)
+    return state[candidates[int(np.argmax(score))]].copy()
+
+
+def initial_attractor(state, velocity, settings):
+    """The attractor EM starts from: fixed, the sink point, or the mean state."""
+    if settings.fixed_attractor is not None:
+        return np.asarray(settings.fixed_attractor, dtype=float)
+    if settings.attractor_init == "sink" and velocity is not None:
+        return sink_point(state, velocity, ends=settings.demo_ends)
+    return state.mean(axis=0)
