@@ -12,7 +12,7 @@ import pytest
 from lpv_estimators import HMMLPVSequencer, StableLPVRegressor
 from lpv_estimators._core import stable_qp as _stable_qp
 from lpv_estimators._core.stable_qp import QPSolverError, SolverDiagnostics, solve_stable_lsq
-from lpv_estimators.hmm.em import termination_cap
+from lpv_estimators.hmm.termination import termination_cap
 from lpv_estimators.lpv import mstep_blocks as _mstep_blocks
 from lpv_estimators.lpv.em import EMSettings, fit_lpv_em
 from lpv_estimators.lpv.mstep_blocks import free_systems, m_step_forward

@@ -216,7 +216,7 @@ def test_routing_is_restored():
 
 @pytest.mark.parametrize("case", ["only-stay", "only-end-at-attractor", "mixed"])
 def test_termination_m_step_is_robust(case):
-    from lpv_estimators.hmm.em import fit_termination_precision
+    from lpv_estimators.hmm.termination import fit_termination_precision
 
     rng = np.random.default_rng(0)
     diff = rng.normal(size=(200, 2))
@@ -232,7 +232,7 @@ def test_termination_m_step_is_robust(case):
 def test_handover_initialization_finds_single_sample_stops():
     """A stop between a slow approach and a finite-difference spike is one sample at
     rest; the hand-over initialization must cut there, on every demonstration."""
-    from lpv_estimators.hmm.em import handover_labels
+    from lpv_estimators.hmm.initial_segmentation import handover_labels
 
     T, S = 600, 3
     rng = np.random.default_rng(0)
@@ -269,7 +269,7 @@ def test_periodic_chain_segments_with_defaults():
 
 
 def test_attractor_prior_is_centred_on_the_ends():
-    from lpv_estimators.hmm.em import attractor_prior
+    from lpv_estimators.hmm.initial_segmentation import attractor_prior
     rng = np.random.default_rng(0)
     state = rng.normal(size=(40, 2))
     at_end = np.zeros(40, dtype=bool)
@@ -286,7 +286,7 @@ def test_attractor_prior_is_centred_on_the_ends():
 
 
 def test_termination_precision_respects_the_resolution_cap():
-    from lpv_estimators.hmm.em import fit_termination_precision
+    from lpv_estimators.hmm.termination import fit_termination_precision
     rng = np.random.default_rng(1)
     # ends exactly at the attractor, stays along an approach: the likelihood alone
     # sharpens the termination along the approach without bound

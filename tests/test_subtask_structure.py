@@ -7,7 +7,7 @@ import pytest
 from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import HMMLPVSequencer, estimate_n_subtasks
-from lpv_estimators.hmm.em import TERMINATION_FRACTION
+from lpv_estimators.hmm.termination import TERMINATION_FRACTION
 from lpv_estimators.lpv.mstep_blocks import m_step_inverse
 from lpv_estimators.hmm.handovers import find_stops
 from lpv_estimators.datasets import make_lasa_sequence

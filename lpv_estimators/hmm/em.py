@@ -1,17 +1,19 @@
-"""Baum-Welch for HMM-LPV as pure functions (standardized units).
+"""Baum-Welch for HMM-LPV (standardized units): its settings, E-step and run.
 
-Emission log-likelihoods per subtask (reusing the LPV-EM E-step), the E-step
-with the termination variable over :mod:`lpv_estimators.hmm.passes`, the termination
-M-step, the initial segmentations, and one Baum-Welch run
-(:class:`BaumWelchRun`, :func:`fit_baum_welch`) on the EM skeleton of
-:mod:`lpv_estimators._core.em`.
+Emission log-likelihoods per subtask (reusing the LPV-EM joint density), the
+E-step with the termination variable over :mod:`lpv_estimators.hmm.passes`,
+the first model of a run on its initial segmentation (:func:`_initial_model`),
+and one Baum-Welch run (:class:`BaumWelchRun`, :func:`fit_baum_welch`) on the
+EM skeleton of :mod:`lpv_estimators._core.em`. The initial segmentations are
+:mod:`~lpv_estimators.hmm.initial_segmentation`, the termination M-step
+:mod:`~lpv_estimators.hmm.termination`; each subtask's M-step is LPV-EM's
+(:func:`~lpv_estimators.lpv.mstep.m_step`) with the HMM's responsibilities.
 """
 
 from dataclasses import dataclass
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
-import scipy.optimize
 
 from . import passes
 from .._core.em import EMRun, kmeans_labels
@@ -21,159 +23,33 @@ from ..lpv.joint_density import log_joint
 from ..lpv.mstep import m_step
 from ..policy.fitted import log_termination
 from .._core.stable_qp import SolverDiagnostics
-from .handovers import handover_cuts
+from .initial_segmentation import attractor_prior, initial_labels
+from .termination import (
+    TERMINATION_FRACTION, arrival_step, clip_eigenvalues, fit_termination_precision,
+    step_lengths, termination_cap,
+)
 
 __all__ = [
-    "BaumWelchRun", "BaumWelchSettings", "Segmentation", "SequenceModel", "emission_logs",
-    "fit_baum_welch", "fit_termination_precision", "floor_probabilities", "handover_labels",
-    "termination_cap",
-    "hmm_e_step", "initial_labels", "log_start", "order_clusters", "piece_ends",
+    "BaumWelchRun", "BaumWelchSettings", "InitialModel", "SequenceModel", "add_penalties",
+    "emission_logs", "fit_baum_welch", "floor_probabilities", "hmm_e_step", "log_start",
 ]
 
-# ----------------------------------------------------------------------------
-# pure M-step / E-step helpers (standardized units)
-# ----------------------------------------------------------------------------
+_MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
 
 
-def fit_termination_precision(diff, w_end, w_stay, P0, prior_cov, prior_weight,
-                              max_iter=100, max_eig=np.inf, offset=0.0):
-    """M-step of the termination policy (eq. 14) with ``mu_b,s = xi*_s``.
+@dataclass
+class BaumWelchSettings:
+    """Constants of one HMM-LPV fit (standardized units)."""
 
-    Maximizes over the precision ``P = Sigma_b,s^{-1}`` (positive definite)::
-
-        sum_i w_end_i log p_i + w_stay_i log(1 - p_i)
-            + prior_weight / 2 (log det P - tr(prior_cov P)),
-        p_i = exp(-d_i^T P d_i),   d_i = xi_i - xi*_s,
-
-    where ``w_end_i`` / ``w_stay_i`` are the posterior weights of
-    ``b_i = 1`` / ``b_i = 0`` in subtask ``s``. With an ``offset``
-    ``o_i >= 0``, ``p_i = exp(-o_i - d_i^T P d_i)``: a termination whose
-    quadratic form has a fixed part (a pose subtask's position term, its
-    orientation's ``P`` fitted). With the mean fixed at the
-    attractor (constraint 21, ``P(b=1 | s, xi*_s) = 1``) the objective is
-    concave in ``P`` (``q -> log(1 - e^{-q})`` is concave, ``q`` linear in
-    ``P``); the Wishart-type prior keeps it strictly concave and bounded
-    when the data alone would send ``P`` to 0 or infinity. It is solved by
-    BFGS over a Cholesky factor with a log-diagonal (always positive
-    definite, no constraint), then restricted to ``P <= max_eig I`` (its
-    eigenvalues clipped): a termination region no sharper than the data
-    resolve. The result is never worse than ``P0`` (which must satisfy the
-    bound): a generalized M-step.
-
-    Returns
-    -------
-    P : ndarray of shape (n, n)
-    """
-    n = diff.shape[1]
-    tril = np.tril_indices(n)
-    diag = np.arange(n)
-    outer = np.einsum("ij,ik->ijk", diff, diff)
-
-    def unpack(theta):
-        L = np.zeros((n, n))
-        L[tril] = theta
-        L[diag, diag] = np.exp(L[diag, diag])
-        return L
-
-    log_diag = np.flatnonzero(tril[0] == tril[1])
-
-    def objective(theta):
-        if not np.all(np.isfinite(theta)) or np.any(np.abs(theta[log_diag]) > 30.0):
-            return np.inf, np.zeros_like(theta)  # outside the range P stays invertible
-        L = unpack(theta)
-        P = L @ L.T
-        q = np.maximum(offset + np.einsum("ijk,jk->i", outer, P), 1e-300)
-        log_stay = np.log(-np.expm1(-q))
-        sign, logdet = np.linalg.slogdet(P)
-        value = -w_end @ q + w_stay @ log_stay \
-            + 0.5 * prior_weight * (logdet - np.sum(prior_cov * P))
-        with np.errstate(over="ignore"):
-            g = -w_end + w_stay / np.expm1(q)
-        G = np.einsum("i,ijk->jk", g, outer) \
-            + 0.5 * prior_weight * (np.linalg.inv(P) - prior_cov)
-        dL = 2 * G @ L
-        dL[diag, diag] *= L[diag, diag]
-        return -value, -dL[tril]
-
-    def pack(P):
-        L = np.linalg.cholesky(P)
-        L[diag, diag] = np.log(L[diag, diag])
-        return L[tril]
-
-    L0 = np.zeros((n, n))
-    L0[tril] = pack(P0)
-    try:
-        with np.errstate(all="ignore"):
-            res = scipy.optimize.minimize(objective, L0[tril], jac=True, method="BFGS",
-                                          options={"maxiter": max_iter, "gtol": 1e-6})
-        theta = res.x
-        if np.all(np.isfinite(theta)) and np.isfinite(max_eig):
-            L = unpack(theta)
-            theta = pack(clip_eigenvalues(L @ L.T, max_eig))
-    except np.linalg.LinAlgError:
-        theta = L0[tril]
-    if not (np.all(np.isfinite(theta)) and np.isfinite(objective(theta)[0])
-            and objective(theta)[0] <= objective(L0[tril])[0]):
-        theta = L0[tril]  # never worse than the previous precision
-    L = unpack(theta)
-    P = L @ L.T
-    return 0.5 * (P + P.T)
-
-
-def clip_eigenvalues(P, max_eig):
-    """``P`` with its eigenvalues clipped at ``max_eig`` (symmetric)."""
-    w, V = np.linalg.eigh(0.5 * (P + P.T))
-    P = (V * np.minimum(w, max_eig)) @ V.T
-    return 0.5 * (P + P.T)
-
-
-def step_lengths(state, starts):
-    """Distance of every sample from the one before it (0 at a demonstration's start)."""
-    step = np.zeros(len(state))
-    step[1:] = np.linalg.norm(np.diff(state, axis=0), axis=1)
-    step[starts[:-1]] = 0.0
-    return step
-
-
-def arrival_step(step, at_end):
-    """RMS length of the pieces' last steps (into their end samples): how finely
-    the samples resolve where the motion arrives (0 where it rests there: a
-    sample at rest at the end of every piece pins the place)."""
-    return float(np.sqrt(np.mean(np.square(step[at_end]))))
-
-
-def moving_arrival_step(step, at_end, member):
-    """RMS length of the last *moving* step of each piece of a subtask before its
-    end (a pause at the end, steps of zero length, is stepped over): how finely
-    the samples resolve where the motion arrives (inf without one)."""
-    last = []
-    for i in np.flatnonzero(at_end):
-        while i > 0 and member[i] and step[i] < _STILL:
-            i -= 1
-        if member[i] and step[i] >= _STILL:
-            last.append(step[i])
-    return float(np.sqrt(np.mean(np.square(last)))) if last else np.inf
-
-
-def termination_cap(step, at_end, member, n_state):
-    """The largest eigenvalue a subtask's termination precision may take.
-
-    ``n_state / r^2``, ``r`` the RMS last moving step into the subtask's
-    pieces' ends (:func:`moving_arrival_step`): a termination region no
-    sharper than the samples resolve where the motion arrives. Where no piece
-    moves into its end (a piece of one sample, or one at rest throughout),
-    ``r`` is the RMS moving step of the subtask's samples, else of all the
-    samples: the resolution of the recording. Without any moving step the
-    samples resolve nothing and there is no cap (``inf``); the cap is never 0,
-    so the precision stays positive definite.
-    """
-    r = moving_arrival_step(step, at_end, member)
-    for rows in (member, slice(None)):
-        if np.isfinite(r):
-            break
-        moving = step[rows][step[rows] >= _STILL]
-        r = float(np.sqrt(np.mean(np.square(moving)))) if moving.size else np.inf
-    return n_state / r ** 2 if np.isfinite(r) else np.inf
+    n_subtasks: int
+    n_components: int
+    topology: str
+    init_params: str  # "uniform", "speed" or "kmeans" (resolved from "auto")
+    emission: EMSettings
+    termination_prior: float
+    max_iter: int
+    tol: float
+    verbose: int = 0
 
 
 def emission_logs(alpha, state, velocity, params):
@@ -217,189 +93,24 @@ def floor_probabilities(p, floor=1e-10):
     return p / p.sum()
 
 
-class Segmentation(NamedTuple):
-    """An initial segmentation: the labels, and where subtasks are known to end."""
-
-    labels: np.ndarray
-    ends: Optional[np.ndarray] = None
-
-
-def handover_labels(state, velocity, starts, S, topology, rng, run):
-    """Initial labels from the hand-overs (:func:`~lpv_estimators.hmm.handovers.handover_cuts`).
-
-    Each demonstration is cut where it leaves a hand-over place, and each
-    piece is labelled by where it goes: the place it ends at (its
-    subtask's attractor), or for the last piece the last subtask
-    (left-to-right) or the place nearest to its end (periodic). Labelling by
-    destination keeps a missed or extra slow point local to one piece. The
-    places are then numbered in the order the demonstrations visit them.
-    Restarts (``run > 0``) jitter the cuts. Without enough shared slow
-    places, equal-length parts.
-
-    Returns
-    -------
-    Segmentation
-        ``ends`` marks the pieces' last samples, where their subtasks end
-        (None for the equal-parts fallback).
-    """
-    places, cuts = handover_cuts(state, velocity, starts, S, topology)
-    if not places:
-        return Segmentation(_equal_parts(starts, S, None))
-    centres = np.array([p.centre for p in places])
-    raw = np.empty(len(state), dtype=int)
-    for (lo, hi), demo_cuts in zip(zip(starts[:-1], starts[1:]), cuts):
-        T = hi - lo
-        jitter = max(1, T // (16 * S))
-        bounds, dest = [lo], []
-        for c, k in demo_cuts:
-            if run > 0:
-                c = int(np.clip(c + rng.randint(-jitter, jitter + 1), lo + 1, hi - 1))
-            if c > bounds[-1]:
-                bounds.append(c)
-                dest.append(k)
-        last = np.argmin(np.sum((centres - state[hi - 1]) ** 2, axis=1))
-        dest.append(len(places) if topology == "left-to-right" else last)
-        bounds.append(hi)
-        raw[lo:hi] = np.repeat(dest, np.diff(bounds))
-    labels = order_clusters(raw, starts, S, topology)
-    return Segmentation(labels, piece_ends(labels, starts))
-
-
-def order_clusters(raw, starts, S, topology):
-    """Relabel k-means clusters in the order the demonstrations visit them."""
-    N = len(raw)
-    rel = np.empty(N)
-    for lo, hi in zip(starts[:-1], starts[1:]):
-        rel[lo:hi] = np.linspace(0.0, 1.0, hi - lo)
-    if topology == "left-to-right":
-        centre = np.array([rel[raw == k].mean() if np.any(raw == k) else 2.0
-                           for k in range(S)])
-        order = np.argsort(centre)
-    else:
-        counts = np.zeros((S, S))
-        for lo, hi in zip(starts[:-1], starts[1:]):
-            r = raw[lo:hi]
-            ch = np.flatnonzero(r[1:] != r[:-1])
-            np.add.at(counts, (r[ch], r[ch + 1]), 1.0)
-        first = np.bincount(raw[starts[:-1]], minlength=S).argmax()
-        order = [first]
-        while len(order) < S:
-            row = counts[order[-1]].copy()
-            row[order] = -1.0
-            order.append(int(np.argmax(row)))
-        order = np.array(order)
-    relabel = np.empty(S, dtype=int)
-    relabel[order] = np.arange(S)
-    return relabel[raw]
-
-
-# ----------------------------------------------------------------------------
-# initial segmentations and the Baum-Welch run
-# ----------------------------------------------------------------------------
-
-_MIN_WEIGHT = 1e-8  # samples below this subtask weight are left out of its M-step
-_STILL = 1e-12  # a step shorter than this (standardized units) is no motion
-# initial termination covariance (and centre of its prior) as a fraction of the
-# standard deviation of the subtask's initial samples (the paper: 1.0)
-TERMINATION_FRACTION = 0.05
-
-
-@dataclass
-class BaumWelchSettings:
-    """Constants of one HMM-LPV fit (standardized units)."""
-
-    n_subtasks: int
-    n_components: int
-    topology: str
-    init_params: str  # "uniform", "speed" or "kmeans" (resolved from "auto")
-    emission: EMSettings
-    termination_prior: float
-    max_iter: int
-    tol: float
-    verbose: int = 0
-
-
-def _equal_parts(starts, S, rng):
-    """Each demonstration in ``S`` equal-length parts (random lengths with an ``rng``)."""
-    labels = np.empty(starts[-1], dtype=int)
-    for lo, hi in zip(starts[:-1], starts[1:]):
-        T = hi - lo
-        cuts = np.arange(1, S) / S
-        if rng is not None:
-            cuts = np.sort(np.cumsum(rng.dirichlet(np.full(S, 5.0)))[:-1])
-        bounds = np.concatenate([[0], np.round(cuts * T).astype(int), [T]])
-        labels[lo:hi] = np.repeat(np.arange(S), np.diff(bounds))
-    return labels
-
-
-def initial_labels(alpha, state, velocity, starts, settings, rng, run):
-    """Initial subtask of every sample: equal parts, hand-overs or ordered k-means.
-
-    Restarts (``run > 0``) jitter the split points / reseed k-means.
-
-    Returns
-    -------
-    Segmentation
-    """
-    S, topology = settings.n_subtasks, settings.topology
-    if settings.init_params == "speed":
-        return handover_labels(state, velocity, starts, S, topology, rng, run)
-    if settings.init_params == "uniform":
-        return Segmentation(_equal_parts(starts, S, rng if run > 0 else None))
-    return Segmentation(order_clusters(kmeans_labels(alpha, S, rng), starts, S, topology))
-
-
-def piece_ends(labels, starts):
-    """Last sample of every run of equal labels in every sequence."""
-    last = np.r_[labels[1:] != labels[:-1], True]
-    last[starts[1:-1] - 1] = True
-    return last
-
-
-def attractor_prior(state, at_end, resolution):
-    """Gaussian prior of a subtask's attractor where its initial pieces end.
-
-    A subtask ends at its attractor (eq. 18), so where the hand-over
-    segmentation's pieces of it end is direct evidence of where the
-    attractor is, up to how the ends scatter and to the sampling
-    resolution (the attractor lies within about a step of a piece's last
-    sample; a recording misses the instant of arrival)::
-
-        xi*  ~  N(m, (cov(ends) + r^2 / n_state I) / n),
-
-    ``m`` the mean of the ``n`` ends, ``r`` the RMS step into them
-    (:func:`arrival_step`; 0 where the pieces end at rest, which then pins
-    the place). A fixed prior: Baum-Welch then maximizes the
-    posterior (MAP-EM), whose iterations increase it monotonically as
-    plain EM's do the likelihood.
-
-    Parameters
-    ----------
-    state : ndarray of shape (n_samples, n_state)
-    at_end : ndarray of bool, shape (n_samples,)
-        The last samples of the subtask's pieces.
-    resolution : float
-        ``r`` (standardized units).
-
-    Returns
-    -------
-    (H, g) : the penalty ``xi*^T H xi* / 2 + g^T xi*`` (minus the log prior,
-        up to a constant).
-    """
-    ends = state[at_end]
-    n, dim = ends.shape
-    spread = np.cov(ends.T, bias=True).reshape(dim, dim) if n > 1 else 0.0
-    cov = spread + (resolution ** 2 / dim + 1e-6) * np.eye(dim)
-    H = n * np.linalg.inv(cov)
-    return H, -H @ ends.mean(axis=0)
-
-
 def add_penalties(*penalties):
     """Sum of attractor penalties ``(H, g)`` (None: no penalty)."""
     given = [p for p in penalties if p is not None]
     if not given:
         return None
     return sum(p[0] for p in given), sum(p[1] for p in given)
+
+
+class InitialModel(NamedTuple):
+    """The first model of a Baum-Welch run, and what its M-steps keep of it."""
+
+    subtasks: list  # every subtask's LPVParams after its first M-step
+    memories: list  # every subtask's MStepMemory
+    termination_precisions: np.ndarray  # (S, n, n), capped
+    prior_covariances: list  # centres of the termination precisions' priors
+    startprob: np.ndarray  # (S,)
+    attractor_priors: list  # (H, g) per subtask, or None
+    termination_caps: list  # the largest eigenvalue of each termination precision
 
 
 def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=None):
@@ -411,21 +122,20 @@ def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=N
     each end an event of weight 1 under the initial termination precision
     (also for the last subtask of a left-to-right model, whose pieces end
     where the demonstrations do, at its attractor), and the attractor's
-    prior there (:func:`attractor_prior`, kept for every M-step).
+    prior there (:func:`~lpv_estimators.hmm.initial_segmentation.attractor_prior`,
+    kept for every M-step).
 
     Every subtask's termination precision is capped at ``n_state / r'^2``,
     ``r'`` the RMS last moving step into its pieces' ends
-    (:func:`moving_arrival_step`; without ``ends``, over all its samples).
+    (:func:`~lpv_estimators.hmm.termination.moving_arrival_step`; without
+    ``ends``, over all its samples).
 
     Returns
     -------
-    params, memories, term_prec, prior_cov, startprob
+    InitialModel
         The first model (``memories``: each subtask's
-        :class:`~lpv_estimators.lpv.mstep.MStepMemory`).
-    priors : list of (H, g) or None
-        The attractor priors.
-    caps : list of float
-        The termination precision caps.
+        :class:`~lpv_estimators.lpv.mstep.MStepMemory`), the attractor priors
+        and the termination precision caps.
     """
     S, C = settings.n_subtasks, settings.n_components
     N = alpha.shape[0]
@@ -463,7 +173,8 @@ def _initial_model(alpha, state, velocity, starts, labels, settings, rng, ends=N
         priors.append(prior)
     counts = np.bincount(labels[starts[:-1]], minlength=S).astype(float)
     startprob = floor_probabilities(counts / counts.sum())
-    return params, memories, np.array(term_prec), prior_cov, startprob, priors, caps
+    return InitialModel(params, memories, np.array(term_prec), prior_cov, startprob, priors,
+                        caps)
 
 
 @dataclass
@@ -498,9 +209,12 @@ class BaumWelchRun(EMRun):
 
     def __init__(self, alpha, state, velocity, starts, settings, rng, run):
         init = initial_labels(alpha, state, velocity, starts, settings, rng, run)
-        (self.subtasks, self.memories, self.term_prec, self.prior_cov, self.startprob,
-         self.priors, self.caps) = _initial_model(alpha, state, velocity, starts, init.labels,
-                                                  settings, rng, init.ends)
+        first = _initial_model(alpha, state, velocity, starts, init.labels, settings, rng,
+                               init.ends)
+        self.subtasks, self.memories = first.subtasks, first.memories
+        self.term_prec, self.prior_cov = first.termination_precisions, first.prior_covariances
+        self.startprob, self.priors = first.startprob, first.attractor_priors
+        self.caps = first.termination_caps
         self.alpha, self.state, self.velocity = alpha, state, velocity
         self.starts, self.settings = starts, settings
         self.end_weights = None  # (N, S) end events of the last E-step

@@ -11,7 +11,7 @@ from contextlib import contextmanager
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
-from ..hmm.em import (
+from ..hmm.termination import (
     TERMINATION_FRACTION, clip_eigenvalues, fit_termination_precision, step_lengths,
     termination_cap,
 )
@@ -124,7 +124,7 @@ def fit_orientation_termination(u, position_form, moving_on, staying, starts, pr
     maximizes the Bernoulli log-likelihood of the subtask's pieces handing
     over where they do (``moving_on``, events of weight 1) and staying at
     their other samples (``staying``), with the weak prior of the position's
-    termination (:func:`~lpv_estimators.hmm.em.fit_termination_precision`):
+    termination (:func:`~lpv_estimators.hmm.termination.fit_termination_precision`):
     centred on ``TERMINATION_FRACTION**2`` times the spread of ``u`` plus
     ``TERMINATION_ANGLE**2`` (1 degree: a direction the demonstrations never
     turn in does not ask for a sharper arrival), its eigenvalues capped where
