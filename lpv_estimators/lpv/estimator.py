@@ -11,8 +11,9 @@ from .._core.base import (
     warn_if_underdetermined,
 )
 from .em import (
-    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings, e_step,
+    ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings,
 )
+from .joint_density import e_step
 from .._core.qp_backend import check_solver
 from .._core.units import Standardizer
 from .._core.validation import (

@@ -10,7 +10,8 @@ from sklearn.utils.validation import check_is_fitted
 
 from .._core.criteria import aic, bic, lpv_mixture_parameters, lyapunov_parameters
 from .._core.validation import check_velocities
-from .em import LPVParams, log_joint
+from .em import LPVParams
+from .joint_density import log_joint
 
 __all__ = ["LPVLikelihoodMixin"]
 

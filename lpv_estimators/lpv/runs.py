@@ -20,7 +20,8 @@ from sklearn.utils import check_random_state
 
 from .._core.em import best_of_restarts, kmeans_labels
 from .._core.units import Standardizer
-from .em import EMSettings, LPVParams, fit_lpv_em, log_joint
+from .em import EMSettings, LPVParams, fit_lpv_em
+from .joint_density import log_joint
 
 __all__ = ["FitData", "FromParams", "LPVEMRuns", "posterior"]
 

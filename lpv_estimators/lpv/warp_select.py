@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._core.em import warn_about_run
-from .em import initial_attractor
+from .sink import initial_attractor
 from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import velocity as mixture_velocity
 from ..policy.warp import TranslationWarp
