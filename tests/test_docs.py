@@ -142,3 +142,31 @@ def test_the_export_page_states_the_readers_limits_and_tolerances():
         assert phrase in " ".join(text.split()), phrase
     assert f"``schema_version`` {schema.SCHEMA_VERSION}" in text or \
         f"version {schema.SCHEMA_VERSION}" in text
+
+
+def test_architecture_names_the_home_of_every_equation():
+    """docs/architecture.rst: every dotted name it gives as an equation's home exists (a
+    rename that forgets the page fails here)."""
+    import importlib
+
+    text = (ROOT / "docs" / "architecture.rst").read_text()
+    names = set(re.findall(r"``(lpv_estimators(?:\.\w+)+)``", text))
+    assert len(names) > 30
+    missing = []
+    for name in sorted(names):
+        parts = name.split(".")
+        for end in range(len(parts), 0, -1):
+            try:
+                obj = importlib.import_module(".".join(parts[:end]))
+            except ImportError:
+                continue
+            for attribute in parts[end:]:
+                obj = getattr(obj, attribute, None)
+            break
+        if obj is None:
+            missing.append(name)
+    assert not missing, f"architecture.rst names what does not exist: {missing}"
+    # the fast variants it names are attributes of their reference's module
+    from lpv_estimators.policy import mixture
+    for variant in ("velocity_one", "prepared_velocity", "velocity_and_log_density"):
+        assert f"``{variant}``" in text and hasattr(mixture, variant)

@@ -1,7 +1,7 @@
 """HMMLPVSequencer: task sequences of stable LPV subtasks (paper section 3).
 
-A thin estimator over :mod:`lpv_estimators.hmm.em` (Baum-Welch, with the LPV-EM M-step
-reused per subtask with the HMM's responsibilities), :mod:`lpv_estimators.hmm.inference`
+A thin estimator over :mod:`lpv_estimators.hmm.em` (Baum-Welch, with the LPV-EM M-step of
+:mod:`lpv_estimators.lpv.mstep` per subtask), :mod:`lpv_estimators.hmm.inference`
 (filtering, smoothing, Viterbi and the likelihood of fitted models) and
 :mod:`lpv_estimators.policy.sequence_rollout` (motion generation, eq. 15-19).
 """

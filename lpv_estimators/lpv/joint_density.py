@@ -14,8 +14,8 @@ import numpy as np
 
 from .features import QuadraticFeatures
 from ..policy.gaussian import (
-    cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks, row_sq_norms,
-    small_matmul,
+    cholesky_log_det, cholesky_precisions, log_gaussian, logsumexp_rows, row_chunks,
+    row_sq_norms, small_matmul,
 )
 
 __all__ = ["e_step", "log_joint"]
@@ -29,7 +29,7 @@ def _joint_factors(params):
     # components in one narrow product, without forming the residuals
     factors = np.concatenate([U, np.swapaxes(params.A, 1, 2) @ U], axis=1)  # (C, 2n, n)
     stacked = np.swapaxes(factors, 0, 1).reshape(2 * n, n_comp * n)
-    log_det = np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
+    log_det = cholesky_log_det(U)
     return cholesky_precisions(params.covariances), stacked, log_det
 
 
@@ -80,8 +80,7 @@ def _joint_quadratic_forms(params, features):
     for U, G in ((U_alpha, G_alpha), (U_noise, G_dyn)):
         white = np.swapaxes(U, 1, 2) @ G  # U^T G: |U^T G z|^2 is the Mahalanobis distance
         Q += np.swapaxes(white, 1, 2) @ white
-    log_det = sum(np.sum(np.log(np.diagonal(U, axis1=1, axis2=2)), axis=1)
-                  for U in (U_alpha, U_noise))
+    log_det = sum(cholesky_log_det(U) for U in (U_alpha, U_noise))
     return Q, np.log(params.weights) + log_det - 0.5 * (m + n) * np.log(2 * np.pi)
 
 

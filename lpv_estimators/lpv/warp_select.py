@@ -260,8 +260,9 @@ def held_out_errors(recipes, data, runs, goal):
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
     made again from the other folds alone: none (slope None), or the
     greedy warp of that slope around ``goal`` (:func:`greedy_warp`), and
-    LPV-EM is fitted under it (one start, :meth:`~.runs.LPVEMRuns.one_start`); where the recipe had joint rounds, one joint
-    round follows (the warp refitted under that system, then LPV-EM under
+    LPV-EM is fitted under it (one start,
+    :meth:`~.runs.LPVEMRuns.one_start`); where the recipe had joint rounds,
+    one joint round follows (the warp refitted under that system, then LPV-EM under
     the result). The rollouts are compared with each held-out
     demonstration (:func:`~lpv_estimators.lpv.warp_fit.rollout_errors`).
     None when there are fewer than two demonstrations, or a fold leaves

@@ -27,7 +27,7 @@ from .pose import angular_velocity, chart_log, chart_velocity
 from .rollout import empty_rollout
 from .rotations import quaternion_multiply, rotation_exp
 from .sequence import (
-    expected_dynamics, hand_over, pair_filter, stabilizing_input, successors, termination_logs,
+    filtered_dynamics, hand_over, stabilizing_input, start_pairs, termination_logs,
 )
 
 __all__ = ["PoseSequencePolicy", "simulate_pose_sequence"]
@@ -133,23 +133,14 @@ def simulate_pose_sequence(policy, first, poses, *, dt, n_steps, eps_corr, min_r
     traj = empty_rollout((m, n_steps + 1, 7))
     subtasks = empty_rollout((m, n_steps + 1), dtype=int)
     corrected = empty_rollout((m, n_steps, 2), dtype=bool)
-    rows = np.arange(m)
     p, q = poses[:, :3].copy(), poses[:, 3:].copy()
     traj[:, 0] = poses
-    curr = np.asarray(first, dtype=int).copy()
-    next_of = successors(policy.n_subtasks, policy.topology)
-    nxt = next_of[curr]
-    log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)
-    log_h[:, 1] = -np.inf
+    curr, nxt, log_h, next_of = start_pairs(first, policy.n_subtasks, policy.topology)
     for k in range(n_steps):
         subtasks[:, k] = curr
-        has_next = nxt >= 0
-        nxt_i = np.where(has_next, nxt, curr)
         twists, emis = policy.evaluate(p, q)
-        log_end, log_stay = policy.termination(p, q)
-        log_h = pair_filter(log_h, emis[rows, curr], emis[rows, nxt_i], log_end[rows, curr],
-                            log_stay[rows, curr], has_next)
-        twist = expected_dynamics(log_h, twists[rows, curr], twists[rows, nxt_i])
+        log_h, twist, has_next = filtered_dynamics(log_h, twists, emis,
+                                                   *policy.termination(p, q), curr, nxt)
         v, corrected[:, k, 0] = stabilizing_input(
             twist[:, :3], goal_p[curr] - p, P[curr], eps_corr=eps_corr, min_rate=min_rate,
             dt=dt)

@@ -96,6 +96,33 @@ def expected_dynamics(log_h, velocity_curr, velocity_next):
     return h[:, 0, None] * velocity_curr + h[:, 1, None] * velocity_next
 
 
+def start_pairs(first, n_subtasks, topology):
+    """The controller's filter at the start of ``m`` rollouts from subtasks ``first``:
+    ``(s_curr, s_next (-1: none), log weights (m, 2) all on s_curr, successor table)``."""
+    curr = np.asarray(first, dtype=int).copy()
+    next_of = successors(n_subtasks, topology)
+    log_h = np.zeros((curr.shape[0], 2))
+    log_h[:, 1] = -np.inf
+    return curr, next_of[curr], log_h, next_of
+
+
+def filtered_dynamics(log_h, velocities, log_emissions, log_end, log_stay, curr, nxt):
+    """One control step of eq. 16 and 15 over each rollout's pair ``(s_curr, s_next)``.
+
+    ``velocities`` (m, S, d) and ``log_emissions``, ``log_end``, ``log_stay``
+    (m, S) are every subtask's at the current states. Returns the new log
+    weights (:func:`pair_filter`), the expected dynamics
+    (:func:`expected_dynamics`) and whether each rollout has a successor.
+    """
+    rows = np.arange(curr.shape[0])
+    has_next = nxt >= 0
+    nxt_i = np.where(has_next, nxt, curr)
+    log_h = pair_filter(log_h, log_emissions[rows, curr], log_emissions[rows, nxt_i],
+                        log_end[rows, curr], log_stay[rows, curr], has_next)
+    v = expected_dynamics(log_h, velocities[rows, curr], velocities[rows, nxt_i])
+    return log_h, v, has_next
+
+
 def stabilizing_input(v, ell, P, *, eps_corr, min_rate, dt):
     """Eq. 19 in the metric of the current subtask's ``P``: ``(velocity, corrected)``.
 

@@ -43,7 +43,7 @@ periodic model cycles through its subtasks.
 import numpy as np
 
 from .rollout import empty_rollout
-from .sequence import expected_dynamics, hand_over, pair_filter, stabilizing_input, successors
+from .sequence import filtered_dynamics, hand_over, stabilizing_input, start_pairs
 
 __all__ = ["simulate_sequence"]
 
@@ -117,23 +117,12 @@ def simulate_sequence(evaluate, log_termination, attractors, first,
     subtasks = empty_rollout((m, n_steps + 1), dtype=int)
     corrected = empty_rollout((m, n_steps), dtype=bool)
     corrected[:] = False
-    rows = np.arange(m)
     x = traj[:, 0] = x0
-    curr = np.asarray(first, dtype=int).copy()
-
-    next_of = successors(S, topology)
-    nxt = next_of[curr]
-    log_h = np.zeros((m, 2))  # log weights of (s_curr, s_next)
-    log_h[:, 1] = -np.inf
+    curr, nxt, log_h, next_of = start_pairs(first, S, topology)
     for k in range(n_steps):
         subtasks[:, k] = curr
-        has_next = nxt >= 0
-        nxt_i = np.where(has_next, nxt, curr)
         f, emis = evaluate(x)
-        log_end, log_stay = log_termination(x)
-        log_h = pair_filter(log_h, emis[rows, curr], emis[rows, nxt_i], log_end[rows, curr],
-                            log_stay[rows, curr], has_next)
-        v = expected_dynamics(log_h, f[rows, curr], f[rows, nxt_i])
+        log_h, v, has_next = filtered_dynamics(log_h, f, emis, *log_termination(x), curr, nxt)
         # eq. 19: stabilizing input towards the current attractor, in the
         # metric of the current subtask's V = l^T P l
         v, corr = stabilizing_input(v, attractors[curr] - x, lyapunov_matrices[curr],
