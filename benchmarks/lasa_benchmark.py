@@ -117,9 +117,8 @@ from pathlib import Path  # noqa: E402
 import joblib  # noqa: E402
 import numpy as np  # noqa: E402
 
-from common import lasa_cache  # noqa: E402,F401  (the cache key: lasa_benchmark.lasa_cache.code_key())
 from common.lasa_figures import FIG2_C, FIG2_SHAPES, figure1, figure2, figure2_specs  # noqa: E402
-from common.lasa_rollouts import (  # noqa: E402,F401  (re-exported: the benchmark's public names)
+from common.lasa_rollouts import (  # noqa: E402
     ARRIVAL_HORIZON, CONVERGENCE_TOL, FAR_DISTANCE, ROLLOUT_HORIZON, arrival_ratios,
     demo_arrays, far_starts, rollouts,
 )
