@@ -11,9 +11,10 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from lpv_estimators import (
-    HMMLPVSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor, pose_velocities,
+    HMMLPVSequencer, PoseHMMSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor,
+    pose_velocities,
 )
-from lpv_estimators.datasets import load_lasa, make_lasa_sequence
+from lpv_estimators.datasets import load_lasa, make_lasa_pose_sequence, make_lasa_sequence
 from lpv_estimators.export import check_policy, from_dict, json_schema, load_json_schema, to_dict
 from lpv_estimators.export.schema_file import document
 
@@ -48,6 +49,7 @@ def policies():
     periodic = make_lasa_sequence(["Angle", "CShape"], periodic=True, subsample=25,
                                   random_state=0)
     extra = np.hstack([X, X[:, :1] ** 2 / 100.0])
+    pose_seq = make_lasa_pose_sequence(["Angle", "CShape"], subsample=25, random_state=0)
     models = {
         "lpv": StableLPVRegressor(n_components=2, warp=None, random_state=0).fit(X, y),
         "lpv_identity": StableLPVRegressor(n_components=2, lyapunov="identity", warp=None,
@@ -65,6 +67,9 @@ def policies():
                                         max_iter=30, random_state=0)
         .fit(periodic.data, periodic.target, sequence_ids=periodic.sequence_ids),
         "pose": _pose_fit(),
+        "pose_sequence": PoseHMMSequencer(n_subtasks=2, n_components=2, max_iter=20,
+                                          random_state=0)
+        .fit(pose_seq.data, pose_seq.target, sequence_ids=pose_seq.sequence_ids),
     }
     dicts = {name: _json_round_trip(to_dict(m)) for name, m in models.items()}
     dicts["lpv_version_1"] = _as_version_1(dicts["lpv_identity"])
@@ -152,6 +157,12 @@ def test_structural_faults_are_rejected_by_both(policies, validator, path, value
     ("pose", lambda d: d["policy"]["orientation"].update(
         warp={"centers": [], "widths": [], "displacements": []})),
     ("pose", lambda d: d["policy"].update(goal_quaternion=[0.0, 0.0, 1.0])),
+    ("pose_sequence", lambda d: d.pop("simulation")),
+    ("pose_sequence", lambda d: d.update(schema_version=2)),
+    ("pose_sequence", lambda d: d["policy"]["goal_quaternions"][1].pop()),
+    ("pose_sequence", lambda d: d["policy"].pop("orientation_termination_precisions")),
+    ("pose_sequence", lambda d: d["policy"]["orientations"][0].update(
+        warp={"centers": [], "widths": [], "displacements": []})),
 ])
 def test_faults_of_each_estimator_are_rejected_by_both(policies, validator, name, fault):
     d = _json_round_trip(policies[name])

@@ -288,3 +288,102 @@ def test_lists_are_accepted_and_a_subtask_that_does_not_turn_is_named(known_sequ
     still[truth == 1, 3:] = 0.0  # the second subtask only translates
     with pytest.raises(ValueError, match="Subtask 1 does not turn"):
         PoseHMMSequencer(n_subtasks=2, n_components=2, random_state=0).fit(X, still, ids)
+
+
+# ------------------------------------------------------------------ export
+
+
+def _round_trip(model):
+    import json
+
+    from lpv_estimators.export import from_dict, to_dict
+
+    d = json.loads(json.dumps(to_dict(model)))
+    return d, from_dict(d)
+
+
+@pytest.mark.parametrize("which", ["known", "lasa"])
+def test_export_round_trip_gives_the_same_model(which, known_sequence, lasa_sequence):
+    """JSON and back: the same predictions, posteriors, subtasks, rollouts and file."""
+    from lpv_estimators.export import to_dict
+
+    if which == "known":
+        model, X, y, ids, _ = known_sequence
+    else:
+        model, seq = lasa_sequence
+        X, y, ids = seq.data, seq.target, seq.sequence_ids
+    d, copy = _round_trip(model)
+    assert d["estimator"] == "PoseHMMSequencer" and d["schema_version"] == 3
+    assert to_dict(copy) == d
+    for method in ("predict", "predict_proba", "predict_subtasks"):
+        assert np.array_equal(getattr(copy, method)(X, ids), getattr(model, method)(X, ids))
+    assert copy.score(X, y, ids) == model.score(X, y, ids)
+    dt = 0.02
+    a, b = copy.simulate(X[:3], dt=dt, n_steps=150), model.simulate(X[:3], dt=dt, n_steps=150)
+    assert all(np.array_equal(u, v) for u, v in zip(a, b))
+    assert copy.stability_margin_ == model.stability_margin_
+    assert np.array_equal(copy.attractors_, model.attractors_)
+
+
+def test_the_numpy_controller_runs_the_rollout_of_simulate(lasa_sequence):
+    """PoseSequenceController, a pose at a time, integrated as simulate integrates: the
+    same poses and subtasks (to rounding), and the last goal pose at the end."""
+    from lpv_estimators.export import PoseSequenceController, to_dict
+    from lpv_estimators.policy.pose_sequence import euler_pose_step
+
+    model, seq = lasa_sequence
+    dt, n_steps = 0.05, 600
+    start = seq.data[0]
+    paths, subtasks, _ = model.simulate(start, dt=dt, n_steps=n_steps)
+    controller = PoseSequenceController(to_dict(model))
+    assert controller.reset(start) == subtasks[0, 0]
+    p, q = start[None, :3], start[None, 3:]
+    for k in range(n_steps):
+        twist = controller.twist(np.r_[p[0], q[0]], dt)
+        p, q = euler_pose_step(p, q, twist[None, :3], twist[None, 3:], dt)
+        assert controller.subtask == subtasks[0, k + 1]
+        np.testing.assert_allclose(np.r_[p[0], q[0]], paths[0, k + 1], rtol=0, atol=1e-9)
+    assert controller.subtask == model.n_subtasks - 1
+    assert np.linalg.norm(p[0] - model.attractors_[-1, :3]) < 1.0  # mm
+    assert angle_between(q[0], model.attractors_[-1, 3:]) < np.radians(1.0)
+
+
+def _broken(d, fault):
+    import copy as copy_module
+
+    d = copy_module.deepcopy(d)
+    fault(d)
+    return d
+
+
+def _scaled_A(block, factor):
+    block["A"] = (factor * np.array(block["A"])).tolist()
+
+
+@pytest.mark.parametrize("fault, match", [
+    (lambda d: d["policy"]["orientations"][0]["attractor"].__setitem__(0, 1e-3),
+     "must be 0"),
+    (lambda d: d["policy"]["goal_quaternions"].__setitem__(0, [0.0, 0.0, 0.6, 0.6]),
+     "unit quaternions"),
+    (lambda d: d["policy"]["orientation_termination_precisions"].__setitem__(
+        0, [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]), "positive definite"),
+    (lambda d: d["policy"]["orientations"].pop(), "one block per subtask"),
+    (lambda d: _scaled_A(d["policy"]["orientations"][1], -1.0), "violate"),
+    (lambda d: _scaled_A(d["policy"]["positions"][0], -1.0), "violate"),
+    (lambda d: d["policy"].update(termination_means=np.zeros((3, 3)).tolist()), "eq. 21"),
+    (lambda d: d["hyperparameters"].update(n_subtasks=2), "n_subtasks"),
+    (lambda d: d.pop("simulation"), "simulation"),
+])
+def test_pose_sequence_files_are_validated(lasa_sequence, fault, match):
+    """An untrusted file is refused, naming what is wrong, by the reader and the controller."""
+    from lpv_estimators.export import PoseSequenceController, from_dict, policy_velocity, to_dict
+
+    d = to_dict(lasa_sequence[0])
+    broken = _broken(d, fault)
+    with pytest.raises(ValueError, match=match):
+        from_dict(broken)
+    if "n_subtasks" not in match:  # the controller reads no hyperparameter but eps
+        with pytest.raises(ValueError, match=match):
+            PoseSequenceController(broken)
+    with pytest.raises(ValueError, match="PoseSequenceController"):
+        policy_velocity(d, lasa_sequence[1].data[:2])

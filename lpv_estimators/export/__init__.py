@@ -8,9 +8,9 @@ writes them as nested lists in a documented, versioned schema;
 :func:`from_dict` rebuilds a fitted estimator whose predictions are
 identical to the original's (floats survive JSON exactly); :func:`save_json`
 and :func:`load_json` do the same through a file. :func:`policy_velocity`
-and :class:`SequenceController` evaluate an exported dictionary with numpy
-only (the reference implementation of the schema, in
-``lpv_estimators/policy/evaluator.py``).
+:class:`SequenceController` and :class:`PoseSequenceController` evaluate an
+exported dictionary with numpy only (the reference implementation of the
+schema, in ``lpv_estimators/policy/evaluator.py`` and ``pose_controller.py``).
 
 Schema, version 3 (all arrays are nested lists of floats, data units)::
 
@@ -18,7 +18,7 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
       "schema": "lpv-estimators/policy",
       "schema_version": 3,
       "estimator": "StableLPVRegressor" | "SEDSRegressor" | "HMMLPVSequencer"
-                   | "PoseLPVRegressor",
+                   | "PoseLPVRegressor" | "PoseHMMSequencer",
       "package_version": "<the writer's lpv_estimators.__version__>",
       "n_state": n,                # state dimension (first n columns of X)
       "n_features_in": p,          # columns of X
@@ -27,7 +27,8 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
       "hyperparameters": {...},    # get_params(), JSON-able (rebuilds the estimator)
       "fit_info": {"stability_margin": ..., "lower_bound": ..., "n_iter": ...,
                    "converged": ...},
-      "policy": <mixture block> | <sequence block> | <pose block>,
+      "policy": <mixture block> | <sequence block> | <pose block>
+                | <pose sequence block>,
       "simulation": {...}          # sequence policies only, see below
     }
 
@@ -71,7 +72,20 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
                                    the twist is v = position(p),
                                    omega = R(q*) J_l(u) orientation(u, alpha)
 
-    simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19):
+    pose sequence block (PoseHMMSequencer, S subtasks; the top level as a pose
+    block's, and a "simulation" block):
+      "topology", "termination_means", "termination_covariances", "startprob",
+      "transmat"                   the position sequence's, as a sequence block's
+      "positions": [<mixture block>] * S    the position subtasks (3-D, quasi-LPV)
+      "goal_quaternions": (S, 4)   q*_s, unit, scalar-last, w >= 0
+      "orientations": [<mixture block>] * S  subtask s's system of
+                                   u_s = Log(q*_s^-1 q), as a pose block's
+      "orientation_termination_precisions": (S, 3, 3)   T_s: subtask s ends with
+                                   exp(-(p - p*_s)^T Sigma_b,s^-1 (p - p*_s)
+                                       - u_s^T T_s u_s)
+
+    simulation (the defaults of HMMLPVSequencer.simulate, eq. 17-19, and of
+    PoseHMMSequencer.simulate, on each part of the pose):
       "eps_corr": gain of the stabilizing input (1 / time)
       "min_rate": stall guard of the stabilizing input, active when
                   |xi_dot|_P < min_rate |l|_P (1 / time; |u|_P = sqrt(u^T P u)
@@ -107,7 +121,8 @@ keep the meaning of every existing field do not change the version.
 Reading untrusted files
 -----------------------
 A policy file is untrusted input: :func:`load_json` and :func:`from_dict`
-(also :func:`policy_velocity`, :class:`SequenceController` and
+(also :func:`policy_velocity`, :class:`SequenceController`,
+:class:`PoseSequenceController` and
 ``load_json(..., as_dict=True)``) validate it completely and raise
 ``ValueError`` naming the offending field (``policy['subtasks'][1]['A']``,
 ``hyperparameters['eps']``, ``fit_info['n_iter']``, ...) at the first
@@ -172,6 +187,7 @@ against ``policy.schema.json`` (draft 2020-12), shipped in this package:
 """
 
 from ..policy.evaluator import SequenceController
+from ..policy.pose_controller import PoseSequenceController
 from ..policy.schema import (
     MAX_ALPHA, MAX_COMPONENTS, MAX_FEATURES, MAX_NUMBERS, MAX_STATE, MAX_SUBTASKS,
     READABLE_VERSIONS, SCHEMA_VERSION, check_policy,
@@ -189,6 +205,7 @@ __all__ = [
     "MAX_NUMBERS",
     "MAX_STATE",
     "MAX_SUBTASKS",
+    "PoseSequenceController",
     "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "SequenceController",

@@ -79,6 +79,8 @@ def _check_consistency(cls, params, checked):
     name = cls.__name__
     if name == "PoseLPVRegressor":
         return _check_pose_consistency(params, checked)
+    if name == "PoseHMMSequencer":
+        return _check_pose_sequence_consistency(params, checked)
     n, p, mode = checked["n_state"], checked["n_features_in"], checked["scheduling"]
     if name == "StableLPVRegressor":
         expected = scheduling_mode(params["scheduling"], p, n)
@@ -97,16 +99,30 @@ def _check_consistency(cls, params, checked):
                          f"hyperparameters['attractor'] (to {EQ_TOL:g} relative).")
     _check_components(checked["blocks"], params)
     if name == "HMMLPVSequencer":
-        S = len(checked["blocks"])
-        if S != params["n_subtasks"]:
-            raise ValueError(f"policy['subtasks'] has {S} subtasks but "
-                             f"hyperparameters['n_subtasks'] = {params['n_subtasks']}.")
-        if checked["sequence"]["topology"] != params["topology"]:
-            raise ValueError(f"policy['topology'] = {checked['sequence']['topology']!r} does "
-                             f"not match hyperparameters['topology'] = {params['topology']!r}.")
-        if checked["simulation"]["eps_corr"] != float(params["eps_corr"]):
-            raise ValueError("simulation['eps_corr'] must equal hyperparameters['eps_corr'] "
-                             f"= {params['eps_corr']!r}.")
+        _check_sequence_consistency(params, checked, "subtasks")
+
+
+def _check_sequence_consistency(params, checked, key):
+    """A sequence's ``S``, topology and ``eps_corr`` are its hyperparameters'."""
+    S = len(checked["blocks"])
+    if S != params["n_subtasks"]:
+        raise ValueError(f"policy[{key!r}] has {S} subtasks but "
+                         f"hyperparameters['n_subtasks'] = {params['n_subtasks']}.")
+    if checked["sequence"]["topology"] != params["topology"]:
+        raise ValueError(f"policy['topology'] = {checked['sequence']['topology']!r} does "
+                         f"not match hyperparameters['topology'] = {params['topology']!r}.")
+    if checked["simulation"]["eps_corr"] != float(params["eps_corr"]):
+        raise ValueError("simulation['eps_corr'] must equal hyperparameters['eps_corr'] "
+                         f"= {params['eps_corr']!r}.")
+
+
+def _check_pose_sequence_consistency(params, checked):
+    """A pose sequence's arrays agree with its hyperparameters."""
+    if checked["scheduling"] != params["scheduling"]:
+        raise ValueError(f"scheduling {checked['scheduling']!r} does not match "
+                         f"hyperparameters['scheduling'] = {params['scheduling']!r}.")
+    _check_sequence_consistency(params, checked, "positions")
+    _check_components(checked["blocks"] + checked["orientation_blocks"], params)
 
 
 def _is_fixed_attractor(block, fixed):
@@ -199,7 +215,8 @@ def from_dict(d):
 
     Returns
     -------
-    StableLPVRegressor, SEDSRegressor, HMMLPVSequencer or PoseLPVRegressor
+    StableLPVRegressor, SEDSRegressor, HMMLPVSequencer, PoseLPVRegressor or \
+            PoseHMMSequencer
         A fitted estimator.
 
     Raises
@@ -233,8 +250,10 @@ def from_dict(d):
     if params.get("attractor") is not None:
         params["attractor"] = np.array(params["attractor"], dtype=np.float64)
     info = d["fit_info"]
-    if cls.__name__ == "PoseLPVRegressor":
-        model = _pose_from_checked(cls, params, checked, info)
+    if cls.__name__ in ("PoseLPVRegressor", "PoseHMMSequencer"):
+        build = (_pose_from_checked if cls.__name__ == "PoseLPVRegressor"
+                 else _pose_sequence_from_checked)
+        model = build(cls, params, checked, info)
         if "feature_names_in" in d:
             model.feature_names_in_ = np.asarray(d["feature_names_in"], dtype=object)
         return model
@@ -283,10 +302,36 @@ def _pose_from_checked(cls, params, checked, info):
                     scheduling="auto" if mode == "position" else "all"),
         n_features_in=6)
     policy = PosePolicy(position.policy_, orientation.policy_, checked["goal_quaternion"],
-                        mode)
+                        mode, normalize=False)
     return cls(**params)._publish_pose(policy, position, orientation,
                                        n_iter=int(info["n_iter"]),
                                        converged=bool(info["converged"]))
+
+
+def _pose_sequence_from_checked(cls, params, checked, info):
+    """The fitted ``PoseHMMSequencer`` of a validated pose sequence policy."""
+    from ..hmm.estimator import HMMLPVSequencer
+    from ..lpv.estimator import StableLPVRegressor
+    from ..policy.pose_controller import pose_sequence_policy
+
+    policy = pose_sequence_policy(checked)
+    n_iter, converged = int(info["n_iter"]), bool(info["converged"])
+    position = HMMLPVSequencer.from_policy(
+        policy.position, params={k: params[k] for k in HMMLPVSequencer().get_params()
+                                 if k in params}, n_iter=n_iter, converged=converged)
+    mode = checked["scheduling"]
+    orientation = {k: params[k] for k in ("n_components", "eps", "tol", "n_init", "solver",
+                                          "random_state")}
+    orientation.update(attractor=np.zeros(3), lyapunov=params["orientation_lyapunov"],
+                       warp=None, max_iter=2 * params["max_iter"],
+                       scheduling="auto" if mode == "position" else "all")
+    models = [StableLPVRegressor.from_policy(sub.orientation, params=orientation,
+                                             n_features_in=6, n_iter=n_iter,
+                                             converged=converged)
+              for sub in policy.subtasks]
+    model = cls(**params)._publish_sequence(policy, position, models)
+    model.converged_ = converged  # as fitted (the parts' own flags are not stored)
+    return model
 
 
 def policy_velocity(d, X):
@@ -330,9 +375,11 @@ def policy_velocity(d, X):
     True
     """
     check_schema(d)
-    if d["estimator"] == "HMMLPVSequencer":
-        raise ValueError("policy_velocity evaluates mixture policies; for an "
-                         "HMMLPVSequencer use SequenceController.")
+    if d["estimator"] in ("HMMLPVSequencer", "PoseHMMSequencer"):
+        controller = ("SequenceController" if d["estimator"] == "HMMLPVSequencer"
+                      else "PoseSequenceController")
+        raise ValueError(f"policy_velocity evaluates mixture and pose policies; for an "
+                         f"{d['estimator']} use {controller}.")
     _, _, checked = _validated(d)
     if d["estimator"] == "PoseLPVRegressor":
         return pose_twist(d, X)

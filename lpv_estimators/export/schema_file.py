@@ -36,7 +36,8 @@ from importlib import resources
 
 from ..policy.schema import (
     MAX_COMPONENTS, MAX_FEATURES, MAX_STATE, MAX_SUBTASKS, MAX_WARP_STEPS, READABLE_VERSIONS,
-    SCHEMA, _ESTIMATORS, _SCHEDULING, _TOPOLOGIES, _block_arrays, _fit_info_keys,
+    POSE_ESTIMATORS, SCHEMA, SEQUENCE_ESTIMATORS, _ESTIMATORS, _SCHEDULING, _TOPOLOGIES,
+    _block_arrays, _fit_info_keys,
 )
 
 __all__ = ["SCHEMA_FILE", "document", "json_schema", "load_json_schema"]
@@ -128,6 +129,21 @@ def _pose(version):
     }
 
 
+def _pose_sequence(version):
+    sequence = _sequence(version)
+    properties = dict(sequence["properties"])
+    del properties["subtasks"]
+    properties.update(
+        positions=_array(_block("StableLPVRegressor", version), 1, MAX_SUBTASKS),
+        goal_quaternions=_array(_array(_NUMBER, 4, 4), 1, MAX_SUBTASKS),
+        orientations=_array(_block("StableLPVRegressor", version, warp=False), 1,
+                            MAX_SUBTASKS),
+        orientation_termination_precisions=_array({"$ref": "#/$defs/matrix"}, 1,
+                                                  MAX_SUBTASKS))
+    return {"type": "object", "properties": properties, "required": list(properties),
+            "additionalProperties": False}
+
+
 def _fit_info(estimator):
     types = {"n_iter": {"type": "integer", "minimum": 0}, "converged": {"type": "boolean"},
              "max_repair": _NON_NEGATIVE}
@@ -139,8 +155,8 @@ def _fit_info(estimator):
 def _estimator_rules(estimator, versions, defs):
     """What the top level must hold for ``estimator``, one rule per readable version;
     the blocks they name are added to ``defs``."""
-    sequence = estimator == "HMMLPVSequencer"
-    pose = estimator == "PoseLPVRegressor"
+    sequence = estimator in SEQUENCE_ESTIMATORS
+    pose = estimator in POSE_ESTIMATORS
     defs[f"fit_info_{estimator}"] = _fit_info(estimator)
     common = {
         "scheduling": {"enum": list(_SCHEDULING[estimator])},
@@ -149,12 +165,13 @@ def _estimator_rules(estimator, versions, defs):
     if pose:  # a pose [p, q]: 7 columns, twists of 6
         common.update(n_state={"const": 7}, n_features_in={"const": 7},
                       output_1d={"const": False})
+    kinds = {"HMMLPVSequencer": ("sequence", _sequence), "PoseLPVRegressor": ("pose", _pose),
+             "PoseHMMSequencer": ("pose_sequence", _pose_sequence)}
+    prefix, make = kinds.get(estimator, (estimator, lambda v: _block(estimator, v)))
     rules = []
     for version in versions:
-        name = (f"sequence_v{version}" if sequence else f"pose_v{version}" if pose
-                else f"{estimator}_v{version}")
-        defs[name] = (_sequence(version) if sequence else _pose(version) if pose
-                      else _block(estimator, version))
+        name = f"{prefix}_v{version}"
+        defs[name] = make(version)
         rules.append({"if": {"properties": {"estimator": {"const": estimator},
                                             "schema_version": {"const": version}}},
                       "then": {"properties": {**common, "policy": {"$ref": f"#/$defs/{name}"}},
@@ -173,13 +190,13 @@ def json_schema():
     """
     rules, defs = [], dict(_DEFS)
     for estimator in _ESTIMATORS:
-        versions = [3] if estimator == "PoseLPVRegressor" else list(READABLE_VERSIONS)
+        versions = [3] if estimator in POSE_ESTIMATORS else list(READABLE_VERSIONS)
         rules += _estimator_rules(estimator, versions, defs)
     # a 1-D target has one state dimension
     rules.append({"if": {"properties": {"output_1d": {"const": True}}, "required": ["output_1d"]},
                   "then": {"properties": {"n_state": {"const": 1}}}})
     # a pose policy is written in version 3 only
-    rules.append({"if": {"properties": {"estimator": {"const": "PoseLPVRegressor"}}},
+    rules.append({"if": {"properties": {"estimator": {"enum": list(POSE_ESTIMATORS)}}},
                   "then": {"properties": {"schema_version": {"const": 3}}}})
     return copy.deepcopy({
         "$schema": "https://json-schema.org/draft/2020-12/schema",

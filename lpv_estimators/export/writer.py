@@ -16,10 +16,12 @@ def _estimator_classes():
     from ..hmm.estimator import HMMLPVSequencer
     from ..lpv.estimator import StableLPVRegressor
     from ..pose.estimator import PoseLPVRegressor
+    from ..pose.sequencer import PoseHMMSequencer
     from ..seds.estimator import SEDSRegressor
 
     return {"StableLPVRegressor": StableLPVRegressor, "SEDSRegressor": SEDSRegressor,
-            "HMMLPVSequencer": HMMLPVSequencer, "PoseLPVRegressor": PoseLPVRegressor}
+            "HMMLPVSequencer": HMMLPVSequencer, "PoseLPVRegressor": PoseLPVRegressor,
+            "PoseHMMSequencer": PoseHMMSequencer}
 
 
 def _jsonable(value):
@@ -47,7 +49,8 @@ def to_dict(model):
 
     Parameters
     ----------
-    model : StableLPVRegressor, SEDSRegressor, HMMLPVSequencer or PoseLPVRegressor
+    model : StableLPVRegressor, SEDSRegressor, HMMLPVSequencer, PoseLPVRegressor or \
+            PoseHMMSequencer
         A fitted estimator.
 
     Returns
@@ -86,6 +89,8 @@ def to_dict(model):
     check_is_fitted(model)
     if name == "PoseLPVRegressor":
         return _pose_to_dict(model)
+    if name == "PoseHMMSequencer":
+        return _pose_sequence_to_dict(model)
     d = {
         "schema": SCHEMA,
         "schema_version": SCHEMA_VERSION,
@@ -120,22 +125,47 @@ def to_dict(model):
 
 def _pose_to_dict(model):
     """:func:`to_dict` of a ``PoseLPVRegressor``: the goal orientation and two blocks."""
-    d = {
-        "schema": SCHEMA,
-        "schema_version": SCHEMA_VERSION,
-        "estimator": "PoseLPVRegressor",
-        "package_version": _package_version(),
-        "n_state": 7,
-        "n_features_in": 7,
-        "scheduling": model.policy_.scheduling,
-        "output_1d": False,
-        "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()},
-        "fit_info": {"stability_margin": float(model.stability_margin_),
-                     "n_iter": int(model.n_iter_), "converged": bool(model.converged_)},
-        "policy": {"goal_quaternion": model.policy_.goal_quaternion.tolist(),
+    d = _pose_header(model, "PoseLPVRegressor")
+    d["fit_info"] = {"stability_margin": float(model.stability_margin_),
+                     "n_iter": int(model.n_iter_), "converged": bool(model.converged_)}
+    d["policy"] = {"goal_quaternion": model.policy_.goal_quaternion.tolist(),
                    "position": model.policy_.position.to_dict(),
-                   "orientation": model.policy_.orientation.to_dict()},
+                   "orientation": model.policy_.orientation.to_dict()}
+    return d
+
+
+def _pose_sequence_to_dict(model):
+    """:func:`to_dict` of a ``PoseHMMSequencer``: the position sequence, then per subtask
+    its goal orientation, orientation block and termination precision on orientation."""
+    from ..pose.sequencer import HAND_OVER_TOL
+
+    policy = model.policy_
+    position = policy.position.to_dict()
+    d = _pose_header(model, "PoseHMMSequencer")
+    d["fit_info"] = {"stability_margin": float(model.stability_margin_),
+                     "n_iter": int(model.n_iter_), "converged": bool(model.converged_)}
+    d["policy"] = {
+        "topology": position["topology"], "startprob": position["startprob"],
+        "transmat": position["transmat"],
+        "termination_means": position["termination_means"],
+        "termination_covariances": position["termination_covariances"],
+        "positions": position["subtasks"],
+        "goal_quaternions": policy.goal_quaternions.tolist(),
+        "orientations": [p.orientation.to_dict() for p in policy.subtasks],
+        "orientation_termination_precisions": policy.orientation_precisions.tolist(),
     }
+    d["simulation"] = {"eps_corr": float(model.eps_corr),
+                       "min_rate": STALL_RATE * float(model.eps_corr),
+                       "switch_tol": HAND_OVER_TOL}
+    return d
+
+
+def _pose_header(model, name):
+    """The top-level keys of a pose policy (a pose is 7 numbers, a twist 6)."""
+    d = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "estimator": name,
+         "package_version": _package_version(), "n_state": 7, "n_features_in": 7,
+         "scheduling": model.scheduling, "output_1d": False,
+         "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()}}
     if hasattr(model, "feature_names_in_"):
         d["feature_names_in"] = [str(f) for f in model.feature_names_in_]
     return d

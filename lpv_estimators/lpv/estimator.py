@@ -377,8 +377,12 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
             zw, uw = warp.push_forward(z, u)
             lower_bound = e_step(zw if quasi else data.a, zw, uw, params)[1]
         p = scaler.to_data_units(params)
+        attractor = p.attractor
+        if self.attractor is not None and (warp is None or not warp.n_steps):
+            # exactly the fixed attractor (the units' round trip is off by rounding)
+            attractor = np.array(check_attractor(self.attractor, z.shape[1]), dtype=float)
         policy = self._new_policy(
-            dict(attractor=p.attractor, A=p.A, weights=p.weights, means=p.means,
+            dict(attractor=attractor, A=p.A, weights=p.weights, means=p.means,
                  covariances=p.covariances, lyapunov_matrix=p.lyapunov_matrix),
             data.y_1d, data.n_features, time_scale=scaler.time_scale,
             noise_covariances=p.noise_covariances, inverse_covariances=p.inverse_covariances,

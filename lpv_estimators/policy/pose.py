@@ -94,16 +94,21 @@ class PosePolicy:
         ``q*``, unit, scalar-last.
     scheduling : {"position", "pose"}, default="position"
         The orientation system's ``alpha``: the position ``p``, or ``[u, p]``.
+    normalize : bool, default=True
+        Divide ``goal_quaternion`` by its norm; False keeps it as it is (a
+        policy file's, validated unit: a loaded policy evaluates the file's numbers).
     """
 
-    def __init__(self, position, orientation, goal_quaternion, scheduling="position"):
+    def __init__(self, position, orientation, goal_quaternion, scheduling="position", *,
+                 normalize=True):
         if scheduling not in ORIENTATION_SCHEDULING:
             raise ValueError(f"scheduling must be one of {ORIENTATION_SCHEDULING}, got "
                              f"{scheduling!r}.")
         self.position = position
         self.orientation = orientation
-        goal = np.asarray(goal_quaternion, dtype=float)
-        goal = goal / np.linalg.norm(goal)
+        goal = np.array(goal_quaternion, dtype=float)
+        if normalize:  # (a policy file's goal is unit and w >= 0 already: used as it is)
+            goal = goal / np.linalg.norm(goal)
         self.goal_quaternion = goal if goal[3] >= 0 else -goal  # one of q*, -q*: w >= 0
         self.scheduling = scheduling
 

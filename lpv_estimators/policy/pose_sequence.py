@@ -21,6 +21,8 @@ orientation converges there but the rotations by ``pi`` from a goal, where its
 chart ends) and a periodic one cycles through its goal poses.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .pose import angular_velocity, chart_log, chart_velocity
@@ -30,7 +32,8 @@ from .sequence import (
     filtered_dynamics, hand_over, stabilizing_input, start_pairs, termination_logs,
 )
 
-__all__ = ["PoseSequencePolicy", "simulate_pose_sequence"]
+__all__ = ["PoseGoals", "PoseSequencePolicy", "commanded_twist", "euler_pose_step",
+           "simulate_pose_sequence"]
 
 
 class PoseSequencePolicy:
@@ -73,6 +76,11 @@ class PoseSequencePolicy:
     def orientation_lyapunov_matrices(self):
         return np.array([p.orientation.lyapunov_matrix for p in self.subtasks])
 
+    def goals(self):
+        """The goal poses and Lyapunov matrices of every subtask (:class:`PoseGoals`)."""
+        return PoseGoals(self.position.attractors, self.goal_quaternions,
+                         self.position.lyapunov_matrices, self.orientation_lyapunov_matrices)
+
     def margin(self):
         """The smallest dimensionless certified margin of any subtask's two systems."""
         return min(self.position.margin(), min(p.orientation.margin() for p in self.subtasks))
@@ -98,6 +106,65 @@ class PoseSequencePolicy:
         u = self.tangents(quaternions)
         form = -log_end + np.einsum("nsi,sij,nsj->ns", u, self.orientation_precisions, u)
         return termination_logs(form)
+
+
+class PoseGoals(NamedTuple):
+    """Every subtask's goal pose and Lyapunov matrices, stacked once for the rollouts."""
+
+    positions: np.ndarray     # p*_s, (S, 3)
+    quaternions: np.ndarray   # q*_s, (S, 4)
+    position_P: np.ndarray    # P_s, (S, 3, 3)
+    orientation_Q: np.ndarray  # Q_s, (S, 3, 3)
+
+
+def commanded_twist(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, min_rate):
+    """One control period of eq. 15, 16 and 19 on poses, for ``m`` rollouts.
+
+    Parameters
+    ----------
+    policy : PoseSequencePolicy
+    goals : PoseGoals
+        ``policy.goals()``.
+    p, q : ndarrays of shape (m, 3) and (m, 4)
+        The current poses (unit quaternions).
+    curr, nxt : ndarrays of shape (m,) of int
+        Each rollout's current and next subtask (``-1``: none).
+    log_h : ndarray of shape (m, 2)
+        The filter's log weights of ``(s_curr, s_next)``.
+    dt, eps_corr, min_rate
+        As in :func:`~.sequence.stabilizing_input`.
+
+    Returns
+    -------
+    v, omega : ndarrays of shape (m, 3)
+        The commanded linear and angular velocity (world frame).
+    corrected : ndarray of shape (m, 2) of bool
+        The stabilizing input active on the position / on the orientation.
+    log_h : ndarray of shape (m, 2)
+        The filter's new log weights.
+    has_next : ndarray of shape (m,) of bool
+    """
+    twists, emis = policy.evaluate(p, q)
+    log_h, twist, has_next = filtered_dynamics(log_h, twists, emis, *policy.termination(p, q),
+                                               curr, nxt)
+    v, corrected_p = stabilizing_input(
+        twist[:, :3], goals.positions[curr] - p, goals.position_P[curr], eps_corr=eps_corr,
+        min_rate=min_rate, dt=dt)
+    # the orientation's eq. 19, in the chart of the current subtask
+    goal_q = goals.quaternions[curr]
+    u = chart_log(goal_q, q)
+    u_dot, corrected_q = stabilizing_input(
+        chart_velocity(goal_q, u, twist[:, 3:]), -u, goals.orientation_Q[curr],
+        eps_corr=eps_corr, min_rate=min_rate, dt=dt)
+    omega = angular_velocity(goal_q, u, u_dot)
+    return v, omega, np.column_stack([corrected_p, corrected_q]), log_h, has_next
+
+
+def euler_pose_step(p, q, v, omega, dt):
+    """``p + dt v`` and ``Exp(dt omega) q``, renormalized and kept in ``q``'s hemisphere."""
+    q_next = quaternion_multiply(rotation_exp(dt * omega), q)
+    q_next /= np.linalg.norm(q_next, axis=1, keepdims=True)
+    return p + dt * v, np.where(np.sum(q_next * q, axis=1, keepdims=True) < 0, -q_next, q_next)
 
 
 def simulate_pose_sequence(policy, first, poses, *, dt, n_steps, eps_corr, min_rate=0.0,
@@ -126,10 +193,7 @@ def simulate_pose_sequence(policy, first, poses, *, dt, n_steps, eps_corr, min_r
         and on the orientation (``[..., 1]``) at each step.
     """
     m = poses.shape[0]
-    goal_p = policy.position.attractors
-    goal_q = policy.goal_quaternions
-    P = policy.position.lyapunov_matrices
-    Q = policy.orientation_lyapunov_matrices
+    goals = policy.goals()
     traj = empty_rollout((m, n_steps + 1, 7))
     subtasks = empty_rollout((m, n_steps + 1), dtype=int)
     corrected = empty_rollout((m, n_steps, 2), dtype=bool)
@@ -138,22 +202,10 @@ def simulate_pose_sequence(policy, first, poses, *, dt, n_steps, eps_corr, min_r
     curr, nxt, log_h, next_of = start_pairs(first, policy.n_subtasks, policy.topology)
     for k in range(n_steps):
         subtasks[:, k] = curr
-        twists, emis = policy.evaluate(p, q)
-        log_h, twist, has_next = filtered_dynamics(log_h, twists, emis,
-                                                   *policy.termination(p, q), curr, nxt)
-        v, corrected[:, k, 0] = stabilizing_input(
-            twist[:, :3], goal_p[curr] - p, P[curr], eps_corr=eps_corr, min_rate=min_rate,
-            dt=dt)
-        # the orientation's eq. 19, in the chart of the current subtask
-        u = chart_log(goal_q[curr], q)
-        u_dot, corrected[:, k, 1] = stabilizing_input(
-            chart_velocity(goal_q[curr], u, twist[:, 3:]), -u, Q[curr], eps_corr=eps_corr,
-            min_rate=min_rate, dt=dt)
-        omega = angular_velocity(goal_q[curr], u, u_dot)
-        p = p + dt * v
-        q_next = quaternion_multiply(rotation_exp(dt * omega), q)
-        q_next /= np.linalg.norm(q_next, axis=1, keepdims=True)
-        q = np.where(np.sum(q_next * q, axis=1, keepdims=True) < 0, -q_next, q_next)
+        v, omega, corrected[:, k], log_h, has_next = commanded_twist(
+            policy, goals, p, q, curr, nxt, log_h, dt=dt, eps_corr=eps_corr,
+            min_rate=min_rate)
+        p, q = euler_pose_step(p, q, v, omega, dt)
         traj[:, k + 1, :3], traj[:, k + 1, 3:] = p, q
         hand_over(curr, nxt, log_h, has_next, switch_tol, next_of)  # eq. 17
     subtasks[:, n_steps] = curr

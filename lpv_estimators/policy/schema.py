@@ -42,12 +42,18 @@ SCHEMA_VERSION = 3
 #: Versions this reader accepts (version 1: no ``lyapunov_matrix``, P = I;
 #: versions 1-2: no ``warp``).
 READABLE_VERSIONS = (1, 2, 3)
-_ESTIMATORS = ("StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer", "PoseLPVRegressor")
+_ESTIMATORS = ("StableLPVRegressor", "SEDSRegressor", "HMMLPVSequencer", "PoseLPVRegressor",
+               "PoseHMMSequencer")
+#: The estimators whose policies are on poses (7 numbers; twists of 6), schema version 3
+POSE_ESTIMATORS = ("PoseLPVRegressor", "PoseHMMSequencer")
+#: The estimators whose policies are task sequences (with a ``simulation`` block)
+SEQUENCE_ESTIMATORS = ("HMMLPVSequencer", "PoseHMMSequencer")
 _SCHEDULING = {"StableLPVRegressor": ("state", "extra_columns", "all_columns"),
                "SEDSRegressor": ("state",),
                "HMMLPVSequencer": ("state", "extra_columns"),
                # a pose policy's word is what its orientation system is scheduled on
-               "PoseLPVRegressor": ("position", "pose")}
+               "PoseLPVRegressor": ("position", "pose"),
+               "PoseHMMSequencer": ("position", "pose")}
 _TOPOLOGIES = ("left-to-right", "periodic")
 
 # ------------------------------------------------------------------ size limits
@@ -69,7 +75,7 @@ EQ_TOL = 1e-9             # termination means vs attractors
 
 
 def _fit_info_keys(estimator):
-    if estimator == "PoseLPVRegressor":
+    if estimator in POSE_ESTIMATORS:
         return ["stability_margin", "n_iter", "converged"]
     keys = ["stability_margin", "lower_bound", "n_iter", "converged"]
     if estimator == "SEDSRegressor":
@@ -114,8 +120,8 @@ def check_policy(policy, *, certificate=True):
       ``termination_means`` equal to the subtask attractors (eq. 21, to
       ``1e-9`` relative); ``simulation``: ``eps_corr > 0``,
       ``min_rate >= 0``, ``0 < switch_tol < 1``;
-    * a pose policy (``"PoseLPVRegressor"``): its own dimensions and blocks (see
-      ``_check_pose_policy``);
+    * a pose policy (``"PoseLPVRegressor"``, ``"PoseHMMSequencer"``): its own
+      dimensions and blocks (see :mod:`~lpv_estimators.policy.schema_pose`);
     * with ``certificate=True``, every block's
       ``A_c^T P + P A_c >= (eps / time_scale) P`` (``P = I`` for a version-1
       block), to a relative rounding tolerance of ``1e-9``, and a margin
@@ -138,8 +144,10 @@ def check_policy(policy, *, certificate=True):
         ``sequence`` (the sequence arrays, or None) and ``simulation`` (or None).
     """
     estimator, version = check_schema(policy)
-    if estimator == "PoseLPVRegressor":
-        return _check_pose_policy(policy, version, certificate)
+    if estimator in POSE_ESTIMATORS:
+        from .schema_pose import check_pose_policy  # (it builds on this module's checks)
+
+        return check_pose_policy(policy, estimator, version, certificate)
     sequence = estimator == "HMMLPVSequencer"
     n, p, mode, m = _check_dimensions(policy, estimator)
     eps = _check_hyperparameters_and_fit_info(policy, estimator)
@@ -173,7 +181,7 @@ def check_schema(policy):
     estimator = policy.get("estimator")
     if not isinstance(estimator, str) or estimator not in _ESTIMATORS:
         raise ValueError(f"Unknown estimator {estimator!r}.")
-    sequence = estimator == "HMMLPVSequencer"
+    sequence = estimator in SEQUENCE_ESTIMATORS
     required = ["schema", "schema_version", "estimator", "package_version", "n_state",
                 "n_features_in", "scheduling", "output_1d", "hyperparameters", "fit_info",
                 "policy"] + (["simulation"] if sequence else [])
@@ -301,57 +309,3 @@ def _check_simulation(sim):
         "switch_tol": _real(sim["switch_tol"], "simulation['switch_tol']", low=0.0,
                             high=1.0, closed=False),
     }
-
-
-def _check_pose_policy(policy, version, certificate):
-    """:func:`check_policy` of a ``"PoseLPVRegressor"`` policy (schema version 3).
-
-    ``n_state = n_features_in = 7`` (a pose), ``scheduling`` what the
-    orientation system is scheduled on (``"position"``: ``m = 3``; ``"pose"``:
-    ``m = 6``); ``policy`` holds ``goal_quaternion`` (unit to ``1e-9``,
-    scalar-last, ``w >= 0``), ``position`` (a ``StableLPVRegressor`` block of a
-    3-D state, quasi-LPV, optionally warped) and ``orientation`` (a block of the
-    rotation vector ``u``, attractor 0, no warp).
-    """
-    if version < 3:
-        raise ValueError(f"PoseLPVRegressor policies have schema version 3; got {version}.")
-    _integer(policy["n_state"], "n_state", 7, 7)
-    _integer(policy["n_features_in"], "n_features_in", 7, 7)
-    mode = _choice(policy["scheduling"], "scheduling", _SCHEDULING["PoseLPVRegressor"])
-    if _boolean(policy["output_1d"], "output_1d"):
-        raise ValueError("output_1d must be false for a pose policy (twists are (n, 6)).")
-    _check_provenance(policy, 7)
-    eps = _check_hyperparameters_and_fit_info(policy, "PoseLPVRegressor")
-    top = policy["policy"]
-    _check_keys(top, "policy", ["goal_quaternion", "position", "orientation"])
-    required, optional = _block_arrays("StableLPVRegressor", version)
-    parts = (("position", 3, optional), ("orientation", 3 if mode == "position" else 6,
-                                         [k for k in optional if k != "warp"]))
-    sizes, count = [], 4
-    for key, m, allowed in parts:
-        where = _name("policy", key)
-        _check_keys(top[key], where, required, allowed)
-        C = _length(top[key]["weights"], _name(where, "weights"), 1, MAX_COMPONENTS,
-                    "components")
-        sizes.append(C)
-        count += _block_numbers("StableLPVRegressor", C, 3, m) \
-            + _warp_steps(top[key], where) * 7
-    if count > MAX_NUMBERS:
-        raise ValueError(f"The policy holds {count} numbers, more than the limit "
-                         f"{MAX_NUMBERS}.")
-    blocks = [_check_block(top[key], _name("policy", key), "StableLPVRegressor", 3, m, C)
-              for (key, m, _), C in zip(parts, sizes)]
-    goal = float_array(top["goal_quaternion"], (4,), "policy['goal_quaternion']")
-    if not abs(float(np.sqrt(goal @ goal)) - 1.0) <= EQ_TOL or goal[3] < 0:
-        raise ValueError("policy['goal_quaternion'] must be a unit quaternion (to "
-                         f"{EQ_TOL:g}), scalar-last with w >= 0.")
-    if np.any(blocks[1]["attractor"] != 0):
-        raise ValueError("policy['orientation']['attractor'] must be 0 (the goal "
-                         "orientation is the chart's origin).")
-    if certificate:
-        for block in blocks:
-            check_block_certificate(block, 3, eps)
-    return {"estimator": "PoseLPVRegressor", "version": version, "n_state": 7,
-            "n_features_in": 7, "n_alpha": None, "scheduling": mode, "eps": eps,
-            "blocks": blocks, "sequence": None, "simulation": None,
-            "goal_quaternion": goal}
