@@ -93,11 +93,16 @@ class PoseSequencePolicy:
         """``u_s`` of every subtask at rows ``quaternions``, shape (n, S, 3)."""
         return np.stack([p.tangent(quaternions) for p in self.subtasks], axis=1)
 
-    def evaluate(self, positions, quaternions):
-        """Each subtask's twist (n, S, 6) and ``log P(p | s)`` (n, S)."""
+    def evaluate(self, positions, quaternions, subtasks=None):
+        """Each subtask's twist (n, S, 6) and ``log P(p | s)`` (n, S).
+
+        ``subtasks``: the only subtasks whose angular velocity is needed (the
+        others' are left 0); None: all of them.
+        """
         velocities, log_b = self.position.evaluate(positions, positions)  # one pass
-        omegas = np.stack([p.angular_velocity(positions, quaternions) for p in self.subtasks],
-                          axis=1)
+        omegas = np.zeros(velocities.shape)
+        for s in range(self.n_subtasks) if subtasks is None else subtasks:
+            omegas[:, s] = self.subtasks[s].angular_velocity(positions, quaternions)
         return np.concatenate([velocities, omegas], axis=2), log_b
 
     def termination(self, positions, quaternions):
@@ -144,7 +149,8 @@ def commanded_twist(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, min_
         The filter's new log weights.
     has_next : ndarray of shape (m,) of bool
     """
-    twists, emis = policy.evaluate(p, q)
+    # only the current and next subtasks' twists enter eq. 15
+    twists, emis = policy.evaluate(p, q, np.union1d(curr, nxt[nxt >= 0]))
     log_h, twist, has_next = filtered_dynamics(log_h, twists, emis, *policy.termination(p, q),
                                                curr, nxt)
     v, corrected_p = stabilizing_input(

@@ -90,12 +90,20 @@ def rotation_log(q):
     return scale * vec
 
 
+def cross(a, b):
+    """``a x b`` of (broadcast) rows of 3-vectors: ``np.cross``'s products and differences,
+    without its axis handling, which costs more than the arithmetic on a few rows."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def rotate(q, v):
     """Rotate vectors ``v`` by unit quaternions ``q`` (``R(q) v``)."""
     q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
     qv, w = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(qv, v)
-    return v + w * t + np.cross(qv, t)
+    t = 2.0 * cross(qv, v)
+    return v + w * t + cross(qv, t)
 
 
 def quaternion_angle(a, b):
