@@ -119,7 +119,6 @@ def test_an_lpv_run_carries_its_state_from_m_step_to_m_step():
     assert run.expectation()[0] >= bound - 1e-9          # EM on a linear system: no decrease
 
 
-
 def test_the_template_calls_e_m_in_turn_and_ends_with_a_final_e_step():
     run = ScriptedRun([-3.0, -2.0, -1.5, -1.45, -1.449])
     result = run.fit(max_iter=10, tol=0.01)

@@ -163,6 +163,9 @@ def test_structural_faults_are_rejected_by_both(policies, validator, path, value
     ("pose_sequence", lambda d: d["policy"].pop("orientation_termination_precisions")),
     ("pose_sequence", lambda d: d["policy"]["orientations"][0].update(
         warp={"centers": [], "widths": [], "displacements": []})),
+    ("pose_sequence", lambda d: d["policy"]["positions"][1].update(
+        warp={"centers": [], "widths": [], "displacements": []})),
+    ("pose_sequence", lambda d: d["policy"].update(topology="star")),
 ])
 def test_faults_of_each_estimator_are_rejected_by_both(policies, validator, name, fault):
     d = _json_round_trip(policies[name])

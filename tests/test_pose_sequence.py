@@ -368,20 +368,34 @@ def _scaled_A(block, factor):
     (lambda d: d["policy"]["orientation_termination_precisions"].__setitem__(
         0, [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]), "positive definite"),
     (lambda d: d["policy"]["orientations"].pop(), "one block per subtask"),
-    (lambda d: _scaled_A(d["policy"]["orientations"][1], -1.0), "violate"),
-    (lambda d: _scaled_A(d["policy"]["positions"][0], -1.0), "violate"),
+    (lambda d: _scaled_A(d["policy"]["orientations"][1], -1.0),
+     r"policy\['orientations'\]\[1\].*violate"),
+    (lambda d: _scaled_A(d["policy"]["positions"][0], -1.0),
+     r"policy\['positions'\]\[0\].*violate"),
+    (lambda d: d["policy"]["positions"][0].update(
+        warp={"centers": [[0.0, 0.0, 0.0]], "widths": [1.0], "displacements": [[0.1, 0, 0]]}),
+     "warp"),
+    (lambda d: d["policy"].update(topology="star"), "topology"),
     (lambda d: d["policy"].update(termination_means=np.zeros((3, 3)).tolist()), "eq. 21"),
     (lambda d: d["hyperparameters"].update(n_subtasks=2), "n_subtasks"),
     (lambda d: d.pop("simulation"), "simulation"),
 ])
-def test_pose_sequence_files_are_validated(lasa_sequence, fault, match):
+def test_pose_sequence_files_are_validated(lasa_sequence, fault, match, tmp_path):
     """An untrusted file is refused, naming what is wrong, by the reader and the controller."""
     from lpv_estimators.export import PoseSequenceController, from_dict, policy_velocity, to_dict
+
+    import json
+
+    from lpv_estimators.export import load_json
 
     d = to_dict(lasa_sequence[0])
     broken = _broken(d, fault)
     with pytest.raises(ValueError, match=match):
         from_dict(broken)
+    path = tmp_path / "policy.json"
+    path.write_text(json.dumps(broken))
+    with pytest.raises(ValueError, match=match):
+        load_json(path, as_dict=True)
     if "n_subtasks" not in match:  # the controller reads no hyperparameter but eps
         with pytest.raises(ValueError, match=match):
             PoseSequenceController(broken)

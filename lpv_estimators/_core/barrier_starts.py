@@ -63,7 +63,6 @@ def project_onto_lmi(N, eps):
     return N - sym + (V * raised[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-
 class _ColdStart(NamedTuple):
     """The cold start of :func:`_cold_start`, and the tolerances it was measured by."""
 

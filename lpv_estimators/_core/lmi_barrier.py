@@ -69,7 +69,7 @@ class BarrierPoint:
     n_newton : int
         Newton steps taken (the largest over independent problems).
     converged : bool
-        Every problem met the tolerances, or stalled within ``_STALL_FACTOR``
+        Every problem met the tolerances, or stalled within ``barrier_starts._STALL_FACTOR``
         of them.
     n_stalled : int
         Problems that stopped on a stall (at their best point).
@@ -136,7 +136,7 @@ def barrier_stable_lsq(H, q, starts, n, eps, constraint, *, x0, gap_tol=1e-7,
     n_warm = ladder.n_warm
     run = _newton_iterations(problem, ladder, cold.tolerances, cold.cone_order, max_newton)
     converged = bool(np.all(run.best.near()))
-    directions = _active_directions(run.S, eps)
+    directions = _active_eigvecs(run.S, eps)
     x = _unbatched(batch, run.z, starts, n_var, size)
     restarts = _block_restarts(batch, problem, run.restarts)
     return BarrierPoint(x, directions, run.n_newton, converged, run.best.n_stalled, restarts,
@@ -220,7 +220,7 @@ def _newton_iterations(problem, ladder, tolerances, cone_order, max_newton):
     return _Iterates(z, S, n_newton, best, restarts)
 
 
-def _active_directions(S, eps):
+def _active_eigvecs(S, eps):
     """Per problem and block, the unit eigenvectors of ``S`` where the LMI is active."""
     w, V = np.linalg.eigh(S)  # (G, K, n) ascending
     directions = []

@@ -76,7 +76,7 @@ Schema, version 3 (all arrays are nested lists of floats, data units)::
     block's, and a "simulation" block):
       "topology", "termination_means", "termination_covariances", "startprob",
       "transmat"                   the position sequence's, as a sequence block's
-      "positions": [<mixture block>] * S    the position subtasks (3-D, quasi-LPV)
+      "positions": [<mixture block>] * S    the position subtasks (3-D, quasi-LPV, no warp)
       "goal_quaternions": (S, 4)   q*_s, unit, scalar-last, w >= 0
       "orientations": [<mixture block>] * S  subtask s's system of
                                    u_s = Log(q*_s^-1 q), as a pose block's

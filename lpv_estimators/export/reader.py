@@ -181,7 +181,7 @@ def _validated(d):
     eps = float(params["eps"])
     # every block's certificate A_c^T P + P A_c >= (eps / time_scale) P is
     # verified before anything is built (no repair on load)
-    for block in checked["blocks"]:
+    for block in checked["blocks"] + checked.get("orientation_blocks", []):
         check_block_certificate(block, checked["n_state"], eps)
     _check_consistency(cls, params, checked)
     return cls, params, checked
@@ -378,8 +378,8 @@ def policy_velocity(d, X):
     if d["estimator"] in ("HMMLPVSequencer", "PoseHMMSequencer"):
         controller = ("SequenceController" if d["estimator"] == "HMMLPVSequencer"
                       else "PoseSequenceController")
-        raise ValueError(f"policy_velocity evaluates mixture and pose policies; for an "
-                         f"{d['estimator']} use {controller}.")
+        raise ValueError(f"policy_velocity evaluates mixture and pose policies; for a "
+                         f"{d['estimator']} policy use {controller}.")
     _, _, checked = _validated(d)
     if d["estimator"] == "PoseLPVRegressor":
         return pose_twist(d, X)

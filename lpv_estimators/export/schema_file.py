@@ -134,7 +134,7 @@ def _pose_sequence(version):
     properties = dict(sequence["properties"])
     del properties["subtasks"]
     properties.update(
-        positions=_array(_block("StableLPVRegressor", version), 1, MAX_SUBTASKS),
+        positions=_array(_block("StableLPVRegressor", version, warp=False), 1, MAX_SUBTASKS),
         goal_quaternions=_array(_array(_NUMBER, 4, 4), 1, MAX_SUBTASKS),
         orientations=_array(_block("StableLPVRegressor", version, warp=False), 1,
                             MAX_SUBTASKS),

@@ -38,7 +38,6 @@ ATTRACTOR_INITS = ("sink", "mean")
 LYAPUNOV_FORMS = ("learned", "likelihood", "identity")
 
 
-
 @dataclass
 class LPVParams:
     """Parameters of a Gaussian-mixture LPV system (paper eq. 3-4)."""

@@ -53,7 +53,6 @@ class MStepMemory:
     lyapunov_search: LyapunovSearch | None = None
 
 
-
 class _StepInputs(NamedTuple):
     """What every block of one M-step reads."""
 

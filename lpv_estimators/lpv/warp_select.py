@@ -86,7 +86,7 @@ def search_warps(warp, data, runs):
     """
     z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
     n_state = z.shape[1]
-    candidates, info = [None], {}
+    candidates, info, slopes, goal = [None], {}, [], None
     skipped = search_skipped(warp, data.quasi, bounds, z, u)
     if skipped is not None:
         candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 __all__ = [
-    "left_jacobian", "left_jacobian_inverse", "normalize_quaternions", "quaternion_angle",
+    "cross", "left_jacobian", "left_jacobian_inverse", "normalize_quaternions", "quaternion_angle",
     "quaternion_conjugate", "quaternion_multiply", "relative_log_one", "rotate", "rotation_exp",
     "rotation_log", "spatial_velocity_one",
 ]

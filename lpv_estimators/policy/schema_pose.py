@@ -14,7 +14,7 @@ with ``w >= 0``.
 * ``"PoseHMMSequencer"``: ``policy`` holds the position sequence as an
   ``"HMMLPVSequencer"`` policy does (``topology``, ``startprob``,
   ``transmat``, ``termination_means`` equal to the position attractors,
-  ``termination_covariances``; its ``S`` subtask blocks as ``positions``),
+  ``termination_covariances``; its ``S`` subtask blocks, unwarped, as ``positions``),
   then per subtask ``goal_quaternions`` (S, 4), ``orientations`` (S blocks)
   and ``orientation_termination_precisions`` (S, 3, 3), symmetric positive
   definite; and a ``simulation`` block as a sequence's.
@@ -30,7 +30,7 @@ from .json_values import (
     _boolean, _check_keys, _choice, _integer, _length, _name, _spd, float_array,
 )
 from .schema import (
-    _SCHEDULING, EQ_TOL, MAX_COMPONENTS, MAX_NUMBERS, MAX_SUBTASKS,
+    _SCHEDULING, _TOPOLOGIES, EQ_TOL, MAX_COMPONENTS, MAX_NUMBERS, MAX_SUBTASKS,
     _check_hyperparameters_and_fit_info, _check_provenance, _check_sequence, _check_simulation,
 )
 from .schema_blocks import (
@@ -72,6 +72,7 @@ def check_pose_policy(policy, estimator, version, certificate):
         S = 1
     else:
         _check_keys(top, "policy", _SEQUENCE_KEYS)
+        _choice(top["topology"], "policy['topology']", _TOPOLOGIES)
         S = _length(top["positions"], "policy['positions']", 1, MAX_SUBTASKS, "subtasks")
         if _length(top["orientations"], "policy['orientations']", 1, MAX_SUBTASKS,
                    "subtasks") != S:
@@ -81,7 +82,9 @@ def check_pose_policy(policy, estimator, version, certificate):
     # the numbers besides the blocks: a goal quaternion; per subtask a goal quaternion, a
     # termination mean, covariance and precision, startprob and a row of transmat
     extra = 4 if estimator == "PoseLPVRegressor" else S * (4 + 3 + 9 + 9 + 1 + S)
-    positions, orientations = _checked_blocks(raw, version, m, extra)
+    # (a PoseLPVRegressor's position system may be warped; a sequence's subtasks are not)
+    positions, orientations = _checked_blocks(raw, version, m, extra,
+                                              position_warp=estimator == "PoseLPVRegressor")
     out = {"estimator": estimator, "version": version, "n_state": 7, "n_features_in": 7,
            "n_alpha": None, "scheduling": mode, "eps": eps, "blocks": positions,
            "orientation_blocks": orientations, "sequence": None, "simulation": None}
@@ -103,11 +106,13 @@ def check_pose_policy(policy, estimator, version, certificate):
     return out
 
 
-def _checked_blocks(raw, version, m, extra):
-    """The position blocks (3-D, quasi-LPV, a warp allowed) and the orientation blocks
-    (``m`` scheduling columns, attractor 0, no warp), their sizes counted first."""
+def _checked_blocks(raw, version, m, extra, position_warp):
+    """The position blocks (3-D, quasi-LPV; a warp only with ``position_warp``) and the
+    orientation blocks (``m`` scheduling columns, attractor 0, no warp), their sizes
+    counted first."""
     required, optional = _block_arrays("StableLPVRegressor", version)
-    kinds = ((raw[0], 3, optional), (raw[1], m, [k for k in optional if k != "warp"]))
+    unwarped = [k for k in optional if k != "warp"]
+    kinds = ((raw[0], 3, optional if position_warp else unwarped), (raw[1], m, unwarped))
     sizes, count = [], extra
     for blocks, m_part, allowed in kinds:
         for block, where in blocks:
