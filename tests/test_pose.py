@@ -62,10 +62,16 @@ def test_single_pose_fast_paths_equal_the_vectorized_maps():
     ref = rot.rotation_log(rot.quaternion_multiply(rot.quaternion_conjugate(goals), q))
     fast = np.array([rot.relative_log_one(g, x) for g, x in zip(goals, q)])
     assert np.allclose(fast, ref, atol=1e-12)
-    u_dot = rng.normal(size=(300, 3))
-    ref = rot.rotate(goals, np.einsum("nij,nj->ni", rot.left_jacobian(ref), u_dot))
-    fast = np.array([rot.spatial_velocity_one(g, u, w) for g, u, w in zip(goals, fast, u_dot)])
+    u, u_dot = fast, rng.normal(size=(300, 3))
+    ref = rot.rotate(goals, np.einsum("nij,nj->ni", rot.left_jacobian(u), u_dot))
+    fast = np.array([rot.spatial_velocity_one(g, x, w) for g, x, w in zip(goals, u, u_dot)])
     assert np.allclose(fast, ref, atol=1e-12)
+    # and back: the chart rates of a world-frame angular velocity
+    back = np.array([rot.chart_velocity_one(g, x, w) for g, x, w in zip(goals, u, fast)])
+    assert np.allclose(back, u_dot, atol=1e-10)
+    ref = np.einsum("nij,nj->ni", rot.left_jacobian_inverse(u),
+                    rot.rotate(rot.quaternion_conjugate(goals), fast))
+    assert np.allclose(back, ref, atol=1e-12)
 
 
 def test_mean_orientation_ignores_signs():

@@ -401,3 +401,41 @@ def test_pose_sequence_files_are_validated(lasa_sequence, fault, match, tmp_path
             PoseSequenceController(broken)
     with pytest.raises(ValueError, match="PoseSequenceController"):
         policy_velocity(d, lasa_sequence[1].data[:2])
+
+
+def test_the_single_pose_step_equals_the_batch_step(lasa_sequence, known_sequence):
+    """``commanded_twist_one`` (the controller's path) against ``commanded_twist`` of one
+    row: random poses near the goals (1e-12) and far from them (1e-7: hundreds of mm from
+    a component the activations are exponentials of log-density differences of 1e3-1e5,
+    so the two paths' rounding there moves them by up to about 1e-9), orientations up to
+    the chart's edge, every (current, next) pair and filter weights."""
+    from lpv_estimators.policy.pose_sequence import commanded_twist, commanded_twist_one
+    from lpv_estimators.policy.sequence import successors
+
+    rng = np.random.default_rng(0)
+    for model in (lasa_sequence[0], known_sequence[0]):
+        policy = model.policy_
+        goals, next_of = policy.goals(), successors(policy.n_subtasks, policy.topology)
+        scale = np.abs(model.attractors_[:, :3]).max()
+        for k in range(60):
+            far = k % 3 == 0
+            p = model.attractors_[rng.integers(policy.n_subtasks), :3] \
+                + scale * rng.standard_normal(3) * (0.5 if far else 0.01)
+            angle = np.pi - 1e-6 if k % 7 == 0 else rng.uniform(0, np.pi)
+            q = (Rotation.from_quat(goals.quaternions[k % policy.n_subtasks])
+                 * Rotation.from_rotvec(angle * Rotation.random(random_state=k).as_rotvec()
+                                        / np.pi)).as_quat()
+            curr = k % policy.n_subtasks
+            nxt = next_of[curr]
+            log_h = np.log([0.7, 0.3]) if nxt >= 0 else np.array([0.0, -np.inf])
+            kw = dict(dt=0.01, eps_corr=model.eps_corr, min_rate=0.1 * model.eps_corr)
+            batch = commanded_twist(policy, goals, p[None], q[None], np.array([curr]),
+                                    np.array([nxt]), log_h[None], **kw)
+            one = commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, **kw)
+            twist = np.r_[batch[0][0], batch[1][0]]
+            tol = 1e-7 if far else 1e-12
+            np.testing.assert_allclose(np.r_[one[0], one[1]], twist, rtol=tol,
+                                       atol=tol * max(1.0, np.abs(twist).max()))
+            np.testing.assert_array_equal(one[2], batch[2][0])
+            np.testing.assert_allclose(one[3], batch[3][0], rtol=tol, atol=tol)
+            assert one[4] == batch[4][0]

@@ -5,11 +5,11 @@ The controller of a ``"PoseHMMSequencer"`` policy file, as
 ``"HMMLPVSequencer"`` one: it validates the file
 (:func:`~lpv_estimators.policy.schema.check_policy`), builds the policy the
 estimator evaluates (:func:`pose_sequence_policy`) and runs, per control
-period, the step of :func:`~lpv_estimators.policy.pose_sequence.commanded_twist`
-that ``PoseHMMSequencer.simulate`` runs: the filter over the current and the
-next subtask (eq. 16), the filter-weighted twist (eq. 15), the stabilizing input
-on the position and, in the current subtask's chart, on the orientation
-(eq. 19), and the hand-over (eq. 17).
+period, :func:`~lpv_estimators.policy.pose_sequence.commanded_twist_one`, the
+single-pose path of the step ``PoseHMMSequencer.simulate`` runs: the filter over
+the current and the next subtask (eq. 16), the filter-weighted twist (eq. 15),
+the stabilizing input on the position and, in the current subtask's chart, on
+the orientation (eq. 19), and the hand-over (eq. 17).
 """
 
 import math
@@ -19,9 +19,9 @@ import numpy as np
 from .fitted import MixturePolicy, SequencePolicy
 from .json_values import _is_real, _real
 from .pose import PosePolicy
-from .pose_sequence import PoseSequencePolicy, commanded_twist
+from .pose_sequence import PoseSequencePolicy, commanded_twist_one
 from .schema import READABLE_VERSIONS, check_policy
-from .sequence import hand_over, successors
+from .sequence import hands_over, successors
 
 __all__ = ["PoseSequenceController", "pose_sequence_policy"]
 
@@ -130,10 +130,9 @@ class PoseSequenceController:
         """
         p, _ = self._pose(pose, "pose")
         scores = self.log_start + self.policy.position.log_alpha_densities(p)[0]
-        self._curr = np.array([int(np.argmax(scores))])
-        self._next = self.next_of[self._curr]
-        self._log_h = np.array([[0.0, -math.inf]])
-        self.subtask = int(self._curr[0])
+        self.subtask = int(np.argmax(scores))
+        self._next = int(self.next_of[self.subtask])
+        self._log_h = np.array([0.0, -math.inf])
         self.corrected = np.zeros(2, dtype=bool)
         return self.subtask
 
@@ -149,10 +148,10 @@ class PoseSequenceController:
         p, q = self._pose(pose, "pose")
         if not (_is_real(dt) and dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive finite number, got {dt!r}.")
-        v, omega, corrected, self._log_h, has_next = commanded_twist(
-            self.policy, self.goals, p, q, self._curr, self._next, self._log_h, dt=dt,
-            eps_corr=self.eps_corr, min_rate=self.min_rate)
-        hand_over(self._curr, self._next, self._log_h, has_next, self.switch_tol,
-                  self.next_of)
-        self.subtask, self.corrected = int(self._curr[0]), corrected[0]
-        return np.concatenate([v[0], omega[0]])
+        v, omega, self.corrected, self._log_h, has_next = commanded_twist_one(
+            self.policy, self.goals, p[0], q[0], self.subtask, self._next, self._log_h,
+            dt=dt, eps_corr=self.eps_corr, min_rate=self.min_rate)
+        if hands_over(self._log_h[None], np.array([has_next]), self.switch_tol)[0]:  # eq. 17
+            self.subtask, self._next = self._next, int(self.next_of[self._next])
+            self._log_h = np.array([0.0, -math.inf])
+        return np.concatenate([v, omega])

@@ -27,13 +27,17 @@ import numpy as np
 
 from .pose import angular_velocity, chart_log, chart_velocity
 from .rollout import empty_rollout
-from .rotations import quaternion_multiply, rotation_exp
+from .rotations import (
+    chart_velocity_one, quaternion_multiply, relative_log_one, rotation_exp,
+    spatial_velocity_one,
+)
 from .sequence import (
-    filtered_dynamics, hand_over, stabilizing_input, start_pairs, termination_logs,
+    expected_dynamics, filtered_dynamics, hand_over, pair_filter, stabilizing_input,
+    start_pairs, termination_logs,
 )
 
-__all__ = ["PoseGoals", "PoseSequencePolicy", "commanded_twist", "euler_pose_step",
-           "simulate_pose_sequence"]
+__all__ = ["PoseGoals", "PoseSequencePolicy", "commanded_twist", "commanded_twist_one",
+           "euler_pose_step", "simulate_pose_sequence"]
 
 
 class PoseSequencePolicy:
@@ -164,6 +168,49 @@ def commanded_twist(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, min_
         eps_corr=eps_corr, min_rate=min_rate, dt=dt)
     omega = angular_velocity(goal_q, u, u_dot)
     return v, omega, np.column_stack([corrected_p, corrected_q]), log_h, has_next
+
+
+def commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, min_rate):
+    """:func:`commanded_twist` at one pose: the control loop's path.
+
+    ``p`` (3,), ``q`` (4,) unit, ``curr`` and ``nxt`` ints (``-1``: no next
+    subtask), ``log_h`` (2,). Only the current and next subtasks are
+    evaluated, their rotations in Python floats
+    (:func:`~.rotations.relative_log_one`, :func:`~.rotations.spatial_velocity_one`,
+    :func:`~.rotations.chart_velocity_one`); equal to :func:`commanded_twist`
+    of one row to rounding. Returns ``(v (3,), omega (3,), corrected (2,),
+    log_h (2,), has_next)``.
+    """
+    row, quaternion = p[None], tuple(map(float, q))
+    twists, log_b, tangents = {}, {}, {}
+    for s in (curr,) if nxt < 0 else (curr, nxt):
+        sub = policy.subtasks[s]
+        velocity, log_b[s] = sub.position.evaluate(row, row)
+        goal = tuple(map(float, goals.quaternions[s]))
+        u = tangents[s] = relative_log_one(goal, quaternion)
+        alpha = p if sub.scheduling == "position" else np.concatenate([u, p])
+        omega = spatial_velocity_one(goal, u, sub.orientation.velocity_at(np.array(u), alpha))
+        twists[s] = np.concatenate([velocity[0], omega])[None]
+    # eq. 14 on the pose, of the current subtask (policy.termination's form)
+    d = p - policy.position.termination_means[curr]
+    form = d @ policy.position.termination_precisions[curr] @ d
+    u = np.array(tangents[curr])
+    form = max(np.inf if np.isnan(form) else form, 1e-300) \
+        + u @ policy.orientation_precisions[curr] @ u
+    log_end, log_stay = termination_logs(np.array([form]))
+    has_next = np.array([nxt >= 0])
+    other = curr if nxt < 0 else nxt
+    log_h = pair_filter(log_h[None], log_b[curr], log_b[other], log_end, log_stay, has_next)
+    twist = expected_dynamics(log_h, twists[curr], twists[other])
+    v, corrected_p = stabilizing_input(
+        twist[:, :3], goals.positions[curr] - row, goals.position_P[curr][None],
+        eps_corr=eps_corr, min_rate=min_rate, dt=dt)
+    goal = tuple(map(float, goals.quaternions[curr]))
+    u_dot = np.array([chart_velocity_one(goal, tangents[curr], twist[0, 3:])])
+    u_dot, corrected_q = stabilizing_input(u_dot, -u[None], goals.orientation_Q[curr][None],
+                                           eps_corr=eps_corr, min_rate=min_rate, dt=dt)
+    omega = spatial_velocity_one(goal, tangents[curr], u_dot[0])
+    return v[0], omega, np.array([corrected_p[0], corrected_q[0]]), log_h[0], bool(has_next[0])
 
 
 def euler_pose_step(p, q, v, omega, dt):

@@ -23,9 +23,9 @@ import math
 import numpy as np
 
 __all__ = [
-    "cross", "left_jacobian", "left_jacobian_inverse", "normalize_quaternions", "quaternion_angle",
-    "quaternion_conjugate", "quaternion_multiply", "relative_log_one", "rotate", "rotation_exp",
-    "rotation_log", "spatial_velocity_one",
+    "chart_velocity_one", "cross", "left_jacobian", "left_jacobian_inverse",
+    "normalize_quaternions", "quaternion_angle", "quaternion_conjugate", "quaternion_multiply",
+    "relative_log_one", "rotate", "rotation_exp", "rotation_log", "spatial_velocity_one",
 ]
 
 #: below this angle the Jacobians' coefficients are their Taylor series (the
@@ -174,6 +174,30 @@ def relative_log_one(goal, q):
     else:
         scale = 2.0 * math.atan2(norm, w) / norm
     return scale * x, scale * y, scale * z
+
+
+def chart_velocity_one(goal, u, omega):
+    """``J_l(u)^-1 R(goal)^T omega`` for one rotation vector, in Python floats.
+
+    The single-pose fast path of ``left_jacobian_inverse(u) @ rotate(
+    quaternion_conjugate(goal), omega)`` (the inverse of
+    :func:`spatial_velocity_one`): ``J_l(u)^-1 w = w - u x w / 2 + c u x (u x w)``,
+    ``c = 1 / t^2 - cot(t / 2) / (2 t)``. Returns a tuple of 3 floats.
+    """
+    gx, gy, gz, gw = goal
+    ox, oy, oz = omega
+    tx, ty, tz = 2 * (-gy * oz + gz * oy), 2 * (-gz * ox + gx * oz), 2 * (-gx * oy + gy * ox)
+    wx, wy, wz = ox + gw * tx - gy * tz + gz * ty, oy + gw * ty - gz * tx + gx * tz, \
+        oz + gw * tz - gx * ty + gy * tx
+    ux, uy, uz = u
+    t = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if t < _SMALL_ANGLE:
+        c = 1 / 12 + t * t / 720
+    else:
+        c = 1 / (t * t) - math.cos(t / 2) / (2 * t * math.sin(t / 2))
+    ax, ay, az = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+    bx, by, bz = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+    return wx - 0.5 * ax + c * bx, wy - 0.5 * ay + c * by, wz - 0.5 * az + c * bz
 
 
 def spatial_velocity_one(goal, u, u_dot):
