@@ -69,8 +69,9 @@ def test_log_sum_exp_and_normalized_rows_equal_scipy():
 @pytest.mark.parametrize("n", [1, 2, 3])
 @pytest.mark.parametrize("seed", range(2))
 def test_mixture_velocity_variants_equal_the_reference(n, seed):
-    """Eq. 6: ``velocity`` (chunked), ``velocity_and_log_density``, ``velocity_one`` (the
-    planar Python-float path for n = 2) and ``prepared_velocity``, near and far."""
+    """Eq. 6: ``velocity`` (chunked), ``velocity_and_log_density`` (and its one-state form),
+    ``velocity_one`` (the planar Python-float path for n = 2) and ``prepared_velocity``,
+    near and far."""
     rng = np.random.default_rng(seed)
     attractor, A, weights, means, chol = _mixture(rng, 4, n)
     x = _states(rng, n)
@@ -79,8 +80,12 @@ def test_mixture_velocity_variants_equal_the_reference(n, seed):
     _close(mixture.velocity(x, x, attractor, A, weights, means, chol, chunk=7), reference)
     v, _ = mixture.velocity_and_log_density(x, x, attractor, A, weights, means, chol)
     _close(v, reference)
+    _, log_density = mixture.velocity_and_log_density(x, x, attractor, A, weights, means, chol)
     prepared = mixture.prepare_one(attractor, A, weights, means, chol)
     _close(np.array([mixture.velocity_one(row, prepared) for row in x]), reference)
+    one = [mixture.velocity_and_log_density_one(row, prepared) for row in x]
+    _close(np.array([v for v, _ in one]), reference)
+    _close(np.array([d for _, d in one]), log_density)
     _close(mixture.prepared_velocity(attractor, A, weights, means, chol)(x), reference)
 
 

@@ -169,12 +169,20 @@ class MixturePolicy:
         ``alpha`` None for a quasi-LPV policy; the scheduling parameters of
         the state otherwise.
         """
+        return mixture.velocity_one(state, self._prepared(), alpha)
+
+    def evaluate_at(self, state, alpha=None):
+        """:meth:`evaluate` at one state: ``(velocity (n,), log P(alpha))`` (control loops)."""
+        return mixture.velocity_and_log_density_one(state, self._prepared(), alpha)
+
+    def _prepared(self):
+        """:func:`~.mixture.prepare_one` of the mixture, made once (again if it changed)."""
         arrays = (self.attractor, self.A, self.weights, self.means, self.precisions_chol)
         prepared = self.__dict__.get("_prepared_one")
         if prepared is None or any(a is not b for a, b in zip(prepared[-1], arrays)):
             prepared = self._prepared_one = mixture.prepare_one(
                 *arrays, quasi_lpv=self.is_quasi_lpv)
-        return mixture.velocity_one(state, prepared, alpha)
+        return prepared
 
     def lyapunov_value(self, state):
         """``V(x) = (x - x*)^T P (x - x*)`` of rows ``state``, the certificate."""

@@ -24,7 +24,8 @@ from .gaussian import (
 __all__ = [
     "activation_logs", "activations", "local_velocities", "log_normalizers",
     "log_weighted_densities", "mixed", "nearest_component_logs", "prepared_velocity",
-    "prepare_one", "velocity", "velocity_and_log_density", "velocity_jacobian", "velocity_one",
+    "prepare_one", "velocity", "velocity_and_log_density", "velocity_and_log_density_one",
+    "velocity_jacobian", "velocity_one",
 ]
 
 
@@ -193,6 +194,30 @@ def velocity_one(state, prepared, alpha=None):
                 return v
     alpha = state if alpha is None else alpha
     return velocity(state[None], alpha[None], *prepared[-1])[0]
+
+
+def velocity_and_log_density_one(state, prepared, alpha=None):
+    """:func:`velocity_and_log_density` at one state (n,): ``(velocity (n,), log P(alpha))``.
+
+    The single-state path of :func:`velocity_one` (its general form), which
+    has the log-density at hand; planar and far states (every density
+    underflows, or a local velocity overflowed) fall back on
+    :func:`velocity_and_log_density`.
+    """
+    if prepared[0] == "general":
+        _, stacked, shift, log_norm, dynamics, gate_shape, shape, (attractor, *_) = prepared
+        white = ((state if alpha is None else alpha) @ stacked - shift).reshape(gate_shape)
+        log_p = log_norm - 0.5 * np.einsum("ck,ck->c", white, white)
+        top = log_p.max()
+        if top > -np.inf:
+            h = np.exp(log_p - top)
+            total = h.sum()
+            v = (h @ (dynamics @ (state - attractor)).reshape(shape)) / -total
+            if np.isfinite(v.sum()):
+                return v, float(top + math.log(total))
+    alpha = state if alpha is None else alpha
+    v, log_density = velocity_and_log_density(state[None], alpha[None], *prepared[-1])
+    return v[0], float(log_density[0])
 
 
 def _velocity_planar(state, components, a0, a1):

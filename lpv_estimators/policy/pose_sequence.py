@@ -185,12 +185,12 @@ def commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, 
     twists, log_b, tangents = {}, {}, {}
     for s in (curr,) if nxt < 0 else (curr, nxt):
         sub = policy.subtasks[s]
-        velocity, log_b[s] = sub.position.evaluate(row, row)
+        velocity, log_b[s] = sub.position.evaluate_at(p)
         goal = tuple(map(float, goals.quaternions[s]))
         u = tangents[s] = relative_log_one(goal, quaternion)
         alpha = p if sub.scheduling == "position" else np.concatenate([u, p])
         omega = spatial_velocity_one(goal, u, sub.orientation.velocity_at(np.array(u), alpha))
-        twists[s] = np.concatenate([velocity[0], omega])[None]
+        twists[s] = np.concatenate([velocity, omega])[None]
     # eq. 14 on the pose, of the current subtask (policy.termination's form)
     d = p - policy.position.termination_means[curr]
     form = d @ policy.position.termination_precisions[curr] @ d
@@ -200,7 +200,8 @@ def commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, *, dt, eps_corr, 
     log_end, log_stay = termination_logs(np.array([form]))
     has_next = np.array([nxt >= 0])
     other = curr if nxt < 0 else nxt
-    log_h = pair_filter(log_h[None], log_b[curr], log_b[other], log_end, log_stay, has_next)
+    log_h = pair_filter(log_h[None], np.array([log_b[curr]]), np.array([log_b[other]]),
+                        log_end, log_stay, has_next)
     twist = expected_dynamics(log_h, twists[curr], twists[other])
     v, corrected_p = stabilizing_input(
         twist[:, :3], goals.positions[curr] - row, goals.position_P[curr][None],

@@ -89,7 +89,8 @@ def check_pose_policy(policy, estimator, version, certificate):
            "n_alpha": None, "scheduling": mode, "eps": eps, "blocks": positions,
            "orientation_blocks": orientations, "sequence": None, "simulation": None}
     if estimator == "PoseLPVRegressor":
-        out["blocks"] = positions + orientations  # (position, orientation)
+        # (position, orientation), as the reader and the evaluator take them
+        out["blocks"], out["orientation_blocks"] = positions + orientations, []
         out["goal_quaternion"] = _goal_quaternions(top["goal_quaternion"], (4,),
                                                    "policy['goal_quaternion']")
     else:
