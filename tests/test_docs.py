@@ -147,24 +147,12 @@ def test_the_export_page_states_the_readers_limits_and_tolerances():
 def test_architecture_names_the_home_of_every_equation():
     """docs/architecture.rst: every dotted name it gives as an equation's home exists (a
     rename that forgets the page fails here)."""
-    import importlib
+    from .test_docstrings import _resolves
 
     text = (ROOT / "docs" / "architecture.rst").read_text()
     names = set(re.findall(r"``(lpv_estimators(?:\.\w+)+)``", text))
     assert len(names) > 30
-    missing = []
-    for name in sorted(names):
-        parts = name.split(".")
-        for end in range(len(parts), 0, -1):
-            try:
-                obj = importlib.import_module(".".join(parts[:end]))
-            except ImportError:
-                continue
-            for attribute in parts[end:]:
-                obj = getattr(obj, attribute, None)
-            break
-        if obj is None:
-            missing.append(name)
+    missing = [name for name in sorted(names) if not _resolves(name)]
     assert not missing, f"architecture.rst names what does not exist: {missing}"
     # the fast variants it names are attributes of their reference's module
     from lpv_estimators.policy import mixture

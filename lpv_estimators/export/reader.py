@@ -187,11 +187,6 @@ def _validated(d):
     return cls, params, checked
 
 
-def _policy_block(block):
-    """A validated block as the keyword arrays of ``MixturePolicy.from_dict``."""
-    return {k: v for k, v in block.items() if k != "where"}
-
-
 def from_dict(d):
     """Rebuild a fitted estimator from :func:`to_dict`'s dictionary.
 
@@ -260,7 +255,7 @@ def from_dict(d):
     fit_info = dict(lower_bound=float(info["lower_bound"]), n_iter=int(info["n_iter"]),
                     converged=bool(info["converged"]))
     scheduling, output_1d = checked["scheduling"], bool(d["output_1d"])
-    blocks = [_policy_block(b) for b in checked["blocks"]]
+    blocks = checked["blocks"]  # (from_dict reads the arrays; "where" is left alone)
     if checked["sequence"] is not None:
         seq = checked["sequence"]
         policy = SequencePolicy.from_dict(
@@ -286,8 +281,9 @@ def _pose_from_checked(cls, params, checked, info):
     """The fitted ``PoseLPVRegressor`` of a validated pose policy."""
     from ..lpv.estimator import StableLPVRegressor
     from ..policy.pose import PosePolicy
+    from ..pose.orientation import orientation_params
 
-    position_block, orientation_block = (_policy_block(b) for b in checked["blocks"])
+    position_block, orientation_block = checked["blocks"]
     kind = WarpedPolicy if "warp" in position_block else MixturePolicy
     mode = checked["scheduling"]
     common = {k: params[k] for k in ("n_components", "eps", "max_iter", "tol", "n_init",
@@ -298,9 +294,7 @@ def _pose_from_checked(cls, params, checked, info):
     orientation = StableLPVRegressor.from_policy(
         MixturePolicy.from_dict(orientation_block, scheduling="extra_columns"
                                 if mode == "position" else "all_columns"),
-        params=dict(common, attractor=np.zeros(3), lyapunov=params["orientation_lyapunov"],
-                    scheduling="auto" if mode == "position" else "all"),
-        n_features_in=6)
+        params=orientation_params(params, params["max_iter"]), n_features_in=6)
     policy = PosePolicy(position.policy_, orientation.policy_, checked["goal_quaternion"],
                         mode, normalize=False)
     return cls(**params)._publish_pose(policy, position, orientation,
@@ -313,18 +307,14 @@ def _pose_sequence_from_checked(cls, params, checked, info):
     from ..hmm.estimator import HMMLPVSequencer
     from ..lpv.estimator import StableLPVRegressor
     from ..policy.pose_controller import pose_sequence_policy
+    from ..pose.orientation import orientation_params
 
     policy = pose_sequence_policy(checked)
     n_iter, converged = int(info["n_iter"]), bool(info["converged"])
     position = HMMLPVSequencer.from_policy(
         policy.position, params={k: params[k] for k in HMMLPVSequencer().get_params()
                                  if k in params}, n_iter=n_iter, converged=converged)
-    mode = checked["scheduling"]
-    orientation = {k: params[k] for k in ("n_components", "eps", "tol", "n_init", "solver",
-                                          "random_state")}
-    orientation.update(attractor=np.zeros(3), lyapunov=params["orientation_lyapunov"],
-                       warp=None, max_iter=2 * params["max_iter"],
-                       scheduling="auto" if mode == "position" else "all")
+    orientation = orientation_params(params, 2 * params["max_iter"])
     models = [StableLPVRegressor.from_policy(sub.orientation, params=orientation,
                                              n_features_in=6, n_iter=n_iter,
                                              converged=converged)

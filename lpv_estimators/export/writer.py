@@ -162,12 +162,10 @@ def _pose_sequence_to_dict(model):
 
 def _pose_header(model, name):
     """The top-level keys of a pose policy (a pose is 7 numbers, a twist 6)."""
-    policy = model.policy_  # the fitted scheduling (a later set_params does not change it)
-    scheduling = policy.subtasks[0].scheduling if name == "PoseHMMSequencer" \
-        else policy.scheduling
     d = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "estimator": name,
          "package_version": _package_version(), "n_state": 7, "n_features_in": 7,
-         "scheduling": scheduling, "output_1d": False,
+         # the fitted scheduling (a later set_params does not change it)
+         "scheduling": model.policy_.scheduling, "output_1d": False,
          "hyperparameters": {k: _jsonable(v) for k, v in model.get_params(deep=False).items()}}
     if hasattr(model, "feature_names_in_"):
         d["feature_names_in"] = [str(f) for f in model.feature_names_in_]

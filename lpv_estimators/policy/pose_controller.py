@@ -26,11 +26,6 @@ from .sequence import hands_over, successors
 __all__ = ["PoseSequenceController", "pose_sequence_policy"]
 
 
-def _mixture(block, scheduling):
-    return MixturePolicy.from_dict({k: v for k, v in block.items() if k != "where"},
-                                   scheduling=scheduling)
-
-
 def pose_sequence_policy(checked):
     """The :class:`~.pose_sequence.PoseSequencePolicy` of a validated pose sequence.
 
@@ -41,11 +36,12 @@ def pose_sequence_policy(checked):
         ``"PoseHMMSequencer"`` policy.
     """
     seq, mode = checked["sequence"], checked["scheduling"]
-    position = SequencePolicy([_mixture(b, "state") for b in checked["blocks"]],
+    position = SequencePolicy([MixturePolicy.from_dict(b) for b in checked["blocks"]],
                               seq["termination_means"], seq["termination_covariances"],
                               seq["startprob"], seq["topology"])
     orientation_mode = "extra_columns" if mode == "position" else "all_columns"
-    subtasks = [PosePolicy(sub, _mixture(block, orientation_mode), goal, mode, normalize=False)
+    subtasks = [PosePolicy(sub, MixturePolicy.from_dict(block, scheduling=orientation_mode),
+                           goal, mode, normalize=False)
                 for sub, block, goal in zip(position.subtasks, checked["orientation_blocks"],
                                             checked["goal_quaternions"])]
     return PoseSequencePolicy(position, subtasks, checked["orientation_precisions"])

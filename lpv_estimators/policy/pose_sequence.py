@@ -68,6 +68,11 @@ class PoseSequencePolicy:
         return self.position.topology
 
     @property
+    def scheduling(self):
+        """What the orientation systems are scheduled on (every subtask's the same)."""
+        return self.subtasks[0].scheduling
+
+    @property
     def attractors(self):
         """The goal poses ``[p*_s, q*_s]``, shape (S, 7)."""
         return np.array([p.attractor for p in self.subtasks])

@@ -17,7 +17,7 @@ from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
 from ..policy.rollout import check_step, raise_if_diverged
-from .orientation import fit_orientation, learn_goal_orientation, quiet_pauses
+from .orientation import fit_orientation, learn_goal_orientation, orientation_params, quiet_pauses
 from .validation import (
     check_goal_pose, check_pose_data, check_position_motion, check_poses, split_poses,
 )
@@ -207,8 +207,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
                                       warp=self.warp, **common)
         with quiet_pauses():
             position.fit(positions, Y[:, :3], sequence_ids)
-        settings = dict(common, lyapunov=self.orientation_lyapunov,
-                        scheduling="auto" if self.scheduling == "position" else "all")
+        settings = orientation_params(self.get_params(deep=False), self.max_iter)
         first = None
         if goal_quaternion is None:
             ends = None if sequence_ids is None else starts[1:] - 1

@@ -36,6 +36,23 @@ def quiet_pauses():
         yield
 
 
+def orientation_params(pose_params, max_iter):
+    """The orientation system's :class:`~lpv_estimators.StableLPVRegressor` parameters.
+
+    From a pose estimator's own (``get_params()``: ``n_components``, ``eps``,
+    ``tol``, ``n_init``, ``solver``, ``random_state``, ``orientation_lyapunov``,
+    ``scheduling``) and the orientation fit's ``max_iter``; the attractor is
+    the chart's origin ``u = 0`` and there is no warp. Fitting and loading a
+    pose policy build the orientation estimator from the same dictionary.
+    """
+    p = pose_params
+    return dict(n_components=p["n_components"], eps=p["eps"], max_iter=max_iter, tol=p["tol"],
+                n_init=p["n_init"], solver=p["solver"], random_state=p["random_state"],
+                lyapunov=p["orientation_lyapunov"],
+                scheduling="auto" if p["scheduling"] == "position" else "all",
+                attractor=np.zeros(3), warp=None)
+
+
 def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings, *,
                     learn_goal=False, warm_start=None):
     """LPV-EM of ``u_dot`` in the chart around ``goal``, scheduled on the position.
@@ -47,8 +64,8 @@ def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings,
     positions, quaternions, omega : ndarrays of shape (n, 3), (n, 4), (n, 3)
     sequence_ids : array-like of shape (n,) or None
     settings : dict
-        :class:`~lpv_estimators.StableLPVRegressor` parameters (``lyapunov``
-        and ``scheduling`` of the orientation system among them).
+        :class:`~lpv_estimators.StableLPVRegressor` parameters
+        (:func:`orientation_params`).
     learn_goal : bool, default=False
         Learn the attractor in the chart (else it is ``u = 0``, the goal).
     warm_start : StableLPVRegressor, optional

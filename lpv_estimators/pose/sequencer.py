@@ -19,7 +19,7 @@ from ..policy.pose_sequence import PoseSequencePolicy, simulate_pose_sequence
 from ..policy.rollout import check_step, raise_if_diverged
 from ..policy.sequence import successors
 from .goal import rest_orientation
-from .orientation import fit_orientation, fit_orientation_termination
+from .orientation import fit_orientation, fit_orientation_termination, orientation_params
 from .segmentation import pose_labels, subtask_pieces
 from .validation import check_pose_data, check_position_motion, check_poses, split_poses
 
@@ -40,8 +40,9 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     ``u_s_dot = -sum_c g_{s,c}(p) B_{s,c} u_s`` with ``B_{s,c}^T Q_s + Q_s
     B_{s,c} >= eps Q_s``, fitted as in :class:`PoseLPVRegressor` on the samples
     of the subtask's pieces (the Viterbi segmentation of the position HMM), its
-    goal ``q*_s`` the mean orientation where those pieces hand over. A subtask ends with ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T
-    Sigma_b,s^{-1} (p - p*_s) - u_s^T T_s u_s)`` (1 at the goal pose, eq. 18):
+    goal ``q*_s`` the mean orientation where those pieces hand over. A subtask
+    ends with ``P(b=1 | s, p, q) = exp(-(p - p*_s)^T Sigma_b,s^{-1} (p - p*_s)
+    - u_s^T T_s u_s)`` (1 at the goal pose, eq. 18):
     the position's termination from Baum-Welch, ``T_s`` by maximum likelihood
     of the pieces' hand-overs given it. The segmentation is then redone once
     with the orientation
@@ -231,11 +232,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         positions, quaternions, Y, starts = data
         piece, hands = subtask_pieces(labels, starts)
         log_end, _ = position.policy_.termination(positions)
-        settings = dict(n_components=self.n_components, eps=self.eps,
-                        max_iter=2 * self.max_iter, tol=self.tol, n_init=self.n_init,
-                        solver=self.solver, random_state=self.random_state,
-                        lyapunov=self.orientation_lyapunov,
-                        scheduling="auto" if self.scheduling == "position" else "all")
+        settings = orientation_params(self.get_params(deep=False), 2 * self.max_iter)
         subtasks, models, precisions = [], [], []
         last = successors(self.n_subtasks, self.topology) < 0
         for s in range(self.n_subtasks):
