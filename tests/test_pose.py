@@ -249,6 +249,17 @@ def test_fixed_goal_pose_and_units_of_position(known_system):
     model = PoseLPVRegressor(n_components=3, attractor=goal, random_state=0).fit(X, y, ids)
     assert np.allclose(model.attractor_[:3], GOAL_P)
     assert rot.quaternion_angle(model.attractor_[3:], GOAL_R.as_quat()) < 1e-12
+    # a loaded model's parts are the fitted ones' estimators: the goal's position fixed
+    from lpv_estimators.export import from_dict, to_dict
+
+    loaded = from_dict(to_dict(model))
+    for part in ("position_model_", "orientation_model_"):
+        fitted, back = (getattr(m, part).get_params() for m in (model, loaded))
+        assert fitted.keys() == back.keys()
+        for key, value in fitted.items():
+            assert np.array_equal(back[key], value) if isinstance(value, np.ndarray) \
+                else back[key] == value, (part, key)
+    assert np.array_equal(loaded.position_model_.get_params()["attractor"], GOAL_P)
     scaled_X, scaled_y = X.copy(), y.copy()
     scaled_X[:, :3] *= 1000.0  # metres -> millimetres
     scaled_y[:, :3] *= 1000.0

@@ -281,16 +281,13 @@ def _pose_from_checked(cls, params, checked, info):
     """The fitted ``PoseLPVRegressor`` of a validated pose policy."""
     from ..lpv.estimator import StableLPVRegressor
     from ..policy.pose import PosePolicy
-    from ..pose.orientation import orientation_params
+    from ..pose.orientation import orientation_params, position_params
 
     position_block, orientation_block = checked["blocks"]
     kind = WarpedPolicy if "warp" in position_block else MixturePolicy
     mode = checked["scheduling"]
-    common = {k: params[k] for k in ("n_components", "eps", "max_iter", "tol", "n_init",
-                                     "solver", "random_state")}
     position = StableLPVRegressor.from_policy(
-        kind.from_dict(position_block, scheduling="state"),
-        params=dict(common, lyapunov=params["lyapunov"], warp=params["warp"]))
+        kind.from_dict(position_block, scheduling="state"), params=position_params(params))
     orientation = StableLPVRegressor.from_policy(
         MixturePolicy.from_dict(orientation_block, scheduling="extra_columns"
                                 if mode == "position" else "all_columns"),

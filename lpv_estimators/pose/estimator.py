@@ -17,7 +17,9 @@ from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
 from ..policy.rollout import check_step, raise_if_diverged
-from .orientation import fit_orientation, learn_goal_orientation, orientation_params, quiet_pauses
+from .orientation import (
+    fit_orientation, learn_goal_orientation, orientation_params, position_params, quiet_pauses,
+)
 from .validation import (
     check_goal_pose, check_pose_data, check_position_motion, check_poses, split_poses,
 )
@@ -196,15 +198,10 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     def _fit(self, X, y, sequence_ids):
         positions, quaternions, Y = check_pose_data(self, X, y)
         _, starts = check_sequence_ids(sequence_ids, len(positions))
-        goal_position, goal_quaternion = (None, None) if self.attractor is None \
-            else check_goal_pose(self.attractor)
+        goal_quaternion = None if self.attractor is None else check_goal_pose(self.attractor)[1]
         check_position_motion(Y)
         _warn_if_paused(Y)
-        common = dict(n_components=self.n_components, eps=self.eps, max_iter=self.max_iter,
-                      tol=self.tol, n_init=self.n_init, solver=self.solver,
-                      random_state=self.random_state)
-        position = StableLPVRegressor(attractor=goal_position, lyapunov=self.lyapunov,
-                                      warp=self.warp, **common)
+        position = StableLPVRegressor(**position_params(self.get_params(deep=False)))
         with quiet_pauses():
             position.fit(positions, Y[:, :3], sequence_ids)
         settings = orientation_params(self.get_params(deep=False), self.max_iter)

@@ -19,6 +19,7 @@ from ..lpv.estimator import StableLPVRegressor
 from ..policy.pose import chart_log, chart_velocity, orientation_alpha
 from ..policy.rotations import left_jacobian_inverse, quaternion_multiply, rotation_exp
 from .goal import rest_orientation
+from .validation import check_goal_pose
 
 #: the prior's smallest termination radius on orientation (radians)
 TERMINATION_ANGLE = np.radians(1.0)
@@ -34,6 +35,22 @@ def quiet_pauses():
         warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
                                 category=UserWarning)
         yield
+
+
+def position_params(pose_params):
+    """The position system's :class:`~lpv_estimators.StableLPVRegressor` parameters.
+
+    From a pose estimator's own (``get_params()``): the shared settings, its
+    ``lyapunov`` and ``warp``, and the position of a given goal pose
+    (``attractor``, validated) or None. Fitting and loading a pose policy build
+    the position estimator from the same dictionary.
+    """
+    p = pose_params
+    goal = None if p["attractor"] is None else check_goal_pose(p["attractor"])[0]
+    return dict(n_components=p["n_components"], eps=p["eps"], max_iter=p["max_iter"],
+                tol=p["tol"], n_init=p["n_init"], solver=p["solver"],
+                random_state=p["random_state"], lyapunov=p["lyapunov"], warp=p["warp"],
+                attractor=goal)
 
 
 def orientation_params(pose_params, max_iter):
