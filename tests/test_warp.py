@@ -13,14 +13,15 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from lpv_estimators import StableLPVRegressor
 from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
+from lpv_estimators.lpv import warp_select
 from lpv_estimators.lpv.warp_select import (
-    AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS, AUTO_REFINE_STEPS,
-    AUTO_WARP_STEPS,
+    AUTO_FALLBACK_STEPS, AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS,
+    AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
 )
 from lpv_estimators.lpv.runs import LPVEMRuns
 from lpv_estimators.lpv.warp_fit import (
-    _arc_matched, monotone_targets, refine_warp, rollout_errors, rollout_velocity,
-    sequence_bounds,
+    _arc_matched, arrival_fractions, monotone_targets, refine_warp, rollout_errors,
+    rollout_velocity, sequence_bounds,
 )
 from lpv_estimators.policy.fitted import MixturePolicy
 from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
@@ -422,6 +423,87 @@ def test_auto_keeps_a_warp_only_where_held_out_demonstrations_agree():
     assert held_out.shape in [(2,), (3,)] and np.all(np.isfinite(held_out))
     assert held_out[1:].min() >= held_out[0] and model.warp_.n_steps == 0
     assert model.stability_margin_ >= model.eps
+
+
+def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkeypatch):
+    """NShape (every 4th sample, C=5): held-out folds refuse the warp its demonstrations
+    chose; the same search then runs with greedy warps of ``AUTO_FALLBACK_STEPS`` steps,
+    checked on the same folds with no warp's error reused, and (refused again) the model
+    keeps no warp and reports the first check."""
+    checks, sizes = [], []
+    held_out_errors, greedy_warp = warp_select.held_out_errors, warp_select.greedy_warp
+
+    def recorded_check(recipes, data, runs, goal, n_steps=None, no_warp=None):
+        errors = held_out_errors(recipes, data, runs, goal, n_steps, no_warp)
+        checks.append((n_steps, no_warp, errors))
+        return errors
+
+    def recorded_greedy(state, bounds, goal, slope, n_steps=None):
+        warp = greedy_warp(state, bounds, goal, slope, n_steps)
+        sizes.append((n_steps, warp.n_steps))
+        return warp
+
+    monkeypatch.setattr(warp_select, "held_out_errors", recorded_check)
+    monkeypatch.setattr(warp_select, "greedy_warp", recorded_greedy)
+    lasa = load_lasa("NShape", subsample=4)
+    model = fit_quiet(StableLPVRegressor(n_components=5, random_state=0), lasa.data,
+                      lasa.target, sequence_ids=lasa.sequence_ids)
+    (size, known, first), (small_size, small_known, second) = checks
+    assert size is None and known is None and first[1:].min() >= first[0]  # refused
+    assert small_size == AUTO_FALLBACK_STEPS and small_known == first[0] == second[0]
+    assert second[1:].min() >= second[0]  # refused again
+    made = [steps for n_steps, steps in sizes if n_steps == AUTO_FALLBACK_STEPS]
+    assert made and max(made) <= AUTO_FALLBACK_STEPS < AUTO_WARP_STEPS
+    assert model.warp_.n_steps == 0 and np.array_equal(model.warp_heldout_errors_, first)
+    assert model.stability_margin_ >= model.eps
+
+
+def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger():
+    """WShape: the 24-step warp is refused held out; the 12-step search keeps a warp, and
+    the model's attributes are that search's (its candidates' errors, a warp of its size)."""
+    lasa = load_lasa("WShape", subsample=2)
+    model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target,
+                      sequence_ids=lasa.sequence_ids)
+    assert 0 < model.warp_.n_steps <= AUTO_FALLBACK_STEPS + AUTO_REFINE_ROUNDS * \
+        AUTO_REFINE_STEPS
+    assert np.min(model.warp_rollout_errors_[1:]) < model.warp_rollout_errors_[0]
+    held_out = model.warp_heldout_errors_  # None: kept by its training rollouts alone
+    assert held_out is None or held_out[1:].min() < held_out[0]
+    assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
+
+
+@pytest.mark.parametrize("durations", [1, 2, 3])
+def test_arrival_fractions_of_a_known_decay(durations):
+    """x_dot = -k x from three starts: after D demonstration durations T the rollout is
+    exp(-k D T) of its start's distance from the attractor (identity warp and none)."""
+    k, dt, m = 2.0, 0.01, 101
+    params = LPVParams(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], np.zeros(2),
+                       k * np.eye(2)[None], None, None)
+    t = dt * np.arange(m)
+    starts = np.array([[1.0, 0.0], [0.0, -3.0], [2.0, 2.0]])
+    state = np.vstack([s * np.exp(-k * t)[:, None] for s in starts])
+    bounds = [(i * m, (i + 1) * m) for i in range(3)]
+    # the time step is estimated from the samples, |dx| / |x_dot| = (1 - exp(-k dt)) / k
+    step = (1.0 - np.exp(-k * dt)) / k
+    expected = np.exp(-k * durations * (m - 1) * step)
+    for warp in (None, TranslationWarp.identity(2)):
+        fractions = arrival_fractions(params, warp, state, -k * state, bounds, durations)
+        assert fractions.shape == (3,)
+        assert np.allclose(fractions, expected, rtol=1e-6)
+
+
+def test_a_smaller_warp_whose_rollouts_fall_behind_is_refused(monkeypatch):
+    """WShape keeps a 12-step warp where held out refuses the 24-step one; if its rollouts
+    were not home after AUTO_ARRIVAL_DURATIONS durations where no warp's are, no warp would
+    be kept."""
+    def behind(params, warp, *args):
+        return np.full(len(args[2]), 0.5 if warp.n_steps else 0.0)
+
+    monkeypatch.setattr(warp_select, "arrival_fractions", behind)
+    lasa = load_lasa("WShape", subsample=2)
+    model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target,
+                      sequence_ids=lasa.sequence_ids)
+    assert model.warp_.n_steps == 0 and model.stability_margin_ >= model.eps
 
 
 def test_auto_on_one_demonstration_keeps_the_training_choice(leaf):

@@ -114,7 +114,11 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         rollouts from the demonstrations' starts follow them best is kept
         (among those whose velocities fit nearly as well as no warp's), and a
         warp only if the way it was made also follows held-out demonstrations
-        better than no warp. Where there is nothing to choose by or to warp,
+        better than no warp; where they refuse it, the same search runs with
+        greedy warps of ``AUTO_FALLBACK_STEPS = 12`` steps, kept by the same
+        rules if its rollouts also get home (within 1% of where they started
+        after two demonstration durations) from as many starts as no warp's.
+        Where there is nothing to choose by or to warp,
         the identity warp is kept and ``warp_skipped_`` says why. An int: a
         greedy warp of at most that many steps, always kept. The user guide's
         "Warped policies" section has every step and constant
@@ -175,7 +179,8 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         of the training rollouts of every candidate: no warp, the greedy
         warps, then two per joint or refinement round (the kept latent system
         under the new warp, LPV-EM refitted under it). Not set when the
-        search was skipped (``warp_skipped_``).
+        search was skipped (``warp_skipped_``). Where the smaller warps'
+        search kept a warp, this and the next two are that search's.
     warp_velocity_errors_ : ndarray of the shape of ``warp_rollout_errors_``
         The RMS velocity error (dimensionless) of each candidate on the
         training samples; one above ``AUTO_MAX_VELOCITY_RATIO = 1.25`` times

@@ -28,8 +28,9 @@ from ..policy.rollout import rk4_step
 from ..policy.warp import STEP_BOUND, TranslationWarp
 from ..metrics import dtw_distance
 
-__all__ = ["fit_translation_warp", "latent_rollouts", "monotone_targets", "path_agreement",
-           "refine_warp", "rollout_errors", "rollout_velocity", "sequence_bounds"]
+__all__ = ["arrival_fractions", "fit_translation_warp", "latent_rollouts", "monotone_targets",
+           "path_agreement", "refine_warp", "rollout_errors", "rollout_velocity",
+           "sequence_bounds"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -266,13 +267,15 @@ def rollout_errors(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINT
                      for x, p, ok in zip(samples, paths, finite)])
 
 
-def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS):
+def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POINTS,
+                    durations=1):
     """Every demonstration's samples and the latent system's rollout at their times.
 
     The time step of a demonstration is estimated from its samples
     (``median |x_{i+1} - x_i| / |x_dot_i|``) and taken ``len / n_points``
     samples at a time, from ``Phi(x_0)`` (RK4); all demonstrations are
-    integrated together, one row each, at their own time steps.
+    integrated together, one row each, at their own time steps, for
+    ``durations`` times their own durations.
 
     Parameters
     ----------
@@ -283,9 +286,9 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
     -------
     samples : list of ndarrays of shape (m_k, n)
         Every so-many-th sample of every demonstration.
-    paths : list of ndarrays of shape (m_k, n)
-        The latent rollouts ``z(t)`` at those samples' times (not finite
-        where a rollout diverged).
+    paths : list of ndarrays of shape (durations (m_k - 1) + 1, n)
+        The latent rollouts ``z(t)`` at those samples' times, and as far
+        again for every further duration (not finite where a rollout diverged).
     """
     velocity_of = rollout_velocity(params)
     samples, steps = [], []
@@ -306,11 +309,27 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
         z = warp.transform(z)
     path = [z]
     with np.errstate(all="ignore"):
-        for _ in range(max(len(x) for x in samples) - 1):
+        for _ in range(durations * (max(len(x) for x in samples) - 1)):
             z = rk4_step(velocity_of, z, h)
             path.append(z)
     path = np.stack(path, axis=1)  # (n_demos, n_points, n)
-    return samples, [path[i, :len(x)] for i, x in enumerate(samples)]
+    return samples, [path[i, :durations * (len(x) - 1) + 1] for i, x in enumerate(samples)]
+
+
+def arrival_fractions(params, warp, state, velocity, bounds, durations):
+    """Per demonstration: how near the rollout from its start is to the attractor after
+    ``durations`` times its duration, as a fraction of where it started
+    (``|x(T) - x*| / |x(0) - x*|`` with ``x = Phi^{-1}(z)``; ``inf`` where it diverged).
+    Quasi-LPV models, dimensionless units; :func:`latent_rollouts`."""
+    _, paths = latent_rollouts(params, warp, state, velocity, bounds, durations=durations)
+    ends = np.array([p[-1] for p in paths])
+    goal = params.attractor[None]
+    finite = np.all(np.isfinite(ends), axis=1)
+    if warp is not None:
+        ends[finite], goal = warp.inverse(ends[finite]), warp.inverse(goal)
+    start = np.linalg.norm(state[[a for a, _ in bounds]] - goal, axis=1)
+    end = np.linalg.norm(ends - goal, axis=1)
+    return np.where(finite, end / np.maximum(start, 1e-300), np.inf)
 
 
 def rollout_velocity(params):

@@ -5,10 +5,12 @@ fitted by LPV-EM; of those whose velocities fit the samples nearly as well
 as no warp's, the one whose rollouts from the demonstrations' starts follow
 them best is kept and refined in rounds (:func:`choose_warp`); a warp so
 chosen is kept only if it also follows held-out demonstrations better than
-no warp (:func:`held_out_errors`). Where there is nothing to choose by or
-to warp, nothing is searched (:func:`search_skipped`). The estimator calls
-:func:`search_warps` once; every LPV-EM run of the search goes through the
-estimator's :class:`~lpv_estimators.lpv.runs.LPVEMRuns`.
+no warp (:func:`held_out_errors`); where they refuse it, the same search with
+smaller greedy warps follows (``AUTO_FALLBACK_STEPS``), whose warp must also
+get its rollouts home as often as no warp (``AUTO_ARRIVAL_FRACTION``). Where there is
+nothing to choose by or to warp, nothing is searched (:func:`search_skipped`).
+The estimator calls :func:`search_warps` once; every LPV-EM run of the search
+goes through the estimator's :class:`~lpv_estimators.lpv.runs.LPVEMRuns`.
 """
 
 from dataclasses import replace
@@ -22,20 +24,31 @@ from ..policy.mixture import velocity as mixture_velocity
 from ..policy.warp import TranslationWarp
 from .runs import FromParams
 from .warp_fit import (
-    fit_translation_warp, monotone_targets, path_agreement, refine_warp, rollout_errors,
+    arrival_fractions, fit_translation_warp, monotone_targets, path_agreement, refine_warp,
+    rollout_errors,
 )
 from .warp_joint import optimize_warp
 
 __all__ = [
-    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS", "AUTO_MAX_STATE_DIM",
-    "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES", "AUTO_MIN_PATH_AGREEMENT",
-    "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
+    "AUTO_ARRIVAL_DURATIONS", "AUTO_ARRIVAL_FRACTION", "AUTO_FALLBACK_STEPS",
+    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS",
+    "AUTO_MAX_STATE_DIM", "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES",
+    "AUTO_MIN_PATH_AGREEMENT", "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES",
+    "AUTO_WARP_STEPS",
     "choose_warp", "greedy_warp", "held_out_errors", "joint_warp", "search_skipped",
     "search_warps", "velocity_error",
 ]
 
 #: warp steps of ``warp="auto"``
 AUTO_WARP_STEPS = 24
+#: steps of the smaller greedy warps "auto" searches where held-out demonstrations refused
+#: the warp it chose (0: none)
+AUTO_FALLBACK_STEPS = 12
+#: a smaller warp (``AUTO_FALLBACK_STEPS``) is kept only if its rollouts from the
+#: demonstrations' starts come within this fraction of their start's distance to the
+#: attractor after this many durations from as many starts as no warp's do
+AUTO_ARRIVAL_FRACTION = 0.01
+AUTO_ARRIVAL_DURATIONS = 2
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
 AUTO_WARP_SLOPES = (0.05, 0.2)
@@ -92,9 +105,7 @@ def search_warps(warp, data, runs):
         candidates, info = [TranslationWarp.identity(n_state)], {"warp_skipped": skipped}
     elif warp == "auto" and data.quasi:
         goal = initial_attractor(z, u, settings)
-        greedy = [(slope, greedy_warp(z, bounds, goal, slope)) for slope in AUTO_WARP_SLOPES]
-        # a greedy warp that moves no sample is the identity, fitted already
-        greedy = [(slope, w) for slope, w in greedy if w.n_steps]
+        greedy = _greedy_candidates(z, bounds, goal, None)
         slopes = [slope for slope, _ in greedy]
         candidates = [TranslationWarp.identity(n_state)] + [w for _, w in greedy]
         info["warp_skipped"] = None if greedy else (
@@ -109,9 +120,51 @@ def search_warps(warp, data, runs):
     choice = 0
     if search:
         fits, choice, selected = choose_warp(fits, slopes, data, runs, goal)
+        if choice == 0 and selected["warp_heldout_errors"] is not None and AUTO_FALLBACK_STEPS:
+            fits, choice, selected = _smaller_warps(fits, choice, selected, data, runs, goal)
         info.update(selected)
         warn_about_run(fits[choice][0], "LPV-EM")
     return fits, choice, info
+
+
+def _smaller_warps(fits, choice, selected, data, runs, goal):
+    """Where held-out demonstrations refused the chosen warp: the same search with greedy
+    warps of ``AUTO_FALLBACK_STEPS`` steps (no warp's fit and held-out error reused), kept
+    if it keeps a warp whose rollouts also get home as often as no warp's
+    (:func:`_arrives`)."""
+    z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
+    greedy = _greedy_candidates(z, bounds, goal, AUTO_FALLBACK_STEPS)
+    if not greedy:
+        return fits, choice, selected
+    small = [fits[0]] + [runs.run(z, u, a, w, settings, warn=False) for _, w in greedy]
+    small, small_choice, small_selected = choose_warp(
+        small, [slope for slope, _ in greedy], data, runs, goal, AUTO_FALLBACK_STEPS,
+        no_warp=None if selected["warp_heldout_errors"] is None
+        else selected["warp_heldout_errors"][0])
+    if small_choice == 0 or not _arrives(small, small_choice, data):
+        return fits, choice, selected
+    return small, small_choice, small_selected
+
+
+def _arrives(fits, choice, data):
+    """Whether the rollouts of candidate ``choice`` from the demonstrations' starts come
+    within ``AUTO_ARRIVAL_FRACTION`` of their start's distance to the attractor, after
+    ``AUTO_ARRIVAL_DURATIONS`` demonstration durations, from as many starts as no warp's
+    (the first) do: a warp may follow the paths more closely and slower, which the rollouts'
+    DTW does not see."""
+    z, u, bounds = data.z, data.u, data.bounds
+    arrived = [np.sum(arrival_fractions(best.params, warp, z, u, bounds,
+                                        AUTO_ARRIVAL_DURATIONS) <= AUTO_ARRIVAL_FRACTION)
+               for best, warp in (fits[0], fits[choice])]
+    return arrived[1] >= arrived[0]
+
+
+def _greedy_candidates(state, bounds, goal, n_steps):
+    """``(slope, greedy warp)`` of every ``AUTO_WARP_SLOPES`` whose warp moves a sample (one
+    that moves none is the identity, fitted already)."""
+    greedy = [(slope, greedy_warp(state, bounds, goal, slope, n_steps))
+              for slope in AUTO_WARP_SLOPES]
+    return [(slope, w) for slope, w in greedy if w.n_steps]
 
 
 def greedy_warp(state, bounds, goal, slope, n_steps=None):
@@ -121,13 +174,14 @@ def greedy_warp(state, bounds, goal, slope, n_steps=None):
     return fit_translation_warp(state, targets, AUTO_WARP_STEPS if n_steps is None else n_steps)
 
 
-def choose_warp(fits, slopes, data, runs, goal):
+def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
     """The candidate ``warp="auto"`` keeps: joint and refinement rounds, then the held-out check.
 
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
-    the greedy warps ``greedy_warp(state, bounds, goal, slope)`` of
+    the greedy warps ``greedy_warp(state, bounds, goal, slope, n_steps)`` of
     ``slopes`` (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample),
-    each fitted by ``runs.run`` on ``data``. Returns
+    each fitted by ``runs.run`` on ``data``; ``no_warp``: no warp's held-out
+    error where an earlier check measured it (:func:`held_out_errors`). Returns
     ``(fits, choice, info)``: the candidates with the joint rounds' and
     refinement rounds' two each (the kept system under
     the new warp, LPV-EM refitted under it), the index kept, and
@@ -176,7 +230,7 @@ def choose_warp(fits, slopes, data, runs, goal):
             # could only compare no warp with itself; the refinement is not repeated
             return fits, 0, info
         checked = [(None, 0), (slope, 0)] + ([(slope, joint_rounds)] if joint_rounds else [])
-        held_out = held_out_errors(checked, data, runs, goal)
+        held_out = held_out_errors(checked, data, runs, goal, n_steps, no_warp)
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
@@ -250,11 +304,13 @@ def joint_warp(params, warp, z, u):
     return joint, replace(params, attractor=joint.transform(x_star)[0])
 
 
-def held_out_errors(recipes, data, runs, goal):
+def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None):
     """Mean rollout error on held-out demonstrations of each way of making a warp.
 
     A recipe with joint rounds must follow the one without them of the same
-    slope (its start, fitted once per fold for both).
+    slope (its start, fitted once per fold for both). ``n_steps``: the greedy
+    warps' size (None: ``AUTO_WARP_STEPS``); ``no_warp``: no warp's error,
+    known from an earlier check on the same folds (not fitted again).
 
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
@@ -284,6 +340,8 @@ def held_out_errors(recipes, data, runs, goal):
         sub = replace(settings, demo_ends=ends - 1 if len(ends) else None)
         made = {}
         for j, (slope, joint_rounds) in enumerate(recipes):
+            if slope is None and no_warp is not None:
+                continue
             if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
                 best, warp = made[slope]
                 fitted = joint_warp(best.params, warp, z_train, u_train)
@@ -293,12 +351,15 @@ def held_out_errors(recipes, data, runs, goal):
                                           FromParams(params), warn=False)
             else:
                 warp = (TranslationWarp.identity(z.shape[1]) if slope is None
-                        else greedy_warp(z_train, train_bounds, goal, slope))
+                        else greedy_warp(z_train, train_bounds, goal, slope, n_steps))
                 # quasi-LPV: the scheduling parameters are the state itself
                 best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
                                                     runs.one_start, warn=False)
             totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
-    return totals / len(bounds)
+    means = totals / len(bounds)
+    if no_warp is not None:
+        means[[slope is None for slope, _ in recipes]] = no_warp
+    return means
 
 
 def _gather(z, u, bounds):
