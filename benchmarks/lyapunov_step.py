@@ -27,6 +27,8 @@ Usage::
     python benchmarks/lyapunov_step.py                       # LASA, ~2 min
     python benchmarks/lyapunov_step.py --kuka /work/peers/ds-opt-py/datasets \\
         --out docs/results/lyapunov_step                     # + KUKA, ~4 min
+    python benchmarks/lyapunov_step.py --warp auto --shapes Angle --kuka DIR
+                                    # both forms under the default warp, ~8 min
 """
 
 import os
@@ -53,12 +55,14 @@ from lpv_estimators.metrics import velocity_rmse  # noqa: E402
 FORMS = ("learned", "likelihood")
 N_COMPONENTS = 7
 SEED = 0
+#: the warp of every fit (``--warp``; None: the paper's model, as the results were measured)
+WARP = None
 HOME_TOL = 10.0  # mm
 HOME_DURATIONS = 3
 
 
 def fit(X, y, form, sequence_ids=None):
-    model = StableLPVRegressor(n_components=N_COMPONENTS, lyapunov=form, warp=None,
+    model = StableLPVRegressor(n_components=N_COMPONENTS, lyapunov=form, warp=WARP,
                                random_state=SEED)
     return timed_fit(model, X, y, sequence_ids)
 
@@ -148,13 +152,17 @@ def build_parser():
                         default=lasa_shape_names(), help="LASA shapes (default: all 26)")
     parser.add_argument("--kuka", metavar="DIR",
                         help="ds-opt's datasets folder (3D_*.mat): adds the KUKA tasks")
+    parser.add_argument("--warp", choices=["none", "auto"], default="none",
+                        help="the warp of every fit (default: none, the paper's model)")
     parser.add_argument("--out", default="lyapunov_step_results", metavar="DIR",
                         help="folder for lyapunov_step.csv and lyapunov_step.md")
     return parser
 
 
 def main(argv=None):
+    global WARP
     args = build_parser().parse_args(argv)
+    WARP = None if args.warp == "none" else args.warp
     t0 = time.perf_counter()
     rows = lasa_rows(args.shapes) + (kuka_rows(args.kuka) if args.kuka else [])
     out = Path(args.out)
@@ -164,8 +172,8 @@ def main(argv=None):
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    lines = [f"# lyapunov='learned' vs 'likelihood' (C={N_COMPONENTS}, random_state={SEED}; "
-             f"wall time {time.perf_counter() - t0:.0f} s)", ""] + summary(rows)
+    lines = [f"# lyapunov='learned' vs 'likelihood' (C={N_COMPONENTS}, random_state={SEED}, "
+             f"warp={WARP!r}; wall time {time.perf_counter() - t0:.0f} s)", ""] + summary(rows)
     (out / "lyapunov_step.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     for name in ("lyapunov_step.csv", "lyapunov_step.md"):

@@ -250,7 +250,8 @@ def build_parser():
                         help="output folder (default: %(default)s/)")
     parser.add_argument("--seed", type=int, default=SEED,
                         help="random_state of every fit (default: %(default)s)")
-    parser.add_argument("--lyapunov", choices=["learned", "identity"], default=LYAPUNOV,
+    parser.add_argument("--lyapunov", choices=["learned", "identity", "likelihood"],
+                        default=LYAPUNOV,
                         help="the Lyapunov form of both fits (default: %(default)s)")
     parser.add_argument("--no-figure", action="store_true", help="skip warp_shapes.png")
     add_auto_steps_option(parser)
@@ -280,7 +281,7 @@ def main(argv=None):
               f"{b['fit_s']:.2f} s", flush=True)
     us, rate = np.median(speeds, axis=0)
     lines = table_lines(rows, peers)
-    header = [f"# LPV-EM without and with the learned warp, C={N_COMPONENTS}, learned P, "
+    header = [f"# LPV-EM without and with the learned warp, C={N_COMPONENTS}, {LYAPUNOV} P, "
               "attractor unknown", "",
               f"{len(shapes)} LASA shapes, subsample={SUBSAMPLE}, random_state={args.seed}; "
               "cells: warp=None / warp='auto'; split protocol: fit on demos 1-4, DTW on 5-7; "

@@ -430,13 +430,19 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
     chose; the same search then runs with greedy warps of ``AUTO_FALLBACK_STEPS`` steps,
     checked on the same folds with no warp's error reused, and (refused again) the model
     keeps no warp and reports the first check."""
-    checks, sizes = [], []
+    checks, sizes, fitted = [], [], []
     held_out_errors, greedy_warp = warp_select.held_out_errors, warp_select.greedy_warp
+    run = LPVEMRuns.run
 
     def recorded_check(recipes, data, runs, goal, n_steps=None, no_warp=None):
+        fitted.clear()
         errors = held_out_errors(recipes, data, runs, goal, n_steps, no_warp)
-        checks.append((n_steps, no_warp, errors))
+        checks.append((n_steps, no_warp, errors, [w.n_steps for w in fitted]))
         return errors
+
+    def recorded_run(self, z, u, a, warp, *args, **kwargs):
+        fitted.append(warp)
+        return run(self, z, u, a, warp, *args, **kwargs)
 
     def recorded_greedy(state, bounds, goal, slope, n_steps=None):
         warp = greedy_warp(state, bounds, goal, slope, n_steps)
@@ -445,12 +451,15 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
 
     monkeypatch.setattr(warp_select, "held_out_errors", recorded_check)
     monkeypatch.setattr(warp_select, "greedy_warp", recorded_greedy)
+    monkeypatch.setattr(LPVEMRuns, "run", recorded_run)
     lasa = load_lasa("NShape", subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, random_state=0), lasa.data,
                       lasa.target, sequence_ids=lasa.sequence_ids)
-    (size, known, first), (small_size, small_known, second) = checks
+    (size, known, first, runs), (small_size, small_known, second, small_runs) = checks
     assert size is None and known is None and first[1:].min() >= first[0]  # refused
     assert small_size == AUTO_FALLBACK_STEPS and small_known == first[0] == second[0]
+    # the folds fitted no warp (the identity) the first time only
+    assert runs.count(0) == 3 and small_runs and 0 not in small_runs
     assert second[1:].min() >= second[0]  # refused again
     made = [steps for n_steps, steps in sizes if n_steps == AUTO_FALLBACK_STEPS]
     assert made and max(made) <= AUTO_FALLBACK_STEPS < AUTO_WARP_STEPS
@@ -458,15 +467,27 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
     assert model.stability_margin_ >= model.eps
 
 
-def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger():
+def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypatch):
     """WShape: the 24-step warp is refused held out; the 12-step search keeps a warp, and
     the model's attributes are that search's (its candidates' errors, a warp of its size)."""
+    searches = []
+    choose_warp = warp_select.choose_warp
+
+    def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
+        out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp)
+        searches.append((n_steps, out[1], out[2]))
+        return out
+
+    monkeypatch.setattr(warp_select, "choose_warp", recorded)
     lasa = load_lasa("WShape", subsample=2)
     model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target,
                       sequence_ids=lasa.sequence_ids)
+    (size, choice, info), (small_size, small_choice, small_info) = searches
+    assert size is None and choice == 0 and info["warp_heldout_errors"] is not None
+    assert small_size == AUTO_FALLBACK_STEPS and small_choice > 0
     assert 0 < model.warp_.n_steps <= AUTO_FALLBACK_STEPS + AUTO_REFINE_ROUNDS * \
         AUTO_REFINE_STEPS
-    assert np.min(model.warp_rollout_errors_[1:]) < model.warp_rollout_errors_[0]
+    assert np.array_equal(model.warp_rollout_errors_, small_info["warp_rollout_errors"])
     held_out = model.warp_heldout_errors_  # None: kept by its training rollouts alone
     assert held_out is None or held_out[1:].min() < held_out[0]
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0

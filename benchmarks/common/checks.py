@@ -61,10 +61,12 @@ def add_auto_steps_option(parser):
 
 
 def use_auto_steps(n_steps):
-    """Fit ``warp="auto"`` with greedy warps of ``n_steps`` (None: the package's size).
+    """Fit ``warp="auto"`` with greedy warps of ``n_steps`` only (None: the package's sizes).
 
-    The estimator reads ``AUTO_WARP_STEPS`` at every fit, so this holds for the
-    rest of the run.
+    The estimator reads ``AUTO_WARP_STEPS`` and ``AUTO_FALLBACK_STEPS`` at every fit, so
+    this holds for the rest of the run; the smaller warps' search is off (one size
+    measured).
     """
     if n_steps is not None:
         warp_select.AUTO_WARP_STEPS = n_steps
+        warp_select.AUTO_FALLBACK_STEPS = 0

@@ -116,8 +116,9 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         warp only if the way it was made also follows held-out demonstrations
         better than no warp; where they refuse it, the same search runs with
         greedy warps of ``AUTO_FALLBACK_STEPS = 12`` steps, kept by the same
-        rules if its rollouts also get home (within 1% of where they started
-        after two demonstration durations) from as many starts as no warp's.
+        rules if its rollouts also get home (within 1% of their start's
+        distance to the attractor after two demonstration durations) from as
+        many starts as no warp's.
         Where there is nothing to choose by or to warp,
         the identity warp is kept and ``warp_skipped_`` says why. An int: a
         greedy warp of at most that many steps, always kept. The user guide's
@@ -191,7 +192,8 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         (``AUTO_HELDOUT_FOLDS = 3`` folds of demonstrations) without a warp,
         under the greedy warp remade on the other folds, and after a joint
         round where the chosen warp had one; the warp is kept only where one
-        of its errors is the lower. None where no check ran.
+        of its errors is the lower. None where the search whose warp was kept
+        ran no check (a smaller warp kept by its training rollouts alone).
     warp_skipped_ : str or None
         Only with ``warp="auto"``: None when the warps were searched;
         otherwise why not (every demonstration shorter than

@@ -281,6 +281,8 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
     ----------
     bounds : list of (start, stop)
         The demonstrations, each of 2 samples or more.
+    durations : int, default=1
+        How many times each demonstration's duration to integrate for.
 
     Returns
     -------
@@ -317,19 +319,38 @@ def latent_rollouts(params, warp, state, velocity, bounds, n_points=ROLLOUT_POIN
 
 
 def arrival_fractions(params, warp, state, velocity, bounds, durations):
-    """Per demonstration: how near the rollout from its start is to the attractor after
-    ``durations`` times its duration, as a fraction of where it started
-    (``|x(T) - x*| / |x(0) - x*|`` with ``x = Phi^{-1}(z)``; ``inf`` where it diverged).
-    Quasi-LPV models, dimensionless units; :func:`latent_rollouts`."""
+    """How near each rollout from a demonstration's start gets to the attractor.
+
+    The rollout of :func:`latent_rollouts` over ``durations`` times the
+    demonstration's duration, mapped back by ``x = Phi^{-1}(z)``; quasi-LPV
+    models, dimensionless units.
+
+    Parameters
+    ----------
+    params : LPVParams
+        The latent system (its attractor ``z*``).
+    warp : TranslationWarp or None
+    state, velocity : ndarrays of shape (n_samples, n)
+    bounds : list of (start, stop)
+        The demonstrations, each of 2 samples or more.
+    durations : int
+        Demonstration durations to integrate for.
+
+    Returns
+    -------
+    ndarray of shape (n_demonstrations,)
+        ``|x(T) - x*| / |x(0) - x*|`` (``inf`` where the rollout diverged).
+    """
     _, paths = latent_rollouts(params, warp, state, velocity, bounds, durations=durations)
     ends = np.array([p[-1] for p in paths])
     goal = params.attractor[None]
     finite = np.all(np.isfinite(ends), axis=1)
     if warp is not None:
         ends[finite], goal = warp.inverse(ends[finite]), warp.inverse(goal)
-    start = np.linalg.norm(state[[a for a, _ in bounds]] - goal, axis=1)
-    end = np.linalg.norm(ends - goal, axis=1)
-    return np.where(finite, end / np.maximum(start, 1e-300), np.inf)
+    with np.errstate(over="ignore", invalid="ignore"):  # a far end: a large fraction
+        start = np.linalg.norm(state[[a for a, _ in bounds]] - goal, axis=1)
+        end = np.linalg.norm(ends - goal, axis=1)
+        return np.where(finite, end / np.maximum(start, 1e-300), np.inf)
 
 
 def rollout_velocity(params):

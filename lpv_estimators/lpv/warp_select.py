@@ -42,12 +42,13 @@ __all__ = [
 #: warp steps of ``warp="auto"``
 AUTO_WARP_STEPS = 24
 #: steps of the smaller greedy warps "auto" searches where held-out demonstrations refused
-#: the warp it chose (0: none)
+#: the warp it chose (0, or not fewer than ``AUTO_WARP_STEPS``: no such search)
 AUTO_FALLBACK_STEPS = 12
 #: a smaller warp (``AUTO_FALLBACK_STEPS``) is kept only if its rollouts from the
 #: demonstrations' starts come within this fraction of their start's distance to the
-#: attractor after this many durations from as many starts as no warp's do
+#: attractor, after ``AUTO_ARRIVAL_DURATIONS``, from as many starts as no warp's do
 AUTO_ARRIVAL_FRACTION = 0.01
+#: demonstration durations after which ``AUTO_ARRIVAL_FRACTION`` is asked
 AUTO_ARRIVAL_DURATIONS = 2
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
@@ -120,29 +121,30 @@ def search_warps(warp, data, runs):
     choice = 0
     if search:
         fits, choice, selected = choose_warp(fits, slopes, data, runs, goal)
-        if choice == 0 and selected["warp_heldout_errors"] is not None and AUTO_FALLBACK_STEPS:
-            fits, choice, selected = _smaller_warps(fits, choice, selected, data, runs, goal)
+        smaller = AUTO_FALLBACK_STEPS  # read once: the full-data and fold warps alike
+        if (choice == 0 and selected["warp_heldout_errors"] is not None
+                and 0 < smaller < AUTO_WARP_STEPS):
+            fits, choice, selected = _smaller_warps(fits, selected, data, runs, goal, smaller)
         info.update(selected)
         warn_about_run(fits[choice][0], "LPV-EM")
     return fits, choice, info
 
 
-def _smaller_warps(fits, choice, selected, data, runs, goal):
-    """Where held-out demonstrations refused the chosen warp: the same search with greedy
-    warps of ``AUTO_FALLBACK_STEPS`` steps (no warp's fit and held-out error reused), kept
-    if it keeps a warp whose rollouts also get home as often as no warp's
-    (:func:`_arrives`)."""
+def _smaller_warps(fits, selected, data, runs, goal, n_steps):
+    """Where held-out demonstrations refused the chosen warp (``fits``, ``selected``: the
+    search's, its choice no warp): the same search with greedy warps of ``n_steps`` steps
+    (no warp's fit and held-out error reused), kept if it keeps a warp whose rollouts also
+    get home as often as no warp's (:func:`_arrives`)."""
     z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
-    greedy = _greedy_candidates(z, bounds, goal, AUTO_FALLBACK_STEPS)
+    greedy = _greedy_candidates(z, bounds, goal, n_steps)
     if not greedy:
-        return fits, choice, selected
+        return fits, 0, selected
     small = [fits[0]] + [runs.run(z, u, a, w, settings, warn=False) for _, w in greedy]
     small, small_choice, small_selected = choose_warp(
-        small, [slope for slope, _ in greedy], data, runs, goal, AUTO_FALLBACK_STEPS,
-        no_warp=None if selected["warp_heldout_errors"] is None
-        else selected["warp_heldout_errors"][0])
+        small, [slope for slope, _ in greedy], data, runs, goal, n_steps,
+        no_warp=selected["warp_heldout_errors"][0])
     if small_choice == 0 or not _arrives(small, small_choice, data):
-        return fits, choice, selected
+        return fits, 0, selected
     return small, small_choice, small_selected
 
 
