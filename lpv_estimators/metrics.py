@@ -10,7 +10,8 @@ reproduce: the dynamic-time-warping distance and the swept error area
 import numpy as np
 from scipy.spatial.distance import cdist
 
-__all__ = ["attractor_error", "dtw_distance", "swept_error_area", "velocity_rmse"]
+__all__ = ["attractor_error", "dtw_distance", "lyapunov_dtw_bound", "swept_error_area",
+           "velocity_rmse"]
 
 
 def _as_2d(a, name):
@@ -154,6 +155,91 @@ def dtw_distance(a, b, *, normalize=False):
             np.minimum(S[k - 1, lo - 1:hi - 1], S[k - 1, lo:hi]), S[k - 2, lo - 1:hi - 1])
     d = float(S[n + m, n])
     return d / (n + m) if normalize else d
+
+
+def lyapunov_dtw_bound(demonstration, attractor, lyapunov_matrix):
+    """Least DTW distance to a demonstration of any path that never climbs ``V``.
+
+    ``V(x) = (x - x*)^T P (x - x*)`` does not increase along the rollouts of a
+    model certified by it (``warp=None`` with either Lyapunov form, SEDS with
+    ``P = I``, LPV-DS), so a rollout from the demonstration's start
+    ``d_0`` stays in the ellipsoid ``E = {x : V(x) <= V(d_0)}``. Every
+    demonstrated point is aligned with at least one rollout point in
+    :func:`dtw_distance`, hence
+
+        ``dtw_distance(demonstration, rollout) >= sum_i dist(d_i, E)``,
+
+    which this returns. It is a property of the demonstration and of ``P``,
+    not of a fit: where it is large, no model certified by this ``P`` can
+    follow the demonstration, however its local systems are chosen (a
+    learned warp can, since its ``V`` is quadratic in the warped state
+    only). It holds for the exact flow; a numerical integrator may climb
+    ``V`` by its local error.
+
+    Parameters
+    ----------
+    demonstration : array-like of shape (n_points, n_state)
+        Its first point is the rollout's start.
+    attractor : array-like of shape (n_state,)
+    lyapunov_matrix : array-like of shape (n_state, n_state)
+        Symmetric positive definite (its scale does not matter).
+
+    Returns
+    -------
+    float
+        In the units of the demonstration.
+
+    Examples
+    --------
+    A demonstration that leaves the attractor from 1 to 3 units away: every
+    path from its start stays inside the unit circle, 0.5 + 1 + 2 away from
+    its other points.
+
+    >>> from lpv_estimators.metrics import lyapunov_dtw_bound
+    >>> demo = [[1.0, 0.0], [1.5, 0.0], [2.0, 0.0], [3.0, 0.0]]
+    >>> round(lyapunov_dtw_bound(demo, [0, 0], [[1, 0], [0, 1]]), 9)
+    3.5
+    """
+    d = _as_2d(demonstration, "demonstration")
+    n = d.shape[1]
+    center = np.asarray(attractor, dtype=float).reshape(-1)
+    P = np.asarray(lyapunov_matrix, dtype=float)
+    if center.shape != (n,) or not np.all(np.isfinite(center)):
+        raise ValueError(f"attractor must be {n} finite numbers, got shape {center.shape}.")
+    if P.shape != (n, n) or not np.all(np.isfinite(P)):
+        raise ValueError(f"lyapunov_matrix must be a finite ({n}, {n}) array, got {P.shape}.")
+    if not np.allclose(P, P.T, rtol=1e-10, atol=1e-12 * np.abs(P).max()):
+        raise ValueError("lyapunov_matrix must be symmetric.")
+    w, V = np.linalg.eigh(P)
+    if not w[0] > 0:
+        raise ValueError("lyapunov_matrix must be positive definite.")
+    y = np.abs((d - center) @ V)  # the ellipsoid's axes, first orthant (it is symmetric)
+    level = float(y[0] ** 2 @ w)
+    if level <= 0.0:  # a start at the attractor: E is that point
+        return float(np.linalg.norm(y, axis=1).sum())
+    return float(_ellipsoid_distances(y, level / w).sum())
+
+
+def _ellipsoid_distances(y, axes2):
+    """Distances of the points ``y >= 0`` to ``{u : sum_k u_k^2 / axes2_k <= 1}``.
+
+    The nearest boundary point is ``u_k = axes2_k y_k / (axes2_k + t)`` with
+    ``t > 0`` the root of ``sum_k axes2_k y_k^2 / (axes2_k + t)^2 = 1``,
+    decreasing in ``t`` and at most 1 at ``t = |y| max_k sqrt(axes2_k)``:
+    found by bisection to double precision.
+    """
+    outside = (y ** 2 / axes2).sum(axis=1) > 1.0
+    y = y[outside]
+    low = np.zeros(len(y))
+    high = np.linalg.norm(y, axis=1) * np.sqrt(axes2.max())
+    for _ in range(64):
+        t = 0.5 * (low + high)
+        excess = (axes2 * y ** 2 / (axes2 + t[:, None]) ** 2).sum(axis=1) > 1.0
+        low, high = np.where(excess, t, low), np.where(excess, high, t)
+    t = 0.5 * (low + high)
+    out = np.zeros(len(outside))
+    out[outside] = np.linalg.norm(y * t[:, None] / (axes2 + t[:, None]), axis=1)
+    return out
 
 
 def _resample(x, n):

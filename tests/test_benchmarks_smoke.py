@@ -206,6 +206,33 @@ def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
     assert f"wrote {tmp_path / 'lyapunov_step.csv'}" in capsys.readouterr().out
 
 
+def test_lyapunov_floor_is_a_minimum_and_one_shape(tmp_path, capsys):
+    """The floor is the least bound over ``P``, positive where a path spirals out; the script."""
+    import numpy as np
+
+    floor = load_benchmark("common/lyapunov_floor.py")
+    t = np.linspace(0.0, 2 * np.pi, 60)
+    spiral = (1 + t)[:, None] * np.column_stack([np.cos(t), np.sin(t)])  # once round, 1 -> 7.3
+    demos = [spiral, spiral[:40] @ np.array([[0.0, -1.0], [1.0, 0.0]])]
+    value, P = floor.dtw_floor(demos, np.zeros(2))
+    assert value == pytest.approx(floor.mean_bound(demos, np.zeros(2), P))
+    assert 1.0 < value < floor.mean_bound(demos, np.zeros(2), np.eye(2))
+    rng = np.random.default_rng(0)
+    tried = [floor.mean_bound(demos, np.zeros(2), floor.rotated_lyapunov(a, k))
+             for a, k in zip(rng.uniform(0, np.pi, 300), rng.uniform(0, np.log(1e6), 300))]
+    assert value <= min(tried) + 1e-6 * value  # a minimum over P, not one P's bound
+    toward = spiral[::-1] / 8.0  # ends inside: the floor of the reversed spiral is small
+    assert floor.dtw_floor([toward], np.zeros(2))[0] < 0.1 * value
+    rows = load_benchmark("lyapunov_floor.py").main(["--shapes", "Line", "--out", str(tmp_path)])
+    row = rows[0]
+    assert row["learned_certified"] and row["likelihood_certified"]
+    assert 0.0 <= row["floor"] <= row["floor_identity"]  # P = I is one of the candidates
+    assert row["learned_margin"] > -1e-6 and row["likelihood_margin"] > -1e-6  # the bound holds
+    assert row["dsopt_full_dtw"] > 0  # from docs/results/peers
+    text = (tmp_path / "lyapunov_floor.md").read_text()
+    assert "| Line |" in text and "dsopt (full) below the floor on" in text
+
+
 def test_demo_spread_one_shape(tmp_path, capsys):
     """The spread is the DTW to the nearest other demo; the table sets it beside the models."""
     import numpy as np
@@ -230,8 +257,8 @@ def test_demo_spread_one_shape(tmp_path, capsys):
         assert float(next(csv.DictReader(f))["spread"]) == pytest.approx(rows[0]["spread"])
 
 
-SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_shapes.py",
-           "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py", "sequence_benchmark.py",
+SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_floor.py",
+           "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py", "sequence_benchmark.py",
            "speed.py", "seds_speed.py", "sweep_projection.py", "warp_default.py",
            "warp_shapes.py"]
 
@@ -254,7 +281,8 @@ def test_every_help_is_complete(script):
 
 @pytest.mark.parametrize("script, option", [
     ("demo_spread", "--shapes"), ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
-    ("lyapunov_shapes", "--shapes"), ("lyapunov_step", "--shapes"),
+    ("lyapunov_floor", "--shapes"), ("lyapunov_shapes", "--shapes"),
+    ("lyapunov_step", "--shapes"),
     ("seds_speed", "--shape"), ("speed", "--shape"),
 ])
 def test_an_unknown_shape_is_a_usage_error(script, option):
