@@ -258,9 +258,9 @@ def test_demo_spread_one_shape(tmp_path, capsys):
 
 
 SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_floor.py",
-           "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py", "sequence_benchmark.py",
-           "speed.py", "seds_speed.py", "sweep_projection.py", "warp_default.py",
-           "warp_shapes.py"]
+           "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
+           "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
+           "warp_default.py", "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

@@ -35,7 +35,7 @@ def mean_bound(demos, attractor, P):
 
 
 def dtw_floor(demos, attractor, max_condition=MAX_CONDITION, n_angles=24, n_conditions=10):
-    """``(floor, P)``: the least :func:`mean_bound` over ``P`` with ``cond(P) <= max_condition``."""
+    """``(floor, P)``: the least :func:`mean_bound` over ``P``, ``cond(P) <= max_condition``."""
     top = np.log(max_condition)
 
     def objective(p):
