@@ -13,8 +13,9 @@ state only, so the floor does not bind it. Beside the floor, in the same run:
 * LPV-EM, ``warp=None``, C=7, attractor unknown, ``random_state=0``, no
   ``sequence_ids`` (as ``warp_shapes.py``), ``"learned"`` and
   ``"likelihood"``: DTW, the bound under the fit's own ``P`` and attractor,
-  and the least per-demo margin ``DTW - bound`` (negative only by
-  integration error: a check of the bound on real fits);
+  the least per-demo margin ``DTW - bound`` (negative only by integration
+  error: a check of the bound on real fits), and the floor at the fit's own
+  attractor (the one that binds it: the floor moves with ``x*``);
 * the held-out floor (demos 5-7, the split protocol's test demos);
 * the peers' figures in ``docs/results/peers`` (``--peers DIR``; same
   protocol, true attractor given): a figure below the floor comes from a fit
@@ -79,7 +80,9 @@ def fitted_rows(lasa, demos):
                   for d in demos]
         out.update({f"{form}_dtw": float(np.mean(dtws)), f"{form}_bound": float(np.mean(bounds)),
                     f"{form}_margin": float(min(a - b for a, b in zip(dtws, bounds))),
-                    f"{form}_certified": certified(model)})
+                    f"{form}_certified": certified(model),
+                    # the floor binds a fit at its own (learned) attractor
+                    f"{form}_floor": dtw_floor([d[0] for d in demos], model.attractor_)[0]})
     return out
 
 
@@ -101,9 +104,9 @@ def shape_row(name, peers):
 
 def summary(rows):
     """Markdown: the per-shape table and the counts the results page quotes."""
-    lines = ["| shape | floor (cond P) | bound at P = I | learned: DTW / own bound | "
-             "likelihood: DTW / own bound | dsopt (SCS) | dsopt (Clarabel) | ds-opt-py | "
-             "held-out floor | dsopt split |", "|---" * 10 + "|"]
+    lines = ["| shape | floor (cond P) | bound at P = I | learned: DTW / own bound / own floor | "
+             "likelihood: DTW / own bound / own floor | dsopt (SCS) | dsopt (Clarabel) | "
+             "ds-opt-py | held-out floor | dsopt split |", "|---" * 10 + "|"]
 
     def peer(row, key):
         dtw = row[f"{key}_dtw"]
@@ -112,8 +115,9 @@ def summary(rows):
     for r in rows:
         lines.append(
             f"| {r['shape']} | {r['floor']:.0f} ({r['floor_condition']:.3g}) | "
-            f"{r['floor_identity']:.0f} | {r['learned_dtw']:.0f} / {r['learned_bound']:.0f} | "
-            f"{r['likelihood_dtw']:.0f} / {r['likelihood_bound']:.0f} | "
+            f"{r['floor_identity']:.0f} | {r['learned_dtw']:.0f} / {r['learned_bound']:.0f} / "
+            f"{r['learned_floor']:.0f} | {r['likelihood_dtw']:.0f} / "
+            f"{r['likelihood_bound']:.0f} / {r['likelihood_floor']:.0f} | "
             f"{peer(r, 'dsopt_full')} | {peer(r, 'dsopt_clarabel_full')} | "
             f"{peer(r, 'ds_opt_py_full')} | {r['heldout_floor']:.0f} | {peer(r, 'dsopt_split')} |")
     med = {k: statistics.median(r[k] for r in rows)
@@ -168,8 +172,9 @@ def main(argv=None):
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    lines = [f"# The certified floor on LASA (quadratic V at the true attractor; wall time "
-             f"{time.perf_counter() - t0:.0f} s)", ""] + summary(rows)
+    lines = [f"# The certified floor on LASA (quadratic V; floor at the true attractor, own "
+             f"floor at the fit's; wall time {time.perf_counter() - t0:.0f} s)", ""]
+    lines += summary(rows)
     (out / "lyapunov_floor.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return rows

@@ -181,8 +181,11 @@ def lyapunov_dtw_bound(demonstration, attractor, lyapunov_matrix):
     demonstration : array-like of shape (n_points, n_state)
         Its first point is the rollout's start.
     attractor : array-like of shape (n_state,)
+        ``x*``, the centre of ``V`` (a fitted model's ``attractor_``).
     lyapunov_matrix : array-like of shape (n_state, n_state)
-        Symmetric positive definite (its scale does not matter).
+        ``P``, symmetric positive definite with condition number at most
+        ``1e12`` (a fitted model's ``lyapunov_matrix_``; its scale does not
+        matter).
 
     Returns
     -------
@@ -201,18 +204,24 @@ def lyapunov_dtw_bound(demonstration, attractor, lyapunov_matrix):
     3.5
     """
     d = _as_2d(demonstration, "demonstration")
+    if not len(d):
+        raise ValueError("lyapunov_dtw_bound needs a non-empty demonstration.")
     n = d.shape[1]
     center = np.asarray(attractor, dtype=float).reshape(-1)
     P = np.asarray(lyapunov_matrix, dtype=float)
-    if center.shape != (n,) or not np.all(np.isfinite(center)):
-        raise ValueError(f"attractor must be {n} finite numbers, got shape {center.shape}.")
-    if P.shape != (n, n) or not np.all(np.isfinite(P)):
-        raise ValueError(f"lyapunov_matrix must be a finite ({n}, {n}) array, got {P.shape}.")
+    if center.shape != (n,):
+        raise ValueError(f"attractor must have {n} entries, got shape {center.shape}.")
+    if P.shape != (n, n):
+        raise ValueError(f"lyapunov_matrix must be a ({n}, {n}) array, got {P.shape}.")
+    for name, value in (("attractor", center), ("lyapunov_matrix", P)):
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} contains NaN or infinity.")
     if not np.allclose(P, P.T, rtol=1e-10, atol=1e-12 * np.abs(P).max()):
         raise ValueError("lyapunov_matrix must be symmetric.")
     w, V = np.linalg.eigh(P)
-    if not w[0] > 0:
-        raise ValueError("lyapunov_matrix must be positive definite.")
+    if not w[0] > 1e-12 * w[-1]:  # beyond, the squared semi-axes lose all precision
+        raise ValueError("lyapunov_matrix must be positive definite with a condition number "
+                         f"of at most 1e12; its eigenvalues span [{w[0]:.3g}, {w[-1]:.3g}].")
     y = np.abs((d - center) @ V)  # the ellipsoid's axes, first orthant (it is symmetric)
     level = float(y[0] ** 2 @ w)
     if level <= 0.0:  # a start at the attractor: E is that point
@@ -226,7 +235,8 @@ def _ellipsoid_distances(y, axes2):
     The nearest boundary point is ``u_k = axes2_k y_k / (axes2_k + t)`` with
     ``t > 0`` the root of ``sum_k axes2_k y_k^2 / (axes2_k + t)^2 = 1``,
     decreasing in ``t`` and at most 1 at ``t = |y| max_k sqrt(axes2_k)``:
-    found by bisection to double precision.
+    found by bisection (relative error about 1e-13 up to condition number 1e6,
+    1e-7 at 1e12).
     """
     outside = (y ** 2 / axes2).sum(axis=1) > 1.0
     y = y[outside]

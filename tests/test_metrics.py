@@ -129,9 +129,7 @@ def _ellipse_distance_reference(points, P, level, n=200001):
     boundary = (V @ np.stack([np.cos(t) * np.sqrt(level / w[0]),
                               np.sin(t) * np.sqrt(level / w[1])])).T
     inside = np.einsum("ij,jk,ik->i", points, P, points) <= level
-    far = np.sqrt(((points[:, None, :] - boundary[None, ::97]) ** 2).sum(-1)).min(1)
     near = np.array([np.sqrt(((boundary - p) ** 2).sum(1)).min() for p in points])
-    assert np.all(near <= far + 1e-12)
     return np.where(inside, 0.0, near)
 
 
@@ -149,7 +147,7 @@ def test_lyapunov_bound_is_tight_for_a_rollout_that_stays_at_its_start():
 
 @settings(max_examples=25, deadline=None)
 @given(arrays(float, st.tuples(st.integers(2, 12), st.just(2)), elements=st.floats(-5, 5)),
-       st.floats(0.0, np.pi), st.floats(0.0, 4.0))
+       st.floats(0.0, np.pi), st.floats(0.0, np.log(1e6)))
 def test_lyapunov_bound_matches_a_sampled_ellipse(points, angle, log_condition):
     c, s = np.cos(angle), np.sin(angle)
     R = np.array([[c, -s], [s, c]])
@@ -205,10 +203,18 @@ def test_lyapunov_bound_holds_for_a_certified_lasa_fit():
 
 def test_lyapunov_bound_errors():
     demo = np.zeros((3, 2)) + [1.0, 0.0]
-    with pytest.raises(ValueError, match="attractor must be 2"):
+    with pytest.raises(ValueError, match="attractor must have 2"):
         lyapunov_dtw_bound(demo, [0.0, 0.0, 0.0], np.eye(2))
-    with pytest.raises(ValueError, match="lyapunov_matrix must be a finite"):
+    with pytest.raises(ValueError, match=r"lyapunov_matrix must be a \(2, 2\)"):
         lyapunov_dtw_bound(demo, [0.0, 0.0], np.eye(3))
+    with pytest.raises(ValueError, match="attractor contains NaN"):
+        lyapunov_dtw_bound(demo, [np.nan, 0.0], np.eye(2))
+    with pytest.raises(ValueError, match="lyapunov_matrix contains NaN"):
+        lyapunov_dtw_bound(demo, [0.0, 0.0], [[np.inf, 0.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="non-empty"):
+        lyapunov_dtw_bound(np.zeros((0, 2)), [0.0, 0.0], np.eye(2))
+    with pytest.raises(ValueError, match="condition number"):  # its axes would overflow
+        lyapunov_dtw_bound(demo, [0.0, 0.0], np.diag([1.0, 1e-200]))
     with pytest.raises(ValueError, match="symmetric"):
         lyapunov_dtw_bound(demo, [0.0, 0.0], [[1.0, 1.0], [0.0, 1.0]])
     with pytest.raises(ValueError, match="positive definite"):
