@@ -182,3 +182,19 @@ def test_joint_fit_survives_a_latent_system_that_overflows():
     x_dot = x_dot.copy()
     x_dot[0] = np.inf
     assert optimize_warp(params, truth, x, x_dot, attractor) is None
+
+
+def test_a_step_the_fit_narrows_to_nothing_is_dropped_not_the_whole_fit():
+    """A bump narrower than 1e-3 of the spread moves nothing the data see: the fit keeps
+    the other steps (it used to refuse the whole warp), each inside its bound."""
+    rng = np.random.default_rng(3)
+    params, truth, x, x_dot, attractor = _warped_field(rng, 2)
+    half = TranslationWarp(truth.centers, truth.widths, 0.5 * truth.displacements)
+    start = TranslationWarp(np.vstack([half.centers, x[:1]]), np.r_[half.widths, 5e3],
+                            np.vstack([half.displacements, [[1e-5, 0.0]]]))
+    fitted = optimize_warp(params, start, x, x_dot, attractor, max_samples=600)
+    assert fitted is not None and fitted.n_steps == half.n_steps
+    assert np.all(fitted.widths < 1e3) and fitted.slack().min() > 0
+    error = [np.sum(velocity_residuals(pack(w), params, x, x_dot, attractor, 600.0,
+                                       jacobian=False) ** 2) for w in (half, fitted)]
+    assert error[1] < 0.5 * error[0]

@@ -263,9 +263,27 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
         return None
     with np.errstate(over="ignore"):
         fitted = unpack(result.x, state.shape[1])
-    # a bump narrower than 1e-3 of the data's spread (or wider than 1e3 of it) moves
-    # nothing the data can see, and its squared width may overflow in evaluation
-    usable = (np.all(np.isfinite(fitted.centers)) and np.all(np.isfinite(fitted.displacements))
-              and np.all((fitted.widths > 1e-3) & (fitted.widths < 1e3))
-              and fitted.slack().min() > 0)
+    fitted = _without_narrow_steps(fitted)
+    # a bump wider than 1e3 of the data's spread moves them all alike, and its
+    # squared width may underflow in evaluation
+    usable = (fitted is not None and np.all(np.isfinite(fitted.centers))
+              and np.all(np.isfinite(fitted.displacements))
+              and np.all(fitted.widths > 1e-3) and fitted.slack().min() > 0)
+    # (the objective at the optimizer's point: the dropped steps moved nothing it saw)
     return fitted if usable and 2.0 * result.cost < initial @ initial else None
+
+
+def _without_narrow_steps(warp):
+    """``warp`` without its steps narrower than 1e-3 of the data's spread; None if none is left.
+
+    Such a bump moves no point by more than ``STEP_BOUND / rho`` (1e-3 of the
+    spread), nothing the data can see, and its squared width may overflow in
+    evaluation. The other steps keep their bounds, so the warp stays a
+    diffeomorphism.
+    """
+    keep = np.isfinite(warp.widths) & (warp.widths < 1e3)
+    if not np.any(keep):
+        return None
+    if np.all(keep):
+        return warp
+    return TranslationWarp(warp.centers[keep], warp.widths[keep], warp.displacements[keep])
