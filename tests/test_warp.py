@@ -493,6 +493,30 @@ def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypat
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
 
 
+def test_zshape_keeps_a_warp_whose_joint_fit_started_from_nothing(monkeypatch):
+    """Zshape: no greedy warp of either size follows better than no warp, so the smaller
+    search's joint fit also starts from the blank warp (steps that move nothing) under no
+    warp's system; the folds accept what it makes, and the model keeps it (it kept no warp
+    before the blank start)."""
+    starts = []
+    joint_warp = warp_select.joint_warp
+
+    def recorded(params, warp, z, u):
+        starts.append((warp.n_steps, bool(np.all(warp.displacements == 0.0))))
+        return joint_warp(params, warp, z, u)
+
+    monkeypatch.setattr(warp_select, "joint_warp", recorded)
+    lasa = load_lasa("Zshape", subsample=2)
+    model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target)
+    assert (AUTO_FALLBACK_STEPS, True) in starts  # the blank start, in the smaller search
+    assert (AUTO_WARP_STEPS, True) not in starts  # not in the first
+    assert 0 < model.warp_.n_steps <= AUTO_FALLBACK_STEPS + AUTO_REFINE_ROUNDS * \
+        AUTO_REFINE_STEPS
+    errors, held_out = model.warp_rollout_errors_, model.warp_heldout_errors_
+    assert errors.min() < errors[0] and held_out[1:].min() < held_out[0]
+    assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
+
+
 @pytest.mark.parametrize("durations", [1, 2, 3])
 def test_arrival_fractions_of_a_known_decay(durations):
     """x_dot = -k x from three starts: after D demonstration durations T the rollout is

@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from lpv_estimators.lpv.em import LPVParams
 from lpv_estimators.lpv.warp_joint import (
-    JOINT_STEP_FRACTION, optimize_warp, pack, unpack, velocity_residuals, warp_tangents,
+    JOINT_STEP_FRACTION, blank_warp, optimize_warp, pack, unpack, velocity_residuals,
+    warp_tangents,
 )
 from lpv_estimators.policy.gaussian import cholesky_precisions
 from lpv_estimators.policy.mixture import velocity, velocity_jacobian
@@ -197,4 +198,28 @@ def test_a_step_the_fit_narrows_to_nothing_is_dropped_not_the_whole_fit():
     assert np.all(fitted.widths < 1e3) and fitted.slack().min() > 0
     error = [np.sum(velocity_residuals(pack(w), params, x, x_dot, attractor, 600.0,
                                        jacobian=False) ** 2) for w in (half, fitted)]
+    assert error[1] < 0.5 * error[0]
+
+
+@pytest.mark.parametrize("n, n_samples, n_steps", [(2, 300, 12), (3, 300, 24), (2, 9, 12)])
+def test_the_blank_start_moves_nothing(n, n_samples, n_steps):
+    """Its transform and Jacobian are the identity's exactly, it is deterministic, has at
+    most half as many steps as samples, and the joint fit from it lowers a warped
+    field's error (its gradient is not zero there)."""
+    rng = np.random.default_rng(n_samples)
+    x = rng.normal(size=(n_samples, n))
+    warp = blank_warp(x, n_steps)
+    assert warp.n_steps == min(n_steps, n_samples // 2)
+    assert np.array_equal(warp.transform(x), x) and warp.slack().min() == 1.0
+    z, J = warp.transform_jacobian(x[:5])
+    assert np.array_equal(z, x[:5]) and np.array_equal(J, np.broadcast_to(np.eye(n), (5, n, n)))
+    again = blank_warp(x, n_steps)
+    assert np.array_equal(again.centers, warp.centers)
+    assert np.array_equal(again.widths, warp.widths)
+    params, truth, x, x_dot, attractor = _warped_field(np.random.default_rng(3), 2)
+    start = blank_warp(x, 12)
+    fitted = optimize_warp(params, start, x, x_dot, attractor, max_samples=600)
+    assert fitted is not None and fitted.slack().min() > 0
+    error = [np.sum(velocity_residuals(pack(w), params, x, x_dot, attractor, 600.0,
+                                       jacobian=False) ** 2) for w in (start, fitted)]
     assert error[1] < 0.5 * error[0]

@@ -37,8 +37,8 @@ from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import velocity as mixture_velocity, velocity_jacobian
 from ..policy.warp import STEP_BOUND, TranslationWarp
 
-__all__ = ["JOINT_STEP_FRACTION", "optimize_warp", "pack", "unpack", "velocity_residuals",
-           "warp_tangents"]
+__all__ = ["JOINT_STEP_FRACTION", "blank_warp", "optimize_warp", "pack", "unpack",
+           "velocity_residuals", "warp_tangents"]
 
 #: the fraction of the invertibility bound a jointly fitted step may approach
 JOINT_STEP_FRACTION = 0.95
@@ -202,6 +202,35 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
                                 root * (z_all[-1] - params.attractor)])
     jacobian = np.vstack([dp.reshape(-1, dp.shape[2]), root * dz[-1]])
     return residuals, jacobian
+
+
+def blank_warp(state, n_steps):
+    """A start for :func:`optimize_warp` that moves nothing: ``n_steps`` bumps, no displacement.
+
+    Where no greedy warp helps (a zig-zag, whose monotone targets ask for more
+    than bounded bumps can give), the joint fit starts instead from the
+    identity map written with ``n_steps`` steps: centres at the k-means
+    centres of ``state`` (a fixed seed: the fit stays deterministic), every
+    width the median distance between neighbouring centres, every
+    displacement zero. Its transform is exactly the identity, so LPV-EM under
+    it is no warp's fit.
+
+    Returns
+    -------
+    TranslationWarp
+        ``min(n_steps, n_samples // 2)`` steps (at least one).
+    """
+    from sklearn.cluster import KMeans
+
+    k = max(1, min(n_steps, state.shape[0] // 2))
+    centers = KMeans(k, n_init=1, random_state=0).fit(state).cluster_centers_
+    if k > 1:
+        gaps = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+        spacing = float(np.median(np.sort(gaps, axis=1)[:, 1]))
+    else:
+        spacing = float(np.sqrt(state.var(axis=0).sum()))
+    return TranslationWarp(centers, np.full(k, 1.0 / max(spacing, 1e-3)),
+                           np.zeros_like(centers))
 
 
 def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT_MAX_SAMPLES,

@@ -6,7 +6,9 @@ as no warp's, the one whose rollouts from the demonstrations' starts follow
 them best is kept and refined in rounds (:func:`choose_warp`); a warp so
 chosen is kept only if it also follows held-out demonstrations better than
 no warp (:func:`held_out_errors`); where they refuse it, the same search with
-smaller greedy warps follows (``AUTO_FALLBACK_STEPS``), whose warp must also
+smaller greedy warps follows (``AUTO_FALLBACK_STEPS``; where none of those
+helps, its joint fit also starts from a warp that moves nothing,
+:func:`~.warp_joint.blank_warp`), whose warp must also
 get its rollouts home as often as no warp (``AUTO_ARRIVAL_FRACTION``). Where there is
 nothing to choose by or to warp, nothing is searched (:func:`search_skipped`).
 The estimator calls :func:`search_warps` once; every LPV-EM run of the search
@@ -27,7 +29,7 @@ from .warp_fit import (
     arrival_fractions, fit_translation_warp, monotone_targets, path_agreement, refine_warp,
     rollout_errors,
 )
-from .warp_joint import optimize_warp
+from .warp_joint import blank_warp, optimize_warp
 
 __all__ = [
     "AUTO_ARRIVAL_DURATIONS", "AUTO_ARRIVAL_FRACTION", "AUTO_FALLBACK_STEPS",
@@ -169,6 +171,15 @@ def _greedy_candidates(state, bounds, goal, n_steps):
     return [(slope, w) for slope, w in greedy if w.n_steps]
 
 
+def start_warp(state, bounds, goal, slope, n_steps=None):
+    """The warp a recipe starts from: the :func:`greedy_warp` of ``slope``, or for
+    ``slope="blank"`` the :func:`~.warp_joint.blank_warp` of ``n_steps`` (None:
+    ``AUTO_WARP_STEPS``)."""
+    if slope == "blank":
+        return blank_warp(state, AUTO_WARP_STEPS if n_steps is None else n_steps)
+    return greedy_warp(state, bounds, goal, slope, n_steps)
+
+
 def greedy_warp(state, bounds, goal, slope, n_steps=None):
     """``Phi`` (dimensionless) of at most ``n_steps`` steps (None: ``AUTO_WARP_STEPS``,
     read at every call) towards the monotone targets of ``slope`` around ``goal``."""
@@ -195,7 +206,7 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
     # how each candidate was made: (its greedy warp's slope, joint rounds); the
     # held-out check makes it again on the training folds
     recipes = [(None, 0)] + [(slope, 0) for slope in slopes]
-    fits, errors, recipes = _joint_rounds(fits, errors, recipes, data, runs)
+    fits, errors, recipes = _joint_rounds(fits, errors, recipes, data, runs, n_steps)
     velocity = [velocity_error(fit.params, w, z, u) for fit, w in fits]
     choice = _kept(errors, velocity)
     # then steps that bring the demonstrations onto the kept system's flow
@@ -236,12 +247,12 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
-            greedy = recipes.index((slope, 0))
             if best == 0 or not held_out[best] < held_out[0]:
                 choice = 0
-            elif best == 1 and joint_rounds and (
-                    velocity[greedy] <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
-                choice = greedy  # the greedy warp, without the joint fit
+            elif best == 1 and joint_rounds and slope != "blank" and (
+                    velocity[recipes.index((slope, 0))]
+                    <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
+                choice = recipes.index((slope, 0))  # the greedy warp, without the joint fit
     return fits, choice, info
 
 
@@ -262,31 +273,38 @@ def velocity_error(params, warp, state, velocity):
     return float(np.sqrt(np.mean(np.sum((predicted - velocity) ** 2, axis=1))))
 
 
-def _joint_rounds(fits, errors, recipes, data, runs):
+def _joint_rounds(fits, errors, recipes, data, runs, n_steps=None):
     """The candidates, errors and recipes with ``AUTO_JOINT_ROUNDS`` rounds' two each.
 
     From the greedy candidate (not the identity) whose rollouts follow the
     demonstrations best: all its steps refitted together with the latent
     system fixed (:func:`joint_warp`; the system under the new warp is a
     candidate), then LPV-EM refitted under it from that system's
-    responsibilities (the second, and the next round's start).
+    responsibilities (the second, and the next round's start). In the
+    smaller warps' search (``n_steps`` given), where that greedy warp's
+    rollouts follow no better than no warp's, the same rounds also start
+    from :func:`~.warp_joint.blank_warp` under no warp's system (recipe
+    slope ``"blank"``).
     """
     if len(fits) < 2:
         return fits, errors, recipes
     z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
     k = 1 + int(np.argmin([np.mean(e) for e in errors[1:]]))
-    (best, warp), (slope, _) = fits[k], recipes[k]
-    for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
-        made = joint_warp(best.params, warp, z, u)
-        if made is None:
-            break
-        joint, params = made
-        refit = runs.run(z, u, a, joint, settings, FromParams(params), warn=False)
-        fits = fits + [(replace(best, params=params), joint), refit]
-        errors = errors + [rollout_errors(params, joint, z, u, bounds),
-                           rollout_errors(refit[0].params, joint, z, u, bounds)]
-        recipes = recipes + [(slope, rounds)] * 2
-        best, warp = refit
+    starts = [(fits[k], recipes[k][0])]
+    if n_steps is not None and not np.mean(errors[k]) < np.mean(errors[0]):
+        starts.append(((fits[0][0], start_warp(z, bounds, None, "blank", n_steps)), "blank"))
+    for (best, warp), slope in starts:
+        for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
+            made = joint_warp(best.params, warp, z, u)
+            if made is None:
+                break
+            joint, params = made
+            refit = runs.run(z, u, a, joint, settings, FromParams(params), warn=False)
+            fits = fits + [(replace(best, params=params), joint), refit]
+            errors = errors + [rollout_errors(params, joint, z, u, bounds),
+                               rollout_errors(refit[0].params, joint, z, u, bounds)]
+            recipes = recipes + [(slope, rounds)] * 2
+            best, warp = refit
     return fits, errors, recipes
 
 
@@ -317,8 +335,8 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None):
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
     made again from the other folds alone: none (slope None), or the
-    greedy warp of that slope around ``goal`` (:func:`greedy_warp`), and
-    LPV-EM is fitted under it (one start,
+    greedy warp of that slope around ``goal`` or the blank warp
+    (:func:`start_warp`), and LPV-EM is fitted under it (one start,
     :meth:`~.runs.LPVEMRuns.one_start`); where the recipe had joint rounds,
     one joint round follows (the warp refitted under that system, then LPV-EM under
     the result). The rollouts are compared with each held-out
@@ -353,7 +371,7 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None):
                                           FromParams(params), warn=False)
             else:
                 warp = (TranslationWarp.identity(z.shape[1]) if slope is None
-                        else greedy_warp(z_train, train_bounds, goal, slope, n_steps))
+                        else start_warp(z_train, train_bounds, goal, slope, n_steps))
                 # quasi-LPV: the scheduling parameters are the state itself
                 best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
                                                     runs.one_start, warn=False)
