@@ -210,9 +210,9 @@ def blank_warp(state, n_steps):
     Where no greedy warp helps (a zig-zag, whose monotone targets ask for more
     than bounded bumps can give), the joint fit starts instead from the
     identity map written with ``n_steps`` steps: centres at the k-means
-    centres of ``state`` (a fixed seed: the fit stays deterministic), every
-    width the median distance between neighbouring centres, every
-    displacement zero. Its transform is exactly the identity, so LPV-EM under
+    centres of ``state`` (a fixed seed and one thread: the fit stays
+    deterministic), every width the median distance between neighbouring
+    centres, every displacement zero. Its transform is exactly the identity, so LPV-EM under
     it is no warp's fit.
 
     Returns
@@ -222,8 +222,11 @@ def blank_warp(state, n_steps):
     """
     from sklearn.cluster import KMeans
 
+    from .._core.threads import one_thread, sklearn_lock
+
     k = max(1, min(n_steps, state.shape[0] // 2))
-    centers = KMeans(k, n_init=1, random_state=0).fit(state).cluster_centers_
+    with one_thread(), sklearn_lock():  # as the package's other k-means: thread-safe fits
+        centers = KMeans(k, n_init=1, random_state=0).fit(state).cluster_centers_
     if k > 1:
         gaps = np.linalg.norm(centers[:, None] - centers[None], axis=2)
         spacing = float(np.median(np.sort(gaps, axis=1)[:, 1]))
