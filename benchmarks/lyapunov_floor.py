@@ -41,12 +41,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from common.checks import certified, path_dtw, timed_fit  # noqa: E402
+from common.checks import add_shapes_option, certified, path_dtw, timed_fit  # noqa: E402
 from common.lasa_rollouts import demo_arrays, rollouts  # noqa: E402
 from common.lyapunov_floor import dtw_floor, mean_bound  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
-from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
+from lpv_estimators.datasets import load_lasa  # noqa: E402
 from lpv_estimators.metrics import lyapunov_dtw_bound  # noqa: E402
 
 FORMS = ("learned", "likelihood")
@@ -69,8 +69,9 @@ def peer_figures(folder):
     return out
 
 
-def fitted_rows(lasa, demos):
-    """Per form: DTW, the bound under the fit's own ``P``, the least per-demo margin."""
+def fitted_rows(lasa, demos, points):
+    """Per form: DTW, the bound under the fit's own ``P``, the least per-demo margin, and
+    the floor at the fit's attractor over ``points`` (the demos' states)."""
     out = {}
     for form in FORMS:
         model, fit_s = timed_fit(StableLPVRegressor(N_COMPONENTS, lyapunov=form, warp=None,
@@ -82,7 +83,7 @@ def fitted_rows(lasa, demos):
                     f"{form}_margin": float(min(a - b for a, b in zip(dtws, bounds))),
                     f"{form}_certified": certified(model),
                     # the floor binds a fit at its own (learned) attractor
-                    f"{form}_floor": dtw_floor([d[0] for d in demos], model.attractor_)[0]})
+                    f"{form}_floor": dtw_floor(points, model.attractor_)[0]})
     return out
 
 
@@ -94,7 +95,7 @@ def shape_row(name, peers):
     held_out, _ = dtw_floor(points[4:], lasa.attractor)
     row = dict(shape=name, floor=floor, floor_condition=float(np.linalg.cond(P)),
                floor_identity=mean_bound(points, lasa.attractor, np.eye(2)),
-               heldout_floor=held_out, **fitted_rows(lasa, demos))
+               heldout_floor=held_out, **fitted_rows(lasa, demos, points))
     for peer in PEERS:
         for protocol in ("full", "split"):
             dtw, ok = peers.get((peer, name, protocol), (np.nan, False))
@@ -145,8 +146,7 @@ def summary(rows):
 def build_parser():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--shapes", nargs="+", choices=lasa_shape_names(), metavar="SHAPE",
-                        default=lasa_shape_names(), help="LASA shapes (default: all 26)")
+    add_shapes_option(parser)
     parser.add_argument("--peers", default=str(Path(__file__).resolve().parents[1] / "docs"
                                                / "results" / "peers"),
                         metavar="DIR", help="folder of the peers' LASA CSV files")

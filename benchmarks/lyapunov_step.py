@@ -45,11 +45,11 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.dsopt_data import kuka_tasks  # noqa: E402
-from common.checks import certified, path_dtw, timed_fit  # noqa: E402
+from common.checks import add_shapes_option, certified, path_dtw, timed_fit  # noqa: E402
 from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
-from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
+from lpv_estimators.datasets import load_lasa  # noqa: E402
 from lpv_estimators.metrics import velocity_rmse  # noqa: E402
 
 FORMS = ("learned", "likelihood")
@@ -148,8 +148,7 @@ def summary(rows):
 def build_parser():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--shapes", nargs="+", choices=lasa_shape_names(), metavar="SHAPE",
-                        default=lasa_shape_names(), help="LASA shapes (default: all 26)")
+    add_shapes_option(parser)
     parser.add_argument("--kuka", metavar="DIR",
                         help="ds-opt's datasets folder (3D_*.mat): adds the KUKA tasks")
     parser.add_argument("--warp", choices=["none", "auto"], default="none",

@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 
+from lpv_estimators.datasets import lasa_shape_names
 from lpv_estimators.lpv import warp_select
 from lpv_estimators.metrics import dtw_distance
 from lpv_estimators.policy.lyapunov import LyapunovConstraint
@@ -51,6 +52,12 @@ def timed_fit(model, X, y, sequence_ids=None):
         t0 = time.perf_counter()
         model.fit(X, y, sequence_ids=sequence_ids)
     return model, time.perf_counter() - t0
+
+
+def add_shapes_option(parser):
+    """``--shapes SHAPE ...`` on a benchmark's ``parser``, all 26 single LASA shapes by default."""
+    parser.add_argument("--shapes", nargs="+", choices=lasa_shape_names(), metavar="SHAPE",
+                        default=lasa_shape_names(), help="LASA shapes (default: all 26)")
 
 
 def add_auto_steps_option(parser):

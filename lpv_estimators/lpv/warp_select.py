@@ -247,12 +247,13 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
+            # the greedy warp the recipe started from (a blank start is no warp's fit)
+            greedy = None if slope == "blank" else recipes.index((slope, 0))
             if best == 0 or not held_out[best] < held_out[0]:
                 choice = 0
-            elif best == 1 and joint_rounds and slope != "blank" and (
-                    velocity[recipes.index((slope, 0))]
-                    <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
-                choice = recipes.index((slope, 0))  # the greedy warp, without the joint fit
+            elif best == 1 and joint_rounds and greedy is not None and (
+                    velocity[greedy] <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
+                choice = greedy  # the greedy warp, without the joint fit
     return fits, choice, info
 
 
@@ -292,7 +293,7 @@ def _joint_rounds(fits, errors, recipes, data, runs, n_steps=None):
     k = 1 + int(np.argmin([np.mean(e) for e in errors[1:]]))
     starts = [(fits[k], recipes[k][0])]
     if n_steps is not None and not np.mean(errors[k]) < np.mean(errors[0]):
-        starts.append(((fits[0][0], start_warp(z, bounds, None, "blank", n_steps)), "blank"))
+        starts.append(((fits[0][0], blank_warp(z, n_steps)), "blank"))
     for (best, warp), slope in starts:
         for rounds in range(1, AUTO_JOINT_ROUNDS + 1):
             made = joint_warp(best.params, warp, z, u)
