@@ -434,9 +434,9 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
     held_out_errors, greedy_warp = warp_select.held_out_errors, warp_select.greedy_warp
     run = LPVEMRuns.run
 
-    def recorded_check(recipes, data, runs, goal, n_steps=None, no_warp=None):
+    def recorded_check(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
         fitted.clear()
-        errors = held_out_errors(recipes, data, runs, goal, n_steps, no_warp)
+        errors = held_out_errors(recipes, data, runs, goal, n_steps, no_warp, fold_fits)
         checks.append((n_steps, no_warp, errors, [w.n_steps for w in fitted]))
         return errors
 
@@ -473,8 +473,8 @@ def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypat
     searches = []
     choose_warp = warp_select.choose_warp
 
-    def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
-        out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp)
+    def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
+        out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp, fold_fits)
         searches.append((n_steps, out[1], out[2]))
         return out
 
@@ -497,15 +497,25 @@ def test_zshape_keeps_a_warp_whose_joint_fit_started_from_nothing(monkeypatch):
     """Zshape: no greedy warp of either size follows better than no warp, so the smaller
     search's joint fit also starts from the blank warp (steps that move nothing) under no
     warp's system; the folds accept what it makes, and the model keeps it (it kept no warp
-    before the blank start)."""
-    starts = []
-    joint_warp = warp_select.joint_warp
+    before the blank start). Their blank recipe reuses no warp's fold fits of the first
+    check, and errs exactly as it does refitted."""
+    starts, checks = [], []
+    joint_warp, held_out_errors = warp_select.joint_warp, warp_select.held_out_errors
 
     def recorded(params, warp, z, u):
         starts.append((warp.n_steps, bool(np.all(warp.displacements == 0.0))))
         return joint_warp(params, warp, z, u)
 
+    def recorded_check(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
+        errors = held_out_errors(recipes, data, runs, goal, n_steps, no_warp, fold_fits)
+        if ("blank", 0) in recipes:
+            assert sorted(fold_fits) == [0, 1, 2]
+            refitted = held_out_errors(recipes, data, runs, goal, n_steps, no_warp)
+            checks.append((errors, refitted))
+        return errors
+
     monkeypatch.setattr(warp_select, "joint_warp", recorded)
+    monkeypatch.setattr(warp_select, "held_out_errors", recorded_check)
     lasa = load_lasa("Zshape", subsample=2)
     model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target)
     assert (AUTO_FALLBACK_STEPS, True) in starts  # the blank start, in the smaller search
@@ -515,6 +525,8 @@ def test_zshape_keeps_a_warp_whose_joint_fit_started_from_nothing(monkeypatch):
     errors, held_out = model.warp_rollout_errors_, model.warp_heldout_errors_
     assert errors.min() < errors[0] and held_out[1:].min() < held_out[0]
     assert model.stability_margin_ >= model.eps and model.warp_slack_ > 0
+    [(cached, refitted)] = checks
+    assert np.array_equal(cached, refitted)
 
 
 @pytest.mark.parametrize("durations", [1, 2, 3])

@@ -122,21 +122,24 @@ def search_warps(warp, data, runs):
     fits = [runs.run(z, u, a, w, settings, warn=not search) for w in candidates]
     choice = 0
     if search:
-        fits, choice, selected = choose_warp(fits, slopes, data, runs, goal)
+        fold_fits = {}  # no warp's fits on the held-out folds: made once, for both searches
+        fits, choice, selected = choose_warp(fits, slopes, data, runs, goal,
+                                             fold_fits=fold_fits)
         smaller = AUTO_FALLBACK_STEPS  # read once: the full-data and fold warps alike
         if (choice == 0 and selected["warp_heldout_errors"] is not None
                 and 0 < smaller < AUTO_WARP_STEPS):
-            fits, choice, selected = _smaller_warps(fits, selected, data, runs, goal, smaller)
+            fits, choice, selected = _smaller_warps(fits, selected, data, runs, goal, smaller,
+                                                    fold_fits)
         info.update(selected)
         warn_about_run(fits[choice][0], "LPV-EM")
     return fits, choice, info
 
 
-def _smaller_warps(fits, selected, data, runs, goal, n_steps):
+def _smaller_warps(fits, selected, data, runs, goal, n_steps, fold_fits=None):
     """Where held-out demonstrations refused the chosen warp (``fits``, ``selected``: the
     search's, its choice no warp): the same search with greedy warps of ``n_steps`` steps
-    (no warp's fit and held-out error reused), kept if it keeps a warp whose rollouts also
-    get home as often as no warp's (:func:`_arrives`)."""
+    (no warp's fit, held-out error and fold fits ``fold_fits`` reused), kept if it keeps a
+    warp whose rollouts also get home as often as no warp's (:func:`_arrives`)."""
     z, u, a, settings, bounds = data.z, data.u, data.a, data.settings, data.bounds
     greedy = _greedy_candidates(z, bounds, goal, n_steps)
     if not greedy:
@@ -144,7 +147,7 @@ def _smaller_warps(fits, selected, data, runs, goal, n_steps):
     small = [fits[0]] + [runs.run(z, u, a, w, settings, warn=False) for _, w in greedy]
     small, small_choice, small_selected = choose_warp(
         small, [slope for slope, _ in greedy], data, runs, goal, n_steps,
-        no_warp=selected["warp_heldout_errors"][0])
+        no_warp=selected["warp_heldout_errors"][0], fold_fits=fold_fits)
     if small_choice == 0 or not _arrives(small, small_choice, data):
         return fits, 0, selected
     return small, small_choice, small_selected
@@ -187,14 +190,15 @@ def greedy_warp(state, bounds, goal, slope, n_steps=None):
     return fit_translation_warp(state, targets, AUTO_WARP_STEPS if n_steps is None else n_steps)
 
 
-def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
+def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
     """The candidate ``warp="auto"`` keeps: joint and refinement rounds, then the held-out check.
 
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
     the greedy warps ``greedy_warp(state, bounds, goal, slope, n_steps)`` of
     ``slopes`` (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample),
     each fitted by ``runs.run`` on ``data``; ``no_warp``: no warp's held-out
-    error where an earlier check measured it (:func:`held_out_errors`). Returns
+    error where an earlier check measured it, ``fold_fits`` its fits on the folds
+    (:func:`held_out_errors`). Returns
     ``(fits, choice, info)``: the candidates with the joint rounds' and
     refinement rounds' two each (the kept system under
     the new warp, LPV-EM refitted under it), the index kept, and
@@ -243,7 +247,7 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None):
             # could only compare no warp with itself; the refinement is not repeated
             return fits, 0, info
         checked = [(None, 0), (slope, 0)] + ([(slope, joint_rounds)] if joint_rounds else [])
-        held_out = held_out_errors(checked, data, runs, goal, n_steps, no_warp)
+        held_out = held_out_errors(checked, data, runs, goal, n_steps, no_warp, fold_fits)
         info["warp_heldout_errors"] = held_out
         if held_out is not None:
             best = int(np.argmin(held_out))
@@ -325,13 +329,16 @@ def joint_warp(params, warp, z, u):
     return joint, replace(params, attractor=joint.transform(x_star)[0])
 
 
-def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None):
+def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
     """Mean rollout error on held-out demonstrations of each way of making a warp.
 
     A recipe with joint rounds must follow the one without them of the same
     slope (its start, fitted once per fold for both). ``n_steps``: the greedy
     warps' size (None: ``AUTO_WARP_STEPS``); ``no_warp``: no warp's error,
-    known from an earlier check on the same folds (not fitted again).
+    known from an earlier check on the same folds (not fitted again);
+    ``fold_fits``: a dict that keeps no warp's LPV-EM fit of each fold where
+    one is made, by fold; the blank recipe reads it (its warp moves nothing,
+    so LPV-EM under it is no warp's fit) instead of fitting again.
 
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
@@ -370,12 +377,17 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None):
                     params = best.params
                     best, warp = runs.run(z_train, u_train, z_train, fitted[0], sub,
                                           FromParams(params), warn=False)
+            elif slope == "blank" and fold_fits is not None and k in fold_fits:
+                best, warp = made[slope] = fold_fits[k], start_warp(
+                    z_train, train_bounds, goal, slope, n_steps)
             else:
                 warp = (TranslationWarp.identity(z.shape[1]) if slope is None
                         else start_warp(z_train, train_bounds, goal, slope, n_steps))
                 # quasi-LPV: the scheduling parameters are the state itself
                 best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
                                                     runs.one_start, warn=False)
+                if slope is None and fold_fits is not None:
+                    fold_fits[k] = best
             totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
     means = totals / len(bounds)
     if no_warp is not None:
