@@ -79,3 +79,65 @@ def test_concurrent_jobs_equal_serial_and_leave_the_process_alone(name, capfd):
         with ThreadPoolExecutor(max_workers=2) as pool:
             list(pool.map(job, range(2)))
         assert _thread_counts() == counts
+
+
+def _blas_counts():
+    return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_fits_run_blas_on_one_thread_and_restore_the_count(monkeypatch):
+    """A fit's small problems run on one BLAS thread whatever the process's count, and the
+    count is the process's again after it (also after a fit that fails)."""
+    from lpv_estimators.lpv import estimator as lpv_estimator
+
+    seen, search = [], lpv_estimator.search_warps
+
+    def recorded(*args):
+        seen.append(_blas_counts())
+        return search(*args)
+
+    monkeypatch.setattr(lpv_estimator, "search_warps", recorded)
+    lasa = load_lasa("Angle", subsample=20)
+    with threadpool_limits(2):
+        before = _blas_counts()
+        assert max(before) == 2
+        StableLPVRegressor(n_components=3, warp=None, random_state=0).fit(lasa.data, lasa.target)
+        assert seen and max(seen[0]) == 1 and _blas_counts() == before
+        with pytest.raises(ValueError):
+            StableLPVRegressor(attractor=[0.0]).fit(lasa.data, lasa.target)
+        assert _blas_counts() == before
+
+
+def test_overlapping_fit_blocks_share_the_one_thread_limit():
+    """Two blocks in two threads, neither waiting for the other: the limit is set when the
+    first starts and restored only when the second ends. (The count itself is not read
+    here: OpenBLAS ignores a thread's change of it while the main thread holds a limit, as
+    the suite's conftest does; the main-thread test above reads it.)"""
+    import threading
+
+    from lpv_estimators._core import threads
+
+    first_in, second_in, first_out = threading.Event(), threading.Event(), threading.Event()
+    seen = {}
+
+    def first():
+        with threads.fitting_on_one_thread():
+            first_in.set()
+            assert second_in.wait(10)  # the second entered while the first runs
+            seen["both"] = threads._fits[0]
+        first_out.set()
+
+    def second():
+        assert first_in.wait(10)
+        with threads.fitting_on_one_thread():
+            second_in.set()
+            assert first_out.wait(10)
+            seen["second"] = threads._fits[0], threads._fits[1] is not None
+
+    workers = [threading.Thread(target=f) for f in (first, second)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join(20)
+    assert seen == {"both": 2, "second": (1, True)}
+    assert threads._fits == [0, None]

@@ -304,6 +304,21 @@ def test_determinism_and_pickle(leaf, warped):
     assert np.array_equal(copy.predict(leaf.data), warped.predict(leaf.data))
 
 
+def test_the_search_in_parallel_equals_the_serial_search():
+    """n_jobs=2 runs the search's candidates and held-out folds in joblib's workers; with an
+    int random_state the model, its candidates' errors and held-out errors are the serial
+    search's exactly (NShape: both held-out checks run)."""
+    lasa = load_lasa("NShape", subsample=4)
+    fits = [fit_quiet(StableLPVRegressor(n_components=5, random_state=0, n_jobs=n_jobs),
+                      lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+            for n_jobs in (None, 2)]
+    serial, parallel = fits
+    assert serial.warp_heldout_errors_ is not None
+    for name in ("warp_rollout_errors_", "warp_velocity_errors_", "warp_heldout_errors_"):
+        assert np.array_equal(getattr(serial, name), getattr(parallel, name))
+    assert np.array_equal(serial.predict(lasa.data), parallel.predict(lasa.data))
+
+
 # ------------------------------------------------------------------ export (schema v3)
 
 def test_export_round_trip(leaf, warped):

@@ -47,8 +47,8 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
-__all__ = ["ConvergenceMonitor", "EMResult", "EMRun", "best_of_restarts", "kmeans_labels",
-           "warn_about_run"]
+__all__ = ["ConvergenceMonitor", "EMResult", "EMRun", "best_of_restarts", "call_all",
+           "kmeans_labels", "warn_about_run"]
 
 
 class ConvergenceMonitor:
@@ -208,11 +208,7 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
     and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
     around each task (see :mod:`~lpv_estimators._core.threads`).
     """
-    restarts = list(restarts)
-    if n_jobs in (None, 1) or len(restarts) < 2:
-        results = [run(*args) for args in restarts]
-    else:
-        results = Parallel(n_jobs=n_jobs)(delayed(run)(*args) for args in restarts)
+    results = call_all(run, restarts, n_jobs)
     best = results[int(np.argmax([r.lower_bound for r in results]))]
     if warn:
         warn_about_run(best, name)
@@ -226,6 +222,20 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
                   f"{d.n_fallbacks} answered by a fallback backend instead of "
                   f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
     return best
+
+
+def call_all(function, arguments, n_jobs=None):
+    """``[function(*args) for args in arguments]``, through joblib where ``n_jobs`` asks.
+
+    With ``n_jobs`` None or 1, or a single call, the calls run in this
+    thread, in order, whatever joblib backend is active (see
+    :func:`best_of_restarts` for why); otherwise through scikit-learn's
+    ``Parallel``, the results in the order of ``arguments``.
+    """
+    arguments = list(arguments)
+    if n_jobs in (None, 1) or len(arguments) < 2:
+        return [function(*args) for args in arguments]
+    return Parallel(n_jobs=n_jobs)(delayed(function)(*args) for args in arguments)
 
 
 def warn_about_run(best, name):

@@ -17,7 +17,13 @@ other's setting:
 
 Both take one lock. The blocks are short (validation, the k-means and GMM
 initializations, SEDS's optimizer); the package's own work (EM, QP solves,
-predictions, rollouts) changes nothing process-wide and runs concurrently.
+predictions, rollouts) runs concurrently. Fits run their BLAS on one thread
+(:func:`fitting_on_one_thread`): their problems are small (matrices of a few
+hundred rows at most), for which BLAS threads cost more than they give, and
+a BLAS that spins its threads beside another busy process slows a fit down
+many times over. That count is process-wide too, so it is set when the first
+of the fits running at once starts and restored when the last one ends; the
+fits themselves do not take turns.
 """
 
 import sys
@@ -26,9 +32,10 @@ from contextlib import contextmanager
 
 from threadpoolctl import ThreadpoolController
 
-__all__ = ["one_thread", "sklearn_lock"]
+__all__ = ["fitting_on_one_thread", "one_thread", "sklearn_lock"]
 
 _lock = threading.RLock()
+_fits = [0, None]  # fits running now, and the limiter that restores the count after them
 _controller = [None, None]  # threadpoolctl's controller, len(sys.modules) when it was made
 
 
@@ -66,3 +73,28 @@ def one_thread():
     """
     with _lock, _thread_pools().limit(limits=1):
         yield
+
+
+@contextmanager
+def fitting_on_one_thread():
+    """Run the block (a fit) with one BLAS and one OpenMP thread, beside other such blocks.
+
+    The count is process-wide: while any fit of the package runs, other
+    code of the process also runs BLAS on one thread; it is restored when
+    the last concurrent fit ends (the measured gains are in the user
+    guide, "Threads"). Unlike
+    :func:`one_thread`, concurrent blocks run at the same time, each with
+    one BLAS thread (the same results as serial fits).
+    """
+    with _lock:
+        if _fits[0] == 0:
+            _fits[1] = _thread_pools().limit(limits=1)
+        _fits[0] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _fits[0] -= 1
+            if _fits[0] == 0:
+                limiter, _fits[1] = _fits[1], None
+                limiter.restore_original_limits()

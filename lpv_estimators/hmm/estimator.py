@@ -26,6 +26,7 @@ from ..policy.fitted import MixturePolicy, SequencePolicy
 from ..policy.sequence import DEFAULT_SWITCH_TOL
 from ..policy.sequence_rollout import simulate_sequence
 from .._core.qp_backend import check_solver
+from .._core.threads import fitting_on_one_thread
 from .._core.units import Standardizer
 from .._core.validation import (
     check_dynamics_data, check_sequence_ids, check_states, split_state_alpha,
@@ -234,7 +235,7 @@ class HMMLPVSequencer(SequenceInferenceMixin, FittedPolicyMixin, RegressorMixin,
         -------
         self
         """
-        with keep_state_on_failure(self):
+        with keep_state_on_failure(self), fitting_on_one_thread():
             return self._fit(X, y, sequence_ids)
 
     def _fit(self, X, y, sequence_ids):

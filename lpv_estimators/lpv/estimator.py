@@ -15,6 +15,7 @@ from .em import (
 )
 from .joint_density import e_step
 from .._core.qp_backend import check_solver
+from .._core.threads import fitting_on_one_thread
 from .._core.units import Standardizer
 from .._core.validation import (
     check_attractor, check_dynamics_data, check_sequence_ids, split_state_alpha,
@@ -148,11 +149,14 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         Start from the previous fit's responsibilities (``n_init`` ignored).
     verbose : int, default=0
     n_jobs : int or None, default=None
-        Restarts (``n_init > 1``) in parallel through joblib; None or 1 runs
-        them one after the other in the calling thread, also inside a search
-        that joblib parallelizes (unlike scikit-learn's convention, None
-        ignores the active joblib backend, which keeps the parallelism at one
-        level: a search's fits on dask workers do not submit nested tasks).
+        Restarts (``n_init > 1``), and ``warp="auto"``'s candidates and
+        held-out folds, in parallel through joblib (the search's runs then
+        run their restarts one after the other; for an int ``random_state``
+        the model does not depend on ``n_jobs``); None or 1 runs them one
+        after the other in the calling thread, also inside a search that
+        joblib parallelizes (unlike scikit-learn's convention, None ignores
+        the active joblib backend, which keeps the parallelism at one level:
+        a search's fits on dask workers do not submit nested tasks).
 
     Attributes
     ----------
@@ -334,7 +338,7 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         was.
         """
         previous = self.policy_ if self.__sklearn_is_fitted__() else None
-        with keep_state_on_failure(self):
+        with keep_state_on_failure(self), fitting_on_one_thread():
             return self._fit(X, y, sequence_ids, previous)
 
     def _fit(self, X, y, sequence_ids, previous):

@@ -11,6 +11,7 @@ this object for each of them, so the estimator's hyperparameters reach the
 search in one place.
 """
 
+import copy
 import warnings
 from dataclasses import dataclass, replace
 
@@ -18,7 +19,7 @@ import numpy as np
 from scipy.special import logsumexp
 from sklearn.utils import check_random_state
 
-from .._core.em import best_of_restarts, kmeans_labels
+from .._core.em import best_of_restarts, call_all, kmeans_labels
 from .._core.units import Standardizer
 from .em import EMSettings, LPVParams, fit_lpv_em
 from .joint_density import log_joint
@@ -125,6 +126,29 @@ class LPVEMRuns:
     def one_start(self, alpha, state, velocity):
         """A single restart from a fresh ``random_state`` (the held-out folds' fits)."""
         return [self.initial_responsibilities(alpha, check_random_state(self.random_state))]
+
+    def serial(self):
+        """These runs with their restarts one after the other (``n_jobs=None``): what a
+        task that already runs in parallel with others calls, so that the
+        parallelism stays at one level."""
+        inner = copy.copy(self)
+        inner.n_jobs = None
+        return inner
+
+    def call_all(self, function, arguments):
+        """``[function(*args) for args in arguments]``, in parallel through joblib where
+        ``n_jobs`` asks (:func:`~lpv_estimators._core.em.call_all`); a ``function``
+        that runs LPV-EM should run it through :meth:`serial` runs."""
+        return call_all(function, arguments, self.n_jobs)
+
+    def run_all(self, calls):
+        """``[self.run(*args) for args in calls]``: in parallel where ``n_jobs`` asks and
+        there are several, each with its restarts one after the other; else as
+        :meth:`run`, in order. For an int ``random_state`` the results do not
+        depend on ``n_jobs`` (every run seeds its own restarts)."""
+        if self.n_jobs in (None, 1) or len(calls) < 2:
+            return [self.run(*args) for args in calls]
+        return self.call_all(self.serial().run, calls)
 
     def run(self, z, u, a, warp, settings, initial=None, warn=True):
         """LPV-EM on the data, warped by ``warp`` (None: as they are); ``(best, warp)``.

@@ -119,7 +119,7 @@ def search_warps(warp, data, runs):
                                   AUTO_WARP_SLOPES[0], int(warp))]
     # "auto" compares several runs: they do not warn, the kept one does
     search = len(candidates) > 1
-    fits = [runs.run(z, u, a, w, settings, warn=not search) for w in candidates]
+    fits = runs.run_all([(z, u, a, w, settings, None, not search) for w in candidates])
     choice = 0
     if search:
         fold_fits = {}  # no warp's fits on the held-out folds: made once, for both searches
@@ -144,7 +144,7 @@ def _smaller_warps(fits, selected, data, runs, goal, n_steps, fold_fits=None):
     greedy = _greedy_candidates(z, bounds, goal, n_steps)
     if not greedy:
         return fits, 0, selected
-    small = [fits[0]] + [runs.run(z, u, a, w, settings, warn=False) for _, w in greedy]
+    small = [fits[0]] + runs.run_all([(z, u, a, w, settings, None, False) for _, w in greedy])
     small, small_choice, small_selected = choose_warp(
         small, [slope for slope, _ in greedy], data, runs, goal, n_steps,
         no_warp=selected["warp_heldout_errors"][0], fold_fits=fold_fits)
@@ -356,43 +356,65 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_
     if len(bounds) < 2:
         return None
     fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
-    totals = np.zeros(len(recipes))
+    folds = []
     for k in np.unique(fold):
-        train = [b for b, f in zip(bounds, fold) if f != k]
-        test = [b for b, f in zip(bounds, fold) if f == k]
-        z_train, u_train, train_bounds = _gather(z, u, train)
+        z_train, u_train, train_bounds = _gather(z, u, [b for b, f in zip(bounds, fold)
+                                                        if f != k])
         if len(z_train) < max(2 * runs.n_components, 10):
             return None
-        z_test, u_test, test_bounds = _gather(z, u, test)
         ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
         sub = replace(settings, demo_ends=ends - 1 if len(ends) else None)
-        made = {}
-        for j, (slope, joint_rounds) in enumerate(recipes):
-            if slope is None and no_warp is not None:
-                continue
-            if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
-                best, warp = made[slope]
-                fitted = joint_warp(best.params, warp, z_train, u_train)
-                if fitted is not None:  # and LPV-EM under it
-                    params = best.params
-                    best, warp = runs.run(z_train, u_train, z_train, fitted[0], sub,
-                                          FromParams(params), warn=False)
-            elif slope == "blank" and fold_fits is not None and k in fold_fits:
-                best, warp = made[slope] = fold_fits[k], start_warp(
-                    z_train, train_bounds, goal, slope, n_steps)
-            else:
-                warp = (TranslationWarp.identity(z.shape[1]) if slope is None
-                        else start_warp(z_train, train_bounds, goal, slope, n_steps))
-                # quasi-LPV: the scheduling parameters are the state itself
-                best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
-                                                    runs.one_start, warn=False)
-                if slope is None and fold_fits is not None:
-                    fold_fits[k] = best
-            totals[j] += np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
-    means = totals / len(bounds)
+        test = _gather(z, u, [b for b, f in zip(bounds, fold) if f == k])
+        cached = None if fold_fits is None else fold_fits.get(k)
+        folds.append((recipes, (z_train, u_train, train_bounds, sub), test, runs.serial(),
+                      goal, n_steps, no_warp is not None, cached))
+    # the folds are independent: in parallel where the estimator's n_jobs asks
+    totals = runs.call_all(_fold_errors, folds)
+    for k, (_, no_warp_fit) in zip(np.unique(fold), totals):
+        if fold_fits is not None and no_warp_fit is not None:
+            fold_fits[k] = no_warp_fit
+    means = np.sum([t for t, _ in totals], axis=0) / len(bounds)
     if no_warp is not None:
         means[[slope is None for slope, _ in recipes]] = no_warp
     return means
+
+
+def _fold_errors(recipes, train, test, runs, goal, n_steps, known, cached):
+    """One fold of :func:`held_out_errors`: ``(summed rollout errors on the held-out
+    demonstrations per recipe, no warp's fit on the fold or None)``.
+
+    ``train`` is ``(z, u, bounds, settings)`` of the other folds' demonstrations,
+    ``test`` ``(z, u, bounds)`` of the fold's; ``known``: no warp's error is
+    known (its recipe is skipped); ``cached``: no warp's fit on this fold, made
+    by an earlier check (the blank recipe starts from it), or None.
+    """
+    z_train, u_train, train_bounds, sub = train
+    z_test, u_test, test_bounds = test
+    totals = np.zeros(len(recipes))
+    made, no_warp_fit = {}, None
+    for j, (slope, joint_rounds) in enumerate(recipes):
+        if slope is None and known:
+            continue
+        if joint_rounds:  # from the greedy fit of this fold, as in the joint rounds
+            best, warp = made[slope]
+            fitted = joint_warp(best.params, warp, z_train, u_train)
+            if fitted is not None:  # and LPV-EM under it
+                params = best.params
+                best, warp = runs.run(z_train, u_train, z_train, fitted[0], sub,
+                                      FromParams(params), warn=False)
+        elif slope == "blank" and cached is not None:
+            best, warp = made[slope] = cached, start_warp(z_train, train_bounds, goal, slope,
+                                                          n_steps)
+        else:
+            warp = (TranslationWarp.identity(z_train.shape[1]) if slope is None
+                    else start_warp(z_train, train_bounds, goal, slope, n_steps))
+            # quasi-LPV: the scheduling parameters are the state itself
+            best, warp = made[slope] = runs.run(z_train, u_train, z_train, warp, sub,
+                                                runs.one_start, warn=False)
+            if slope is None:
+                no_warp_fit = best
+        totals[j] = np.sum(rollout_errors(best.params, warp, z_test, u_test, test_bounds))
+    return totals, no_warp_fit
 
 
 def _gather(z, u, bounds):

@@ -11,7 +11,7 @@ from sklearn.utils.validation import check_is_fitted
 from .._core.base import (
     FittedPolicyMixin, check_rollout_args, keep_state_on_failure, moving_samples,
 )
-from .._core.threads import sklearn_lock
+from .._core.threads import fitting_on_one_thread, sklearn_lock
 from .._core.validation import check_features, check_sequence_ids
 from ..lpv.em import LYAPUNOV_FORMS
 from ..lpv.estimator import StableLPVRegressor
@@ -192,7 +192,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         -------
         self
         """
-        with keep_state_on_failure(self):
+        with keep_state_on_failure(self), fitting_on_one_thread():
             return self._fit(X, y, sequence_ids)
 
     def _fit(self, X, y, sequence_ids):

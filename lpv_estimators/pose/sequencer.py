@@ -8,7 +8,7 @@ from sklearn.utils.validation import check_is_fitted
 from .._core.base import (
     FittedPolicyMixin, check_hand_over_args, check_rollout_args, keep_state_on_failure,
 )
-from .._core.threads import sklearn_lock
+from .._core.threads import fitting_on_one_thread, sklearn_lock
 from .._core.validation import check_features, check_sequence_ids
 from ..hmm import passes
 from ..hmm.em import log_start
@@ -198,7 +198,7 @@ class PoseHMMSequencer(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         -------
         self
         """
-        with keep_state_on_failure(self):
+        with keep_state_on_failure(self), fitting_on_one_thread():
             return self._fit(X, y, sequence_ids)
 
     def _fit(self, X, y, sequence_ids):

@@ -15,7 +15,7 @@ from .opt import (
     OBJECTIVES, SEDSSpec, constraint_violation, feasible_params, stability_constraints,
     stability_constraints_values, unpack,
 )
-from .._core.threads import one_thread, sklearn_lock
+from .._core.threads import fitting_on_one_thread, one_thread, sklearn_lock
 from .._core.units import Standardizer
 from .._core.validation import check_attractor, check_dynamics_data, check_sequence_ids
 
@@ -206,7 +206,7 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         Samples with (near) zero velocity are left out with a warning, and a
         failed fit leaves the estimator as it was (see StableLPVRegressor.fit).
         """
-        with keep_state_on_failure(self):
+        with keep_state_on_failure(self), fitting_on_one_thread():
             return self._fit(X, y, sequence_ids)
 
     def _fit(self, X, y, sequence_ids):
