@@ -123,7 +123,7 @@ from common.lasa_rollouts import (  # noqa: E402
     demo_arrays, far_starts, rollouts,
 )
 from common.lasa_runner import Executor, run_tasks  # noqa: E402
-from common.lasa_summary import write_csv, write_summary  # noqa: E402
+from common.lasa_summary import COLUMNS_HEADING, write_csv, write_summary  # noqa: E402
 from common.lasa_tasks import (  # noqa: E402,F401
     CONDITIONS, FIELDS, FULL_C, MAIN_CONDITIONS, PAPER_CONDITIONS, PROTOCOLS, QUICK_C,
     QUICK_SHAPES, fit_model, make_estimator, make_tasks, run_task,
@@ -324,7 +324,10 @@ def main(argv=None):
     write_summary(rows, written[1], command=command.strip(), args=args,
                   wall_time=time.perf_counter() - t_start, machine=machine_description(),
                   executor=where, n_reused=n_reused)
-    print((out / "summary.md").read_text())
+    # the summary on the console, without its glossary of the CSV's columns (in the file)
+    text, glossary, _ = (out / "summary.md").read_text().partition(COLUMNS_HEADING)
+    print(text.rstrip() + (f"\n\n(the CSV's columns are explained in {written[1]})"
+                           if glossary else ""))
     print("wrote:")
     for path in written:
         print(f"  {path}")

@@ -73,6 +73,9 @@ def test_lasa_benchmark_smallest_mode(tmp_path, capsys):
     for name in ("lasa_results.csv", "summary.md", "fig1_lasa_vs_C.png", "fig2_streamlines.png"):
         assert f"  {tmp_path.resolve() / name}\n" in out  # full paths
     assert "0 of 14 fits reused" in out
+    # the console shows the summary, not its glossary of the CSV's columns
+    assert "The paper's four claims" in out and "| task_time |" not in out
+    assert f"columns are explained in {tmp_path.resolve() / 'summary.md'}" in out
     # Resume: every fit is cached under this code's key, nothing is re-run.
     bench.main(argv + ["--no-figures"])
     out = capsys.readouterr().out

@@ -12,6 +12,9 @@ from .lasa_stats import (
 )
 from .lasa_tasks import COLUMNS, CONDITIONS, FIELDS
 
+#: the heading of the summary's glossary of the CSV's columns
+COLUMNS_HEADING = "## Columns of lasa_results.csv"
+
 
 def _fits(n):
     return f"{n} fit" if n == 1 else f"{n} fits"
@@ -175,7 +178,7 @@ def write_summary(rows, path, *, command, args, wall_time, machine, executor="",
         worst = max(rs, key=lambda r: float(r["far_final_distance_max"]))
         out.append(f"- {c}: {_fits(len(rs))}; worst {worst['shape']} C={worst['C']} "
                    f"{worst['protocol']}, {float(worst['far_final_distance_max']):.3g} mm")
-    out += ["", "## Columns of lasa_results.csv", "",
+    out += ["", COLUMNS_HEADING, "",
             "| column | meaning (unit) |", "|---|---|"]
     out += [f"| {k} | {v} |" for k, v in COLUMNS.items()]
     out.append("")
