@@ -136,6 +136,16 @@ def read_peers(path):
         return {(r["shape"], r["protocol"]): float(r["dtw"]) for r in csv.DictReader(f)}
 
 
+def read_uncertified(path):
+    """``{(shape, protocol)}`` of a peer CSV's fits whose LMI does not hold (its
+    ``certified`` column not True; no such column: none)."""
+    if path is None:
+        return set()
+    with open(path) as f:
+        return {(r["shape"], r["protocol"]) for r in csv.DictReader(f)
+                if r.get("certified", "True") != "True"}
+
+
 def table_lines(rows, peers):
     """Markdown table, one line per shape (no warp / warp in each cell), then medians."""
     by = {(r["shape"], r["warp"]): r for r in rows}
@@ -167,7 +177,7 @@ def table_lines(rows, peers):
     return lines
 
 
-def summary_lines(rows, peers):
+def summary_lines(rows, peers, uncertified=frozenset()):
     by = {(r["shape"], r["warp"]): r for r in rows}
     shapes = list(dict.fromkeys(r["shape"] for r in rows))
     heldout_wins = sum(by[(s, "auto")]["heldout_dtw"] < by[(s, "none")]["heldout_dtw"]
@@ -188,8 +198,11 @@ def summary_lines(rows, peers):
     if peers:
         known = [s for s in shapes if (s, "full") in peers]
         worse = [s for s in known if by[(s, "auto")]["dtw"] > peers[(s, "full")]]
+        unsure = [s for s in worse if (s, "full") in uncertified]
         out.append(f"- worse than dsopt (full protocol) on {len(worse)}/{len(known)} shapes"
-                   + (f": {', '.join(worse)}." if worse else "."))
+                   + (f": {', '.join(worse)}" if worse else "")
+                   + (f" (dsopt's fit not certified, its LMI does not hold: "
+                      f"{', '.join(unsure)})" if unsure else "") + ".")
     return out
 
 
@@ -286,7 +299,7 @@ def main(argv=None):
               f"{len(shapes)} LASA shapes, subsample={SUBSAMPLE}, random_state={args.seed}; "
               "cells: warp=None / warp='auto'; split protocol: fit on demos 1-4, DTW on 5-7; "
               f"wall time {time.perf_counter() - t_start:.0f} s.", ""]
-    footer = ["", *summary_lines(rows, peers),
+    footer = ["", *summary_lines(rows, peers, read_uncertified(args.peers)),
               f"- warped policy: velocity_at median {us:.0f} us, predict {rate:,.0f} states/s "
               "(median over shapes)."]
     text = "\n".join(header + lines + footer) + "\n"

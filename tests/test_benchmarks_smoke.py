@@ -155,6 +155,22 @@ def test_warp_shapes_one_shape(tmp_path, capsys):
     assert (tmp_path / "warp_shapes.png").stat().st_size > 100
 
 
+def test_warp_shapes_names_the_peer_fits_that_are_not_certified(tmp_path):
+    """A shape where dsopt is ahead but its LMI does not hold is named as such."""
+    module = load_benchmark("warp_shapes.py")
+    peers_csv = tmp_path / "peers.csv"
+    peers_csv.write_text("shape,protocol,dtw,certified\nA,full,90,False\nB,full,150,True\n"
+                         "C,full,500,True\n")
+    rows = [dict(shape=s, warp=w, dtw=d, heldout_dtw=d, certified=True, far_converged=True,
+                 arrival_ratio=1.0) for s, d in (("A", 100), ("B", 200), ("C", 300))
+            for w in ("none", "auto")]
+    line = module.summary_lines(rows, module.read_peers(peers_csv),
+                                module.read_uncertified(peers_csv))[-1]
+    assert line == ("- worse than dsopt (full protocol) on 2/3 shapes: A, B (dsopt's fit not "
+                    "certified, its LMI does not hold: A).")
+    assert module.read_uncertified(None) == set()
+
+
 def _dsopt_sink_folder(tmp_path):
     """A ds-opt-style ``datasets`` folder: ``3D_sink.mat``, 3 demos of a plain sink, no ``dt``."""
     import numpy as np
