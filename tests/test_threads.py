@@ -108,36 +108,65 @@ def test_fits_run_blas_on_one_thread_and_restore_the_count(monkeypatch):
         assert _blas_counts() == before
 
 
-def test_overlapping_fit_blocks_share_the_one_thread_limit():
-    """Two blocks in two threads, neither waiting for the other: the limit is set when the
-    first starts and restored only when the second ends. (The count itself is not read
-    here: OpenBLAS ignores a thread's change of it while the main thread holds a limit, as
-    the suite's conftest does; the main-thread test above reads it.)"""
+@pytest.fixture
+def blas_uncontrolled():
+    """Two BLAS threads and no thread in control of the count (threadpoolctl lets one
+    thread at a time change a process-wide OpenBLAS count; the suite's conftest left the
+    main thread in control), then the suite's setting again."""
+    import threadpoolctl
+
+    clear = getattr(getattr(threadpoolctl, "OpenBLASController", None),
+                    "clear_controlling_thread", lambda force: None)
+    clear(force=True)
+    threadpool_limits(2, user_api="blas")
+    clear(force=True)
+    yield
+    clear(force=True)
+    threadpool_limits(1)
+
+
+def test_overlapping_fit_blocks_share_the_one_thread_limit(blas_uncontrolled):
+    """Two blocks in two threads, neither waiting for the other, the first to start ends
+    first: one BLAS thread until the second ends, then the count found before the first;
+    afterwards another thread's own limit works."""
     import threading
 
-    from lpv_estimators._core import threads
+    from lpv_estimators._core.threads import fitting_on_one_thread
 
-    first_in, second_in, first_out = threading.Event(), threading.Event(), threading.Event()
+    before = _blas_counts()
+    assert max(before) == 2
+    first_in, second_in, first_out, second_out = (threading.Event() for _ in range(4))
     seen = {}
 
     def first():
-        with threads.fitting_on_one_thread():
+        with fitting_on_one_thread():
             first_in.set()
             assert second_in.wait(10)  # the second entered while the first runs
-            seen["both"] = threads._fits[0]
+            seen["both"] = _blas_counts()
         first_out.set()
+        assert second_out.wait(10)  # alive until the second ends, as a pool's thread is
 
     def second():
         assert first_in.wait(10)
-        with threads.fitting_on_one_thread():
+        with fitting_on_one_thread():
             second_in.set()
             assert first_out.wait(10)
-            seen["second"] = threads._fits[0], threads._fits[1] is not None
+            seen["second alone"] = _blas_counts()
+        seen["after both"] = _blas_counts()
+        second_out.set()
+
+    def own_limit():
+        with threadpool_limits(3, user_api="blas"):
+            seen["own limit"] = _blas_counts()
 
     workers = [threading.Thread(target=f) for f in (first, second)]
     for t in workers:
         t.start()
     for t in workers:
         t.join(20)
-    assert seen == {"both": 2, "second": (1, True)}
-    assert threads._fits == [0, None]
+    assert max(seen["both"]) == 1 and max(seen["second alone"]) == 1
+    assert seen["after both"] == before and _blas_counts() == before
+    other = threading.Thread(target=own_limit)
+    other.start()
+    other.join(20)
+    assert max(seen["own limit"]) == 3 and _blas_counts() == before

@@ -77,18 +77,27 @@ def one_thread():
 
 @contextmanager
 def fitting_on_one_thread():
-    """Run the block (a fit) with one BLAS and one OpenMP thread, beside other such blocks.
+    """Run the block (a fit) with one BLAS thread, beside other such blocks.
 
     The count is process-wide: while any fit of the package runs, other
-    code of the process also runs BLAS on one thread; it is restored when
-    the last concurrent fit ends (the measured gains are in the user
-    guide, "Threads"). Unlike
-    :func:`one_thread`, concurrent blocks run at the same time, each with
-    one BLAS thread (the same results as serial fits).
+    code of the process also runs BLAS on one thread; the first of the fits
+    running at once sets it, the last one restores what the first found
+    (the measured gains are in the user guide, "Threads"). Unlike
+    :func:`one_thread`, concurrent blocks run at the same time. OpenMP's
+    counts, which are per thread, are left alone.
+
+    Recent threadpoolctl releases let one thread at a time change a
+    process-wide OpenBLAS count: the first to change it, until it gives that
+    up. A fit gives it up at once after setting and after restoring the
+    count, so the last fit to end can restore it from any thread, and other
+    threads' limits work between fits; where another thread holds it (one
+    that changed the count without giving it up), a fit leaves the count to
+    that thread.
     """
     with _lock:
         if _fits[0] == 0:
-            _fits[1] = _thread_pools().limit(limits=1)
+            _fits[1] = _thread_pools().limit(limits=1, user_api="blas")
+            _give_up_blas_control()
         _fits[0] += 1
     try:
         yield
@@ -98,3 +107,15 @@ def fitting_on_one_thread():
             if _fits[0] == 0:
                 limiter, _fits[1] = _fits[1], None
                 limiter.restore_original_limits()
+                _give_up_blas_control()
+
+
+def _give_up_blas_control():
+    """Let other threads change OpenBLAS's count again, if this thread holds that right
+    (recent threadpoolctl releases; nothing to give up in older ones)."""
+    import threadpoolctl
+
+    controller = getattr(threadpoolctl, "OpenBLASController", None)
+    clear = getattr(controller, "clear_controlling_thread", None)
+    if clear is not None:
+        clear()  # only if this thread is the one in control
