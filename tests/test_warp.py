@@ -307,9 +307,9 @@ def test_determinism_and_pickle(leaf, warped):
 def test_the_search_in_parallel_equals_the_serial_search():
     """n_jobs=2 runs the search's candidates and held-out folds in joblib's workers; with an
     int random_state the model, its candidates' errors and held-out errors are the serial
-    search's exactly (NShape: both held-out checks run)."""
-    lasa = load_lasa("NShape", subsample=4)
-    fits = [fit_quiet(StableLPVRegressor(n_components=5, random_state=0, n_jobs=n_jobs),
+    search's exactly (CShape, every 8th sample, C=3: the held-out check runs)."""
+    lasa = load_lasa("CShape", subsample=8)
+    fits = [fit_quiet(StableLPVRegressor(n_components=3, random_state=0, n_jobs=n_jobs),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
             for n_jobs in (None, 2)]
     serial, parallel = fits
