@@ -325,9 +325,9 @@ def main(argv=None):
                   wall_time=time.perf_counter() - t_start, machine=machine_description(),
                   executor=where, n_reused=n_reused)
     # the summary on the console, without its glossary of the CSV's columns (in the file)
-    text, glossary, _ = (out / "summary.md").read_text().partition(COLUMNS_HEADING)
+    text, heading, _ = (out / "summary.md").read_text().partition(COLUMNS_HEADING)
     print(text.rstrip() + (f"\n\n(the CSV's columns are explained in {written[1]})"
-                           if glossary else ""))
+                           if heading else ""))
     print("wrote:")
     for path in written:
         print(f"  {path}")

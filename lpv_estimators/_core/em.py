@@ -48,7 +48,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.parallel import Parallel, delayed
 
 __all__ = ["ConvergenceMonitor", "EMResult", "EMRun", "best_of_restarts", "call_all",
-           "kmeans_labels", "warn_about_run"]
+           "in_parallel", "kmeans_labels", "warn_about_run"]
 
 
 class ConvergenceMonitor:
@@ -233,9 +233,14 @@ def call_all(function, arguments, n_jobs=None):
     ``Parallel``, the results in the order of ``arguments``.
     """
     arguments = list(arguments)
-    if n_jobs in (None, 1) or len(arguments) < 2:
+    if not in_parallel(n_jobs, len(arguments)):
         return [function(*args) for args in arguments]
     return Parallel(n_jobs=n_jobs)(delayed(function)(*args) for args in arguments)
+
+
+def in_parallel(n_jobs, n_calls):
+    """Whether :func:`call_all` runs ``n_calls`` calls through joblib for ``n_jobs``."""
+    return n_jobs not in (None, 1) and n_calls > 1
 
 
 def warn_about_run(best, name):

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.special import logsumexp
 from sklearn.utils import check_random_state
 
-from .._core.em import best_of_restarts, call_all, kmeans_labels
+from .._core.em import best_of_restarts, call_all, in_parallel, kmeans_labels
 from .._core.units import Standardizer
 from .em import EMSettings, LPVParams, fit_lpv_em
 from .joint_density import log_joint
@@ -146,7 +146,7 @@ class LPVEMRuns:
         there are several, each with its restarts one after the other; else as
         :meth:`run`, in order. For an int ``random_state`` the results do not
         depend on ``n_jobs`` (every run seeds its own restarts)."""
-        if self.n_jobs in (None, 1) or len(calls) < 2:
+        if not in_parallel(self.n_jobs, len(calls)):
             return [self.run(*args) for args in calls]
         return self.call_all(self.serial().run, calls)
 

@@ -356,8 +356,8 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_
     if len(bounds) < 2:
         return None
     fold = np.arange(len(bounds)) % min(len(bounds), AUTO_HELDOUT_FOLDS)
-    folds = []
-    for k in np.unique(fold):
+    labels, serial, folds = np.unique(fold), runs.serial(), []
+    for k in labels:
         z_train, u_train, train_bounds = _gather(z, u, [b for b, f in zip(bounds, fold)
                                                         if f != k])
         if len(z_train) < max(2 * runs.n_components, 10):
@@ -366,11 +366,11 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_
         sub = replace(settings, demo_ends=ends - 1 if len(ends) else None)
         test = _gather(z, u, [b for b, f in zip(bounds, fold) if f == k])
         cached = None if fold_fits is None else fold_fits.get(k)
-        folds.append((recipes, (z_train, u_train, train_bounds, sub), test, runs.serial(),
-                      goal, n_steps, no_warp is not None, cached))
+        folds.append((recipes, (z_train, u_train, train_bounds, sub), test, serial, goal,
+                      n_steps, no_warp is not None, cached))
     # the folds are independent: in parallel where the estimator's n_jobs asks
     totals = runs.call_all(_fold_errors, folds)
-    for k, (_, no_warp_fit) in zip(np.unique(fold), totals):
+    for k, (_, no_warp_fit) in zip(labels, totals):
         if fold_fits is not None and no_warp_fit is not None:
             fold_fits[k] = no_warp_fit
     means = np.sum([t for t, _ in totals], axis=0) / len(bounds)
