@@ -72,6 +72,21 @@ def test_unconstrained_blocks_and_warm_start_cuts():
     np.testing.assert_allclose(warm.x, cold.x, atol=1e-3)
 
 
+def test_a_warm_start_carried_into_an_all_zero_hessian_is_refused():
+    """The dual of a warm start is carried in the problem's scale; a problem whose
+    Hessian is all zero (a component without samples) has the scale floor 1e-300, where
+    the carried dual overflows. The interior point starts cold there, without warnings."""
+    import warnings
+    P, q, blocks = random_problem(np.random.default_rng(4), 2, 3)
+    first = solve_stable_lsq(P, q, blocks, eps=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = solve_stable_lsq(np.zeros_like(P), np.zeros_like(q), blocks, eps=1.0,
+                               cuts=first.cuts)
+    for start, n in blocks:
+        assert symmetric_margin(res.x[start:start + n * n].reshape(n, n)) >= 1.0
+
+
 def test_repair_keeps_antisymmetric_part():
     M = np.array([[-1.0, 4.0], [-2.0, 0.5]])
     R, shift = make_symmetric_part_definite(M, 0.3)

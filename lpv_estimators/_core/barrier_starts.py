@@ -161,10 +161,18 @@ class _StartLadder:
             z_r, Z_r = z_w + shift * (z - z_w), Z_w + shift * (Z - Z_w)
             z_r[~offered], Z_r[~offered] = z[~offered], Z[~offered]
             S_r = problem.slack(z_r)
-            inside = np.all(np.linalg.eigvalsh(np.stack([S_r, Z_r]))[..., 0] > 0, axis=(0, 2))
-            usable = offered & inside
+            # a warm point is finite and strictly inside both cones; its distance may
+            # still overflow (a dual carried into a problem of a scale 1e-300 times
+            # its own: an all-zero Hessian), and then it is no start
+            finite = np.all(np.isfinite(z_r), axis=1) & np.all(np.isfinite(Z_r), axis=(1, 2, 3))
+            usable = offered & finite
             if np.any(usable):
-                usable &= _distance(problem, z_r, Z_r, S_r, tolerances)[0] < cold_distance
+                usable[usable] = np.all(np.linalg.eigvalsh(
+                    np.stack([S_r[usable], Z_r[usable]]))[..., 0] > 0, axis=(0, 2))
+            if np.any(usable):
+                with np.errstate(over="ignore", invalid="ignore"):
+                    distance = _distance(problem, z_r, Z_r, S_r, tolerances)[0]
+                usable &= np.isfinite(distance) & (distance < cold_distance)
             rungs.append(((z_r, Z_r, S_r), usable))
         self.rungs = [point for point, _ in rungs] + [(z, Z, S)]
         self.usable = np.stack([u for _, u in rungs] + [np.ones(G, dtype=bool)])
