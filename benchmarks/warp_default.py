@@ -1,8 +1,9 @@
 """What the default ``warp="auto"`` costs and buys against ``warp=None``, outside LASA.
 
 The LASA comparison is ``warp_shapes.py``. This script fits
-``StableLPVRegressor(n_components=7, random_state=0)`` with ``warp="auto"``
-(the default) and ``warp=None`` on the same data in the same run:
+``StableLPVRegressor(n_components=7, random_state=SEED)`` (``--seed``,
+default 0) with ``warp="auto"`` (the default) and ``warp=None`` on the same
+data in the same run:
 
 * **synthetic** (``dimension_scaling.make_system``: the ``skew``,
   ``quadratic`` and ``varying`` families, 7 demonstrations x 500 samples,
@@ -24,6 +25,7 @@ Usage::
     python benchmarks/warp_default.py                       # synthetic, ~2 min
     python benchmarks/warp_default.py --kuka /work/peers/ds-opt-py/datasets \\
         --out docs/results/warp_default                     # + KUKA, ~5 min
+    python benchmarks/warp_default.py --kuka DIR --skip-synthetic --seed 1 --out OUT
 """
 
 import os
@@ -51,8 +53,8 @@ WARPS = ("auto", None)
 SYSTEMS = ("skew", "quadratic", "varying")
 
 
-def fit(X, y, warp, ids):
-    model = StableLPVRegressor(n_components=7, warp=warp, random_state=0)
+def fit(X, y, warp, ids, seed=0):
+    model = StableLPVRegressor(n_components=7, warp=warp, random_state=seed)
     return timed_fit(model, X, y, ids)
 
 
@@ -61,7 +63,7 @@ def _warp_fields(model):
                 skipped=getattr(model, "warp_skipped_", None) or "")
 
 
-def synthetic_rows(systems, dims, noises):
+def synthetic_rows(systems, dims, noises, seed=0):
     rows = []
     for system in systems:
         for n in dims:
@@ -70,7 +72,7 @@ def synthetic_rows(systems, dims, noises):
             for noise in noises:
                 Xn = X + noise * X.std(axis=0) * rng.normal(size=X.shape)
                 for warp in WARPS:
-                    model, fit_s = fit(Xn, y, warp, ids)
+                    model, fit_s = fit(Xn, y, warp, ids, seed)
                     rows.append(dict(data="synthetic", task=f"{system} {n}-D", noise=noise,
                                      warp=str(warp), fit_s=fit_s, r2=model.score(Xn, y),
                                      certified=certified(model), **_warp_fields(model)))
@@ -78,7 +80,7 @@ def synthetic_rows(systems, dims, noises):
     return rows
 
 
-def kuka_rows(folder):
+def kuka_rows(folder, seed=0):
     rows = []
     for name, demos in kuka_tasks(folder).items():
         for protocol, train, test in (("full", demos, demos),
@@ -87,7 +89,7 @@ def kuka_rows(folder):
             y = np.vstack([d[1] for d in train])
             ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(train)])
             for warp in WARPS:
-                model, fit_s = fit(X, y, warp, ids)
+                model, fit_s = fit(X, y, warp, ids, seed)
                 home, dtw = homecoming(model, test)
                 rows.append(dict(data=f"KUKA {protocol}", task=name, warp=str(warp),
                                  fit_s=fit_s, home=home, n_demos=len(test), dtw=dtw,
@@ -104,9 +106,10 @@ def _line(row):
             f"certified {row['certified']} {row['skipped'][:60]}")
 
 
-def summary(rows):
+def summary(rows, seed=0):
     lines = ["# The default warp (`warp=\"auto\"`) against `warp=None`", "",
-             "StableLPVRegressor(n_components=7, random_state=0); cells: auto / None.", ""]
+             f"StableLPVRegressor(n_components=7, random_state={seed}); cells: auto / "
+             "None.", ""]
     synthetic = [r for r in rows if r["data"] == "synthetic"]
     if synthetic:
         lines += ["| system | noise | R^2 | fit s | warp steps | search skipped because |",
@@ -155,6 +158,7 @@ def build_parser():
     parser.add_argument("--skip-synthetic", action="store_true",
                         help="only the KUKA demonstrations")
     add_auto_steps_option(parser)
+    parser.add_argument("--seed", type=int, default=0, help="the fits' random_state")
     parser.add_argument("--out", default="warp_default_results",
                         help="output folder (default: warp_default_results/)")
     return parser
@@ -163,9 +167,10 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     use_auto_steps(args.auto_steps)
-    rows = [] if args.skip_synthetic else synthetic_rows(args.systems, args.dims, args.noise)
+    rows = [] if args.skip_synthetic else synthetic_rows(args.systems, args.dims, args.noise,
+                                                         args.seed)
     if args.kuka:
-        rows += kuka_rows(args.kuka)
+        rows += kuka_rows(args.kuka, args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     keys = sorted({k for r in rows for k in r})
@@ -173,7 +178,7 @@ def main(argv=None):
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    text = summary(rows)
+    text = summary(rows, args.seed)
     (out / "warp_default.md").write_text(text)
     print(text)
     print(f"wrote {out}")
