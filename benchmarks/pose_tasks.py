@@ -36,6 +36,8 @@ Usage::
         --out docs/results/pose_tasks                              # ~4 min
     python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --warp auto --repeats 1
                                            # the position part warped, ~1 min
+    python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --scheduling pose
+                                           # orientation activations of the pose
 """
 
 import os
@@ -160,8 +162,9 @@ def run_ours(name, demos, times, mm_per_unit, repeats, rng_seed, params=None):
     model.velocity_at(pose)
     twist_us = 1e6 * min(timeit.repeat(lambda: model.velocity_at(pose), number=200,
                                        repeat=5)) / 200
-    warp = (params or {}).get("warp")
-    method = "PoseLPVRegressor" if warp is None else f"PoseLPVRegressor(warp={warp!r})"
+    given = ", ".join(f"{k}={v!r}" for k, v in (params or {}).items()
+                      if v != PoseLPVRegressor().get_params()[k])
+    method = f"PoseLPVRegressor({given})" if given else "PoseLPVRegressor"
     row = dict(task=name, method=method, fit_s=statistics.median(fit_times),
                twist_us=twist_us, certified=certified(model),
                **path_metrics(demos, rollouts, long, model.attractor_, demos[0][-1],
@@ -264,6 +267,9 @@ def build_parser():
                         help="a subset of the tasks (clfd names, or LASA shapes)")
     parser.add_argument("--warp", choices=["none", "auto"], default="none",
                         help="the position part's warp (default: none, the estimator's)")
+    parser.add_argument("--scheduling", choices=["position", "pose"], default="position",
+                        help="the orientation system's activations: of the position (default, "
+                             "the estimator's) or of the pose")
     parser.add_argument("--out", type=Path, default=Path("pose_tasks_results"))
     return parser
 
@@ -282,7 +288,8 @@ def main(argv=None):
     rows, figure = [], None
     for k, task in enumerate(tasks):
         row, ours, model = run_ours(*task, args.repeats, rng_seed=k,
-                                    params={"warp": None if args.warp == "none" else "auto"})
+                                    params={"warp": None if args.warp == "none" else "auto",
+                                            "scheduling": args.scheduling})
         rows.append(row)
         peer = None
         if args.se3_lpvds is not None:

@@ -405,11 +405,10 @@ def test_pose_sequence_files_are_validated(lasa_sequence, fault, match, tmp_path
 
 def test_the_single_pose_step_equals_the_batch_step(lasa_sequence, known_sequence):
     """``commanded_twist_one`` (the controller's path) against ``commanded_twist`` of one
-    row: random poses near the goals (1e-11) and far from them (1e-7: hundreds of mm from
+    row: random poses near the goals (1e-12) and far from them (1e-7: hundreds of mm from
     a component the activations are exponentials of log-density differences of 1e3-1e5,
-    so the two paths' rounding there moves them by up to about 1e-9; near the goals
-    measured up to 5e-12), orientations up to the chart's edge, every
-    (current, next) pair and filter weights."""
+    so the two paths' rounding there moves them by up to about 1e-9), orientations up to
+    the chart's edge, every (current, next) pair and filter weights."""
     from lpv_estimators.policy.pose_sequence import commanded_twist, commanded_twist_one
     from lpv_estimators.policy.sequence import successors
 
@@ -434,7 +433,7 @@ def test_the_single_pose_step_equals_the_batch_step(lasa_sequence, known_sequenc
                                     np.array([nxt]), log_h[None], **kw)
             one = commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, **kw)
             twist = np.r_[batch[0][0], batch[1][0]]
-            tol = 1e-7 if far else 1e-11
+            tol = 1e-7 if far else 1e-12
             np.testing.assert_allclose(np.r_[one[0], one[1]], twist, rtol=tol,
                                        atol=tol * max(1.0, np.abs(twist).max()))
             np.testing.assert_array_equal(one[2], batch[2][0])

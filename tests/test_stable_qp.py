@@ -75,9 +75,10 @@ def test_unconstrained_blocks_and_warm_start_cuts():
 def test_a_warm_start_carried_into_an_all_zero_hessian_is_refused():
     """The dual of a warm start is carried in the problem's scale; a problem whose
     Hessian is all zero (a component without samples) has the scale floor 1e-300, where
-    the carried dual overflows. The interior point starts cold there, without warnings."""
+    the carried dual overflows. The interior point (4-D blocks) starts cold there, without
+    warnings."""
     import warnings
-    P, q, blocks = random_problem(np.random.default_rng(4), 2, 3)
+    P, q, blocks = random_problem(np.random.default_rng(4), 2, 4)
     first = solve_stable_lsq(P, q, blocks, eps=1.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -16,14 +16,15 @@ is feasible within a tolerance; a final exact eigenvalue certificate then
 repairs any residual violation (the constraint object's repair), so the
 returned blocks satisfy the constraint exactly.
 
-That loop serves 2-D blocks coupled through other variables, such as the
-attractor of the inverse M-step (about one QP per M-step). Independent 2 x 2
-blocks (the 2-D forward and Lyapunov M-steps) have their exact optimum in
-closed form (:mod:`~lpv_estimators._core.lmi_2x2`), which needs no solver at
-all. From 3-D on the loop needs several rounds on the badly conditioned
-Hessians of local demonstrations, and the LMI problem is solved directly by
-the primal-dual interior-point method of :mod:`~lpv_estimators._core.lmi_barrier`
-(numpy only); the QP solver then answers only if that method stops short.
+That loop serves small blocks (3-D, and 2-D blocks coupled through other
+variables such as the attractor of the inverse M-step: about one QP per
+M-step). Independent 2 x 2 blocks (the 2-D forward and Lyapunov M-steps)
+have their exact optimum in closed form (:mod:`~lpv_estimators._core.lmi_2x2`),
+which needs no solver at all. From 4-D on the loop needs tens of rounds on
+the badly conditioned Hessians of local demonstrations, and the LMI problem
+is solved directly by the primal-dual interior-point method of
+:mod:`~lpv_estimators._core.lmi_barrier` (numpy only); the QP solver then answers
+only if that method stops short.
 
 When the unconstrained minimizer is already feasible it is the constrained
 optimum too, and it is returned without calling the solver.
@@ -57,7 +58,7 @@ __all__ = [
 
 _MAX_CUT_ROUNDS = 4  # cutting-plane QP rounds before the barrier method takes over
 _STOPPED_SHORT_ROUNDS = 3  # QP rounds after an interior point that stopped short
-_CUT_FIRST_MAX_DIM = 2  # block size up to which those rounds run (see solve_stable_lsq)
+_CUT_FIRST_MAX_DIM = 3  # block size up to which those rounds run (see solve_stable_lsq)
 #: eigenvalue floor (relative to the largest) of a least-squares Hessian that rounds to
 #: singular, see _hessian_factor
 HESSIAN_FLOOR = 1e-10
@@ -97,7 +98,7 @@ def solve_stable_lsq(
     (:func:`~lpv_estimators._core.lmi_2x2.solve_2x2_blocks`), no solver; should a
     block's candidate fail its check, the stages below answer.
     (1) The unconstrained minimizer is returned as it is when every
-    block already satisfies its LMI. (2) In 2-D, a few rounds of cutting
+    block already satisfies its LMI. (2) Up to 3-D, a few rounds of cutting
     planes: the QP solver solves the problem cut along the previous call's
     active directions and the most violated eigenvectors, adding a cut per
     still-violated block each round. (3) Otherwise a primal-dual
@@ -254,14 +255,13 @@ def _solve_stable_lsq(hessian, q, blocks, eps, solver, cuts, tol, max_rounds, co
     if not starts or np.all(_block_eigh(x, starts, lsq.constraint)[0][:, 0] >= eps):
         return StableLSQResult(x, lsq.warm)  # the unconstrained optimum is feasible
     qp.interiors = [w.interior for w in lsq.warm]
-    # Cutting planes first in 2-D (coupled blocks; measured: a median of one
-    # QP round per problem): the previous call's active cuts and, at the
-    # unconstrained point, the most violated direction of every block with
-    # its fan of tilts, for a few rounds at the loop's tolerance. From 3-D on
-    # the interior-point method runs at once: in 3-D the loop took 3 rounds
-    # a problem on pose and KUKA fits and its answers were never better
-    # beyond rounding (the interior point's were lower on 205 of 296
-    # problems); from 4-D on it needs 16 rounds and more.
+    # Cutting planes first, up to 3-D (measured: a median of one QP round per
+    # problem): the previous call's active cuts and, at the unconstrained
+    # point, the most violated direction of every block with its fan of
+    # tilts, for a few rounds at the loop's tolerance. From 4-D on the loop
+    # needs 16 rounds and more, and the previous call's cuts alone were kept
+    # in 1 of 38 forward M-steps of a 7-D fit: the interior-point method runs
+    # at once.
     if n <= _CUT_FIRST_MAX_DIM:
         answer = _cut_first(lsq, qp, x, tol, max_rounds)
         if answer is not None:
