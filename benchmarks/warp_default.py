@@ -1,7 +1,7 @@
 """What the default ``warp="auto"`` costs and buys against ``warp=None``, outside LASA.
 
 The LASA comparison is ``warp_shapes.py``. This script fits
-``StableLPVRegressor(n_components=7, random_state=SEED)`` (``--seed``,
+``StableLPVRegressor(n_components=7, random_state=seed)`` (``--seed``,
 default 0) with ``warp="auto"`` (the default) and ``warp=None`` on the same
 data in the same run:
 
