@@ -316,7 +316,12 @@ def main(argv=None):
             fig2_c = FIG2_C if FIG2_C in c_values else max(c_values)
             specs = figure2_specs(fig2[:4], C=fig2_c, subsample=args.subsample, seed=args.seed)
             log(f"fitting the {len(specs)} models of Fig. 2 on {where}")
-            models = dict(executor.map_unordered(fit_model, specs, name="fig2"))
+            models = {}
+            for k, (spec, model) in enumerate(
+                    executor.map_unordered(fit_model, specs, name="fig2"), start=1):
+                models[spec] = model
+                log(f"Fig. 2: {k} of {len(specs)} models fitted")
+            log("drawing Fig. 2 (streamlines of each model)")
             written.append(out / "fig2_streamlines.png")
             figure2({s: models[s] for s in specs}, written[-1], C=fig2_c,
                     subsample=args.subsample)
