@@ -162,8 +162,8 @@ def run_ours(name, demos, times, mm_per_unit, repeats, rng_seed, params=None):
     model.velocity_at(pose)
     twist_us = 1e6 * min(timeit.repeat(lambda: model.velocity_at(pose), number=200,
                                        repeat=5)) / 200
-    given = ", ".join(f"{k}={v!r}" for k, v in (params or {}).items()
-                      if v != PoseLPVRegressor().get_params()[k])
+    defaults = PoseLPVRegressor().get_params()
+    given = ", ".join(f"{k}={v!r}" for k, v in (params or {}).items() if v != defaults[k])
     method = f"PoseLPVRegressor({given})" if given else "PoseLPVRegressor"
     row = dict(task=name, method=method, fit_s=statistics.median(fit_times),
                twist_us=twist_us, certified=certified(model),
