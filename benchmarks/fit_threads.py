@@ -42,6 +42,7 @@ from lpv_estimators.datasets import load_lasa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.lasa_rollouts import stack_demos  # noqa: E402
 
 LASA_SHAPES = ("Angle", "Sshape", "WShape")
 KUKA_TASKS = ("3D_Cshape_bottom", "3D_viapoint_1")
@@ -92,9 +93,7 @@ def workloads(args):
         tasks = kuka_tasks(args.kuka)
         for name in KUKA_TASKS:
             demos = tasks[name]
-            X = np.vstack([d[0] for d in demos])
-            y = np.vstack([d[1] for d in demos])
-            ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(demos)])
+            X, y, ids = stack_demos(demos)
             yield f"KUKA {name}", "warp=None", lambda **k: StableLPVRegressor(
                 random_state=0, warp=None, **k), X, y, ids
             if args.kuka_defaults and name == KUKA_TASKS[0]:  # 15-30 s per fit

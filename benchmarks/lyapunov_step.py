@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 
 from common.dsopt_data import kuka_tasks  # noqa: E402
 from common.checks import add_shapes_option, certified, path_dtw, timed_fit  # noqa: E402
-from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts  # noqa: E402
+from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts, stack_demos  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import load_lasa  # noqa: E402
@@ -102,9 +102,7 @@ def kuka_rows(folder):
         for form in FORMS:
             for protocol, train, test in (("full", demos, demos),
                                           ("split", demos[0::2], demos[1::2])):
-                X = np.vstack([d[0] for d in train])
-                y = np.vstack([d[1] for d in train])
-                ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(train)])
+                X, y, ids = stack_demos(train)
                 model, fit_s = fit(X, y, form, ids)
                 home, dtw = homecoming(model, test)
                 rows.append(dict(data=f"KUKA {protocol}", task=name, form=form, fit_s=fit_s,

@@ -38,6 +38,8 @@ Usage::
                                            # the position part warped, ~1 min
     python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --scheduling pose
                                            # orientation activations of the pose
+    python benchmarks/pose_tasks.py --clfd SE3/dataset/clfd --lyapunov likelihood
+                                           # another Lyapunov form of the position part
 """
 
 import os
@@ -270,6 +272,14 @@ def build_parser():
     parser.add_argument("--scheduling", choices=["position", "pose"], default="position",
                         help="the orientation system's activations: of the position (default, "
                              "the estimator's) or of the pose")
+    parser.add_argument("--lyapunov", choices=["learned", "likelihood", "identity"],
+                        default="learned",
+                        help="the position part's Lyapunov form (default: learned, the "
+                             "estimator's)")
+    parser.add_argument("--orientation-lyapunov", choices=["identity", "learned", "likelihood"],
+                        default="identity",
+                        help="the orientation part's Lyapunov form (default: identity, the "
+                             "estimator's)")
     parser.add_argument("--out", type=Path, default=Path("pose_tasks_results"))
     return parser
 
@@ -289,7 +299,9 @@ def main(argv=None):
     for k, task in enumerate(tasks):
         row, ours, model = run_ours(*task, args.repeats, rng_seed=k,
                                     params={"warp": None if args.warp == "none" else "auto",
-                                            "scheduling": args.scheduling})
+                                            "scheduling": args.scheduling,
+                                            "lyapunov": args.lyapunov,
+                                            "orientation_lyapunov": args.orientation_lyapunov})
         rows.append(row)
         peer = None
         if args.se3_lpvds is not None:

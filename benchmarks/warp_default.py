@@ -44,6 +44,7 @@ from common.checks import (  # noqa: E402
     add_auto_steps_option, certified, timed_fit, use_auto_steps,
 )
 from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.lasa_rollouts import stack_demos  # noqa: E402
 from dimension_scaling import make_system  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
 
@@ -85,9 +86,7 @@ def kuka_rows(folder, seed=0):
     for name, demos in kuka_tasks(folder).items():
         for protocol, train, test in (("full", demos, demos),
                                       ("split", demos[0::2], demos[1::2])):
-            X = np.vstack([d[0] for d in train])
-            y = np.vstack([d[1] for d in train])
-            ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(train)])
+            X, y, ids = stack_demos(train)
             for warp in WARPS:
                 model, fit_s = fit(X, y, warp, ids, seed)
                 home, dtw = homecoming(model, test)

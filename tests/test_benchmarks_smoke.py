@@ -276,7 +276,34 @@ def test_demo_spread_one_shape(tmp_path, capsys):
         assert float(next(csv.DictReader(f))["spread"]) == pytest.approx(rows[0]["spread"])
 
 
-SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lyapunov_floor.py",
+def test_lasa_products_puts_demonstrations_side_by_side(capsys):
+    """Demo k of each shape, sample by sample; central differences in the first one's time."""
+    import numpy as np
+
+    from lpv_estimators.datasets import load_lasa
+
+    module = load_benchmark("lasa_products.py")
+    demos = module.product_demos(["Angle", "Line"])
+    assert len(demos) == 7
+    X, y, t = demos[2]
+    angle, line = (load_lasa(name, subsample=2) for name in ("Angle", "Line"))
+    parts = [s.data[s.sequence_ids == 2] for s in (angle, line)]
+    n = min(len(p) for p in parts)
+    assert X.shape == (n, 4) and t[0] == 0.0
+    np.testing.assert_array_equal(X, np.hstack([p[:n] for p in parts]))
+    np.testing.assert_allclose(y[1:-1], (X[2:] - X[:-2]) / (t[2:] - t[:-2])[:, None])
+    row = dict(group="Angle+Line", dtw=10.0, heldout_dtw=20.0, r2=0.9, heldout_r2=0.8,
+               fit_s=1.0, certified=True)
+    rows = [dict(row, form="learned"), dict(row, form="likelihood", heldout_dtw=10.0)]
+    text = "\n".join(module.summary(rows, ["learned", "likelihood"]))
+    assert "| likelihood | 10 | 10 | 1 / 0 | 0.900 (0.800) | 1.00 | 1/1 |" in text
+    with pytest.raises(SystemExit):
+        module.build_parser().parse_args(["--groups", "Angle+Foo"])
+    assert "join two or more of Angle" in capsys.readouterr().err
+
+
+SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lasa_products.py",
+           "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
            "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
            "warp_default.py", "warp_shapes.py"]

@@ -3,6 +3,7 @@
 Everything here works from the public surface of a fitted estimator
 (``policy_``, ``predict``, ``attractor_``) and one shape's demonstrations:
 
+* :func:`stack_demos`: the demos' rows stacked, with their sequence ids;
 * :func:`rollouts`: RK4 rollouts from every demo's start, each at the demo's
   own time step for the demo's length (DTW and swept area compare them with
   the demos point by point); :func:`mean_dtw`: their mean DTW;
@@ -34,6 +35,13 @@ def demo_arrays(lasa, which):
         m = lasa.sequence_ids == k
         out.append((lasa.data[m], lasa.target[m], lasa.time[m]))
     return out
+
+
+def stack_demos(demos):
+    """``(X, y, sequence_ids)``: the rows of ``[(X, y, t), ...]`` one demo under another."""
+    X = np.vstack([d[0] for d in demos])
+    y = np.vstack([d[1] for d in demos])
+    return X, y, np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(demos)])
 
 
 def _velocity_fn(model):
