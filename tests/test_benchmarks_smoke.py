@@ -302,11 +302,29 @@ def test_lasa_products_puts_demonstrations_side_by_side(capsys):
     assert "join two or more of Angle" in capsys.readouterr().err
 
 
+def test_warp_selection_scores_rules_against_the_held_out_errors():
+    """A rule's recipe per shape, judged by demos 5-7 against no warp; the oracle bounds it."""
+    module = load_benchmark("warp_selection.py")
+
+    def shape(name, train, folds, heldout):
+        return [dict(shape=name, train=t, folds=f, heldout=h)
+                for t, f, h in zip(train, folds, heldout)]
+
+    # A: training and folds agree on a warp that helps; B: training picks one that hurts
+    rows = shape("A", [2, 1, 3], [2, 1, 3], [2, 1, 3]) + shape("B", [2, 1, 3], [2, 3, 1],
+                                                              [2, 4, 1])
+    text = "\n".join(module.score_rules(rows))
+    assert "| training rollouts | 1 | 1 | 1.250 | A: 1, 0.50; B: 1, 2.00 |" in text
+    assert "| training rollouts, folds veto | 1 | 0 | 0.750 | A: 1, 0.50 |" in text
+    assert "| folds | 2 | 0 | 0.500 | A: 1, 0.50; B: 2, 0.50 |" in text
+    assert "| oracle (best held out) | 2 | 0 | 0.500 |" in text
+
+
 SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lasa_products.py",
            "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
            "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
-           "warp_default.py", "warp_shapes.py"]
+           "warp_default.py", "warp_selection.py", "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
