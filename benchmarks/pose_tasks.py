@@ -280,6 +280,8 @@ def build_parser():
                         default="identity",
                         help="the orientation part's Lyapunov form (default: identity, the "
                              "estimator's)")
+    parser.add_argument("--n-components", type=int, default=7,
+                        help="n_components of both parts (default: 7, the estimator's)")
     parser.add_argument("--out", type=Path, default=Path("pose_tasks_results"))
     return parser
 
@@ -301,7 +303,8 @@ def main(argv=None):
                                     params={"warp": None if args.warp == "none" else "auto",
                                             "scheduling": args.scheduling,
                                             "lyapunov": args.lyapunov,
-                                            "orientation_lyapunov": args.orientation_lyapunov})
+                                            "orientation_lyapunov": args.orientation_lyapunov,
+                                            "n_components": args.n_components})
         rows.append(row)
         peer = None
         if args.se3_lpvds is not None:

@@ -19,7 +19,7 @@ FIG2_LABELS = {"SEDS-unknown": "SEDS, likelihood objective",
                "LPV-EM-unknown": "LPV-EM, P = I (the paper)",
                "LPV-EM-P-unknown": "LPV-EM, learned P"}
 COLORS = {"SEDS-known": "tab:red", "SEDS-unknown": "tab:orange", "LPV-EM-known": "tab:blue",
-          "LPV-EM-unknown": "tab:purple", "LPV-EM-P-known": "tab:olive",
+          "LPV-EM-unknown": "tab:purple", "LPV-EM-P-known": "tab:cyan",
           "LPV-EM-P-unknown": "tab:green", "SEDS-unknown-mse": "tab:brown"}
 
 
