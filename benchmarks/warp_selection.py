@@ -113,6 +113,9 @@ RULES = [
         lambda k: k if fo[k] < 0.98 * fo[0] else 0)(int(np.argmin(fo)))),
     ("folds, training within 10%", lambda tr, fo: int(np.argmin(
         np.where(tr <= 1.1 * tr[0], fo, np.inf)))),
+    ("folds of no warp and the 4 best in training", lambda tr, fo: (
+        lambda kept: kept[int(np.argmin(fo[kept]))])(
+            np.r_[0, 1 + np.argsort(tr[1:])[:4]].astype(int))),
 ]
 
 
