@@ -23,7 +23,7 @@ Every fit's certificate is checked. Writes ``lasa_products.csv`` and
 
 Usage::
 
-    python benchmarks/lasa_products.py                 # 12 groups, 3 forms, ~4 min
+    python benchmarks/lasa_products.py                 # 12 groups, 3 forms, ~2 min
     python benchmarks/lasa_products.py --forms learned likelihood --groups Angle+CShape
 """
 
