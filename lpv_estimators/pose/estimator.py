@@ -124,9 +124,10 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     >>> from lpv_estimators import PoseLPVRegressor, pose_velocities
     >>> from scipy.spatial.transform import Rotation
     >>> t = np.linspace(0, 1, 100)[:, None]
+    >>> rng = np.random.default_rng(0)
     >>> demos = []
     >>> for start in ([0.3, 0.1, -0.2], [-0.2, 0.3, 0.1]):
-    ...     p = np.exp(-4 * t) * start                                      # to the origin
+    ...     p = np.exp(-4 * t) * start + 1e-4 * rng.standard_normal((100, 3))   # to the origin
     ...     q = Rotation.from_rotvec(np.exp(-4 * t) * [0.0, 0.0, 1.2]).as_quat()
     ...     demos.append(np.hstack([p, q]))
     >>> X = np.vstack(demos)
