@@ -2,6 +2,7 @@
 stopping rule, its warning)."""
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -66,6 +67,38 @@ def test_a_decrease_beyond_tol_is_recorded_and_warned():
         best_of_restarts(lambda: EMResult(None, small), [()], name="test")
 
 
+class ClimbingRun(ScriptedRun):
+    """A :class:`ScriptedRun` whose M-steps say in turn whether they climb the bound."""
+
+    def __init__(self, bounds, climbs):
+        super().__init__(bounds)
+        self.steps = iter(climbs)
+
+    def climbs(self):
+        return next(self.steps)
+
+
+def test_a_fall_across_a_step_off_the_likelihood_is_no_decrease():
+    bounds = [-3.0, -2.0, -2.5, -2.4, -2.4]                  # falls across the 2nd M-step
+    off = ClimbingRun(bounds, [True, False, True, True]).fit(10, 0.01).monitor
+    assert off.converged and not off.decreased and off.largest_decrease == 0.0
+    assert off.history == bounds                               # the history keeps every bound
+    on = ClimbingRun(bounds, [False, True, True, True]).fit(10, 0.01).monitor
+    assert on.decreased and on.largest_decrease == pytest.approx(0.5)
+
+
+def test_a_default_fit_whose_attractor_moves_does_not_warn():
+    """Leaf_2's kept candidate starts from a system fitted under another warp: its
+    attractor moves by the inverse problem (eq. 12, not a likelihood step), and the
+    bound falls there. That is not a solver at fault; no ConvergenceWarning."""
+    lasa = load_lasa("Leaf_2", subsample=8)
+    model = StableLPVRegressor(random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        model.fit(lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
+    assert np.min(np.diff(model.lower_bounds_)) < -model.tol     # the fall is there
+
+
 def _check_history(model):
     bounds = model.lower_bounds_
     assert bounds[-1] == model.lower_bound_
@@ -116,6 +149,10 @@ def test_an_lpv_run_carries_its_state_from_m_step_to_m_step():
     run.maximization(resp)
     shift = np.linalg.norm(run.params.attractor - before)
     assert run.memory.attractor_shift == pytest.approx(shift)
+    assert not run.climbs()                              # the inverse step moved it
+    fixed = LPVRun(state, state, velocity, resp, replace(settings, fixed_attractor=before))
+    fixed.maximization(fixed.expectation()[1])
+    assert fixed.climbs()
     assert run.expectation()[0] >= bound - 1e-9          # EM on a linear system: no decrease
 
 

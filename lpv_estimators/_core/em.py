@@ -58,7 +58,8 @@ class ConvergenceMonitor:
     ----------
     tol : float
         The run has converged when the bound changes by less than ``tol``; a
-        fall by more than ``tol`` is a decrease (EM should never decrease it).
+        fall by more than ``tol`` after an M-step that climbs the bound (see
+        :meth:`EMRun.climbs`) is a decrease (such a step should never lower it).
     verbose : int, default=0
         ``> 1`` prints every bound reported.
 
@@ -69,7 +70,8 @@ class ConvergenceMonitor:
     n_iter : int
         Iterations (E-steps followed by an M-step, or the converged one).
     largest_decrease : float
-        The largest fall of the bound from one E-step to the next (0: none).
+        The largest fall of the bound from one E-step to the next across an
+        M-step that climbs it (0: none).
     """
 
     def __init__(self, tol, verbose=0):
@@ -79,13 +81,15 @@ class ConvergenceMonitor:
         self.n_iter = 0
         self.largest_decrease = 0.0
 
-    def report(self, lower_bound, *, iteration=True):
-        """Record the bound of an E-step (``iteration=False``: the final one)."""
+    def report(self, lower_bound, *, iteration=True, climbs=True):
+        """Record the bound of an E-step (``iteration=False``: the final one);
+        ``climbs``: whether the M-step before it is one that cannot lower the bound
+        (where it is not, a fall is not a decrease)."""
         if iteration:
             self.n_iter += 1
             if self.verbose > 1:
                 print(f"  iteration {self.n_iter}: {lower_bound:.5f}")
-        if self.history:
+        if self.history and climbs:
             self.largest_decrease = max(self.largest_decrease, self.history[-1] - lower_bound)
         self.history.append(lower_bound)
 
@@ -137,7 +141,8 @@ class EMRun(ABC):
     * :meth:`maximization` ``(statistics) -> None``: updates the parameters
       the run holds;
     * :meth:`result_params`: the parameters the run publishes;
-    * :meth:`diagnostics` (optional): the solver diagnostics of its M-steps.
+    * :meth:`diagnostics` (optional): the solver diagnostics of its M-steps;
+    * :meth:`climbs` (optional): whether its last M-step cannot lower the bound.
 
     :meth:`fit` runs them; restarts are :func:`best_of_restarts`'s.
     """
@@ -157,6 +162,11 @@ class EMRun(ABC):
     def diagnostics(self):
         """The solver diagnostics of the run's M-steps (None: none kept)."""
         return None
+
+    def climbs(self):
+        """Whether the last M-step is one that cannot lower the bound (a fall across
+        it is a decrease, warned about); True unless a subclass says otherwise."""
+        return True
 
     def fit(self, max_iter, tol, verbose=0):
         """Alternate E- and M-steps until the lower bound settles.
@@ -182,14 +192,16 @@ class EMRun(ABC):
             parameters) and :meth:`diagnostics`.
         """
         monitor = ConvergenceMonitor(tol, verbose)
+        climbs = True
         for _ in range(max_iter):
             lower_bound, statistics = self.expectation()
-            monitor.report(lower_bound)
+            monitor.report(lower_bound, climbs=climbs)
             if monitor.converged:
                 break
             self.maximization(statistics)
+            climbs = self.climbs()
         else:
-            monitor.report(self.expectation()[0], iteration=False)
+            monitor.report(self.expectation()[0], iteration=False, climbs=climbs)
         return EMResult(self.result_params(), monitor, self.diagnostics())
 
 

@@ -152,6 +152,12 @@ class LPVRun(EMRun):
         """The solver diagnostics of the run's M-steps."""
         return self.memory.diagnostics
 
+    def climbs(self):
+        """Whether the last M-step kept the attractor: the inverse problem that moves it
+        (eq. 12, and with ``lyapunov="learned"`` the descent ``P`` at it) is not a step on
+        the likelihood, so the bound may fall across it without a solver at fault."""
+        return not self.memory.attractor_moved
+
 
 def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):
     """Run LPV-EM from initial responsibilities (:meth:`LPVRun.fit`).

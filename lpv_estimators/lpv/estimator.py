@@ -233,7 +233,9 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
     lower_bounds_ : ndarray of shape (n_iter_,) or (n_iter_ + 1,)
         The best run's lower bound after every E-step (data units); the last
         entry is ``lower_bound_`` (one more than ``n_iter_`` when the run
-        stopped at ``max_iter``). A fall by more than ``tol`` warns.
+        stopped at ``max_iter``). A fall by more than ``tol`` across an
+        M-step that kept the attractor warns (one that moved it solves the
+        inverse problem of eq. 12, not a step on the likelihood).
     n_features_in_ : int
         Columns of ``X`` (state columns, then scheduling columns).
     feature_names_in_ : ndarray of shape (n_features_in_,)

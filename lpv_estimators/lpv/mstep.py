@@ -41,8 +41,8 @@ class MStepMemory:
     The cutting planes of each constrained least squares (per component,
     their warm start: :func:`~lpv_estimators._core.stable_qp.solve_stable_lsq`),
     how far the last inverse step moved the attractor (once below
-    ``EMSettings.attractor_tol`` the attractor and ``P`` are kept), and the
-    run's solver diagnostics.
+    ``EMSettings.attractor_tol`` the attractor and ``P`` are kept), whether the
+    last M-step ran it, and the run's solver diagnostics.
     """
 
     diagnostics: SolverDiagnostics
@@ -51,6 +51,9 @@ class MStepMemory:
     lyapunov_cuts: list | None = None
     attractor_shift: float = np.inf
     lyapunov_search: LyapunovSearch | None = None
+    # the last M-step moved the attractor by the inverse problem (eq. 12), which is not a
+    # step on the likelihood: the bound may fall across it
+    attractor_moved: bool = False
 
 
 class _StepInputs(NamedTuple):
@@ -106,7 +109,8 @@ def m_step(alpha, state, velocity, resp, params, settings, memory=None, first=Fa
     constraint = replace(params, lyapunov_matrix=lyapunov_matrix).constraint
     attractor, inverse_cov = params.attractor, params.inverse_covariances
     mode, moving = settings.attractor_estimator, settings.fixed_attractor is None
-    if moving and (first or mode != "likelihood") and not settled:
+    memory.attractor_moved = moving and (first or mode != "likelihood") and not settled
+    if memory.attractor_moved:
         attractor, inverse_cov = _inverse_step(step, constraint, attractor_penalty)
     noise_prec = np.linalg.inv(params.noise_covariances)
     if moving and mode == "likelihood" and not first:
