@@ -202,6 +202,20 @@ def test_warp_default_on_a_family_and_a_kuka_file(tmp_path, capsys):
     assert "| skew 2-D | 0.00 |" in text and "KUKA, split:" in text
 
 
+def test_dynamics_prior_one_shape(tmp_path, capsys):
+    module = load_benchmark("dynamics_prior.py")
+    module.main(["--shapes", "Angle", "--out", str(tmp_path)])
+    with open(tmp_path / "dynamics_prior.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["data"], r["prior"]) for r in rows] == [
+        (data, str(prior)) for data in ("plane one", "plane all") for prior in module.PRIORS]
+    assert all(r["certified"] == "True" for r in rows)
+    home = {(r["data"], r["prior"]): int(r["home"]) for r in rows}
+    assert home[("plane all", "0.0")] < home[("plane all", "auto")] == module.N_OFF
+    text = (tmp_path / "dynamics_prior.md").read_text()
+    assert "plane all, warp=None: prior 0.0: home" in text
+
+
 def test_lyapunov_step_one_shape_and_a_kuka_file(tmp_path, capsys):
     """Both forms on one LASA shape and on a ds-opt-style file without ``dt``."""
     import numpy as np
@@ -320,7 +334,8 @@ def test_warp_selection_scores_rules_against_the_held_out_errors():
     assert "| oracle (best held out) | 2 | 0 | 0.500 |" in text
 
 
-SCRIPTS = ["demo_spread.py", "lasa_benchmark.py", "lasa_demo.py", "lasa_products.py",
+SCRIPTS = ["demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py", "lasa_demo.py",
+           "lasa_products.py",
            "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
            "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
@@ -344,7 +359,8 @@ def test_every_help_is_complete(script):
 
 
 @pytest.mark.parametrize("script, option", [
-    ("demo_spread", "--shapes"), ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
+    ("demo_spread", "--shapes"), ("dynamics_prior", "--shapes"),
+    ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
     ("lyapunov_floor", "--shapes"), ("lyapunov_shapes", "--shapes"),
     ("lyapunov_step", "--shapes"),
     ("seds_speed", "--shape"), ("speed", "--shape"),

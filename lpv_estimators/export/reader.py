@@ -43,6 +43,8 @@ def _checked_hyperparameters(raw, cls, version):
         params["lyapunov"] = "identity"
     if version < 3 and "warp" in names and "warp" not in params:
         params["warp"] = None  # predates the warp
+    if "dynamics_prior" in names and "dynamics_prior" not in params:
+        params["dynamics_prior"] = 0.0  # predates the systems' prior: fitted without it
     constraints = cls._parameter_constraints
     for key in names:
         field = f"hyperparameters[{key!r}]"

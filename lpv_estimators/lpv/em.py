@@ -94,6 +94,9 @@ class EMSettings:
     # of the velocities' variance over the unconstrained optimum (an R^2 gap)
     lyapunov_tol: float = 1e-4
     lyapunov_cost_tol: float = 1e-3
+    # weight of the forward systems' prior (pseudo-samples per sample, centred on a decay
+    # at the data's time scale: mstep_blocks.prior_moments); 0: the paper's M-step
+    dynamics_prior: float = 0.0
 
 
 def initial_params(state, resp, settings, velocity=None):

@@ -14,6 +14,7 @@ from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings,
 )
 from .joint_density import e_step
+from .mstep_blocks import dynamics_prior_for
 from .._core.qp_backend import check_solver
 from .._core.threads import fitting_on_one_thread
 from .._core.units import Standardizer
@@ -128,6 +129,20 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         demonstrations' order: pass ``sequence_ids`` (without them a new
         demonstration is assumed wherever consecutive samples jump by more
         than 20 median steps).
+    dynamics_prior : "auto" or float, default="auto"
+        Weight of a Gaussian prior on every local system, centred on
+        ``xi_dot = -(xi - xi*) / time_scale_`` (a decay at the data's own
+        pace), as pseudo-samples: ``dynamics_prior`` times the component's
+        count of samples, at unit distance (one position scale) along every
+        axis. Where the demonstrations determine a direction it hardly
+        moves the fit; where they leave one undetermined (a single
+        demonstration says nothing of how motion off its path turns back) the
+        constrained least squares would decay there at the bare margin
+        ``eps``, and rollouts started off the data crawl home. The forward
+        M-step is then the MAP estimate (the user guide's "The systems'
+        prior"); ``0``: the paper's maximum-likelihood step. ``"auto"``: 0.003
+        from 3-D states on, 0 in 1-D and 2-D (on 2-D LASA, whose
+        demonstrations cover their plane, the prior did not help).
     reg_covar : float, default=1e-6
         Added to the diagonal of every covariance (dimensionless units).
     max_iter : int, default=100
@@ -269,6 +284,7 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         "attractor_estimator": [StrOptions(set(ATTRACTOR_ESTIMATORS))],
         "attractor_init": [StrOptions(set(ATTRACTOR_INITS))],
         "warp": [None, StrOptions({"auto"}), Interval(Integral, 0, None, closed="left")],
+        "dynamics_prior": [StrOptions({"auto"}), Interval(Real, 0, None, closed="left")],
         "reg_covar": [Interval(Real, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
@@ -285,7 +301,7 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
     def __init__(self, n_components=7, *, attractor=None, lyapunov="learned", eps=0.05,
                  eps_inv=0.5,
                  attractor_estimator="inverse-hetero", attractor_init="sink",
-                 warp="auto", reg_covar=1e-6, max_iter=100,
+                 warp="auto", dynamics_prior="auto", reg_covar=1e-6, max_iter=100,
                  tol=1e-3, n_init=1, init_params="kmeans", solver="osqp",
                  scheduling="auto", random_state=None, warm_start=False, verbose=0,
                  n_jobs=None):
@@ -297,6 +313,7 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         self.attractor_estimator = attractor_estimator
         self.attractor_init = attractor_init
         self.warp = warp
+        self.dynamics_prior = dynamics_prior
         self.reg_covar = reg_covar
         self.max_iter = max_iter
         self.tol = tol
@@ -371,6 +388,7 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         settings = EMSettings(
             eps=self.eps, eps_inv=self.eps_inv,
             reg_covar=self.reg_covar, solver=self.solver,
+            dynamics_prior=dynamics_prior_for(self.dynamics_prior, n_state),
             attractor_estimator=self.attractor_estimator, fixed_attractor=fixed,
             attractor_init=self.attractor_init, lyapunov=lyapunov,
             demo_ends=None if sequence_ids is None else starts[1:] - 1,

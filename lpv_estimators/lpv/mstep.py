@@ -23,7 +23,7 @@ from .lyapunov_step import (
 )
 from .mstep_blocks import (
     centred_moments, free_systems, gaussians_from_moments, m_step_attractor, m_step_forward,
-    m_step_inverse, residual_covariances,
+    m_step_inverse, prior_moments, residual_covariances,
 )
 from ..policy.lyapunov import LyapunovConstraint
 from .._core.lsq_results import SolverDiagnostics
@@ -220,15 +220,19 @@ def _forward_step(step, attractor, noise_prec, lyapunov_matrix, constraint):
     x, v = step.features.state, step.features.velocity
     sdd = centred_moments(M, x, x, attractor, attractor)
     svd = centred_moments(M, v, x, np.zeros_like(attractor), attractor)
+    # the systems' MAP estimate: the data's moments with the prior's pseudo-samples;
+    # the noise below is the residuals' of the data alone
+    sdd_map, svd_map = prior_moments(sdd, svd, M[:, 0, 0], settings.dynamics_prior)
     if settings.lyapunov == "likelihood" and _lyapunov_search_open(settings, memory):
-        refinement = _LyapunovRefinement((sdd, svd, M[:, v, v]), M, v, noise_prec,
+        refinement = _LyapunovRefinement((sdd_map, svd_map, M[:, v, v]), M, v, noise_prec,
                                          step.params, settings, memory)
         lyapunov_matrix, (A, memory.forward_cuts) = refinement.refine(lyapunov_matrix)
     else:
         A, memory.forward_cuts = m_step_forward(
-            step.state, step.velocity, step.resp, attractor, noise_prec, settings.eps,
+            None, None, None, None, noise_prec, settings.eps,
             settings.solver, memory.forward_cuts, constraint=constraint,
-            diagnostics=memory.diagnostics, moments=(sdd, svd), previous=step.params.A,
+            diagnostics=memory.diagnostics, moments=(sdd_map, svd_map),
+            previous=step.params.A,
         )
     noise = residual_covariances(M[:, v, v], svd, sdd, A, M[:, 0, 0], settings.reg_covar)
     return _Forward(A, lyapunov_matrix, noise)

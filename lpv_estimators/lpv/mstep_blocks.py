@@ -9,7 +9,8 @@ weighted least squares ``sum_i r_i (y_i + M u_i)^T W (y_i + M u_i)`` in
 
 * :func:`m_step_inverse` -- the attractor and the inverse dynamics (eq. 12);
 * :func:`m_step_forward` -- the forward dynamics given the attractor (their
-  unconstrained optima :func:`free_systems`);
+  unconstrained optima :func:`free_systems`; the moments of their prior
+  :func:`prior_moments`);
 * :func:`m_step_attractor` -- the attractor of the forward likelihood;
 * :func:`gaussians_from_moments`, :func:`residual_covariances` -- the
   closed-form Gaussians of the scheduling parameters and of the residuals.
@@ -29,7 +30,11 @@ from .._core.qp_backend import QPSolverError
 from .._core.stable_qp import solve_stable_lsq
 
 __all__ = ["centred_moments", "free_systems", "gaussians_from_moments", "m_step_attractor",
-           "m_step_forward", "m_step_inverse", "residual_covariances"]
+           "m_step_forward", "m_step_inverse", "prior_moments", "dynamics_prior_for",
+           "residual_covariances", "DYNAMICS_PRIOR"]
+
+#: the systems' prior weight ``dynamics_prior="auto"`` uses from 3-D on (see dynamics_prior_for)
+DYNAMICS_PRIOR = 0.003
 
 
 def _moments(resp, U, Y):
@@ -189,6 +194,42 @@ def centred_moments(M, cols_a, cols_b, shift_a, shift_b):
     S = S - M[:, 0, cols_a][:, :, None] * shift_b[None, None, :]
     S = S - shift_a[None, :, None] * M[:, 0, cols_b][:, None, :]
     return S + M[:, 0, 0, None, None] * np.outer(shift_a, shift_b)
+
+
+def prior_moments(sdd, svd, counts, strength):
+    """The forward moments ``(S_dd, S_vd)`` with the pseudo-samples of the systems' prior.
+
+    The prior of every ``A_c`` is centred on the identity: ``xi_dot = -(xi - xi*)``,
+    a decay at the data's own time scale (the units are the standardized ones,
+    :class:`~lpv_estimators._core.units.Standardizer`). It is worth ``strength``
+    times the component's count ``counts[c]`` of samples, one at unit distance
+    along every axis (``S_dd += k I``, ``S_vd -= k I``, ``k = strength counts[c]``),
+    weighed by the component's noise like the data. Where the samples determine a
+    direction, it hardly moves the fit; where they leave one undetermined (a single
+    demonstration: nothing says how the motion turns back to the path), the least
+    squares nearest the origin would decay there at the bare margin ``eps``, and
+    rollouts that start off the data crawl home. The prior makes them decay at the
+    data's pace instead. ``strength = 0``: the moments as they are (the paper's
+    M-step).
+    """
+    if strength == 0:
+        return sdd, svd
+    k = (strength * np.asarray(counts, dtype=float))[:, None, None] * np.eye(sdd.shape[1])
+    return sdd + k, svd - k
+
+
+def dynamics_prior_for(dynamics_prior, n_state):
+    """The prior weight a fit uses: ``"auto"`` is ``DYNAMICS_PRIOR`` from 3-D on, else 0.
+
+    In 3-D and above demonstrations often leave directions the samples hardly
+    move along (a plane, one demonstration, the approach to the goal along one
+    line, rest points scattered around it), and the prior brings rollouts off
+    them home. On 2-D LASA, whose demonstrations cover their plane, it did not
+    help: it only moved EM's path (the user guide's "The systems' prior").
+    """
+    if isinstance(dynamics_prior, str):
+        return DYNAMICS_PRIOR if n_state >= 3 else 0.0
+    return float(dynamics_prior)
 
 
 def gaussians_from_moments(M, cols, reg_covar):

@@ -82,6 +82,10 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         ``[u, p]``.
     eps : float, default=0.05
         Dimensionless stability margin of both parts.
+    dynamics_prior : "auto" or float, default="auto"
+        Weight of both parts' prior on their local systems (see
+        :class:`StableLPVRegressor`; ``"auto"``: 0.003, both parts are 3-D);
+        ``0``: maximum likelihood.
     warp : None, "auto" or int, default=None
         The position part's warp (see :class:`StableLPVRegressor`).
     max_iter : int, default=100
@@ -147,6 +151,7 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         "orientation_lyapunov": [StrOptions(set(LYAPUNOV_FORMS))],
         "scheduling": [StrOptions(set(ORIENTATION_SCHEDULING))],
         "eps": [Interval(Real, 0, None, closed="neither")],
+        "dynamics_prior": [StrOptions({"auto"}), Interval(Real, 0, None, closed="left")],
         "warp": [None, StrOptions({"auto"}), Interval(Integral, 0, None, closed="left")],
         "max_iter": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
@@ -156,14 +161,16 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
     }
 
     def __init__(self, n_components=7, *, attractor=None, lyapunov="learned",
-                 orientation_lyapunov="identity", scheduling="position", eps=0.05, warp=None,
-                 max_iter=100, tol=1e-3, n_init=1, solver="osqp", random_state=None):
+                 orientation_lyapunov="identity", scheduling="position", eps=0.05,
+                 dynamics_prior="auto", warp=None, max_iter=100, tol=1e-3, n_init=1,
+                 solver="osqp", random_state=None):
         self.n_components = n_components
         self.attractor = attractor
         self.lyapunov = lyapunov
         self.orientation_lyapunov = orientation_lyapunov
         self.scheduling = scheduling
         self.eps = eps
+        self.dynamics_prior = dynamics_prior
         self.warp = warp
         self.max_iter = max_iter
         self.tol = tol

@@ -47,7 +47,8 @@ def position_params(pose_params):
     """
     p = pose_params
     goal = None if p["attractor"] is None else check_goal_pose(p["attractor"])[0]
-    return dict(n_components=p["n_components"], eps=p["eps"], max_iter=p["max_iter"],
+    return dict(n_components=p["n_components"], eps=p["eps"],
+                dynamics_prior=p.get("dynamics_prior", 0.0), max_iter=p["max_iter"],
                 tol=p["tol"], n_init=p["n_init"], solver=p["solver"],
                 random_state=p["random_state"], lyapunov=p["lyapunov"], warp=p["warp"],
                 attractor=goal)
@@ -57,13 +58,15 @@ def orientation_params(pose_params, max_iter):
     """The orientation system's :class:`~lpv_estimators.StableLPVRegressor` parameters.
 
     From a pose estimator's own (``get_params()``: ``n_components``, ``eps``,
-    ``tol``, ``n_init``, ``solver``, ``random_state``, ``orientation_lyapunov``,
-    ``scheduling``) and the orientation fit's ``max_iter``; the attractor is
-    the chart's origin ``u = 0`` and there is no warp. Fitting and loading a
-    pose policy build the orientation estimator from the same dictionary.
+    ``dynamics_prior``, ``tol``, ``n_init``, ``solver``, ``random_state``,
+    ``orientation_lyapunov``, ``scheduling``) and the orientation fit's
+    ``max_iter``; the attractor is the chart's origin ``u = 0`` and there is no
+    warp. Fitting and loading a pose policy build the orientation estimator
+    from the same dictionary.
     """
     p = pose_params
-    return dict(n_components=p["n_components"], eps=p["eps"], max_iter=max_iter, tol=p["tol"],
+    return dict(n_components=p["n_components"], eps=p["eps"],
+                dynamics_prior=p.get("dynamics_prior", 0.0), max_iter=max_iter, tol=p["tol"],
                 n_init=p["n_init"], solver=p["solver"], random_state=p["random_state"],
                 lyapunov=p["orientation_lyapunov"],
                 scheduling="auto" if p["scheduling"] == "position" else "all",
