@@ -18,7 +18,11 @@ same seed, same data; every fit's certificate is checked:
 * **pose** (``--kinesthetic FILE``: se3_lpvds's ``dataset/demo/all.mat``, one
   demonstration): ``PoseLPVRegressor`` as ``pose_tasks.py`` measures it
   (position DTW, orientation error, arrival from the demo's start and from 5
-  random starts 150 mm and 170 degrees away).
+  random starts 150 mm and 170 degrees away);
+* **LASA 2-D** (``--lasa-2d LAMBDA ...``): the 26 shapes at every 2nd sample, with the
+  default warp and ``warp=None``, ``dynamics_prior`` 0 and each ``LAMBDA`` given (``"auto"``
+  is none in 2-D): ``dtw`` (mean over the demos' rollouts) fitted on all seven, and
+  ``heldout_dtw`` fitted on demos 1-4, measured on 5-7 (about 30 min per value).
 
 Writes ``dynamics_prior.csv`` and ``dynamics_prior.md`` to ``--out``.
 
@@ -26,7 +30,7 @@ Usage::
 
     python benchmarks/dynamics_prior.py                              # plane, ~2 min
     python benchmarks/dynamics_prior.py --kuka /work/peers/ds-opt-py/datasets \\
-        --kinesthetic SE3/dataset/demo/all.mat --out docs/results/dynamics_prior  # ~8 min
+        --kinesthetic SE3/dataset/demo/all.mat --out docs/results/dynamics_prior  # ~14 min
 """
 
 import os
@@ -43,11 +47,11 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 
 from common.checks import add_shapes_option, certified, timed_fit  # noqa: E402
 from common.dsopt_data import kuka_tasks  # noqa: E402
-from common.lasa_rollouts import stack_demos  # noqa: E402
+from common.lasa_rollouts import demo_arrays, mean_dtw, stack_demos  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
-from lpv_estimators.datasets import load_lasa  # noqa: E402
+from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
 
 DEFAULT = StableLPVRegressor().get_params()["dynamics_prior"]
 PRIORS = (0.0, DEFAULT)  # every data set here is 3-D: "auto" is DYNAMICS_PRIOR
@@ -102,6 +106,27 @@ def kuka_rows(folder):
     return rows
 
 
+def lasa_2d_rows(priors, shapes=None):
+    """2-D LASA with the prior forced on (measured, not kept: ``"auto"`` is none in 2-D)."""
+    rows = []
+    for name in shapes or lasa_shape_names():
+        lasa = load_lasa(name, subsample=2)
+        ids = np.unique(lasa.sequence_ids)
+        for warp in ("auto", None):
+            for prior in (0.0, *priors):
+                row = dict(data="LASA 2-D", task=name, warp=str(warp), prior=prior)
+                for key, train, test in (("", ids, ids), ("heldout_", ids[:4], ids[4:])):
+                    X, y, s = stack_demos(demo_arrays(lasa, train))
+                    model, fit_s = timed_fit(StableLPVRegressor(
+                        warp=warp, dynamics_prior=prior, random_state=0), X, y, s)
+                    row[key + "dtw"] = mean_dtw(model, demo_arrays(lasa, test))[0]
+                    row[key + "fit_s"] = fit_s
+                    row["certified"] = row.get("certified", True) and certified(model)
+                rows.append(row)
+                print(_line(rows[-1]), flush=True)
+    return rows
+
+
 def pose_rows(path):
     from pose_tasks import kinesthetic_task, run_ours
 
@@ -119,7 +144,7 @@ def pose_rows(path):
 
 
 COLUMNS = ("data", "task", "warp", "prior", "fit_s", "r2", "home", "n_home", "dtw", "angle_deg",
-           "worst_mm", "certified")
+           "worst_mm", "heldout_dtw", "heldout_fit_s", "certified")
 
 
 def _fmt(v):
@@ -133,18 +158,21 @@ def _line(row):
 
 
 def summary(rows):
-    """Per data set and warp, prior 0 against the default: homes, medians, fits."""
+    """Per data set and warp, each prior weight: homes, medians, fits."""
     lines = []
     groups = sorted({(r["data"], r["warp"]) for r in rows})
     for data, warp in groups:
-        pick = {p: [r for r in rows if (r["data"], r["warp"], r["prior"]) == (data, warp, p)]
-                for p in PRIORS}
+        group = [r for r in rows if (r["data"], r["warp"]) == (data, warp)]
+        priors = list(dict.fromkeys(r["prior"] for r in group))
         parts = []
-        for p, rs in pick.items():
-            home = sum(int(str(r["home"]).split("/")[0]) for r in rs)
-            n = sum(int(r.get("n_home", str(r["home"]).split("/")[-1])) for r in rs)
-            text = f"prior {p}: home {home}/{n}"
-            for key in ("r2", "dtw", "angle_deg", "fit_s"):
+        for p in priors:
+            rs = [r for r in group if r["prior"] == p]
+            text = f"prior {p}"
+            if all("home" in r for r in rs):
+                home = sum(int(str(r["home"]).split("/")[0]) for r in rs)
+                n = sum(int(r.get("n_home", str(r["home"]).split("/")[-1])) for r in rs)
+                text += f": home {home}/{n}"
+            for key in ("r2", "dtw", "heldout_dtw", "angle_deg", "fit_s"):
                 if all(key in r for r in rs):
                     text += f", {key} median {_fmt(float(np.median([r[key] for r in rs])))}"
             text += f", certified {sum(bool(r['certified']) for r in rs)}/{len(rs)}"
@@ -169,6 +197,8 @@ def build_parser():
     add_shapes_option(parser)
     parser.add_argument("--kuka", type=Path, help="ds-opt's datasets folder (3D_*.mat)")
     parser.add_argument("--kinesthetic", type=Path, help="se3_lpvds's dataset/demo/all.mat")
+    parser.add_argument("--lasa-2d", type=float, nargs="+", metavar="LAMBDA",
+                        help="also 2-D LASA with these prior weights forced on (slow)")
     parser.add_argument("--out", type=Path, default=Path("dynamics_prior_results"),
                         help="folder for dynamics_prior.csv and .md")
     return parser
@@ -181,6 +211,8 @@ def main(argv=None):
         rows += kuka_rows(args.kuka)
     if args.kinesthetic:
         rows += pose_rows(args.kinesthetic)
+    if args.lasa_2d:
+        rows += lasa_2d_rows(args.lasa_2d)
     write(rows, args.out)
     print("\n".join(summary(rows)))
     print(f"wrote {args.out}/dynamics_prior.csv and .md")

@@ -2,10 +2,12 @@
 what it mends (motion off the demonstrations' span decaying at the bare margin)."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from sklearn.exceptions import ConvergenceWarning
 
 from lpv_estimators import PoseLPVRegressor, StableLPVRegressor, pose_velocities
 from lpv_estimators.datasets import load_lasa
@@ -27,12 +29,16 @@ def test_the_prior_alone_is_a_decay_at_the_data_pace():
     rng = np.random.default_rng(0)
     counts = np.array([3.0, 40.0])
     zero = np.zeros((2, 3, 3))
-    sdd, svd = prior_moments(zero, zero, counts, 0.01)
+    sdd, svd, svv = prior_moments(zero, zero, zero, counts, 0.01)
     np.testing.assert_allclose(free_systems(sdd, svd), np.broadcast_to(np.eye(3), (2, 3, 3)))
     np.testing.assert_allclose(sdd[1], 0.4 * np.eye(3))           # strength x count samples
+    # the pseudo-samples' own residuals under the prior's centre vanish: v = -d exactly
+    A = free_systems(sdd, svd)
+    np.testing.assert_allclose(svv + svd @ np.swapaxes(A, 1, 2) + A @ np.swapaxes(svd, 1, 2)
+                               + A @ sdd @ np.swapaxes(A, 1, 2), 0.0, atol=1e-12)
     data = rng.normal(size=(2, 3, 3))
-    same = prior_moments(data, data, counts, 0.0)
-    assert same[0] is data and same[1] is data                    # strength 0: the paper's
+    same = prior_moments(data, data, data, counts, 0.0)
+    assert all(m is data for m in same)                           # strength 0: the paper's
 
 
 def test_auto_is_the_prior_from_3d_on_and_none_in_2d():
@@ -98,6 +104,33 @@ def test_starts_off_the_plane_of_the_demonstrations_come_home(tilted_angle, one_
             r2_without = model.score(X[rows], y[rows])
     assert worst[0.0] > 5.0            # 50 mm off the plane, 3 durations: still far away
     assert worst["auto"] < 1.0         # at the data's pace: home
+
+
+def test_a_fit_with_the_prior_does_not_warn_of_a_falling_bound():
+    """The MAP step's pseudo-samples follow the responsibilities: it is not a step on the
+    likelihood, whose bound may fall across it (LASA GShape, one demonstration, on the
+    tilted plane: by 0.0027 > tol). No ConvergenceWarning, and the fall is recorded."""
+    lasa = load_lasa("GShape", subsample=4)
+    rows = lasa.sequence_ids == lasa.sequence_ids[0]
+    X = np.c_[lasa.data, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    y = np.c_[lasa.target, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        model = StableLPVRegressor(warp=None, random_state=0).fit(X, y)
+    assert _certified(model) and model.converged_
+
+
+def test_a_hinge_slack_that_rounds_to_zero_ends_the_p_step_cleanly():
+    """LASA JShape, one demonstration, on the tilted plane: the descent P-step's interior
+    point meets a slack that rounds to 0 (RuntimeWarnings are errors in this suite)."""
+    lasa = load_lasa("JShape", subsample=4)
+    rows = lasa.sequence_ids == lasa.sequence_ids[0]
+    X = np.c_[lasa.data, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    y = np.c_[lasa.target, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)       # a pause is left out
+        model = StableLPVRegressor(warp=None, random_state=0).fit(X, y)
+    assert _certified(model)
 
 
 def test_the_pose_policy_hands_its_prior_to_both_parts():

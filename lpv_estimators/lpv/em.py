@@ -156,10 +156,12 @@ class LPVRun(EMRun):
         return self.memory.diagnostics
 
     def climbs(self):
-        """Whether the last M-step kept the attractor: the inverse problem that moves it
-        (eq. 12, and with ``lyapunov="learned"`` the descent ``P`` at it) is not a step on
-        the likelihood, so the bound may fall across it without a solver at fault."""
-        return not self.memory.attractor_moved
+        """Whether the last M-step is a step on the likelihood: it kept the attractor (the
+        inverse problem that moves it, eq. 12, and with ``lyapunov="learned"`` the descent
+        ``P`` at it, are not) and fitted the systems without a prior (a MAP step, whose
+        pseudo-samples follow the responsibilities, is not either). Across other steps the
+        bound may fall without a solver at fault."""
+        return not self.memory.attractor_moved and self.settings.dynamics_prior == 0
 
 
 def fit_lpv_em(alpha, state, velocity, resp, settings, max_iter, tol):

@@ -157,6 +157,10 @@ def hinge_lmi(S, lam, P0=None, *, linear=None, gap_tol=1e-8, max_newton=80):
         if gap <= gap_tol * max(1.0, value) and np.linalg.norm(r_p) <= _DUAL_TOL * scale:
             converged = True
             break
+        if np.any(x == 0.0):
+            # u = t - s recomputed exactly can round to 0 at a hinge: the Newton system
+            # divides by it, and its step would not be finite (stop as for that step)
+            break
         try:
             dp, dx, dw, dZ, a = _newton_step(A, E, H, X, Z, x, w, r_p, 1.0 - w.sum(axis=0),
                                              gap / order)

@@ -222,9 +222,10 @@ def _forward_step(step, attractor, noise_prec, lyapunov_matrix, constraint):
     svd = centred_moments(M, v, x, np.zeros_like(attractor), attractor)
     # the systems' MAP estimate: the data's moments with the prior's pseudo-samples;
     # the noise below is the residuals' of the data alone
-    sdd_map, svd_map = prior_moments(sdd, svd, M[:, 0, 0], settings.dynamics_prior)
+    sdd_map, svd_map, svv_map = prior_moments(sdd, svd, M[:, v, v], M[:, 0, 0],
+                                              settings.dynamics_prior)
     if settings.lyapunov == "likelihood" and _lyapunov_search_open(settings, memory):
-        refinement = _LyapunovRefinement((sdd_map, svd_map, M[:, v, v]), M, v, noise_prec,
+        refinement = _LyapunovRefinement((sdd_map, svd_map, svv_map), M, v, noise_prec,
                                          step.params, settings, memory)
         lyapunov_matrix, (A, memory.forward_cuts) = refinement.refine(lyapunov_matrix)
     else:

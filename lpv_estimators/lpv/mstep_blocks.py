@@ -196,15 +196,15 @@ def centred_moments(M, cols_a, cols_b, shift_a, shift_b):
     return S + M[:, 0, 0, None, None] * np.outer(shift_a, shift_b)
 
 
-def prior_moments(sdd, svd, counts, strength):
-    """The forward moments ``(S_dd, S_vd)`` with the pseudo-samples of the systems' prior.
+def prior_moments(sdd, svd, svv, counts, strength):
+    """The forward moments ``(S_dd, S_vd, S_vv)`` with the pseudo-samples of the systems' prior.
 
     The prior of every ``A_c`` is centred on the identity: ``xi_dot = -(xi - xi*)``,
     a decay at the data's own time scale (the units are the standardized ones,
     :class:`~lpv_estimators._core.units.Standardizer`). It is worth ``strength``
     times the component's count ``counts[c]`` of samples, one at unit distance
-    along every axis (``S_dd += k I``, ``S_vd -= k I``, ``k = strength counts[c]``),
-    weighed by the component's noise like the data. Where the samples determine a
+    along every axis (``S_dd += k I``, ``S_vd -= k I``, ``S_vv += k I``, ``k = strength
+    counts[c]``), weighed by the component's noise like the data. Where the samples determine a
     direction, it hardly moves the fit; where they leave one undetermined (a single
     demonstration: nothing says how the motion turns back to the path), the least
     squares nearest the origin would decay there at the bare margin ``eps``, and
@@ -213,9 +213,9 @@ def prior_moments(sdd, svd, counts, strength):
     M-step).
     """
     if strength == 0:
-        return sdd, svd
+        return sdd, svd, svv
     k = (strength * np.asarray(counts, dtype=float))[:, None, None] * np.eye(sdd.shape[1])
-    return sdd + k, svd - k
+    return sdd + k, svd - k, svv + k
 
 
 def dynamics_prior_for(dynamics_prior, n_state):
