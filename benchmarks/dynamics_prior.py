@@ -128,7 +128,7 @@ def lasa_2d_rows(priors, shapes=None):
 
 
 def pose_rows(path):
-    from pose_tasks import kinesthetic_task, run_ours
+    from pose_tasks import N_RANDOM, kinesthetic_task, run_ours
 
     rows = []
     for name, demos, times, mm_per_unit in kinesthetic_task(path):
@@ -137,7 +137,8 @@ def pose_rows(path):
                                  dict(dynamics_prior=prior))
             rows.append(dict(data="pose", task=name, warp="None", prior=prior,
                              fit_s=row["fit_s"], dtw=row["dtw_mm"], angle_deg=row["angle_deg"],
-                             home=row["home_random"], worst_mm=row["worst_mm"],
+                             home=int(row["home_random"].split("/")[0]), n_home=N_RANDOM,
+                             worst_mm=row["worst_mm"],
                              certified=row["certified"]))
             print(_line(rows[-1]), flush=True)
     return rows
@@ -169,9 +170,7 @@ def summary(rows):
             rs = [r for r in group if r["prior"] == p]
             text = f"prior {p}"
             if all("home" in r for r in rs):
-                home = sum(int(str(r["home"]).split("/")[0]) for r in rs)
-                n = sum(int(r.get("n_home", str(r["home"]).split("/")[-1])) for r in rs)
-                text += f": home {home}/{n}"
+                text += f": home {sum(r['home'] for r in rs)}/{sum(r['n_home'] for r in rs)}"
             for key in ("r2", "dtw", "heldout_dtw", "angle_deg", "fit_s"):
                 if all(key in r for r in rs):
                     text += f", {key} median {_fmt(float(np.median([r[key] for r in rs])))}"

@@ -15,14 +15,20 @@ from lpv_estimators.export import from_dict, to_dict
 from lpv_estimators.lpv.mstep_blocks import (
     DYNAMICS_PRIOR, dynamics_prior_for, free_systems, prior_moments,
 )
-from lpv_estimators.policy.lyapunov import LyapunovConstraint
+
+from .test_lpv import assert_certified
 
 PLANE = Rotation.from_rotvec([0.4, -0.3, 0.2]).as_matrix()
 
 
-def _certified(model):
-    margins = LyapunovConstraint(model.lyapunov_matrix_).margin(model.A_ * model.time_scale_)
-    return bool(np.all(margins >= model.eps))
+def _on_the_plane(name, one_demo=False):
+    """LASA shape ``name`` (every 4th sample) on a tilted plane in 3-D: ``(X, y, ids, lasa)``,
+    the first demonstration only with ``one_demo``. Nothing says how motion off it decays."""
+    lasa = load_lasa(name, subsample=4)
+    rows = lasa.sequence_ids == lasa.sequence_ids[0] if one_demo else slice(None)
+    X = np.c_[lasa.data, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    y = np.c_[lasa.target, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    return X, y, lasa.sequence_ids[rows], lasa
 
 
 def test_the_prior_alone_is_a_decay_at_the_data_pace():
@@ -72,19 +78,17 @@ def test_the_prior_hardly_moves_a_system_the_data_determine():
     for model, atol in zip(fits, (0.005, 0.05)):
         np.testing.assert_allclose(model.A_[0], A, atol=atol)
         assert np.linalg.norm(model.attractor_ - goal) < 0.02
-        assert _certified(model)
+        assert_certified(model)
     assert abs(fits[1].score(X, y) - fits[0].score(X, y)) < 1e-3
 
 
 @pytest.fixture(scope="module")
 def tilted_angle():
-    """LASA's Angle on a tilted plane in 3-D: nothing says how motion off it decays."""
-    lasa = load_lasa("Angle", subsample=4)
-    X = np.c_[lasa.data, np.zeros(len(lasa.data))] @ PLANE.T
-    y = np.c_[lasa.target, np.zeros(len(lasa.data))] @ PLANE.T
-    first = lasa.sequence_ids == lasa.sequence_ids[0]
+    """LASA's Angle on the plane, and 8 starts 50 mm off it along the first demonstration."""
+    X, y, ids, lasa = _on_the_plane("Angle")
+    first = ids == ids[0]
     starts = X[first][::25][:8] + 50.0 * np.resize([1.0, -1.0], 8)[:, None] * PLANE[:, 2]
-    return X, y, lasa.sequence_ids, starts, lasa.time[first][-1]
+    return X, y, ids, starts, lasa.time[first][-1]
 
 
 @pytest.mark.parametrize("one_demo", [True, False])
@@ -95,7 +99,7 @@ def test_starts_off_the_plane_of_the_demonstrations_come_home(tilted_angle, one_
     for prior in (0.0, "auto"):
         model = StableLPVRegressor(warp=None, dynamics_prior=prior, random_state=0)
         model.fit(X[rows], y[rows], sequence_ids=ids[rows])
-        assert _certified(model)
+        assert_certified(model)
         paths = model.simulate(starts, dt=duration / 250, n_steps=750, method="rk4")
         worst[prior] = np.linalg.norm(paths[:, -1] - model.attractor_, axis=1).max()
         if prior:
@@ -110,27 +114,22 @@ def test_a_fit_with_the_prior_does_not_warn_of_a_falling_bound():
     """The MAP step's pseudo-samples follow the responsibilities: it is not a step on the
     likelihood, whose bound may fall across it (LASA GShape, one demonstration, on the
     tilted plane: by 0.0027 > tol). No ConvergenceWarning, and the fall is recorded."""
-    lasa = load_lasa("GShape", subsample=4)
-    rows = lasa.sequence_ids == lasa.sequence_ids[0]
-    X = np.c_[lasa.data, np.zeros(len(lasa.data))][rows] @ PLANE.T
-    y = np.c_[lasa.target, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    X, y, _, _ = _on_the_plane("GShape", one_demo=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConvergenceWarning)
         model = StableLPVRegressor(warp=None, random_state=0).fit(X, y)
-    assert _certified(model) and model.converged_
+    assert_certified(model)
+    assert model.converged_
 
 
 def test_a_hinge_slack_that_rounds_to_zero_ends_the_p_step_cleanly():
     """LASA JShape, one demonstration, on the tilted plane: the descent P-step's interior
     point meets a slack that rounds to 0 (RuntimeWarnings are errors in this suite)."""
-    lasa = load_lasa("JShape", subsample=4)
-    rows = lasa.sequence_ids == lasa.sequence_ids[0]
-    X = np.c_[lasa.data, np.zeros(len(lasa.data))][rows] @ PLANE.T
-    y = np.c_[lasa.target, np.zeros(len(lasa.data))][rows] @ PLANE.T
+    X, y, _, _ = _on_the_plane("JShape", one_demo=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)       # a pause is left out
         model = StableLPVRegressor(warp=None, random_state=0).fit(X, y)
-    assert _certified(model)
+    assert_certified(model)
 
 
 def test_the_pose_policy_hands_its_prior_to_both_parts():

@@ -48,7 +48,7 @@ def position_params(pose_params):
     p = pose_params
     goal = None if p["attractor"] is None else check_goal_pose(p["attractor"])[0]
     return dict(n_components=p["n_components"], eps=p["eps"],
-                dynamics_prior=p.get("dynamics_prior", 0.0), max_iter=p["max_iter"],
+                dynamics_prior=p["dynamics_prior"], max_iter=p["max_iter"],
                 tol=p["tol"], n_init=p["n_init"], solver=p["solver"],
                 random_state=p["random_state"], lyapunov=p["lyapunov"], warp=p["warp"],
                 attractor=goal)
@@ -59,10 +59,11 @@ def orientation_params(pose_params, max_iter):
 
     From a pose estimator's own (``get_params()``: ``n_components``, ``eps``,
     ``dynamics_prior``, ``tol``, ``n_init``, ``solver``, ``random_state``,
-    ``orientation_lyapunov``, ``scheduling``) and the orientation fit's
-    ``max_iter``; the attractor is the chart's origin ``u = 0`` and there is no
-    warp. Fitting and loading a pose policy build the orientation estimator
-    from the same dictionary.
+    ``orientation_lyapunov``, ``scheduling``; a pose sequencer has no
+    ``dynamics_prior``: its subtasks keep the paper's step, 0) and the
+    orientation fit's ``max_iter``; the attractor is the chart's origin ``u = 0``
+    and there is no warp. Fitting and loading a pose policy build the orientation
+    estimator from the same dictionary.
     """
     p = pose_params
     return dict(n_components=p["n_components"], eps=p["eps"],
