@@ -18,7 +18,10 @@ data in the same run:
   ``fit_s``; ``split``: fit on the even demos, measured on the odd ones.
 
 Every fit's certificate is checked. Writes ``warp_default.csv`` and
-``warp_default.md`` to ``--out``.
+``warp_default.md`` to ``--out``. ``--peers DIR`` adds SunannnSun/dsopt's
+KUKA rows of the same protocol (``peers/dsopt_kuka.py``'s ``dsopt_kuka*.csv``
+in ``DIR``, one per cvxpy solver, run beside this script) to the table: their
+home, DTW and certificate, and our DTW over theirs per task.
 
 Usage::
 
@@ -26,6 +29,7 @@ Usage::
     python benchmarks/warp_default.py --kuka /work/peers/ds-opt-py/datasets \\
         --out docs/results/warp_default                     # + KUKA, ~5 min
     python benchmarks/warp_default.py --kuka DIR --skip-synthetic --seed 1 --out OUT
+    python benchmarks/warp_default.py --kuka DIR --skip-synthetic --peers OUT --out OUT
 """
 
 import os
@@ -142,6 +146,45 @@ def summary(rows, seed=0):
     return "\n".join(lines) + "\n"
 
 
+def read_peers(folder):
+    """``{solver: {(task, protocol): row}}`` of the ``dsopt_kuka*.csv`` files in ``folder``."""
+    peers = {}
+    for path in sorted(Path(folder).glob("dsopt_kuka*.csv")):
+        solver = path.stem[len("dsopt_kuka_"):] or "default"
+        with open(path, newline="") as f:
+            peers[solver] = {(r["task"], r["protocol"]): r for r in csv.DictReader(f)}
+    return peers
+
+
+def peer_summary(rows, peers):
+    """Markdown: our KUKA rows (the default, ``warp="auto"``) next to dsopt's, per solver."""
+    lines = ["## Next to SunannnSun/dsopt (given the attractor; K = 7)", ""]
+    for solver, peer in peers.items():
+        lines += [f"dsopt, cvxpy solver: {solver}.", "",
+                  "| protocol | task | home (ours / dsopt) | DTW mm (ours / dsopt) | ratio | "
+                  "dsopt fit s | dsopt LMI max eig |", "|---|---|---|---|---|---|---|"]
+        for protocol in ("full", "split"):
+            ours = [r for r in rows if r["data"] == f"KUKA {protocol}" and r["warp"] == "auto"]
+            pairs = [(r, peer[(r["task"], protocol)]) for r in ours
+                     if peer.get((r["task"], protocol), {}).get("dtw")]
+            for r, p in pairs:
+                lines.append(f"| {protocol} | {r['task']} | {r['home']}/{r['n_demos']} / "
+                             f"{p['home']}/{p['n_demos']} | {r['dtw']:.0f} / "
+                             f"{float(p['dtw']):.0f} | {r['dtw'] / float(p['dtw']):.2f} | "
+                             f"{float(p['fit_s']):.1f} | {float(p['max_lmi_eig']):+.1e} |")
+            if pairs:
+                ratios = [r["dtw"] / float(p["dtw"]) for r, p in pairs]
+                ours_med = statistics.median(r["dtw"] for r, _ in pairs)
+                peer_med = statistics.median(float(p["dtw"]) for _, p in pairs)
+                lines.append(f"| {protocol} | **median** | {sum(r['home'] for r, _ in pairs)} / "
+                             f"{sum(int(p['home']) for _, p in pairs)} | {ours_med:.0f} / "
+                             f"{peer_med:.0f} ({ours_med / peer_med:.2f}x) | "
+                             f"{statistics.median(ratios):.2f} | | |")
+        certified = sum(p.get("certified") == "True" for p in peer.values())
+        lines += ["", f"- dsopt ({solver}) certified: {certified}/{len(peer)} fits.", ""]
+    return "\n".join(lines) + "\n"
+
+
 def build_parser():
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
@@ -158,6 +201,8 @@ def build_parser():
                         help="only the KUKA demonstrations")
     add_auto_steps_option(parser)
     parser.add_argument("--seed", type=int, default=0, help="the fits' random_state")
+    parser.add_argument("--peers", metavar="DIR",
+                        help="folder of peers/dsopt_kuka.py's CSV files, tabled next to ours")
     parser.add_argument("--out", default="warp_default_results",
                         help="output folder (default: warp_default_results/)")
     return parser
@@ -178,6 +223,8 @@ def main(argv=None):
         writer.writeheader()
         writer.writerows(rows)
     text = summary(rows, args.seed)
+    if args.peers and args.kuka:
+        text += "\n" + peer_summary(rows, read_peers(args.peers))
     (out / "warp_default.md").write_text(text)
     print(text)
     print(f"wrote {out}")

@@ -189,8 +189,14 @@ def _dsopt_sink_folder(tmp_path):
 
 def test_warp_default_on_a_family_and_a_kuka_file(tmp_path, capsys):
     module = load_benchmark("warp_default.py")
+    peers = tmp_path / "peers"
+    peers.mkdir()
+    (peers / "dsopt_kuka_clarabel.csv").write_text(
+        "task,protocol,fit_s,home,n_demos,dtw,max_lmi_eig,certified\n"
+        "3D_sink,full,1.5,2,3,4000.0,-0.001,True\n3D_sink,split,0.5,1,1,,,False\n")
     rows = module.main(["--systems", "skew", "--dims", "2", "--noise", "0",
-                        "--kuka", str(_dsopt_sink_folder(tmp_path)), "--out", str(tmp_path)])
+                        "--kuka", str(_dsopt_sink_folder(tmp_path)), "--out", str(tmp_path),
+                        "--peers", str(peers)])
     assert [(r["data"], r["warp"]) for r in rows] == [
         (data, warp) for data in ("synthetic", "KUKA full", "KUKA split")
         for warp in ("auto", "None")]
@@ -200,6 +206,11 @@ def test_warp_default_on_a_family_and_a_kuka_file(tmp_path, capsys):
     assert all(r["home"] == r["n_demos"] for r in rows if "home" in r)  # a plain sink
     text = (tmp_path / "warp_default.md").read_text()
     assert "| skew 2-D | 0.00 |" in text and "KUKA, split:" in text
+    # dsopt's rows beside ours: our default's DTW over theirs; a failed peer fit is left out
+    ours = next(r for r in rows if r["data"] == "KUKA full" and r["warp"] == "auto")
+    assert (f"| full | 3D_sink | 3/3 / 2/3 | {ours['dtw']:.0f} / 4000 | "
+            f"{ours['dtw'] / 4000:.2f} | 1.5 | -1.0e-03 |") in text
+    assert "| split | 3D_sink |" not in text and "certified: 1/2 fits" in text
 
 
 def test_dynamics_prior_one_shape(tmp_path, capsys):

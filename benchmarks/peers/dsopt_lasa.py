@@ -81,6 +81,19 @@ def fit_dsopt(dsopt_class, X, y, x_att):
     return velocity, A, opt.P, fit_s
 
 
+def import_dsopt(parser, args):
+    """dsopt's ``dsopt_class`` from ``args.dsopt_path``, its solves by ``args.solver`` if given."""
+    if not args.dsopt_path:
+        parser.error("give --dsopt-path or set DSOPT_PATH")
+    sys.path.insert(0, str(Path(args.dsopt_path).resolve()))
+    from dsopt_class import cp, dsopt_class
+
+    if args.solver:  # dsopt calls prob.solve() with no arguments
+        solve = cp.Problem.solve
+        cp.Problem.solve = lambda self, *a, **kw: solve(self, *a, **{**kw, "solver": args.solver})
+    return dsopt_class
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dsopt-path", default=os.environ.get("DSOPT_PATH"),
@@ -90,15 +103,7 @@ def main(argv=None):
     ap.add_argument("--shapes", nargs="*", help="default: the 26 single-pattern shapes")
     ap.add_argument("--protocols", nargs="*", default=list(PROTOCOLS), choices=list(PROTOCOLS))
     args = ap.parse_args(argv)
-    if not args.dsopt_path:
-        ap.error("give --dsopt-path or set DSOPT_PATH")
-    sys.path.insert(0, str(Path(args.dsopt_path).resolve()))
-    from dsopt_class import cp, dsopt_class
-
-    if args.solver:  # dsopt calls prob.solve() with no arguments
-        solve = cp.Problem.solve
-        cp.Problem.solve = lambda self, *a, **kw: solve(self, *a, **{**kw, "solver": args.solver})
-
+    dsopt_class = import_dsopt(ap, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     suffix = f"_{args.solver.lower()}" if args.solver else ""
