@@ -147,20 +147,33 @@ def summary(rows, seed=0):
 
 
 def read_peers(folder):
-    """``{solver: {(task, protocol): row}}`` of the ``dsopt_kuka*.csv`` files in ``folder``."""
+    """``{label: {(task, protocol): row}}`` of ``peers/dsopt_kuka.py``'s files in ``folder``.
+
+    ``dsopt_kuka[_<solver>][_raw].csv``; the label names the cvxpy solver (``default``:
+    cvxpy's own choice) and, with ``_raw``, the demos fitted as recorded.
+    """
     peers = {}
-    for path in sorted(Path(folder).glob("dsopt_kuka*.csv")):
-        solver = path.stem[len("dsopt_kuka_"):] or "default"
+    folder = Path(folder)
+    for path in sorted([*folder.glob("dsopt_kuka.csv"), *folder.glob("dsopt_kuka_*.csv")]):
+        parts = path.stem.split("_")[2:]
+        raw = parts[-1:] == ["raw"]
+        solver = "_".join(parts[:-1] if raw else parts) or "default"
+        label = f"cvxpy solver {solver}, " + ("demos as recorded (mm)" if raw else
+                                               "demos as its pipeline prepares them")
         with open(path, newline="") as f:
-            peers[solver] = {(r["task"], r["protocol"]): r for r in csv.DictReader(f)}
+            peers[label] = {(r["task"], r["protocol"]): r for r in csv.DictReader(f)}
     return peers
 
 
 def peer_summary(rows, peers):
-    """Markdown: our KUKA rows (the default, ``warp="auto"``) next to dsopt's, per solver."""
+    """Markdown: our KUKA rows (the default, ``warp="auto"``) next to dsopt's, per peer file.
+
+    A peer fit that is not certified is marked ``*``; the medians are over the tasks
+    where both fits exist, and a failed peer fit is named.
+    """
     lines = ["## Next to SunannnSun/dsopt (given the attractor; K = 7)", ""]
-    for solver, peer in peers.items():
-        lines += [f"dsopt, cvxpy solver: {solver}.", "",
+    for label, peer in peers.items():
+        lines += [f"dsopt, {label}.", "",
                   "| protocol | task | home (ours / dsopt) | DTW mm (ours / dsopt) | ratio | "
                   "dsopt fit s | dsopt LMI max eig |", "|---|---|---|---|---|---|---|"]
         for protocol in ("full", "split"):
@@ -168,20 +181,25 @@ def peer_summary(rows, peers):
             pairs = [(r, peer[(r["task"], protocol)]) for r in ours
                      if peer.get((r["task"], protocol), {}).get("dtw")]
             for r, p in pairs:
+                mark = "" if p.get("certified") == "True" else " *"
                 lines.append(f"| {protocol} | {r['task']} | {r['home']}/{r['n_demos']} / "
                              f"{p['home']}/{p['n_demos']} | {r['dtw']:.0f} / "
-                             f"{float(p['dtw']):.0f} | {r['dtw'] / float(p['dtw']):.2f} | "
+                             f"{float(p['dtw']):.0f}{mark} | {r['dtw'] / float(p['dtw']):.2f} | "
                              f"{float(p['fit_s']):.1f} | {float(p['max_lmi_eig']):+.1e} |")
             if pairs:
                 ratios = [r["dtw"] / float(p["dtw"]) for r, p in pairs]
                 ours_med = statistics.median(r["dtw"] for r, _ in pairs)
                 peer_med = statistics.median(float(p["dtw"]) for _, p in pairs)
-                lines.append(f"| {protocol} | **median** | {sum(r['home'] for r, _ in pairs)} / "
-                             f"{sum(int(p['home']) for _, p in pairs)} | {ours_med:.0f} / "
+                n = sum(r["n_demos"] for r, _ in pairs)
+                lines.append(f"| {protocol} | **median ({len(pairs)})** | "
+                             f"{sum(r['home'] for r, _ in pairs)}/{n} / "
+                             f"{sum(int(p['home']) for _, p in pairs)}/{n} | {ours_med:.0f} / "
                              f"{peer_med:.0f} ({ours_med / peer_med:.2f}x) | "
                              f"{statistics.median(ratios):.2f} | | |")
+        failed = [f"{t} {pr}" for (t, pr), p in peer.items() if not p.get("dtw")]
         certified = sum(p.get("certified") == "True" for p in peer.values())
-        lines += ["", f"- dsopt ({solver}) certified: {certified}/{len(peer)} fits.", ""]
+        lines += ["", f"- dsopt ({label}) certified: {certified}/{len(peer)} fits"
+                  + (f"; failed: {', '.join(failed)}." if failed else "."), ""]
     return "\n".join(lines) + "\n"
 
 
@@ -209,7 +227,10 @@ def build_parser():
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.peers and not args.kuka:
+        parser.error("--peers tables dsopt's KUKA rows next to ours: give --kuka too")
     use_auto_steps(args.auto_steps)
     rows = [] if args.skip_synthetic else synthetic_rows(args.systems, args.dims, args.noise,
                                                          args.seed)

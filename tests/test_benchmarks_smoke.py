@@ -5,6 +5,7 @@ import csv
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("matplotlib")
@@ -210,7 +211,46 @@ def test_warp_default_on_a_family_and_a_kuka_file(tmp_path, capsys):
     ours = next(r for r in rows if r["data"] == "KUKA full" and r["warp"] == "auto")
     assert (f"| full | 3D_sink | 3/3 / 2/3 | {ours['dtw']:.0f} / 4000 | "
             f"{ours['dtw'] / 4000:.2f} | 1.5 | -1.0e-03 |") in text
-    assert "| split | 3D_sink |" not in text and "certified: 1/2 fits" in text
+    assert "| split | 3D_sink |" not in text
+    assert "certified: 1/2 fits; failed: 3D_sink split." in text
+
+
+class _FakeDsopt:
+    """dsopt's interface (``dsopt_class(x, x_dot, x_att, gamma, assignment).begin()``), with
+    every local system ``-I`` under ``P = I``: the sink ``x_dot = -(x - x*)``."""
+
+    def __init__(self, x, x_dot, x_att, gamma, assignment):
+        self.K, self.n = gamma.shape[0], x.shape[1]
+        self.P = np.eye(self.n)
+
+    def begin(self):
+        return -np.repeat(np.eye(self.n)[None], self.K, axis=0)
+
+
+class _FailingDsopt(_FakeDsopt):
+    def begin(self):
+        print("the solver failed")
+        raise SystemExit()  # as dsopt's exit()
+
+
+def test_dsopt_kuka_rows_as_warp_default_reads_them(tmp_path):
+    peer = load_benchmark("peers/dsopt_kuka.py")
+    reader = load_benchmark("warp_default.py")
+    demos = peer.kuka_tasks(_dsopt_sink_folder(tmp_path))["3D_sink"]
+    row = peer.kuka_row(_FakeDsopt, "3D_sink", "full", demos, demos)
+    # the plain sink, fitted as dsopt's pipeline prepares it: home, certified (-2 I < 0)
+    assert row["home"] == 3 and row["certified"] and row["max_lmi_eig"] == -2.0
+    assert row["status"] == "ok" and set(row) == set(peer.FIELDS)
+    with pytest.raises(RuntimeError, match="the solver failed"):  # dsopt's exit(), explained
+        peer.kuka_row(_FailingDsopt, "3D_sink", "split", demos[0::2], demos[1::2])
+    path = tmp_path / "dsopt_kuka_clarabel_raw.csv"
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, peer.FIELDS)
+        writer.writeheader()
+        writer.writerow(row)
+    (label, rows), = reader.read_peers(tmp_path).items()
+    assert label == "cvxpy solver clarabel, demos as recorded (mm)"
+    assert rows[("3D_sink", "full")]["certified"] == "True"
 
 
 def test_dynamics_prior_one_shape(tmp_path, capsys):

@@ -70,8 +70,12 @@ def fit_dsopt(dsopt_class, X, y, x_att):
     gmm = GaussianMixture(K, covariance_type="full", random_state=SEED).fit(X)
     gamma = gmm.predict_proba(X).T  # (K, M), as dsopt expects
     opt = dsopt_class(X, y, x_att[None, :], gamma, gamma.argmax(axis=0))
-    with contextlib.redirect_stdout(io.StringIO()):  # dsopt prints timings and norms
-        A = opt.begin()
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(printed):  # dsopt prints timings and norms
+            A = opt.begin()
+    except SystemExit:  # dsopt calls exit() when cvxpy fails: its reason is what it printed
+        raise RuntimeError(printed.getvalue().strip()[-200:] or "dsopt called exit()")
     fit_s = time.perf_counter() - t0
 
     def velocity(x):
