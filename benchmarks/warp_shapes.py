@@ -129,11 +129,13 @@ def evaluation_speed(model, X):
 
 
 def read_peers(path):
-    """``{(shape, protocol): dtw}`` of a peer CSV (columns shape, protocol, dtw)."""
+    """``{(shape, protocol): dtw}`` of a peer CSV (columns shape, protocol, dtw); a failed
+    peer fit (no dtw) is left out."""
     if path is None:
         return {}
     with open(path) as f:
-        return {(r["shape"], r["protocol"]): float(r["dtw"]) for r in csv.DictReader(f)}
+        return {(r["shape"], r["protocol"]): float(r["dtw"]) for r in csv.DictReader(f)
+                if r["dtw"]}
 
 
 def read_uncertified(path):

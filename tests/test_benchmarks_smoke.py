@@ -161,7 +161,7 @@ def test_warp_shapes_names_the_peer_fits_that_are_not_certified(tmp_path):
     module = load_benchmark("warp_shapes.py")
     peers_csv = tmp_path / "peers.csv"
     peers_csv.write_text("shape,protocol,dtw,certified\nA,full,90,False\nB,full,150,True\n"
-                         "C,full,500,True\n")
+                         "C,full,500,True\nC,split,,False\n")  # a failed peer fit: no dtw
     rows = [dict(shape=s, warp=w, dtw=d, heldout_dtw=d, certified=True, far_converged=True,
                  arrival_ratio=1.0) for s, d in (("A", 100), ("B", 200), ("C", 300))
             for w in ("none", "auto")]
@@ -170,6 +170,7 @@ def test_warp_shapes_names_the_peer_fits_that_are_not_certified(tmp_path):
     assert line == ("- worse than dsopt (full protocol) on 2/3 shapes: A, B (dsopt's fit not "
                     "certified, its LMI does not hold: A).")
     assert module.read_uncertified(None) == set()
+    assert ("C", "split") not in module.read_peers(peers_csv)
 
 
 def _dsopt_sink_folder(tmp_path):
