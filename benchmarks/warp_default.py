@@ -20,8 +20,8 @@ data in the same run:
 Every fit's certificate is checked. Writes ``warp_default.csv`` and
 ``warp_default.md`` to ``--out``. ``--peers DIR`` adds SunannnSun/dsopt's
 KUKA rows of the same protocol (``peers/dsopt_kuka.py``'s ``dsopt_kuka*.csv``
-in ``DIR``, one per cvxpy solver, run beside this script) to the table: their
-home, DTW and certificate, and our DTW over theirs per task.
+in ``DIR``, one per cvxpy solver and data preparation, run beside this script)
+to the table: their home, DTW and certificate, and our DTW over theirs per task.
 
 Usage::
 
@@ -244,7 +244,7 @@ def main(argv=None):
         writer.writeheader()
         writer.writerows(rows)
     text = summary(rows, args.seed)
-    if args.peers and args.kuka:
+    if args.peers:
         text += "\n" + peer_summary(rows, read_peers(args.peers))
     (out / "warp_default.md").write_text(text)
     print(text)
