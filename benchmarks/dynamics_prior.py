@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from common.checks import add_shapes_option, certified, timed_fit  # noqa: E402
-from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.dsopt_data import kuka_protocols, kuka_tasks  # noqa: E402
 from common.lasa_rollouts import demo_arrays, mean_dtw, stack_demos  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
 
@@ -91,8 +91,7 @@ def kuka_rows(folder):
     rows = []
     for name, demos in kuka_tasks(folder).items():
         for warp in ("auto", None):
-            for protocol, train, test in (("full", demos, demos),
-                                          ("split", demos[0::2], demos[1::2])):
+            for protocol, train, test in kuka_protocols(demos):
                 X, y, ids = stack_demos(train)
                 for prior in PRIORS:
                     model, fit_s = timed_fit(StableLPVRegressor(

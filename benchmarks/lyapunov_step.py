@@ -44,7 +44,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.dsopt_data import kuka_protocols, kuka_tasks  # noqa: E402
 from common.checks import add_shapes_option, certified, path_dtw, timed_fit  # noqa: E402
 from common.lasa_rollouts import demo_arrays, mean_dtw, rollouts, stack_demos  # noqa: E402
 
@@ -100,8 +100,7 @@ def kuka_rows(folder):
     rows = []
     for name, demos in kuka_tasks(folder).items():
         for form in FORMS:
-            for protocol, train, test in (("full", demos, demos),
-                                          ("split", demos[0::2], demos[1::2])):
+            for protocol, train, test in kuka_protocols(demos):
                 X, y, ids = stack_demos(train)
                 model, fit_s = fit(X, y, form, ids)
                 home, dtw = homecoming(model, test)

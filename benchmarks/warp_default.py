@@ -47,7 +47,7 @@ import numpy as np  # noqa: E402
 from common.checks import (  # noqa: E402
     add_auto_steps_option, certified, timed_fit, use_auto_steps,
 )
-from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.dsopt_data import kuka_protocols, kuka_tasks  # noqa: E402
 from common.lasa_rollouts import stack_demos  # noqa: E402
 from dimension_scaling import make_system  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
@@ -88,8 +88,7 @@ def synthetic_rows(systems, dims, noises, seed=0):
 def kuka_rows(folder, seed=0):
     rows = []
     for name, demos in kuka_tasks(folder).items():
-        for protocol, train, test in (("full", demos, demos),
-                                      ("split", demos[0::2], demos[1::2])):
+        for protocol, train, test in kuka_protocols(demos):
             X, y, ids = stack_demos(train)
             for warp in WARPS:
                 model, fit_s = fit(X, y, warp, ids, seed)

@@ -113,7 +113,7 @@ def test_starts_off_the_plane_of_the_demonstrations_come_home(tilted_angle, one_
 def test_a_fit_with_the_prior_does_not_warn_of_a_falling_bound():
     """The MAP step's pseudo-samples follow the responsibilities: it is not a step on the
     likelihood, whose bound may fall across it (LASA GShape, one demonstration, on the
-    tilted plane: by 0.0027 > tol). No ConvergenceWarning, and the fall is recorded."""
+    tilted plane: by 0.0027 > tol). No ConvergenceWarning, and the fit converges."""
     X, y, _, _ = _on_the_plane("GShape", one_demo=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ConvergenceWarning)

@@ -42,3 +42,9 @@ def kuka_tasks(folder):
     folder = Path(folder)
     return {name: load_dsopt_demos(folder / f"{name}.mat") for name in KUKA_TASKS
             if (folder / f"{name}.mat").exists()}
+
+
+def kuka_protocols(demos):
+    """``(protocol, train, test)`` of the KUKA benchmarks: ``full`` fits and measures every
+    demo; ``split`` fits the even demos and measures the odd ones."""
+    return (("full", demos, demos), ("split", demos[0::2], demos[1::2]))

@@ -31,10 +31,18 @@ def evaluate(fit, lasa, protocol):
     model = SimpleNamespace(policy_=SimpleNamespace(is_quasi_lpv=False), predict=f)
     demos = demo_arrays(lasa, test)
     dtw = np.mean([dtw_distance(d[0], p) for d, p in zip(demos, rollouts(model, demos))])
-    lmi = max(np.linalg.eigvalsh(Ak.T @ P + P @ Ak).max() for Ak in A)
-    p_pd = np.linalg.eigvalsh((P + P.T) / 2).min() > 0
+    lmi, ok = peer_certificate(A, P)
     return dict(fit_s=fit_s, dtw=dtw, velocity_rmse=velocity_rmse(lasa.target[m], f(lasa.data[m])),
-                max_lmi_eig=lmi, certified=bool(lmi < 0 and p_pd), K=len(A))
+                max_lmi_eig=lmi, certified=ok, K=len(A))
+
+
+def peer_certificate(A, P):
+    """``(max_lmi_eig, certified)`` of a peer's fit: the largest eigenvalue of ``A_k^T P +
+    P A_k`` over k (``x_dot = sum_k gamma_k A_k (x - x*)``), and whether it is < 0 with
+    ``P`` positive definite."""
+    lmi = float(max(np.linalg.eigvalsh(Ak.T @ P + P @ Ak).max() for Ak in A))
+    positive = np.linalg.eigvalsh((P + P.T) / 2).min() > 0
+    return lmi, bool(lmi < 0 and positive)
 
 
 def write_results(path, fit, shapes=None, protocols=tuple(PROTOCOLS), failures=(Exception,)):

@@ -47,8 +47,9 @@ from types import SimpleNamespace
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: common
-from common.dsopt_data import kuka_tasks  # noqa: E402
+from common.dsopt_data import kuka_protocols, kuka_tasks  # noqa: E402
 from common.lasa_rollouts import stack_demos  # noqa: E402
+from common.peer_protocol import peer_certificate  # noqa: E402
 from lyapunov_step import homecoming  # noqa: E402
 from peers.dsopt_lasa import fit_dsopt, import_dsopt  # noqa: E402
 
@@ -82,8 +83,7 @@ def kuka_row(dsopt_class, name, protocol, train, test, raw=False):
     X, y, _ = stack_demos(train)
     scale = 1.0 if raw else MM_PER_M
     f, A, P, fit_s = fit_dsopt(dsopt_class, X / scale, y / scale, attractor / scale)
-    lmi = float(max(np.linalg.eigvalsh(Ak.T @ P + P @ Ak).max() for Ak in A))
-    positive = np.linalg.eigvalsh((P + P.T) / 2).min() > 0
+    lmi, certified = peer_certificate(A, P)
 
     def velocity(x):  # mm/s at states in mm; NaN where a rollout has left every finite state
         out = np.full(x.shape, np.nan)
@@ -95,7 +95,7 @@ def kuka_row(dsopt_class, name, protocol, train, test, raw=False):
                             attractor_=attractor)
     home, dtw = homecoming(model, test)
     return dict(task=name, protocol=protocol, fit_s=fit_s, home=home, n_demos=len(test),
-                dtw=dtw, max_lmi_eig=lmi, certified=bool(lmi < 0 and positive), status="ok")
+                dtw=dtw, max_lmi_eig=lmi, certified=certified, status="ok")
 
 
 def main(argv=None):
@@ -120,8 +120,7 @@ def main(argv=None):
         writer = csv.DictWriter(fh, FIELDS)
         writer.writeheader()
         for name, demos in kuka_tasks(args.kuka).items():
-            for protocol, train, test in (("full", demos, demos),
-                                          ("split", demos[0::2], demos[1::2])):
+            for protocol, train, test in kuka_protocols(demos):
                 try:
                     row = kuka_row(dsopt_class, name, protocol, train, test, args.raw)
                 except Exception as e:
