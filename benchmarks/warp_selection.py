@@ -1,8 +1,9 @@
 """How well the training demonstrations and the held-out folds choose a warp recipe, on LASA.
 
 ``warp="auto"`` makes candidate warps by recipes (no warp; the greedy warp
-of a slope of ``AUTO_WARP_SLOPES``, with or without one joint round; of
-``AUTO_WARP_STEPS`` or ``AUTO_FALLBACK_STEPS`` steps) and chooses among them
+of a slope of ``AUTO_WARP_SLOPES`` or of the straightened targets, with or
+without one joint round; of ``AUTO_WARP_STEPS`` steps, and of
+``AUTO_FALLBACK_STEPS`` where that search is on) and chooses among them
 on the training rollouts, with held-out folds of the training
 demonstrations as a veto. This script measures, per LASA shape and recipe,
 in the split protocol (demonstrations 1-4 to fit, 5-7 held out), the three
@@ -15,7 +16,10 @@ recipe made as the held-out check makes it (one start,
 * ``folds``: the ``AUTO_HELDOUT_FOLDS`` folds of demonstrations 1-4 (made on
   the others of the four, rolled out from the fold's), as ``"auto"`` checks;
 * ``heldout``: made on demonstrations 1-4, rolled out from 5-7 (in the
-  units of all 7: the figure a choice is judged by).
+  units of all 7: the figure a choice is judged by);
+* ``perturbed`` (``--perturbed``): made on demonstrations 1-4, rolled out
+  from their starts moved across their paths (:func:`perturbed_starts`),
+  against the same demonstrations: new starts without refits.
 
 Then it scores selection rules on these numbers: how many shapes a rule's
 recipe follows demonstrations 5-7 better than no warp (``wins``), how many
@@ -30,6 +34,7 @@ Writes ``warp_selection.csv`` (one row per shape and recipe) and
 Usage::
 
     python benchmarks/warp_selection.py --out docs/results/warp_selection   # ~10 min
+    python benchmarks/warp_selection.py --perturbed --out DIR              # ~14 min
 """
 
 import os
@@ -59,8 +64,11 @@ TRAIN, HELD_OUT = [0, 1, 2, 3], [4, 5, 6]
 
 
 def recipes():
-    """``(slope, joint rounds)`` of no warp and of every slope, without and with one round."""
-    return [(None, 0)] + [(slope, j) for slope in warp_select.AUTO_WARP_SLOPES for j in (0, 1)]
+    """``(slope, joint rounds)`` of no warp and of every slope and ``"straight"`` (where
+    ``AUTO_STRAIGHTENING``), without and with one round."""
+    targets = warp_select.AUTO_WARP_SLOPES + (
+        ("straight",) if warp_select.AUTO_STRAIGHTENING > 0 else ())
+    return [(None, 0)] + [(slope, j) for slope in targets for j in (0, 1)]
 
 
 def _prepared(X, y, ids):
@@ -83,17 +91,65 @@ def _made_and_rolled_out(prepared, train, test, n_steps):
     return totals / len(test)
 
 
-def shape_rows(name):
+def perturbed_starts(z, u, bounds):
+    """The demonstrations ``bounds``, copied with their first sample moved across the path.
+
+    Each start moves by the median distance from a start to its nearest
+    other start (where other demonstrations of the task begin), both ways
+    along every unit normal to its first velocity: ``2 (n - 1)`` copies per
+    demonstration. Returns ``(z, u, bounds)`` of the copies.
+    """
+    starts = np.array([z[a] for a, _ in bounds])
+    gaps = np.linalg.norm(starts[:, None] - starts[None], axis=2)
+    np.fill_diagonal(gaps, np.inf)
+    radius = float(np.median(gaps.min(axis=1)))
+    pieces, velocities, copies, at = [], [], [], 0
+    for a, b in bounds:
+        normals = np.linalg.svd(u[a][None])[2][1:]  # orthonormal, across u[a]
+        for shift in np.vstack([normals, -normals]):
+            piece = z[a:b].copy()
+            piece[0] += radius * shift
+            pieces.append(piece)
+            velocities.append(u[a:b])
+            copies.append((at, at + b - a))
+            at += b - a
+    return np.vstack(pieces), np.vstack(velocities), copies
+
+
+def _made_and_perturbed(prepared, train, n_steps):
+    """Mean rollout error per recipe made on ``train``, from its starts moved across."""
+    data, runs, goal = prepared
+    z, u, bounds = data.z, data.u, data.bounds
+    z_train, u_train, train_bounds = warp_select._gather(z, u, [bounds[i] for i in train])
+    ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
+    settings = replace(data.settings, demo_ends=ends - 1)
+    copies = perturbed_starts(z_train, u_train, train_bounds)
+    totals, _ = warp_select._fold_errors(recipes(), (z_train, u_train, train_bounds, settings),
+                                         copies, runs.serial(), goal, n_steps, False, None)
+    return totals / len(copies[2])
+
+
+def _sizes():
+    """The greedy warps' sizes ``"auto"`` searches: ``AUTO_WARP_STEPS``, and
+    ``AUTO_FALLBACK_STEPS`` where its smaller warps' search is on."""
+    small = warp_select.AUTO_FALLBACK_STEPS
+    big = warp_select.AUTO_WARP_STEPS
+    return (big, small) if 0 < small < big else (big,)
+
+
+def shape_rows(name, perturbed=False):
     lasa = load_lasa(name, subsample=2)
     first = lasa.sequence_ids < len(TRAIN)
     all_demos = _prepared(lasa.data, lasa.target, lasa.sequence_ids)
     four = _prepared(lasa.data[first], lasa.target[first], lasa.sequence_ids[first])
     rows = []
-    for n_steps in (warp_select.AUTO_WARP_STEPS, warp_select.AUTO_FALLBACK_STEPS):
+    for n_steps in _sizes():
         errors = dict(
             train=_made_and_rolled_out(four, TRAIN, TRAIN, n_steps),
             folds=warp_select.held_out_errors(recipes(), four[0], four[1], four[2], n_steps),
             heldout=_made_and_rolled_out(all_demos, TRAIN, HELD_OUT, n_steps))
+        if perturbed:
+            errors["perturbed"] = _made_and_perturbed(four, TRAIN, n_steps)
         for k, (slope, joint) in enumerate(recipes()):
             if slope is None and rows:
                 continue  # no warp has no size
@@ -107,7 +163,8 @@ def shape_rows(name):
 RULES = [
     ("training rollouts", lambda tr, fo: int(np.argmin(tr))),
     ("training rollouts, folds veto", lambda tr, fo: (
-        lambda k: k if fo[k] < fo[0] else 0)(int(np.argmin(tr)))),
+        lambda k: k if fo[k] < (1 - warp_select.AUTO_HELDOUT_MARGIN) * fo[0] else 0)(
+            int(np.argmin(tr)))),
     ("folds", lambda tr, fo: int(np.argmin(fo))),
     ("folds, 2% below no warp", lambda tr, fo: (
         lambda k: k if fo[k] < 0.98 * fo[0] else 0)(int(np.argmin(fo)))),
@@ -119,20 +176,35 @@ RULES = [
 ]
 
 
+#: rules on the perturbed starts too (``--perturbed``): rule(train, folds, perturbed)
+PERTURBED_RULES = [
+    ("perturbed starts", lambda tr, fo, pe: int(np.argmin(pe))),
+    ("perturbed starts, folds veto", lambda tr, fo, pe: (
+        lambda k: k if fo[k] < fo[0] else 0)(int(np.argmin(pe)))),
+    ("training + perturbed starts", lambda tr, fo, pe: int(np.argmin(tr + pe))),
+    ("folds + perturbed starts", lambda tr, fo, pe: int(np.argmin(fo + pe))),
+]
+
+
 def score_rules(rows):
     """Markdown lines: per rule (and the oracle), wins, losses above 5%, median ratio."""
     by_shape = {}
     for r in rows:
         by_shape.setdefault(r["shape"], []).append(r)
-    table = {s: {k: np.array([r[k] for r in rs]) for k in ("train", "folds", "heldout")}
+    columns = ("train", "folds", "heldout", "perturbed")
+    table = {s: {k: np.array([r[k] for r in rs]) for k in columns if k in rs[0]}
              for s, rs in by_shape.items()}
     lines = ["| rule | held out lower than no warp | more than 5% higher | median ratio "
              "| kept (shape: recipe row, ratio) |", "|---|---|---|---|---|"]
-    rules = RULES + [("oracle (best held out)", None)]
+    rules = [(name, lambda t, rule=rule: rule(t["train"], t["folds"])) for name, rule in RULES]
+    if all("perturbed" in t for t in table.values()):
+        rules += [(name, lambda t, rule=rule: rule(t["train"], t["folds"], t["perturbed"]))
+                  for name, rule in PERTURBED_RULES]
+    rules += [("oracle (best held out)", None)]
     for name, rule in rules:
         ratios, kept = [], []
         for shape, t in table.items():
-            k = int(np.argmin(t["heldout"])) if rule is None else rule(t["train"], t["folds"])
+            k = int(np.argmin(t["heldout"])) if rule is None else rule(t)
             ratios.append(t["heldout"][k] / t["heldout"][0])
             if k:
                 kept.append(f"{shape}: {k}, {ratios[-1]:.2f}")
@@ -148,6 +220,9 @@ def build_parser():
     add_shapes_option(parser)
     parser.add_argument("--out", default="warp_selection_results", metavar="DIR",
                         help="folder for warp_selection.csv and warp_selection.md")
+    parser.add_argument("--perturbed", action="store_true",
+                        help="also roll every recipe out from the training starts moved "
+                             "across the paths, and score the rules that use it")
     return parser
 
 
@@ -158,10 +233,11 @@ def main(argv=None):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the many one-start fits' convergence warnings
         for name in args.shapes:
-            rows += shape_rows(name)
+            rows += shape_rows(name, args.perturbed)
             print(f"{name}: " + ", ".join(
                 f"{r['slope'] or 'none'}/{r['joint_rounds']}/{r['steps']} "
-                f"{r['train']:.2f} {r['folds']:.2f} {r['heldout']:.2f}"
+                + " ".join(f"{r[k]:.2f}" for k in ("train", "folds", "perturbed", "heldout")
+                           if k in r)
                 for r in rows if r["shape"] == name), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -172,8 +248,8 @@ def main(argv=None):
     lines = ["# Choosing a warp recipe: training rollouts, held-out folds, demos 5-7 "
              f"(random_state={SEED}; wall time {time.perf_counter() - t0:.0f} s)", "",
              "Recipe rows per shape: 0 no warp, then (slope, joint rounds) for "
-             f"{warp_select.AUTO_WARP_STEPS} steps, then for "
-             f"{warp_select.AUTO_FALLBACK_STEPS}, in the CSV's order.", ""]
+             + ", then for ".join(str(n) for n in _sizes()) + " steps, in the CSV's order.",
+             ""]
     lines += score_rules(rows)
     (out / "warp_selection.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

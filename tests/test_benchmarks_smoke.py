@@ -384,6 +384,33 @@ def test_warp_selection_scores_rules_against_the_held_out_errors():
     assert "| training rollouts, folds veto | 1 | 0 | 0.750 | A: 1, 0.50 |" in text
     assert "| folds | 2 | 0 | 0.500 | A: 1, 0.50; B: 2, 0.50 |" in text
     assert "| oracle (best held out) | 2 | 0 | 0.500 |" in text
+    assert "perturbed starts" not in text  # only with the column
+    # B's perturbed starts rank like its held-out demonstrations: the rule keeps row 2
+    perturbed = [2, 1, 3, 2, 3, 0.5]
+    text = "\n".join(module.score_rules([dict(r, perturbed=p) for r, p in zip(rows, perturbed)]))
+    assert "| perturbed starts | 2 | 0 | 0.500 | A: 1, 0.50; B: 2, 0.50 |" in text
+    assert "| training + perturbed starts | 2 | 0 | 0.500 |" in text
+
+
+def test_warp_selection_moves_every_start_across_its_path():
+    """2 (n - 1) copies per demonstration, starts moved by the nearest start's distance along
+    the normals of the first velocity; the rest of each path as it was."""
+    module = load_benchmark("warp_selection.py")
+    rng = np.random.default_rng(0)
+    z, u = rng.standard_normal((12, 3)), rng.standard_normal((12, 3))
+    bounds = [(0, 4), (4, 8), (8, 12)]
+    z_new, u_new, copies = module.perturbed_starts(z, u, bounds)
+    assert len(copies) == 3 * 4 and z_new.shape == (48, 3)
+    starts = z[[0, 4, 8]]
+    gaps = np.linalg.norm(starts[:, None] - starts[None], axis=2) + np.diag([np.inf] * 3)
+    radius = np.median(gaps.min(axis=1))
+    for k, (a, b) in enumerate(copies):
+        source = bounds[k // 4][0]
+        shift = z_new[a] - z[source]
+        np.testing.assert_allclose(np.linalg.norm(shift), radius)
+        assert abs(shift @ u[source]) < 1e-12
+        np.testing.assert_array_equal(z_new[a + 1:b], z[source + 1:source + 4])
+        np.testing.assert_array_equal(u_new[a:b], u[source:source + 4])
 
 
 SCRIPTS = ["demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py", "lasa_demo.py",

@@ -15,18 +15,21 @@ from lpv_estimators._core.units import Standardizer
 from lpv_estimators.lpv.em import LPVParams
 from lpv_estimators.lpv import warp_select
 from lpv_estimators.lpv.warp_select import (
-    AUTO_FALLBACK_STEPS, AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS,
+    AUTO_JOINT_ROUNDS, AUTO_MAX_VELOCITY_RATIO, AUTO_REFINE_ROUNDS,
     AUTO_REFINE_STEPS, AUTO_WARP_STEPS,
 )
 from lpv_estimators.lpv.runs import LPVEMRuns
 from lpv_estimators.lpv.warp_fit import (
     _arc_matched, arrival_fractions, monotone_targets, refine_warp, rollout_errors,
-    rollout_velocity, sequence_bounds,
+    rollout_velocity, sequence_bounds, straightened_targets,
 )
 from lpv_estimators.policy.fitted import MixturePolicy
 from lpv_estimators.policy.warp import STEP_BOUND, TranslationWarp
 from lpv_estimators.datasets import load_lasa
 from lpv_estimators.export import from_dict, policy_velocity, to_dict
+
+#: the smaller warps' size the tests of that search measure (``AUTO_FALLBACK_STEPS``)
+SMALLER_STEPS = 12
 
 
 def random_warp(rng, n, n_steps, fraction=0.9):
@@ -143,6 +146,49 @@ def test_monotone_targets_approach_the_goal():
     # rays kept: the direction from the goal does not change
     cos = np.sum((targets - goal) * (out - goal), axis=1)
     assert np.all(cos[:-1] > 0)
+
+
+def test_straightened_targets_move_towards_the_segment_to_the_goal():
+    s = np.linspace(0.0, 1.0, 301)
+    zigzag = np.column_stack([s, 0.3 * np.sin(6 * np.pi * s)])  # ends at the goal (1, 0)
+    goal = zigzag[-1]
+    bounds = [(0, 301)]
+    full = straightened_targets(zigzag, bounds, goal, 1.0)
+    # fraction 1: the segment from the start to the goal, at the arc length's fractions
+    covered = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(zigzag, axis=0), axis=1))]
+    covered /= covered[-1]
+    np.testing.assert_allclose(full, zigzag[0] + covered[:, None] * (goal - zigzag[0]),
+                               atol=1e-12)
+    half = straightened_targets(zigzag, bounds, goal, 0.5)
+    np.testing.assert_allclose(half, 0.5 * (zigzag + full), atol=1e-12)
+    np.testing.assert_allclose(half[[0, -1]], zigzag[[0, -1]], atol=1e-12)  # ends stay
+    assert np.allclose(straightened_targets(zigzag, bounds, goal, 0.0), zigzag)
+    # a demonstration straight at the goal (at any pace) is its own target
+    line = np.column_stack([1 - s ** 2, 2 * (1 - s ** 2)])
+    assert np.allclose(straightened_targets(line, bounds, np.zeros(2), 0.5), line,
+                       atol=1e-12)
+    # equivariant: rotated, scaled and moved data have the rotated, scaled, moved targets
+    rotation = np.array([[0.6, -0.8], [0.8, 0.6]])
+    moved = 3.0 * zigzag @ rotation.T + [5.0, -2.0]
+    np.testing.assert_allclose(
+        straightened_targets(moved, bounds, 3.0 * rotation @ goal + [5.0, -2.0], 0.5),
+        3.0 * half @ rotation.T + [5.0, -2.0], atol=1e-10)
+    # a recording's noise moves the targets by about as much as the noise
+    rng = np.random.default_rng(3)
+    noisy = zigzag + 0.003 * rng.normal(size=zigzag.shape)
+    assert np.abs(straightened_targets(noisy, bounds, goal, 1.0) - full).max() < 0.015
+
+
+def test_auto_tries_the_straightened_warp_only_where_a_monotone_one_moves():
+    from lpv_estimators.lpv.warp_select import _greedy_candidates
+    s = np.linspace(0.0, 1.0, 200)
+    zigzag = np.column_stack([s - 1, 0.3 * np.sin(3 * np.pi * s)])  # strokes away from 0
+    slopes = [slope for slope, _ in _greedy_candidates(zigzag, [(0, 200)], np.zeros(2), 8)]
+    assert slopes[-1] == "straight" and len(slopes) >= 2
+    # a spiral into the goal approaches it all the way: no candidate, straight or not
+    t = np.linspace(0.0, 4 * np.pi, 400)
+    spiral = np.exp(-0.3 * t)[:, None] * np.column_stack([np.cos(t), np.sin(t)])
+    assert _greedy_candidates(spiral, [(0, 400)], np.zeros(2), 8) == []
 
 
 def test_arc_matching_pairs_equal_fractions_of_length():
@@ -397,10 +443,12 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     lasa = load_lasa(shape, subsample=4)
     model = fit_quiet(StableLPVRegressor(n_components=5, warp="auto", random_state=0),
                       lasa.data, lasa.target, sequence_ids=lasa.sequence_ids)
-    # no warp, one warp per target slope, the joint round's two candidates, then two
-    # per refinement round
+    # no warp, one warp per target slope and the straightened one, the joint round's two
+    # candidates, then two per refinement round
     errors = model.warp_rollout_errors_
-    assert errors.shape[0] >= 3 + 2 * AUTO_JOINT_ROUNDS and (errors.shape[0] - 3) % 2 == 0
+    base = 1 + len(warp_select.AUTO_WARP_SLOPES) + 1
+    assert errors.shape[0] >= base + 2 * AUTO_JOINT_ROUNDS
+    assert (errors.shape[0] - base) % 2 == 0
     assert np.all(np.isfinite(errors))
     # the best rollouts among the candidates whose velocities fit
     velocity = model.warp_velocity_errors_
@@ -408,14 +456,15 @@ def test_auto_keeps_the_warp_only_where_rollouts_gain(shape):
     fits = velocity <= AUTO_MAX_VELOCITY_RATIO * velocity[0]
     best = int(np.flatnonzero(fits)[np.argmin(errors[fits])])
     held_out = model.warp_heldout_errors_
-    chosen = best > 0 and (held_out is None or held_out[1:].min() < held_out[0])
+    margin = 1.0 - warp_select.AUTO_HELDOUT_MARGIN
+    chosen = best > 0 and (held_out is None or held_out[1:].min() < margin * held_out[0])
     assert (model.warp_.n_steps > 0) == chosen
     # the step budget: the base warp (the joint round keeps its steps) and the rounds'
-    n_rounds = (errors.shape[0] - 3) // 2 - AUTO_JOINT_ROUNDS
+    n_rounds = (errors.shape[0] - base) // 2 - AUTO_JOINT_ROUNDS
     assert model.warp_.n_steps <= AUTO_WARP_STEPS + n_rounds * AUTO_REFINE_STEPS
     assert n_rounds <= AUTO_REFINE_ROUNDS
     # every refinement round kept lowered the error of the best candidate before it
-    start = 3 + 2 * AUTO_JOINT_ROUNDS
+    start = base + 2 * AUTO_JOINT_ROUNDS
     best_per_round = np.r_[errors[:start].min(), errors[start:].reshape(-1, 2).min(axis=1)]
     assert np.all(np.diff(best_per_round) < 0)
     if shape == "Leaf_1":  # loops away from its goal: only a warp follows it
@@ -440,11 +489,21 @@ def test_auto_keeps_a_warp_only_where_held_out_demonstrations_agree():
     assert model.stability_margin_ >= model.eps
 
 
+def _smaller_warps_search(monkeypatch):
+    """The smaller warps' search (``AUTO_FALLBACK_STEPS``) in the configuration it was built
+    and measured in: no straightened candidate, no held-out margin (with them the shapes
+    below keep a 24-step warp, or none, in the first search)."""
+    monkeypatch.setattr(warp_select, "AUTO_FALLBACK_STEPS", SMALLER_STEPS)
+    monkeypatch.setattr(warp_select, "AUTO_STRAIGHTENING", 0.0)
+    monkeypatch.setattr(warp_select, "AUTO_HELDOUT_MARGIN", 0.0)
+
+
 def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkeypatch):
     """NShape (every 4th sample, C=5): held-out folds refuse the warp its demonstrations
-    chose; the same search then runs with greedy warps of ``AUTO_FALLBACK_STEPS`` steps,
+    chose; the same search then runs with greedy warps of ``SMALLER_STEPS`` steps,
     checked on the same folds with no warp's error reused, and (refused again) the model
     keeps no warp and reports the first check."""
+    _smaller_warps_search(monkeypatch)
     checks, sizes, fitted = [], [], []
     held_out_errors, greedy_warp = warp_select.held_out_errors, warp_select.greedy_warp
     run = LPVEMRuns.run
@@ -472,12 +531,12 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
                       lasa.target, sequence_ids=lasa.sequence_ids)
     (size, known, first, runs), (small_size, small_known, second, small_runs) = checks
     assert size is None and known is None and first[1:].min() >= first[0]  # refused
-    assert small_size == AUTO_FALLBACK_STEPS and small_known == first[0] == second[0]
+    assert small_size == SMALLER_STEPS and small_known == first[0] == second[0]
     # the folds fitted no warp (the identity) the first time only
     assert runs.count(0) == 3 and small_runs and 0 not in small_runs
     assert second[1:].min() >= second[0]  # refused again
-    made = [steps for n_steps, steps in sizes if n_steps == AUTO_FALLBACK_STEPS]
-    assert made and max(made) <= AUTO_FALLBACK_STEPS < AUTO_WARP_STEPS
+    made = [steps for n_steps, steps in sizes if n_steps == SMALLER_STEPS]
+    assert made and max(made) <= SMALLER_STEPS < AUTO_WARP_STEPS
     assert model.warp_.n_steps == 0 and np.array_equal(model.warp_heldout_errors_, first)
     assert model.stability_margin_ >= model.eps
 
@@ -485,6 +544,7 @@ def test_auto_searches_smaller_warps_where_held_out_demonstrations_refuse(monkey
 def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypatch):
     """WShape: the 24-step warp is refused held out; the 12-step search keeps a warp, and
     the model's attributes are that search's (its candidates' errors, a warp of its size)."""
+    _smaller_warps_search(monkeypatch)
     searches = []
     choose_warp = warp_select.choose_warp
 
@@ -499,8 +559,8 @@ def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypat
                       sequence_ids=lasa.sequence_ids)
     (size, choice, info), (small_size, small_choice, small_info) = searches
     assert size is None and choice == 0 and info["warp_heldout_errors"] is not None
-    assert small_size == AUTO_FALLBACK_STEPS and small_choice > 0
-    assert 0 < model.warp_.n_steps <= AUTO_FALLBACK_STEPS + AUTO_REFINE_ROUNDS * \
+    assert small_size == SMALLER_STEPS and small_choice > 0
+    assert 0 < model.warp_.n_steps <= SMALLER_STEPS + AUTO_REFINE_ROUNDS * \
         AUTO_REFINE_STEPS
     assert np.array_equal(model.warp_rollout_errors_, small_info["warp_rollout_errors"])
     held_out = model.warp_heldout_errors_  # None: kept by its training rollouts alone
@@ -514,6 +574,7 @@ def test_zshape_keeps_a_warp_whose_joint_fit_started_from_nothing(monkeypatch):
     warp's system; the folds accept what it makes, and the model keeps it (it kept no warp
     before the blank start). Their blank recipe reuses no warp's fold fits of the first
     check, and errs exactly as it does refitted."""
+    _smaller_warps_search(monkeypatch)
     starts, checks = [], []
     joint_warp, held_out_errors = warp_select.joint_warp, warp_select.held_out_errors
 
@@ -533,9 +594,9 @@ def test_zshape_keeps_a_warp_whose_joint_fit_started_from_nothing(monkeypatch):
     monkeypatch.setattr(warp_select, "held_out_errors", recorded_check)
     lasa = load_lasa("Zshape", subsample=2)
     model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target)
-    assert (AUTO_FALLBACK_STEPS, True) in starts  # the blank start, in the smaller search
+    assert (SMALLER_STEPS, True) in starts  # the blank start, in the smaller search
     assert (AUTO_WARP_STEPS, True) not in starts  # not in the first
-    assert 0 < model.warp_.n_steps <= AUTO_FALLBACK_STEPS + AUTO_REFINE_ROUNDS * \
+    assert 0 < model.warp_.n_steps <= SMALLER_STEPS + AUTO_REFINE_ROUNDS * \
         AUTO_REFINE_STEPS
     errors, held_out = model.warp_rollout_errors_, model.warp_heldout_errors_
     assert errors.min() < errors[0] and held_out[1:].min() < held_out[0]
@@ -568,6 +629,7 @@ def test_a_smaller_warp_whose_rollouts_fall_behind_is_refused(monkeypatch):
     """WShape keeps a 12-step warp where held out refuses the 24-step one; if its rollouts
     were not home after AUTO_ARRIVAL_DURATIONS durations where no warp's are, no warp would
     be kept."""
+    _smaller_warps_search(monkeypatch)
     def behind(params, warp, *args):
         return np.full(len(args[2]), 0.5 if warp.n_steps else 0.0)
 

@@ -111,13 +111,15 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         ``x_dot = J_Phi(x)^{-1} f(Phi(x))`` and it is certified by
         ``V(x) = (Phi(x) - z*)^T P (Phi(x) - z*)``. None: no warp, the
         paper's model. ``"auto"``: no warp and greedy warps of at most
-        ``AUTO_WARP_STEPS = 24`` steps towards two target slopes, the better
-        one refitted jointly and refined in rounds; the candidate whose
+        ``AUTO_WARP_STEPS = 24`` steps towards two target slopes and towards
+        the demonstrations half straightened (for zig-zags), the best one
+        refitted jointly and refined in rounds; the candidate whose
         rollouts from the demonstrations' starts follow them best is kept
         (among those whose velocities fit nearly as well as no warp's), and a
         warp only if the way it was made also follows held-out demonstrations
-        better than no warp; where they refuse it, the same search runs with
-        greedy warps of ``AUTO_FALLBACK_STEPS = 12`` steps, kept by the same
+        better than no warp (by more than ``AUTO_HELDOUT_MARGIN``); where they
+        refuse it, the same search runs with greedy warps of
+        ``AUTO_FALLBACK_STEPS = 12`` steps, kept by the same
         rules if its rollouts also get home (within 1% of their start's
         distance to the attractor after two demonstration durations) from as
         many starts as no warp's.

@@ -10,8 +10,14 @@ must have for the path to approach the goal all the way,
 
 the smallest non-increasing profile above the demonstration's own distance
 ``r_i = |x_i - x*|`` that still falls by ``slope`` per unit of path length:
-where a demonstration already approaches, nothing moves. The warp is then
-fitted greedily to these targets (:func:`fit_translation_warp`), one bump per
+where a demonstration already approaches, nothing moves. A zig-zag asks these
+targets for more than bounded bumps can give (each stroke that turns away
+from the goal is pushed out along its rays); there the other targets,
+:func:`straightened_targets`, serve instead: every sample moved part of the way
+to the straight segment from its demonstration's start to the goal, at its
+fraction of the demonstration's arc length (the latent paths of
+Euclideanizing Flows, Rana et al. 2020, are such segments). The warp is then
+fitted greedily to either targets (:func:`fit_translation_warp`), one bump per
 step, each step the best one found and kept inside its invertibility bound.
 
 All in the estimators' dimensionless units (one scale for the state), so the
@@ -30,7 +36,7 @@ from ..metrics import dtw_distance
 
 __all__ = ["arrival_fractions", "fit_translation_warp", "latent_rollouts", "monotone_targets",
            "path_agreement", "refine_warp", "rollout_errors", "rollout_velocity",
-           "sequence_bounds"]
+           "sequence_bounds", "straightened_targets"]
 
 #: the fraction of the invertibility bound a fitted step may use (its slack: 10%)
 STEP_FRACTION = 0.9
@@ -116,6 +122,45 @@ def monotone_targets(state, bounds, goal, slope=SLOPE, n_points=TARGET_POINTS):
             scale = np.interp(np.arange(len(x)), centres, scale, right=1.0)
         targets[start:stop] = goal + (x - goal) * scale[:, None]
     return targets
+
+
+def straightened_targets(state, bounds, goal, fraction):
+    """Every sample moved ``fraction`` of the way to its demonstration's straight path.
+
+    The straight path of a demonstration is the segment from its first
+    sample to ``goal``; sample ``i`` is paired with the segment's point at
+    the fraction ``s_i`` of the demonstration's arc length it has covered,
+    and its target is ``x_i + fraction (x_0 + s_i (goal - x_0) - x_i)``. So
+    the start stays, a demonstration straight at the goal stays, and with
+    ``fraction=1`` every demonstration becomes its segment, covered at its
+    own pace. A recording's noise lengthens its path about evenly, so the
+    fractions, and the targets, move by about as much as the noise.
+
+    Parameters
+    ----------
+    state : ndarray of shape (n_samples, n)
+    bounds : list of (start, stop)
+        The demonstrations (:func:`sequence_bounds`).
+    goal : ndarray of shape (n,)
+    fraction : float
+        In ``[0, 1]``: how far each sample moves towards its straight path.
+
+    Returns
+    -------
+    ndarray of shape (n_samples, n)
+    """
+    targets = state.copy()
+    for start, stop in bounds:
+        x = state[start:stop]
+        straight = x[0] + _arc_fractions(x)[:, None] * (goal - x[0])
+        targets[start:stop] = x + fraction * (straight - x)
+    return targets
+
+
+def _arc_fractions(path):
+    """The fraction of ``path``'s length covered at each of its points (0 if it has none)."""
+    covered = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    return covered / covered[-1] if covered[-1] > 0 else np.zeros_like(covered)
 
 
 def path_agreement(state, velocity, bounds, n_points=TARGET_POINTS):

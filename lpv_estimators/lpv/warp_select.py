@@ -1,15 +1,16 @@
 """``warp="auto"``: which warp a StableLPVRegressor keeps.
 
-The candidates (no warp, and greedy warps towards monotone targets) are each
-fitted by LPV-EM; of those whose velocities fit the samples nearly as well
-as no warp's, the one whose rollouts from the demonstrations' starts follow
-them best is kept and refined in rounds (:func:`choose_warp`); a warp so
-chosen is kept only if it also follows held-out demonstrations better than
-no warp (:func:`held_out_errors`); where they refuse it, the same search with
-smaller greedy warps follows (``AUTO_FALLBACK_STEPS``; where none of those
-helps, its joint fit also starts from a warp that moves nothing,
-:func:`~.warp_joint.blank_warp`), whose warp must also
-get its rollouts home as often as no warp (``AUTO_ARRIVAL_FRACTION``). Where there is
+The candidates (no warp, greedy warps towards monotone targets and one
+towards straightened targets) are each fitted by LPV-EM; of those whose
+velocities fit the samples nearly as well as no warp's, the one whose rollouts
+from the demonstrations' starts follow them best is kept and refined in rounds
+(:func:`choose_warp`); a warp so chosen is kept only if it also follows
+held-out demonstrations better than no warp (:func:`held_out_errors`, by
+``AUTO_HELDOUT_MARGIN``); where they refuse it, the same search with smaller
+greedy warps follows (``AUTO_FALLBACK_STEPS``; where none of those helps, its
+joint fit also starts from a warp that moves nothing,
+:func:`~.warp_joint.blank_warp`), whose warp must also get its rollouts home as
+often as no warp (``AUTO_ARRIVAL_FRACTION``). Where there is
 nothing to choose by or to warp, nothing is searched (:func:`search_skipped`).
 The estimator calls :func:`search_warps` once; every LPV-EM run of the search
 goes through the estimator's :class:`~lpv_estimators.lpv.runs.LPVEMRuns`.
@@ -27,16 +28,16 @@ from ..policy.warp import TranslationWarp
 from .runs import FromParams
 from .warp_fit import (
     arrival_fractions, fit_translation_warp, monotone_targets, path_agreement, refine_warp,
-    rollout_errors,
+    rollout_errors, straightened_targets,
 )
 from .warp_joint import blank_warp, optimize_warp
 
 __all__ = [
     "AUTO_ARRIVAL_DURATIONS", "AUTO_ARRIVAL_FRACTION", "AUTO_FALLBACK_STEPS",
-    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS",
+    "AUTO_HELDOUT_FOLDS", "AUTO_HELDOUT_MARGIN", "AUTO_HELDOUT_RATIO", "AUTO_JOINT_ROUNDS",
     "AUTO_MAX_STATE_DIM", "AUTO_MAX_VELOCITY_RATIO", "AUTO_MIN_DEMO_SAMPLES",
-    "AUTO_MIN_PATH_AGREEMENT", "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS", "AUTO_WARP_SLOPES",
-    "AUTO_WARP_STEPS",
+    "AUTO_MIN_PATH_AGREEMENT", "AUTO_REFINE_ROUNDS", "AUTO_REFINE_STEPS",
+    "AUTO_STRAIGHTENING", "AUTO_WARP_SLOPES", "AUTO_WARP_STEPS",
     "choose_warp", "greedy_warp", "held_out_errors", "joint_warp", "search_skipped",
     "search_warps", "velocity_error",
 ]
@@ -55,6 +56,10 @@ AUTO_ARRIVAL_DURATIONS = 2
 #: decrease of the warp's target distance to the goal per unit path length; "auto" tries
 #: each (and no warp), an int the first
 AUTO_WARP_SLOPES = (0.05, 0.2)
+#: how far "auto"'s third greedy warp moves each sample towards its demonstration's
+#: straight path to the goal (:func:`~.warp_fit.straightened_targets`; recipe
+#: ``"straight"``); 0: no such candidate
+AUTO_STRAIGHTENING = 0.5
 #: rounds of "auto"'s refinement (steps that bring the demonstrations onto the kept
 #: model's own rollouts) and the steps each may add
 AUTO_REFINE_ROUNDS = 3
@@ -70,6 +75,9 @@ AUTO_HELDOUT_FOLDS = 3
 #: a warp whose training rollouts err less than this fraction of no warp's is kept
 #: without the held-out check
 AUTO_HELDOUT_RATIO = 0.5
+#: the held-out check keeps a warp only where its folds' error is below no warp's by more
+#: than this fraction of it (differences within it are the folds' noise)
+AUTO_HELDOUT_MARGIN = 0.02
 #: a candidate whose velocities on the training samples err (RMS) by more than this
 #: factor of no warp's is not kept, however its rollouts follow (a warp fitted to noise)
 AUTO_MAX_VELOCITY_RATIO = 1.25
@@ -168,10 +176,16 @@ def _arrives(fits, choice, data):
 
 def _greedy_candidates(state, bounds, goal, n_steps):
     """``(slope, greedy warp)`` of every ``AUTO_WARP_SLOPES`` whose warp moves a sample (one
-    that moves none is the identity, fitted already)."""
+    that moves none is the identity, fitted already), then of ``"straight"``
+    (``AUTO_STRAIGHTENING > 0``) where one of those does: demonstrations that approach
+    the goal all the way need no warp for ``V`` to fall along them, straight or not."""
     greedy = [(slope, greedy_warp(state, bounds, goal, slope, n_steps))
               for slope in AUTO_WARP_SLOPES]
-    return [(slope, w) for slope, w in greedy if w.n_steps]
+    greedy = [(slope, w) for slope, w in greedy if w.n_steps]
+    if greedy and AUTO_STRAIGHTENING > 0:
+        straight = greedy_warp(state, bounds, goal, "straight", n_steps)
+        greedy += [("straight", straight)] if straight.n_steps else []
+    return greedy
 
 
 def start_warp(state, bounds, goal, slope, n_steps=None):
@@ -185,8 +199,12 @@ def start_warp(state, bounds, goal, slope, n_steps=None):
 
 def greedy_warp(state, bounds, goal, slope, n_steps=None):
     """``Phi`` (dimensionless) of at most ``n_steps`` steps (None: ``AUTO_WARP_STEPS``,
-    read at every call) towards the monotone targets of ``slope`` around ``goal``."""
-    targets = monotone_targets(state, bounds, goal, slope)
+    read at every call) towards the monotone targets of ``slope`` around ``goal``, or
+    for ``slope="straight"`` the straightened targets of ``AUTO_STRAIGHTENING``."""
+    if slope == "straight":
+        targets = straightened_targets(state, bounds, goal, AUTO_STRAIGHTENING)
+    else:
+        targets = monotone_targets(state, bounds, goal, slope)
     return fit_translation_warp(state, targets, AUTO_WARP_STEPS if n_steps is None else n_steps)
 
 
@@ -195,7 +213,8 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold
 
     ``fits`` are ``(best, warp)`` of the candidates: the identity warp, then
     the greedy warps ``greedy_warp(state, bounds, goal, slope, n_steps)`` of
-    ``slopes`` (those of ``AUTO_WARP_SLOPES`` whose warp moves some sample),
+    ``slopes`` (those of ``AUTO_WARP_SLOPES`` and ``"straight"`` whose warp moves
+    some sample),
     each fitted by ``runs.run`` on ``data``; ``no_warp``: no warp's held-out
     error where an earlier check measured it, ``fold_fits`` its fits on the folds
     (:func:`held_out_errors`). Returns
@@ -253,7 +272,7 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold
             best = int(np.argmin(held_out))
             # the greedy warp the recipe started from (a blank start is no warp's fit)
             greedy = None if slope == "blank" else recipes.index((slope, 0))
-            if best == 0 or not held_out[best] < held_out[0]:
+            if best == 0 or not held_out[best] < (1.0 - AUTO_HELDOUT_MARGIN) * held_out[0]:
                 choice = 0
             elif best == 1 and joint_rounds and greedy is not None and (
                     velocity[greedy] <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
@@ -343,7 +362,7 @@ def held_out_errors(recipes, data, runs, goal, n_steps=None, no_warp=None, fold_
     The demonstrations are dealt round-robin to ``AUTO_HELDOUT_FOLDS``
     folds. For every fold and recipe ``(slope, joint_rounds)`` the warp is
     made again from the other folds alone: none (slope None), or the
-    greedy warp of that slope around ``goal`` or the blank warp
+    greedy warp of that slope (or ``"straight"``) around ``goal`` or the blank warp
     (:func:`start_warp`), and LPV-EM is fitted under it (one start,
     :meth:`~.runs.LPVEMRuns.one_start`); where the recipe had joint rounds,
     one joint round follows (the warp refitted under that system, then LPV-EM under
