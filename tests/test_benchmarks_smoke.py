@@ -413,12 +413,33 @@ def test_warp_selection_moves_every_start_across_its_path():
         np.testing.assert_array_equal(u_new[a:b], u[source:source + 4])
 
 
+def test_warp_resampled_takes_every_kth_sample_from_its_phase_and_summarizes():
+    from lpv_estimators.datasets import load_lasa
+    module = load_benchmark("warp_resampled.py")
+    lasa = load_lasa("Line", subsample=1)
+    demos = module.resampled("Line", 3, 1, 0.0, np.random.default_rng(0))
+    first = np.flatnonzero(lasa.sequence_ids == 0)
+    np.testing.assert_array_equal(demos[0][0], lasa.data[first[1::3]])
+    np.testing.assert_array_equal(demos[0][2], lasa.time[first[1::3]])
+    assert len(demos) == len(np.unique(lasa.sequence_ids))
+    noisy = module.resampled("Line", 3, 1, 1.0, np.random.default_rng(0))
+    assert 0.5 < np.std(noisy[0][0] - demos[0][0]) < 1.5  # 1 mm noise
+    rows = [dict(shape=s, search=k, dtw=d, warp_steps=0, fit_s=1.0)
+            for s, (p, n) in {"A": (100.0, 50.0), "B": (100.0, 101.0)}.items()
+            for k, d in (("previous", p), ("default", n))]
+    text = "\n".join(module.summary(rows))
+    assert "| A | 100 / 50 |" in text
+    assert "DTW median 100 -> 76 mm; more than 2% lower on 1, higher on 0 of 2." in text
+    with pytest.raises(SystemExit):
+        module.main(["--every", "2", "--phase", "2"])
+
+
 SCRIPTS = ["demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py", "lasa_demo.py",
            "lasa_products.py",
            "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
            "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
-           "warp_default.py", "warp_selection.py", "warp_shapes.py"]
+           "warp_default.py", "warp_resampled.py", "warp_selection.py", "warp_shapes.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
