@@ -191,6 +191,34 @@ def test_auto_tries_the_straightened_warp_only_where_a_monotone_one_moves():
     assert _greedy_candidates(spiral, [(0, 400)], np.zeros(2), 8) == []
 
 
+def test_the_folds_greedy_warp_is_kept_only_if_it_follows_better_than_no_warp(monkeypatch):
+    """Sshape, every 3rd sample from the second, 0.3 mm noise: the joint refit of the
+    straightened warp follows the training demonstrations best, the folds prefer its greedy
+    start, whose own rollouts err more than no warp's: no warp is kept."""
+    searches = []
+    choose_warp = warp_select.choose_warp
+
+    def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
+        out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp, fold_fits)
+        searches.append((n_steps, out[1], out[2]))
+        return out
+
+    monkeypatch.setattr(warp_select, "choose_warp", recorded)
+    lasa = load_lasa("Sshape", subsample=1)
+    rng = np.random.default_rng(0)
+    rows = [np.flatnonzero(lasa.sequence_ids == k)[1::3] for k in np.unique(lasa.sequence_ids)]
+    X = np.vstack([lasa.data[r] + 0.3 * rng.standard_normal((len(r), 2)) for r in rows])
+    rows = np.concatenate(rows)
+    model = fit_quiet(StableLPVRegressor(random_state=0), X, lasa.target[rows],
+                      sequence_ids=lasa.sequence_ids[rows])
+    _, choice, info = searches[0]
+    errors, held_out = info["warp_rollout_errors"], info["warp_heldout_errors"]
+    straight = 1 + len(warp_select.AUTO_WARP_SLOPES)  # the greedy straightened candidate
+    assert held_out[1] < (1 - warp_select.AUTO_HELDOUT_MARGIN) * min(held_out[0], held_out[2])
+    assert errors[straight] > errors[0] and errors.argmin() > straight and choice == 0
+    assert model.warp_.n_steps == 0 and model.stability_margin_ >= model.eps
+
+
 def test_arc_matching_pairs_equal_fractions_of_length():
     # a demonstration with uneven steps along a line, a path twice as long, evenly sampled
     demo = np.column_stack([[0.0, 0.1, 0.5, 1.0], np.zeros(4)])

@@ -276,7 +276,9 @@ def choose_warp(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold
                 choice = 0
             elif best == 1 and joint_rounds and greedy is not None and (
                     velocity[greedy] <= AUTO_MAX_VELOCITY_RATIO * velocity[0]):
-                choice = greedy  # the greedy warp, without the joint fit
+                # the greedy warp, without the joint fit; no warp where its own rollouts
+                # follow the training demonstrations no better than no warp's
+                choice = greedy if mean[greedy] < mean[0] else 0
     return fits, choice, info
 
 
