@@ -191,12 +191,9 @@ def test_auto_tries_the_straightened_warp_only_where_a_monotone_one_moves():
     assert _greedy_candidates(spiral, [(0, 400)], np.zeros(2), 8) == []
 
 
-def test_the_folds_greedy_warp_is_kept_only_if_it_follows_better_than_no_warp(monkeypatch):
-    """Sshape, every 3rd sample from the second, 0.3 mm noise: the joint refit of the
-    straightened warp follows the training demonstrations best, the folds prefer its greedy
-    start, whose own rollouts err more than no warp's: no warp is kept."""
-    searches = []
-    choose_warp = warp_select.choose_warp
+def _recorded_searches(monkeypatch):
+    """A list every ``choose_warp`` of the next fits appends ``(n_steps, choice, info)`` to."""
+    searches, choose_warp = [], warp_select.choose_warp
 
     def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
         out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp, fold_fits)
@@ -204,6 +201,14 @@ def test_the_folds_greedy_warp_is_kept_only_if_it_follows_better_than_no_warp(mo
         return out
 
     monkeypatch.setattr(warp_select, "choose_warp", recorded)
+    return searches
+
+
+def test_the_folds_greedy_warp_is_kept_only_if_it_follows_better_than_no_warp(monkeypatch):
+    """Sshape, every 3rd sample from the second, 0.3 mm noise: the joint refit of the
+    straightened warp follows the training demonstrations best, the folds prefer its greedy
+    start, whose own rollouts err more than no warp's: no warp is kept."""
+    searches = _recorded_searches(monkeypatch)
     lasa = load_lasa("Sshape", subsample=1)
     rng = np.random.default_rng(0)
     rows = [np.flatnonzero(lasa.sequence_ids == k)[1::3] for k in np.unique(lasa.sequence_ids)]
@@ -573,15 +578,7 @@ def test_wshape_keeps_a_smaller_warp_where_held_out_refuses_the_larger(monkeypat
     """WShape: the 24-step warp is refused held out; the 12-step search keeps a warp, and
     the model's attributes are that search's (its candidates' errors, a warp of its size)."""
     _smaller_warps_search(monkeypatch)
-    searches = []
-    choose_warp = warp_select.choose_warp
-
-    def recorded(fits, slopes, data, runs, goal, n_steps=None, no_warp=None, fold_fits=None):
-        out = choose_warp(fits, slopes, data, runs, goal, n_steps, no_warp, fold_fits)
-        searches.append((n_steps, out[1], out[2]))
-        return out
-
-    monkeypatch.setattr(warp_select, "choose_warp", recorded)
+    searches = _recorded_searches(monkeypatch)
     lasa = load_lasa("WShape", subsample=2)
     model = fit_quiet(StableLPVRegressor(random_state=0), lasa.data, lasa.target,
                       sequence_ids=lasa.sequence_ids)
