@@ -31,7 +31,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from common.checks import timed_fit  # noqa: E402
-from common.lasa_rollouts import mean_dtw  # noqa: E402
+from common.lasa_rollouts import mean_dtw, stack_demos  # noqa: E402
 
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import lasa_shape_names, load_lasa  # noqa: E402
@@ -57,9 +57,7 @@ def resampled(name, every, phase, noise, rng):
 
 def fit_row(name, demos, search):
     """One fit with the search ``"default"`` or ``"previous"``: its CSV row."""
-    X = np.vstack([d[0] for d in demos])
-    y = np.vstack([d[1] for d in demos])
-    ids = np.concatenate([np.full(len(d[0]), k) for k, d in enumerate(demos)])
+    X, y, ids = stack_demos(demos)
     saved = {key: getattr(warp_select, key) for key in PREVIOUS}
     try:
         if search == "previous":

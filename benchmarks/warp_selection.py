@@ -79,16 +79,18 @@ def _prepared(X, y, ids):
 
 
 def _made_and_rolled_out(prepared, train, test, n_steps):
-    """Mean rollout error per recipe: made on demonstrations ``train``, from ``test``'s starts."""
+    """Mean rollout error per recipe: made on demonstrations ``train``, from ``test``'s starts
+    (``test="perturbed"``: from ``train``'s starts moved across, :func:`perturbed_starts`)."""
     data, runs, goal = prepared
     z, u, bounds = data.z, data.u, data.bounds
     z_train, u_train, train_bounds = warp_select._gather(z, u, [bounds[i] for i in train])
     ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
     settings = replace(data.settings, demo_ends=ends - 1)
-    test_rows = warp_select._gather(z, u, [bounds[i] for i in test])
+    test_rows = (perturbed_starts(z_train, u_train, train_bounds) if test == "perturbed"
+                 else warp_select._gather(z, u, [bounds[i] for i in test]))
     totals, _ = warp_select._fold_errors(recipes(), (z_train, u_train, train_bounds, settings),
                                          test_rows, runs.serial(), goal, n_steps, False, None)
-    return totals / len(test)
+    return totals / len(test_rows[2])
 
 
 def perturbed_starts(z, u, bounds):
@@ -116,19 +118,6 @@ def perturbed_starts(z, u, bounds):
     return np.vstack(pieces), np.vstack(velocities), copies
 
 
-def _made_and_perturbed(prepared, train, n_steps):
-    """Mean rollout error per recipe made on ``train``, from its starts moved across."""
-    data, runs, goal = prepared
-    z, u, bounds = data.z, data.u, data.bounds
-    z_train, u_train, train_bounds = warp_select._gather(z, u, [bounds[i] for i in train])
-    ends = np.array([b for _, b in train_bounds[:-1]], dtype=int)
-    settings = replace(data.settings, demo_ends=ends - 1)
-    copies = perturbed_starts(z_train, u_train, train_bounds)
-    totals, _ = warp_select._fold_errors(recipes(), (z_train, u_train, train_bounds, settings),
-                                         copies, runs.serial(), goal, n_steps, False, None)
-    return totals / len(copies[2])
-
-
 def _sizes():
     """The greedy warps' sizes ``"auto"`` searches: ``AUTO_WARP_STEPS``, and
     ``AUTO_FALLBACK_STEPS`` where its smaller warps' search is on."""
@@ -149,7 +138,7 @@ def shape_rows(name, perturbed=False):
             folds=warp_select.held_out_errors(recipes(), four[0], four[1], four[2], n_steps),
             heldout=_made_and_rolled_out(all_demos, TRAIN, HELD_OUT, n_steps))
         if perturbed:
-            errors["perturbed"] = _made_and_perturbed(four, TRAIN, n_steps)
+            errors["perturbed"] = _made_and_rolled_out(four, TRAIN, "perturbed", n_steps)
         for k, (slope, joint) in enumerate(recipes()):
             if slope is None and rows:
                 continue  # no warp has no size

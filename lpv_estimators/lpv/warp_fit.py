@@ -157,9 +157,14 @@ def straightened_targets(state, bounds, goal, fraction):
     return targets
 
 
+def _arc_lengths(path):
+    """The length of ``path`` covered at each of its points (0 at the first)."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+
+
 def _arc_fractions(path):
     """The fraction of ``path``'s length covered at each of its points (0 if it has none)."""
-    covered = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    covered = _arc_lengths(path)
     return covered / covered[-1] if covered[-1] > 0 else np.zeros_like(covered)
 
 
@@ -463,8 +468,7 @@ def _correction(params, warp, state, velocity, bounds, n_steps):
 
 def _arc_matched(demo, path):
     """The points of ``path`` at ``demo``'s fractions of its arc length (linear)."""
-    s_demo = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(demo, axis=0), axis=1))])
-    s_path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    s_demo, s_path = _arc_lengths(demo), _arc_lengths(path)
     if s_demo[-1] <= 0 or s_path[-1] <= 0:
         return path
     where = s_demo / s_demo[-1] * s_path[-1]
