@@ -434,12 +434,31 @@ def test_warp_resampled_takes_every_kth_sample_from_its_phase_and_summarizes():
         module.main(["--every", "2", "--phase", "2"])
 
 
+def test_warp_speed_times_the_parts_it_names_and_puts_them_back():
+    from lpv_estimators.lpv import warp_select
+    module = load_benchmark("warp_speed.py")
+    original = warp_select.fit_translation_warp
+    x = np.random.default_rng(0).normal(size=(200, 2))
+    with module.part_times() as spent:
+        assert warp_select.fit_translation_warp is not original
+        warp_select.fit_translation_warp(x, x + 0.1, 3)
+    assert warp_select.fit_translation_warp is original
+    assert spent["greedy"] > 0 and set(spent) == {"greedy"}
+    rows = [dict(shape=s, none_s=0.2, auto_s=a, ratio=a / 0.2, em_cpu_s=1.0, joint_cpu_s=j,
+                 greedy_cpu_s=0.1, rollouts_cpu_s=0.1, other_cpu_s=0.1, warp_steps=24)
+            for s, a, j in (("A", 2.0, 0.5), ("B", 4.0, 1.5), ("C", 3.0, 1.0))]
+    text = "\n".join(module.table_lines(rows))
+    assert "| A | 0.20 / 2.00 | 10.0x | 1.00 / 0.50 / 0.10 / 0.10 / 0.10 | 24 |" in text
+    assert "| **median (3)** | 0.20 / 3.00 | 15.0x | 1.00 / 1.00 /" in text
+
+
 SCRIPTS = ["demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py", "lasa_demo.py",
            "lasa_products.py",
            "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
            "sequence_benchmark.py", "speed.py", "seds_speed.py", "sweep_projection.py",
-           "warp_default.py", "warp_resampled.py", "warp_selection.py", "warp_shapes.py"]
+           "warp_default.py", "warp_resampled.py", "warp_selection.py", "warp_shapes.py",
+           "warp_speed.py"]
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

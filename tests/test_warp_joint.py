@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from lpv_estimators.lpv.em import LPVParams
 from lpv_estimators.lpv.warp_joint import (
     JOINT_STEP_FRACTION, blank_warp, optimize_warp, pack, unpack, velocity_residuals,
-    warp_tangents,
+    warp_tangents, warped_policy,
 )
 from lpv_estimators.policy.gaussian import cholesky_precisions
 from lpv_estimators.policy.mixture import velocity, velocity_jacobian
@@ -62,10 +62,11 @@ def test_pack_shortens_a_step_beyond_the_joint_bound():
     assert np.allclose(back.displacements[0, 1], 0.0)
 
 
+@pytest.mark.parametrize("n_steps", [1, 4, 9])
 @pytest.mark.parametrize("n", [1, 2, 3])
-def test_tangents_are_the_warp_and_its_derivatives(n):
-    rng = np.random.default_rng(10 + n)
-    theta = pack(random_warp(rng, n, 4)) + 0.1 * rng.normal(size=4 * (2 * n + 1))
+def test_tangents_are_the_warp_and_its_derivatives(n, n_steps):
+    rng = np.random.default_rng(10 + n + n_steps)
+    theta = pack(random_warp(rng, n, n_steps)) + 0.1 * rng.normal(size=n_steps * (2 * n + 1))
     x, vector = rng.normal(size=(7, n)), rng.normal(size=(7, n))
     z, pushed, dz, dpushed = warp_tangents(theta, x, vector)
     # the values are the warp's own passes (its one home)
@@ -87,6 +88,14 @@ def test_residual_jacobian_is_the_derivative_of_the_residuals(n):
     residuals, jacobian = velocity_residuals(theta, params, x, u, pin, 6.0)
     only = velocity_residuals(theta, params, x, u, pin, 6.0, jacobian=False)
     assert np.array_equal(residuals, only)
+    # the policy at theta handed over (as the joint fit does) changes nothing
+    policy = warped_policy(theta, params, x)
+    given = velocity_residuals(theta, params, x, u, pin, 6.0, policy=policy)
+    assert np.array_equal(given[0], residuals) and np.array_equal(given[1], jacobian)
+    warp = unpack(theta, n)
+    assert np.allclose(policy[3], warp.pull_back(x, lambda z: velocity(
+        z, z, params.attractor, params.A, params.weights, params.means, policy[4]))[1],
+        rtol=1e-10, atol=1e-12)
     numeric = central_differences(
         lambda t: velocity_residuals(t, params, x, u, pin, 6.0, jacobian=False), theta)
     assert np.allclose(jacobian, numeric, rtol=1e-6, atol=1e-7)

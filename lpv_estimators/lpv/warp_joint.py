@@ -38,7 +38,7 @@ from ..policy.mixture import velocity as mixture_velocity, velocity_jacobian
 from ..policy.warp import STEP_BOUND, TranslationWarp
 
 __all__ = ["JOINT_STEP_FRACTION", "blank_warp", "optimize_warp", "pack", "unpack",
-           "velocity_residuals", "warp_tangents"]
+           "velocity_residuals", "warp_tangents", "warped_policy"]
 
 #: the fraction of the invertibility bound a jointly fitted step may approach
 JOINT_STEP_FRACTION = 0.95
@@ -129,49 +129,54 @@ def warp_tangents(theta, x, vector):
     v = (scale * _phi(length))[:, None] * w  # (K, n)
     dv = scale[:, None, None] * (_phi(length)[:, None, None] * np.eye(n)
                                  + _phi_slope(length)[:, None, None] * w[:, :, None] * w[:, None])
-    y, om = np.array(x, dtype=float), np.array(vector, dtype=float)
-    d, inputs = np.empty((K, N, n)), np.empty((K, N, n))
+    # states as columns, (n, N): every operation on contiguous rows of length N
+    y, om = np.array(x, dtype=float).T.copy(), np.array(vector, dtype=float).T.copy()
+    d, inputs = np.empty((K, n, N)), np.empty((K, n, N))
     g, a, sd = np.empty((K, N)), np.empty((K, N)), np.empty((K, N))
     for j in range(K):  # forward: every step's input
-        np.subtract(y, c[j], out=d[j])
+        np.subtract(y, c[j][:, None], out=d[j])
         inputs[j] = om
-        g[j] = np.exp(-r2[j] * np.einsum("ik,ik->i", d[j], d[j]))
-        sd[j] = np.einsum("ik,ik->i", d[j], om)  # d . omega
+        g[j] = np.exp(-r2[j] * np.sum(d[j] * d[j], axis=0))
+        sd[j] = np.sum(d[j] * om, axis=0)  # d . omega
         a[j] = -2.0 * r2[j] * g[j] * sd[j]
-        y += g[j][:, None] * v[j]
-        om += a[j][:, None] * v[j]
-    # every step's own derivative and its input map, all steps at once
+        y += v[j][:, None] * g[j]
+        om += v[j][:, None] * a[j]
     k2 = (2.0 * r2)[:, None]
-    dd = np.einsum("kin,kin->ki", d, d)
-    alpha = (-k2 * g)[..., None] * d  # (K, N, n): the bump's gradient
-    beta = (k2 * k2 * g * sd)[..., None] * d - (k2 * g)[..., None] * inputs
-    # columns (c, s, w): d g and d a in this step's parameters, and d v
-    zeros = np.zeros((K, N, n))
-    dg = np.concatenate([-alpha, (-k2 * g * dd)[..., None], zeros], axis=2)  # (K, N, width)
-    da = np.concatenate([-beta, (-2.0 * k2 * g * sd - k2 * dg[..., n] * sd)[..., None], zeros],
-                        axis=2)
-    dvs = np.concatenate([np.zeros((K, n, n)), -v[:, :, None], dv], axis=2)  # (K, n, width)
-    own = np.empty((K, N, 2 * n, width))
-    own[:, :, :n] = g[..., None, None] * dvs[:, None] + v[:, None, :, None] * dg[:, :, None]
-    own[:, :, n:] = a[..., None, None] * dvs[:, None] + v[:, None, :, None] * da[:, :, None]
-    maps = np.zeros((K, N, 2, n, 2, n))
-    block = np.eye(n) + v[:, None, :, None] * alpha[:, :, None, :]
-    maps[:, :, 0, :, 0], maps[:, :, 1, :, 1] = block, block
-    maps[:, :, 1, :, 0] = v[:, None, :, None] * beta[:, :, None, :]
-    maps = maps.reshape(K, N, 2 * n, 2 * n)
-    out = np.empty((N, 2 * n, K * width))
-    later = np.broadcast_to(np.eye(2 * n), (N, 2 * n, 2 * n))
-    for j in range(K - 1, -1, -1):  # backward: the product of the later steps' maps
-        out[:, :, j * width:(j + 1) * width] = later @ own[j]
-        later = later @ maps[j]
-    return y, om, out[:, :n], out[:, n:]
+    alpha = (-k2 * g)[:, None] * d  # (K, n, N): the bump's gradient
+    beta = (k2 * k2 * g * sd)[:, None] * d - (k2 * g)[:, None] * inputs
+    # d g and d a in the width s (in c they are -alpha and -beta, in w zero)
+    dg_s = -k2 * g * np.sum(d * d, axis=1)
+    da_s = -2.0 * k2 * g * sd - k2 * dg_s * sd
+    # d v in (s, w) (in c zero), one row per parameter
+    dv_sw = np.concatenate([-v[:, None], np.swapaxes(dv, 1, 2)], axis=1)  # (K, n + 1, n)
+    out = np.empty((2 * n, K * width, N))
+    # backward: the product L of the later steps' maps, each I + U W^T with
+    # U = [[v, 0], [0, v]] and W^T = [[alpha^T, 0], [beta^T, alpha^T]] (rank 2)
+    later = np.broadcast_to(np.eye(2 * n)[:, :, None], (2 * n, 2 * n, N)).copy()
+    for j in range(K - 1, -1, -1):
+        lu0, lu1 = np.matmul(v[j], later[:, :n]), np.matmul(v[j], later[:, n:])  # L U
+        cols = out[:, j * width:(j + 1) * width]
+        # L times the step's own derivative [[g dv + v dg^T], [a dv + v da^T]]
+        cols[:, :n] = -(lu0[:, None] * alpha[j] + lu1[:, None] * beta[j])
+        moved = np.matmul(dv_sw[j], later[:, :n] * g[j] + later[:, n:] * a[j])
+        cols[:, n] = lu0 * dg_s[j] + lu1 * da_s[j] + moved[:, 0]
+        cols[:, n + 1:] = moved[:, 1:]
+        later[:, :n] += lu0[:, None] * alpha[j] + lu1[:, None] * beta[j]
+        later[:, n:] += lu1[:, None] * alpha[j]
+    out = np.moveaxis(out, 2, 0)
+    return y.T.copy(), om.T.copy(), out[:, :n], out[:, n:]
 
 
-def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=True):
+def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=True,
+                       policy=None):
     """The residuals of the joint fit and (``jacobian=True``) their Jacobian in ``theta``.
 
     Rows: ``J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i`` (flattened), then
     ``sqrt(weight) (Phi(pin) - z*)``.
+
+    ``policy``: :func:`warped_policy` of the same ``theta``, ``params`` and
+    ``state`` where the caller has it (the residuals at a point, then the
+    Jacobian there); otherwise computed here.
 
     Returns
     -------
@@ -180,19 +185,14 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
         Only with ``jacobian=True``.
     """
     n = state.shape[1]
-    warp = unpack(theta, n)
-    z, J = warp.transform_jacobian(state)
-    chol = cholesky_precisions(params.covariances)
+    warp, z, J, predicted, chol = (warped_policy(theta, params, state) if policy is None
+                                   else policy)
     root = np.sqrt(weight)
     if not jacobian:
-        f = mixture_velocity(z, z, params.attractor, params.A, params.weights, params.means,
-                             chol)
-        predicted = np.linalg.solve(J, f[:, :, None])[:, :, 0]
         return np.concatenate([(predicted - velocity).ravel(),
                                root * (warp.transform(pin[None])[0] - params.attractor)])
-    f, Jf = velocity_jacobian(z, params.attractor, params.A, params.weights, params.means,
+    _, Jf = velocity_jacobian(z, params.attractor, params.A, params.weights, params.means,
                               chol)
-    predicted = np.linalg.solve(J, f[:, :, None])[:, :, 0]
     points = np.vstack([state, pin[None]])
     carried = np.vstack([predicted, np.zeros((1, n))])
     z_all, _, dz, dpush = warp_tangents(theta, points, carried)
@@ -202,6 +202,21 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
                                 root * (z_all[-1] - params.attractor)])
     jacobian = np.vstack([dp.reshape(-1, dp.shape[2]), root * dz[-1]])
     return residuals, jacobian
+
+
+def warped_policy(theta, params, state, chol=None):
+    """``(warp, Phi(x), J_Phi(x), J_Phi(x)^{-1} f(Phi(x)), chol)`` of ``theta`` at rows ``x``.
+
+    ``chol``: the Cholesky factors of the latent components' precisions
+    (:func:`~lpv_estimators.policy.gaussian.cholesky_precisions`), formed
+    here if not given.
+    """
+    warp = unpack(theta, state.shape[1])
+    z, J = warp.transform_jacobian(state)
+    if chol is None:
+        chol = cholesky_precisions(params.covariances)
+    f = mixture_velocity(z, z, params.attractor, params.A, params.weights, params.means, chol)
+    return warp, z, J, np.linalg.solve(J, f[:, :, None])[:, :, 0], chol
 
 
 def blank_warp(state, n_steps):
@@ -267,20 +282,30 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
     n = state.shape[1]
     # the centres held near the start's: a bump the data do not want is shrunk, not
     # moved away from them (where it would bend the flow the data never saw)
-    ridge = np.sqrt(center_ridge * weight) * np.tile(np.r_[np.ones(n), np.zeros(n + 1)],
-                                                           warp.n_steps)
+    # (rows for the centres only: zero rows would only lengthen the solver's factorizations)
+    centre = np.tile(np.r_[np.ones(n, dtype=bool), np.zeros(n + 1, dtype=bool)], warp.n_steps)
+    ridge = np.sqrt(center_ridge * weight)
+
+    chol = cholesky_precisions(params.covariances)
+    last = {}  # the policy at the last point whose residuals were evaluated
 
     def residuals(theta):
         with np.errstate(all="ignore"):  # a trial step far out: rejected as not finite
-            r = velocity_residuals(theta, params, x, u, attractor, weight, jacobian=False)
-        return np.concatenate([r, ridge * (theta - start)])
+            policy = warped_policy(theta, params, x, chol)
+            r = velocity_residuals(theta, params, x, u, attractor, weight, jacobian=False,
+                                   policy=policy)
+        last.clear()
+        last[theta.tobytes()] = policy
+        return np.concatenate([r, ridge * (theta - start)[centre]])
 
     def jacobian(theta):
         with np.errstate(all="ignore"):
-            J = velocity_residuals(theta, params, x, u, attractor, weight)[1]
+            J = velocity_residuals(theta, params, x, u, attractor, weight,
+                                   policy=last.get(theta.tobytes()))[1]
         # 0 * inf: a bump so narrow (rho overflowing) that it moves nothing, nor
         # does its parameters' change
-        return np.vstack([np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0), np.diag(ridge)])
+        return np.vstack([np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0),
+                          ridge * np.eye(theta.size)[centre]])
 
     initial = residuals(start)
     if not np.all(np.isfinite(initial)):
