@@ -4,21 +4,26 @@ For each LASA shape (every 2nd sample, C=7, attractor unknown, the package
 defaults, ``random_state=0``) this fits :class:`StableLPVRegressor` with
 ``warp=None`` and ``warp="auto"`` ``--repeats`` times, alternating, and
 reports per shape the median wall time of each, their ratio (the machine's
-speed cancels in it), and the CPU time of the auto fit's parts: the LPV-EM
+speed cancels in it), and the CPU time of the auto fit's parts (this process's;
+with ``--n-jobs`` the auto fit's candidates and held-out folds also run in
+worker processes, whose time it does not see): the LPV-EM
 runs, the joint fits (``warp_joint.optimize_warp``), the greedy fits
-(``warp_fit.fit_translation_warp``), the rollouts that score the candidates
-(``warp_fit.rollout_errors``) and the rest. Writes ``warp_speed.csv`` and
+(``warp_fit.fit_translation_warp``, also those of the refinement), the latent
+rollouts (``warp_fit.latent_rollouts`` with their DTW: those that score the
+candidates, check their arrival and guide the refinement) and the rest. Writes ``warp_speed.csv`` and
 ``warp_speed.md`` to ``--out``.
 
 The package is imported from wherever Python finds it, so an earlier
 revision is timed by pointing ``PYTHONPATH`` at a checkout of it (``git
 worktree add /tmp/old REV``; ``PYTHONPATH=/tmp/old python
-benchmarks/warp_speed.py ...``). Run alone, one BLAS thread (set here).
+benchmarks/warp_speed.py ...``). Run it alone; it sets one BLAS thread unless
+the environment sets another.
 
 Usage::
 
     python benchmarks/warp_speed.py --shapes Worm Saeghe Trapezoid --repeats 3
     python benchmarks/warp_speed.py --out docs/results/warp_speed       # all 26, ~10 min
+    python benchmarks/warp_speed.py --n-jobs 2 --shapes Worm Line       # both cores
 """
 
 import os
@@ -39,14 +44,17 @@ from common.checks import add_shapes_option, timed_fit  # noqa: E402
 import lpv_estimators  # noqa: E402
 from lpv_estimators import StableLPVRegressor  # noqa: E402
 from lpv_estimators.datasets import load_lasa  # noqa: E402
-from lpv_estimators.lpv import runs, warp_select  # noqa: E402
+from lpv_estimators.lpv import runs, warp_fit, warp_select  # noqa: E402
 
 N_COMPONENTS, SUBSAMPLE, SEED = 7, 2, 0
-#: the auto fit's parts: (module, function name, label); the first that is entered
-#: owns the time until it returns (a joint fit's own work is not also counted as EM's)
+#: the auto fit's parts: (module, function name, label), each name where its callers
+#: look it up; the first that is entered owns the time until it returns (a joint fit's
+#: own work is not also counted as EM's)
 PARTS = [(runs, "fit_lpv_em", "em"), (warp_select, "optimize_warp", "joint"),
          (warp_select, "fit_translation_warp", "greedy"),
-         (warp_select, "rollout_errors", "rollouts")]
+         (warp_fit, "fit_translation_warp", "greedy"),
+         (warp_select, "rollout_errors", "rollouts"), (warp_fit, "rollout_errors", "rollouts"),
+         (warp_fit, "latent_rollouts", "rollouts")]
 FIELDS = ["shape", "none_s", "auto_s", "ratio", "em_cpu_s", "joint_cpu_s", "greedy_cpu_s",
           "rollouts_cpu_s", "other_cpu_s", "warp_steps"]
 
@@ -79,13 +87,15 @@ def part_times():
             setattr(module, name, function)
 
 
-def measure(name, repeats):
-    """One shape's row: median wall times, their ratio, the median parts of the auto fit."""
+def measure(name, repeats, n_jobs=None):
+    """One shape's row: median wall times, their ratio, the median parts of the auto fit
+    (``n_jobs``: the auto fit's; the plain fit has one run to make)."""
     lasa = load_lasa(name, subsample=SUBSAMPLE)
     walls, parts = {None: [], "auto": []}, []
     for _ in range(repeats):
         for warp in (None, "auto"):
-            model = StableLPVRegressor(n_components=N_COMPONENTS, warp=warp, random_state=SEED)
+            model = StableLPVRegressor(n_components=N_COMPONENTS, warp=warp, random_state=SEED,
+                                       n_jobs=n_jobs if warp else None)
             with part_times() as spent:
                 cpu = time.process_time()
                 model, seconds = timed_fit(model, lasa.data, lasa.target, lasa.sequence_ids)
@@ -103,6 +113,7 @@ def measure(name, repeats):
 
 
 def table_lines(rows):
+    """The Markdown table of ``rows`` and their medians."""
     lines = ["| shape | fit s (none / auto) | auto / none | auto CPU s: EM / joint / greedy / "
              "rollouts / other | warp steps |", "|---|---|---|---|---|"]
     for r in rows + [median_row(rows)]:
@@ -125,17 +136,23 @@ def build_parser():
     add_shapes_option(parser)
     parser.add_argument("--repeats", type=int, default=3, metavar="N",
                         help="fits per shape and warp, alternating (default: 3)")
+    parser.add_argument("--n-jobs", type=int, default=None, metavar="N",
+                        help="n_jobs of the auto fits (default: None, the package default)")
     parser.add_argument("--out", type=Path, default=Path("warp_speed_results"),
                         help="output folder (default: warp_speed_results/)")
     return parser
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
-    print(f"lpv_estimators from {Path(lpv_estimators.__file__).parent}")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    print(f"lpv_estimators from {Path(lpv_estimators.__file__).parent}; "
+          f"auto fits with n_jobs={args.n_jobs}")
     rows = []
     for name in args.shapes:
-        rows.append(measure(name, args.repeats))
+        rows.append(measure(name, args.repeats, args.n_jobs))
         print(f"{name:>16s}: none {rows[-1]['none_s']:.2f} s, auto {rows[-1]['auto_s']:.2f} s "
               f"({rows[-1]['ratio']:.1f}x)", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -93,9 +93,9 @@ def test_residual_jacobian_is_the_derivative_of_the_residuals(n):
     given = velocity_residuals(theta, params, x, u, pin, 6.0, policy=policy)
     assert np.array_equal(given[0], residuals) and np.array_equal(given[1], jacobian)
     warp = unpack(theta, n)
-    assert np.allclose(policy[3], warp.pull_back(x, lambda z: velocity(
-        z, z, params.attractor, params.A, params.weights, params.means, policy[4]))[1],
-        rtol=1e-10, atol=1e-12)
+    assert np.allclose(policy.velocity, warp.pull_back(x, lambda z: velocity(
+        z, z, params.attractor, params.A, params.weights, params.means,
+        policy.precisions_chol))[1], rtol=1e-10, atol=1e-12)
     numeric = central_differences(
         lambda t: velocity_residuals(t, params, x, u, pin, 6.0, jacobian=False), theta)
     assert np.allclose(jacobian, numeric, rtol=1e-6, atol=1e-7)

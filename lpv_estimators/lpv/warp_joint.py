@@ -30,6 +30,8 @@ stays a radially unbounded diffeomorphism and the certificate exact.
 All in the estimators' dimensionless units.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -37,8 +39,8 @@ from ..policy.gaussian import cholesky_precisions
 from ..policy.mixture import velocity as mixture_velocity, velocity_jacobian
 from ..policy.warp import STEP_BOUND, TranslationWarp
 
-__all__ = ["JOINT_STEP_FRACTION", "blank_warp", "optimize_warp", "pack", "unpack",
-           "velocity_residuals", "warp_tangents", "warped_policy"]
+__all__ = ["JOINT_STEP_FRACTION", "WarpedPolicy", "blank_warp", "optimize_warp", "pack",
+           "unpack", "velocity_residuals", "warp_tangents", "warped_policy"]
 
 #: the fraction of the invertibility bound a jointly fitted step may approach
 JOINT_STEP_FRACTION = 0.95
@@ -174,9 +176,24 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
     Rows: ``J_Phi(x_i)^{-1} f(Phi(x_i)) - x_dot_i`` (flattened), then
     ``sqrt(weight) (Phi(pin) - z*)``.
 
-    ``policy``: :func:`warped_policy` of the same ``theta``, ``params`` and
-    ``state`` where the caller has it (the residuals at a point, then the
-    Jacobian there); otherwise computed here.
+    Parameters
+    ----------
+    theta : ndarray of shape (K (2n + 1),)
+        :func:`pack`'s parameters.
+    params : LPVParams
+        The latent LPV system (held fixed).
+    state, velocity : ndarrays of shape (N, n)
+        The demonstrations' samples.
+    pin : ndarray of shape (n,)
+        ``x*``, whose image is held at ``z*``.
+    weight : float
+        The pin term's weight.
+    jacobian : bool, default=True
+        Also the Jacobian.
+    policy : WarpedPolicy, optional
+        :func:`warped_policy` of the same ``theta``, ``params`` and ``state``
+        where the caller has it (the residuals at a point, then the Jacobian
+        there); otherwise computed here.
 
     Returns
     -------
@@ -186,7 +203,7 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
     """
     n = state.shape[1]
     warp, z, J, predicted, chol = (warped_policy(theta, params, state) if policy is None
-                                   else policy)
+                                   else policy)  # (a WarpedPolicy)
     root = np.sqrt(weight)
     if not jacobian:
         return np.concatenate([(predicted - velocity).ravel(),
@@ -204,19 +221,46 @@ def velocity_residuals(theta, params, state, velocity, pin, weight, *, jacobian=
     return residuals, jacobian
 
 
-def warped_policy(theta, params, state, chol=None):
-    """``(warp, Phi(x), J_Phi(x), J_Phi(x)^{-1} f(Phi(x)), chol)`` of ``theta`` at rows ``x``.
+class WarpedPolicy(NamedTuple):
+    """The warped policy at a parameter vector, at a set of states (:func:`warped_policy`)."""
 
-    ``chol``: the Cholesky factors of the latent components' precisions
-    (:func:`~lpv_estimators.policy.gaussian.cholesky_precisions`), formed
-    here if not given.
+    #: the warp of the parameters (:func:`unpack`)
+    warp: TranslationWarp
+    #: ``Phi(x)``, shape (N, n)
+    latent: np.ndarray
+    #: ``J_Phi(x)``, shape (N, n, n)
+    jacobian: np.ndarray
+    #: ``J_Phi(x)^{-1} f(Phi(x))``, shape (N, n)
+    velocity: np.ndarray
+    #: the Cholesky factors of the latent components' precisions, shape (C, n, n)
+    precisions_chol: np.ndarray
+
+
+def warped_policy(theta, params, state, chol=None):
+    """The warp of ``theta`` and the policy's velocities through it, at rows ``state``.
+
+    Parameters
+    ----------
+    theta : ndarray of shape (K (2n + 1),)
+        :func:`pack`'s parameters.
+    params : LPVParams
+        The latent LPV system ``f``.
+    state : ndarray of shape (N, n)
+    chol : ndarray of shape (C, n, n), optional
+        The Cholesky factors of the latent components' precisions
+        (:func:`~lpv_estimators.policy.gaussian.cholesky_precisions`), formed
+        here if not given.
+
+    Returns
+    -------
+    WarpedPolicy
     """
     warp = unpack(theta, state.shape[1])
     z, J = warp.transform_jacobian(state)
     if chol is None:
         chol = cholesky_precisions(params.covariances)
     f = mixture_velocity(z, z, params.attractor, params.A, params.weights, params.means, chol)
-    return warp, z, J, np.linalg.solve(J, f[:, :, None])[:, :, 0], chol
+    return WarpedPolicy(warp, z, J, np.linalg.solve(J, f[:, :, None])[:, :, 0], chol)
 
 
 def blank_warp(state, n_steps):
@@ -283,8 +327,10 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
     # the centres held near the start's: a bump the data do not want is shrunk, not
     # moved away from them (where it would bend the flow the data never saw)
     # (rows for the centres only: zero rows would only lengthen the solver's factorizations)
-    centre = np.tile(np.r_[np.ones(n, dtype=bool), np.zeros(n + 1, dtype=bool)], warp.n_steps)
+    center_rows = np.tile(np.r_[np.ones(n, dtype=bool), np.zeros(n + 1, dtype=bool)],
+                          warp.n_steps)
     ridge = np.sqrt(center_ridge * weight)
+    ridge_jacobian = ridge * np.eye(start.size)[center_rows]
 
     chol = cholesky_precisions(params.covariances)
     last = {}  # the policy at the last point whose residuals were evaluated
@@ -296,7 +342,7 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
                                    policy=policy)
         last.clear()
         last[theta.tobytes()] = policy
-        return np.concatenate([r, ridge * (theta - start)[centre]])
+        return np.concatenate([r, ridge * (theta - start)[center_rows]])
 
     def jacobian(theta):
         with np.errstate(all="ignore"):
@@ -304,8 +350,7 @@ def optimize_warp(params, warp, state, velocity, attractor, *, max_samples=JOINT
                                    policy=last.get(theta.tobytes()))[1]
         # 0 * inf: a bump so narrow (rho overflowing) that it moves nothing, nor
         # does its parameters' change
-        return np.vstack([np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0),
-                          ridge * np.eye(theta.size)[centre]])
+        return np.vstack([np.nan_to_num(J, nan=0.0, posinf=0.0, neginf=0.0), ridge_jacobian])
 
     initial = residuals(start)
     if not np.all(np.isfinite(initial)):
