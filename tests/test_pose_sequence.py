@@ -251,7 +251,10 @@ def test_the_estimator_contract_on_pose_data(known_sequence):
     assert fitted is est and est.n_features_in_ == 7
     assert est.get_params() == params
     first = est.predict(X, ids)
-    assert np.allclose(est.fit(X, y, ids).predict(X, ids), first, rtol=1e-5, atol=1e-8)
+    # float32 velocities round y by 6e-8 of itself; EM carries that into the fitted
+    # twists by up to about 1e-5 of their scale (7e-6 with numpy 2.4 / scipy 1.17)
+    assert np.allclose(est.fit(X, y, ids).predict(X, ids), first, rtol=1e-5,
+                       atol=2e-5 * np.abs(first).max())
     assert np.allclose(clone(est).fit(X, y, ids).predict(X, ids), est.predict(X, ids),
                        rtol=1e-12)
     with pytest.raises(ValueError, match="expecting 7 features"):
@@ -405,7 +408,9 @@ def test_pose_sequence_files_are_validated(lasa_sequence, fault, match, tmp_path
 
 def test_the_single_pose_step_equals_the_batch_step(lasa_sequence, known_sequence):
     """``commanded_twist_one`` (the controller's path) against ``commanded_twist`` of one
-    row: random poses near the goals (1e-12) and far from them (1e-7: hundreds of mm from
+    row: random poses near the goals (2e-11: at orientations 3 rad from the goal the log
+    map's Jacobian, about theta / sin(theta) = 20 there, multiplies the two paths' rounding
+    differences of 1e-13) and far from them (1e-7: hundreds of mm from
     a component the activations are exponentials of log-density differences of 1e3-1e5,
     so the two paths' rounding there moves them by up to about 1e-9), orientations up to
     the chart's edge, every (current, next) pair and filter weights."""
@@ -433,7 +438,7 @@ def test_the_single_pose_step_equals_the_batch_step(lasa_sequence, known_sequenc
                                     np.array([nxt]), log_h[None], **kw)
             one = commanded_twist_one(policy, goals, p, q, curr, nxt, log_h, **kw)
             twist = np.r_[batch[0][0], batch[1][0]]
-            tol = 1e-7 if far else 1e-12
+            tol = 1e-7 if far else 2e-11
             np.testing.assert_allclose(np.r_[one[0], one[1]], twist, rtol=tol,
                                        atol=tol * max(1.0, np.abs(twist).max()))
             np.testing.assert_array_equal(one[2], batch[2][0])
