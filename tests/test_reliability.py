@@ -88,6 +88,28 @@ def test_sink_point_does_not_depend_on_row_order():
     assert np.linalg.norm(ordered) < 1e-3 * np.abs(state).max()
 
 
+@pytest.mark.parametrize("n_state", [2, 3, 7])
+def test_sink_point_is_the_best_scored_sample(n_state):
+    """Against the score spelled out with brute-force neighbours: every sample a candidate
+    (at most 2,000), its k = max(5, 1%) nearest others, ``sum v . u / sum |v|``."""
+    rng = np.random.default_rng(n_state)
+    goal = rng.normal(size=n_state)
+    starts = goal + rng.normal(size=(6, n_state)) * 3
+    t = np.linspace(0, 1, 120)[:, None]
+    state = np.vstack([goal + (s - goal) * (1 - t) ** 2 for s in starts])
+    state += 1e-3 * rng.normal(size=state.shape)
+    velocity = np.vstack([-2 * (s - goal) * (1 - t) for s in starts])
+    k = max(5, len(state) // 100)
+    gaps = np.linalg.norm(state[:, None] - state[None], axis=2)
+    neighbours = np.argsort(gaps, axis=1, kind="stable")[:, 1:k + 1]
+    towards = state[:, None] - state[neighbours]
+    v = velocity[neighbours]
+    along = np.sum(towards * v, axis=2) / np.linalg.norm(towards, axis=2)
+    score = along.sum(axis=1) / np.linalg.norm(v, axis=2).sum(axis=1)
+    np.testing.assert_array_equal(sink_point(state, velocity), state[np.argmax(score)])
+    assert np.linalg.norm(sink_point(state, velocity) - goal) < 0.05
+
+
 def test_states_that_do_not_vary_raise():
     X = np.ones((20, 2))
     y = np.random.default_rng(0).normal(size=(20, 2))

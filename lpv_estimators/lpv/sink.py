@@ -9,10 +9,7 @@ targets there.
 """
 
 import numpy as np
-from joblib import parallel_config
-from sklearn.neighbors import NearestNeighbors
-
-from .._core.threads import sklearn_lock
+from scipy.spatial import cKDTree
 
 __all__ = ["initial_attractor", "sink_point"]
 
@@ -51,16 +48,15 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
         candidates = np.union1d(by_speed[:half], spread)
     if ends is not None:
         candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
-    # the queries in this thread: inside a search that joblib parallelizes (on dask,
-    # say) kneighbors would submit them as nested tasks, while holding the lock
-    with sklearn_lock(), parallel_config(backend="sequential"):
-        _, idx = NearestNeighbors(n_neighbors=k + 1).fit(state).kneighbors(state[candidates])
-    towards = state[candidates][:, None, :] - state[idx]  # neighbour -> candidate
-    dist = np.linalg.norm(towards, axis=2)
+    points = state[candidates]
+    # exact neighbours (a k-d tree, in this thread: no joblib, no scikit-learn lock)
+    dist, idx = cKDTree(state).query(points, k=k + 1)
+    towards = points[:, None, :] - state[idx]  # neighbour -> candidate
     v = velocity[idx]
     valid = dist > 0
-    along = np.where(valid, np.sum(towards * v, axis=2) / np.where(valid, dist, 1.0), 0.0)
-    speed = np.where(valid, np.linalg.norm(v, axis=2), 0.0).sum(axis=1)
+    along = np.where(valid, np.einsum("ijk,ijk->ij", towards, v) / np.where(valid, dist, 1.0),
+                     0.0)
+    speed = np.where(valid, np.sqrt(np.einsum("ijk,ijk->ij", v, v)), 0.0).sum(axis=1)
     score = np.where(speed > 0, along.sum(axis=1) / np.where(speed > 0, speed, 1.0), -np.inf)
     if not np.any(np.isfinite(score)):
         return state.mean(axis=0)
