@@ -88,6 +88,23 @@ def test_sink_point_does_not_depend_on_row_order():
     assert np.linalg.norm(ordered) < 1e-3 * np.abs(state).max()
 
 
+def test_sink_point_does_not_depend_on_row_order_where_samples_repeat():
+    # a sensor of 0.1 resolution: exact repeats near the goal, so neighbours tie at the
+    # k-th distance; without the canonical order 13 of these 40 depended on the row
+    # order (scikit-learn's neighbours), 14 (the k-d tree)
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 1, 80)[:, None]
+    for _ in range(40):
+        starts = rng.normal(size=(5, 2)) * 3
+        state = np.round(np.vstack([s * (1 - t) ** 2 for s in starts]), 1)
+        velocity = np.vstack([-2 * s * (1 - t) for s in starts])
+        ends = np.arange(79, 400, 80)
+        perm = rng.permutation(len(state))
+        np.testing.assert_array_equal(
+            sink_point(state, velocity, ends=ends),
+            sink_point(state[perm], velocity[perm], ends=np.argsort(perm)[ends]))
+
+
 @pytest.mark.parametrize("n_state", [2, 3, 7])
 def test_sink_point_is_the_best_scored_sample(n_state):
     """Against the score spelled out with brute-force neighbours: every sample a candidate

@@ -28,14 +28,21 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
 
     Candidates: every sample when there are at most ``n_candidates``;
     otherwise the slowest half of that budget (demonstrations slow down at
-    their goal) and an even spread over the samples sorted by position, so
-    the choice depends on the set of samples, not on their order. ``ends``
-    (indices of the demonstrations' last samples, when known) are always
-    candidates.
+    their goal) and an even spread over the samples sorted by position.
+    ``ends`` (indices of the demonstrations' last samples, when known) are
+    always candidates. The samples are put in one canonical order first
+    (sorted by position, then velocity), so that where samples repeat
+    exactly (a quantized sensor, a pause) the neighbours tied at the k-th
+    distance, and so the choice, depend on the set of samples, not on their
+    order.
     """
     n_samples = state.shape[0]
     if n_samples < 3:
         return state.mean(axis=0)
+    canonical = np.lexsort(tuple(velocity.T[::-1]) + tuple(state.T[::-1]))
+    state, velocity = state[canonical], velocity[canonical]
+    if ends is not None:
+        ends = np.argsort(canonical)[np.asarray(ends, dtype=int)]
     k = min(n_samples - 1, max(5, min(n_samples // 100, 500)))  # 1% of the samples, <= 500
     if n_samples <= n_candidates:
         candidates = np.arange(n_samples)
@@ -47,7 +54,7 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
         spread = by_position[np.linspace(0, n_samples - 1, half).astype(int)]
         candidates = np.union1d(by_speed[:half], spread)
     if ends is not None:
-        candidates = np.union1d(candidates, np.asarray(ends, dtype=int))
+        candidates = np.union1d(candidates, ends)
     points = state[candidates]
     # exact neighbours (a k-d tree, in this thread: no joblib, no scikit-learn lock)
     dist, idx = cKDTree(state).query(points, k=k + 1)
