@@ -302,10 +302,15 @@ def save(rows, out):
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, axes = plt.subplots(2, len(SYSTEMS), figsize=(5 * len(SYSTEMS), 7.5),
+    # a panel per system run at 3,500 samples (--systems may leave some out)
+    systems = [k for k in SYSTEMS
+               if any(r["system"] == k and r["n_samples"] == 3500 for r in rows)]
+    if not systems:
+        return
+    fig, axes = plt.subplots(2, len(systems), figsize=(5 * len(systems), 7.5),
                              constrained_layout=True, squeeze=False)
     markers = {"likelihood": "^", "learned": "o", "identity": "s"}
-    for kind, (ax_time, ax_gap) in zip(SYSTEMS, axes.T):
+    for kind, (ax_time, ax_gap) in zip(systems, axes.T):
         for lyapunov, marker in markers.items():
             sel = [r for r in rows if r["system"] == kind and r["lyapunov"] == lyapunov
                    and r["n_samples"] == 3500]
