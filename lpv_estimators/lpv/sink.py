@@ -47,11 +47,11 @@ def sink_point(state, velocity, n_candidates=2000, ends=None):
     if n_samples <= n_candidates:
         candidates = np.arange(n_samples)
     else:
-        speed = np.linalg.norm(velocity, axis=1)
-        by_position = np.lexsort(state.T[::-1])
-        by_speed = np.lexsort(tuple(state.T[::-1]) + (speed,))  # ties by position
+        # the samples are sorted by position already: a stable sort by speed breaks
+        # ties by position, and an even spread of indices is one over the positions
+        by_speed = np.argsort(np.linalg.norm(velocity, axis=1), kind="stable")
         half = n_candidates // 2
-        spread = by_position[np.linspace(0, n_samples - 1, half).astype(int)]
+        spread = np.linspace(0, n_samples - 1, half).astype(int)
         candidates = np.union1d(by_speed[:half], spread)
     if ends is not None:
         candidates = np.union1d(candidates, ends)
