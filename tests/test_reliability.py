@@ -90,8 +90,7 @@ def test_sink_point_does_not_depend_on_row_order():
 
 def test_sink_point_does_not_depend_on_row_order_where_samples_repeat():
     # a sensor of 0.1 resolution: exact repeats near the goal, so neighbours tie at the
-    # k-th distance; without the canonical order 13 of these 40 depended on the row
-    # order (scikit-learn's neighbours), 14 (the k-d tree)
+    # k-th distance, which the row order must not decide
     rng = np.random.default_rng(1)
     t = np.linspace(0, 1, 80)[:, None]
     for _ in range(40):
