@@ -278,6 +278,39 @@ def test_optimizer_failure_falls_back_to_feasible_init(lin, monkeypatch):
     assert np.all(np.isfinite(model.predict(X)))
 
 
+def test_a_worse_answer_reported_as_success_is_refused_with_its_reason(lin, monkeypatch):
+    """scipy may report success at a point worse than the start: the warning says why the
+    answer is not kept, and the model is the feasible initialization's."""
+    X, y = lin
+    starts = []
+
+    def worse(self, fun, theta0, Z, U, spec):
+        starts.append(theta0.copy())
+        return theta0 + 0.5, 7, True, "Optimization terminated successfully"
+
+    monkeypatch.setattr(SEDSRegressor, "_optimize", worse)
+    with pytest.warns(ConvergenceWarning, match=r"above the initialization's .*falling back"):
+        model = SEDSRegressor(n_components=2, random_state=0).fit(X, y)
+    assert not model.converged_
+    monkeypatch.setattr(SEDSRegressor, "_optimize",
+                        lambda self, fun, theta0, Z, U, spec: (theta0, 0, True, "kept"))
+    reference = SEDSRegressor(n_components=2, random_state=0).fit(X, y)
+    np.testing.assert_array_equal(model.A_, reference.A_)
+    np.testing.assert_array_equal(model.attractor_, reference.attractor_)
+
+
+@pytest.mark.parametrize("value, initial, violation, reason", [
+    (np.nan, 1.0, 0.0, "not finite"),
+    (2.0, 1.0, 0.0, "above the initialization's"),
+    (1.0, 1.0, 1.0, "violates the stability constraints"),
+    (0.5, 1.0, 0.0, ""),
+])
+def test_refusal_reasons(value, initial, violation, reason):
+    from lpv_estimators.seds.estimator import _refusal
+    text = _refusal(value, initial, violation)
+    assert (reason in text) if reason else text == ""
+
+
 # ---------------------------------------------------------------- bad input
 
 

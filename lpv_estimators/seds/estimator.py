@@ -241,11 +241,13 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
             theta, n_iter, converged, message = self._optimize(fun, theta0, Z, U, spec)
         f = _safe_value(fun, theta, Z, U, spec)
         violation = constraint_violation(theta, spec) if np.isfinite(f) else np.inf
-        if not np.isfinite(f) or f > f0 + 1e-12 or violation > _MAX_VIOLATION:
+        refused = _refusal(f, f0, violation)
+        if refused:
+            # scipy's own message may read "terminated successfully": say why it is refused
             warnings.warn(
-                f"The SEDS optimizer failed ({message}; objective {f:.4g} from {f0:.4g}, "
-                f"constraint violation {violation:.3g}); falling back to the feasible "
-                "initialization.", ConvergenceWarning,
+                f"The SEDS optimizer's answer is not kept ({self.optimizer}: {message}): "
+                f"{refused}; falling back to the feasible initialization.",
+                ConvergenceWarning,
             )
             theta, f, converged = theta0, f0, False
         elif not converged:
@@ -341,6 +343,19 @@ class SEDSRegressor(MixtureDynamicsMixin, RegressorMixin, BaseEstimator):
         # Only stable velocity fields of the state itself can be represented.
         tags.regressor_tags.poor_score = True
         return tags
+
+
+def _refusal(value, initial, violation):
+    """Why the optimizer's answer is not kept ('' when it is): a non-finite objective, one
+    above the feasible initialization's, or a constraint violation above ``_MAX_VIOLATION``."""
+    if not np.isfinite(value):
+        return "its objective is not finite"
+    if value > initial + 1e-12:
+        return f"its objective {value:.4g} is above the initialization's {initial:.4g}"
+    if violation > _MAX_VIOLATION:
+        return (f"it violates the stability constraints by {violation:.3g} "
+                f"(more than {_MAX_VIOLATION:g})")
+    return ""
 
 
 def _safe_value(fun, theta, Z, U, spec):
