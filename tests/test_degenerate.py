@@ -155,3 +155,75 @@ def test_forward_m_step_keeps_the_previous_systems_when_no_solver_answers(monkey
     assert diagnostics.n_kept == 1
     with pytest.raises(QPSolverError):
         m_step_forward(state, velocity, resp, np.zeros(2), np.eye(2)[None], 1e-3, "osqp")
+
+
+@pytest.mark.parametrize("seed", [14, 19, 29])
+def test_forward_m_step_keeps_the_system_of_an_empty_component(seed):
+    """Two of three components hold next to no responsibility (moments of 1e-13, one left
+    indefinite by rounding): their free systems are garbage, and solving them raised
+    numpy's LinAlgError, a StabilityRepairError or a QPSolverError (the seeds are such
+    cases). They keep the previous systems, repaired under the constraint (the identity
+    without them); the full component is solved as before, bit for bit."""
+    from lpv_estimators.policy.lyapunov import LyapunovConstraint
+
+    rng = np.random.default_rng(0)
+    for _ in range(seed + 1):  # the probe's draws, in order
+        G = rng.standard_normal((2, 2))
+        T = rng.standard_normal((2, 2)) * 1e-13
+        svd = np.stack([rng.standard_normal((2, 2)), rng.standard_normal((2, 2)) * 1e-13,
+                        -rng.standard_normal((2, 2)) * 1e-13])
+    tiny = T @ T.T
+    tiny[0, 0] -= 7e-13
+    sdd = np.stack([G @ G.T + np.eye(2), tiny, 0.5 * tiny])
+    noise = np.broadcast_to(np.eye(2), (3, 2, 2))
+    constraint = LyapunovConstraint(2)
+    first, _ = m_step_forward(None, None, None, None, noise, 0.05, "osqp", moments=(sdd, svd))
+    np.testing.assert_array_equal(first[1:], np.broadcast_to(np.eye(2), (2, 2, 2)))
+    previous = np.stack([np.eye(2), [[1.0, 2.0], [-2.0, 0.5]], [[-1.0, 0.0], [0.0, 2.0]]])
+    A, _ = m_step_forward(None, None, None, None, noise, 0.05, "osqp", moments=(sdd, svd),
+                          previous=previous)
+    assert np.all(constraint.margin(A) >= 0.05)
+    np.testing.assert_array_equal(A[1], previous[1])           # certified already
+    np.testing.assert_array_equal(A[2], constraint.certify(previous[2:], 0.05)[0][0])
+    alone, _ = m_step_forward(None, None, None, None, noise[:1], 0.05, "osqp",
+                              moments=(sdd[:1], svd[:1]))
+    np.testing.assert_array_equal(A[0], alone[0])
+
+
+def _curved_demos(seed, sign=-1):
+    """Three curved 2-D demonstrations of x_dot = sign A x (sign=+1: moving away)."""
+    from scipy.linalg import expm
+
+    A = np.array([[3.0, 1.0], [-1.0, 3.0]])
+    rng = np.random.default_rng(seed)
+    X = np.vstack([[expm(-A * t) @ s for t in np.arange(20) * 0.05]
+                   for s in rng.uniform(-3, 3, (3, 2))])
+    return X, sign * X @ A.T, np.repeat([0, 1, 2], 20)
+
+
+def test_zero_reg_covar_failure_is_a_value_error_that_says_so():
+    """reg_covar=0 is allowed (as in scikit-learn's mixtures); where a component then
+    breaks the M-steps the fit raised the certificate's StabilityRepairError (or numpy's
+    LinAlgError, a QPSolverError); it is a ValueError that names the cause, and the
+    estimator is left as it was."""
+    X, y, ids = _curved_demos(3)
+    model = StableLPVRegressor(n_components=1, warp=None, lyapunov="identity",
+                               reg_covar=0.0, random_state=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ValueError, match="reg_covar=0 .*positive reg_covar"):
+            model.fit(X, y, sequence_ids=ids)
+        assert not hasattr(model, "n_features_in_")
+        model.set_params(reg_covar=1e-6).fit(X, y, sequence_ids=ids)
+    assert model.stability_margin_ >= model.eps
+
+
+def test_scheduling_all_without_extra_columns_is_quasi_lpv():
+    """scheduling="all" on X that holds only the state: alpha is the state, so the model is
+    quasi-LPV (simulate said it was fitted with external scheduling parameters)."""
+    X, y, ids = _curved_demos(0)
+    fits = [StableLPVRegressor(n_components=2, warp=None, scheduling=s, random_state=0).fit(
+        X, y, sequence_ids=ids) for s in ("all", "auto")]
+    np.testing.assert_array_equal(fits[0].predict(X), fits[1].predict(X))
+    paths = [m.simulate(X[:1], dt=0.01, n_steps=10) for m in fits]
+    np.testing.assert_array_equal(paths[0], paths[1])

@@ -220,3 +220,24 @@ def test_a_gaussian_mixture_run_converges_on_the_skeleton():
     assert short.calls == ["E", "M", "E", "M", "E"] and not result.converged
     assert result.n_iter == 2 and len(result.monitor.history) == 3
     assert result.lower_bound == short.expectation()[0]
+
+
+def test_a_restart_that_raises_is_dropped_where_another_succeeds():
+    """A degenerate start (ValueError: a singular covariance) costs that restart, not the
+    fit; where every restart raises, the first error is raised."""
+    good, _ = scripted_run([-3.0, -2.0, -1.99], max_iter=10, tol=0.1)
+    better, _ = scripted_run([-3.0, -1.0, -0.99], max_iter=10, tol=0.1)
+
+    def run(k):
+        if k == 1:
+            raise ValueError("A covariance matrix is not positive definite")
+        return EMResult(k, good if k == 0 else better)
+
+    with pytest.warns(UserWarning, match=r"1 of 3 test runs failed \(A covariance"):
+        best = best_of_restarts(run, [(0,), (1,), (2,)], name="test")
+    assert best.params == 2                                   # the best of the others
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                        # warn=False: silent
+        assert best_of_restarts(run, [(1,), (0,)], name="test", warn=False).params == 0
+    with pytest.raises(ValueError, match="not positive definite"):
+        best_of_restarts(run, [(1,), (1,)], name="test")

@@ -158,3 +158,43 @@ def test_hmm_subtasks_accept_the_likelihood_form():
     for s in range(2):
         P = model.lyapunov_matrices_[s]
         assert np.all(LyapunovConstraint(P).margin(model.A_[s] * model.time_scale_) >= model.eps)
+
+
+def test_refinement_refuses_a_lyapunov_matrix_beyond_the_condition_cap():
+    """An objective that wants log P_00 = 20 (condition number 5e8) ends at the cap."""
+    from lpv_estimators.lpv.lyapunov_step import LYAPUNOV_MAX_CONDITION, LyapunovSearch
+
+    def evaluate(P):
+        return (np.log(P[0, 0]) - 20.0) ** 2, None
+
+    def gradient(P, _):
+        return np.diag([2 * (np.log(P[0, 0]) - 20.0) / P[0, 0], 0.0])
+
+    P, search = np.eye(2), LyapunovSearch()
+    for _ in range(200):
+        P, _, _ = refine_lyapunov(P, *evaluate(P), evaluate, gradient, search, tol=1e-12)
+    assert np.linalg.cond(P) <= LYAPUNOV_MAX_CONDITION * (1 + 1e-9)
+    assert np.linalg.cond(P) > 0.5 * LYAPUNOV_MAX_CONDITION  # it went as far as allowed
+    assert search.settled and search.n_refused >= 1
+
+
+def test_likelihood_fit_on_receding_demonstrations_is_certified():
+    """Demonstrations that move away from where they end: the likelihood step drove P to a
+    condition number of 3e13, where the certificate's repair failed (StabilityRepairError)."""
+    from scipy.linalg import expm
+
+    from lpv_estimators.lpv.lyapunov_step import LYAPUNOV_MAX_CONDITION
+
+    A = np.array([[3.0, 1.0], [-1.0, 3.0]])
+    rng = np.random.default_rng(14)
+    X = np.vstack([[expm(-A * t) @ s for t in np.arange(20) * 0.05]
+                   for s in rng.uniform(-3, 3, (3, 2))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = StableLPVRegressor(n_components=1, warp=None, lyapunov="likelihood",
+                                   random_state=0).fit(X, X @ A.T,
+                                                       sequence_ids=np.repeat([0, 1, 2], 20))
+    assert np.linalg.cond(model.lyapunov_matrix_) <= LYAPUNOV_MAX_CONDITION * (1 + 1e-6)
+    assert model.stability_margin_ >= model.eps
+    assert np.all(LyapunovConstraint(model.lyapunov_matrix_).margin(
+        model.A_ * model.time_scale_) >= model.eps * (1 - 1e-9))

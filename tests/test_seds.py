@@ -299,6 +299,35 @@ def test_a_worse_answer_reported_as_success_is_refused_with_its_reason(lin, monk
     np.testing.assert_array_equal(model.attractor_, reference.attractor_)
 
 
+@pytest.mark.parametrize("attractor, n_components, objective", [
+    ([1e6, 1e6], 1, "likelihood"), ([1000.0, 1000.0], 2, "mse")])
+def test_attractor_far_from_the_data_fits_certified(attractor, n_components, objective):
+    """A fixed attractor 500-500,000 data spreads away: the tied velocity means move so far
+    that the start point's covariance is indefinite to rounding (it raised numpy's
+    LinAlgError); the fit is certified and its predictions finite."""
+    t = np.linspace(0, 1, 20)[:, None]
+    X = np.vstack([np.exp(-3 * t) * s for s in ([1.0, 2.0], [-2.0, 1.0], [1.5, -1.0])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model = SEDSRegressor(n_components=n_components, objective=objective,
+                              attractor=attractor, random_state=0).fit(
+            X, -3 * X, sequence_ids=np.repeat([0, 1, 2], 20))
+    assert_certified(model)
+    np.testing.assert_array_equal(model.attractor_, attractor)
+    assert np.all(np.isfinite(model.predict(X)))
+
+
+def test_floored_cholesky_factors_a_matrix_indefinite_by_rounding():
+    from lpv_estimators.seds.opt import _floored_cholesky
+    delta = np.array([1e7, 1e7, 3.0])
+    matrix = np.outer(delta, delta) + 1e-6 * np.eye(3)
+    matrix[2, 2] -= 2e-6  # indefinite, as rounding leaves it
+    L = _floored_cholesky(matrix, 1e-6)
+    np.testing.assert_allclose(L @ L.T, matrix, rtol=1e-9, atol=1e-9 * np.abs(matrix).max())
+    well = np.array([[2.0, 0.5], [0.5, 1.0]])
+    np.testing.assert_array_equal(_floored_cholesky(well, 1e-6), np.linalg.cholesky(well))
+
+
 @pytest.mark.parametrize("value, initial, violation, reason", [
     (np.nan, 1.0, 0.0, "not finite"),
     (2.0, 1.0, 0.0, "above the initialization's"),

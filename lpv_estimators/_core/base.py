@@ -45,16 +45,23 @@ def keep_state_on_failure(estimator):
     ``validate_data`` writes earlier (``n_features_in_``,
     ``feature_names_in_``). A fit that raises (or is interrupted) restores
     them, so the estimator stays as it was: fitted with its previous model,
-    or unfitted.
+    or unfitted. With ``reg_covar=0`` (allowed, as in scikit-learn's mixtures)
+    a numerical failure of the solvers is raised as a ``ValueError`` that says so.
     """
     names = ("n_features_in_", "feature_names_in_")
     saved = {k: estimator.__dict__[k] for k in names if k in estimator.__dict__}
     try:
         yield
-    except BaseException:
+    except BaseException as exc:
         for k in names:
             estimator.__dict__.pop(k, None)
         estimator.__dict__.update(saved)
+        if getattr(estimator, "reg_covar", None) == 0 and isinstance(
+                exc, (np.linalg.LinAlgError, RuntimeError)):
+            raise ValueError(
+                f"The fit failed with reg_covar=0 ({type(exc).__name__}: {exc}): without a "
+                "ridge on the covariances a degenerate component breaks the M-steps; use a "
+                "positive reg_covar (the default is 1e-6).") from exc
         raise
 
 

@@ -208,7 +208,10 @@ class EMRun(ABC):
 def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
     """The best lower bound among ``run(*args)`` for every ``args`` of ``restarts``.
 
-    Ties go to the first run. Each run returns an :class:`EMResult`; with
+    Ties go to the first run. A run that raises ``ValueError`` (a degenerate start,
+    such as a component whose covariance turns singular) is dropped where another
+    succeeds, with a warning when ``warn``; where every run raises, the first
+    error is raised. Each run returns an :class:`EMResult`; with
     ``warn``, :func:`warn_about_run` warns about the best one (a caller that
     compares several such runs and keeps one passes False and warns about the
     one it keeps). With
@@ -220,7 +223,15 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
     and scikit-learn's ``Parallel`` swaps the process-wide warnings filters
     around each task (see :mod:`~lpv_estimators._core.threads`).
     """
-    results = call_all(run, restarts, n_jobs)
+    attempts = call_all(_Attempt(run), restarts, n_jobs)
+    results = [r for r in attempts if not isinstance(r, ValueError)]
+    if not results:
+        raise attempts[0]
+    if warn and len(results) < len(attempts):
+        failed = next(r for r in attempts if isinstance(r, ValueError))
+        warnings.warn(
+            f"{len(attempts) - len(results)} of {len(attempts)} {name} runs failed ({failed}); "
+            "the best of the others is kept.", UserWarning)
     best = results[int(np.argmax([r.lower_bound for r in results]))]
     if warn:
         warn_about_run(best, name)
@@ -234,6 +245,21 @@ def best_of_restarts(run, restarts, *, name, n_jobs=None, verbose=0, warn=True):
                   f"{d.n_fallbacks} answered by a fallback backend instead of "
                   f"{d.requested!r}; largest certificate repair {d.max_repair:.3g}")
     return best
+
+
+class _Attempt:
+    """``run(*args)``, or the ``ValueError`` it raised: a restart from a degenerate start
+    (e.g. a component whose covariance is singular) is dropped if another one succeeds.
+    A class, not a closure, so that joblib's process backends can pickle it."""
+
+    def __init__(self, run):
+        self.run = run
+
+    def __call__(self, *args):
+        try:
+            return self.run(*args)
+        except ValueError as exc:
+            return exc
 
 
 def call_all(function, arguments, n_jobs=None):

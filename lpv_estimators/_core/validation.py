@@ -52,11 +52,12 @@ def split_state_alpha(X, n_state, scheduling):
 
     ``scheduling="auto"``: extra columns are alpha; without them alpha is the
     state (quasi-LPV). ``"state"``: alpha is the state, extra columns are
-    rejected. ``"all"``: alpha is every column of ``X``.
+    rejected. ``"all"``: alpha is every column of ``X`` (the state itself, so
+    quasi-LPV, where ``X`` has no other column).
     """
     state = X[:, :n_state]
     if scheduling == "all":
-        return state, X
+        return state, (X if X.shape[1] > n_state else state)
     if scheduling == "state":
         if X.shape[1] != n_state:
             raise ValueError(

@@ -37,11 +37,15 @@ from .._core.stable_qp import solve_stable_lsq
 
 _ARMIJO = 1e-4  # a step must gain this fraction of what the gradient predicts
 _GROW = 1.25  # the step after an accepted one
+#: the likelihood refinement refuses a trial ``P`` of a larger condition number: beyond it
+#: the whitened certificate ``R M R^-1`` loses the margin to rounding (on demonstrations that
+#: move away from where they end the likelihood pushed ``P`` to 3e13 and the repair failed)
+LYAPUNOV_MAX_CONDITION = 1e6
 
 __all__ = [
-    "LyapunovSearch", "forward_objective", "lyapunov_gradient", "lyapunov_hinge_rows",
-    "lyapunov_retraction", "lyapunov_subset", "m_step_lyapunov", "refine_lyapunov",
-    "residual_moments",
+    "LYAPUNOV_MAX_CONDITION", "LyapunovSearch", "forward_objective", "lyapunov_gradient",
+    "lyapunov_hinge_rows", "lyapunov_retraction", "lyapunov_subset", "m_step_lyapunov",
+    "refine_lyapunov", "residual_moments",
 ]
 
 
@@ -299,7 +303,8 @@ def refine_lyapunov(P, value, solution, evaluate, gradient, search, *, tol, done
         Largest step size.
 
     A trial is accepted when it lowers ``J*`` by at least ``1e-4`` of the
-    decrease the gradient predicts for it (Armijo's rule).
+    decrease the gradient predicts for it (Armijo's rule) and its condition
+    number is at most ``LYAPUNOV_MAX_CONDITION``.
 
     Returns
     -------
@@ -329,6 +334,11 @@ def refine_lyapunov(P, value, solution, evaluate, gradient, search, *, tol, done
     rate = np.sum(D * (P @ D @ P)) / size if size > 0 else 0.0
     for _ in range(max_trials):
         trial = lyapunov_retraction(P, D, search.step)
+        # lambda_min(trial) = 1: its largest eigenvalue is its condition number
+        if not np.linalg.eigvalsh(trial)[-1] <= LYAPUNOV_MAX_CONDITION:
+            search.n_refused += 1
+            search.step *= 0.5
+            continue
         trial_value, trial_solution = evaluate(trial)
         if trial_value < value - _ARMIJO * search.step * rate:
             search.n_steps += 1

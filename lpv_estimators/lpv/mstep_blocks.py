@@ -131,7 +131,9 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
                    cuts=None, constraint=None, diagnostics=None, moments=None, previous=None):
     """Dynamics matrices given the attractor, under ``A_c^T P + P A_c >= eps P``.
 
-    The components decouple. A component whose unconstrained least-squares
+    The components decouple. A component whose moments hold next to nothing
+    keeps ``previous`` (the identity without it), repaired under the current
+    constraint. A component whose unconstrained least-squares
     solution is already stable keeps it (it is the constrained optimum); the
     others are solved together as one block-diagonal QP, so each
     cutting-plane round costs one solver call. ``moments``, the weighted sums
@@ -149,7 +151,12 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
     constraint = constraint if constraint is not None else LyapunovConstraint(n)
     cuts = cuts if cuts is not None else [[] for _ in range(n_comp)]
     A = free_systems(sdd, svd)
-    violated = np.flatnonzero(constraint.margin(A) < eps)
+    empty = _empty_components(sdd)
+    if empty.any():  # nothing to fit: the last system (or a decay at the data's pace)
+        kept = previous[empty] if previous is not None else np.broadcast_to(
+            np.eye(n), (int(empty.sum()), n, n))
+        A[empty] = constraint.certify(kept, eps)[0]
+    violated = np.flatnonzero((constraint.margin(A) < eps) & ~empty)
     if len(violated):
         size = n * n
         H = scipy.linalg.block_diag(*[np.kron(noise_precisions[c], sdd[c]) for c in violated])
@@ -158,7 +165,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
         try:
             res = solve_stable_lsq(H, q, blocks, eps=eps, solver=solver,
                                    cuts=[cuts[c] for c in violated], constraint=constraint)
-        except (QPSolverError, StabilityRepairError):
+        except (QPSolverError, StabilityRepairError, np.linalg.LinAlgError):
             if previous is None:
                 raise
             A[violated] = constraint.certify(previous[violated], eps)[0]  # P may have moved
@@ -171,6 +178,14 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
             A[c] = res.x[k * size:(k + 1) * size].reshape(n, n)
             cuts[c] = res.cuts[k]
     return A, cuts
+
+
+def _empty_components(sdd):
+    """The components whose moments ``S_dd`` hold next to nothing (a trace at most 1e-12
+    of the largest): their systems are not determined by the data, and rounding can
+    leave their moments indefinite, which made the interior point's start singular."""
+    trace = np.trace(sdd, axis1=1, axis2=2)
+    return ~(trace > 1e-12 * max(float(np.max(trace)), 0.0))
 
 
 def m_step_attractor(state, velocity, resp, A, noise_precisions):

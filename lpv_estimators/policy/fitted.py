@@ -34,8 +34,11 @@ _OPTIONAL = ("noise_covariances", "inverse_covariances", "joint_means", "joint_c
 
 
 def scheduling_mode(scheduling, n_features, n_state):
-    """The policy's word for an estimator's ``scheduling`` parameter and data width."""
-    if scheduling == "all":
+    """The policy's word for an estimator's ``scheduling`` parameter and data width.
+
+    ``"all"`` on data with no column beyond the state is the quasi-LPV case.
+    """
+    if scheduling == "all" and n_features > n_state:
         return "all_columns"
     if scheduling == "auto" and n_features > n_state:
         return "extra_columns"

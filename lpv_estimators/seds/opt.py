@@ -233,6 +233,22 @@ def stability_constraints_values(theta, spec):
     return (-np.linalg.eigvalsh(p.A + np.swapaxes(p.A, 1, 2)) - spec.eps).ravel()
 
 
+def _floored_cholesky(matrix, floor):
+    """Cholesky factor of a symmetric matrix that should be positive definite.
+
+    Where rounding has made it indefinite, its eigenvalues are first raised to
+    ``max(floor, 1e-12 lambda_max)``. That happens when a velocity mean moves very far
+    to its tied value (an attractor far from the data), so that ``delta delta^T``
+    dwarfs the rest of the conditional covariance.
+    """
+    try:
+        return np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(matrix)
+        w = np.maximum(w, max(floor, 1e-12 * max(w[-1], 0.0)))
+        return np.linalg.cholesky(0.5 * ((V * w) @ V.T + ((V * w) @ V.T).T))
+
+
 def feasible_params(weights, mu, Sigma, attractor, spec, eps=None, velocity_means=None):
     """Make a GMM over ``[xi; xi_dot]`` feasible and return its decision vector.
 
@@ -274,7 +290,7 @@ def feasible_params(weights, mu, Sigma, attractor, spec, eps=None, velocity_mean
             L[k] = np.linalg.cholesky(full)
         except np.linalg.LinAlgError:
             full[np.arange(D), np.arange(D)] += spec.reg_covar
-            L[k] = np.linalg.cholesky(full)
+            L[k] = _floored_cholesky(full, spec.reg_covar)
     logits = np.log(np.maximum(weights, 1e-300))
     logits -= logits.mean()
     return pack(logits, mu, L, attractor, spec), shift
