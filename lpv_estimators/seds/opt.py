@@ -245,8 +245,8 @@ def _floored_cholesky(matrix, floor):
         return np.linalg.cholesky(matrix)
     except np.linalg.LinAlgError:
         w, V = np.linalg.eigh(matrix)
-        w = np.maximum(w, max(floor, 1e-12 * max(w[-1], 0.0)))
-        return np.linalg.cholesky(0.5 * ((V * w) @ V.T + ((V * w) @ V.T).T))
+        raised = (V * np.maximum(w, max(floor, 1e-12 * max(w[-1], 0.0)))) @ V.T
+        return np.linalg.cholesky(0.5 * (raised + raised.T))
 
 
 def feasible_params(weights, mu, Sigma, attractor, spec, eps=None, velocity_means=None):
