@@ -227,3 +227,22 @@ def test_scheduling_all_without_extra_columns_is_quasi_lpv():
     np.testing.assert_array_equal(fits[0].predict(X), fits[1].predict(X))
     paths = [m.simulate(X[:1], dt=0.01, n_steps=10) for m in fits]
     np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_warp_search_on_rows_recorded_twice_is_certified():
+    """Three demonstrations whose every row is recorded twice, 1e-12 apart (the fuzzing
+    run's data, saved to the last bit; the failure depends on them): with C=4 and two
+    restarts one component of a warp candidate emptied and the forward M-step's interior
+    point started from a singular slack (numpy's LinAlgError), and then both restarts of
+    a candidate raised. The fit is certified."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "near_duplicate_rows.npz")
+    X, y, ids = data["X"], data["y"], data["ids"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = StableLPVRegressor(n_components=4, warp="auto", lyapunov="identity",
+                                   n_init=2, attractor=X[-1], random_state=0).fit(
+            X, y, sequence_ids=ids)
+    assert model.stability_margin_ >= model.eps
+    assert np.all(np.isfinite(model.predict(X)))
