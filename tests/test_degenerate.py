@@ -167,7 +167,7 @@ def test_forward_m_step_keeps_the_system_of_an_empty_component(seed):
     from lpv_estimators.policy.lyapunov import LyapunovConstraint
 
     rng = np.random.default_rng(0)
-    for _ in range(seed + 1):  # the probe's draws, in order
+    for _ in range(seed + 1):  # the draws of the probe that found these seeds, in order
         G = rng.standard_normal((2, 2))
         T = rng.standard_normal((2, 2)) * 1e-13
         svd = np.stack([rng.standard_normal((2, 2)), rng.standard_normal((2, 2)) * 1e-13,
