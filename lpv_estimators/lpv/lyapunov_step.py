@@ -38,8 +38,8 @@ from .._core.stable_qp import solve_stable_lsq
 _ARMIJO = 1e-4  # a step must gain this fraction of what the gradient predicts
 _GROW = 1.25  # the step after an accepted one
 #: the likelihood refinement refuses a trial ``P`` of a larger condition number: beyond it
-#: the whitened certificate ``R M R^-1`` loses the margin to rounding (on demonstrations that
-#: move away from where they end the likelihood pushed ``P`` to 3e13 and the repair failed)
+#: the whitened certificate ``R M R^-1`` can lose the margin to rounding (demonstrations that
+#: move away from where they end ask for ever more elongated ``P``)
 LYAPUNOV_MAX_CONDITION = 1e6
 
 __all__ = [

@@ -183,7 +183,7 @@ def m_step_forward(state, velocity, resp, attractor, noise_precisions, eps, solv
 def _empty_components(sdd):
     """The components whose moments ``S_dd`` hold next to nothing (a trace at most 1e-12
     of the largest): their systems are not determined by the data, and rounding can
-    leave their moments indefinite, which made the interior point's start singular."""
+    leave their moments indefinite, which would make the interior point's start singular."""
     trace = np.trace(sdd, axis1=1, axis2=2)
     return ~(trace > 1e-12 * max(float(np.max(trace)), 0.0))
 
