@@ -452,7 +452,8 @@ def test_warp_speed_times_the_parts_it_names_and_puts_them_back():
     assert "| **median (3)** | 0.20 / 3.00 | 15.0x | 1.00 / 1.00 /" in text
 
 
-SCRIPTS = ["demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py", "lasa_demo.py",
+SCRIPTS = ["attractor_heading.py", "demo_spread.py", "dynamics_prior.py", "lasa_benchmark.py",
+           "lasa_demo.py",
            "lasa_products.py",
            "lyapunov_floor.py",
            "lyapunov_shapes.py", "lyapunov_step.py", "pose_sequences.py", "select_subtasks.py",
@@ -478,7 +479,8 @@ def test_every_help_is_complete(script):
 
 
 @pytest.mark.parametrize("script, option", [
-    ("demo_spread", "--shapes"), ("dynamics_prior", "--shapes"),
+    ("attractor_heading", "--shapes"), ("demo_spread", "--shapes"),
+    ("dynamics_prior", "--shapes"),
     ("lasa_benchmark", "--shapes"), ("lasa_demo", "--shapes"),
     ("lyapunov_floor", "--shapes"), ("lyapunov_shapes", "--shapes"),
     ("lyapunov_step", "--shapes"),
@@ -631,6 +633,23 @@ def test_pose_tasks_one_lasa_shape_and_a_clfd_file(tmp_path, capsys):
     assert rows[0]["home_demos"] == "3/3" and rows[0]["certified"]
     assert rows[0]["home_random"].endswith("/5")
     assert rows[0]["goal_mm"] < 3.0 and rows[0]["goal_deg"] < 2.0
+    assert f"wrote {tmp_path}" in capsys.readouterr().out
+
+
+def test_attractor_heading_smallest_mode(tmp_path, capsys):
+    """One LASA shape with slow starts and each pose system whose one part waits, uncut:
+    every one refitted, and the learned attractor where the demonstrations go."""
+    module = load_benchmark("attractor_heading.py")
+    rows = module.main(["--shapes", "Angle", "--creeps", "0.3:0.01", "--seeds", "1",
+                        "--keep", "1.0", "--out", str(tmp_path)])
+    assert [(r["data"], r["refit"]) for r in rows] == [
+        ("LASA, warp=None", "attractor"), ("pose, turn last", "orientation"),
+        ("pose, carry last", "position")]
+    assert rows[0]["error_mm"] < 1.0 < 10.0 < rows[0]["unchecked_mm"]
+    assert rows[1]["error_deg"] < 0.1 and rows[1]["unchecked_deg"] > 45.0
+    assert rows[2]["error_mm"] < rows[2]["ends_mm"] < 0.1 * rows[2]["unchecked_mm"]
+    table = (tmp_path / "attractor_heading.md").read_text()
+    assert "- LASA, warp=None: 1/1 refitted; median 0.02 / 25.34 mm; worse: 0" in table
     assert f"wrote {tmp_path}" in capsys.readouterr().out
 
 

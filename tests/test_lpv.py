@@ -126,6 +126,91 @@ def test_lasa_unknown_attractor(shape):
     assert model.score(lasa.data, lasa.target) > 0.5
 
 
+def _with_slow_starts(lasa, fraction=0.3, speed=0.01):
+    """The demonstrations, each after a creep towards its start: ``fraction`` as many samples
+    again, at ``speed`` times the RMS speed, along its first velocity."""
+    rms = np.sqrt(np.mean(np.sum(lasa.target ** 2, axis=1)))
+    X, y, ids = [], [], []
+    for k in np.unique(lasa.sequence_ids):
+        rows = lasa.sequence_ids == k
+        x, v = lasa.data[rows], lasa.target[rows]
+        n = int(fraction * len(x))
+        creep = speed * rms * v[0] / np.linalg.norm(v[0])
+        X += [x[0] - creep * lasa.dt * np.arange(n, 0, -1)[:, None], x]
+        y += [np.repeat(creep[None], n, axis=0), v]
+        ids.append(np.full(n + len(x), k))
+    return np.vstack(X), np.vstack(y), np.concatenate(ids)
+
+
+@pytest.mark.parametrize("shape, warp", [("Angle", "auto"), ("CShape", None)])
+def test_an_attractor_the_demonstrations_head_away_from_is_not_kept(shape, warp):
+    # the creeps' slow samples pull LPV-EM's attractor back towards the starts (25 mm from
+    # Angle's goal with or without the warp, 42 mm from CShape's without it, before the
+    # check), where the demonstrations head away from it: the mean end is the attractor
+    lasa = load_lasa(shape, subsample=4)
+    X, y, ids = _with_slow_starts(lasa)
+    with pytest.warns(UserWarning, match="The attractor LPV-EM learned, .* is not kept"):
+        model = StableLPVRegressor(warp=warp, random_state=0).fit(X, y, ids)
+    assert_certified(model)
+    assert np.linalg.norm(model.attractor_ - lasa.attractor) < 1.0  # mm
+
+
+def test_the_heading_check_reads_its_fraction_at_every_call():
+    from lpv_estimators.lpv import heading
+
+    lasa = load_lasa("Angle", subsample=4)
+    X, y, ids = _with_slow_starts(lasa)
+    before = heading.ATTRACTOR_APPROACH_FRACTION
+    heading.ATTRACTOR_APPROACH_FRACTION = -np.inf  # every learned attractor kept
+    try:
+        model = StableLPVRegressor(warp=None, random_state=0).fit(X, y, ids)
+    finally:
+        heading.ATTRACTOR_APPROACH_FRACTION = before
+    assert np.linalg.norm(model.attractor_ - lasa.attractor) > 10.0  # mm: the failure
+
+
+def test_no_check_where_the_demonstrations_end_apart():
+    # recordings of a slow system cut long before it settles end as far apart as they start:
+    # their mean end is no goal, and the attractor LPV-EM learned is kept
+    from types import SimpleNamespace
+
+    from lpv_estimators.lpv.heading import ends_together, unheaded_attractor
+
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    starts = np.array([[10.0, 0.0], [0.0, 10.0], [-10.0, 0.0]])
+    ends_apart = [s + t * np.array([3.0, 3.0]) for s in starts]  # all drift the same way
+    z = np.vstack(ends_apart)
+    u = np.tile(np.array([3.0, 3.0]), (len(z), 1))
+    ends = np.array([49, 99, 149])
+    fit = (SimpleNamespace(params=SimpleNamespace(attractor=np.array([-50.0, -50.0]))), None)
+    assert not ends_together(z[[0, 50, 100]], z[ends])
+    assert unheaded_attractor(fit, z, u, ends) is None
+    # the same velocities ending together (at the mean end): the learned one is refused
+    together = np.vstack([s + t * (np.array([3.0, 3.0]) - s) for s in starts])
+    u = np.vstack([np.tile(np.array([3.0, 3.0]) - s, (50, 1)) for s in starts])
+    end, learned, to_learned, to_end = unheaded_attractor(fit, together, u, ends)
+    np.testing.assert_allclose(end, [3.0, 3.0])
+    assert to_learned < 0.5 * to_end
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.floats(1e-3, 1e3), st.floats(-10, 10))
+def test_approach_is_a_speed_weighted_cosine(seed, scale, shift):
+    from lpv_estimators.lpv.heading import approach
+
+    rng = np.random.default_rng(seed)
+    x, v, goal = rng.normal(size=(20, 3)), rng.normal(size=(20, 3)), rng.normal(size=3)
+    a = approach(goal, x, v)
+    assert -1.0 <= a <= 1.0
+    assert approach(goal, x, -v) == pytest.approx(-a, abs=1e-12)
+    # in other units, and with samples that do not move added
+    assert approach(scale * goal + shift, scale * x + shift, scale * v) == pytest.approx(
+        a, abs=1e-9)
+    still = np.vstack([v, np.zeros((5, 3))])
+    assert approach(goal, np.vstack([x, rng.normal(size=(5, 3))]), still) == pytest.approx(a)
+    assert approach(goal, x, np.zeros_like(v)) == 0.0
+
+
 def test_lower_bound_matches_score_samples(small_2d):
     X, y, _ = small_2d
     model = StableLPVRegressor(n_components=2, random_state=0).fit(X, y)

@@ -277,6 +277,72 @@ def test_without_sequence_ids_the_goal_is_still_the_demos_end(known_system):
     assert np.degrees(rot.quaternion_angle(model.attractor_[3:], GOAL_R.as_quat())) < 1.0
 
 
+def _one_part_first(first, seed, keep=1.0, duration=6.0, n_samples=150):
+    """Demonstrations in which one part moves first and the other waits for it.
+
+    ``first="position"``: the tool is carried, then turned (``u_dot`` gated
+    by the distance to the goal position, as a pour); ``"orientation"``: it is
+    turned, then carried. Sampled at random times, each cut at ``keep`` of
+    its duration.
+    """
+    rng = np.random.default_rng(seed)
+    K = np.array([[1.2, 0.8, 0.0], [-0.6, 1.0, 0.3], [0.0, -0.2, 0.9]])
+
+    def field(_, s):
+        p, u = s[:3] - GOAL_P, s[3:]
+        if first == "position":
+            return np.r_[-K @ p, -2.0 * np.exp(-(p @ p) / 0.09) * u]
+        return np.r_[-np.exp(-(u @ u) / 0.09) * K @ p, -2.0 * u]
+
+    demos = []
+    for _ in range(6):
+        start = np.r_[GOAL_P + rng.uniform(-1, 1, 3), [0.0, 1.4, 0.0] + rng.normal(0, 0.1, 3)]
+        t = np.sort(np.r_[0.0, rng.uniform(0, keep * duration, n_samples - 1)])
+        sol = solve_ivp(field, (0, t[-1]), start, t_eval=t, rtol=1e-10, atol=1e-12)
+        q = (GOAL_R * Rotation.from_rotvec(sol.y[3:].T)).as_quat()
+        demos.append((np.hstack([sol.y[:3].T, q]), t))
+    return _stack(demos)
+
+
+@pytest.mark.parametrize("first, seed, part", [("position", 0, "orientation"),
+                                               ("orientation", 2, "position")])
+def test_a_goal_the_demonstrations_turn_away_from_is_not_kept(first, seed, part):
+    # the part that waits is slow for a while where it starts: LPV-EM's attractor of it
+    # lands near the start (78.6 degrees from the goal orientation, 0.84 from the goal
+    # position, before the check), which the demonstrations head away from
+    X, y, ids = _one_part_first(first, seed)
+    with pytest.warns(UserWarning, match=f"The goal {part}.* LPV-EM learned, .* is not kept"):
+        model = PoseLPVRegressor(n_components=3, random_state=0).fit(X, y, ids)
+    assert np.linalg.norm(model.attractor_[:3] - GOAL_P) < 0.01
+    assert np.degrees(rot.quaternion_angle(model.attractor_[3:], GOAL_R.as_quat())) < 0.1
+    assert model.stability_margin_ >= model.eps
+    far = np.r_[GOAL_P + 0.5, (GOAL_R * Rotation.from_rotvec([0.0, 1.5, 0.0])).as_quat()]
+    end = model.simulate(far, dt=0.01, n_steps=3000, method="rk4")[0, -1]
+    assert np.linalg.norm(end[:3] - GOAL_P) < 0.01
+    assert np.degrees(rot.quaternion_angle(end[3:], GOAL_R.as_quat())) < 0.1
+
+
+def test_recordings_cut_before_the_turn_ends_aim_at_their_ends():
+    # cut at 60% of their duration, the demonstrations stop 1.6 degrees short of the goal
+    # orientation, still turning; the goal is where they end
+    X, y, ids = _one_part_first("position", 1, keep=0.6)
+    with pytest.warns(UserWarning, match=r"The goal orientation \(in the chart"):
+        model = PoseLPVRegressor(n_components=3, random_state=0).fit(X, y, ids)
+    ends = X[np.r_[np.flatnonzero(np.diff(ids)), len(ids) - 1], 3:]
+    # their mean end in the chart at their mean end orientation: the two means agree closely
+    assert np.degrees(rot.quaternion_angle(model.attractor_[3:], mean_orientation(ends))) \
+        < 0.05
+
+
+def test_a_learned_goal_the_demonstrations_head_for_is_kept(known_system):
+    import warnings
+
+    _, X, y, ids = known_system
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*LPV-EM learned.* is not kept")
+        PoseLPVRegressor(n_components=3, random_state=0).fit(X, y, ids)
+
+
 def test_determinism_pickle_and_grid_search(known_system):
     from sklearn import config_context
     from sklearn.model_selection import GridSearchCV, GroupKFold

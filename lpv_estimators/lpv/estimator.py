@@ -1,5 +1,7 @@
 """StableLPVRegressor: LPV-EM (paper section 2) as a scikit-learn estimator."""
 
+import warnings
+from dataclasses import replace
 from numbers import Integral, Real
 
 import numpy as np
@@ -13,6 +15,7 @@ from .._core.base import (
 from .em import (
     ATTRACTOR_ESTIMATORS, ATTRACTOR_INITS, LYAPUNOV_FORMS, EMSettings,
 )
+from .heading import unheaded_attractor, unheaded_message
 from .joint_density import e_step
 from .mstep_blocks import dynamics_prior_for
 from .._core.qp_backend import check_solver
@@ -277,6 +280,10 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
     True
     """
 
+    #: what the attractor is, in the warning that LPV-EM's is not kept (a pose policy
+    #: names its part on the instances it fits)
+    _attractor_label = "attractor"
+
     _parameter_constraints = {
         "n_components": [Interval(Integral, 1, None, closed="left")],
         "attractor": [None, "array-like"],
@@ -355,8 +362,12 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         Samples with (near) zero velocity, ``|y| <= 1e-3`` times the RMS
         speed, are left out with a warning: a stable system rests only at its
         attractor, so a pause in a demonstration would pull the attractor to
-        it. A fit that fails (or is interrupted) leaves the estimator as it
-        was.
+        it. Slow samples that are kept can pull it too: with ``attractor=None``,
+        where the demonstrations head for the learned attractor less than half
+        as directly as for their mean end
+        (:func:`~lpv_estimators.lpv.heading.unheaded_attractor`), the model
+        is fitted again with the mean end as its attractor, with a warning.
+        A fit that fails (or is interrupted) leaves the estimator as it was.
         """
         previous = self.policy_ if self.__sklearn_is_fitted__() else None
         with keep_state_on_failure(self), fitting_on_one_thread():
@@ -364,7 +375,17 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
 
     def _fit(self, X, y, sequence_ids, previous):
         data = self._fit_data(X, y, sequence_ids)
-        fits, choice, info = search_warps(self.warp, data, LPVEMRuns(self, data, previous))
+        runs = LPVEMRuns(self, data, previous)
+        fits, choice, info = search_warps(self.warp, data, runs)
+        unheaded = None if self.attractor is not None else unheaded_attractor(
+            fits[choice], data.z, data.u, data.settings.demo_ends)
+        if unheaded is not None:  # the demonstrations head elsewhere: their mean end
+            end, learned, to_learned, to_end = unheaded
+            distance = data.scaler.scale * np.linalg.norm(learned - end)
+            warnings.warn(unheaded_message(distance, to_learned, to_end,
+                                           self._attractor_label), UserWarning)
+            data = replace(data, settings=replace(data.settings, fixed_attractor=end))
+            fits, choice, info = search_warps(self.warp, data, runs)
         return self._publish_fit(data, fits, choice, info)
 
     def _fit_data(self, X, y, sequence_ids):

@@ -23,6 +23,10 @@ from .validation import check_goal_pose
 
 #: the prior's smallest termination radius on orientation (radians)
 TERMINATION_ANGLE = np.radians(1.0)
+#: what each part's attractor is, in the warning that LPV-EM's is not kept
+POSITION_LABEL = "goal position"
+ORIENTATION_LABEL = ("goal orientation (in the chart at the demonstrations' mean end "
+                     "orientation, radians)")
 
 __all__ = ["fit_orientation", "fit_orientation_termination", "learn_goal_orientation",
            "orientation_log_likelihood", "quiet_pauses"]
@@ -108,6 +112,7 @@ def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings,
         orientation = StableLPVRegressor(**settings)
     else:
         orientation = warm_start.set_params(warm_start=True, **settings)
+    orientation._attractor_label = ORIENTATION_LABEL
     with quiet_pauses():
         orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
     return orientation.set_params(warm_start=False)
@@ -137,6 +142,11 @@ def learn_goal_orientation(positions, quaternions, omega, sequence_ids, ends, go
     samples, or None: the samples nearest ``goal_position``), then LPV-EM's
     attractor of the orientation system fitted in the chart around it, so
     demonstrations that stop short of the goal orientation do not bias it.
+
+    Where the demonstrated rotations do not head for LPV-EM's attractor
+    (an orientation held still for part of the motion can pull it back to
+    the start, see :mod:`~lpv_estimators.lpv.heading`) the orientation
+    system falls back to the mean end, and so does the goal.
 
     Returns
     -------
