@@ -71,13 +71,15 @@ def moving_samples(Y):
     return speed > STATIONARY_SPEED * np.sqrt(np.mean(speed ** 2))
 
 
-def drop_stationary(X, Y, sequence_ids, min_samples):
+def drop_stationary(X, Y, sequence_ids, min_samples, warn=True):
     """Leave out samples that do not move (pauses in a demonstration).
 
     A sample with ``|xi_dot| <= 1e-3 * RMS speed`` says only that the state
     is at rest; a stable time-invariant system rests only at its attractor, so
     a pause in the middle of a demonstration would pull the attractor
-    estimate to it. Such samples are dropped with a warning.
+    estimate to it. Such samples are dropped, with a warning where ``warn``
+    (a pose policy's parts do not warn: a pause of one part is motion of the
+    other, and the pose policy warns about the pauses of both).
     """
     if not np.any(np.linalg.norm(Y, axis=1) > 0):
         raise ValueError("Every velocity in y is zero: there is no motion to learn.")
@@ -89,11 +91,12 @@ def drop_stationary(X, Y, sequence_ids, min_samples):
         raise ValueError(
             f"Only {int(moving.sum())} of {len(Y)} samples move (|y| > {STATIONARY_SPEED} x "
             f"RMS speed); at least {min_samples} are needed.")
-    warnings.warn(
-        f"{n_drop} of {len(Y)} samples have (near) zero velocity (pauses) and were left "
-        "out of the fit: a stable dynamical system rests only at its attractor.",
-        UserWarning,
-    )
+    if warn:
+        warnings.warn(
+            f"{n_drop} of {len(Y)} samples have (near) zero velocity (pauses) and were left "
+            "out of the fit: a stable dynamical system rests only at its attractor.",
+            UserWarning,
+        )
     ids = None if sequence_ids is None else np.asarray(sequence_ids)[moving]
     return X[moving], Y[moving], ids
 

@@ -280,9 +280,13 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
     True
     """
 
-    #: what the attractor is, in the warning that LPV-EM's is not kept (a pose policy
-    #: names its part on the instances it fits)
+    # What a pose policy sets on the instances it fits as its parts (not parameters:
+    # per-instance switches, thread-safe where a warnings filter is not): what the
+    # attractor is called in the warning that LPV-EM's is not kept, whether pauses are
+    # warned about, and whether the ConvergenceWarnings of the fit are issued.
     _attractor_label = "attractor"
+    _warn_pauses = True
+    _warn_convergence = True
 
     _parameter_constraints = {
         "n_components": [Interval(Integral, 1, None, closed="left")],
@@ -393,7 +397,8 @@ class StableLPVRegressor(LPVLikelihoodMixin, MixtureDynamicsMixin, RegressorMixi
         check_solver(self.solver)
         X, Y, y_1d = check_dynamics_data(self, X, y, min_samples=2)
         check_sequence_ids(sequence_ids, X.shape[0])
-        X, Y, sequence_ids = drop_stationary(X, Y, sequence_ids, max(2, self.n_components))
+        X, Y, sequence_ids = drop_stationary(X, Y, sequence_ids, max(2, self.n_components),
+                                             warn=self._warn_pauses)
         _, starts = check_sequence_ids(sequence_ids, X.shape[0])
         if X.shape[0] < self.n_components:
             raise ValueError(

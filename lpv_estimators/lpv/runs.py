@@ -74,7 +74,8 @@ class LPVEMRuns:
     estimator : StableLPVRegressor
         Its ``n_components``, ``init_params``, ``n_init``, ``random_state``,
         ``max_iter``, ``tol``, ``n_jobs``, ``verbose`` and ``warm_start``
-        are read once, here.
+        are read once, here, and whether its fit issues ConvergenceWarnings
+        (``warns``: False for a pose policy's intermediate fit).
     data : FitData
     previous : MixturePolicy, WarpedPolicy or None
         The previous fit's policy, for ``warm_start``.
@@ -91,6 +92,7 @@ class LPVEMRuns:
         self.n_components, self.init_params, self.n_init = e.n_components, e.init_params, e.n_init
         self.random_state, self.max_iter, self.tol = e.random_state, e.max_iter, e.tol
         self.n_jobs, self.verbose = e.n_jobs, e.verbose
+        self.warns = e._warn_convergence  # False: an intermediate fit, reported elsewhere
         warm = e.warm_start and previous is not None
         if warm and (previous.n_components != e.n_components
                      or previous.n_state != data.z.shape[1]
@@ -168,6 +170,6 @@ class LPVEMRuns:
         inits = (initial or self.restarts)(a, z, u)
         best = best_of_restarts(
             fit_lpv_em, [(a, z, u, resp, settings, self.max_iter, self.tol) for resp in inits],
-            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose, warn=warn,
+            name="LPV-EM", n_jobs=self.n_jobs, verbose=self.verbose, warn=warn and self.warns,
         )
         return best, warp

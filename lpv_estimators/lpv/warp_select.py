@@ -139,7 +139,8 @@ def search_warps(warp, data, runs):
             fits, choice, selected = _smaller_warps(fits, selected, data, runs, goal, smaller,
                                                     fold_fits)
         info.update(selected)
-        warn_about_run(fits[choice][0], "LPV-EM")
+        if runs.warns:
+            warn_about_run(fits[choice][0], "LPV-EM")
     return fits, choice, info
 
 

@@ -18,8 +18,8 @@ from ..lpv.estimator import StableLPVRegressor
 from ..policy.pose import ORIENTATION_SCHEDULING, PosePolicy
 from ..policy.rollout import check_step, raise_if_diverged
 from .orientation import (
-    POSITION_LABEL, fit_orientation, learn_goal_orientation, orientation_params,
-    position_params, quiet_pauses,
+    POSITION_LABEL, as_part, fit_orientation, learn_goal_orientation, orientation_params,
+    position_params,
 )
 from .validation import (
     check_goal_pose, check_pose_data, check_position_motion, check_poses, split_poses,
@@ -210,10 +210,9 @@ class PoseLPVRegressor(FittedPolicyMixin, RegressorMixin, BaseEstimator):
         goal_quaternion = None if self.attractor is None else check_goal_pose(self.attractor)[1]
         check_position_motion(Y)
         _warn_if_paused(Y)
-        position = StableLPVRegressor(**position_params(self.get_params(deep=False)))
-        position._attractor_label = POSITION_LABEL
-        with quiet_pauses():
-            position.fit(positions, Y[:, :3], sequence_ids)
+        position = as_part(StableLPVRegressor(**position_params(self.get_params(deep=False))),
+                           POSITION_LABEL)
+        position.fit(positions, Y[:, :3], sequence_ids)
         settings = orientation_params(self.get_params(deep=False), self.max_iter)
         first = None
         if goal_quaternion is None:

@@ -5,11 +5,7 @@ Shared by :class:`~lpv_estimators.PoseLPVRegressor` (one goal pose) and
 orientation system in the tangent chart at its own goal orientation).
 """
 
-import warnings
-from contextlib import contextmanager
-
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
 
 from ..hmm.termination import (
     TERMINATION_FRACTION, clip_eigenvalues, fit_termination_precision, step_lengths,
@@ -28,17 +24,21 @@ POSITION_LABEL = "goal position"
 ORIENTATION_LABEL = ("goal orientation (in the chart at the demonstrations' mean end "
                      "orientation, radians)")
 
-__all__ = ["fit_orientation", "fit_orientation_termination", "learn_goal_orientation",
-           "orientation_log_likelihood", "quiet_pauses"]
+__all__ = ["as_part", "fit_orientation", "fit_orientation_termination",
+           "learn_goal_orientation", "orientation_log_likelihood"]
 
 
-@contextmanager
-def quiet_pauses():
-    """Each part drops its own rest samples; a pause of one part is motion of the other."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*\(near\) zero velocity",
-                                category=UserWarning)
-        yield
+def as_part(estimator, label, report=True):
+    """``estimator`` (a :class:`~lpv_estimators.StableLPVRegressor`) set up as a part of a
+    pose policy: its attractor called ``label`` in the warning that LPV-EM's is not kept,
+    its pauses not warned about (each part drops its own rest samples: a pause of one part
+    is motion of the other; the pose policy warns about the pauses of both), and, where
+    not ``report`` (an intermediate fit, the final one reports), no ConvergenceWarnings.
+    Per-instance switches, unlike a warnings filter safe in concurrent fits."""
+    estimator._attractor_label = label
+    estimator._warn_pauses = False
+    estimator._warn_convergence = report
+    return estimator
 
 
 def position_params(pose_params):
@@ -79,7 +79,7 @@ def orientation_params(pose_params, max_iter):
 
 
 def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings, *,
-                    learn_goal=False, warm_start=None):
+                    learn_goal=False, warm_start=None, report=True):
     """LPV-EM of ``u_dot`` in the chart around ``goal``, scheduled on the position.
 
     Parameters
@@ -95,6 +95,8 @@ def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings,
         Learn the attractor in the chart (else it is ``u = 0``, the goal).
     warm_start : StableLPVRegressor, optional
         A fitted orientation system to start from.
+    report : bool, default=True
+        Issue the fit's ConvergenceWarnings (False: an intermediate fit).
 
     Returns
     -------
@@ -112,9 +114,8 @@ def fit_orientation(goal, positions, quaternions, omega, sequence_ids, settings,
         orientation = StableLPVRegressor(**settings)
     else:
         orientation = warm_start.set_params(warm_start=True, **settings)
-    orientation._attractor_label = ORIENTATION_LABEL
-    with quiet_pauses():
-        orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
+    as_part(orientation, ORIENTATION_LABEL, report)
+    orientation.fit(np.hstack([u, positions]), u_dot, sequence_ids)
     return orientation.set_params(warm_start=False)
 
 
@@ -155,10 +156,8 @@ def learn_goal_orientation(positions, quaternions, omega, sequence_ids, ends, go
         The fit with the learned attractor, the final fit's warm start.
     """
     rest = rest_orientation(positions, quaternions, goal_position, ends)
-    with warnings.catch_warnings():  # an intermediate fit: the final one reports
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        first = fit_orientation(rest, positions, quaternions, omega, sequence_ids, settings,
-                                learn_goal=True)
+    first = fit_orientation(rest, positions, quaternions, omega, sequence_ids, settings,
+                            learn_goal=True, report=False)
     return quaternion_multiply(rest, rotation_exp(first.attractor_)), first
 
 
