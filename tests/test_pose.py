@@ -323,8 +323,8 @@ def test_a_goal_the_demonstrations_turn_away_from_is_not_kept(first, seed, part)
 
 
 def test_recordings_cut_before_the_turn_ends_aim_at_their_ends():
-    # cut at 60% of their duration, the demonstrations stop 1.6 degrees short of the goal
-    # orientation, still turning; the goal is where they end
+    # cut at 60% of their duration, the demonstrations stop 0.2-2.2 degrees short of the
+    # goal orientation, still turning; the goal is where they end
     X, y, ids = _one_part_first("position", 1, keep=0.6)
     with pytest.warns(UserWarning, match=r"The goal orientation \(in the chart"):
         model = PoseLPVRegressor(n_components=3, random_state=0).fit(X, y, ids)
