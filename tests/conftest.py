@@ -29,6 +29,30 @@ def integrate_quasi_lpv(A, attractor, centers, widths, x0, dt, n_steps):
     return np.array(xs[:-1]), np.array(vs)
 
 
+def lasa_with_a_turning_tool(shape, subsample):
+    """A LASA shape's planar paths as poses whose tool turns 120 degrees as the remaining
+    path shrinks: ``(lasa, X, y, sequence_ids)``, ``y`` the twists of
+    :func:`~lpv_estimators.pose_velocities`."""
+    from scipy.spatial.transform import Rotation
+
+    from lpv_estimators import pose_velocities
+    from lpv_estimators.datasets import load_lasa
+
+    lasa = load_lasa(shape, subsample=subsample)
+    axis = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
+    X, y = [], []
+    for k in np.unique(lasa.sequence_ids):
+        rows = lasa.sequence_ids == k
+        p = np.c_[lasa.data[rows], np.zeros(rows.sum())]
+        step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        remaining = np.r_[np.cumsum(step[::-1])[::-1], 0.0] / step.sum()
+        q = Rotation.from_rotvec(np.radians(120) * remaining[:, None] * axis).as_quat()
+        pose = np.hstack([p, q])
+        X.append(pose)
+        y.append(pose_velocities(pose, lasa.time[rows]))
+    return lasa, np.vstack(X), np.vstack(y), lasa.sequence_ids
+
+
 @pytest.fixture(scope="session")
 def known_system_3d():
     """Noisy samples of a known stable 3-D quasi-LPV system."""

@@ -10,9 +10,10 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from lpv_estimators import PoseLPVRegressor, pose_velocities
-from lpv_estimators.datasets import load_lasa
 from lpv_estimators.policy import rotations as rot
 from lpv_estimators.pose.goal import mean_orientation
+
+from .conftest import lasa_with_a_turning_tool
 
 GOAL_P = np.array([0.4, -0.2, 0.3])
 GOAL_R = Rotation.from_rotvec([0.3, -0.5, 0.8])
@@ -408,20 +409,7 @@ def test_twist_is_invariant_to_a_frame_change_of_the_data(seed):
 
 def test_lasa_shape_with_an_orientation_channel():
     """Real handwriting positions; the tool turns 120 degrees as the remaining path shrinks."""
-    lasa = load_lasa("CShape", subsample=4)
-    X, y, ids = [], [], []
-    axis = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
-    for k in np.unique(lasa.sequence_ids):
-        rows = lasa.sequence_ids == k
-        p = np.c_[lasa.data[rows], np.zeros(rows.sum())]
-        step = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        remaining = np.r_[np.cumsum(step[::-1])[::-1], 0.0] / step.sum()
-        q = Rotation.from_rotvec(np.radians(120) * remaining[:, None] * axis).as_quat()
-        pose = np.hstack([p, q])
-        X.append(pose)
-        y.append(pose_velocities(pose, lasa.time[rows]))
-        ids.append(np.full(rows.sum(), k))
-    X, y, ids = np.vstack(X), np.vstack(y), np.concatenate(ids)
+    lasa, X, y, ids = lasa_with_a_turning_tool("CShape", subsample=4)
     model = PoseLPVRegressor(random_state=0).fit(X, y, ids)
     assert np.linalg.norm(model.attractor_[:2] - lasa.attractor) < 3.0  # mm
     assert np.degrees(rot.quaternion_angle(model.attractor_[3:], [0, 0, 0, 1.0])) < 2.0

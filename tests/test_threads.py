@@ -16,9 +16,11 @@ import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from lpv_estimators import (
-    HMMLPVSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor, pose_velocities,
+    HMMLPVSequencer, PoseLPVRegressor, SEDSRegressor, StableLPVRegressor,
 )
 from lpv_estimators.datasets import load_lasa, make_lasa_sequence
+
+from .conftest import lasa_with_a_turning_tool
 
 N_THREADS = 8
 SHAPES = ["Angle", "CShape", "GShape", "JShape", "Sshape", "Trapezoid", "WShape", "Worm"]
@@ -44,30 +46,11 @@ def _sequencer_job(k):
             *model.simulate(seq.data[[0, -1]], dt=0.05, n_steps=50))
 
 
-def _pose_data(shape):
-    """A LASA shape's planar paths as poses whose tool turns 120 degrees on the way."""
-    from scipy.spatial.transform import Rotation
-
-    lasa = load_lasa(shape, subsample=20)
-    axis = np.array([0.2, 0.3, 1.0]) / np.linalg.norm([0.2, 0.3, 1.0])
-    X, y = [], []
-    for k in np.unique(lasa.sequence_ids):
-        rows = lasa.sequence_ids == k
-        p = np.c_[lasa.data[rows], np.zeros(rows.sum())]
-        step = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        remaining = np.r_[np.cumsum(step[::-1])[::-1], 0.0] / step.sum()
-        pose = np.hstack([p, Rotation.from_rotvec(np.radians(120) * remaining[:, None]
-                                                  * axis).as_quat()])
-        X.append(pose)
-        y.append(pose_velocities(pose, lasa.time[rows]))
-    return np.vstack(X), np.vstack(y), lasa.sequence_ids
-
-
 def _pose_job(k):
     # each part drops its own pauses and the goal's intermediate fit does not report: both
     # by switches on the parts, not by warnings filters (which concurrent fits would leave
     # changed)
-    X, y, ids = _pose_data(SHAPES[k])
+    _, X, y, ids = lasa_with_a_turning_tool(SHAPES[k], subsample=20)
     model = PoseLPVRegressor(n_components=3, max_iter=30, random_state=k).fit(X, y, ids)
     return (model.attractor_, model.predict(X),
             model.simulate(X[[0, -1]], dt=0.05, n_steps=20, method="rk4"))
